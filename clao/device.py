@@ -1,0 +1,242 @@
+"""OpenCL devices: selection, one context and profiling queue each, kernels built once.
+
+A `Device` owns one context and one in-order queue with profiling enabled. Programs are
+built from `kernels/<file>.cl` with compile-time parameters passed as `-D` defines, cached
+per (file, defines), and each kernel object is fetched from its program once.
+"""
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import DeviceMemoryError, DeviceSelectionError, KernelBuildError, NoOpenCLError
+from .resources import kernels_dir
+
+INSTALL_HINT = ("install an OpenCL driver: `pip install pocl-binary-distribution` (CPU, PoCL) "
+                "or `pip install clao[pocl]`, or your GPU vendor's OpenCL ICD")
+
+# Fixed launch shape for image kernels: PoCL compiles a kernel per work-group size, so every
+# 2-D image kernel uses the same one; 16x8 = 128 work-items also suits NVIDIA's warps.
+LOCAL_2D = (16, 8)
+LOCAL_1D = 64
+
+
+def _cl():
+    try:
+        import pyopencl as cl
+    except ImportError as exc:  # pragma: no cover - pyopencl is a hard dependency
+        raise NoOpenCLError(f"pyopencl cannot be imported ({exc})", fix=INSTALL_HINT) from None
+    return cl
+
+
+def round_up(n: int, m: int) -> int:
+    return ((int(n) + m - 1) // m) * m
+
+
+def global_2d(width: int, height: int, local=LOCAL_2D) -> tuple[int, int]:
+    return round_up(max(width, 1), local[0]), round_up(max(height, 1), local[1])
+
+
+def all_devices() -> list[tuple[int, int, Any, Any]]:
+    """[(platform index, device index, platform, device)] for every OpenCL device."""
+    cl = _cl()
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error:
+        platforms = []
+    found = []
+    for pi, platform in enumerate(platforms):
+        try:
+            devices = platform.get_devices()
+        except cl.Error:
+            continue
+        for di, dev in enumerate(devices):
+            found.append((pi, di, platform, dev))
+    return found
+
+
+def _type_name(dev) -> str:
+    cl = _cl()
+    t = dev.type
+    if t & cl.device_type.GPU:
+        return "GPU"
+    if t & cl.device_type.CPU:
+        return "CPU"
+    if t & cl.device_type.ACCELERATOR:
+        return "ACCELERATOR"
+    return "OTHER"
+
+
+def select_device(spec: str | None = None) -> "Device":
+    """`cpu`, `gpu`, `P:D`, or a case-insensitive substring of the device name.
+
+    Default: `$CLAO_DEVICE`, else the first GPU, else the first CPU device.
+    """
+    if spec is None or spec == "":
+        spec = os.environ.get("CLAO_DEVICE") or None
+    found = all_devices()
+    if not found:
+        raise NoOpenCLError("no OpenCL platform or device found", fix=INSTALL_HINT)
+    dev = _pick(found, spec)
+    key = dev.int_ptr
+    if key not in _DEVICES:
+        _DEVICES[key] = Device(dev)
+    return _DEVICES[key]
+
+
+_DEVICES: dict[int, "Device"] = {}
+
+
+def _pick(found, spec):
+    names = [f"{pi}:{di} {dev.name.strip()} ({_type_name(dev)})" for pi, di, _, dev in found]
+    if spec is None:
+        for kind in ("GPU", "CPU"):
+            for _, _, _, dev in found:
+                if _type_name(dev) == kind:
+                    return dev
+        return found[0][3]
+    s = str(spec).strip()
+    if s.lower() in ("cpu", "gpu"):
+        for _, _, _, dev in found:
+            if _type_name(dev) == s.upper():
+                return dev
+        raise DeviceSelectionError(f"no {s.upper()} OpenCL device", fix="run `clao devices`; "
+                                   f"present: {'; '.join(names)}")
+    if ":" in s and all(part.isdigit() for part in s.split(":", 1)):
+        p, d = (int(x) for x in s.split(":", 1))
+        for pi, di, _, dev in found:
+            if (pi, di) == (p, d):
+                return dev
+        raise DeviceSelectionError(f"no OpenCL device {s}", fix="run `clao devices`; present: "
+                                   + "; ".join(names))
+    for _, _, platform, dev in found:
+        if s.lower() in dev.name.lower() or s.lower() in platform.name.lower():
+            return dev
+    raise DeviceSelectionError(f"no OpenCL device matches {s!r}",
+                               fix="use cpu, gpu, P:D or part of a name; present: "
+                               + "; ".join(names))
+
+
+@dataclass
+class Device:
+    cl_device: Any
+    _programs: dict = field(default_factory=dict, repr=False)
+    _kernels: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        cl = _cl()
+        self.cl = cl
+        self.context = cl.Context([self.cl_device])
+        self.queue = cl.CommandQueue(
+            self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
+
+    # ---- description -------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self.cl_device.name.strip()
+
+    @property
+    def type(self) -> str:
+        return _type_name(self.cl_device)
+
+    def info(self) -> dict:
+        d = self.cl_device
+        return {"platform": d.platform.name.strip(), "name": self.name, "type": self.type,
+                "driver": d.driver_version.strip(), "version": d.version.strip(),
+                "compute_units": int(d.max_compute_units)}
+
+    def describe(self) -> str:
+        i = self.info()
+        return f"{i['name']} [{i['type']}] on {i['platform']} (driver {i['driver']})"
+
+    # ---- programs and kernels ----------------------------------------------------------
+    def program(self, file: str, defines: dict[str, Any] | None = None):
+        key = (file, tuple(sorted((defines or {}).items())))
+        prog = self._programs.get(key)
+        if prog is not None:
+            return prog
+        path = kernels_dir() / file
+        try:
+            source = path.read_text()
+        except OSError as exc:
+            raise KernelBuildError(f"kernel source missing ({exc})", file=str(path),
+                                   fix="reinstall clao; kernels/ ships as package data") from None
+        options = [f"-I{kernels_dir()}"]
+        for name, value in sorted((defines or {}).items()):
+            options.append(f"-D{name}={_define_value(value)}")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # compiler chatter; a failed build raises below
+            try:
+                prog = self.cl.Program(self.context, source).build(options=options)
+            except self.cl.RuntimeError as exc:
+                log = str(exc)
+                raise KernelBuildError(
+                    f"OpenCL kernel failed to build on {self.name}:\n{log}", file=str(path),
+                    fix="this device's OpenCL C compiler rejected the kernel; try another "
+                        "--device or update its driver") from None
+        self._programs[key] = prog
+        return prog
+
+    def kernel(self, file: str, name: str, defines: dict[str, Any] | None = None):
+        key = (file, name, tuple(sorted((defines or {}).items())))
+        k = self._kernels.get(key)
+        if k is None:
+            k = getattr(self.program(file, defines), name)
+            self._kernels[key] = k
+        return k
+
+    # ---- memory ------------------------------------------------------------------------
+    def check_memory(self, nbytes: int, what: str) -> None:
+        total = int(self.cl_device.global_mem_size)
+        one = int(self.cl_device.max_mem_alloc_size)
+        if nbytes > total:
+            raise DeviceMemoryError(
+                f"{what} needs {nbytes / 2**20:.0f} MiB of device memory; {self.name} has "
+                f"{total / 2**20:.0f} MiB", fix="use a smaller --size or another --device")
+        del one
+
+    def buffer_bytes_ok(self, nbytes: int) -> bool:
+        return nbytes <= int(self.cl_device.max_mem_alloc_size)
+
+    def upload(self, array: np.ndarray):
+        """A read-write buffer holding `array` (contiguous) and the copy's event."""
+        cl = self.cl
+        array = np.ascontiguousarray(array)
+        buf = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, size=max(array.nbytes, 4))
+        event = cl.enqueue_copy(self.queue, buf, array, is_blocking=False) if array.nbytes else None
+        return buf, event
+
+    def empty(self, nbytes: int):
+        return self.cl.Buffer(self.context, self.cl.mem_flags.READ_WRITE, size=max(int(nbytes), 4))
+
+    def download(self, buf, shape, dtype=np.float32):
+        out = np.empty(shape, dtype)
+        event = None
+        if out.nbytes:
+            event = self.cl.enqueue_copy(self.queue, out, buf, is_blocking=True)
+        return out, event
+
+
+def _define_value(value) -> str:
+    if isinstance(value, bool):
+        return "1" if value else "0"
+    if isinstance(value, float):
+        return repr(float(value)) + "f"
+    return str(value)
+
+
+def get_device(spec: "str | Device | None" = None) -> Device:
+    """One `Device` per OpenCL device per process, so kernels are built once."""
+    if isinstance(spec, Device):
+        return spec
+    return select_device(spec)
+
+
+def event_ms(event) -> float:
+    """Kernel or copy time of a finished event, from its profiling counters."""
+    event.wait()
+    return (event.profile.end - event.profile.start) * 1e-6

@@ -1,0 +1,63 @@
+"""Named errors. The command line catches `ClaoError` once and prints one line.
+
+`UserError` (exit 2) is a mistake in what the user gave: a file, a value, a name.
+`EnvironmentProblem` (exit 3) is the machine: no OpenCL, a kernel that will not build, memory.
+"""
+from __future__ import annotations
+
+
+class ClaoError(Exception):
+    exit_code = 1
+
+    def __init__(self, message: str, *, file: str | None = None, line: int | None = None,
+                 fix: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.file = file
+        self.line = line
+        self.fix = fix
+
+    def __str__(self) -> str:
+        where = ""
+        if self.file:
+            where = f"{self.file}:{self.line}: " if self.line else f"{self.file}: "
+        text = where + self.message
+        if self.fix:
+            text += f" (fix: {self.fix})"
+        return text
+
+
+class UserError(ClaoError):
+    exit_code = 2
+
+
+class SceneError(UserError):
+    pass
+
+
+class GraphError(UserError):
+    pass
+
+
+class ParamError(UserError):
+    pass
+
+
+class DeviceSelectionError(UserError):
+    pass
+
+
+class EnvironmentProblem(ClaoError):
+    exit_code = 3
+
+
+class NoOpenCLError(EnvironmentProblem):
+    pass
+
+
+class KernelBuildError(EnvironmentProblem):
+    pass
+
+
+class DeviceMemoryError(EnvironmentProblem):
+    pass

@@ -1,0 +1,183 @@
+"""What every stage is: declared ports and typed parameters, and a `run` that enqueues work.
+
+A stage class declares `name` (`family.name`), its `inputs` and `outputs` (`Port`s), a
+pydantic `Params` model (unknown keys rejected, ranges checked), and `run(ctx, inputs,
+params) -> outputs`. Values between stages are `Image`s: an array that lives on the device,
+the host, or both, copied on demand (the copies are timed apart from the stages). The
+runner, not the stage, records profiling events: a stage launches through `ctx.launch`.
+"""
+from __future__ import annotations
+
+import math
+import time
+import zlib
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from ..device import LOCAL_2D, Device, event_ms, global_2d
+
+FAMILIES = ("gbuffer", "ao", "filter", "shade")
+
+
+@dataclass(frozen=True)
+class Port:
+    kind: str = "scalar"          # "scalar" (H x W) or "vec3" (H x W x 3)
+    optional: bool = False
+    doc: str = ""
+
+    @property
+    def channels(self) -> int:
+        return 3 if self.kind == "vec3" else 1
+
+
+class StageParams(BaseModel):
+    """Base of every stage's parameter model: unknown keys are errors; floats may be inf."""
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+@dataclass(frozen=True)
+class View:
+    """Camera intrinsics shared by every stage: pinhole, square pixels, looking down -Z."""
+    width: int
+    height: int
+    fov_y: float            # degrees
+    near: float = 0.0
+    far: float = math.inf
+
+    @property
+    def tan_half(self) -> float:
+        return math.tan(math.radians(self.fov_y) / 2.0)
+
+    @property
+    def aspect(self) -> float:
+        return self.width / self.height
+
+    def defines(self) -> dict:
+        return {}
+
+    def kernel_args(self):
+        """(width, height, aspect·tan, tan) as the kernels' projection arguments."""
+        return (np.int32(self.width), np.int32(self.height),
+                np.float32(self.aspect * self.tan_half), np.float32(self.tan_half))
+
+
+class Image:
+    """An H x W (x 3) float32 image on the host, the device, or both."""
+
+    def __init__(self, shape, host: np.ndarray | None = None, buf=None):
+        self.shape = tuple(int(s) for s in shape)
+        self.host = host
+        self.buf = buf
+
+    @property
+    def nbytes(self) -> int:
+        return int(np.prod(self.shape)) * 4
+
+    @classmethod
+    def from_host(cls, array: np.ndarray) -> "Image":
+        a = np.ascontiguousarray(array, dtype=np.float32)
+        return cls(a.shape, host=a)
+
+    def device_buffer(self, ctx: "RunContext"):
+        if self.buf is None:
+            self.buf, event = ctx.device.upload(self.host)
+            ctx.record_transfer(event)
+        return self.buf
+
+    def host_array(self, ctx: "RunContext") -> np.ndarray:
+        if self.host is None:
+            self.host, event = ctx.device.download(self.buf, self.shape)
+            ctx.record_transfer(event)
+        return self.host
+
+    def release(self) -> None:
+        if self.buf is not None:
+            self.buf.release()
+            self.buf = None
+
+
+@dataclass
+class RunContext:
+    """What a stage sees while it runs: the device, the camera, its seed, a launcher."""
+    device: Device
+    view: View | None = None
+    scene: Any = None
+    base_seed: int = 0
+    node: str = ""
+    progress: bool = False
+    events: list = field(default_factory=list)
+    transfer_events: list = field(default_factory=list)
+    shared: dict = field(default_factory=dict)   # per-run caches (e.g. a scene's BVH)
+    host_transfer_ms: float = 0.0
+
+    def seed_for(self, params) -> int:
+        """The node's own `seed` parameter, else one derived from the run's seed and name."""
+        own = getattr(params, "seed", None)
+        if own is not None:
+            return int(own)
+        return zlib.crc32(f"{self.base_seed}:{self.node}".encode()) & 0x7FFFFFFF
+
+    def launch(self, kernel, global_size, local_size, *args):
+        event = kernel(self.device.queue, global_size, local_size, *args)
+        self.events.append(event)
+        return event
+
+    def launch_image(self, kernel, width: int, height: int, *args):
+        return self.launch(kernel, global_2d(width, height), LOCAL_2D, *args)
+
+    def record_transfer(self, event) -> None:
+        if event is not None:
+            self.transfer_events.append(event)
+
+    def alloc(self, shape) -> Image:
+        img = Image(shape)
+        self.device.check_memory(img.nbytes, f"a {'x'.join(map(str, shape))} image")
+        img.buf = self.device.empty(img.nbytes)
+        return img
+
+    def require_view(self) -> View:
+        if self.view is None:
+            raise RuntimeError(f"node {self.node!r} needs a camera, but no G-buffer stage ran")
+        return self.view
+
+
+class Stage:
+    name: ClassVar[str] = ""
+    inputs: ClassVar[dict[str, Port]] = {}
+    outputs: ClassVar[dict[str, Port]] = {}
+    Params: ClassVar[type[StageParams]] = StageParams
+    on_host: ClassVar[bool] = False      # host stages report device_ms = None
+    doc: ClassVar[str] = ""
+
+    @classmethod
+    def family(cls) -> str:
+        return cls.name.split(".", 1)[0]
+
+    def run(self, ctx: RunContext, inputs: dict[str, Image], params) -> dict[str, Image]:
+        raise NotImplementedError
+
+
+def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View,
+              device: Device | str | None = None, seed: int = 0, **params) -> dict:
+    """Run one stage on numpy arrays, without a graph: `{port: array}` in, `{port: array}` out.
+
+    Lets every stage be called from Python directly (tests, notebooks, sweeps).
+    """
+    from ..device import get_device
+    from . import get_stage
+
+    cls = get_stage(stage_name)
+    dev = get_device(device)
+    ctx = RunContext(device=dev, view=view, base_seed=seed, node=stage_name.split(".")[-1])
+    model = cls.Params(**params)
+    images = {k: Image.from_host(v) for k, v in inputs.items() if v is not None}
+    t0 = time.perf_counter()
+    out = cls().run(ctx, images, model)
+    result = {k: v.host_array(ctx) for k, v in out.items() if v is not None}
+    dev.queue.finish()
+    result["_device_ms"] = sum(event_ms(e) for e in ctx.events)
+    result["_host_ms"] = (time.perf_counter() - t0) * 1e3
+    return result
