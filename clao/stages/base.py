@@ -27,6 +27,11 @@ class Port:
     kind: str = "scalar"          # "scalar" (H x W) or "vec3" (H x W x 3)
     optional: bool = False
     doc: str = ""
+    encoding: str = ""            # PNG: "unit" (grey, [0,1]), "color" (sRGB), "normal", "range"
+
+    @property
+    def png_encoding(self) -> str:
+        return self.encoding or ("color" if self.kind == "vec3" else "unit")
 
     @property
     def channels(self) -> int:

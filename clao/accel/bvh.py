@@ -1,0 +1,466 @@
+"""Binned-SAH bounding volume hierarchy, built with vectorised numpy.
+
+The builder works breadth first: all nodes of one tree level are split
+together, so the Python overhead is per level, not per node.  Per level:
+
+* node bounds of every node of the level come from ``np.minimum.reduceat``
+  over the (contiguous) triangle ranges of the nodes;
+* nodes with more than ``SWEEP_MAX`` triangles are split with a binned SAH
+  (``bins`` bins on each of the 3 axes; per-bin counts and bounds through
+  ``np.bincount`` / ``np.minimum.at`` over segment ids, prefix/suffix scans
+  over the bins);
+* smaller nodes are split with an exact SAH sweep over their sorted
+  centroids, done on dense (nodes x width) matrices;
+* a node falls back to an object-median split when SAH finds no split (all
+  centroids equal, non-finite data) or when an SAH split could push the tree
+  deeper than ``max_depth``; so the build always terminates and
+  ``depth <= max_depth`` (64 by default, the traversal stack of bvh.h).
+
+Every node with more than ``leaf_size`` triangles is split, so leaves hold
+1..leaf_size triangles.
+
+Device layout (see also kernels/bvh.h), all arrays C-contiguous:
+
+``nodes_min`` float32 (M,4)
+    .xyz = node bounds minimum;
+    .w   = int32 bits (``as_int``): inner node: index of the left child (the
+    right child is left + 1); leaf: index of its first triangle (leaf order).
+``nodes_max`` float32 (M,4)
+    .xyz = node bounds maximum;
+    .w   = int32 bits: number of triangles of a leaf (>= 1); 0 for an inner
+    node.
+``tri_v0``, ``tri_e1``, ``tri_e2`` float32 (N,4)
+    triangles in leaf order: v0, e1 = v1 - v0, e2 = v2 - v0 (.w = 0, except
+    ``tri_v0.w`` = int32 bits of the original triangle id).
+``tri_index`` int32 (N,)
+    original triangle id of each leaf-order triangle.
+
+Node 0 is the root; nodes are numbered level by level (breadth first) and
+the two children of a node are adjacent.  Bounds are rounded outward to
+float32 and padded by ~1e-6 of each triangle's magnitude, so they enclose the
+float32 triangles the kernel intersects.  An empty input gives one leaf with
+one zero-area triangle (``tri_index`` = -1) that no ray can hit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["BVH", "build_bvh", "MAX_DEPTH", "SWEEP_MAX"]
+
+#: Largest tree depth (levels, root = 1) the builder produces by default;
+#: equal to the traversal stack size BVH_STACK_SIZE of kernels/bvh.h.
+MAX_DEPTH = 64
+
+#: Nodes with at most this many triangles use an exact SAH sweep instead of
+#: bins.
+SWEEP_MAX = 32
+
+# Chunk size (matrix cells) of the dense sweep, to bound temporary memory.
+_SWEEP_CHUNK = 1 << 18
+
+# Relative padding of triangle bounds (about 8 float32 ulps).
+_PAD = 2.0 ** -20
+
+
+@dataclass
+class BVH:
+    """Flattened BVH ready for upload (layout in the module docstring).
+
+    Attributes: ``nodes_min``, ``nodes_max`` (M,4) float32; ``tri_v0``,
+    ``tri_e1``, ``tri_e2`` (N,4) float32 in leaf order; ``tri_index`` (N,)
+    int32 leaf order -> original triangle id; ``depth`` = number of levels of
+    the tree (root only = 1), at most ``max_depth``; ``leaf_size`` used.
+    """
+
+    nodes_min: np.ndarray
+    nodes_max: np.ndarray
+    tri_v0: np.ndarray
+    tri_e1: np.ndarray
+    tri_e2: np.ndarray
+    tri_index: np.ndarray
+    depth: int
+    leaf_size: int
+    max_depth: int = MAX_DEPTH
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def num_nodes(self) -> int:
+        return int(self.nodes_min.shape[0])
+
+    @property
+    def num_triangles(self) -> int:
+        return int(self.tri_v0.shape[0])
+
+    @property
+    def child_or_first(self) -> np.ndarray:
+        """int32 (M,): left child index (inner) or first triangle (leaf)."""
+        return self.nodes_min.view(np.int32)[:, 3]
+
+    @property
+    def counts(self) -> np.ndarray:
+        """int32 (M,): triangle count of leaves, 0 for inner nodes."""
+        return self.nodes_max.view(np.int32)[:, 3]
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.nodes_min, self.nodes_max, self.tri_v0,
+                                      self.tri_e1, self.tri_e2, self.tri_index))
+
+    def device_arrays(self):
+        """(nodes_min, nodes_max, tri_v0, tri_e1, tri_e2): the kernel's buffers."""
+        return self.nodes_min, self.nodes_max, self.tri_v0, self.tri_e1, self.tri_e2
+
+    def sah_cost(self, c_trav: float = 1.0, c_isect: float = 1.0) -> float:
+        """SAH cost of the tree relative to the root surface area."""
+        ext = (self.nodes_max[:, :3] - self.nodes_min[:, :3]).astype(np.float64)
+        ext = np.maximum(ext, 0.0)
+        area = ext[:, 0] * ext[:, 1] + ext[:, 1] * ext[:, 2] + ext[:, 2] * ext[:, 0]
+        root = area[0] if area[0] > 0 else 1.0
+        cnt = self.counts.astype(np.float64)
+        inner = cnt == 0
+        return float((c_trav * area[inner].sum() + c_isect * (area * cnt)[~inner].sum()) / root)
+
+
+def _levels_needed(n, leaf_size: int):
+    """Levels of median splits below a node of n triangles until leaves."""
+    n = np.asarray(n, dtype=np.int64)
+    q = (n + leaf_size - 1) // leaf_size
+    out = np.zeros(n.shape, dtype=np.int64)
+    big = q > 1
+    if np.any(big):
+        out[big] = np.ceil(np.log2(q[big].astype(np.float64))).astype(np.int64)
+    return out
+
+
+def _round_out(lo64: np.ndarray, hi64: np.ndarray):
+    lo = lo64.astype(np.float32)
+    hi = hi64.astype(np.float32)
+    lo = np.where(lo > lo64, np.nextafter(lo, np.float32(-np.inf)), lo)
+    hi = np.where(hi < hi64, np.nextafter(hi, np.float32(np.inf)), hi)
+    return lo.astype(np.float32), hi.astype(np.float32)
+
+
+def _area(mn, mx):
+    """Half surface area; coordinates on axis 0 of mn/mx."""
+    d = mx - mn
+    return d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+
+
+def _median_sides(C, cnt, starts, a_seg, segs, side):
+    """Object-median split of the segments ``segs`` (bool mask) in place."""
+    sel = segs[a_seg]
+    if not np.any(sel):
+        return
+    ext = np.maximum.reduceat(C, starts, axis=1) - np.minimum.reduceat(C, starts, axis=1)
+    with np.errstate(invalid="ignore"):
+        ax = np.argmax(np.nan_to_num(ext, nan=0.0), axis=0)
+    el = np.nonzero(sel)[0]
+    sseg = a_seg[el]
+    v = C[ax[sseg], el]
+    order = np.lexsort((v, sseg))
+    sub_start = np.zeros(len(cnt), dtype=np.int64)
+    c_sel = cnt[segs]
+    sub_start[segs] = np.cumsum(c_sel) - c_sel
+    rank = np.empty(len(el), dtype=np.int64)
+    rank[order] = np.arange(len(el)) - sub_start[sseg[order]]
+    side[el] = rank >= (cnt[sseg] // 2)
+
+
+def _split_binned(C, LO, HI, cnt, level, bins, leaf_size, max_depth):
+    """Binned SAH for segments; returns side (True = right child)."""
+    k = len(cnt)
+    n = C.shape[1]
+    starts = np.cumsum(cnt) - cnt
+    a_seg = np.repeat(np.arange(k), cnt)
+    cmin = np.minimum.reduceat(C, starts, axis=1)
+    cmax = np.maximum.reduceat(C, starts, axis=1)
+    ext = cmax - cmin
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        scale = np.where(ext > 0, np.float32(bins) / ext, np.float32(0)).astype(np.float32)
+        b = (C - cmin[:, a_seg]) * scale[:, a_seg]
+        b = np.nan_to_num(b, nan=0.0, posinf=bins - 1, neginf=0.0)
+    b = b.astype(np.int64)
+    np.clip(b, 0, bins - 1, out=b)
+
+    nb = k * bins
+    key = b + (a_seg * bins)[None, :]
+    cntb = np.empty((3, nb), dtype=np.int64)
+    bmin = np.full((3, 3, nb), np.inf, dtype=np.float32)   # (coord, axis, seg*bin)
+    bmax = np.full((3, 3, nb), -np.inf, dtype=np.float32)
+    for a in range(3):
+        ka = key[a]
+        cntb[a] = np.bincount(ka, minlength=nb)
+        for c in range(3):
+            np.minimum.at(bmin[c, a], ka, LO[c])
+            np.maximum.at(bmax[c, a], ka, HI[c])
+    cntb = cntb.reshape(3, k, bins)
+    bmin = bmin.reshape(3, 3, k, bins)
+    bmax = bmax.reshape(3, 3, k, bins)
+    lmin = np.minimum.accumulate(bmin, axis=-1)[..., :-1]
+    lmax = np.maximum.accumulate(bmax, axis=-1)[..., :-1]
+    rmin = np.minimum.accumulate(bmin[..., ::-1], axis=-1)[..., ::-1][..., 1:]
+    rmax = np.maximum.accumulate(bmax[..., ::-1], axis=-1)[..., ::-1][..., 1:]
+    nl = np.cumsum(cntb, axis=-1)[..., :-1]            # (axis, k, bins-1)
+    nr = cnt[None, :, None] - nl
+    with np.errstate(invalid="ignore", over="ignore"):
+        al = _area(lmin.astype(np.float64), lmax.astype(np.float64))
+        ar = _area(rmin.astype(np.float64), rmax.astype(np.float64))
+        cost = nl * al + nr * ar
+        cost *= 1.0 + 1e-6 * np.abs(nl - nr) / cnt[None, :, None]
+    depth_ok = level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
+    valid = (nl > 0) & (nr > 0) & depth_ok
+    cost = np.where(valid, cost, np.inf)
+    cost = cost.transpose(1, 0, 2).reshape(k, 3 * (bins - 1))
+    best = np.argmin(cost, axis=1)
+    best_cost = cost[np.arange(k), best]
+    ok = np.isfinite(best_cost)
+    ax = best // (bins - 1)
+    split = best % (bins - 1) + 1
+    side = b[ax[a_seg], np.arange(n)] >= split[a_seg]
+    side[~ok[a_seg]] = False
+    _median_sides(C, cnt, starts, a_seg, ~ok, side)
+    return side
+
+
+def _split_sweep(C, LO, HI, cnt, level, leaf_size, max_depth):
+    """Exact SAH sweep over sorted centroids for small segments (<= SWEEP_MAX)."""
+    k = len(cnt)
+    n = C.shape[1]
+    starts = np.cumsum(cnt) - cnt
+    a_seg = np.repeat(np.arange(k), cnt)
+    side = np.zeros(n, dtype=bool)
+    width = 1 << int(np.ceil(np.log2(max(2, cnt.min()))))
+    while True:
+        lo_w = width // 2
+        segs = np.nonzero((cnt > lo_w) & (cnt <= width))[0]
+        rows_per_chunk = max(1, _SWEEP_CHUNK // width)
+        for c0 in range(0, len(segs), rows_per_chunk):
+            sg = segs[c0:c0 + rows_per_chunk]
+            _sweep_chunk(C, LO, HI, cnt, starts, sg, width, level, leaf_size, max_depth, side)
+        if width >= cnt.max():
+            break
+        width *= 2
+    return side
+
+
+def _sweep_chunk(C, LO, HI, cnt, starts, sg, W, level, leaf_size, max_depth, side):
+    kg = len(sg)
+    c_g = cnt[sg]
+    rows = np.repeat(np.arange(kg), c_g)
+    cols = np.arange(len(rows)) - np.repeat(np.cumsum(c_g) - c_g, c_g)
+    el = np.repeat(starts[sg], c_g) + cols
+    mc = np.full((3, kg, W), np.inf, dtype=np.float32)
+    mlo = np.full((3, kg, W), np.inf, dtype=np.float32)
+    mhi = np.full((3, kg, W), -np.inf, dtype=np.float32)
+    mc[:, rows, cols] = C[:, el]
+    mlo[:, rows, cols] = LO[:, el]
+    mhi[:, rows, cols] = HI[:, el]
+    order = np.argsort(mc, axis=2, kind="stable")            # (axis, kg, W)
+    i = np.arange(1, W)
+    nl = np.broadcast_to(i[None, :], (kg, W - 1))
+    nr = c_g[:, None] - nl
+    depth_ok = level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
+    valid = (nr > 0) & depth_ok
+    bias = 1.0 + 1e-6 * np.abs(nl - nr) / c_g[:, None]
+    costs = np.empty((kg, 3, W - 1))
+    for a in range(3):
+        o = np.broadcast_to(order[a][None], (3, kg, W))
+        slo = np.take_along_axis(mlo, o, axis=2)
+        shi = np.take_along_axis(mhi, o, axis=2)
+        with np.errstate(invalid="ignore", over="ignore"):
+            al = _area(np.minimum.accumulate(slo, axis=2)[..., :-1].astype(np.float64),
+                       np.maximum.accumulate(shi, axis=2)[..., :-1].astype(np.float64))
+            ar = _area(np.minimum.accumulate(slo[..., ::-1], axis=2)[..., ::-1][..., 1:].astype(np.float64),
+                       np.maximum.accumulate(shi[..., ::-1], axis=2)[..., ::-1][..., 1:].astype(np.float64))
+            cst = (nl * al + nr * ar) * bias
+        costs[:, a, :] = np.where(valid, cst, np.inf)
+    costs = costs.reshape(kg, -1)
+    best = np.argmin(costs, axis=1)
+    best_cost = costs[np.arange(kg), best]
+    ax = best // (W - 1)
+    split = best % (W - 1) + 1
+    # The median split (split = cnt // 2) always satisfies depth_ok, so a
+    # non-finite best cost only comes from non-finite data: split by position.
+    bad = ~np.isfinite(best_cost)
+    if np.any(bad):
+        ax[bad] = 0
+        split[bad] = c_g[bad] // 2
+    rank = np.empty((kg, W), dtype=np.int64)
+    np.put_along_axis(rank, order[ax, np.arange(kg)], np.broadcast_to(np.arange(W), (kg, W)), axis=1)
+    side[el] = rank[rows, cols] >= split[rows]
+
+
+def _empty_bvh(leaf_size: int, max_depth: int) -> BVH:
+    nodes_min = np.zeros((1, 4), np.float32)
+    nodes_max = np.zeros((1, 4), np.float32)
+    nodes_min.view(np.int32)[0, 3] = 0
+    nodes_max.view(np.int32)[0, 3] = 1
+    z = np.zeros((1, 4), np.float32)
+    v0 = z.copy()
+    v0.view(np.int32)[0, 3] = -1
+    return BVH(nodes_min, nodes_max, v0, z.copy(), z.copy(), np.full(1, -1, np.int32),
+               depth=1, leaf_size=leaf_size, max_depth=max_depth, stats={"levels": 1})
+
+
+def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
+              max_depth: int = MAX_DEPTH) -> BVH:
+    """Build a BVH over ``triangles`` (N,3,3) (vertex, xyz); returns :class:`BVH`.
+
+    ``leaf_size``: most triangles per leaf (every larger node is split).
+    ``bins``: SAH bins per axis for nodes with more than ``SWEEP_MAX``
+    triangles.  ``max_depth``: most levels of the tree; must be at least
+    1 + ceil(log2(ceil(N / leaf_size))).  Triangles must be finite (the
+    builder terminates on NaN input, but the tree is then meaningless).
+    """
+    tri = np.asarray(triangles)
+    if tri.ndim != 3 or tri.shape[1:] != (3, 3):
+        raise ValueError(f"triangles must have shape (N,3,3), got {tri.shape}")
+    leaf_size = int(leaf_size)
+    bins = int(bins)
+    if leaf_size < 1:
+        raise ValueError("leaf_size must be >= 1")
+    if bins < 2:
+        raise ValueError("bins must be >= 2")
+    N = int(tri.shape[0])
+    if N == 0:
+        return _empty_bvh(leaf_size, max_depth)
+    if N >= 2 ** 31 - 1:
+        raise ValueError("too many triangles for int32 indices")
+    need = 1 + int(_levels_needed(N, leaf_size))
+    if max_depth < need:
+        raise ValueError(f"max_depth {max_depth} < {need} levels needed for {N} triangles")
+
+    # Geometry exactly as the device sees it (float32 v0, e1, e2).
+    tri = tri.astype(np.float64, copy=False)
+    v0 = tri[:, 0].astype(np.float32)
+    e1 = (tri[:, 1] - tri[:, 0]).astype(np.float32)
+    e2 = (tri[:, 2] - tri[:, 0]).astype(np.float32)
+    w0 = v0.astype(np.float64)
+    w1 = w0 + e1
+    w2 = w0 + e2
+    lo64 = np.minimum(np.minimum(w0, w1), w2)
+    hi64 = np.maximum(np.maximum(w0, w1), w2)
+    with np.errstate(invalid="ignore", over="ignore"):
+        pad = _PAD * (np.maximum(np.abs(lo64), np.abs(hi64)).max(axis=1) + (hi64 - lo64).max(axis=1))
+        lo64 -= pad[:, None]
+        hi64 += pad[:, None]
+    tlo, thi = _round_out(lo64, hi64)
+    del w0, w1, w2, lo64, hi64
+    cen = (0.5 * (tlo.astype(np.float64) + thi)).astype(np.float32).T.copy()   # (3,N)
+    tlo = tlo.T.copy()
+    thi = thi.T.copy()
+
+    cap = 2 * N - 1
+    node_lo = np.empty((cap, 3), np.float32)
+    node_hi = np.empty((cap, 3), np.float32)
+    node_first = np.zeros(cap, np.int64)
+    node_count = np.zeros(cap, np.int64)
+    perm = np.empty(N, np.int64)
+
+    a_tri = np.arange(N, dtype=np.int64)
+    seg_cnt = np.array([N], np.int64)
+    seg_node = np.array([0], np.int64)
+    seg_off = np.array([0], np.int64)
+    next_node = 1
+    level = 0
+    depth = 1
+    n_sweep = n_binned = 0
+    while len(seg_cnt):
+        depth = level + 1
+        starts = np.cumsum(seg_cnt) - seg_cnt
+        LO = tlo[:, a_tri]
+        HI = thi[:, a_tri]
+        node_lo[seg_node] = np.minimum.reduceat(LO, starts, axis=1).T
+        node_hi[seg_node] = np.maximum.reduceat(HI, starts, axis=1).T
+        leaf = seg_cnt <= leaf_size
+        if np.any(leaf):
+            a_seg = np.repeat(np.arange(len(seg_cnt)), seg_cnt)
+            node_first[seg_node[leaf]] = seg_off[leaf]
+            node_count[seg_node[leaf]] = seg_cnt[leaf]
+            el_leaf = leaf[a_seg]
+            idx = np.nonzero(el_leaf)[0]
+            s = a_seg[idx]
+            perm[seg_off[s] + idx - starts[s]] = a_tri[idx]
+            inner = ~leaf
+            if not np.any(inner):
+                break
+            keep = ~el_leaf
+            a_tri = a_tri[keep]
+            LO = LO[:, keep]
+            HI = HI[:, keep]
+            seg_cnt = seg_cnt[inner]
+            seg_node = seg_node[inner]
+            seg_off = seg_off[inner]
+            starts = np.cumsum(seg_cnt) - seg_cnt
+        k = len(seg_cnt)
+        n = len(a_tri)
+        a_seg = np.repeat(np.arange(k), seg_cnt)
+        C = cen[:, a_tri]
+
+        side = np.empty(n, dtype=bool)
+        small = seg_cnt <= SWEEP_MAX
+        for mask, fn in ((~small, "binned"), (small, "sweep")):
+            if not np.any(mask):
+                continue
+            if np.all(mask):
+                sel = slice(None)
+                sub = (C, LO, HI)
+            else:
+                sel = np.nonzero(mask[a_seg])[0]
+                sub = (C[:, sel], LO[:, sel], HI[:, sel])
+            if fn == "binned":
+                side[sel] = _split_binned(*sub, seg_cnt[mask], level, bins, leaf_size, max_depth)
+                n_binned += int(mask.sum())
+            else:
+                side[sel] = _split_sweep(*sub, seg_cnt[mask], level, leaf_size, max_depth)
+                n_sweep += int(mask.sum())
+
+        isl = ~side
+        nL = np.add.reduceat(isl.astype(np.int64), starts)
+        bad = (nL == 0) | (nL == seg_cnt)
+        if np.any(bad):   # safety net: split by position
+            local = np.arange(n) - starts[a_seg]
+            sel = bad[a_seg]
+            side[sel] = local[sel] >= (seg_cnt[a_seg[sel]] // 2)
+            isl = ~side
+            nL = np.add.reduceat(isl.astype(np.int64), starts)
+
+        excl = np.cumsum(isl) - isl
+        rank_l = excl - excl[starts][a_seg]
+        local = np.arange(n) - starts[a_seg]
+        newpos = starts[a_seg] + np.where(isl, rank_l, nL[a_seg] + local - rank_l)
+        new_tri = np.empty_like(a_tri)
+        new_tri[newpos] = a_tri
+        a_tri = new_tri
+
+        children = next_node + 2 * np.arange(k, dtype=np.int64)
+        node_first[seg_node] = children
+        node_count[seg_node] = 0
+        next_node += 2 * k
+        seg_cnt = np.stack([nL, seg_cnt - nL], axis=1).ravel()
+        seg_off = np.stack([seg_off, seg_off + nL], axis=1).ravel()
+        seg_node = np.stack([children, children + 1], axis=1).ravel()
+        level += 1
+
+    M = next_node
+    nodes_min = np.empty((M, 4), np.float32)
+    nodes_max = np.empty((M, 4), np.float32)
+    nodes_min[:, :3] = node_lo[:M]
+    nodes_max[:, :3] = node_hi[:M]
+    nodes_min.view(np.int32)[:, 3] = node_first[:M]
+    nodes_max.view(np.int32)[:, 3] = node_count[:M]
+
+    tri_index = perm.astype(np.int32)
+    tv0 = np.zeros((N, 4), np.float32)
+    te1 = np.zeros((N, 4), np.float32)
+    te2 = np.zeros((N, 4), np.float32)
+    tv0[:, :3] = v0[perm]
+    te1[:, :3] = e1[perm]
+    te2[:, :3] = e2[perm]
+    tv0.view(np.int32)[:, 3] = tri_index
+    return BVH(nodes_min, nodes_max, tv0, te1, te2, tri_index, depth=int(depth),
+               leaf_size=leaf_size, max_depth=int(max_depth),
+               stats={"levels": int(level + 1), "binned_splits": n_binned, "sweep_splits": n_sweep})

@@ -1,0 +1,238 @@
+"""Graph YAML → `GraphSpec`: every name, port, parameter and edge checked, with the line.
+
+Nothing here touches a device: an invalid graph fails before any work starts.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import networkx as nx
+
+from ..errors import GraphError
+from ..resources import packaged_names, resolve_named
+from ..schema import validate
+from ..stages import get_stage, has_stage, stage_names
+from ..yamlio import LDict, check_keys, did_you_mean, load_file, load_text
+
+GRAPH_KEYS = ("name", "description", "nodes", "outputs")
+NODE_KEYS = ("stage", "inputs", "params")
+
+
+@dataclass
+class NodeSpec:
+    name: str
+    stage: str
+    inputs: dict[str, tuple[str, str]]
+    params: dict[str, Any]
+    line: int | None = None
+    input_lines: dict[str, int | None] = field(default_factory=dict)
+    param_lines: dict[str, int | None] = field(default_factory=dict)
+
+    @property
+    def stage_cls(self):
+        return get_stage(self.stage)
+
+
+@dataclass
+class GraphSpec:
+    name: str
+    description: str
+    file: str
+    nodes: dict[str, NodeSpec]
+    outputs: dict[str, tuple[str, str]]
+    output_lines: dict[str, int | None] = field(default_factory=dict)
+
+    def validated_params(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Each node's pydantic Params, with `node.param` overrides applied and checked."""
+        overrides = dict(overrides or {})
+        per_node: dict[str, dict] = {n: dict(spec.params) for n, spec in self.nodes.items()}
+        for key, value in overrides.items():
+            if "." not in key:
+                raise GraphError(f"--set {key}: expected NODE.PARAM=VALUE", file=self.file,
+                                 fix="for example --set ssao.samples=64")
+            node, param = key.split(".", 1)
+            if node not in self.nodes:
+                raise GraphError(f"--set {key}: graph {self.name!r} has no node {node!r}",
+                                 file=self.file,
+                                 fix=did_you_mean(node, self.nodes) or
+                                 f"nodes: {', '.join(self.nodes)}")
+            fields = self.nodes[node].stage_cls.Params.model_fields
+            if param not in fields:
+                raise GraphError(f"--set {key}: stage {self.nodes[node].stage} has no "
+                                 f"parameter {param!r}", file=self.file,
+                                 fix=did_you_mean(param, fields) or
+                                 f"parameters: {', '.join(fields) or 'none'}")
+            per_node[node][param] = value
+        out = {}
+        for name, spec in self.nodes.items():
+            try:
+                out[name] = validate(spec.stage_cls.Params, per_node[name], file=self.file,
+                                     what=f"params of node {name!r} ({spec.stage})",
+                                     error_cls=GraphError)
+            except GraphError as exc:
+                key = exc.loc[0] if getattr(exc, "loc", ()) else None
+                if f"{name}.{key}" in overrides:
+                    exc.file, exc.line = f"--set {name}.{key}", None
+                else:
+                    exc.line = spec.param_lines.get(key, spec.line)
+                raise
+        return out
+
+    def resolve_output(self, name: str) -> tuple[str, str]:
+        """A graph output name or a `node.port`, as (node, port)."""
+        if name in self.outputs:
+            return self.outputs[name]
+        if "." in name:
+            node, port = name.split(".", 1)
+            if node in self.nodes and port in self.nodes[node].stage_cls.outputs:
+                return node, port
+        choices = list(self.outputs) + [f"{n}.{p}" for n, s in self.nodes.items()
+                                        for p in s.stage_cls.outputs]
+        raise GraphError(f"graph {self.name!r} has no output {name!r}", file=self.file,
+                         fix=did_you_mean(name, choices) or
+                         f"outputs: {', '.join(self.outputs)} or any NODE.PORT")
+
+    def digraph(self) -> nx.DiGraph:
+        g = nx.DiGraph()
+        for name, spec in self.nodes.items():
+            g.add_node(name, stage=spec.stage)
+        for name, spec in self.nodes.items():
+            for port, (src, src_port) in spec.inputs.items():
+                if g.has_edge(src, name):
+                    g.edges[src, name]["ports"].append((src_port, port))
+                else:
+                    g.add_edge(src, name, ports=[(src_port, port)])
+        return g
+
+
+def _ref(text: Any, file: str, line: int | None, what: str) -> tuple[str, str]:
+    if not isinstance(text, str) or text.count(".") < 1 or text.startswith(".") or \
+            text.endswith("."):
+        raise GraphError(f"{what}: expected NODE.PORT, got {text!r}", file=file, line=line,
+                         fix="write the producing node and its port, e.g. gbuffer.depth")
+    node, port = text.split(".", 1)
+    return node, port
+
+
+def load_graph(name_or_path: str | Path = "ssao") -> GraphSpec:
+    path = resolve_named("graphs", name_or_path)
+    if path is None:
+        raise GraphError(f"no graph file or packaged graph named {str(name_or_path)!r}",
+                         fix=f"give a path or one of: {', '.join(packaged_names('graphs'))}")
+    return parse_graph(load_file(path, GraphError), str(path))
+
+
+def graph_from_text(text: str, file: str = "<text>") -> GraphSpec:
+    return parse_graph(load_text(text, file, GraphError), file)
+
+
+def parse_graph(data: Any, file: str) -> GraphSpec:
+    if not isinstance(data, dict):
+        raise GraphError("a graph file must be a mapping with nodes: and outputs:", file=file,
+                         line=getattr(data, "line", 1), fix="see SPEC.md, Graph YAML")
+    check_keys(data, GRAPH_KEYS, file=file, what="the graph", error_cls=GraphError)
+    nodes_raw = data.get("nodes")
+    if not isinstance(nodes_raw, dict) or not nodes_raw:
+        raise GraphError("the graph has no nodes", file=file,
+                         line=data.key_line("nodes") if isinstance(data, LDict) else None,
+                         fix="add a nodes: mapping of name → {stage, inputs, params}")
+    nodes: dict[str, NodeSpec] = {}
+    for name, raw in nodes_raw.items():
+        line = nodes_raw.key_line(name) if isinstance(nodes_raw, LDict) else None
+        if not isinstance(name, str) or not name.isidentifier():
+            raise GraphError(f"node name {name!r} must be an identifier (letters, digits, _)",
+                             file=file, line=line, fix="rename the node")
+        if not isinstance(raw, dict):
+            raise GraphError(f"node {name!r} must be a mapping with stage:", file=file,
+                             line=line, fix=f"write {name}: {{stage: ao.ssao, ...}}")
+        check_keys(raw, NODE_KEYS, file=file, what=f"node {name!r}", error_cls=GraphError)
+        stage = raw.get("stage")
+        if not isinstance(stage, str) or not has_stage(stage):
+            raise GraphError(f"node {name!r}: unknown stage {stage!r}", file=file,
+                             line=raw.key_line("stage") if "stage" in raw else line,
+                             fix=did_you_mean(str(stage), stage_names()) or
+                             f"stages: {', '.join(stage_names())}")
+        cls = get_stage(stage)
+        inputs_raw = raw.get("inputs") or {}
+        if not isinstance(inputs_raw, dict):
+            raise GraphError(f"node {name!r}: inputs must map port → NODE.PORT", file=file,
+                             line=raw.key_line("inputs"), fix="e.g. inputs: {depth: gbuffer.depth}")
+        inputs, input_lines = {}, {}
+        for port, ref in inputs_raw.items():
+            pline = inputs_raw.key_line(port) if isinstance(inputs_raw, LDict) else line
+            if port not in cls.inputs:
+                raise GraphError(f"node {name!r}: stage {stage} has no input port {port!r}",
+                                 file=file, line=pline,
+                                 fix=did_you_mean(port, cls.inputs) or
+                                 f"input ports: {', '.join(cls.inputs) or 'none'}")
+            inputs[port] = _ref(ref, file, pline, f"node {name!r} input {port!r}")
+            input_lines[port] = pline
+        for port, p in cls.inputs.items():
+            if not p.optional and port not in inputs:
+                raise GraphError(f"node {name!r}: required input {port!r} of {stage} is not "
+                                 "connected", file=file, line=line,
+                                 fix=f"add inputs: {{{port}: NODE.PORT}}")
+        params = raw.get("params") or {}
+        if not isinstance(params, dict):
+            raise GraphError(f"node {name!r}: params must be a mapping", file=file,
+                             line=raw.key_line("params"), fix="e.g. params: {samples: 32}")
+        param_lines = {k: params.key_line(k) for k in params} if isinstance(params, LDict) else {}
+        nodes[name] = NodeSpec(name, stage, inputs, dict(params), line, input_lines, param_lines)
+    # edges: producers exist, ports exist, kinds match
+    for name, spec in nodes.items():
+        for port, (src, src_port) in spec.inputs.items():
+            pline = spec.input_lines.get(port)
+            if src not in nodes:
+                raise GraphError(f"node {name!r} input {port!r}: no node {src!r}", file=file,
+                                 line=pline, fix=did_you_mean(src, nodes) or
+                                 f"nodes: {', '.join(nodes)}")
+            outs = nodes[src].stage_cls.outputs
+            if src_port not in outs:
+                raise GraphError(f"node {name!r} input {port!r}: node {src!r} "
+                                 f"({nodes[src].stage}) has no output {src_port!r}", file=file,
+                                 line=pline, fix=did_you_mean(src_port, outs) or
+                                 f"outputs of {src}: {', '.join(outs)}")
+            want, have = spec.stage_cls.inputs[port].kind, outs[src_port].kind
+            if want != have:
+                raise GraphError(f"node {name!r} input {port!r} takes a {want} image but "
+                                 f"{src}.{src_port} is {have}", file=file, line=pline,
+                                 fix="connect a port of the same kind")
+    outputs_raw = data.get("outputs") or {}
+    if not isinstance(outputs_raw, dict) or not outputs_raw:
+        raise GraphError("the graph declares no outputs", file=file,
+                         line=data.key_line("outputs") if "outputs" in data else data.line,
+                         fix="add outputs: {ao: NODE.PORT, ...}")
+    outputs, output_lines = {}, {}
+    for oname, ref in outputs_raw.items():
+        oline = outputs_raw.key_line(oname) if isinstance(outputs_raw, LDict) else None
+        node, port = _ref(ref, file, oline, f"output {oname!r}")
+        if node not in nodes:
+            raise GraphError(f"output {oname!r}: no node {node!r}", file=file, line=oline,
+                             fix=did_you_mean(node, nodes) or f"nodes: {', '.join(nodes)}")
+        if port not in nodes[node].stage_cls.outputs:
+            raise GraphError(f"output {oname!r}: node {node!r} has no output {port!r}",
+                             file=file, line=oline,
+                             fix=did_you_mean(port, nodes[node].stage_cls.outputs) or
+                             f"outputs of {node}: {', '.join(nodes[node].stage_cls.outputs)}")
+        outputs[str(oname)] = (node, port)
+        output_lines[str(oname)] = oline
+    spec = GraphSpec(str(data.get("name") or Path(file).stem), str(data.get("description") or ""),
+                     file, nodes, outputs, output_lines)
+    g = spec.digraph()
+    try:
+        cycle = nx.find_cycle(g)
+    except nx.NetworkXNoCycle:
+        cycle = None
+    if cycle:
+        names = [u for u, _ in cycle] + [cycle[0][0]]
+        raise GraphError(f"the graph has a cycle: {' → '.join(names)}", file=file,
+                         line=nodes[cycle[0][0]].line,
+                         fix="a node cannot depend on its own output; remove one edge")
+    roots = [n for n in nodes if nodes[n].stage_cls.family() == "gbuffer"]
+    if not roots:
+        raise GraphError("the graph has no G-buffer node", file=file, line=data.key_line("nodes"),
+                         fix="add gbuffer: {stage: gbuffer.embree}")
+    spec.validated_params()   # parameters checked up front too
+    return spec

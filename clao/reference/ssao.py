@@ -1,0 +1,105 @@
+"""Numpy float64 reference of `kernels/ssao.cl` (Crytek/Chapman hemisphere SSAO).
+
+Vectorised over pixels, one loop over samples; every branch of the kernel (background,
+Gram-Schmidt guard, off-screen and background samples, bias, range check) is mirrored.
+Feed it the kernel's own arrays: `clao.stages.ssao.sample_arrays(samples, noise_size, seed)`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+GS_EPS = 1e-6          # SSAO_GS_EPS in ssao.cl
+CLAO_EPS = 1e-20       # common.h
+
+
+def is_background(depth: np.ndarray) -> np.ndarray:
+    return ~((depth < np.inf) & (depth > 0))
+
+
+def safe_normalize(v: np.ndarray, fallback) -> np.ndarray:
+    """common.h `safe_normalize` over (..., 3) arrays."""
+    len2 = (v * v).sum(-1, keepdims=True)
+    ok = (len2 > CLAO_EPS) & (len2 < np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unit = v / np.sqrt(np.where(ok, len2, 1.0))
+    return np.where(ok, unit, np.broadcast_to(np.asarray(fallback, float), v.shape))
+
+
+def onb_frisvad(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """common.h `onb_frisvad` over (..., 3) unit normals: (tangent, bitangent)."""
+    x, y, z = n[..., 0], n[..., 1], n[..., 2]
+    s = np.where(z >= 0, 1.0, -1.0)
+    a = -1.0 / (s + z)
+    c = x * y * a
+    t = np.stack([1.0 + s * x * x * a, s * c, -s * x], -1)
+    b = np.stack([c, s + y * y * a, -y], -1)
+    return t, b
+
+
+def smoothstep01(x: np.ndarray) -> np.ndarray:
+    t = np.clip(x, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def project_to_pixel(p: np.ndarray, width: int, height: int, at: float, t: float):
+    """common.h `project_to_pixel`: continuous (x = column, y = row); NaN behind camera."""
+    w = -p[..., 2]
+    ok = w > 0
+    ws = np.where(ok, w, 1.0)
+    x = (p[..., 0] / (ws * at) + 1.0) * 0.5 * width
+    y = (1.0 - p[..., 1] / (ws * t)) * 0.5 * height
+    return np.where(ok, x, np.nan), np.where(ok, y, np.nan)
+
+
+def tangent_frames(normal: np.ndarray, noise: np.ndarray):
+    """Per-pixel (n, T, B) exactly as the kernel builds them (H, W, 3 each)."""
+    h, w = normal.shape[:2]
+    ns = noise.shape[0]
+    n = safe_normalize(normal, [0.0, 0.0, 1.0])
+    ii, jj = np.meshgrid(np.arange(h) % ns, np.arange(w) % ns, indexing="ij")
+    r = noise[ii, jj]
+    g = r - n * (r * n).sum(-1, keepdims=True)
+    g2 = (g * g).sum(-1, keepdims=True)
+    use_gs = (g2 > GS_EPS * (r * r).sum(-1, keepdims=True)) & (g2 > CLAO_EPS)
+    tg_gs = g / np.sqrt(np.where(use_gs, g2, 1.0))
+    tf, bf = onb_frisvad(n)
+    tg = np.where(use_gs, tg_gs, tf)
+    bt = np.where(use_gs, np.cross(n, tg_gs), bf)
+    return n, tg, bt
+
+
+def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view,
+                   kernel: np.ndarray, noise: np.ndarray, radius: float,
+                   bias: float) -> np.ndarray:
+    """Accessibility (H, W) float64, as `ssao.cl` computes it.
+
+    Args:
+        position, normal: (H, W, 3) view space; depth: (H, W), +inf at background.
+        view: the camera (anything with `width`, `height`, `fov_y` in degrees).
+        kernel: (N, 3) tangent-space samples; noise: (S, S, 3) rotation vectors.
+        radius, bias: world units.
+    """
+    p = np.asarray(position, np.float64)
+    d = np.asarray(depth, np.float64)
+    kernel = np.asarray(kernel, np.float64)
+    noise = np.asarray(noise, np.float64)
+    width, height = int(view.width), int(view.height)
+    t = np.tan(np.radians(view.fov_y) / 2.0)
+    at = width / height * t
+    bg = is_background(d)
+    n, tg, bt = tangent_frames(np.asarray(normal, np.float64), noise)
+    occlusion = np.zeros(d.shape)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        for k in kernel:
+            sp = p + radius * (tg * k[0] + bt * k[1] + n * k[2])
+            x, y = project_to_pixel(sp, width, height, at, t)
+            on = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+            sj = np.where(on, np.minimum(np.floor(np.where(on, x, 0)), width - 1), 0).astype(int)
+            si = np.where(on, np.minimum(np.floor(np.where(on, y, 0)), height - 1), 0).astype(int)
+            ds = d[si, sj]
+            occ = on & ~is_background(ds) & (ds <= -sp[..., 2] - bias)
+            dd = np.abs(d - ds)
+            weight = np.where(dd > 0, smoothstep01(radius / np.where(dd > 0, dd, 1.0)), 1.0)
+            occlusion += np.where(occ, weight, 0.0)
+    ao = np.clip(1.0 - occlusion / len(kernel), 0.0, 1.0)
+    return np.where(bg, 1.0, ao)

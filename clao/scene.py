@@ -1,0 +1,389 @@
+"""Scene files → `Scene`: trimesh meshes and primitives in world space, camera, lights.
+
+The scene YAML is SPEC.md's. Transforms are M = T·R·S on column vectors with
+R = Rz·Ry·Rx (degrees, X first), or a 4x4 `matrix` row by row. Meshes are resolved
+relative to the scene file. Every problem is a `SceneError` naming the file and line.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional, Union
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from .errors import SceneError
+from .resources import packaged_names, resolve_named
+from .schema import line_at, validate
+from .yamlio import LDict, load_file
+
+Vec3 = tuple[float, float, float]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class CameraSpec(_Strict):
+    position: Vec3 = (0.0, 1.0, 5.0)
+    look_at: Vec3 = (0.0, 0.0, 0.0)
+    up: Vec3 = (0.0, 1.0, 0.0)
+    fov_y: float = Field(60.0, gt=0.0, lt=180.0)
+    near: float = Field(0.05, ge=0.0)
+    far: float = Field(1000.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _check(self):
+        if not all(math.isfinite(v) for v in (*self.position, *self.look_at, *self.up)):
+            raise ValueError("camera position, look_at and up must be finite")
+        d = np.subtract(self.look_at, self.position)
+        if np.linalg.norm(d) == 0:
+            raise ValueError("look_at must differ from position")
+        if np.linalg.norm(np.cross(d, self.up)) <= 1e-12 * np.linalg.norm(d) * max(
+                np.linalg.norm(self.up), 1e-300):
+            raise ValueError("up must not be parallel to the viewing direction")
+        if self.far <= self.near:
+            raise ValueError("far must be greater than near")
+        return self
+
+
+class ImageSpec(_Strict):
+    width: int = Field(1280, ge=1, le=16384)
+    height: int = Field(720, ge=1, le=16384)
+
+
+class TransformSpec(_Strict):
+    translate: Vec3 = (0.0, 0.0, 0.0)
+    rotate: Vec3 = (0.0, 0.0, 0.0)
+    scale: Union[float, Vec3] = 1.0
+    matrix: Optional[list[list[float]]] = None
+
+    @field_validator("matrix")
+    @classmethod
+    def _matrix(cls, m):
+        if m is not None and (len(m) != 4 or any(len(r) != 4 for r in m)):
+            raise ValueError("matrix must be 4 rows of 4 numbers")
+        return m
+
+    @field_validator("scale")
+    @classmethod
+    def _scale(cls, s):
+        vals = (s,) if isinstance(s, (int, float)) else s
+        if any(v == 0 or not math.isfinite(v) for v in vals):
+            raise ValueError("scale must be finite and non-zero")
+        return s
+
+
+class MaterialSpec(_Strict):
+    albedo: Vec3 = (0.8, 0.8, 0.8)
+
+    @field_validator("albedo")
+    @classmethod
+    def _albedo(cls, a):
+        if any(not (0.0 <= v <= 1.0) for v in a):
+            raise ValueError("albedo components must lie in [0, 1]")
+        return a
+
+
+class ObjectSpec(_Strict):
+    mesh: Optional[str] = None
+    primitive: Optional[Literal["plane", "box", "sphere", "cylinder"]] = None
+    name: Optional[str] = None
+    size: Optional[tuple[float, float]] = None
+    extents: Optional[Vec3] = None
+    radius: Optional[float] = Field(None, gt=0.0)
+    height: Optional[float] = Field(None, gt=0.0)
+    subdivisions: int = Field(3, ge=0, le=7)
+    sections: int = Field(48, ge=3, le=1024)
+    transform: TransformSpec = TransformSpec()
+    material: MaterialSpec = MaterialSpec()
+    normals: Optional[Literal["smooth", "face"]] = None
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.mesh is None) == (self.primitive is None):
+            raise ValueError("an object needs exactly one of `mesh:` or `primitive:`")
+        for name in ("size", "extents"):
+            v = getattr(self, name)
+            if v is not None and any(not (x > 0 and math.isfinite(x)) for x in v):
+                raise ValueError(f"{name} must be positive and finite")
+        return self
+
+
+class LightSpec(_Strict):
+    type: Literal["point", "directional"]
+    position: Optional[Vec3] = None
+    direction: Optional[Vec3] = None
+    color: Vec3 = (1.0, 1.0, 1.0)
+    intensity: float = Field(1.0, ge=0.0)
+    falloff: Literal["none", "inverse_square"] = "none"
+
+    @model_validator(mode="after")
+    def _needs(self):
+        if self.type == "point" and self.position is None:
+            raise ValueError("a point light needs `position`")
+        if self.type == "directional":
+            if self.direction is None:
+                raise ValueError("a directional light needs `direction`")
+            if np.linalg.norm(self.direction) == 0:
+                raise ValueError("direction must not be zero")
+        return self
+
+
+class EffectsSpec(_Strict):
+    ao: bool = True
+    shading: bool = True
+
+
+class SceneSpec(_Strict):
+    name: Optional[str] = None
+    description: Optional[str] = None
+    camera: CameraSpec = CameraSpec()
+    image: ImageSpec = ImageSpec()
+    objects: list[ObjectSpec] = Field(default_factory=list)
+    lights: list[LightSpec] = Field(default_factory=list)
+    effects: EffectsSpec = EffectsSpec()
+
+
+# ---------------------------------------------------------------------------------------
+@dataclass
+class Camera:
+    position: np.ndarray
+    look_at: np.ndarray
+    up: np.ndarray
+    fov_y: float
+    near: float
+    far: float
+
+    @property
+    def view_matrix(self) -> np.ndarray:
+        """World → view (4x4, float64): camera at the origin looking down −Z, +Y up."""
+        f = self.look_at - self.position
+        f = f / np.linalg.norm(f)
+        r = np.cross(f, self.up)
+        r = r / np.linalg.norm(r)
+        u = np.cross(r, f)
+        m = np.eye(4)
+        m[0, :3], m[1, :3], m[2, :3] = r, u, -f
+        m[:3, 3] = -m[:3, :3] @ self.position
+        return m
+
+
+@dataclass
+class Light:
+    type: str
+    position: np.ndarray | None
+    direction: np.ndarray | None
+    color: np.ndarray
+    intensity: float
+    falloff: str = "none"
+
+
+@dataclass
+class SceneObject:
+    name: str
+    vertices: np.ndarray        # (V, 3) float64, world space
+    faces: np.ndarray           # (F, 3) int64
+    vertex_normals: np.ndarray  # (V, 3) world space, unit
+    albedo: np.ndarray          # (3,)
+    smooth: bool
+
+
+@dataclass
+class Scene:
+    name: str
+    path: str | None
+    camera: Camera
+    width: int
+    height: int
+    objects: list[SceneObject] = field(default_factory=list)
+    lights: list[Light] = field(default_factory=list)
+    effects: dict = field(default_factory=lambda: {"ao": True, "shading": True})
+    cache: dict = field(default_factory=dict, repr=False)   # acceleration structures, once
+
+    def cached(self, key, build):
+        """`build()` once per scene: Embree scenes and BVHs are shared by every stage."""
+        if key not in self.cache:
+            self.cache[key] = build()
+        return self.cache[key]
+
+    @property
+    def view(self):
+        from .stages.base import View
+        c = self.camera
+        return View(self.width, self.height, c.fov_y, c.near, c.far)
+
+    @property
+    def triangle_count(self) -> int:
+        return sum(len(o.faces) for o in self.objects)
+
+    def triangles(self) -> np.ndarray:
+        """All triangles, world space, (F, 3, 3) float32 in object order."""
+        if not self.objects:
+            return np.zeros((0, 3, 3), np.float32)
+        return np.concatenate([o.vertices[o.faces] for o in self.objects]).astype(np.float32)
+
+    def triangle_object(self) -> np.ndarray:
+        """Object index of each triangle, (F,) int32."""
+        return np.concatenate([np.full(len(o.faces), i, np.int32)
+                               for i, o in enumerate(self.objects)] or [np.zeros(0, np.int32)])
+
+    def corner_normals(self) -> np.ndarray:
+        """Per-triangle corner normals (F, 3, 3) float32, world space: the vertex normals
+        for smooth objects, the face normal repeated for the others."""
+        out = []
+        for o in self.objects:
+            if o.smooth:
+                out.append(o.vertex_normals[o.faces])
+            else:
+                tri = o.vertices[o.faces]
+                n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+                length = np.linalg.norm(n, axis=1, keepdims=True)
+                n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+                out.append(np.repeat(n[:, None, :], 3, axis=1))
+        if not out:
+            return np.zeros((0, 3, 3), np.float32)
+        return np.concatenate(out).astype(np.float32)
+
+    def albedos(self) -> np.ndarray:
+        return np.array([o.albedo for o in self.objects], np.float32).reshape(-1, 3)
+
+
+# ---------------------------------------------------------------------------------------
+def transform_matrix(t: TransformSpec) -> np.ndarray:
+    if t.matrix is not None:
+        return np.array(t.matrix, dtype=np.float64)
+    rx, ry, rz = np.radians(t.rotate)
+    cx, sx, cy, sy, cz, sz = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry), np.cos(rz), np.sin(rz)
+    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    s = np.broadcast_to(np.asarray(t.scale, dtype=np.float64), (3,))
+    m = np.eye(4)
+    m[:3, :3] = Rz @ Ry @ Rx @ np.diag(s)
+    m[:3, 3] = t.translate
+    return m
+
+
+def _file_has_normals(path: Path) -> bool:
+    """Whether a mesh file carries its own vertex normals (OBJ `vn`, PLY nx, glTF NORMAL)."""
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".obj":
+            with open(path, "rb") as fh:
+                return any(line.startswith(b"vn ") for line in fh)
+        if suffix == ".ply":
+            with open(path, "rb") as fh:
+                head = fh.read(4096)
+            return b"property float nx" in head or b"property double nx" in head
+        if suffix in (".glb", ".gltf"):
+            return True
+    except OSError:
+        return False
+    return False
+
+
+def _primitive(spec: ObjectSpec):
+    import trimesh
+    kind = spec.primitive
+    if kind == "plane":
+        sx, sz = spec.size or (10.0, 10.0)
+        v = np.array([[-sx / 2, 0, -sz / 2], [sx / 2, 0, -sz / 2],
+                      [sx / 2, 0, sz / 2], [-sx / 2, 0, sz / 2]])
+        f = np.array([[0, 2, 1], [0, 3, 2]])       # counter-clockwise seen from +Y
+        return trimesh.Trimesh(v, f, process=False), False
+    if kind == "box":
+        return trimesh.creation.box(extents=spec.extents or (1.0, 1.0, 1.0)), False
+    if kind == "sphere":
+        return trimesh.creation.icosphere(subdivisions=spec.subdivisions,
+                                          radius=spec.radius or 1.0), True
+    # cylinder: trimesh's axis is +Z; the scene's is +Y
+    m = trimesh.creation.cylinder(radius=spec.radius or 0.5, height=spec.height or 1.0,
+                                  sections=spec.sections)
+    m.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0]))
+    return m, False
+
+
+def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
+    import trimesh
+    path = (base / spec.mesh).resolve() if not Path(spec.mesh).is_absolute() else Path(spec.mesh)
+    if not path.is_file():
+        raise SceneError(f"mesh file not found: {path}", file=file, line=line,
+                         fix="mesh paths are relative to the scene file; check the name")
+    try:
+        mesh = trimesh.load(str(path), force="mesh")
+    except Exception as exc:  # trimesh raises many kinds for unreadable or unknown files
+        raise SceneError(f"cannot load mesh {path.name}: {exc}", file=file, line=line,
+                         fix="give a mesh trimesh reads (OBJ, PLY, STL, GLB, OFF, ...)") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise SceneError(f"mesh {path.name} has no triangles", file=file, line=line,
+                         fix="check the file holds faces, not only points or lines")
+    return mesh, _file_has_normals(path)
+
+
+def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int | None):
+    if spec.mesh is not None:
+        mesh, has_normals = _load_mesh(spec, base, file, line)
+        name = spec.name or Path(spec.mesh).stem
+    else:
+        mesh, has_normals = _primitive(spec)
+        name = spec.name or f"{spec.primitive}{index}"
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    if not np.isfinite(vertices).all():
+        raise SceneError(f"object {name!r} has vertices that are NaN or infinite", file=file,
+                         line=line, fix="repair the mesh; clao does not guess missing vertices")
+    normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+    m = transform_matrix(spec.transform)
+    if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
+        raise SceneError(f"object {name!r} has a singular or non-finite transform", file=file,
+                         line=line, fix="use a transform with non-zero scale")
+    vertices = vertices @ m[:3, :3].T + m[:3, 3]
+    normal_m = np.linalg.inv(m[:3, :3]).T
+    normals = normals @ normal_m.T
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+    smooth = spec.normals == "smooth" if spec.normals else has_normals
+    return SceneObject(name, vertices, faces, normals, np.array(spec.material.albedo), smooth)
+
+
+def load_scene(name_or_path: str | Path = "demo") -> Scene:
+    path = resolve_named("scenes", name_or_path)
+    if path is None:
+        raise SceneError(f"no scene file or packaged scene named {str(name_or_path)!r}",
+                         fix=f"give a path or one of: {', '.join(packaged_names('scenes'))}")
+    file = str(path)
+    data = load_file(path, SceneError)
+    if data is None:
+        data = LDict()
+    if not isinstance(data, dict):
+        raise SceneError("a scene file must be a mapping (camera:, image:, objects: ...)",
+                         file=file, line=getattr(data, "line", 1), fix="see SPEC.md")
+    spec = validate(SceneSpec, data, file=file, what="the scene", error_cls=SceneError)
+    objects = []
+    raw_objects = data.get("objects") or []
+    for i, ospec in enumerate(spec.objects):
+        line = line_at(data, ("objects", i))
+        objects.append(build_object(ospec, i, path.parent, file, line))
+    return _scene_from_spec(spec, path, objects)
+
+
+def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:
+    c = spec.camera
+    camera = Camera(np.array(c.position, float), np.array(c.look_at, float),
+                    np.array(c.up, float), c.fov_y, c.near, c.far)
+    lights = [Light(l.type, None if l.position is None else np.array(l.position, float),
+                    None if l.direction is None else np.array(l.direction, float),
+                    np.array(l.color, float), l.intensity, l.falloff) for l in spec.lights]
+    name = spec.name or (path.stem if path else "scene")
+    return Scene(name, str(path) if path else None, camera, spec.image.width, spec.image.height,
+                 objects, lights, {"ao": spec.effects.ao, "shading": spec.effects.shading})
+
+
+def scene_from_dict(data: dict, base: Path | str = ".", file: str = "<dict>") -> Scene:
+    """A scene from a Python dict of the same shape as the YAML (tests, notebooks)."""
+    spec = validate(SceneSpec, data, file=file, what="the scene", error_cls=SceneError)
+    objects = [build_object(o, i, Path(base), file, None) for i, o in enumerate(spec.objects)]
+    return _scene_from_spec(spec, None, objects)

@@ -1,0 +1,147 @@
+"""`gbuffer.load`: a user's own G-buffer from an `.npz`, so clao can add AO to renders made
+elsewhere.
+
+The file holds `position` (H x W x 3, view space) or `depth` (H x W, -z), optionally
+`normal` (H x W x 3, view space; reconstructed from depth derivatives if absent), `albedo`,
+`mask`, and `fov_y` (degrees; or give it as a parameter). Pixels whose position, depth or
+normal is not finite, or whose normal is zero, become background (mask 0): a NaN in the
+input never reaches a kernel. The count of NaN pixels is reported as a warning on stderr.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+from pydantic import Field
+
+from ..errors import UserError
+from . import register
+from .base import Image, RunContext, Stage, StageParams, View
+from .gbuffer_embree import GBUFFER_PORTS, view_directions
+
+
+def _reconstruct_normals(position: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Normals from the cross product of screen-space position differences (central where
+    both neighbours are valid, one-sided otherwise), facing the camera."""
+    p = position.astype(np.float64)
+    dx = np.zeros_like(p)
+    dy = np.zeros_like(p)
+    dx[:, 1:-1] = p[:, 2:] - p[:, :-2]
+    dx[:, 0] = p[:, 1] - p[:, 0] if p.shape[1] > 1 else 0
+    dx[:, -1] = p[:, -1] - p[:, -2] if p.shape[1] > 1 else 0
+    dy[1:-1] = p[:-2] - p[2:]
+    dy[0] = p[0] - p[1] if p.shape[0] > 1 else 0
+    dy[-1] = p[-2] - p[-1] if p.shape[0] > 1 else 0
+    n = np.cross(dx, dy)
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+    flip = (n * p).sum(-1, keepdims=True) > 0
+    n = np.where(flip, -n, n)
+    return np.where(valid[..., None], n, 0.0)
+
+
+def load_npz(path: str | Path, fov_y: float | None = None):
+    path = Path(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise UserError("G-buffer file not found", file=str(path),
+                        fix="set gbuffer.path to an .npz with position or depth") from None
+    except Exception as exc:
+        raise UserError(f"cannot read the G-buffer ({exc})", file=str(path),
+                        fix="save it with numpy.savez(path, depth=..., normal=..., fov_y=...)") \
+            from None
+    keys = set(data.files)
+    if "position" not in keys and "depth" not in keys:
+        raise UserError("the G-buffer has neither `position` nor `depth`", file=str(path),
+                        fix="save position (HxWx3) or depth (HxW) in the .npz")
+    if fov_y is None:
+        if "fov_y" not in keys:
+            raise UserError("the G-buffer does not say the camera's fov_y", file=str(path),
+                            fix="save fov_y (degrees) in the .npz or set gbuffer.fov_y")
+        fov_y = float(np.asarray(data["fov_y"]).reshape(-1)[0])
+    if not (0 < fov_y < 180):
+        raise UserError(f"fov_y {fov_y} is out of range", file=str(path), fix="0 < fov_y < 180")
+    if "position" in keys:
+        position = np.asarray(data["position"], np.float64)
+        if position.ndim != 3 or position.shape[2] != 3:
+            raise UserError(f"position has shape {position.shape}, expected HxWx3",
+                            file=str(path), fix="store view-space positions as HxWx3")
+        h, w = position.shape[:2]
+    else:
+        depth_in = np.asarray(data["depth"], np.float64)
+        if depth_in.ndim != 2:
+            raise UserError(f"depth has shape {depth_in.shape}, expected HxW", file=str(path),
+                            fix="store depth (-z, world units) as HxW")
+        h, w = depth_in.shape
+        view = View(w, h, fov_y)
+        rows, cols = np.mgrid[0:h, 0:w]
+        d = view_directions(view, rows, cols)
+        with np.errstate(invalid="ignore"):
+            position = d * (depth_in / -d[..., 2])[..., None]
+    if h < 1 or w < 1:
+        raise UserError("the G-buffer is empty", file=str(path), fix="save a non-empty image")
+
+    def _check(name, want):
+        arr = np.asarray(data[name], np.float64)
+        if arr.shape != want:
+            raise UserError(f"{name} has shape {arr.shape}, expected {want}", file=str(path),
+                            fix=f"store {name} with the same H x W as the depth")
+        return arr
+
+    with np.errstate(invalid="ignore"):
+        depth = -position[..., 2]
+        valid = np.isfinite(position).all(-1) & (depth > 0)
+    if "mask" in keys:
+        valid &= _check("mask", (h, w)) > 0.5
+    if "normal" in keys:
+        normal = _check("normal", (h, w, 3))
+        length = np.linalg.norm(normal, axis=-1)
+        with np.errstate(invalid="ignore"):
+            valid &= np.isfinite(length) & (length > 1e-12)
+        normal = np.divide(normal, length[..., None], out=np.zeros_like(normal),
+                           where=valid[..., None])
+        facing = (normal * np.nan_to_num(position)).sum(-1) > 0
+        normal = np.where(facing[..., None], -normal, normal)
+    else:
+        normal = _reconstruct_normals(np.nan_to_num(position), valid)
+        valid &= np.linalg.norm(normal, axis=-1) > 0
+    albedo = _check("albedo", (h, w, 3)) if "albedo" in keys else np.full((h, w, 3), 0.8)
+    albedo = np.clip(np.nan_to_num(albedo), 0.0, 1.0)
+    nan_pixels = np.isnan(position).any(-1)
+    if "normal" in keys:
+        nan_pixels |= np.isnan(np.asarray(data["normal"], np.float64)).any(-1)
+    dropped = int(nan_pixels.sum())
+    v3 = valid[..., None]
+    gb = {"position": np.where(v3, np.nan_to_num(position), 0.0),
+          "normal": np.where(v3, normal, 0.0),
+          "albedo": np.where(v3, albedo, 0.0),
+          "depth": np.where(valid, np.nan_to_num(depth), np.inf),
+          "mask": valid.astype(np.float64)}
+    return {k: v.astype(np.float32) for k, v in gb.items()}, View(w, h, fov_y), dropped
+
+
+@register
+class LoadGBuffer(Stage):
+    name = "gbuffer.load"
+    doc = "a user's own G-buffer from an .npz file"
+    inputs = {}
+    outputs = GBUFFER_PORTS
+    on_host = True
+
+    class Params(StageParams):
+        path: str = Field(..., min_length=1)
+        fov_y: Optional[float] = Field(None, gt=0, lt=180)
+        near: float = Field(0.0, ge=0)
+        far: float = Field(float("inf"), gt=0)
+
+    def run(self, ctx: RunContext, inputs, params):
+        gb, view, dropped = load_npz(params.path, params.fov_y)
+        if dropped:
+            print(f"clao: warning: {params.path}: {dropped} pixels with non-finite or "
+                  "degenerate values treated as background", file=sys.stderr)
+        ctx.view = View(view.width, view.height, view.fov_y, params.near, params.far)
+        ctx.scene = None      # lights and camera of the scene file do not apply
+        return {k: Image.from_host(v) for k, v in gb.items()}

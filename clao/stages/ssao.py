@@ -1,0 +1,150 @@
+"""`ao.ssao`: the seed pipeline's Crytek/Chapman normal-oriented hemisphere SSAO.
+
+The host draws the sample kernel and the noise texture from the node's seed
+(`np.random.default_rng(seed)`: first `make_kernel`, then `make_noise`); `sample_arrays`
+returns exactly the arrays a node with that seed uploads, so the numpy reference
+(`clao.reference.ssao`) can be fed the same ones. The kernel is `kernels/ssao.cl`.
+"""
+from __future__ import annotations
+
+import numpy as np
+from pydantic import Field
+
+from . import register
+from .base import Image, Port, RunContext, Stage, StageParams, View
+
+KERNEL_FILE = "ssao.cl"
+
+
+def make_kernel(samples: int, rng: np.random.Generator) -> np.ndarray:
+    """`samples` points in the tangent-space unit hemisphere (z >= 0), float32 (N, 3).
+
+    Point i is a normalised random vector (x, y uniform in [-1, 1], z in [0, 1]), times a
+    uniform length u in [0, 1], times lerp(0.1, 1, (i/N)^2) so that points cluster near the
+    centre. A (vanishingly unlikely) zero vector is replaced by +z.
+    """
+    n = int(samples)
+    v = np.empty((n, 3))
+    v[:, :2] = rng.uniform(-1.0, 1.0, (n, 2))
+    v[:, 2] = rng.uniform(0.0, 1.0, n)
+    norm = np.linalg.norm(v, axis=1, keepdims=True)
+    v = np.where(norm > 1e-12, v / np.where(norm > 1e-12, norm, 1.0), [0.0, 0.0, 1.0])
+    v *= rng.uniform(0.0, 1.0, (n, 1))
+    f = (np.arange(n) / n) ** 2
+    v *= (0.1 + 0.9 * f)[:, None]
+    return v.astype(np.float32)
+
+
+def make_noise(size: int, rng: np.random.Generator) -> np.ndarray:
+    """`size` x `size` rotation vectors (x, y uniform in [-1, 1], z = 0), float32 (S, S, 3).
+
+    Not normalised (the kernel's Gram-Schmidt step normalises); pixel (i, j) uses
+    `noise[i % size, j % size]`.
+    """
+    s = int(size)
+    noise = np.zeros((s, s, 3))
+    noise[..., :2] = rng.uniform(-1.0, 1.0, (s, s, 2))
+    return noise.astype(np.float32)
+
+
+def sample_arrays(samples: int, noise_size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(kernel (N, 3), noise (S, S, 3)), float32: exactly what a node with this seed uses.
+
+    `seed` is the node's effective seed, `RunContext.seed_for(params)`: its own `seed`
+    parameter if set, else one derived from the run's seed and the node's name.
+    """
+    rng = np.random.default_rng(int(seed))
+    kernel = make_kernel(samples, rng)
+    noise = make_noise(noise_size, rng)
+    return kernel, noise
+
+
+class SSAOParams(StageParams):
+    samples: int = Field(32, ge=1, le=4096, description="hemisphere samples per pixel")
+    radius: float = Field(0.5, gt=0, allow_inf_nan=False,
+                          description="hemisphere radius, world units")
+    bias: float = Field(0.025, ge=0, allow_inf_nan=False,
+                        description="depth bias against self-occlusion, world units")
+    noise_size: int = Field(4, ge=1, le=64, description="noise texture edge, pixels")
+    seed: int | None = Field(None, description="own seed; default derives from the run's")
+
+
+@register
+class SSAO(Stage):
+    name = "ao.ssao"
+    doc = "Crytek/Chapman normal-oriented hemisphere SSAO (accessibility, background 1)"
+    inputs = {
+        "position": Port("vec3", doc="view-space position, world units"),
+        "normal": Port("vec3", doc="view-space unit normal"),
+        "depth": Port("scalar", doc="-z of position; +inf at background"),
+    }
+    outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background")}
+    Params = SSAOParams
+
+    def run(self, ctx: RunContext, inputs: dict[str, Image], params: SSAOParams):
+        view = ctx.require_view()
+        depth = inputs["depth"]
+        height, width = depth.shape[:2]
+        _check_shapes(inputs, height, width)
+        kernel_pts, noise = sample_arrays(params.samples, params.noise_size,
+                                          ctx.seed_for(params))
+        kbuf = Image.from_host(kernel_pts).device_buffer(ctx)
+        nbuf = Image.from_host(noise).device_buffer(ctx)
+        out = ctx.alloc((height, width))
+        kern = ctx.device.kernel(KERNEL_FILE, "ssao",
+                                 {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size})
+        _, _, at, t = view.kernel_args()
+        ctx.launch_image(kern, width, height,
+                         inputs["position"].device_buffer(ctx),
+                         inputs["normal"].device_buffer(ctx),
+                         depth.device_buffer(ctx), kbuf, nbuf, out.buf,
+                         np.int32(width), np.int32(height), at, t,
+                         np.float32(params.radius), np.float32(params.bias))
+        return {"ao": out}
+
+
+def _check_shapes(inputs: dict[str, Image], height: int, width: int) -> None:
+    for name, img in inputs.items():
+        if img is not None and tuple(img.shape[:2]) != (height, width):
+            raise ValueError(f"input {name!r} is {img.shape}, expected {height}x{width}")
+
+
+def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,
+         samples: int = 32, radius: float = 0.5, bias: float = 0.025, noise_size: int = 4,
+         seed: int | None = None, device=None) -> np.ndarray:
+    """Screen-space ambient occlusion of a G-buffer (Crytek/Chapman hemisphere SSAO).
+
+    Args:
+        position: view-space positions, world units, (H, W, 3).
+        normal: view-space unit normals facing the camera, (H, W, 3).
+        depth: -z of `position`, world units, +inf at background, (H, W).
+        view: the camera (`clao.stages.View`) whose projection made the G-buffer.
+        samples: hemisphere samples per pixel.
+        radius: hemisphere radius, world units (> 0).
+        bias: depth bias, world units (>= 0).
+        noise_size: edge of the tiled noise texture, pixels.
+        seed: seed of the sample kernel and noise (`sample_arrays`); None derives one from
+            run seed 0 and node name "ssao".
+        device: a `Device`, a device spec string, or None for the default device.
+
+    Returns:
+        Accessibility in [0, 1] (1 = unoccluded; exactly 1 at background), float32 (H, W).
+    """
+    params = SSAOParams(samples=samples, radius=radius, bias=bias, noise_size=noise_size,
+                        seed=seed)
+    out = _run_direct(SSAO, {"position": position, "normal": normal, "depth": depth},
+                      view, device, params)
+    return out["ao"]
+
+
+def _run_direct(cls, inputs, view, device, params, scene=None, node="ssao") -> dict:
+    """Like `run_stage`, but with a ready Params model (whose `seed` field would collide
+    with run_stage's base-seed argument) and an optional scene."""
+    from ..device import get_device
+
+    ctx = RunContext(device=get_device(device), view=view, scene=scene, node=node)
+    images = {k: Image.from_host(v) for k, v in inputs.items() if v is not None}
+    out = cls().run(ctx, images, params)
+    result = {k: v.host_array(ctx) for k, v in out.items() if v is not None}
+    ctx.device.queue.finish()
+    return result
