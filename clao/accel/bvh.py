@@ -150,16 +150,19 @@ def _area(mn, mx):
 
 
 def _median_sides(C, cnt, starts, a_seg, segs, side):
-    """Object-median split of the segments ``segs`` (bool mask) in place."""
+    """Object-median split of the segments ``segs`` (bool mask), in place.
+
+    C: (n,3) centroids.  Splits at cnt // 2 along the largest centroid extent.
+    """
     sel = segs[a_seg]
     if not np.any(sel):
         return
-    ext = np.maximum.reduceat(C, starts, axis=1) - np.minimum.reduceat(C, starts, axis=1)
     with np.errstate(invalid="ignore"):
-        ax = np.argmax(np.nan_to_num(ext, nan=0.0), axis=0)
+        ext = np.maximum.reduceat(C, starts, axis=0) - np.minimum.reduceat(C, starts, axis=0)
+        ax = np.argmax(np.nan_to_num(ext, nan=0.0), axis=1)
     el = np.nonzero(sel)[0]
     sseg = a_seg[el]
-    v = C[ax[sseg], el]
+    v = C[el, ax[sseg]]
     order = np.lexsort((v, sseg))
     sub_start = np.zeros(len(cnt), dtype=np.int64)
     c_sel = cnt[segs]
@@ -169,33 +172,34 @@ def _median_sides(C, cnt, starts, a_seg, segs, side):
     side[el] = rank >= (cnt[sseg] // 2)
 
 
-def _split_binned(C, LO, HI, cnt, level, bins, leaf_size, max_depth):
-    """Binned SAH for segments; returns side (True = right child)."""
+def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
+    """Binned SAH for segments of D (n,9: lo, hi, centroid); side (True = right)."""
     k = len(cnt)
-    n = C.shape[1]
+    n = D.shape[0]
     starts = np.cumsum(cnt) - cnt
     a_seg = np.repeat(np.arange(k), cnt)
-    cmin = np.minimum.reduceat(C, starts, axis=1)
-    cmax = np.maximum.reduceat(C, starts, axis=1)
+    C = D[:, 6:9]
+    cmin = np.minimum.reduceat(C, starts, axis=0)
+    cmax = np.maximum.reduceat(C, starts, axis=0)
     ext = cmax - cmin
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        scale = np.where(ext > 0, np.float32(bins) / ext, np.float32(0)).astype(np.float32)
-        b = (C - cmin[:, a_seg]) * scale[:, a_seg]
-        b = np.nan_to_num(b, nan=0.0, posinf=bins - 1, neginf=0.0)
+        scale = np.where(ext > 0, np.float32(bins * (1.0 - 2.0 ** -12)) / ext, np.float32(0))
+        b = (C - cmin[a_seg]) * scale.astype(np.float32)[a_seg]
+        b[~(b >= 0)] = 0            # NaN (non-finite input) and negative rounding
     b = b.astype(np.int64)
-    np.clip(b, 0, bins - 1, out=b)
+    np.minimum(b, bins - 1, out=b)
 
     nb = k * bins
-    key = b + (a_seg * bins)[None, :]
+    key = b + (a_seg * bins)[:, None]                    # (n,3)
     cntb = np.empty((3, nb), dtype=np.int64)
-    bmin = np.full((3, 3, nb), np.inf, dtype=np.float32)   # (coord, axis, seg*bin)
+    bmin = np.full((3, 3, nb), np.inf, dtype=np.float32)   # (coord, axis, seg*bins)
     bmax = np.full((3, 3, nb), -np.inf, dtype=np.float32)
     for a in range(3):
-        ka = key[a]
+        ka = np.ascontiguousarray(key[:, a])
         cntb[a] = np.bincount(ka, minlength=nb)
         for c in range(3):
-            np.minimum.at(bmin[c, a], ka, LO[c])
-            np.maximum.at(bmax[c, a], ka, HI[c])
+            np.minimum.at(bmin[c, a], ka, D[:, c])
+            np.maximum.at(bmax[c, a], ka, D[:, 3 + c])
     cntb = cntb.reshape(3, k, bins)
     bmin = bmin.reshape(3, 3, k, bins)
     bmax = bmax.reshape(3, 3, k, bins)
@@ -206,84 +210,79 @@ def _split_binned(C, LO, HI, cnt, level, bins, leaf_size, max_depth):
     nl = np.cumsum(cntb, axis=-1)[..., :-1]            # (axis, k, bins-1)
     nr = cnt[None, :, None] - nl
     with np.errstate(invalid="ignore", over="ignore"):
-        al = _area(lmin.astype(np.float64), lmax.astype(np.float64))
-        ar = _area(rmin.astype(np.float64), rmax.astype(np.float64))
-        cost = nl * al + nr * ar
-        cost *= 1.0 + 1e-6 * np.abs(nl - nr) / cnt[None, :, None]
-    depth_ok = level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
-    valid = (nl > 0) & (nr > 0) & depth_ok
-    cost = np.where(valid, cost, np.inf)
+        cost = nl.astype(np.float32) * _area(lmin, lmax) + nr.astype(np.float32) * _area(rmin, rmax)
+        cost *= 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / cnt[None, :, None]).astype(np.float32)
+    valid = (nl > 0) & (nr > 0)
+    valid &= level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
+    cost = np.where(valid, cost, np.float32(np.inf))
     cost = cost.transpose(1, 0, 2).reshape(k, 3 * (bins - 1))
     best = np.argmin(cost, axis=1)
     best_cost = cost[np.arange(k), best]
     ok = np.isfinite(best_cost)
     ax = best // (bins - 1)
     split = best % (bins - 1) + 1
-    side = b[ax[a_seg], np.arange(n)] >= split[a_seg]
-    side[~ok[a_seg]] = False
-    _median_sides(C, cnt, starts, a_seg, ~ok, side)
+    side = np.take_along_axis(b, ax[a_seg][:, None], axis=1)[:, 0] >= split[a_seg]
+    if not np.all(ok):
+        _median_sides(C, cnt, starts, a_seg, ~ok, side)
     return side
 
 
-def _split_sweep(C, LO, HI, cnt, level, leaf_size, max_depth):
+def _split_sweep(D, cnt, level, leaf_size, max_depth):
     """Exact SAH sweep over sorted centroids for small segments (<= SWEEP_MAX)."""
-    k = len(cnt)
-    n = C.shape[1]
+    n = D.shape[0]
     starts = np.cumsum(cnt) - cnt
-    a_seg = np.repeat(np.arange(k), cnt)
     side = np.zeros(n, dtype=bool)
     width = 1 << int(np.ceil(np.log2(max(2, cnt.min()))))
     while True:
-        lo_w = width // 2
-        segs = np.nonzero((cnt > lo_w) & (cnt <= width))[0]
+        segs = np.nonzero((cnt > width // 2) & (cnt <= width))[0]
         rows_per_chunk = max(1, _SWEEP_CHUNK // width)
         for c0 in range(0, len(segs), rows_per_chunk):
             sg = segs[c0:c0 + rows_per_chunk]
-            _sweep_chunk(C, LO, HI, cnt, starts, sg, width, level, leaf_size, max_depth, side)
+            _sweep_chunk(D, cnt, starts, sg, width, level, leaf_size, max_depth, side)
         if width >= cnt.max():
             break
         width *= 2
     return side
 
 
-def _sweep_chunk(C, LO, HI, cnt, starts, sg, W, level, leaf_size, max_depth, side):
+def _sweep_chunk(D, cnt, starts, sg, W, level, leaf_size, max_depth, side):
     kg = len(sg)
     c_g = cnt[sg]
     rows = np.repeat(np.arange(kg), c_g)
     cols = np.arange(len(rows)) - np.repeat(np.cumsum(c_g) - c_g, c_g)
     el = np.repeat(starts[sg], c_g) + cols
-    mc = np.full((3, kg, W), np.inf, dtype=np.float32)
-    mlo = np.full((3, kg, W), np.inf, dtype=np.float32)
-    mhi = np.full((3, kg, W), -np.inf, dtype=np.float32)
-    mc[:, rows, cols] = C[:, el]
-    mlo[:, rows, cols] = LO[:, el]
-    mhi[:, rows, cols] = HI[:, el]
-    order = np.argsort(mc, axis=2, kind="stable")            # (axis, kg, W)
+    m = np.empty((kg, W, 9), dtype=np.float32)
+    m[:, :, 0:3] = np.inf          # lo
+    m[:, :, 3:6] = -np.inf         # hi
+    m[:, :, 6:9] = np.inf          # centroid: padding sorts last
+    m[rows, cols] = D[el]
+    m = m.transpose(2, 0, 1)       # (9, kg, W) view
+    order = np.argsort(m[6:9], axis=2, kind="stable")        # (axis, kg, W)
     i = np.arange(1, W)
     nl = np.broadcast_to(i[None, :], (kg, W - 1))
     nr = c_g[:, None] - nl
-    depth_ok = level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
-    valid = (nr > 0) & depth_ok
-    bias = 1.0 + 1e-6 * np.abs(nl - nr) / c_g[:, None]
-    costs = np.empty((kg, 3, W - 1))
+    valid = nr > 0
+    valid &= level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
+    bias = 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / c_g[:, None]).astype(np.float32)
+    nlf = nl.astype(np.float32)
+    nrf = nr.astype(np.float32)
+    costs = np.empty((kg, 3, W - 1), dtype=np.float32)
     for a in range(3):
-        o = np.broadcast_to(order[a][None], (3, kg, W))
-        slo = np.take_along_axis(mlo, o, axis=2)
-        shi = np.take_along_axis(mhi, o, axis=2)
+        s = np.take_along_axis(m[0:6], order[a][None], axis=2)    # (6, kg, W)
         with np.errstate(invalid="ignore", over="ignore"):
-            al = _area(np.minimum.accumulate(slo, axis=2)[..., :-1].astype(np.float64),
-                       np.maximum.accumulate(shi, axis=2)[..., :-1].astype(np.float64))
-            ar = _area(np.minimum.accumulate(slo[..., ::-1], axis=2)[..., ::-1][..., 1:].astype(np.float64),
-                       np.maximum.accumulate(shi[..., ::-1], axis=2)[..., ::-1][..., 1:].astype(np.float64))
-            cst = (nl * al + nr * ar) * bias
-        costs[:, a, :] = np.where(valid, cst, np.inf)
+            al = _area(np.minimum.accumulate(s[0:3], axis=2)[..., :-1],
+                       np.maximum.accumulate(s[3:6], axis=2)[..., :-1])
+            ar = _area(np.minimum.accumulate(s[0:3, :, ::-1], axis=2)[..., ::-1][..., 1:],
+                       np.maximum.accumulate(s[3:6, :, ::-1], axis=2)[..., ::-1][..., 1:])
+            cst = (nlf * al + nrf * ar) * bias
+        costs[:, a, :] = np.where(valid, cst, np.float32(np.inf))
     costs = costs.reshape(kg, -1)
     best = np.argmin(costs, axis=1)
     best_cost = costs[np.arange(kg), best]
     ax = best // (W - 1)
     split = best % (W - 1) + 1
-    # The median split (split = cnt // 2) always satisfies depth_ok, so a
-    # non-finite best cost only comes from non-finite data: split by position.
+    # The median split (split = cnt // 2) always satisfies the depth limit, so
+    # a non-finite best cost only comes from non-finite data: split by rank.
     bad = ~np.isfinite(best_cost)
     if np.any(bad):
         ax[bad] = 0
@@ -349,9 +348,11 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
         hi64 += pad[:, None]
     tlo, thi = _round_out(lo64, hi64)
     del w0, w1, w2, lo64, hi64
-    cen = (0.5 * (tlo.astype(np.float64) + thi)).astype(np.float32).T.copy()   # (3,N)
-    tlo = tlo.T.copy()
-    thi = thi.T.copy()
+    D0 = np.empty((N, 9), np.float32)          # per triangle: lo, hi, centroid
+    D0[:, 0:3] = tlo
+    D0[:, 3:6] = thi
+    D0[:, 6:9] = 0.5 * (tlo.astype(np.float64) + thi)
+    del tlo, thi
 
     cap = 2 * N - 1
     node_lo = np.empty((cap, 3), np.float32)
@@ -371,10 +372,9 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
     while len(seg_cnt):
         depth = level + 1
         starts = np.cumsum(seg_cnt) - seg_cnt
-        LO = tlo[:, a_tri]
-        HI = thi[:, a_tri]
-        node_lo[seg_node] = np.minimum.reduceat(LO, starts, axis=1).T
-        node_hi[seg_node] = np.maximum.reduceat(HI, starts, axis=1).T
+        D = D0 if level == 0 else np.take(D0, a_tri, axis=0)
+        node_lo[seg_node] = np.minimum.reduceat(D[:, 0:3], starts, axis=0)
+        node_hi[seg_node] = np.maximum.reduceat(D[:, 3:6], starts, axis=0)
         leaf = seg_cnt <= leaf_size
         if np.any(leaf):
             a_seg = np.repeat(np.arange(len(seg_cnt)), seg_cnt)
@@ -387,10 +387,9 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
             inner = ~leaf
             if not np.any(inner):
                 break
-            keep = ~el_leaf
+            keep = np.nonzero(~el_leaf)[0]
             a_tri = a_tri[keep]
-            LO = LO[:, keep]
-            HI = HI[:, keep]
+            D = np.take(D, keep, axis=0)
             seg_cnt = seg_cnt[inner]
             seg_node = seg_node[inner]
             seg_off = seg_off[inner]
@@ -398,31 +397,31 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
         k = len(seg_cnt)
         n = len(a_tri)
         a_seg = np.repeat(np.arange(k), seg_cnt)
-        C = cen[:, a_tri]
 
         side = np.empty(n, dtype=bool)
         small = seg_cnt <= SWEEP_MAX
-        for mask, fn in ((~small, "binned"), (small, "sweep")):
+        for mask, binned in ((~small, True), (small, False)):
             if not np.any(mask):
                 continue
             if np.all(mask):
                 sel = slice(None)
-                sub = (C, LO, HI)
+                sub = D
             else:
                 sel = np.nonzero(mask[a_seg])[0]
-                sub = (C[:, sel], LO[:, sel], HI[:, sel])
-            if fn == "binned":
-                side[sel] = _split_binned(*sub, seg_cnt[mask], level, bins, leaf_size, max_depth)
+                sub = np.take(D, sel, axis=0)
+            if binned:
+                side[sel] = _split_binned(sub, seg_cnt[mask], level, bins, leaf_size, max_depth)
                 n_binned += int(mask.sum())
             else:
-                side[sel] = _split_sweep(*sub, seg_cnt[mask], level, leaf_size, max_depth)
+                side[sel] = _split_sweep(sub, seg_cnt[mask], level, leaf_size, max_depth)
                 n_sweep += int(mask.sum())
+        del D, sub
 
         isl = ~side
         nL = np.add.reduceat(isl.astype(np.int64), starts)
+        local = np.arange(n) - starts[a_seg]
         bad = (nL == 0) | (nL == seg_cnt)
-        if np.any(bad):   # safety net: split by position
-            local = np.arange(n) - starts[a_seg]
+        if np.any(bad):   # safety net (non-finite data): split by position
             sel = bad[a_seg]
             side[sel] = local[sel] >= (seg_cnt[a_seg[sel]] // 2)
             isl = ~side
@@ -430,7 +429,6 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
 
         excl = np.cumsum(isl) - isl
         rank_l = excl - excl[starts][a_seg]
-        local = np.arange(n) - starts[a_seg]
         newpos = starts[a_seg] + np.where(isl, rank_l, nL[a_seg] + local - rank_l)
         new_tri = np.empty_like(a_tri)
         new_tri[newpos] = a_tri

@@ -1,0 +1,171 @@
+"""Graph validation (every bad case names its line), culling and lifetimes in the plan."""
+from __future__ import annotations
+
+import textwrap
+
+import pytest
+
+from clao.errors import GraphError
+from clao.graph.plan import make_plan
+from clao.graph.spec import graph_from_text, load_graph
+
+GOOD = textwrap.dedent("""\
+    name: t
+    nodes:
+      gbuffer: {stage: gbuffer.embree}
+      ssao:
+        stage: ao.ssao
+        inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
+        params: {samples: 8, radius: 0.5}
+      blur:
+        stage: filter.bilateral
+        inputs: {src: ssao.ao, depth: gbuffer.depth}
+        params: {axis: x, radius: 2, sigma: 1.0}
+      shade:
+        stage: shade.blinn_phong
+        inputs: {position: gbuffer.position, normal: gbuffer.normal, albedo: gbuffer.albedo,
+                 mask: gbuffer.mask, ao: blur.out}
+    outputs: {ao: blur.out, image: shade.color, raw: ssao.ao}
+    """)
+
+
+def _err(text: str) -> GraphError:
+    with pytest.raises(GraphError) as info:
+        graph_from_text(text, "g.yaml")
+    return info.value
+
+
+class TestValidation:
+    def test_good_graph_parses(self):
+        g = graph_from_text(GOOD, "g.yaml")
+        assert list(g.nodes) == ["gbuffer", "ssao", "blur", "shade"]
+        assert g.outputs["ao"] == ("blur", "out")
+
+    @pytest.mark.parametrize("name", ["ssao", "rtao", "hbao", "gtao", "sao"])
+    def test_packaged_graphs_load(self, name):
+        from clao.resources import graphs_dir
+        if not (graphs_dir() / f"{name}.yaml").exists():
+            pytest.skip(f"graph {name} is not packaged yet")
+        g = load_graph(name)
+        assert "gbuffer" in g.nodes
+        for port in ("position", "normal", "albedo", "depth", "mask"):
+            assert port in g.nodes["gbuffer"].stage_cls.outputs
+
+    def test_unknown_stage_names_line_and_suggests(self):
+        e = _err(GOOD.replace("stage: ao.ssao", "stage: ao.sssao"))
+        assert e.line == 5 and "unknown stage" in e.message and "ao.ssao" in e.fix
+
+    def test_unknown_input_port(self):
+        e = _err(GOOD.replace("{src: ssao.ao,", "{source: ssao.ao,"))
+        assert e.line == 10 and "no input port 'source'" in e.message and "src" in e.fix
+
+    def test_unknown_output_port_of_producer(self):
+        e = _err(GOOD.replace("src: ssao.ao", "src: ssao.occlusion"))
+        assert e.line == 10 and "no output 'occlusion'" in e.message
+
+    def test_dangling_input_node(self):
+        e = _err(GOOD.replace("src: ssao.ao", "src: nowhere.ao"))
+        assert e.line == 10 and "no node 'nowhere'" in e.message
+
+    def test_unknown_param_did_you_mean(self):
+        e = _err(GOOD.replace("samples: 8", "sampels: 8"))
+        assert e.line == 7 and "sampels" in e.message and "samples" in e.fix
+
+    def test_wrong_type(self):
+        e = _err(GOOD.replace("samples: 8", "samples: many"))
+        assert e.line == 7 and "samples" in e.message
+
+    def test_out_of_range(self):
+        e = _err(GOOD.replace("radius: 0.5", "radius: 0"))
+        assert e.line == 7 and "radius" in e.message
+
+    def test_negative_samples(self):
+        e = _err(GOOD.replace("samples: 8", "samples: -4"))
+        assert "samples" in e.message
+
+    def test_cycle(self):
+        text = GOOD.replace("src: ssao.ao", "src: shade.color").replace(
+            "ao: blur.out}", "ao: blur.out}")
+        # shade.color is vec3, blur.src scalar → kind error first; make a scalar cycle instead
+        text = textwrap.dedent("""\
+            nodes:
+              gbuffer: {stage: gbuffer.embree}
+              a: {stage: filter.bilateral, inputs: {src: b.out, depth: gbuffer.depth}}
+              b: {stage: filter.bilateral, inputs: {src: a.out, depth: gbuffer.depth}}
+            outputs: {x: a.out}
+            """)
+        e = _err(text)
+        assert "cycle" in e.message and e.line in (3, 4)
+
+    def test_kind_mismatch(self):
+        e = _err(GOOD.replace("src: ssao.ao", "src: gbuffer.normal"))
+        assert "takes a scalar image" in e.message
+
+    def test_missing_required_input(self):
+        e = _err(GOOD.replace("{src: ssao.ao, depth: gbuffer.depth}", "{src: ssao.ao}"))
+        assert "required input 'depth'" in e.message and e.line == 8
+
+    def test_unknown_top_level_key(self):
+        e = _err("nodez: {}\n" + GOOD)
+        assert e.line == 1 and "nodes" in e.fix
+
+    def test_malformed_yaml(self):
+        e = _err("nodes: {gbuffer: {stage: gbuffer.embree}\n")
+        assert "not valid YAML" in e.message
+
+    def test_bad_output_reference(self):
+        e = _err(GOOD.replace("image: shade.color", "image: shade.colour"))
+        assert e.line == 16 and "colour" in e.message and "color" in e.fix
+
+    def test_overrides_are_validated(self):
+        g = graph_from_text(GOOD, "g.yaml")
+        assert g.validated_params({"ssao.samples": 16})["ssao"].samples == 16
+        with pytest.raises(GraphError, match="no parameter 'sampels'"):
+            g.validated_params({"ssao.sampels": 16})
+        with pytest.raises(GraphError, match="no node 'sao'"):
+            g.validated_params({"sao.samples": 16})
+        with pytest.raises(GraphError) as info:
+            g.validated_params({"ssao.radius": -1})
+        assert info.value.file == "--set ssao.radius"
+
+
+class TestPlan:
+    def test_full_plan_order_and_release(self):
+        plan = make_plan(graph_from_text(GOOD, "g.yaml"))
+        assert plan.order == ["gbuffer", "ssao", "blur", "shade"]
+        assert plan.culled == {}
+        released = {ref: s.node for s in plan.steps for ref in s.release_after}
+        assert released[("gbuffer", "position")] == "shade"
+        assert ("ssao", "ao") not in released          # a requested output is kept
+        assert ("blur", "out") not in released
+
+    def test_cull_to_requested_output(self):
+        plan = make_plan(graph_from_text(GOOD, "g.yaml"), outputs=["raw"])
+        assert plan.order == ["gbuffer", "ssao"]
+        assert set(plan.culled) == {"blur", "shade"}
+        assert all("no requested output" in r for r in plan.culled.values())
+
+    def test_node_port_output(self):
+        plan = make_plan(graph_from_text(GOOD, "g.yaml"), outputs=["gbuffer.mask"])
+        assert plan.order == ["gbuffer"]
+        assert plan.outputs == {"gbuffer.mask": ("gbuffer", "mask")}
+
+    def test_effect_ao_off_culls_ao_and_its_blur(self):
+        plan = make_plan(graph_from_text(GOOD, "g.yaml"), effects={"ao": False})
+        assert plan.order == ["gbuffer", "shade"]
+        assert "effects.ao: false" in plan.culled["ssao"]
+        assert "culled node 'ssao'" in plan.culled["blur"]
+        assert "ao" not in plan.steps[1].inputs          # shading runs with AO = 1
+        assert set(plan.dropped_outputs) == {"ao", "raw"}
+
+    def test_effect_shading_off(self):
+        plan = make_plan(graph_from_text(GOOD, "g.yaml"), effects={"shading": False})
+        assert "shade" in plan.culled and "image" in plan.dropped_outputs
+
+    def test_unknown_requested_output(self):
+        with pytest.raises(GraphError, match="no output 'imgae'"):
+            make_plan(graph_from_text(GOOD, "g.yaml"), outputs=["imgae"])
+
+    def test_dot(self):
+        dot = make_plan(graph_from_text(GOOD, "g.yaml"), outputs=["raw"]).to_dot()
+        assert dot.startswith("digraph") and "culled" in dot and '"ssao" -> "blur"' in dot
