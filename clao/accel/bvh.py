@@ -143,10 +143,11 @@ def _round_out(lo64: np.ndarray, hi64: np.ndarray):
     return lo.astype(np.float32), hi.astype(np.float32)
 
 
-def _area(mn, mx):
-    """Half surface area; coordinates on axis 0 of mn/mx."""
+def _area(mn, mx, axis=0):
+    """Half surface area of boxes; the xyz coordinates run along ``axis``."""
     d = mx - mn
-    return d[0] * d[1] + d[1] * d[2] + d[2] * d[0]
+    x, y, z = (np.take(d, i, axis=axis) for i in range(3))
+    return x * y + y * z + z * x
 
 
 def _median_sides(C, cnt, starts, a_seg, segs, side):
@@ -189,10 +190,12 @@ def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
     b = b.astype(np.int64)
     np.minimum(b, bins - 1, out=b)
 
+    # Per (coord, axis, bin, segment) bounds; bins before segments so the
+    # prefix scans run over long contiguous rows.
     nb = k * bins
-    key = b + (a_seg * bins)[:, None]                    # (n,3)
+    key = b * k + a_seg[:, None]                         # (n,3)
     cntb = np.empty((3, nb), dtype=np.int64)
-    bmin = np.full((3, 3, nb), np.inf, dtype=np.float32)   # (coord, axis, seg*bins)
+    bmin = np.full((3, 3, nb), np.inf, dtype=np.float32)
     bmax = np.full((3, 3, nb), -np.inf, dtype=np.float32)
     for a in range(3):
         ka = np.ascontiguousarray(key[:, a])
@@ -200,24 +203,23 @@ def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
         for c in range(3):
             np.minimum.at(bmin[c, a], ka, D[:, c])
             np.maximum.at(bmax[c, a], ka, D[:, 3 + c])
-    cntb = cntb.reshape(3, k, bins)
-    bmin = bmin.reshape(3, 3, k, bins)
-    bmax = bmax.reshape(3, 3, k, bins)
-    lmin = np.minimum.accumulate(bmin, axis=-1)[..., :-1]
-    lmax = np.maximum.accumulate(bmax, axis=-1)[..., :-1]
-    rmin = np.minimum.accumulate(bmin[..., ::-1], axis=-1)[..., ::-1][..., 1:]
-    rmax = np.maximum.accumulate(bmax[..., ::-1], axis=-1)[..., ::-1][..., 1:]
-    nl = np.cumsum(cntb, axis=-1)[..., :-1]            # (axis, k, bins-1)
-    nr = cnt[None, :, None] - nl
+    cntb = cntb.reshape(3, bins, k)
+    bmin = bmin.reshape(3, 3, bins, k)
+    bmax = bmax.reshape(3, 3, bins, k)
+    lmin = np.minimum.accumulate(bmin, axis=2)[:, :, :-1]
+    lmax = np.maximum.accumulate(bmax, axis=2)[:, :, :-1]
+    rmin = np.minimum.accumulate(bmin[:, :, ::-1], axis=2)[:, :, ::-1][:, :, 1:]
+    rmax = np.maximum.accumulate(bmax[:, :, ::-1], axis=2)[:, :, ::-1][:, :, 1:]
+    nl = np.cumsum(cntb, axis=1)[:, :-1]               # (axis, bins-1, k)
+    nr = cnt - nl
     with np.errstate(invalid="ignore", over="ignore"):
         cost = nl.astype(np.float32) * _area(lmin, lmax) + nr.astype(np.float32) * _area(rmin, rmax)
-        cost *= 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / cnt[None, :, None]).astype(np.float32)
+        cost *= 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / cnt).astype(np.float32)
     valid = (nl > 0) & (nr > 0)
     valid &= level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
-    cost = np.where(valid, cost, np.float32(np.inf))
-    cost = cost.transpose(1, 0, 2).reshape(k, 3 * (bins - 1))
-    best = np.argmin(cost, axis=1)
-    best_cost = cost[np.arange(k), best]
+    cost = np.where(valid, cost, np.float32(np.inf)).reshape(3 * (bins - 1), k)
+    best = np.argmin(cost, axis=0)
+    best_cost = cost[best, np.arange(k)]
     ok = np.isfinite(best_cost)
     ax = best // (bins - 1)
     split = best % (bins - 1) + 1
@@ -246,39 +248,40 @@ def _split_sweep(D, cnt, level, leaf_size, max_depth):
 
 
 def _sweep_chunk(D, cnt, starts, sg, W, level, leaf_size, max_depth, side):
+    """Exact SAH sweep of segments ``sg`` (cnt <= W) on dense (W, 9, rows) matrices."""
     kg = len(sg)
     c_g = cnt[sg]
     rows = np.repeat(np.arange(kg), c_g)
     cols = np.arange(len(rows)) - np.repeat(np.cumsum(c_g) - c_g, c_g)
     el = np.repeat(starts[sg], c_g) + cols
-    m = np.empty((kg, W, 9), dtype=np.float32)
-    m[:, :, 0:3] = np.inf          # lo
-    m[:, :, 3:6] = -np.inf         # hi
-    m[:, :, 6:9] = np.inf          # centroid: padding sorts last
-    m[rows, cols] = D[el]
-    m = m.transpose(2, 0, 1)       # (9, kg, W) view
-    order = np.argsort(m[6:9], axis=2, kind="stable")        # (axis, kg, W)
-    i = np.arange(1, W)
-    nl = np.broadcast_to(i[None, :], (kg, W - 1))
-    nr = c_g[:, None] - nl
+    m = np.empty((W, 9, kg), dtype=np.float32)
+    m[:, 0:3] = np.inf          # lo
+    m[:, 3:6] = -np.inf         # hi
+    m[:, 6:9] = np.inf          # centroid: padding sorts last
+    m[cols, :, rows] = D[el]
+    order = np.argsort(m[:, 6:9], axis=0, kind="stable")     # (W, axis, kg)
+    i = np.arange(1, W)[:, None]
+    nl = np.broadcast_to(i, (W - 1, kg))
+    nr = c_g - nl
     valid = nr > 0
     valid &= level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
-    bias = 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / c_g[:, None]).astype(np.float32)
+    bias = 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / c_g).astype(np.float32)
     nlf = nl.astype(np.float32)
     nrf = nr.astype(np.float32)
-    costs = np.empty((kg, 3, W - 1), dtype=np.float32)
+    costs = np.empty((3, W - 1, kg), dtype=np.float32)
     for a in range(3):
-        s = np.take_along_axis(m[0:6], order[a][None], axis=2)    # (6, kg, W)
+        s = np.take_along_axis(m[:, 0:6], order[:, a:a + 1], axis=0)    # (W, 6, kg)
         with np.errstate(invalid="ignore", over="ignore"):
-            al = _area(np.minimum.accumulate(s[0:3], axis=2)[..., :-1],
-                       np.maximum.accumulate(s[3:6], axis=2)[..., :-1])
-            ar = _area(np.minimum.accumulate(s[0:3, :, ::-1], axis=2)[..., ::-1][..., 1:],
-                       np.maximum.accumulate(s[3:6, :, ::-1], axis=2)[..., ::-1][..., 1:])
+            al = _area(np.minimum.accumulate(s[:-1, 0:3], axis=0),
+                       np.maximum.accumulate(s[:-1, 3:6], axis=0), axis=1)
+            r = s[::-1]
+            ar = _area(np.minimum.accumulate(r[:-1, 0:3], axis=0),
+                       np.maximum.accumulate(r[:-1, 3:6], axis=0), axis=1)[::-1]
             cst = (nlf * al + nrf * ar) * bias
-        costs[:, a, :] = np.where(valid, cst, np.float32(np.inf))
-    costs = costs.reshape(kg, -1)
-    best = np.argmin(costs, axis=1)
-    best_cost = costs[np.arange(kg), best]
+        costs[a] = np.where(valid, cst, np.float32(np.inf))
+    costs = costs.reshape(3 * (W - 1), kg)
+    best = np.argmin(costs, axis=0)
+    best_cost = costs[best, np.arange(kg)]
     ax = best // (W - 1)
     split = best % (W - 1) + 1
     # The median split (split = cnt // 2) always satisfies the depth limit, so
@@ -287,9 +290,10 @@ def _sweep_chunk(D, cnt, starts, sg, W, level, leaf_size, max_depth, side):
     if np.any(bad):
         ax[bad] = 0
         split[bad] = c_g[bad] // 2
-    rank = np.empty((kg, W), dtype=np.int64)
-    np.put_along_axis(rank, order[ax, np.arange(kg)], np.broadcast_to(np.arange(W), (kg, W)), axis=1)
-    side[el] = rank[rows, cols] >= split[rows]
+    rank = np.empty((W, kg), dtype=np.int64)
+    np.put_along_axis(rank, order[:, ax, np.arange(kg)],
+                      np.broadcast_to(np.arange(W)[:, None], (W, kg)), axis=0)
+    side[el] = rank[cols, rows] >= split[rows]
 
 
 def _empty_bvh(leaf_size: int, max_depth: int) -> BVH:
