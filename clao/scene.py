@@ -363,7 +363,6 @@ def load_scene(name_or_path: str | Path = "demo") -> Scene:
                          file=file, line=getattr(data, "line", 1), fix="see SPEC.md")
     spec = validate(SceneSpec, data, file=file, what="the scene", error_cls=SceneError)
     objects = []
-    raw_objects = data.get("objects") or []
     for i, ospec in enumerate(spec.objects):
         line = line_at(data, ("objects", i))
         objects.append(build_object(ospec, i, path.parent, file, line))
@@ -374,9 +373,9 @@ def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:
     c = spec.camera
     camera = Camera(np.array(c.position, float), np.array(c.look_at, float),
                     np.array(c.up, float), c.fov_y, c.near, c.far)
-    lights = [Light(l.type, None if l.position is None else np.array(l.position, float),
-                    None if l.direction is None else np.array(l.direction, float),
-                    np.array(l.color, float), l.intensity, l.falloff) for l in spec.lights]
+    lights = [Light(ls.type, None if ls.position is None else np.array(ls.position, float),
+                    None if ls.direction is None else np.array(ls.direction, float),
+                    np.array(ls.color, float), ls.intensity, ls.falloff) for ls in spec.lights]
     name = spec.name or (path.stem if path else "scene")
     return Scene(name, str(path) if path else None, camera, spec.image.width, spec.image.height,
                  objects, lights, {"ao": spec.effects.ao, "shading": spec.effects.shading})

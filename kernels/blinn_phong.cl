@@ -1,4 +1,4 @@
-/* blinn_phong.cl — Blinn-Phong shading of a G-buffer with ambient occlusion (`shade.blinn_phong`).
+/* blinn_phong.cl — Blinn-Phong shading of a G-buffer, with AO (stage `shade.blinn_phong`).
  *
  * Per pixel with view-space position p, normal n, albedo C, the view vector v = -p/|p|:
  *     L = a C + sum_lights c_k att_k [ max(n.l,0) C + (n.l > 0) max(n.h,0)^B ],  h = |l + v|

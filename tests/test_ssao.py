@@ -11,13 +11,12 @@ import zlib
 
 import numpy as np
 import pytest
+from conftest import synthetic_gbuffer
 from pydantic import ValidationError
 
 from clao.reference.ssao import ssao_reference
 from clao.stages import View, get_stage
 from clao.stages.ssao import SSAOParams, make_kernel, make_noise, sample_arrays, ssao
-
-from conftest import synthetic_gbuffer
 
 
 def random_gbuffer(width=37, height=23, seed=0, fov_y=60.0, background=0.1):
@@ -37,9 +36,9 @@ def random_gbuffer(width=37, height=23, seed=0, fov_y=60.0, background=0.1):
     n /= np.linalg.norm(n, axis=-1, keepdims=True)
     n = np.where((n * ray).sum(-1, keepdims=True) > 0, -n, n)     # face the camera
     pos = ray * depth[..., None]
-    gb = dict(position=np.where(mask[..., None], pos, 0.0),
-              normal=np.where(mask[..., None], n, 0.0),
-              depth=np.where(mask, depth, np.inf), mask=mask.astype(float))
+    gb = {"position": np.where(mask[..., None], pos, 0.0),
+              "normal": np.where(mask[..., None], n, 0.0),
+              "depth": np.where(mask, depth, np.inf), "mask": mask.astype(float)}
     return {k: v.astype(np.float32) for k, v in gb.items()}, view
 
 
@@ -81,9 +80,9 @@ class TestSSAOSmoke:
         assert np.isfinite(ao).all() and ao.min() >= 0.0 and ao.max() <= 1.0
         assert_close_to_reference(ao, reference(gb, view, samples=1, seed=2), 1)
 
-    @pytest.mark.parametrize("bad", [dict(radius=0.0), dict(radius=-1.0), dict(samples=0),
-                                     dict(bias=-0.1), dict(noise_size=0), dict(colour=1),
-                                     dict(radius=float("inf"))])
+    @pytest.mark.parametrize("bad", [{"radius": 0.0}, {"radius": -1.0}, {"samples": 0},
+                                     {"bias": -0.1}, {"noise_size": 0}, {"colour": 1},
+                                     {"radius": float("inf")}])
     def test_params_rejected(self, bad):
         with pytest.raises(ValidationError):
             SSAOParams(**bad)
@@ -141,9 +140,9 @@ class TestSSAOInvariants:
 
     def test_all_background(self, device):
         view = View(37, 23, 60.0)
-        gb = dict(position=np.zeros((23, 37, 3), np.float32),
-                  normal=np.zeros((23, 37, 3), np.float32),
-                  depth=np.full((23, 37), np.inf, np.float32))
+        gb = {"position": np.zeros((23, 37, 3), np.float32),
+                  "normal": np.zeros((23, 37, 3), np.float32),
+                  "depth": np.full((23, 37), np.inf, np.float32)}
         assert (run_ssao(device, gb, view, seed=1) == 1.0).all()
 
     def test_normals_parallel_to_noise(self, device):

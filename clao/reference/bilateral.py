@@ -23,7 +23,7 @@ def bilateral_reference(src: np.ndarray, depth: np.ndarray, axis: str, weights: 
     w = np.asarray(weights, np.float64)
     if axis == "y":
         return bilateral_reference(v.T, d.T, "x", w, depth_threshold).T
-    h, width = v.shape
+    width = v.shape[1]
     radius = len(w) - 1
     bg = _background(d)
     base = np.where(np.isfinite(v), v, 0.0)

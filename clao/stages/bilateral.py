@@ -90,5 +90,5 @@ def bilateral(src: np.ndarray, depth: np.ndarray, *, axis: str = "x", radius: in
 def bilateral_2d(src: np.ndarray, depth: np.ndarray, *, radius: int = 4, sigma: float = 2.0,
                  depth_threshold: float = 0.05, device=None) -> np.ndarray:
     """The usual two-pass blur: `bilateral` along x, then along y, (H, W) -> (H, W)."""
-    kw = dict(radius=radius, sigma=sigma, depth_threshold=depth_threshold, device=device)
+    kw = {"radius": radius, "sigma": sigma, "depth_threshold": depth_threshold, "device": device}
     return bilateral(bilateral(src, depth, axis="x", **kw), depth, axis="y", **kw)

@@ -38,8 +38,12 @@ class SceneGeometry:
     def __init__(self, scene):
         view_m = scene.camera.view_matrix
         rot = view_m[:3, :3]
-        self.corner_normals_view = (scene.corner_normals().astype(np.float64) @ rot.T
-                                    ).astype(np.float32)
+        cn = scene.corner_normals().astype(np.float64) @ rot.T
+        # n(u, v) = n0 + u·(n1 − n0) + v·(n2 − n0), stored as contiguous (F, 3) arrays
+        # because gathers of contiguous rows are several times faster than strided ones
+        self.normal0 = np.ascontiguousarray(cn[:, 0], np.float32)
+        self.normal_du = np.ascontiguousarray(cn[:, 1] - cn[:, 0], np.float32)
+        self.normal_dv = np.ascontiguousarray(cn[:, 2] - cn[:, 0], np.float32)
         tris = scene.triangles().astype(np.float64)
         ng = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]) @ rot.T
         self.face_normals_view = ng.astype(np.float32)
@@ -52,89 +56,99 @@ def scene_geometry(scene) -> SceneGeometry:
                         lambda: SceneGeometry(scene))
 
 
-def shade_hits(dirs_view: np.ndarray, t: np.ndarray, prim: np.ndarray, u: np.ndarray,
-               v: np.ndarray, geo: SceneGeometry, near: float, far: float):
-    """G-buffer values for rays with hit distance t (inf = miss) on primitive `prim`."""
-    pos = dirs_view * t[:, None]
-    depth = -pos[:, 2]
-    hit = np.isfinite(t) & (prim >= 0) & (depth >= near) & (depth <= far)
-    n = len(t)
-    position = np.zeros((n, 3), np.float32)
-    normal = np.zeros((n, 3), np.float32)
-    albedo = np.zeros((n, 3), np.float32)
-    depth_out = np.full(n, np.inf, np.float32)
-    idx = np.nonzero(hit)[0]
-    if len(idx):
-        p = prim[idx]
-        w1, w2 = u[idx, None], v[idx, None]
-        cn = geo.corner_normals_view[p]
-        shading = (1.0 - w1 - w2) * cn[:, 0] + w1 * cn[:, 1] + w2 * cn[:, 2]
-        geometric = geo.face_normals_view[p]
-        d = dirs_view[idx]
-        # face the camera: orient by the geometric normal, then keep the shading normal
-        # only where it still faces the camera (else the geometric one)
-        flip = np.where((geometric * d).sum(1) > 0, -1.0, 1.0)[:, None]
-        geometric = geometric * flip
-        shading = shading * flip
-        g_len = np.linalg.norm(geometric, axis=1, keepdims=True)
-        s_len = np.linalg.norm(shading, axis=1, keepdims=True)
-        geometric = np.divide(geometric, g_len, out=-d.astype(np.float32), where=g_len > 0)
-        ok = (s_len[:, 0] > 1e-12) & ((shading * d).sum(1) < 0)
-        shading = np.where(ok[:, None], shading / np.maximum(s_len, 1e-30), geometric)
-        position[idx] = pos[idx]
-        normal[idx] = shading
-        albedo[idx] = geo.triangle_albedo[p]
-        depth_out[idx] = depth[idx]
-    return position, normal, albedo, depth_out, hit.astype(np.float32)
+def shade_hits(d_view: np.ndarray, t: np.ndarray, prim: np.ndarray, u: np.ndarray,
+               v: np.ndarray, geo: SceneGeometry, near: float, far: float, out: dict,
+               sl: slice) -> None:
+    """Write G-buffer values for rays with hit distance t (inf = miss) into `out[...][sl]`.
+
+    `out` holds flat (H*W[, 3]) float32 arrays already set to the background values.
+    """
+    depth = t * -d_view[:, 2]
+    hit = (prim >= 0) & np.isfinite(t) & (depth >= near) & (depth <= far)
+    if hit.all():                   # the common case: slices, no gathers and scatters
+        idx, rows = slice(None), slice(sl.start, sl.stop)
+    else:
+        idx = np.flatnonzero(hit)
+        if not len(idx):
+            return
+        rows = idx + sl.start
+    p = prim[idx]
+    d = d_view[idx]
+    shading = np.take(geo.normal0, p, axis=0)
+    shading += u[idx, None] * np.take(geo.normal_du, p, axis=0)
+    shading += v[idx, None] * np.take(geo.normal_dv, p, axis=0)
+    geometric = np.take(geo.face_normals_view, p, axis=0)
+    # face the camera: orient by the geometric normal, then keep the shading normal
+    # only where it still faces the camera (else the geometric one)
+    flip = np.where(np.einsum("ij,ij->i", geometric, d) > 0, -1.0, 1.0).astype(np.float32)
+    shading *= flip[:, None]
+    s_dot = np.einsum("ij,ij->i", shading, d)
+    s_len = np.sqrt(np.einsum("ij,ij->i", shading, shading))
+    bad = ~((s_len > 1e-12) & (s_dot < 0))
+    if bad.any():
+        g = geometric[bad] * flip[bad, None]
+        g_len = np.linalg.norm(g, axis=1, keepdims=True)
+        shading[bad] = np.divide(g, g_len, out=-d[bad], where=g_len > 0)
+        s_len[bad] = 1.0
+    shading /= s_len[:, None]
+    out["position"][rows] = d * t[idx, None]
+    out["normal"][rows] = shading
+    out["albedo"][rows] = np.take(geo.triangle_albedo, p, axis=0)
+    out["depth"][rows] = depth[idx]
+    out["mask"][rows] = 1.0
 
 
 def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.ndarray]:
     """The scene's G-buffer as numpy arrays (H x W [x 3] float32), by Embree."""
-    from ..embree import chunked_map, embree_scene
+    from ..embree import CHUNK, chunked_map, embree_scene
 
     es = embree_scene(scene)
     geo = scene_geometry(scene)
     cam = scene.camera
-    view_m = cam.view_matrix
-    to_world = view_m[:3, :3].T
+    rot = cam.view_matrix[:3, :3].astype(np.float32)      # world → view; rows = view axes
     origin = cam.position.astype(np.float32)
     W, H = view.width, view.height
     n = W * H
-    near_offset = max(view.near, 0.0)
+    near_offset = np.float32(max(view.near, 0.0))
+    t = view.tan_half
+    xs = ((2.0 * (np.arange(W) + 0.5) / W - 1.0) * view.aspect * t).astype(np.float32)
+    ys = ((1.0 - 2.0 * (np.arange(H) + 0.5) / H) * t).astype(np.float32)
+    out = {"position": np.zeros((n, 3), np.float32), "normal": np.zeros((n, 3), np.float32),
+           "albedo": np.zeros((n, 3), np.float32), "depth": np.full(n, np.inf, np.float32),
+           "mask": np.zeros(n, np.float32)}
+    has_geometry = len(geo.face_normals_view) > 0
+    rows_per_chunk = max(1, CHUNK // max(W, 1))
 
     def work(start, stop):
-        k = np.arange(start, stop)
-        rows, cols = np.divmod(k, W)
-        d_view = view_directions(view, rows, cols)
-        t0 = near_offset / -d_view[:, 2]         # start on the near plane
-        d_world = (d_view @ to_world.T).astype(np.float32)
-        org = (origin + d_world * t0[:, None]).astype(np.float32)
-        if len(geo.face_normals_view):
-            hits = es.run(org, d_world, query="INTERSECT", output=1)
-            prim = hits["primID"]
-            t = np.where(prim >= 0, hits["tfar"].astype(np.float64) + t0, np.inf)
-            u, v = hits["u"], hits["v"]
-        else:
-            prim = np.full(len(k), -1, np.int32)
-            t = np.full(len(k), np.inf)
-            u = v = np.zeros(len(k), np.float32)
-        return shade_hits(d_view, t, prim, u, v, geo, view.near, view.far)
+        r0, r1 = start // W, stop // W
+        d = np.empty((r1 - r0, W, 3), np.float32)
+        d[..., 0] = xs[None, :]
+        d[..., 1] = ys[r0:r1, None]
+        d[..., 2] = -1.0
+        d = d.reshape(-1, 3)
+        inv_len = 1.0 / np.sqrt(np.einsum("ij,ij->i", d, d))
+        d *= inv_len[:, None]                       # unit view-space directions
+        if not has_geometry:
+            return
+        d_world = d @ rot                           # view → world is the transpose
+        t0 = near_offset * (1.0 / inv_len)          # start on the near plane: near / -d.z
+        org = origin + d_world * t0[:, None]
+        hits = es.run(org, d_world, query="INTERSECT", output=1)
+        prim = hits["primID"]
+        t_hit = np.where(prim >= 0, hits["tfar"] + t0, np.inf).astype(np.float32)
+        shade_hits(d, t_hit, prim, hits["u"], hits["v"], geo, view.near, view.far, out,
+                   slice(start, stop))
 
     bar = None
     if progress and n >= 1 << 20:
         from tqdm import tqdm
         bar = tqdm(total=n, unit="ray", desc="Embree G-buffer", leave=False)
     try:
-        parts = chunked_map(work, n, progress=bar)
+        chunked_map(work, n, chunk=rows_per_chunk * W, progress=bar)
     finally:
         if bar is not None:
             bar.close()
-    names = ("position", "normal", "albedo", "depth", "mask")
-    out = {}
-    for i, name in enumerate(names):
-        arr = np.concatenate([p[i] for p in parts]) if parts else np.zeros((0,), np.float32)
-        out[name] = arr.reshape((H, W, 3) if arr.ndim == 2 else (H, W))
-    return out
+    return {k: v.reshape((H, W, 3) if v.ndim == 2 else (H, W)) for k, v in out.items()}
 
 
 @register
