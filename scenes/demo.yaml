@@ -3,7 +3,7 @@
 # and between the stacked boxes. Primitives only: needs no file outside the package.
 name: demo
 description: room corner with spheres, stacked boxes and a column
-camera: {position: [4.2, 3.2, 6.0], look_at: [-0.6, 0.9, -1.0], up: [0, 1, 0], fov_y: 50,
+camera: {position: [3.4, 2.4, 4.2], look_at: [-0.9, 0.8, -1.3], up: [0, 1, 0], fov_y: 55,
          near: 0.05, far: 100}
 image: {width: 640, height: 360}
 objects:
@@ -47,6 +47,6 @@ objects:
     transform: {translate: [-0.4, 1.3, 0.4]}
     material: {albedo: [0.85, 0.85, 0.85]}
 lights:
-  - {type: directional, direction: [-0.5, -1.0, -0.6], color: [1.0, 0.96, 0.9], intensity: 0.7}
-  - {type: point, position: [3.0, 4.5, 3.0], color: [0.9, 0.95, 1.0], intensity: 0.35}
+  - {type: directional, direction: [-0.5, -1.0, -0.6], color: [1.0, 0.96, 0.9], intensity: 0.55}
+  - {type: point, position: [3.0, 4.5, 3.0], color: [0.9, 0.95, 1.0], intensity: 0.2}
 effects: {ao: true, shading: true}

@@ -143,11 +143,31 @@ def _round_out(lo64: np.ndarray, hi64: np.ndarray):
     return lo.astype(np.float32), hi.astype(np.float32)
 
 
-def _area(mn, mx, axis=0):
-    """Half surface area of boxes; the xyz coordinates run along ``axis``."""
-    d = mx - mn
+def _neg_area(b, axis):
+    """Half surface area of boxes stored as (lo xyz, -hi xyz) along ``axis``."""
+    lo = np.take(b, [0, 1, 2], axis=axis)
+    nhi = np.take(b, [3, 4, 5], axis=axis)
+    d = -(lo + nhi)                     # hi - lo
     x, y, z = (np.take(d, i, axis=axis) for i in range(3))
     return x * y + y * z + z * x
+
+
+def _prefix_min(a, out):
+    """out[j] = min(a[0..j]) along axis 0 (a loop of slab minima: faster
+    than ufunc.accumulate for short axes)."""
+    out[0] = a[0]
+    for j in range(1, out.shape[0]):
+        np.minimum(out[j - 1], a[j], out=out[j])
+    return out
+
+
+def _suffix_min(a, out):
+    """out[j] = min(a[j+1..end]) along axis 0; out has len(a) - 1 rows."""
+    last = out.shape[0] - 1
+    out[last] = a[last + 1]
+    for j in range(last - 1, -1, -1):
+        np.minimum(out[j + 1], a[j + 1], out=out[j])
+    return out
 
 
 def _median_sides(C, cnt, starts, a_seg, segs, side):
@@ -174,7 +194,7 @@ def _median_sides(C, cnt, starts, a_seg, segs, side):
 
 
 def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
-    """Binned SAH for segments of D (n,9: lo, hi, centroid); side (True = right)."""
+    """Binned SAH for segments of D (n,9: lo, -hi, centroid); side (True = right)."""
     k = len(cnt)
     n = D.shape[0]
     starts = np.cumsum(cnt) - cnt
@@ -185,35 +205,38 @@ def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
     ext = cmax - cmin
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         scale = np.where(ext > 0, np.float32(bins * (1.0 - 2.0 ** -12)) / ext, np.float32(0))
-        b = (C - cmin[a_seg]) * scale.astype(np.float32)[a_seg]
-        b[~(b >= 0)] = 0            # NaN (non-finite input) and negative rounding
-    b = b.astype(np.int64)
+        scale = scale.astype(np.float32)
+        if k == 1:
+            bf = (C - cmin) * scale
+        else:
+            bf = (C - cmin[a_seg]) * scale[a_seg]
+        np.fmax(bf, 0, out=bf)          # NaN (non-finite input) and rounding -> 0
+    b = bf.astype(np.intp)
     np.minimum(b, bins - 1, out=b)
+    del bf
 
-    # Per (coord, axis, bin, segment) bounds; bins before segments so the
-    # prefix scans run over long contiguous rows.
-    nb = k * bins
-    key = b * k + a_seg[:, None]                         # (n,3)
-    cntb = np.empty((3, nb), dtype=np.int64)
-    bmin = np.full((3, 3, nb), np.inf, dtype=np.float32)
-    bmax = np.full((3, 3, nb), -np.inf, dtype=np.float32)
+    # Per (bin, coord, axis, segment) bounds as (lo, -hi) minima; bins first
+    # so the prefix scans run over contiguous slabs.
+    k3 = 3 * k
+    nb = bins * 6 * k3
+    bb = np.full(nb, np.inf, dtype=np.float32)
+    cntb = np.zeros(bins * k3, dtype=np.intp)
     for a in range(3):
-        ka = np.ascontiguousarray(key[:, a])
-        cntb[a] = np.bincount(ka, minlength=nb)
-        for c in range(3):
-            np.minimum.at(bmin[c, a], ka, D[:, c])
-            np.maximum.at(bmax[c, a], ka, D[:, 3 + c])
-    cntb = cntb.reshape(3, bins, k)
-    bmin = bmin.reshape(3, 3, bins, k)
-    bmax = bmax.reshape(3, 3, bins, k)
-    lmin = np.minimum.accumulate(bmin, axis=2)[:, :, :-1]
-    lmax = np.maximum.accumulate(bmax, axis=2)[:, :, :-1]
-    rmin = np.minimum.accumulate(bmin[:, :, ::-1], axis=2)[:, :, ::-1][:, :, 1:]
-    rmax = np.maximum.accumulate(bmax[:, :, ::-1], axis=2)[:, :, ::-1][:, :, 1:]
-    nl = np.cumsum(cntb, axis=1)[:, :-1]               # (axis, bins-1, k)
+        base = b[:, a] * k3 + (a * k + a_seg)
+        cntb += np.bincount(base, minlength=bins * k3)
+        base = b[:, a] * (6 * k3) + (a * k + a_seg)
+        for c in range(6):
+            np.minimum.at(bb, base, D[:, c])
+            if c < 5:
+                base += k3
+    bb = bb.reshape(bins, 6, 3, k)
+    cntb = cntb.reshape(bins, 3, k)
+    L = _prefix_min(bb[:-1], np.empty((bins - 1, 6, 3, k), np.float32))
+    R = _suffix_min(bb, np.empty((bins - 1, 6, 3, k), np.float32))
+    nl = np.cumsum(cntb, axis=0)[:-1]                  # (bins-1, axis, k)
     nr = cnt - nl
     with np.errstate(invalid="ignore", over="ignore"):
-        cost = nl.astype(np.float32) * _area(lmin, lmax) + nr.astype(np.float32) * _area(rmin, rmax)
+        cost = nl.astype(np.float32) * _neg_area(L, 1) + nr.astype(np.float32) * _neg_area(R, 1)
         cost *= 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / cnt).astype(np.float32)
     valid = (nl > 0) & (nr > 0)
     valid &= level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
@@ -221,8 +244,8 @@ def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
     best = np.argmin(cost, axis=0)
     best_cost = cost[best, np.arange(k)]
     ok = np.isfinite(best_cost)
-    ax = best // (bins - 1)
-    split = best % (bins - 1) + 1
+    ax = best % 3
+    split = best // 3 + 1
     side = np.take_along_axis(b, ax[a_seg][:, None], axis=1)[:, 0] >= split[a_seg]
     if not np.all(ok):
         _median_sides(C, cnt, starts, a_seg, ~ok, side)
@@ -254,10 +277,7 @@ def _sweep_chunk(D, cnt, starts, sg, W, level, leaf_size, max_depth, side):
     rows = np.repeat(np.arange(kg), c_g)
     cols = np.arange(len(rows)) - np.repeat(np.cumsum(c_g) - c_g, c_g)
     el = np.repeat(starts[sg], c_g) + cols
-    m = np.empty((W, 9, kg), dtype=np.float32)
-    m[:, 0:3] = np.inf          # lo
-    m[:, 3:6] = -np.inf         # hi
-    m[:, 6:9] = np.inf          # centroid: padding sorts last
+    m = np.full((W, 9, kg), np.inf, dtype=np.float32)   # padding: empty box, sorts last
     m[cols, :, rows] = D[el]
     order = np.argsort(m[:, 6:9], axis=0, kind="stable")     # (W, axis, kg)
     i = np.arange(1, W)[:, None]
@@ -268,22 +288,21 @@ def _sweep_chunk(D, cnt, starts, sg, W, level, leaf_size, max_depth, side):
     bias = 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / c_g).astype(np.float32)
     nlf = nl.astype(np.float32)
     nrf = nr.astype(np.float32)
-    costs = np.empty((3, W - 1, kg), dtype=np.float32)
+    costs = np.empty((W - 1, 3, kg), dtype=np.float32)
+    L = np.empty((W - 1, 6, kg), np.float32)
+    R = np.empty((W - 1, 6, kg), np.float32)
     for a in range(3):
         s = np.take_along_axis(m[:, 0:6], order[:, a:a + 1], axis=0)    # (W, 6, kg)
+        _prefix_min(s, L)
+        _suffix_min(s, R)
         with np.errstate(invalid="ignore", over="ignore"):
-            al = _area(np.minimum.accumulate(s[:-1, 0:3], axis=0),
-                       np.maximum.accumulate(s[:-1, 3:6], axis=0), axis=1)
-            r = s[::-1]
-            ar = _area(np.minimum.accumulate(r[:-1, 0:3], axis=0),
-                       np.maximum.accumulate(r[:-1, 3:6], axis=0), axis=1)[::-1]
-            cst = (nlf * al + nrf * ar) * bias
-        costs[a] = np.where(valid, cst, np.float32(np.inf))
+            cst = (nlf * _neg_area(L, 1) + nrf * _neg_area(R, 1)) * bias
+        costs[:, a] = np.where(valid, cst, np.float32(np.inf))
     costs = costs.reshape(3 * (W - 1), kg)
     best = np.argmin(costs, axis=0)
     best_cost = costs[best, np.arange(kg)]
-    ax = best // (W - 1)
-    split = best % (W - 1) + 1
+    ax = best % 3
+    split = best // 3 + 1
     # The median split (split = cnt // 2) always satisfies the depth limit, so
     # a non-finite best cost only comes from non-finite data: split by rank.
     bad = ~np.isfinite(best_cost)
@@ -352,9 +371,9 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
         hi64 += pad[:, None]
     tlo, thi = _round_out(lo64, hi64)
     del w0, w1, w2, lo64, hi64
-    D0 = np.empty((N, 9), np.float32)          # per triangle: lo, hi, centroid
+    D0 = np.empty((N, 9), np.float32)          # per triangle: lo, -hi, centroid
     D0[:, 0:3] = tlo
-    D0[:, 3:6] = thi
+    D0[:, 3:6] = -thi
     D0[:, 6:9] = 0.5 * (tlo.astype(np.float64) + thi)
     del tlo, thi
 
@@ -377,8 +396,9 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
         depth = level + 1
         starts = np.cumsum(seg_cnt) - seg_cnt
         D = D0 if level == 0 else np.take(D0, a_tri, axis=0)
-        node_lo[seg_node] = np.minimum.reduceat(D[:, 0:3], starts, axis=0)
-        node_hi[seg_node] = np.maximum.reduceat(D[:, 3:6], starts, axis=0)
+        nb = np.minimum.reduceat(D[:, 0:6], starts, axis=0)
+        node_lo[seg_node] = nb[:, 0:3]
+        node_hi[seg_node] = -nb[:, 3:6]
         leaf = seg_cnt <= leaf_size
         if np.any(leaf):
             a_seg = np.repeat(np.arange(len(seg_cnt)), seg_cnt)
