@@ -1,7 +1,6 @@
 """Where packaged kernels, graphs and scenes live, in a checkout and after `pip install .`."""
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parent.parent
@@ -11,7 +10,7 @@ def _folder(kind: str) -> Path:
     in_checkout = _REPO / kind
     if in_checkout.is_dir() and (_REPO / "pyproject.toml").is_file():
         return in_checkout
-    return Path(str(resources.files(f"clao.{kind}")))
+    return Path(__file__).resolve().parent / kind     # installed as clao/<kind>/
 
 
 def kernels_dir() -> Path:

@@ -5,7 +5,7 @@
  *     colour = L AO^e                                    (ao_ambient_only = 0)
  *     colour = a C AO^e + sum_lights (...)               (ao_ambient_only = 1)
  * with a = ambient, B = shininess, e = ao_power, AO clamped to [0, 1] (AO = 1 when has_ao is
- * 0; pow(x, 0) = 1 even at x = 0). Lights are in view space: directional lights carry the
+ * 0; x^0 = 1 even at x = 0). Lights are in view space: directional lights carry the
  * unit direction toward the light; point lights their position, l = |pos - p|, and
  * att = 1 / max(|pos - p|^2, 1e-12) with inverse-square falloff, else 1. Colour is linear RGB,
  * not clamped. Pixels with mask <= 0.5 (background) get the background colour. n is
@@ -26,6 +26,13 @@
  *   color    float[H*W*3]   output, linear RGB
  */
 #include "common.h"
+
+/* x^y for x in [0, 1], y >= 0, with x^0 = 1 (also at x = 0): exp2(y log2 x), several times
+ * cheaper than the general pow() on PoCL; relative error ~ (1 + |y log2 x|) * a few ulp. */
+inline float pow01(float x, float y) {
+    if (y == 0.0f) return 1.0f;
+    return x > 0.0f ? exp2(y * log2(x)) : 0.0f;
+}
 
 __kernel void blinn_phong(__global const float* restrict position,
                           __global const float* restrict normal,
@@ -64,12 +71,12 @@ __kernel void blinn_phong(__global const float* restrict position,
         const float ndl = dot(n, l);
         if (ndl > 0.0f) {
             const float3 h = safe_normalize(l + v, n);
-            const float spec = pow(fmax(dot(n, h), 0.0f), shininess);
+            const float spec = pow01(fmin(fmax(dot(n, h), 0.0f), 1.0f), shininess);
             direct += (float3)(lk[4], lk[5], lk[6]) * att * (ndl * c + spec);
         }
     }
 
-    const float occ = has_ao ? pow(clamp01(ao[idx]), ao_power) : 1.0f;
+    const float occ = has_ao ? pow01(clamp01(ao[idx]), ao_power) : 1.0f;
     const float3 amb = ambient * c;
     const float3 out = ao_ambient_only ? amb * occ + direct : (amb + direct) * occ;
     vstore3(out, idx, color);

@@ -38,7 +38,7 @@ def blinn_phong_reference(position, normal, albedo, mask, ao, lights, *, ambient
             l = np.broadcast_to(lv, p.shape)
         ndl = _dot(n, l)
         h = safe_normalize(l + v, n)
-        spec = np.maximum(_dot(n, h), 0.0) ** shininess
+        spec = np.clip(_dot(n, h), 0.0, 1.0) ** shininess
         direct += np.where(ndl > 0, row[4:7] * att * (ndl * c + spec), 0.0)
     if ao is None:
         occ = np.ones(p.shape[:2] + (1,))
