@@ -143,7 +143,7 @@ class SceneSpec(_Strict):
     camera: CameraSpec = CameraSpec()
     image: ImageSpec = ImageSpec()
     objects: list[ObjectSpec] = Field(default_factory=list)
-    lights: list[LightSpec] = Field(default_factory=list)
+    lights: Optional[list[LightSpec]] = None     # absent: a default light from the camera
     effects: EffectsSpec = EffectsSpec()
 
 
@@ -199,7 +199,7 @@ class Scene:
     width: int
     height: int
     objects: list[SceneObject] = field(default_factory=list)
-    lights: list[Light] = field(default_factory=list)
+    lights: list[Light] | None = None           # None: the file names no lights
     effects: dict = field(default_factory=lambda: {"ao": True, "shading": True})
     cache: dict = field(default_factory=dict, repr=False)   # acceleration structures, once
 
@@ -375,7 +375,8 @@ def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:
                     np.array(c.up, float), c.fov_y, c.near, c.far)
     lights = [Light(ls.type, None if ls.position is None else np.array(ls.position, float),
                     None if ls.direction is None else np.array(ls.direction, float),
-                    np.array(ls.color, float), ls.intensity, ls.falloff) for ls in spec.lights]
+                    np.array(ls.color, float), ls.intensity, ls.falloff)
+              for ls in spec.lights] if spec.lights is not None else None
     name = spec.name or (path.stem if path else "scene")
     return Scene(name, str(path) if path else None, camera, spec.image.width, spec.image.height,
                  objects, lights, {"ao": spec.effects.ao, "shading": spec.effects.shading})

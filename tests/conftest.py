@@ -66,7 +66,7 @@ def synthetic_gbuffer(width=48, height=32, fov_y=60.0, seed=0):
     ts = np.where(disc > 0, b - np.sqrt(np.maximum(disc, 0)), np.inf)
     hit = (ts > 0) & (ts < tmin)
     tmin = np.where(hit, ts, tmin)
-    p_s = d * ts[..., None]
+    p_s = d * np.where(np.isfinite(ts), ts, 0.0)[..., None]
     nrm[hit] = ((p_s - c) / r)[hit]
     mask = np.isfinite(tmin)
     pos = np.where(mask[..., None], d * np.where(mask, tmin, 0)[..., None], 0.0)

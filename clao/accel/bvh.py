@@ -209,7 +209,8 @@ def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
         if k == 1:
             bf = (C - cmin) * scale
         else:
-            bf = (C - cmin[a_seg]) * scale[a_seg]
+            bf = C - np.repeat(cmin, cnt, axis=0)
+            bf *= np.repeat(scale, cnt, axis=0)
         np.fmax(bf, 0, out=bf)          # NaN (non-finite input) and rounding -> 0
     b = bf.astype(np.intp)
     np.minimum(b, bins - 1, out=b)
@@ -246,7 +247,8 @@ def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
     ok = np.isfinite(best_cost)
     ax = best % 3
     split = best // 3 + 1
-    side = np.take_along_axis(b, ax[a_seg][:, None], axis=1)[:, 0] >= split[a_seg]
+    flat = np.arange(0, 3 * n, 3) + np.repeat(ax, cnt)
+    side = np.take(b.reshape(-1), flat) >= np.repeat(split, cnt)
     if not np.all(ok):
         _median_sides(C, cnt, starts, a_seg, ~ok, side)
     return side

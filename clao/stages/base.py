@@ -165,19 +165,25 @@ class Stage:
         raise NotImplementedError
 
 
-def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View,
-              device: Device | str | None = None, seed: int = 0, **params) -> dict:
-    """Run one stage on numpy arrays, without a graph: `{port: array}` in, `{port: array}` out.
+def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View | None,
+              device: Device | str | None = None, *, scene=None, base_seed: int = 0,
+              node: str | None = None, params=None, **param_values) -> dict:
+    """Run one stage on numpy arrays, without a graph: `{port: array}` in, `{port: array}`
+    out, plus `_device_ms` and `_host_ms`.
 
-    Lets every stage be called from Python directly (tests, notebooks, sweeps).
+    Parameters come as keywords (`samples=16`, `seed=3`: a node's own seed) or as a ready
+    `params` model. `base_seed` and `node` are what a graph run would derive a seed from
+    when the stage has no `seed` of its own. Lets every stage be called from Python
+    directly (tests, notebooks, sweeps).
     """
     from ..device import get_device
     from . import get_stage
 
     cls = get_stage(stage_name)
     dev = get_device(device)
-    ctx = RunContext(device=dev, view=view, base_seed=seed, node=stage_name.split(".")[-1])
-    model = cls.Params(**params)
+    ctx = RunContext(device=dev, view=view, scene=scene, base_seed=base_seed,
+                     node=node or stage_name.split(".")[-1])
+    model = params if params is not None else cls.Params(**param_values)
     images = {k: Image.from_host(v) for k, v in inputs.items() if v is not None}
     t0 = time.perf_counter()
     out = cls().run(ctx, images, model)
@@ -185,4 +191,7 @@ def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View,
     dev.queue.finish()
     result["_device_ms"] = sum(event_ms(e) for e in ctx.events)
     result["_host_ms"] = (time.perf_counter() - t0) * 1e3
+    for img in list(images.values()) + list(out.values()):
+        if img is not None:
+            img.release()
     return result

@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams
+from .base import Image, Port, RunContext, Stage, StageParams, run_stage
 
 KERNEL_FILE = "blinn_phong.cl"
 LIGHT_FLOATS = 8
@@ -61,14 +61,18 @@ def pack_lights(lights, view_matrix=None) -> np.ndarray:
 
 
 def scene_lights(scene) -> np.ndarray:
-    """The packed view-space light table for `ctx.scene` (DEFAULT_LIGHT when None)."""
+    """The packed view-space light table for `ctx.scene`: DEFAULT_LIGHT when there is no
+    scene or its file says nothing of lights; `lights: []` means ambient light only."""
     if scene is None:
         return pack_lights([DEFAULT_LIGHT])
     camera = getattr(scene, "camera", None)
     vm = getattr(camera, "view_matrix", None) if camera is not None else None
     if callable(vm):
         vm = vm()
-    return pack_lights(getattr(scene, "lights", None) or [], vm)
+    lights = getattr(scene, "lights", None)
+    if lights is None:      # the scene file has no `lights:` at all: the default light
+        return pack_lights([DEFAULT_LIGHT])
+    return pack_lights(lights, vm)
 
 
 class BlinnPhongParams(StageParams):
@@ -147,8 +151,6 @@ def blinn_phong(position: np.ndarray, normal: np.ndarray, albedo: np.ndarray,
     Returns:
         Linear RGB (unclamped), float32 (H, W, 3); background pixels get `background`.
     """
-    from .ssao import _run_direct
-
     params = BlinnPhongParams(ambient=ambient, shininess=shininess, ao_power=ao_power,
                               ao_ambient_only=ao_ambient_only, background=list(background))
     scene = None
@@ -156,5 +158,5 @@ def blinn_phong(position: np.ndarray, normal: np.ndarray, albedo: np.ndarray,
         scene = SimpleNamespace(lights=list(lights), camera=SimpleNamespace(
             view_matrix=np.eye(4) if view_matrix is None else view_matrix))
     inputs = {"position": position, "normal": normal, "albedo": albedo, "mask": mask, "ao": ao}
-    return _run_direct(BlinnPhong, inputs, None, device, params, scene=scene,
-                       node="blinn_phong")["color"]
+    return run_stage(BlinnPhong.name, inputs, None, device, scene=scene, params=params,
+                     node="blinn_phong")["color"]

@@ -11,7 +11,7 @@ import numpy as np
 from pydantic import Field
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View
+from .base import Image, Port, RunContext, Stage, StageParams, View, run_stage
 
 KERNEL_FILE = "ssao.cl"
 
@@ -132,19 +132,8 @@ def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
     """
     params = SSAOParams(samples=samples, radius=radius, bias=bias, noise_size=noise_size,
                         seed=seed)
-    out = _run_direct(SSAO, {"position": position, "normal": normal, "depth": depth},
-                      view, device, params)
+    out = run_stage(SSAO.name, {"position": position, "normal": normal, "depth": depth},
+                    view, device, params=params, node="ssao")
     return out["ao"]
 
 
-def _run_direct(cls, inputs, view, device, params, scene=None, node="ssao") -> dict:
-    """Like `run_stage`, but with a ready Params model (whose `seed` field would collide
-    with run_stage's base-seed argument) and an optional scene."""
-    from ..device import get_device
-
-    ctx = RunContext(device=get_device(device), view=view, scene=scene, node=node)
-    images = {k: Image.from_host(v) for k, v in inputs.items() if v is not None}
-    out = cls().run(ctx, images, params)
-    result = {k: v.host_array(ctx) for k, v in out.items() if v is not None}
-    ctx.device.queue.finish()
-    return result
