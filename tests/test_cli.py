@@ -153,12 +153,13 @@ class TestErrors:
 def test_gbuffer_load_roundtrip(tmp_path):
     """A user's own G-buffer: save the demo's, load it back through gbuffer.load."""
     import clao
+    from clao.scene import load_scene
     r = clao.render("demo", size=(48, 32), outputs=["gbuffer.depth", "gbuffer.normal",
                                                      "gbuffer.albedo", "ao_raw"])
     depth = r.outputs["gbuffer.depth"].copy()
     depth[0, 0] = np.nan                      # a user's NaN becomes background
     np.savez(tmp_path / "gb.npz", depth=depth, normal=r.outputs["gbuffer.normal"],
-             albedo=r.outputs["gbuffer.albedo"], fov_y=50.0)
+             albedo=r.outputs["gbuffer.albedo"], fov_y=load_scene("demo").camera.fov_y)
     graph = tmp_path / "load.yaml"
     from clao.resources import graphs_dir
     text = (graphs_dir() / "ssao.yaml").read_text().replace(
