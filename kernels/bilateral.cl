@@ -1,7 +1,7 @@
 /* bilateral.cl — one separable pass of a depth-aware Gaussian blur (stage `filter.bilateral`).
  *
  * Kernels `bilateral_x` (along rows: taps (i, j+k)) and `bilateral_y` (along columns: taps
- * (i+k, j)), k in [-radius, radius]. A tap is kept where it lies inside the image, is not
+ * (i+k, j)), k in [-RADIUS, RADIUS]. A tap is kept where it lies inside the image, is not
  * background, has a finite src value, and |depth(tap) - depth(c)| <= depth_threshold *
  * depth(c). With Gaussian weights w_|k| (host-computed, w_0 = 1), over the kept taps:
  *     out = base + sum w_k (src_k - base) / sum w_k,   base = src(c) if finite, else 0
@@ -10,6 +10,15 @@
  * then. Non-finite src taps (NaN, +-inf) are skipped, so they do not spread; a pixel whose
  * kept taps are all non-finite (only possible when src(c) is) outputs src(c) unchanged.
  * Background pixels (depth +inf, or not > 0) output src(c) unchanged (AO 1 stays 1).
+ * Taps are summed in order k = -RADIUS..RADIUS; a dropped tap adds exactly +0 to both sums.
+ *
+ * Compile-time define: RADIUS (pixels, >= 1; the host builds one program per radius).
+ *
+ * Written for PoCL's CPU work-group vectoriser as well as GPUs: the tap loop has a
+ * compile-time trip count and is unrolled, its body is branch-free (a tap outside the image
+ * is a masked load, a dropped tap gets weight 0 by select, never by multiplying a NaN), and
+ * no OpenCL builtin is called (PoCL's CPU builtins are out-of-line calls, which stop the
+ * vectoriser); fabs/isfinite are spelt with comparisons, with the same NaN behaviour.
  *
  * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded, so the
  * kernels bounds-check (x = column j < width, y = row i < height). No local memory: taps are
@@ -19,17 +28,24 @@
  * Buffers (row-major, row 0 = top):
  *   src      float[H*W]       input scalar image (e.g. AO)
  *   depth    float[H*W]       -z of the view-space position; +inf at background
- *   weights  float[radius+1]  Gaussian weights w_0..w_radius (constant memory)
+ *   weights  float[RADIUS+1]  Gaussian weights w_0..w_RADIUS (constant memory)
  *   out      float[H*W]       output (must not alias src)
- * Scalars: width, height; radius (pixels, >= 0); depth_threshold (relative, >= 0).
+ * Scalars: width, height; depth_threshold (relative, >= 0).
  */
 #include "common.h"
+
+#ifndef RADIUS
+#define RADIUS 4
+#endif
+
+/* isfinite(x) without a builtin call: x - x is 0 for finite x, NaN for +-inf and NaN. */
+inline int bl_finite(float x) { return (x - x) == 0.0f; }
 
 inline void bilateral_pass(__global const float* restrict src,
                            __global const float* restrict depth,
                            __constant float* weights,
                            __global float* restrict out,
-                           int width, int height, int radius, float depth_threshold,
+                           int width, int height, float depth_threshold,
                            const int along_x)
 {
     const int j = get_global_id(0);
@@ -39,43 +55,49 @@ inline void bilateral_pass(__global const float* restrict src,
 
     const float vc = src[c];
     const float dc = depth[c];
-    if (is_background(dc)) { out[c] = vc; return; }
+    const int fg = (dc < INFINITY) & (dc > 0.0f);       /* !is_background(dc) */
 
     const int pos = along_x ? j : i;
     const int len = along_x ? width : height;
     const int stride = along_x ? 1 : width;
-    const int k0 = max(-radius, -pos);
-    const int k1 = min(radius, len - 1 - pos);
     const float tol = depth_threshold * dc;
-    const float base = isfinite(vc) ? vc : 0.0f;
+    const float base = bl_finite(vc) ? vc : 0.0f;
 
     float sum = 0.0f, wsum = 0.0f;
-    for (int k = k0; k <= k1; ++k) {
+#if RADIUS <= 32
+#pragma unroll
+#endif
+    for (int k = -RADIUS; k <= RADIUS; ++k) {
+        const int q = pos + k;
+        const int in = (q >= 0) & (q < len);            /* tap inside the image */
         const int tap = c + k * stride;
-        const float v = src[tap];
-        const float d = depth[tap];
-        if (!isfinite(v) || is_background(d) || !(fabs(d - dc) <= tol)) continue;
-        const float w = weights[abs(k)];
-        sum += w * (v - base);
+        const float v = in ? src[tap] : NAN;            /* masked loads */
+        const float d = in ? depth[tap] : INFINITY;
+        const float dd = d - dc;                        /* |dd| <= tol, NaN -> false */
+        const int keep = bl_finite(v) & (d < INFINITY) & (d > 0.0f)
+                       & (dd <= tol) & (-dd <= tol);
+        const float w = keep ? weights[k < 0 ? -k : k] : 0.0f;
+        sum += w * (keep ? v - base : 0.0f);
         wsum += w;
     }
-    out[c] = wsum > 0.0f ? base + sum / wsum : vc;
+    const float res = wsum > 0.0f ? base + sum / wsum : vc;
+    out[c] = fg ? res : vc;
 }
 
 __kernel void bilateral_x(__global const float* restrict src,
                           __global const float* restrict depth,
                           __constant float* weights,
                           __global float* restrict out,
-                          int width, int height, int radius, float depth_threshold)
+                          int width, int height, float depth_threshold)
 {
-    bilateral_pass(src, depth, weights, out, width, height, radius, depth_threshold, 1);
+    bilateral_pass(src, depth, weights, out, width, height, depth_threshold, 1);
 }
 
 __kernel void bilateral_y(__global const float* restrict src,
                           __global const float* restrict depth,
                           __constant float* weights,
                           __global float* restrict out,
-                          int width, int height, int radius, float depth_threshold)
+                          int width, int height, float depth_threshold)
 {
-    bilateral_pass(src, depth, weights, out, width, height, radius, depth_threshold, 0);
+    bilateral_pass(src, depth, weights, out, width, height, depth_threshold, 0);
 }

@@ -13,11 +13,19 @@
  * Background pixels (depth +inf, or not > 0) get AO exactly 1.
  *
  * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1).
+ *
+ * Written for PoCL's CPU work-group vectoriser as well as GPUs: the sample loop has a
+ * compile-time trip count and is unrolled, and each work-item runs straight-line code (the
+ * frame's two cases, the off-screen / background / range tests and the background pixel
+ * are all computed and selected; the depth tap is a masked load at a clamped index). No
+ * OpenCL builtin is called on x86 CPU compilers (PoCL's CPU builtins are out-of-line calls
+ * that stop the vectoriser): 1/sqrt is clang's __builtin_sqrtf and a division there, rsqrt
+ * elsewhere (GPUs); min, fabs, clamp, dot, cross and vload3 are spelt out.
  * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded to it,
  * so every kernel bounds-checks (x = column j < width, y = row i < height). No local memory.
  *
  * Buffers (row-major, row 0 = top of the image):
- *   position  float[H*W*3]  view-space position, packed float3 (vload3)
+ *   position  float[H*W*3]  view-space position, packed float3 (x y z)
  *   normal    float[H*W*3]  view-space unit normal facing the camera, packed float3
  *   depth     float[H*W]    -z of position; +inf at background
  *   samples   float[SAMPLES*3]        tangent-space kernel points, packed float3 (constant)
@@ -34,9 +42,16 @@
 #ifndef NOISE_SIZE
 #define NOISE_SIZE 4
 #endif
-
 /* Gram-Schmidt is used while |r - n(r.n)|^2 > SSAO_GS_EPS * |r|^2 (the reference matches). */
 #define SSAO_GS_EPS 1e-6f
+
+/* 1/sqrt(x): exact sqrt and a division on x86 CPU OpenCL (a builtin-free instruction there),
+ * the rsqrt builtin elsewhere. */
+#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+#define SS_RSQRT(x) (1.0f / __builtin_sqrtf(x))
+#else
+#define SS_RSQRT(x) rsqrt(x)
+#endif
 
 __kernel void ssao(__global const float* restrict position,
                    __global const float* restrict normal,
@@ -53,37 +68,75 @@ __kernel void ssao(__global const float* restrict position,
     const int idx = i * width + j;
 
     const float d = depth[idx];
-    if (is_background(d)) { ao[idx] = 1.0f; return; }
+    const int fg = (d < INFINITY) & (d > 0.0f);         /* !is_background(d) */
 
-    const float3 p = vload3(idx, position);
-    const float3 n = safe_normalize(vload3(idx, normal), (float3)(0.0f, 0.0f, 1.0f));
-    const float3 r = vload3((i % NOISE_SIZE) * NOISE_SIZE + (j % NOISE_SIZE), noise);
-
-    float3 tg, bt;
-    const float3 g = r - n * dot(r, n);
-    const float g2 = dot(g, g);
-    if (g2 > SSAO_GS_EPS * dot(r, r) && g2 > CLAO_EPS) {
-        tg = g * rsqrt(g2);
-        bt = cross(n, tg);
-    } else {
-        onb_frisvad(n, &tg, &bt);
+    const float px = position[3 * idx], py = position[3 * idx + 1], pz = position[3 * idx + 2];
+    float nx = normal[3 * idx], ny = normal[3 * idx + 1], nz = normal[3 * idx + 2];
+    {   /* n = safe_normalize(n, +z) */
+        const float l2 = nx * nx + ny * ny + nz * nz;
+        const int ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
+        const float s = SS_RSQRT(ok ? l2 : 1.0f);
+        nx = ok ? nx * s : 0.0f;
+        ny = ok ? ny * s : 0.0f;
+        nz = ok ? nz * s : 1.0f;
     }
+    const int ni = ((i % NOISE_SIZE) * NOISE_SIZE + (j % NOISE_SIZE)) * 3;
+    const float rx = noise[ni], ry = noise[ni + 1], rz = noise[ni + 2];
+
+    /* Frame: Gram-Schmidt T = normalize(r - n(r.n)), B = n x T where it is well defined,
+     * else onb_frisvad(n) (common.h), both computed and selected. */
+    const float rn = rx * nx + ry * ny + rz * nz;
+    const float gx = rx - nx * rn, gy = ry - ny * rn, gz = rz - nz * rn;
+    const float g2 = gx * gx + gy * gy + gz * gz;
+    const int gs = (g2 > SSAO_GS_EPS * (rx * rx + ry * ry + rz * rz)) & (g2 > CLAO_EPS);
+    float tx, ty, tz, bx, by, bz;
+    {
+        const float gi = SS_RSQRT(gs ? g2 : 1.0f);
+        const float ax = gx * gi, ay = gy * gi, az = gz * gi;
+        const float sg = nz >= 0.0f ? 1.0f : -1.0f;
+        const float a = -1.0f / (sg + nz);
+        const float c = nx * ny * a;
+        tx = gs ? ax : 1.0f + sg * nx * nx * a;
+        ty = gs ? ay : sg * c;
+        tz = gs ? az : -sg * nx;
+        bx = gs ? ny * az - nz * ay : c;
+        by = gs ? nz * ax - nx * az : sg + ny * ny * a;
+        bz = gs ? nx * ay - ny * ax : -ny;
+    }
+    /* S = P + radius (T k.x + B k.y + N k.z), with radius folded into the frame. */
+    const float rtx = radius * tx, rty = radius * ty, rtz = radius * tz;
+    const float rbx = radius * bx, rby = radius * by, rbz = radius * bz;
+    const float rnx = radius * nx, rny = radius * ny, rnz = radius * nz;
+    const float fw = (float)width, fh = (float)height;
 
     float occlusion = 0.0f;
+#if SAMPLES <= 64
+#pragma unroll
+#endif
     for (int s = 0; s < SAMPLES; ++s) {
-        const float3 k = vload3(s, samples);
-        const float3 sp = p + radius * (tg * k.x + bt * k.y + n * k.z);
-        const float2 xy = project_to_pixel(sp, width, height, at, t);
-        if (!(xy.x >= 0.0f && xy.x < (float)width && xy.y >= 0.0f && xy.y < (float)height))
-            continue;                                   /* off-screen: not occluded */
-        const int sj = min((int)xy.x, width - 1);       /* floor: xy >= 0 */
-        const int si = min((int)xy.y, height - 1);
-        const float ds = depth[si * width + sj];
-        if (is_background(ds)) continue;                /* background never occludes */
-        if (ds <= -sp.z - bias) {
-            const float dd = fabs(d - ds);
-            occlusion += dd > 0.0f ? smoothstep01(0.0f, 1.0f, radius / dd) : 1.0f;
-        }
+        const float kx = samples[3 * s], ky = samples[3 * s + 1], kz = samples[3 * s + 2];
+        const float sx = px + (rtx * kx + rbx * ky + rnx * kz);
+        const float sy = py + (rty * kx + rby * ky + rny * kz);
+        const float sz = pz + (rtz * kx + rbz * ky + rnz * kz);
+        /* project_to_pixel (common.h); behind the camera (w <= 0) is off-screen */
+        const float w = -sz;
+        const float x = (sx / (w * at) + 1.0f) * 0.5f * fw;
+        const float y = (1.0f - sy / (w * t)) * 0.5f * fh;
+        const int on = (w > 0.0f) & (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
+        const int sj0 = (int)(on ? x : 0.0f);           /* floor: x >= 0 */
+        const int si0 = (int)(on ? y : 0.0f);
+        const int sj = sj0 < width - 1 ? sj0 : width - 1;
+        const int si = si0 < height - 1 ? si0 : height - 1;
+        const float ds = on ? depth[si * width + sj] : INFINITY;   /* masked load */
+        /* occluded: on screen, not background, d_scene <= -S.z - bias */
+        const int occ = (ds < INFINITY) & (ds > 0.0f) & (ds <= w - bias);
+        const float dd0 = d - ds;
+        const float dd = dd0 < 0.0f ? -dd0 : dd0;
+        const float u0 = radius / dd;                   /* > 0 where dd > 0 */
+        const float u = u0 < 1.0f ? u0 : 1.0f;
+        const float wgt = dd > 0.0f ? u * u * (3.0f - 2.0f * u) : 1.0f;
+        occlusion += occ ? wgt : 0.0f;
     }
-    ao[idx] = clamp01(1.0f - occlusion / (float)SAMPLES);
+    const float a = 1.0f - occlusion / (float)SAMPLES;
+    ao[idx] = fg ? (a > 0.0f ? (a < 1.0f ? a : 1.0f) : 0.0f) : 1.0f;
 }

@@ -36,9 +36,9 @@ Device layout (see also kernels/bvh.h), all arrays C-contiguous:
     original triangle id of each leaf-order triangle.
 
 Node 0 is the root; nodes are numbered level by level (breadth first) and
-the two children of a node are adjacent.  Bounds are rounded outward to
-float32 and padded by ~1e-6 of each triangle's magnitude, so they enclose the
-float32 triangles the kernel intersects.  An empty input gives one leaf with
+the two children of a node are adjacent.  Triangle bounds are padded by
+2^-20 (~1e-6) of each triangle's magnitude, so node bounds enclose the float32
+triangles the kernel intersects.  An empty input gives one leaf with
 one zero-area triangle (``tri_index`` = -1) that no ray can hit.
 """
 
@@ -135,20 +135,10 @@ def _levels_needed(n, leaf_size: int):
     return out
 
 
-def _round_out(lo64: np.ndarray, hi64: np.ndarray):
-    lo = lo64.astype(np.float32)
-    hi = hi64.astype(np.float32)
-    lo = np.where(lo > lo64, np.nextafter(lo, np.float32(-np.inf)), lo)
-    hi = np.where(hi < hi64, np.nextafter(hi, np.float32(np.inf)), hi)
-    return lo.astype(np.float32), hi.astype(np.float32)
-
-
-def _neg_area(b, axis):
-    """Half surface area of boxes stored as (lo xyz, -hi xyz) along ``axis``."""
-    lo = np.take(b, [0, 1, 2], axis=axis)
-    nhi = np.take(b, [3, 4, 5], axis=axis)
-    d = -(lo + nhi)                     # hi - lo
-    x, y, z = (np.take(d, i, axis=axis) for i in range(3))
+def _neg_area(b):
+    """Half surface area of boxes stored as (lo xyz, -hi xyz) along axis 1."""
+    d = b[:, 0:3] + b[:, 3:6]           # lo - hi = -(extent)
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
     return x * y + y * z + z * x
 
 
@@ -170,18 +160,26 @@ def _suffix_min(a, out):
     return out
 
 
-def _median_sides(C, cnt, starts, a_seg, segs, side):
-    """Object-median split of the segments ``segs`` (bool mask), in place.
+def _child_boxes(D, cnt, a_seg, segs, side):
+    """(lo, -hi) boxes of both children of the segments ``segs`` (bool mask),
+    from the elements' sides; returns (left (m,6), right (m,6))."""
+    sel = np.nonzero(segs[a_seg])[0]
+    m = int(np.count_nonzero(segs))
+    rank = np.cumsum(segs) - 1                     # segment -> row among segs
+    key = 2 * rank[a_seg[sel]] + side[sel]
+    box = np.full((6, 2 * m), np.inf, np.float32)
+    for c in range(6):
+        np.minimum.at(box[c], key, D[sel, c])
+    box = box.T.reshape(m, 2, 6)
+    return box[:, 0], box[:, 1]
 
-    C: (n,3) centroids.  Splits at cnt // 2 along the largest centroid extent.
-    """
-    sel = segs[a_seg]
-    if not np.any(sel):
-        return
+
+def _median_sides(C, cnt, ext, a_seg, segs, side):
+    """Object-median split (at cnt // 2, along the largest centroid extent
+    ``ext`` (k,3)) of the segments ``segs`` (bool mask); writes ``side``."""
     with np.errstate(invalid="ignore"):
-        ext = np.maximum.reduceat(C, starts, axis=0) - np.minimum.reduceat(C, starts, axis=0)
         ax = np.argmax(np.nan_to_num(ext, nan=0.0), axis=1)
-    el = np.nonzero(sel)[0]
+    el = np.nonzero(segs[a_seg])[0]
     sseg = a_seg[el]
     v = C[el, ax[sseg]]
     order = np.lexsort((v, sseg))
@@ -194,11 +192,12 @@ def _median_sides(C, cnt, starts, a_seg, segs, side):
 
 
 def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
-    """Binned SAH for segments of D (n,9: lo, -hi, centroid); side (True = right)."""
+    """Binned SAH for the segments (contiguous runs of ``cnt`` rows) of D
+    (n,9: lo, -hi, centroid).  Returns (side (n,) bool, True = right child;
+    left boxes (k,6); right boxes (k,6)) with boxes as (lo, -hi)."""
     k = len(cnt)
     n = D.shape[0]
     starts = np.cumsum(cnt) - cnt
-    a_seg = np.repeat(np.arange(k), cnt)
     C = D[:, 6:9]
     cmin = np.minimum.reduceat(C, starts, axis=0)
     cmax = np.maximum.reduceat(C, starts, axis=0)
@@ -206,73 +205,85 @@ def _split_binned(D, cnt, level, bins, leaf_size, max_depth):
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         scale = np.where(ext > 0, np.float32(bins * (1.0 - 2.0 ** -12)) / ext, np.float32(0))
         scale = scale.astype(np.float32)
-        if k == 1:
-            bf = (C - cmin) * scale
-        else:
-            bf = C - np.repeat(cmin, cnt, axis=0)
-            bf *= np.repeat(scale, cnt, axis=0)
-        np.fmax(bf, 0, out=bf)          # NaN (non-finite input) and rounding -> 0
-    b = bf.astype(np.intp)
-    np.minimum(b, bins - 1, out=b)
-    del bf
+    a_seg = np.repeat(np.arange(k), cnt)
 
-    # Per (bin, coord, axis, segment) bounds as (lo, -hi) minima; bins first
-    # so the prefix scans run over contiguous slabs.
+    # Bin index per element and axis, and per (coord, bin, axis, segment)
+    # bounds as minima of (lo, -hi), through np.minimum.at over segment ids.
     k3 = 3 * k
-    nb = bins * 6 * k3
-    bb = np.full(nb, np.inf, dtype=np.float32)
+    b = np.empty((3, n), np.intp)
+    bb = np.full((6, bins * k3), np.inf, dtype=np.float32)
     cntb = np.zeros(bins * k3, dtype=np.intp)
     for a in range(3):
-        base = b[:, a] * k3 + (a * k + a_seg)
-        cntb += np.bincount(base, minlength=bins * k3)
-        base = b[:, a] * (6 * k3) + (a * k + a_seg)
+        with np.errstate(invalid="ignore", over="ignore"):
+            if k == 1:
+                f = C[:, a] - cmin[0, a]
+                f *= scale[0, a]
+            else:
+                f = C[:, a] - np.repeat(cmin[:, a], cnt)
+                f *= np.repeat(scale[:, a], cnt)
+            np.fmax(f, 0, out=f)              # NaN (non-finite input) -> 0
+            np.fmin(f, bins - 1, out=f)
+        ba = b[a]
+        ba[:] = f
+        key = ba * k3
+        key += a_seg
+        if a:
+            key += a * k
+        cntb += np.bincount(key, minlength=bins * k3)
         for c in range(6):
-            np.minimum.at(bb, base, D[:, c])
-            if c < 5:
-                base += k3
-    bb = bb.reshape(bins, 6, 3, k)
+            np.minimum.at(bb[c], key, D[:, c])
+    bb = bb.reshape(6, bins, 3, k).transpose(1, 0, 2, 3)     # (bins, 6, 3, k) view
     cntb = cntb.reshape(bins, 3, k)
     L = _prefix_min(bb[:-1], np.empty((bins - 1, 6, 3, k), np.float32))
     R = _suffix_min(bb, np.empty((bins - 1, 6, 3, k), np.float32))
     nl = np.cumsum(cntb, axis=0)[:-1]                  # (bins-1, axis, k)
     nr = cnt - nl
     with np.errstate(invalid="ignore", over="ignore"):
-        cost = nl.astype(np.float32) * _neg_area(L, 1) + nr.astype(np.float32) * _neg_area(R, 1)
+        cost = nl.astype(np.float32) * _neg_area(L) + nr.astype(np.float32) * _neg_area(R)
         cost *= 1.0 + np.float32(1e-5) * (np.abs(nl - nr) / cnt).astype(np.float32)
     valid = (nl > 0) & (nr > 0)
     valid &= level + 2 + _levels_needed(np.maximum(nl, nr), leaf_size) <= max_depth
     cost = np.where(valid, cost, np.float32(np.inf)).reshape(3 * (bins - 1), k)
     best = np.argmin(cost, axis=0)
-    best_cost = cost[best, np.arange(k)]
-    ok = np.isfinite(best_cost)
+    ok = np.isfinite(cost[best, np.arange(k)])
     ax = best % 3
-    split = best // 3 + 1
-    flat = np.arange(0, 3 * n, 3) + np.repeat(ax, cnt)
-    side = np.take(b.reshape(-1), flat) >= np.repeat(split, cnt)
+    split = best // 3
+    flat = np.repeat(ax * n, cnt)
+    flat += np.arange(n)
+    side = np.take(b.reshape(-1), flat) > np.repeat(split, cnt)
+    rk = np.arange(k)
+    lbox = L[split, :, ax, rk]
+    rbox = R[split, :, ax, rk]
     if not np.all(ok):
-        _median_sides(C, cnt, starts, a_seg, ~ok, side)
-    return side
+        bad = ~ok
+        _median_sides(C, cnt, ext, a_seg, bad, side)
+        lbox[bad], rbox[bad] = _child_boxes(D, cnt, a_seg, bad, side)
+    return side, lbox, rbox
 
 
 def _split_sweep(D, cnt, level, leaf_size, max_depth):
-    """Exact SAH sweep over sorted centroids for small segments (<= SWEEP_MAX)."""
+    """Exact SAH sweep over sorted centroids for small segments (<= SWEEP_MAX
+    rows); same arguments and results as :func:`_split_binned`."""
     n = D.shape[0]
+    k = len(cnt)
     starts = np.cumsum(cnt) - cnt
     side = np.zeros(n, dtype=bool)
+    lbox = np.empty((k, 6), np.float32)
+    rbox = np.empty((k, 6), np.float32)
     width = 1 << int(np.ceil(np.log2(max(2, cnt.min()))))
     while True:
         segs = np.nonzero((cnt > width // 2) & (cnt <= width))[0]
         rows_per_chunk = max(1, _SWEEP_CHUNK // width)
         for c0 in range(0, len(segs), rows_per_chunk):
             sg = segs[c0:c0 + rows_per_chunk]
-            _sweep_chunk(D, cnt, starts, sg, width, level, leaf_size, max_depth, side)
+            _sweep_chunk(D, cnt, starts, sg, width, level, leaf_size, max_depth, side, lbox, rbox)
         if width >= cnt.max():
             break
         width *= 2
-    return side
+    return side, lbox, rbox
 
 
-def _sweep_chunk(D, cnt, starts, sg, W, level, leaf_size, max_depth, side):
+def _sweep_chunk(D, cnt, starts, sg, W, level, leaf_size, max_depth, side, lbox, rbox):
     """Exact SAH sweep of segments ``sg`` (cnt <= W) on dense (W, 9, rows) matrices."""
     kg = len(sg)
     c_g = cnt[sg]
@@ -291,29 +302,30 @@ def _sweep_chunk(D, cnt, starts, sg, W, level, leaf_size, max_depth, side):
     nlf = nl.astype(np.float32)
     nrf = nr.astype(np.float32)
     costs = np.empty((W - 1, 3, kg), dtype=np.float32)
-    L = np.empty((W - 1, 6, kg), np.float32)
-    R = np.empty((W - 1, 6, kg), np.float32)
+    L = np.empty((3, W - 1, 6, kg), np.float32)
+    R = np.empty((3, W - 1, 6, kg), np.float32)
     for a in range(3):
         s = np.take_along_axis(m[:, 0:6], order[:, a:a + 1], axis=0)    # (W, 6, kg)
-        _prefix_min(s, L)
-        _suffix_min(s, R)
+        _prefix_min(s, L[a])
+        _suffix_min(s, R[a])
         with np.errstate(invalid="ignore", over="ignore"):
-            cst = (nlf * _neg_area(L, 1) + nrf * _neg_area(R, 1)) * bias
+            cst = (nlf * _neg_area(L[a]) + nrf * _neg_area(R[a])) * bias
         costs[:, a] = np.where(valid, cst, np.float32(np.inf))
     costs = costs.reshape(3 * (W - 1), kg)
     best = np.argmin(costs, axis=0)
-    best_cost = costs[best, np.arange(kg)]
+    rk = np.arange(kg)
     ax = best % 3
     split = best // 3 + 1
     # The median split (split = cnt // 2) always satisfies the depth limit, so
     # a non-finite best cost only comes from non-finite data: split by rank.
-    bad = ~np.isfinite(best_cost)
+    bad = ~np.isfinite(costs[best, rk])
     if np.any(bad):
         ax[bad] = 0
         split[bad] = c_g[bad] // 2
+    lbox[sg] = L[ax, split - 1, :, rk]
+    rbox[sg] = R[ax, split - 1, :, rk]
     rank = np.empty((W, kg), dtype=np.int64)
-    np.put_along_axis(rank, order[:, ax, np.arange(kg)],
-                      np.broadcast_to(np.arange(W)[:, None], (W, kg)), axis=0)
+    np.put_along_axis(rank, order[:, ax, rk], np.broadcast_to(np.arange(W)[:, None], (W, kg)), axis=0)
     side[el] = rank[cols, rows] >= split[rows]
 
 
@@ -344,6 +356,7 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
         raise ValueError(f"triangles must have shape (N,3,3), got {tri.shape}")
     leaf_size = int(leaf_size)
     bins = int(bins)
+    max_depth = int(max_depth)
     if leaf_size < 1:
         raise ValueError("leaf_size must be >= 1")
     if bins < 2:
@@ -351,59 +364,59 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
     N = int(tri.shape[0])
     if N == 0:
         return _empty_bvh(leaf_size, max_depth)
-    if N >= 2 ** 31 - 1:
-        raise ValueError("too many triangles for int32 indices")
+    if N >= 2 ** 30:
+        raise ValueError("too many triangles for int32 node indices")
     need = 1 + int(_levels_needed(N, leaf_size))
     if max_depth < need:
         raise ValueError(f"max_depth {max_depth} < {need} levels needed for {N} triangles")
 
-    # Geometry exactly as the device sees it (float32 v0, e1, e2).
-    tri = tri.astype(np.float64, copy=False)
+    # Geometry exactly as the device sees it (float32 v0, e1, e2); edges are
+    # computed in the input precision.  Triangle bounds in float32, padded by
+    # 2^-20 of the triangle's magnitude (>= 8 ulps, more than the rounding
+    # of v0 + e1 here), so they enclose the exact triangle v0 + u e1 + v e2.
+    if tri.dtype != np.float64:
+        tri = tri.astype(np.float32, copy=False)
     v0 = tri[:, 0].astype(np.float32)
-    e1 = (tri[:, 1] - tri[:, 0]).astype(np.float32)
-    e2 = (tri[:, 2] - tri[:, 0]).astype(np.float32)
-    w0 = v0.astype(np.float64)
-    w1 = w0 + e1
-    w2 = w0 + e2
-    lo64 = np.minimum(np.minimum(w0, w1), w2)
-    hi64 = np.maximum(np.maximum(w0, w1), w2)
+    e1 = (tri[:, 1] - tri[:, 0]).astype(np.float32, copy=False)
+    e2 = (tri[:, 2] - tri[:, 0]).astype(np.float32, copy=False)
     with np.errstate(invalid="ignore", over="ignore"):
-        pad = _PAD * (np.maximum(np.abs(lo64), np.abs(hi64)).max(axis=1) + (hi64 - lo64).max(axis=1))
-        lo64 -= pad[:, None]
-        hi64 += pad[:, None]
-    tlo, thi = _round_out(lo64, hi64)
-    del w0, w1, w2, lo64, hi64
+        w1 = v0 + e1
+        w2 = v0 + e2
+        lo = np.minimum(np.minimum(v0, w1, out=w1), w2)
+        np.maximum(np.maximum(v0, v0 + e1), w2, out=w2)
+        hi = w2
+        mag = np.maximum(np.abs(lo), np.abs(hi)).max(axis=1)
+        mag += (hi - lo).max(axis=1)
+        mag *= np.float32(_PAD)
     D0 = np.empty((N, 9), np.float32)          # per triangle: lo, -hi, centroid
-    D0[:, 0:3] = tlo
-    D0[:, 3:6] = -thi
-    D0[:, 6:9] = 0.5 * (tlo.astype(np.float64) + thi)
-    del tlo, thi
+    np.subtract(lo, mag[:, None], out=D0[:, 0:3])
+    np.add(hi, mag[:, None], out=D0[:, 3:6])
+    np.add(D0[:, 0:3], D0[:, 3:6], out=D0[:, 6:9])
+    D0[:, 6:9] *= np.float32(0.5)
+    np.negative(D0[:, 3:6], out=D0[:, 3:6])
+    del w1, w2, lo, hi, mag
 
     cap = 2 * N - 1
-    node_lo = np.empty((cap, 3), np.float32)
-    node_hi = np.empty((cap, 3), np.float32)
+    node_box = np.empty((cap, 6), np.float32)          # (lo, -hi)
     node_first = np.zeros(cap, np.int64)
     node_count = np.zeros(cap, np.int64)
     perm = np.empty(N, np.int64)
+    node_box[0] = D0[:, 0:6].min(axis=0)
 
-    a_tri = np.arange(N, dtype=np.int64)
-    seg_cnt = np.array([N], np.int64)
-    seg_node = np.array([0], np.int64)
-    seg_off = np.array([0], np.int64)
+    a_tri = np.arange(N, dtype=np.int64)   # triangles of the level's inner nodes, grouped by node
+    seg_cnt = np.array([N], np.int64)      # per node of the level: triangle count,
+    seg_node = np.array([0], np.int64)     # node id,
+    seg_off = np.array([0], np.int64)      # first position in the final triangle order
     next_node = 1
     level = 0
     depth = 1
     n_sweep = n_binned = 0
-    while len(seg_cnt):
+    while True:
         depth = level + 1
-        starts = np.cumsum(seg_cnt) - seg_cnt
-        D = D0 if level == 0 else np.take(D0, a_tri, axis=0)
-        nb = np.minimum.reduceat(D[:, 0:6], starts, axis=0)
-        node_lo[seg_node] = nb[:, 0:3]
-        node_hi[seg_node] = -nb[:, 3:6]
         leaf = seg_cnt <= leaf_size
         if np.any(leaf):
             a_seg = np.repeat(np.arange(len(seg_cnt)), seg_cnt)
+            starts = np.cumsum(seg_cnt) - seg_cnt
             node_first[seg_node[leaf]] = seg_off[leaf]
             node_count[seg_node[leaf]] = seg_cnt[leaf]
             el_leaf = leaf[a_seg]
@@ -413,45 +426,47 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
             inner = ~leaf
             if not np.any(inner):
                 break
-            keep = np.nonzero(~el_leaf)[0]
-            a_tri = a_tri[keep]
-            D = np.take(D, keep, axis=0)
+            a_tri = a_tri[~el_leaf]
             seg_cnt = seg_cnt[inner]
             seg_node = seg_node[inner]
             seg_off = seg_off[inner]
-            starts = np.cumsum(seg_cnt) - seg_cnt
         k = len(seg_cnt)
         n = len(a_tri)
+        starts = np.cumsum(seg_cnt) - seg_cnt
         a_seg = np.repeat(np.arange(k), seg_cnt)
 
         side = np.empty(n, dtype=bool)
+        lbox = np.empty((k, 6), np.float32)
+        rbox = np.empty((k, 6), np.float32)
         small = seg_cnt <= SWEEP_MAX
         for mask, binned in ((~small, True), (small, False)):
             if not np.any(mask):
                 continue
             if np.all(mask):
                 sel = slice(None)
-                sub = D
+                D = D0 if level == 0 else np.take(D0, a_tri, axis=0)
             else:
                 sel = np.nonzero(mask[a_seg])[0]
-                sub = np.take(D, sel, axis=0)
+                D = np.take(D0, a_tri[sel], axis=0)
             if binned:
-                side[sel] = _split_binned(sub, seg_cnt[mask], level, bins, leaf_size, max_depth)
+                r = _split_binned(D, seg_cnt[mask], level, bins, leaf_size, max_depth)
                 n_binned += int(mask.sum())
             else:
-                side[sel] = _split_sweep(sub, seg_cnt[mask], level, leaf_size, max_depth)
+                r = _split_sweep(D, seg_cnt[mask], level, leaf_size, max_depth)
                 n_sweep += int(mask.sum())
-        del D, sub
+            side[sel], lbox[mask], rbox[mask] = r
+            del D, r
 
         isl = ~side
         nL = np.add.reduceat(isl.astype(np.int64), starts)
         local = np.arange(n) - starts[a_seg]
         bad = (nL == 0) | (nL == seg_cnt)
-        if np.any(bad):   # safety net (non-finite data): split by position
+        if np.any(bad):   # safety net (non-finite data only): split by position
             sel = bad[a_seg]
             side[sel] = local[sel] >= (seg_cnt[a_seg[sel]] // 2)
             isl = ~side
             nL = np.add.reduceat(isl.astype(np.int64), starts)
+            lbox[bad], rbox[bad] = _child_boxes(np.take(D0, a_tri, axis=0), seg_cnt, a_seg, bad, side)
 
         excl = np.cumsum(isl) - isl
         rank_l = excl - excl[starts][a_seg]
@@ -463,6 +478,8 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
         children = next_node + 2 * np.arange(k, dtype=np.int64)
         node_first[seg_node] = children
         node_count[seg_node] = 0
+        node_box[children] = lbox
+        node_box[children + 1] = rbox
         next_node += 2 * k
         seg_cnt = np.stack([nL, seg_cnt - nL], axis=1).ravel()
         seg_off = np.stack([seg_off, seg_off + nL], axis=1).ravel()
@@ -472,8 +489,8 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
     M = next_node
     nodes_min = np.empty((M, 4), np.float32)
     nodes_max = np.empty((M, 4), np.float32)
-    nodes_min[:, :3] = node_lo[:M]
-    nodes_max[:, :3] = node_hi[:M]
+    nodes_min[:, :3] = node_box[:M, 0:3]
+    nodes_max[:, :3] = -node_box[:M, 3:6]
     nodes_min.view(np.int32)[:, 3] = node_first[:M]
     nodes_max.view(np.int32)[:, 3] = node_count[:M]
 
@@ -486,5 +503,5 @@ def build_bvh(triangles: np.ndarray, leaf_size: int = 4, bins: int = 16,
     te2[:, :3] = e2[perm]
     tv0.view(np.int32)[:, 3] = tri_index
     return BVH(nodes_min, nodes_max, tv0, te1, te2, tri_index, depth=int(depth),
-               leaf_size=leaf_size, max_depth=int(max_depth),
+               leaf_size=leaf_size, max_depth=max_depth,
                stats={"levels": int(level + 1), "binned_splits": n_binned, "sweep_splits": n_sweep})

@@ -57,10 +57,13 @@ class Bilateral(Stage):
             ctx.events.append(event)
             return {"out": out}
         wbuf = Image.from_host(gaussian_weights(params.radius, params.sigma)).device_buffer(ctx)
-        kern = ctx.device.kernel(KERNEL_FILE, f"bilateral_{params.axis}")
+        # RADIUS is compile-time (one program per radius): the tap loop unrolls, so PoCL
+        # vectorises across work-items.
+        kern = ctx.device.kernel(KERNEL_FILE, f"bilateral_{params.axis}",
+                                 {"RADIUS": params.radius})
         ctx.launch_image(kern, width, height, src.device_buffer(ctx), depth.device_buffer(ctx),
                          wbuf, out.buf, np.int32(width), np.int32(height),
-                         np.int32(params.radius), np.float32(params.depth_threshold))
+                         np.float32(params.depth_threshold))
         return {"out": out}
 
 

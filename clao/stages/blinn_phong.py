@@ -116,16 +116,18 @@ class BlinnPhong(Stage):
         ao = inputs.get("ao")
         ao_buf = ao.device_buffer(ctx) if ao is not None else ctx.device.empty(4)
         out = ctx.alloc((height, width, 3))
-        kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong")
+        # N_LIGHTS is compile-time (one program per light count): the light loop unrolls,
+        # so PoCL vectorises across work-items.
+        kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong", {"N_LIGHTS": len(table)})
         bg = [np.float32(c) for c in params.background]
         ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          inputs["albedo"].device_buffer(ctx),
                          mask.device_buffer(ctx), ao_buf, lbuf, out.buf,
-                         np.int32(width), np.int32(height), np.int32(len(table)),
-                         np.int32(ao is not None), np.float32(params.ambient),
-                         np.float32(params.shininess), np.float32(params.ao_power),
+                         np.int32(width), np.int32(height), np.int32(ao is not None),
+                         np.float32(params.ambient), np.float32(params.shininess),
+                         np.float32(params.ao_power),
                          np.int32(params.ao_ambient_only), *bg)
         return {"color": out}
 

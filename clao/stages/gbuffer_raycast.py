@@ -1,0 +1,61 @@
+"""`gbuffer.raycast`: the G-buffer by primary rays through the BVH on the device, matching
+`gbuffer.embree` (positions, normals, mask), so a whole pipeline can stay on the GPU."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..accel.upload import bvh_buffers, view_to_world_rows
+from . import register
+from .base import Image, RunContext, Stage, StageParams
+from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
+
+
+def _f4(a: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(a), 4), np.float32)
+    out[:, :3] = a
+    return out
+
+
+@register
+class RaycastGBuffer(Stage):
+    name = "gbuffer.raycast"
+    doc = "G-buffer by primary rays through the BVH on the device"
+    inputs = {}
+    outputs = GBUFFER_PORTS
+
+    class Params(StageParams):
+        pass
+
+    def run(self, ctx: RunContext, inputs, params):
+        scene = ctx.scene
+        if scene is None:
+            raise RuntimeError("gbuffer.raycast needs a scene")
+        view = ctx.require_view()
+        w, h = view.width, view.height
+        bvh, bvh_bufs = bvh_buffers(ctx)
+        vm = scene.camera.view_matrix
+        key = ("raycast_shading", ctx.device.cl_device.int_ptr, vm.tobytes())
+
+        def upload():
+            geo = scene_geometry(scene)
+            order = bvh.tri_index
+            bufs = []
+            for arr in (geo.normal0, geo.normal_du, geo.normal_dv, geo.face_normals_view,
+                        geo.triangle_albedo):
+                buf, event = ctx.device.upload(_f4(arr[order]) if len(order) else
+                                               np.zeros((1, 4), np.float32))
+                ctx.record_transfer(event)
+                bufs.append(buf)
+            return bufs
+
+        shading = scene.cached(key, upload)
+        out = {"position": ctx.alloc((h, w, 3)), "normal": ctx.alloc((h, w, 3)),
+               "albedo": ctx.alloc((h, w, 3)), "depth": ctx.alloc((h, w)),
+               "mask": ctx.alloc((h, w))}
+        k = ctx.device.kernel("raycast.cl", "raycast_gbuffer")
+        ctx.launch_image(k, w, h, *bvh_bufs, *shading,
+                         *(out[n].buf for n in ("position", "normal", "albedo", "depth", "mask")),
+                         *view.kernel_args(), *view_to_world_rows(vm),
+                         np.float32(max(view.near, 0.0)),
+                         np.float32(view.far if np.isfinite(view.far) else np.inf))
+        return out

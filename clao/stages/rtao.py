@@ -1,0 +1,89 @@
+"""`ao.rtao`: the ray-traced AO reference, on the device, through the scene's BVH.
+
+A(p) = (1/π)∫ V(p, ω)(n·ω) dω, cosine-distributed Owen-scrambled Sobol directions per pixel
+(`weighting: uniform` for the unweighted hemisphere average). Samples are traced in batches,
+so thousands per pixel neither exceed a GPU's kernel time limit nor hide progress; the
+batches together use exactly the points of one pass. Also outputs the per-pixel standard
+error of the estimate (`stderr`).
+"""
+from __future__ import annotations
+
+import math
+from typing import Literal, Optional
+
+import numpy as np
+from pydantic import Field
+
+from ..accel.upload import bvh_buffers, view_to_world_rows
+from ..device import global_2d, LOCAL_2D
+from . import register
+from .base import Image, Port, RunContext, Stage, StageParams
+
+RAYS_PER_LAUNCH = 1 << 23     # ~8 M rays a launch: well under a second on any GPU
+
+
+class RTAOParams(StageParams):
+    samples: int = Field(256, ge=1, le=1 << 20, description="rays per pixel")
+    max_distance: float = Field(float("inf"), gt=0, description="occluder range, world units")
+    weighting: Literal["cosine", "uniform"] = "cosine"
+    batch: int = Field(0, ge=0, description="samples per launch; 0 chooses")
+    seed: Optional[int] = Field(None, ge=0)
+
+
+def batch_size(params: RTAOParams, pixels: int) -> int:
+    if params.batch:
+        return min(params.batch, params.samples)
+    return max(1, min(params.samples, RAYS_PER_LAUNCH // max(pixels, 1)))
+
+
+@register
+class RTAO(Stage):
+    name = "ao.rtao"
+    doc = "ray-traced AO reference on the device (BVH in OpenCL)"
+    inputs = {"position": Port("vec3"), "normal": Port("vec3"), "depth": Port("scalar")}
+    outputs = {"ao": Port("scalar"), "stderr": Port("scalar", doc="standard error of ao")}
+    Params = RTAOParams
+
+    def run(self, ctx: RunContext, inputs, params: RTAOParams):
+        if ctx.scene is None:
+            raise RuntimeError("ao.rtao traces the scene's geometry; a G-buffer loaded from a "
+                               "file has none")
+        view = ctx.require_view()
+        w, h = view.width, view.height
+        _, bvh_bufs = bvh_buffers(ctx)
+        defines = {"COSINE": 1 if params.weighting == "cosine" else 0}
+        acc = ctx.device.kernel("rtao.cl", "rtao_accumulate", defines)
+        fin = ctx.device.kernel("rtao.cl", "rtao_finish", defines)
+        pos = inputs["position"].device_buffer(ctx)
+        nrm = inputs["normal"].device_buffer(ctx)
+        dep = inputs["depth"].device_buffer(ctx)
+        visible = ctx.alloc((h, w))
+        ao = ctx.alloc((h, w))
+        err = ctx.alloc((h, w))
+        ctx.events.append(ctx.device.cl.enqueue_fill_buffer(
+            ctx.device.queue, visible.buf, np.float32(0), 0, visible.nbytes))
+        rows = view_to_world_rows(ctx.scene.camera.view_matrix)
+        seed = np.uint32(ctx.seed_for(params) & 0xFFFFFFFF)
+        max_d = np.float32(params.max_distance if math.isfinite(params.max_distance)
+                           else np.inf)
+        step = batch_size(params, w * h)
+        bar = None
+        if ctx.progress and params.samples * w * h >= 1 << 26:
+            from tqdm import tqdm
+            bar = tqdm(total=params.samples, unit="spp", desc="ao.rtao", leave=False)
+        try:
+            for begin in range(0, params.samples, step):
+                count = min(step, params.samples - begin)
+                ctx.launch(acc, global_2d(w, h), LOCAL_2D, pos, nrm, dep, *bvh_bufs,
+                           visible.buf, np.int32(w), np.int32(h), *rows, max_d,
+                           np.uint32(begin), np.uint32(count), seed)
+                if bar is not None:
+                    ctx.device.queue.finish()
+                    bar.update(count)
+        finally:
+            if bar is not None:
+                bar.close()
+        ctx.launch_image(fin, w, h, dep, visible.buf, ao.buf, err.buf, np.int32(w),
+                         np.int32(h), np.float32(params.samples))
+        visible.release()
+        return {"ao": ao, "stderr": err}

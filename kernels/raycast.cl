@@ -1,0 +1,80 @@
+/* raycast.cl — the G-buffer by primary rays through the scene's BVH on the device (stage
+ * `gbuffer.raycast`), the same G-buffer as `gbuffer.embree` so a pipeline can stay on the GPU.
+ *
+ * One ray per pixel centre, from the camera, starting on the near plane. At the closest hit:
+ * position = unit view direction × distance (view space), depth = -z, normal interpolated
+ * from the triangle's corner normals (n0 + u·du + v·dv, u and v the barycentrics of vertices
+ * 1 and 2, as Embree's), oriented by the geometric normal to face the camera, and replaced
+ * by the geometric normal where it would still face away; albedo per triangle. Hits outside
+ * [near, far] and misses are background (depth +inf, the rest 0, mask 0).
+ *
+ * Work-group: any 2-D shape (launched 16x8), bounds-checked. Buffers:
+ *   nodes_*, tri_*                   the BVH of bvh.h (world space, leaf order)
+ *   tri_n0, tri_ndu, tri_ndv, tri_ng float4[F]  view-space corner-normal terms and geometric
+ *                                    normal, in the BVH's leaf order
+ *   tri_albedo                       float4[F]  linear RGB
+ *   position, normal, albedo         float[H*W*3] (vstore3); depth, mask float[H*W]
+ * Camera: view→world rotation rows row0..row2 (xyz) with the camera position in w.
+ */
+#include "common.h"
+#include "bvh.h"
+
+__kernel void raycast_gbuffer(__global const float4* restrict nodes_min,
+                              __global const float4* restrict nodes_max,
+                              __global const float4* restrict tri_v0,
+                              __global const float4* restrict tri_e1,
+                              __global const float4* restrict tri_e2,
+                              __global const float4* restrict tri_n0,
+                              __global const float4* restrict tri_ndu,
+                              __global const float4* restrict tri_ndv,
+                              __global const float4* restrict tri_ng,
+                              __global const float4* restrict tri_albedo,
+                              __global float* restrict position,
+                              __global float* restrict normal,
+                              __global float* restrict albedo,
+                              __global float* restrict depth,
+                              __global float* restrict mask,
+                              int width, int height, float at, float t_half,
+                              float4 row0, float4 row1, float4 row2, float near, float far)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= width || i >= height) return;
+    const int c = i * width + j;
+    const float3 raw = pixel_ray(i, j, width, height, at, t_half);
+    const float inv_len = rsqrt(dot(raw, raw));
+    const float3 d = raw * inv_len;                        /* unit, view space */
+    const float3 dw = (float3)(row0.x * d.x + row0.y * d.y + row0.z * d.z,
+                               row1.x * d.x + row1.y * d.y + row1.z * d.z,
+                               row2.x * d.x + row2.y * d.y + row2.z * d.z);
+    const float t0 = near / inv_len;                       /* near / -d.z */
+    const float3 org = (float3)(row0.w, row1.w, row2.w) + dw * t0;
+    float t, u, v;
+    const int hit = bvh_closest_hit(nodes_min, nodes_max, tri_v0, tri_e1, tri_e2, org, dw,
+                                    0.0f, INFINITY, &t, &u, &v);
+    float3 p = (float3)(0.0f), n = (float3)(0.0f), a = (float3)(0.0f);
+    float z = INFINITY, m = 0.0f;
+    if (hit >= 0) {
+        const float dist = t + t0;
+        const float dep = dist * -d.z;
+        if (dep >= near && dep <= far) {
+            float3 s = tri_n0[hit].xyz + u * tri_ndu[hit].xyz + v * tri_ndv[hit].xyz;
+            float3 g = tri_ng[hit].xyz;
+            const float flip = dot(g, d) > 0.0f ? -1.0f : 1.0f;
+            s *= flip;
+            g *= flip;
+            const float s_len = length(s);
+            if (s_len > 1e-12f && dot(s, d) < 0.0f) n = s / s_len;
+            else n = safe_normalize(g, -d);
+            p = d * dist;
+            z = dep;
+            a = tri_albedo[hit].xyz;
+            m = 1.0f;
+        }
+    }
+    vstore3(p, c, position);
+    vstore3(n, c, normal);
+    vstore3(a, c, albedo);
+    depth[c] = z;
+    mask[c] = m;
+}

@@ -1,0 +1,80 @@
+/* sampling.h — low-discrepancy hemisphere directions, decorrelated per pixel (OpenCL C 1.2).
+ *
+ * Points: the 2-D Sobol (0,2)-sequence, Owen-scrambled per pixel with Burley's hash-based
+ * nested uniform scramble ("Practical Hash-based Owen Scrambling", JCGT 2020), the index
+ * shuffled the same way. Any prefix of N points keeps the Sobol stratification, so sample
+ * counts need not be powers of two, and batches [begin, begin+count) concatenate to exactly
+ * the points a single pass would use. `clao/reference/sampling.py` is the bit-exact numpy twin.
+ *
+ * Mapping: cosine-weighted (Malley) or uniform hemisphere, in a frame where z is the normal.
+ * No work-group assumptions; pure functions.
+ */
+#ifndef CLAO_SAMPLING_H
+#define CLAO_SAMPLING_H
+
+inline uint reverse_bits32(uint x) {
+    x = ((x >> 1) & 0x55555555u) | ((x & 0x55555555u) << 1);
+    x = ((x >> 2) & 0x33333333u) | ((x & 0x33333333u) << 2);
+    x = ((x >> 4) & 0x0F0F0F0Fu) | ((x & 0x0F0F0F0Fu) << 4);
+    x = ((x >> 8) & 0x00FF00FFu) | ((x & 0x00FF00FFu) << 8);
+    return (x >> 16) | (x << 16);
+}
+
+/* A 32-bit integer hash (Wellons' lowbias32): decorrelates pixel and seed. */
+inline uint hash_u32(uint x) {
+    x ^= x >> 16; x *= 0x7feb352du;
+    x ^= x >> 15; x *= 0x846ca68bu;
+    x ^= x >> 16;
+    return x;
+}
+
+inline uint hash_combine(uint seed, uint v) {
+    return hash_u32(seed ^ (v + 0x9e3779b9u + (seed << 6) + (seed >> 2)));
+}
+
+inline uint laine_karras_permutation(uint x, uint seed) {
+    x += seed;
+    x ^= x * 0x6c50b47cu;
+    x ^= x * 0xb82f1e52u;
+    x ^= x * 0xc7afe638u;
+    x ^= x * 0x8d22f6e6u;
+    return x;
+}
+
+inline uint nested_uniform_scramble(uint x, uint seed) {
+    return reverse_bits32(laine_karras_permutation(reverse_bits32(x), seed));
+}
+
+/* Second Sobol dimension (primitive polynomial x + 1): direction numbers v_k = v_{k-1} ^ (v_{k-1} >> 1). */
+inline uint sobol_dim1(uint i) {
+    uint r = 0u, v = 0x80000000u;
+    for (; i != 0u; i >>= 1, v ^= v >> 1)
+        if (i & 1u) r ^= v;
+    return r;
+}
+
+inline float u32_to_unit(uint x) { return (float)(x >> 8) * (1.0f / 16777216.0f); }
+
+/* Point `index` of the pixel's scrambled sequence, in [0,1)^2. */
+inline float2 sobol_owen_2d(uint index, uint pixel_seed) {
+    uint i = nested_uniform_scramble(index, hash_combine(pixel_seed, 0x5bd1e995u));
+    uint x = nested_uniform_scramble(reverse_bits32(i), hash_combine(pixel_seed, 1u));
+    uint y = nested_uniform_scramble(sobol_dim1(i), hash_combine(pixel_seed, 2u));
+    return (float2)(u32_to_unit(x), u32_to_unit(y));
+}
+
+/* Direction in the local frame (z = normal). */
+inline float3 hemisphere_cosine(float2 u) {
+    float r = sqrt(u.x);
+    float phi = 6.28318530717958647692f * u.y;
+    return (float3)(r * cos(phi), r * sin(phi), sqrt(fmax(1.0f - u.x, 0.0f)));
+}
+
+inline float3 hemisphere_uniform(float2 u) {
+    float z = 1.0f - u.x;                 /* (0, 1]: never exactly tangent */
+    float r = sqrt(fmax(1.0f - z * z, 0.0f));
+    float phi = 6.28318530717958647692f * u.y;
+    return (float3)(r * cos(phi), r * sin(phi), z);
+}
+
+#endif
