@@ -41,11 +41,6 @@ def parse_size(size) -> tuple[int, int] | None:
     return w, h
 
 
-def _needs_scene(graph: GraphSpec) -> bool:
-    return any(n.stage != "gbuffer.load" for n in graph.nodes.values()
-               if n.stage_cls.family() == "gbuffer")
-
-
 def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao", *,
            device=None, size=None, overrides: dict[str, Any] | None = None,
            outputs: list[str] | None = None, seed: int = 0, out_dir: str | Path | None = None,
@@ -62,8 +57,8 @@ def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "
     plan = make_plan(graph_spec, outputs, scene_obj.effects)
     dev = get_device(device)
     view = scene_obj.view
-    pixels = view.width * view.height
-    dev.check_memory(pixels * 4 * 3 * 12, f"a {view.width}x{view.height} image's buffers")
+    peak, largest = plan.peak_image_bytes(view.width, view.height)
+    dev.check_memory(peak, f"graph {graph_spec.name} at {view.width}x{view.height}", largest)
     result = run_plan(plan, dev, params, scene=scene_obj, view=view, seed=seed,
                       progress=progress)
     size_out = [result.view.width, result.view.height] if result.view else [view.width,

@@ -190,17 +190,20 @@ class Device:
         return k
 
     # ---- memory ------------------------------------------------------------------------
-    def check_memory(self, nbytes: int, what: str) -> None:
-        total = int(self.cl_device.global_mem_size)
-        one = int(self.cl_device.max_mem_alloc_size)
-        if nbytes > total:
-            raise DeviceMemoryError(
-                f"{what} needs {nbytes / 2**20:.0f} MiB of device memory; {self.name} has "
-                f"{total / 2**20:.0f} MiB", fix="use a smaller --size or another --device")
-        del one
+    def memory_limits(self) -> tuple[int, int]:
+        """(global memory, largest single allocation) in bytes."""
+        return int(self.cl_device.global_mem_size), int(self.cl_device.max_mem_alloc_size)
 
-    def buffer_bytes_ok(self, nbytes: int) -> bool:
-        return nbytes <= int(self.cl_device.max_mem_alloc_size)
+    def check_memory(self, nbytes: int, what: str, largest: int | None = None) -> None:
+        """Raise `DeviceMemoryError` (exit 3) before allocating what cannot fit."""
+        total, one = self.memory_limits()
+        largest = nbytes if largest is None else largest
+        if nbytes > total or largest > one:
+            raise DeviceMemoryError(
+                f"{what} needs {nbytes / 2**20:.0f} MiB of device memory (largest buffer "
+                f"{largest / 2**20:.0f} MiB); {self.name} has {total / 2**20:.0f} MiB "
+                f"(at most {one / 2**20:.0f} MiB in one buffer)",
+                fix="use a smaller --size, or another --device")
 
     def upload(self, array: np.ndarray):
         """A read-write buffer holding `array` (contiguous) and the copy's event."""

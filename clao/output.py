@@ -79,6 +79,10 @@ def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
         encoded[name] = pixels
         if value_range is not None:
             ranges[name] = value_range
+    # a report from an earlier run must not describe files this run is replacing
+    stale = out_dir / "report.json"
+    if stale.exists():
+        stale.unlink()
     written: dict[str, list[str]] = {}
     for name, arr in outputs.items():
         npy, png = out_dir / f"{name}.npy", out_dir / f"{name}.png"

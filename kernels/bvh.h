@@ -4,7 +4,8 @@
  * What it computes
  *   bvh_closest_hit(): nearest triangle hit by the ray org + t*dir with
  *     tmin < t < tmax; returns the leaf-order triangle index (or -1) and
- *     writes t and the barycentrics u, v (hit = v0 + u*e1 + v*e2).
+ *     writes t and the barycentrics u, v (hit = v0 + u*e1 + v*e2); on a
+ *     miss *t_out = tmax (as passed) and u = v = 0.
  *   bvh_any_hit(): 1 if any triangle is hit with tmin < t < tmax, else 0;
  *     stops at the first hit found (shadow / ambient-occlusion rays).
  *   Both sides of a triangle are hit (no culling).  tmax may be INFINITY.
@@ -25,8 +26,8 @@
  *   so the stack cannot overflow; an overflowing push would be dropped
  *   (missed geometry, never a crash or an endless loop).
  *   tri_v0[j].xyz, tri_e1[j].xyz, tri_e2[j].xyz: triangle j in leaf order,
- *   v0, e1 = v1 - v0, e2 = v2 - v0.  tri_v0[j].w = as_float(original id);
- *   .w of e1/e2 unused.  The host's BVH.tri_index maps leaf order to the
+ *   v0, e1 = v1 - v0, e2 = v2 - v0.  as_int(tri_v0[j].w) = original
+ *   triangle id; .w of e1/e2 unused (0).  The host's BVH.tri_index maps leaf order to the
  *   original triangle ids too.
  *
  * Ray/triangle test: Moller-Trumbore in float32, with the barycentric tests
@@ -40,10 +41,14 @@
  *   0 * inf = NaN appears; the far distance is widened by 4e-7 relative
  *   (about 2 gamma(3) of PBRT's robust slab test) to absorb rounding.
  *   The builder pads triangle bounds by ~1e-6 of their magnitude.
- * Closest hit visits the nearer child first and skips popped nodes whose
- *   entry distance is beyond the current closest hit.
+ * Traversal: both children's boxes are tested at their parent; the nearer
+ *   child is visited first (closest and any hit), the other pushed.  Closest
+ *   hit skips popped nodes whose entry distance is beyond the closest hit.
  *
- * Override before including: BVH_STACK_SIZE, BVH_TRI_EPS.
+ * Compile without -cl-fast-relaxed-math / -cl-finite-math-only: the NaN and
+ *   INFINITY handling above relies on IEEE semantics.
+ * Override before including: BVH_STACK_SIZE (keep >= 64 for clao's trees),
+ *   BVH_TRI_EPS.
  */
 #ifndef CLAO_BVH_H
 #define CLAO_BVH_H

@@ -81,3 +81,17 @@ def synthetic_gbuffer(width=48, height=32, fov_y=60.0, seed=0):
 @pytest.fixture
 def gbuffer_small():
     return synthetic_gbuffer()
+
+
+# Property tests: a small, fixed, derandomised profile in CI; `HYPOTHESIS_PROFILE=long`
+# for a longer search on demand.
+try:
+    from hypothesis import HealthCheck, settings
+
+    settings.register_profile("ci", max_examples=25, deadline=None, derandomize=True,
+                              suppress_health_check=[HealthCheck.too_slow])
+    settings.register_profile("long", max_examples=1000, deadline=None,
+                              suppress_health_check=[HealthCheck.too_slow])
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+except ImportError:  # pragma: no cover - hypothesis is in the test extra
+    pass

@@ -1,20 +1,24 @@
 """Binned-SAH bounding volume hierarchy, built with vectorised numpy.
 
 The builder works breadth first: all nodes of one tree level are split
-together, so the Python overhead is per level, not per node.  Per level:
+together, so the Python overhead is per level, not per node.  The triangles
+of the level's inner nodes are kept grouped by node (contiguous segments).
+Per level:
 
-* node bounds of every node of the level come from ``np.minimum.reduceat``
-  over the (contiguous) triangle ranges of the nodes;
 * nodes with more than ``SWEEP_MAX`` triangles are split with a binned SAH
   (``bins`` bins on each of the 3 axes; per-bin counts and bounds through
-  ``np.bincount`` / ``np.minimum.at`` over segment ids, prefix/suffix scans
-  over the bins);
+  ``np.bincount`` / ``np.minimum.at`` over (bin, segment) ids, prefix/suffix
+  scans over the bins);
 * smaller nodes are split with an exact SAH sweep over their sorted
-  centroids, done on dense (nodes x width) matrices;
+  centroids, done on dense (width x nodes) matrices;
+* the children's bounds come out of those scans, the partition is a stable
+  per-segment counting scatter (cumsum), and leaves are written out;
 * a node falls back to an object-median split when SAH finds no split (all
   centroids equal, non-finite data) or when an SAH split could push the tree
-  deeper than ``max_depth``; so the build always terminates and
-  ``depth <= max_depth`` (64 by default, the traversal stack of bvh.h).
+  deeper than ``max_depth``: a split is accepted only if its larger child
+  can still be finished by median splits within the limit.  So the build
+  always terminates and ``depth <= max_depth`` (64 by default, the traversal
+  stack of bvh.h).
 
 Every node with more than ``leaf_size`` triangles is split, so leaves hold
 1..leaf_size triangles.

@@ -34,6 +34,21 @@ class Plan:
     outputs: dict[str, tuple[str, str]]      # requested outputs that will be produced
     dropped_outputs: dict[str, str]          # requested outputs not produced → reason
 
+    def peak_image_bytes(self, width: int, height: int) -> tuple[int, int]:
+        """(peak bytes of images alive at once, largest single image) for a W x H run,
+        from the plan's lifetimes; stages' small tables and scratch buffers are extra."""
+        pixel = 4 * width * height
+        live: dict[tuple[str, str], int] = {}
+        peak = largest = 0
+        for step in self.steps:
+            for port, p in self.graph.nodes[step.node].stage_cls.outputs.items():
+                live[(step.node, port)] = pixel * p.channels
+                largest = max(largest, pixel * p.channels)
+            peak = max(peak, sum(live.values()))
+            for ref in step.release_after:
+                live.pop(ref, None)
+        return peak, largest
+
     @property
     def order(self) -> list[str]:
         return [s.node for s in self.steps]

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..device import Device, event_ms
+from ..errors import GraphError
 from ..stages.base import Image, RunContext, View
 from .plan import Plan
 
@@ -43,6 +44,12 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
         stage = cls()
         ctx.node = step.node
         ctx.events = []
+        if cls.needs_scene and ctx.scene is None:
+            raise GraphError(f"node {step.node!r} ({step.stage}) traces the scene's geometry, "
+                             "but this run's G-buffer comes from a file (gbuffer.load)",
+                             file=plan.graph.file, line=plan.graph.nodes[step.node].line,
+                             fix="render a scene with gbuffer.embree or gbuffer.raycast, or "
+                                 "use a screen-space AO stage")
         inputs = {port: values[ref] for port, ref in step.inputs.items()}
         t0 = time.perf_counter()
         if not cls.on_host:

@@ -155,6 +155,7 @@ class Stage:
     outputs: ClassVar[dict[str, Port]] = {}
     Params: ClassVar[type[StageParams]] = StageParams
     on_host: ClassVar[bool] = False      # host stages report device_ms = None
+    needs_scene: ClassVar[bool] = False  # traces the scene's geometry (not a loaded G-buffer)
     doc: ClassVar[str] = ""
 
     @classmethod

@@ -157,13 +157,12 @@ class EmbreeGBuffer(Stage):
     doc = "G-buffer by Embree primary rays on the host"
     inputs = {}
     outputs = GBUFFER_PORTS
+    needs_scene = True
     on_host = True
 
     class Params(StageParams):
         pass
 
     def run(self, ctx: RunContext, inputs, params):
-        if ctx.scene is None:
-            raise RuntimeError("gbuffer.embree needs a scene")
         gb = embree_gbuffer(ctx.scene, ctx.require_view(), progress=ctx.progress)
         return {k: Image.from_host(v) for k, v in gb.items()}

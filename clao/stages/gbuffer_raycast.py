@@ -22,14 +22,13 @@ class RaycastGBuffer(Stage):
     doc = "G-buffer by primary rays through the BVH on the device"
     inputs = {}
     outputs = GBUFFER_PORTS
+    needs_scene = True
 
     class Params(StageParams):
         pass
 
     def run(self, ctx: RunContext, inputs, params):
         scene = ctx.scene
-        if scene is None:
-            raise RuntimeError("gbuffer.raycast needs a scene")
         view = ctx.require_view()
         w, h = view.width, view.height
         bvh, bvh_bufs = bvh_buffers(ctx)

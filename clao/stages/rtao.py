@@ -43,11 +43,9 @@ class RTAO(Stage):
     inputs = {"position": Port("vec3"), "normal": Port("vec3"), "depth": Port("scalar")}
     outputs = {"ao": Port("scalar"), "stderr": Port("scalar", doc="standard error of ao")}
     Params = RTAOParams
+    needs_scene = True
 
     def run(self, ctx: RunContext, inputs, params: RTAOParams):
-        if ctx.scene is None:
-            raise RuntimeError("ao.rtao traces the scene's geometry; a G-buffer loaded from a "
-                               "file has none")
         view = ctx.require_view()
         w, h = view.width, view.height
         _, bvh_bufs = bvh_buffers(ctx)

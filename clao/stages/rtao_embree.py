@@ -90,12 +90,10 @@ class RTAOEmbree(Stage):
     inputs = RTAO.inputs
     outputs = RTAO.outputs
     Params = RTAOParams
+    needs_scene = True
     on_host = True
 
     def run(self, ctx: RunContext, inputs, params: RTAOParams):
-        if ctx.scene is None:
-            raise RuntimeError("ao.rtao_embree traces the scene's geometry; a G-buffer loaded "
-                               "from a file has none")
         ao, err = rtao_embree(ctx.scene, inputs["position"].host_array(ctx),
                               inputs["normal"].host_array(ctx), inputs["depth"].host_array(ctx),
                               samples=params.samples, max_distance=params.max_distance,
