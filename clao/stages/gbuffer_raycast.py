@@ -41,8 +41,9 @@ class RaycastGBuffer(Stage):
             bufs = []
             for arr in (geo.normal0, geo.normal_du, geo.normal_dv, geo.face_normals_view,
                         geo.triangle_albedo):
-                buf, event = ctx.device.upload(_f4(arr[order]) if len(order) else
-                                               np.zeros((1, 4), np.float32))
+                # no triangles: the BVH holds one unhittable dummy (tri_index -1)
+                buf, event = ctx.device.upload(_f4(arr[order]) if len(arr) else
+                                               np.zeros((max(len(order), 1), 4), np.float32))
                 ctx.record_transfer(event)
                 bufs.append(buf)
             return bufs

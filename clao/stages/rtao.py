@@ -15,10 +15,12 @@ import numpy as np
 from pydantic import Field
 
 from ..accel.upload import bvh_buffers, view_to_world_rows
-from ..device import global_2d, LOCAL_2D
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams
 
+# Ray origins move off the surface by ORIGIN_OFFSET times the largest magnitude that went
+# into the position (see rtao.cl); shared with ao.rtao_embree.
+ORIGIN_OFFSET = 2.0 ** -20
 RAYS_PER_LAUNCH = 1 << 23     # ~8 M rays a launch: well under a second on any GPU
 
 
@@ -49,18 +51,24 @@ class RTAO(Stage):
         view = ctx.require_view()
         w, h = view.width, view.height
         _, bvh_bufs = bvh_buffers(ctx)
-        defines = {"COSINE": 1 if params.weighting == "cosine" else 0}
+        defines = {"COSINE": 1 if params.weighting == "cosine" else 0,
+                   "ORIGIN_OFFSET": float(ORIGIN_OFFSET)}
+        org_k = ctx.device.kernel("rtao.cl", "rtao_origins", defines)
         acc = ctx.device.kernel("rtao.cl", "rtao_accumulate", defines)
         fin = ctx.device.kernel("rtao.cl", "rtao_finish", defines)
         pos = inputs["position"].device_buffer(ctx)
         nrm = inputs["normal"].device_buffer(ctx)
         dep = inputs["depth"].device_buffer(ctx)
+        origin = ctx.alloc((h, w, 4))
+        world_n = ctx.alloc((h, w, 4))
         visible = ctx.alloc((h, w))
         ao = ctx.alloc((h, w))
         err = ctx.alloc((h, w))
         ctx.events.append(ctx.device.cl.enqueue_fill_buffer(
             ctx.device.queue, visible.buf, np.float32(0), 0, visible.nbytes))
         rows = view_to_world_rows(ctx.scene.camera.view_matrix)
+        ctx.launch_image(org_k, w, h, pos, nrm, dep, *bvh_bufs, origin.buf, world_n.buf,
+                         np.int32(w), np.int32(h), *rows)
         seed = np.uint32(ctx.seed_for(params) & 0xFFFFFFFF)
         max_d = np.float32(params.max_distance if math.isfinite(params.max_distance)
                            else np.inf)
@@ -72,9 +80,9 @@ class RTAO(Stage):
         try:
             for begin in range(0, params.samples, step):
                 count = min(step, params.samples - begin)
-                ctx.launch(acc, global_2d(w, h), LOCAL_2D, pos, nrm, dep, *bvh_bufs,
-                           visible.buf, np.int32(w), np.int32(h), *rows, max_d,
-                           np.uint32(begin), np.uint32(count), seed)
+                ctx.launch_image(acc, w, h, origin.buf, world_n.buf, *bvh_bufs, visible.buf,
+                                 np.int32(w), np.int32(h), max_d, np.uint32(begin),
+                                 np.uint32(count), seed)
                 if bar is not None:
                     ctx.device.queue.finish()
                     bar.update(count)
@@ -83,5 +91,6 @@ class RTAO(Stage):
                 bar.close()
         ctx.launch_image(fin, w, h, dep, visible.buf, ao.buf, err.buf, np.int32(w),
                          np.int32(h), np.float32(params.samples))
-        visible.release()
+        for scratch in (visible, origin, world_n):
+            scratch.release()
         return {"ao": ao, "stderr": err}

@@ -15,22 +15,35 @@ from ..reference.sampling import (hemisphere_cosine, hemisphere_uniform, onb_fri
                                   pixel_seeds, sobol_owen_2d)
 from . import register
 from .base import Image, RunContext, Stage
+from . import rtao as _rtao
 from .rtao import RTAO, RTAOParams
 
 PIXELS_PER_CHUNK = 4096
 RAYS_PER_QUERY = 1 << 16
 
 
-def ray_origins(p_view: np.ndarray, n_view: np.ndarray, view_matrix: np.ndarray):
-    """World-space origins offset along the normal, and world normals, as rtao.cl does."""
-    inv = np.linalg.inv(view_matrix)
+def ray_origins(p_view: np.ndarray, n_view: np.ndarray, scene):
+    """World-space origins offset along the normal, and world normals, as rtao.cl's
+    `rtao_origins`: the offset scales with |p|, |p_view| + |camera| and the vertices of the
+    triangle a camera ray through p hits."""
+    from ..embree import embree_scene
+
+    inv = np.linalg.inv(scene.camera.view_matrix)
     rot = inv[:3, :3].astype(np.float32)
     cam = inv[:3, 3].astype(np.float32)
     p = p_view.astype(np.float32) @ rot.T + cam
     n = n_view.astype(np.float64) @ rot.T.astype(np.float64)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     scale = np.maximum(np.abs(p).max(1), np.abs(p_view).max(1) + np.abs(cam).max())
-    org = p + (n * (scale * 2.0 ** -16)[:, None]).astype(np.float32)
+    if len(p) and scene.triangle_count:
+        d = (p - cam).astype(np.float32)
+        hits = embree_scene(scene).run(np.ascontiguousarray(np.broadcast_to(cam, d.shape)), d,
+                                       query="INTERSECT", output=1)
+        prim = hits["primID"]
+        ok = (prim >= 0) & (hits["tfar"] < 2.0)
+        tri_mag = np.abs(scene.triangles()[prim[ok]]).reshape(-1, 9).max(1)
+        scale[ok] = np.maximum(scale[ok], tri_mag)
+    org = p + (n * (scale * _rtao.ORIGIN_OFFSET)[:, None]).astype(np.float32)
     return org.astype(np.float32), n
 
 
@@ -42,8 +55,7 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
     es = embree_scene(scene)
     h, w = depth.shape
     flat = np.flatnonzero(np.isfinite(depth.reshape(-1)) & (depth.reshape(-1) > 0))
-    org, n = ray_origins(position.reshape(-1, 3)[flat], normal.reshape(-1, 3)[flat],
-                         scene.camera.view_matrix)
+    org, n = ray_origins(position.reshape(-1, 3)[flat], normal.reshape(-1, 3)[flat], scene)
     t, b = onb_frisvad(n)
     seeds = pixel_seeds(w * h, seed)[flat]
     mapping = hemisphere_cosine if weighting == "cosine" else hemisphere_uniform

@@ -1,0 +1,176 @@
+"""The hard-case scene suite: procedural scenes that break AO kernels in known ways.
+
+Each case is a scene dict (the scene YAML's shape, for `clao.scene.scene_from_dict`), an
+image size, and the length scale `L` of the scene, so AO parameters can be scaled with it.
+Mesh-file cases (degenerate triangles, inconsistent winding) write their OBJ into `tmp`.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+
+def _cam(pos, look, fov=60.0, near=0.05, far=1000.0, up=(0, 1, 0)):
+    return {"position": list(pos), "look_at": list(look), "up": list(up), "fov_y": fov,
+            "near": near, "far": far}
+
+
+def _floor_with_sphere(L=1.0, offset=(0.0, 0.0, 0.0)):
+    ox, oy, oz = offset
+    return [
+        {"primitive": "plane", "size": [40 * L, 40 * L],
+         "transform": {"translate": [ox, oy, oz]}},
+        {"primitive": "sphere", "radius": 0.5 * L, "subdivisions": 2,
+         "transform": {"translate": [ox, oy + 0.5 * L, oz]}},
+        {"primitive": "box", "extents": [L, L, L],
+         "transform": {"translate": [ox + 1.2 * L, oy + 0.5 * L, oz - 0.4 * L]}},
+    ]
+
+
+def grazing(angle_deg: float):
+    """A plane seen with the view axis `angle_deg` below the horizon (0.01°: the centre
+    pixels meet the plane at grazing incidence; 89.99°: looking straight down)."""
+    a = math.radians(angle_deg)
+    look = (0.0, 1.0 - 1e3 * math.sin(a), -1e3 * math.cos(a))
+    up = (0, 1, 0) if angle_deg < 80 else (0, 0, -1)
+    return {"camera": _cam((0.0, 1.0, 0.0), look, up=up, far=1e7),
+            "objects": [{"primitive": "plane", "size": [1e6, 1e6]}]}
+
+
+def inside_box():
+    return {"camera": _cam((0, 0, 0), (1, 0.3, -1)),
+            "objects": [{"primitive": "box", "extents": [4, 3, 5]},
+                        {"primitive": "sphere", "radius": 0.4,
+                         "transform": {"translate": [0.8, -1.1, -1.5]}}]}
+
+
+def far_away(distance: float):
+    """Geometry at `distance` units from the origin (1e5–1e6), near plane 0.01."""
+    d = distance
+    return {"camera": _cam((d, d * 0.5 + 3, d + 6), (d, d * 0.5, d), near=0.01, far=1e7),
+            "objects": _floor_with_sphere(1.0, offset=(d, d * 0.5, d))}
+
+
+def scaled(L: float):
+    """The floor-and-sphere scene at length scale L (1e-4 … 1e4)."""
+    return {"camera": _cam((2 * L, 2 * L, 3 * L), (0, 0.3 * L, 0), near=0.01 * L, far=1e3 * L),
+            "objects": _floor_with_sphere(L)}
+
+
+def thin_sheets_and_needles():
+    return {"camera": _cam((0, 1.5, 3), (0, 0.5, 0)),
+            "objects": [{"primitive": "plane", "size": [20, 20]},
+                        {"primitive": "box", "extents": [2.0, 1.0, 1e-4],
+                         "transform": {"translate": [-0.5, 0.5, 0]}},
+                        {"primitive": "cylinder", "radius": 1e-3, "height": 2.0, "sections": 6,
+                         "transform": {"translate": [0.7, 1.0, 0.3]}},
+                        {"primitive": "cylinder", "radius": 2e-3, "height": 3.0, "sections": 5,
+                         "transform": {"rotate": [80, 0, 30], "translate": [0.2, 0.3, 0.5]}}]}
+
+
+def silhouettes():
+    """Objects against the background, no floor: every edge is a depth jump to +inf."""
+    return {"camera": _cam((0, 0, 4), (0, 0, 0)),
+            "objects": [{"primitive": "sphere", "radius": 1.0, "subdivisions": 3},
+                        {"primitive": "box", "extents": [0.3, 2.5, 0.3],
+                         "transform": {"translate": [1.3, 0, 0.5]}}]}
+
+
+def depth_jump():
+    """A near plate in front of a wall 1000× farther: depth discontinuities of 1000×."""
+    return {"camera": _cam((0, 0, 0), (0, 0, -1), near=0.01, far=1e5),
+            "objects": [{"primitive": "box", "extents": [0.5, 0.5, 0.1],
+                         "transform": {"translate": [0.2, 0, -1]}},
+                        {"primitive": "plane", "size": [5000, 5000],
+                         "transform": {"rotate": [90, 0, 0], "translate": [0, 0, -1000]}}]}
+
+
+def degenerate_mesh(tmp: Path):
+    """Coplanar overlapping, zero-area and duplicated triangles, inconsistent winding."""
+    v = [(-2, 0, -2), (2, 0, -2), (2, 0, 2), (-2, 0, 2),          # floor quad
+         (-2, 0, -2), (2, 0, -2), (2, 0, 2),                      # duplicated vertices
+         (0, 0, 0), (1, 0, 0), (2, 0, 0),                         # collinear: zero area
+         (0.5, 0, 0.5), (0.5, 0, 0.5), (0.5, 0, 0.5),             # a point triangle
+         (-1, 0, -1), (-1, 1, -1), (-1, 1, 1), (-1, 0, 1)]        # a wall quad
+    f = [(1, 2, 3), (1, 3, 4),            # floor
+         (5, 6, 7),                        # coplanar duplicate of the first triangle
+         (3, 2, 1),                        # the same triangle, opposite winding
+         (8, 9, 10), (11, 12, 13),         # zero-area triangles
+         (14, 15, 16), (14, 17, 16)]       # wall with inconsistent winding
+    path = tmp / "degenerate.obj"
+    path.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in v)
+                    + "".join(f"f {a} {b} {c}\n" for a, b, c in f))
+    return {"camera": _cam((2.5, 2, 3), (-0.5, 0.3, 0)),
+            "objects": [{"mesh": str(path), "normals": "face"}]}
+
+
+CASES = {
+    # name: (builder, (width, height), length scale)
+    "grazing_0.01deg": (lambda tmp: grazing(0.01), (48, 24), 1.0),
+    "grazing_89.99deg": (lambda tmp: grazing(89.99), (24, 24), 1.0),
+    "inside_box": (lambda tmp: inside_box(), (40, 30), 1.0),
+    "far_1e5": (lambda tmp: far_away(1e5), (40, 24), 1.0),
+    "far_1e6": (lambda tmp: far_away(1e6), (40, 24), 1.0),
+    "tiny_1e-4": (lambda tmp: scaled(1e-4), (40, 24), 1e-4),
+    "huge_1e4": (lambda tmp: scaled(1e4), (40, 24), 1e4),
+    "thin_sheets_needles": (lambda tmp: thin_sheets_and_needles(), (48, 32), 1.0),
+    "silhouettes": (lambda tmp: silhouettes(), (40, 30), 1.0),
+    "depth_jump_1000x": (lambda tmp: depth_jump(), (40, 30), 1.0),
+    "degenerate_mesh": (degenerate_mesh, (40, 30), 1.0),
+    "size_1x1": (lambda tmp: scaled(1.0), (1, 1), 1.0),
+    "size_1xN": (lambda tmp: scaled(1.0), (1, 37), 1.0),
+    "size_Nx1": (lambda tmp: scaled(1.0), (37, 1), 1.0),
+    "size_997x13": (lambda tmp: scaled(1.0), (997, 13), 1.0),
+}
+
+
+def build(name: str, tmp: Path):
+    """(Scene, length scale) for a named case."""
+    from clao.scene import scene_from_dict
+    builder, (w, h), L = CASES[name]
+    data = builder(tmp)
+    data["image"] = {"width": w, "height": h}
+    return scene_from_dict(data, base=tmp), L
+
+
+AO_GRAPH = """\
+name: hard_cases
+nodes:
+  gbuffer: {stage: gbuffer.embree}
+  ssao:
+    stage: ao.ssao
+    inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
+    params: {samples: 16, radius: 0.5, bias: 0.025}
+  rtao:
+    stage: ao.rtao
+    inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
+    params: {samples: 32}
+  rtao_embree:
+    stage: ao.rtao_embree
+    inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
+    params: {samples: 32}
+  blur_x:
+    stage: filter.bilateral
+    inputs: {src: ssao.ao, depth: gbuffer.depth}
+    params: {axis: x, radius: 4, sigma: 2.0}
+  blur_y:
+    stage: filter.bilateral
+    inputs: {src: blur_x.out, depth: gbuffer.depth}
+    params: {axis: y, radius: 4, sigma: 2.0}
+outputs: {ssao: ssao.ao, rtao: rtao.ao, rtao_embree: rtao_embree.ao, blurred: blur_y.out,
+          mask: gbuffer.mask, depth: gbuffer.depth, position: gbuffer.position,
+          normal: gbuffer.normal}
+"""
+
+AO_OUTPUTS = ("ssao", "rtao", "rtao_embree", "blurred")
+
+
+def length_overrides(L: float) -> dict:
+    """Every length parameter of AO_GRAPH scaled with the scene."""
+    return {"ssao.radius": 0.5 * L, "ssao.bias": 0.025 * L}
+
+
+def view_rows(scene) -> np.ndarray:
+    return np.linalg.inv(scene.camera.view_matrix)

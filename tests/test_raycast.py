@@ -1,0 +1,145 @@
+"""`gbuffer.raycast` (primary rays through the BVH, on every `device`) against
+`gbuffer.embree`, on the demo scene and on real meshes, and its clipping and background.
+
+Both trace the same ray per pixel centre from the near plane, in float32, with different
+triangle tests, so they may disagree where a ray passes within rounding of a triangle edge:
+  * mask: identical except at most 0.1% of pixels, each on a silhouette (a pixel with a
+    neighbour of the other mask value);
+  * depth and position: within 1e-5 relative (|Δ| / |value|) on >= 99.9% of the pixels
+    both hit (the rest: edge pixels that hit the neighbouring triangle across a depth
+    step);
+  * normal: dot > 0.999 on >= 99.9% of those pixels (the rest: creases, where the ray hits
+    the edge between two faces and either face's normal is right);
+  * albedo: equal on >= 99.9% of them.
+Images are >= 96 pixels across so that a crease seen end-on (the Cornell box's floor edges
+lie on image diagonals) stays below 0.1% of the pixels.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import clao
+from clao.graph.spec import graph_from_text
+from clao.scene import load_scene, scene_from_dict
+
+PORTS = ("position", "normal", "albedo", "depth", "mask")
+
+
+def gbuffer_graph(stage):
+    outs = ", ".join(f"{p}: gbuffer.{p}" for p in PORTS)
+    return graph_from_text(f"name: gb\nnodes:\n  gbuffer: {{stage: {stage}}}\n"
+                           f"outputs: {{{outs}}}\n", "<gbuffer graph>")
+
+
+def gbuffers(scene, device, size):
+    return [clao.render(scene, gbuffer_graph(s), device=device, size=size).outputs
+            for s in ("gbuffer.raycast", "gbuffer.embree")]
+
+
+def real_scene(shared: Path, name: str):
+    from test_rtao import real_scene as rs
+    return rs(shared, name)
+
+
+def assert_background(out):
+    """SPEC: at background pixels depth +inf, position, normal and albedo 0, mask 0."""
+    bg = out["mask"] == 0
+    assert np.all(out["mask"][~bg] == 1.0)
+    assert np.all(np.isposinf(out["depth"][bg]))
+    for k in ("position", "normal", "albedo"):
+        assert np.all(out[k][bg] == 0.0), k
+    fg = ~bg
+    assert np.all(np.isfinite(out["depth"][fg]) & (out["depth"][fg] > 0))
+    np.testing.assert_allclose(np.linalg.norm(out["normal"][fg], axis=-1), 1.0, atol=1e-5)
+    # depth is -z of the position; normals face the camera
+    np.testing.assert_allclose(out["depth"][fg], -out["position"][fg][:, 2], rtol=1e-6)
+    assert np.all((out["normal"][fg] * out["position"][fg]).sum(-1) <= 1e-6)
+    return bg
+
+
+def silhouette(mask):
+    """Pixels with a 4- or 8-neighbour of the other mask value."""
+    m = np.pad(mask, 1, mode="edge")
+    h, w = mask.shape
+    edge = np.zeros_like(mask)
+    for di in (-1, 0, 1):
+        for dj in (-1, 0, 1):
+            edge |= m[1 + di:1 + di + h, 1 + dj:1 + dj + w] != mask
+    return edge
+
+
+def compare(a, b, what):
+    ma, mb = a["mask"] > 0, b["mask"] > 0
+    bad_mask = ma != mb
+    assert bad_mask.mean() <= 0.001, f"{what}: {bad_mask.sum()} mask pixels differ"
+    assert np.all(silhouette(mb)[bad_mask]), f"{what}: mask differs away from a silhouette"
+    both = ma & mb
+    assert both.sum() > 0.2 * both.size
+    rel_d = np.abs(a["depth"][both] - b["depth"][both]) / b["depth"][both]
+    rel_p = (np.linalg.norm(a["position"][both] - b["position"][both], axis=-1)
+             / np.linalg.norm(b["position"][both], axis=-1))
+    dot = (a["normal"][both] * b["normal"][both]).sum(-1)
+    alb = np.all(a["albedo"][both] == b["albedo"][both], axis=-1)
+    print(f"{what}: mask differs {bad_mask.sum()} px; depth rel > 1e-5 {np.mean(rel_d > 1e-5):.5f}"
+          f" (median {np.median(rel_d):.1e}); normal dot < 0.999 {np.mean(dot < 0.999):.5f};"
+          f" albedo differs {1 - alb.mean():.5f}")
+    assert np.mean(rel_d <= 1e-5) >= 0.999, f"{what}: depth"
+    assert np.mean(rel_p <= 1e-5) >= 0.999, f"{what}: position"
+    assert np.mean(dot > 0.999) >= 0.999, f"{what}: normals"
+    assert alb.mean() >= 0.999, f"{what}: albedo"
+
+
+def test_demo_matches_embree(device):
+    scene = load_scene("demo")
+    a, b = gbuffers(scene, device, (160, 90))
+    assert_background(a)
+    compare(a, b, "demo")
+
+
+@pytest.mark.parametrize("name,size", [("cornell", (96, 96)), ("bunny", (96, 96)),
+                                       ("sponza", (128, 72))])
+def test_real_meshes_match_embree(device, shared_scenes, name, size):
+    scene = real_scene(shared_scenes, name)
+    a, b = gbuffers(scene, device, size)
+    assert_background(a)
+    assert_background(b)
+    compare(a, b, name)
+
+
+def test_near_far_clipping(device):
+    """Hits with depth outside [near, far] are background; rays start on the near plane, so
+    what lies behind a clipped object shows through it, as in gbuffer.embree."""
+    scene = scene_from_dict({
+        "camera": {"position": [0, 2, 6], "look_at": [0, 0, 0], "fov_y": 60, "near": 3.0,
+                   "far": 8.0},
+        "objects": [{"primitive": "plane", "size": [40, 40]},
+                    # a box straddling the near plane, in front of the floor
+                    {"primitive": "box", "extents": [1.5, 1.5, 1.5],
+                     "transform": {"translate": [0, 1.2, 3.3]}}]})
+    a, b = gbuffers(scene, device, (96, 64))
+    bg = assert_background(a)
+    fg = ~bg
+    assert bg.any() and fg.any()
+    assert a["depth"][fg].min() >= 3.0 and a["depth"][fg].max() <= 8.0
+    assert a["depth"][fg].min() < 3.3 and a["depth"][fg].max() > 7.7     # both planes bite
+    # rows near the bottom see the floor nearer than `near`: clipped even though the floor
+    # continues; the box's front is clipped, its inside back faces are seen through the cut
+    assert bg[-1].all()
+    compare(a, b, "near/far")
+
+
+def test_empty_region_and_empty_scene(device):
+    """A camera looking away from everything, and a scene with no objects at all: every
+    pixel background, exactly as SPEC says."""
+    away = scene_from_dict({
+        "camera": {"position": [0, 1, 0], "look_at": [0, 5, 1], "fov_y": 60},
+        "objects": [{"primitive": "plane", "size": [10, 10]},
+                    {"primitive": "sphere", "radius": 1, "transform": {"translate": [0, 1, -5]}}]})
+    empty = scene_from_dict({"camera": {"position": [0, 1, 3]}, "objects": []})
+    for scene in (away, empty):
+        a, b = gbuffers(scene, device, (32, 24))
+        for out in (a, b):
+            assert np.all(assert_background(out))
