@@ -12,7 +12,14 @@
  *     AO        = clamp(1 - sum(occluded * weight) / SAMPLES, 0, 1)       (accessibility)
  * Background pixels (depth +inf, or not > 0) get AO exactly 1.
  *
- * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1).
+ * DEPTH_TEST_PLANE = 1 (param `depth_test: plane`, clao's addition to the seed) replaces the
+ * tap's depth by the depth, along S's own view ray, of the tap pixel's tangent plane
+ * (its position Q and normal m): d_scene = (m.Q) / (m.r) with r = S / -S.z, where the plane
+ * faces the ray (m.r < 0) and d_scene > 0; else the tap's depth. On planar surfaces this is
+ * exact, so a surface no longer occludes itself where its depth changes fast across a
+ * pixel (grazing angles, low resolution) — the seed's nearest-pixel test does.
+ *
+ * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1), DEPTH_TEST_PLANE (0 or 1).
  *
  * Written for PoCL's CPU work-group vectoriser as well as GPUs: the sample loop has a
  * compile-time trip count and is unrolled, and each work-item runs straight-line code (the
@@ -41,6 +48,9 @@
 #endif
 #ifndef NOISE_SIZE
 #define NOISE_SIZE 4
+#endif
+#ifndef DEPTH_TEST_PLANE
+#define DEPTH_TEST_PLANE 0
 #endif
 /* Gram-Schmidt is used while |r - n(r.n)|^2 > SSAO_GS_EPS * |r|^2 (the reference matches). */
 #define SSAO_GS_EPS 1e-6f
@@ -127,7 +137,19 @@ __kernel void ssao(__global const float* restrict position,
         const int si0 = (int)(on ? y : 0.0f);
         const int sj = sj0 < width - 1 ? sj0 : width - 1;
         const int si = si0 < height - 1 ? si0 : height - 1;
-        const float ds = on ? depth[si * width + sj] : INFINITY;   /* masked load */
+        const int tap = si * width + sj;
+#if DEPTH_TEST_PLANE
+        const float dtap = on ? depth[tap] : INFINITY;   /* masked loads */
+        const float qx = position[3 * tap], qy = position[3 * tap + 1], qz = position[3 * tap + 2];
+        const float mx = normal[3 * tap], my = normal[3 * tap + 1], mz = normal[3 * tap + 2];
+        const float iw = 1.0f / w;                      /* r = S / -S.z, r.z = -1 */
+        const float mr = (mx * sx + my * sy) * iw - mz;
+        const float lam = (mx * qx + my * qy + mz * qz) / mr;
+        const int plane = (mr < -1e-6f) & (lam > 0.0f) & (lam < INFINITY);
+        const float ds = (dtap < INFINITY) & plane ? lam : dtap;
+#else
+        const float ds = on ? depth[tap] : INFINITY;    /* masked load */
+#endif
         /* occluded: on screen, not background, d_scene <= -S.z - bias */
         const int occ = (ds < INFINITY) & (ds > 0.0f) & (ds <= w - bias);
         const float dd0 = d - ds;

@@ -53,8 +53,11 @@ def test_open_plane_is_unoccluded(case, tmp_path, device):
         assert (out["ssao"][m] == 1.0).all()
     # at grazing incidence the seed's nearest-pixel depth test sees the plane's own depth
     # steps as occluders (a known screen-space limitation, in docs/hard_cases.md): finite
-    # and in range is what is promised there, checked by check_invariants
+    # and in range is what is promised there, checked by check_invariants ...
     check_invariants(out)
+    # ... and `depth_test: plane` (the tap's tangent-plane depth) removes it exactly
+    plane = render_case(scene, device, L, **{"ssao.depth_test": "plane"})
+    assert (plane["ssao"][m] == 1.0).all()
 
 
 @pytest.mark.parametrize("case,ref", [("tiny_1e-4", 1.0), ("huge_1e4", 1.0),
@@ -161,6 +164,23 @@ def test_float32_kernel_matches_float64_reference_on_hard_cases(tmp_path, device
         # float32 vs float64: a sample may flip where the depth test is within rounding
         assert np.mean(diff > 1e-4) < 0.02, case
         assert diff.max() <= 3.0 / 16 + 1e-6, case
+
+
+@pytest.mark.parametrize("case", ["depth_jump_1000x", "thin_sheets_needles", "tiny_1e-4"])
+def test_plane_depth_test_matches_reference(case, tmp_path, device):
+    from clao.reference.ssao import ssao_reference
+    from clao.stages import run_stage
+    from clao.stages.ssao import sample_arrays
+    scene, L = build(case, tmp_path)
+    gb = clao.render(scene, GRAPH, device=device,
+                     outputs=["position", "normal", "depth"]).outputs
+    kernel, noise = sample_arrays(16, 4, 2)
+    got = run_stage("ao.ssao", dict(gb), scene.view, device, samples=16, radius=0.5 * L,
+                    bias=0.025 * L, seed=2, depth_test="plane")["ao"]
+    ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], scene.view, kernel, noise,
+                         0.5 * L, 0.025 * L, "plane")
+    diff = np.abs(got - ref)
+    assert np.mean(diff > 1e-4) < 0.02 and diff.max() <= 3.0 / 16 + 1e-6
 
 
 def test_normals_parallel_to_noise_vectors(device):

@@ -228,23 +228,50 @@ def case_slot(device, stage, samples, size, slow=False):
                  model_error=4e-6, slow=slow)
 
 
+def polygon_form_factor(p, n, verts):
+    """Lambert's formula: the cosine-weighted fraction (1/π)∫ n·ω dω of the hemisphere of
+    points p (P, 3) with normals n (P, 3) covered by the planar polygon `verts` (V, 3),
+    exact for a polygon entirely above each point's horizon."""
+    r = verts[None, :, :] - p[:, None, :]                      # (P, V, 3)
+    r /= np.linalg.norm(r, axis=-1, keepdims=True)
+    r1 = np.roll(r, -1, axis=1)
+    c = np.cross(r, r1)
+    gamma = np.arccos(np.clip((r * r1).sum(-1), -1, 1))
+    c /= np.maximum(np.linalg.norm(c, axis=-1, keepdims=True), 1e-300)
+    return np.abs((gamma * (c * n[:, None, :]).sum(-1)).sum(1)) / (2 * np.pi)
+
+
+def corner_faces(alpha_deg, length=4000.0):
+    """The corners (float64, world) of the two faces of `corner_scene`."""
+    a = math.radians(alpha_deg)
+    h = length / 2
+    u1, u2 = np.array([1.0, 0, 0]), np.array([math.cos(a), math.sin(a), 0])
+    z = np.array([0, 0, 1.0])
+    quad = lambda u: np.array([0 * u - h * z, length * u - h * z, length * u + h * z,
+                               0 * u + h * z])
+    return quad(u1), quad(u2)
+
+
 def case_corner(device, stage, samples, size, alpha, slow=False):
-    scene = corner_scene(alpha)
+    L = 4000.0
+    scene = corner_scene(alpha, L)
     out = render(scene, device, stage, size=size, samples=samples)
     p, n, mask = world(scene, out)
-    s = np.hypot(p[..., 0], p[..., 1])[mask]    # distance from the edge
+    p, n = p[mask], n[mask]
+    s = np.hypot(p[:, 0], p[:, 1])              # distance from the edge
     sel = (s > 0.01) & (s < 20)
-    a = math.radians(alpha)
-    exact = np.full(sel.sum(), 0.5 * (1 - math.cos(a)))
-    # The faces reach L = 4000 from the edge: in the cross-section the other face then hides
-    # the directions between its far edge, at angle phi seen from the point, and the edge,
-    # so A = ½(1 - cos phi) (phi -> alpha as L -> inf); the finite z extent (±L/2) misses
-    # only directions within ~s/L of the z axis, of cosine weight O((s/L)^3).
-    L = 4000.0
-    phi = np.arctan2(L * math.sin(a), L * math.cos(a) - s[sel])
-    finite = 0.5 * (1 - np.cos(phi))
-    print(f"corner {alpha}: the finite faces raise A by {np.mean(finite - exact):.6f}")
-    return check(out["ao"][mask][sel], finite, samples, f"corner {alpha} deg {stage}",
+    p, n, s = p[sel], n[sel], s[sel]
+    infinite = 0.5 * (1 - math.cos(math.radians(alpha)))
+    # The faces are L x L squares from the edge (z in ±L/2), so a point at distance s from
+    # the edge misses O(s/L) of the infinite occluder; Lambert's polygon formula gives the
+    # exact A of the finite face (each point is occluded by the other face only).
+    face1, face2 = corner_faces(alpha, L)
+    on1 = np.abs(p[:, 1]) < 1e-6 * np.maximum(s, 1)
+    exact = np.where(on1, 1 - polygon_form_factor(p, n, face2),
+                     1 - polygon_form_factor(p, n, face1))
+    assert np.all(np.abs(exact - infinite) < 1e-3)
+    print(f"corner {alpha}: the finite faces raise A by {np.mean(exact - infinite):.6f}")
+    return check(out["ao"][mask][sel], exact, samples, f"corner {alpha} deg {stage}",
                  model_error=1e-6, slow=slow)
 
 
@@ -295,7 +322,7 @@ SLOW_SIZE = (96, 96)
 @pytest.mark.slow
 @pytest.mark.parametrize("stage", STAGES)
 @pytest.mark.parametrize("case", ["sphere", "wall", "slot", "corner60", "corner90",
-                                  "corner120", "ceiling_cos", "ceiling_uniform"])
+                                  "corner120", "ceiling_cosine", "ceiling_uniform"])
 def test_closed_forms_4096(device, stage, case):
     """The issue's targets at 4096 spp: <= 1% of pixels outside 4 se, |mean error| <= 0.002."""
     n = 4096

@@ -70,7 +70,7 @@ def tangent_frames(normal: np.ndarray, noise: np.ndarray):
 
 def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view,
                    kernel: np.ndarray, noise: np.ndarray, radius: float,
-                   bias: float) -> np.ndarray:
+                   bias: float, depth_test: str = "nearest") -> np.ndarray:
     """Accessibility (H, W) float64, as `ssao.cl` computes it.
 
     Args:
@@ -78,6 +78,8 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
         view: the camera (anything with `width`, `height`, `fov_y` in degrees).
         kernel: (N, 3) tangent-space samples; noise: (S, S, 3) rotation vectors.
         radius, bias: world units.
+        depth_test: "nearest" (the seed) or "plane" (the tap's tangent-plane depth along
+            the sample's view ray, as ssao.cl with DEPTH_TEST_PLANE).
     """
     p = np.asarray(position, np.float64)
     d = np.asarray(depth, np.float64)
@@ -97,6 +99,14 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
             sj = np.where(on, np.minimum(np.floor(np.where(on, x, 0)), width - 1), 0).astype(int)
             si = np.where(on, np.minimum(np.floor(np.where(on, y, 0)), height - 1), 0).astype(int)
             ds = d[si, sj]
+            if depth_test == "plane":
+                q = p[si, sj]
+                m = np.asarray(normal, np.float64)[si, sj]
+                r = sp / -sp[..., 2:3]
+                mr = (m * r).sum(-1)
+                lam = (m * q).sum(-1) / mr
+                plane = (mr < -1e-6) & (lam > 0) & np.isfinite(lam)
+                ds = np.where(~is_background(ds) & plane, lam, ds)
             occ = on & ~is_background(ds) & (ds <= -sp[..., 2] - bias)
             dd = np.abs(d - ds)
             weight = np.where(dd > 0, smoothstep01(radius / np.where(dd > 0, dd, 1.0)), 1.0)

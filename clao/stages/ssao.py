@@ -7,6 +7,8 @@ returns exactly the arrays a node with that seed uploads, so the numpy reference
 """
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
 from pydantic import Field
 
@@ -66,6 +68,9 @@ class SSAOParams(StageParams):
     bias: float = Field(0.025, ge=0, allow_inf_nan=False,
                         description="depth bias against self-occlusion, world units")
     noise_size: int = Field(4, ge=1, le=64, description="noise texture edge, pixels")
+    depth_test: Literal["nearest", "plane"] = Field(
+        "nearest", description="nearest: the seed's tap depth; plane: the tap's tangent-plane "
+        "depth along the sample's ray (no self-occlusion at grazing angles)")
     seed: int | None = Field(None, description="own seed; default derives from the run's")
 
 
@@ -92,7 +97,8 @@ class SSAO(Stage):
         nbuf = Image.from_host(noise).device_buffer(ctx)
         out = ctx.alloc((height, width))
         kern = ctx.device.kernel(KERNEL_FILE, "ssao",
-                                 {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size})
+                                 {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size,
+                                  "DEPTH_TEST_PLANE": int(params.depth_test == "plane")})
         _, _, at, t = view.kernel_args()
         ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
