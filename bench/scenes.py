@@ -6,7 +6,11 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
+import os
+
+# ../shared/scenes beside the checkout; $CLAO_SHARED_SCENES where the meshes lie elsewhere
+SHARED = Path(os.environ.get("CLAO_SHARED_SCENES") or
+              Path(__file__).resolve().parents[1].parent / "shared" / "scenes")
 
 SCENES = {
     "sponza": """\

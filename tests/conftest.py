@@ -11,7 +11,8 @@ import pytest
 
 from clao.device import all_devices, select_device
 
-SHARED_SCENES = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
+SHARED_SCENES = Path(os.environ.get("CLAO_SHARED_SCENES") or
+                     Path(__file__).resolve().parents[1].parent / "shared" / "scenes")
 
 
 def _device_specs():
