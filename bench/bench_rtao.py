@@ -24,13 +24,12 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from scenes import SCENES, scene_file  # noqa: E402
-
-import clao  # noqa: E402
-from clao.device import all_devices, get_device  # noqa: E402
-from clao.embree import worker_count  # noqa: E402
-from clao.graph.spec import graph_from_text  # noqa: E402
-from clao.scene import load_scene  # noqa: E402
+import clao
+from clao.device import all_devices, get_device
+from clao.embree import worker_count
+from clao.graph.spec import graph_from_text
+from clao.scene import load_scene
+from scenes import SCENES, scene_file
 
 
 def ao_graph(stage: str, samples: int):
@@ -104,7 +103,7 @@ def main():
     rw, rh = parse_wh(a.reference_size)
     names = [s.strip() for s in a.scenes.split(",") if s.strip()]
     host = f"host: {worker_count()} threads ({os.cpu_count()} CPUs)"
-    print(f"devices: " + "; ".join(f"{d.name} [{d.type}, {d.info()['platform']}, driver "
+    print("devices: " + "; ".join(f"{d.name} [{d.type}, {d.info()['platform']}, driver "
                                    f"{d.info()['driver']}]" for d in devices) + f"; {host}")
     rows = []
     for name in names:
@@ -170,8 +169,8 @@ def main():
                 print(f"  {r['what']:<28} {r['device'][:44]:<44} {fmt_ms(r['device_ms'])} "
                       f"{fmt_ms(r['host_ms'])} {r['mrays_s'] or 0:9.1f}")
 
-    print("\nsummary (median of %d runs after warm-up; device ms = OpenCL profiling, host ms "
-          "= wall around the stage, or the whole render for the reference rows)" % a.runs)
+    print(f"\nsummary (median of {a.runs} runs after warm-up; device ms = OpenCL profiling, "
+          "host ms = wall around the stage, or the whole render for the reference rows)")
     head = (f"{'scene':<8} {'what':<28} {'device':<44} {'size':>9} {'spp':>5} "
             f"{'Mrays':>8} {'device ms':>10} {'host ms':>10} {'Mrays/s':>9}")
     print(head)

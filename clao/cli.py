@@ -49,14 +49,24 @@ def stage_table(stages: list[dict], culled: list[dict]) -> str:
 
 
 def cmd_render(args) -> int:
-    from .api import render
+    from .api import parse_size, render
     from .device import get_device
+    from .graph.plan import make_plan
+    from .graph.spec import load_graph
+    from .scene import load_scene
 
+    # every file and value is checked before a device is chosen or touched
+    graph = load_graph(args.graph)
+    overrides = _overrides(args.set)
+    graph.validated_params(overrides)
+    parse_size(args.size)
+    scene = load_scene(args.scene)
+    make_plan(graph, args.output or None, scene.effects)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
-    result = render(args.scene, args.graph, device=dev, size=args.size,
-                    overrides=_overrides(args.set), outputs=args.output or None,
-                    seed=args.seed, out_dir=args.out, progress=sys.stderr.isatty())
+    result = render(scene, graph, device=dev, size=args.size, overrides=overrides,
+                    outputs=args.output or None, seed=args.seed, out_dir=args.out,
+                    progress=sys.stderr.isatty())
     rep = result.report
     print(f"scene {rep['scene']}, graph {rep['graph']}, {rep['size'][0]}x{rep['size'][1]}, "
           f"seed {rep['seed']}")

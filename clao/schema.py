@@ -66,10 +66,12 @@ def describe_error(err: dict, model: type[BaseModel], what: str) -> tuple[str, s
         choices = _fields_at(model, loc)
         hint = did_you_mean(str(key), choices)
         allowed = ", ".join(choices)
-        return (f"unknown key {key!r} in {what}",
+        parent = ".".join(str(x) for x in loc[:-1])
+        return (f"unknown key {key!r} in {parent or what}",
                 hint or (f"allowed keys: {allowed}" if allowed else "remove it"))
     if kind == "missing":
-        return f"{dotted}: required but missing", f"add {loc[-1]!s} to {what}"
+        parent = ".".join(str(x) for x in loc[:-1]) or what
+        return f"{dotted}: required but missing", f"add {loc[-1]!s} to {parent}"
     msg = err.get("msg", "invalid value")
     got = err.get("input")
     got_text = "" if isinstance(got, (dict, list)) else f" (got {got!r})"

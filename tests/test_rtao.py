@@ -3,7 +3,9 @@
 Each case renders a small scene of primitives through clao itself (G-buffer by
 `gbuffer.embree`), maps every pixel back to world space with the inverse view matrix and
 compares the estimate with the exact accessibility of that point (cosine-weighted, infinite
-`max_distance` unless stated).
+`max_distance` unless stated): a floor under a sphere, beside a wall, in a slot, under a
+ceiling within max_distance (cosine and uniform), and on the faces of a wedge (Lambert's
+polygon formula for the finite faces, within 2e-4 of ½(1 - cos α)).
 
 Tolerances, pooled over the pixels rather than per pixel. With N samples a pixel's estimate
 of A has standard error se = sqrt(A(1-A)/N) for independent samples (the closed-form A, not
@@ -11,11 +13,11 @@ the estimate: the estimate's own stderr is 0 where every ray agreed); Owen-scram
 points do better than that, so se is an upper bound. Checked:
   * the fraction of pixels with |ao - A| > 4 se: at most 1%;
   * the mean signed error over the P pixels, whose standard error is sqrt(sum se^2)/P:
-    within 4 of those plus the case's stated geometric error bound (a tessellated sphere,
-    finite planes), and never more than 0.002 + that bound.
+    within 4 of those plus the case's geometric error bound (the tessellated sphere lies
+    between its inscribed and circumscribed spheres; walls 1000x their height).
 The fast variants (CI: PoCL, 2 cores) use 48x48 images and 512-1024 samples; the slow ones
-(`-m slow`) use 4096 samples and assert the targets: <= 1% of pixels outside 4 se and
-|mean signed error| <= 0.002.
+(`-m slow`, 96x96) use 4096 samples and assert the targets as well: <= 1% of pixels
+outside 4 se and |mean signed error| <= 0.002.
 """
 from __future__ import annotations
 
