@@ -61,6 +61,8 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
     mapping = hemisphere_cosine if weighting == "cosine" else hemisphere_uniform
     far = np.float32(max_distance if math.isfinite(max_distance) else np.inf)
     visible = np.zeros(len(flat), np.float64)
+    tmin = (np.abs(org).max(1) * 2.0 ** -22).astype(np.float32) if len(org) else \
+        np.zeros(0, np.float32)
 
     def work(start, stop):
         count = np.zeros(stop - start, np.float64)
@@ -73,8 +75,13 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
             d = (loc[..., 0:1] * t[start:stop] + loc[..., 1:2] * b[start:stop]
                  + loc[..., 2:3] * n[start:stop]).astype(np.float32).reshape(-1, 3)
             oo = np.broadcast_to(o, (len(idx),) + o.shape).reshape(-1, 3)
-            hit = es.run(np.ascontiguousarray(oo), np.ascontiguousarray(d), query="OCCLUDED",
-                         dists=np.full(len(d), far, np.float32))
+            # embreex counts hits at t = 0, bvh.h only t > 0: a ray starting exactly in
+            # another surface's plane (a crease) would be blocked here only; step a few
+            # ulps along the ray first so both references share the t > 0 convention
+            step = np.repeat(tmin[start:stop][None, :], len(idx), 0).reshape(-1)
+            oo = oo + d * step[:, None]
+            hit = es.run(np.ascontiguousarray(oo, np.float32), np.ascontiguousarray(d),
+                         query="OCCLUDED", dists=(far - step).astype(np.float32))
             count += (hit.reshape(len(idx), -1) < 0).sum(0)
         visible[start:stop] = count
 
