@@ -39,13 +39,19 @@ class SceneGeometry:
         view_m = scene.camera.view_matrix
         rot = view_m[:3, :3]
         cn = scene.corner_normals().astype(np.float64) @ rot.T
+        tris = scene.triangles().astype(np.float64)
+        ng = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]) @ rot.T
+        # Every ray from the camera sees a triangle from the same side (sign of ng·v0 in
+        # view space), so the normals are turned to face the camera once, per triangle.
+        v0 = tris[:, 0] @ rot.T + view_m[:3, 3]
+        flip = np.where((ng * v0).sum(1) > 0, -1.0, 1.0)
+        cn *= flip[:, None, None]
+        ng *= flip[:, None]
         # n(u, v) = n0 + u·(n1 − n0) + v·(n2 − n0), stored as contiguous (F, 3) arrays
         # because gathers of contiguous rows are several times faster than strided ones
         self.normal0 = np.ascontiguousarray(cn[:, 0], np.float32)
         self.normal_du = np.ascontiguousarray(cn[:, 1] - cn[:, 0], np.float32)
         self.normal_dv = np.ascontiguousarray(cn[:, 2] - cn[:, 0], np.float32)
-        tris = scene.triangles().astype(np.float64)
-        ng = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]) @ rot.T
         self.face_normals_view = ng.astype(np.float32)
         self.triangle_albedo = scene.albedos()[scene.triangle_object()] if len(tris) else \
             np.zeros((0, 3), np.float32)
@@ -74,26 +80,33 @@ def shade_hits(d_view: np.ndarray, t: np.ndarray, prim: np.ndarray, u: np.ndarra
         rows = idx + sl.start
     p = prim[idx]
     d = d_view[idx]
-    shading = np.take(geo.normal0, p, axis=0)
-    shading += u[idx, None] * np.take(geo.normal_du, p, axis=0)
-    shading += v[idx, None] * np.take(geo.normal_dv, p, axis=0)
-    geometric = np.take(geo.face_normals_view, p, axis=0)
-    # face the camera: orient by the geometric normal, then keep the shading normal
-    # only where it still faces the camera (else the geometric one)
-    flip = np.where(np.einsum("ij,ij->i", geometric, d) > 0, -1.0, 1.0).astype(np.float32)
-    shading *= flip[:, None]
+    contiguous = isinstance(rows, slice)       # then write straight into the outputs
+    shading = out["normal"][rows] if contiguous else np.empty((len(p), 3), np.float32)
+    np.take(geo.normal0, p, axis=0, out=shading)
+    term = np.take(geo.normal_du, p, axis=0)
+    term *= u[idx, None]
+    shading += term
+    np.take(geo.normal_dv, p, axis=0, out=term)
+    term *= v[idx, None]
+    shading += term
+    # the per-triangle normals already face the camera (SceneGeometry); keep the shading
+    # normal only where it still does, else the geometric one
     s_dot = np.einsum("ij,ij->i", shading, d)
     s_len = np.sqrt(np.einsum("ij,ij->i", shading, shading))
     bad = ~((s_len > 1e-12) & (s_dot < 0))
     if bad.any():
-        g = geometric[bad] * flip[bad, None]
+        g = np.take(geo.face_normals_view, p[bad], axis=0)
         g_len = np.linalg.norm(g, axis=1, keepdims=True)
         shading[bad] = np.divide(g, g_len, out=-d[bad], where=g_len > 0)
         s_len[bad] = 1.0
     shading /= s_len[:, None]
-    out["position"][rows] = d * t[idx, None]
-    out["normal"][rows] = shading
-    out["albedo"][rows] = np.take(geo.triangle_albedo, p, axis=0)
+    if contiguous:
+        np.multiply(d, t[idx, None], out=out["position"][rows])
+        np.take(geo.triangle_albedo, p, axis=0, out=out["albedo"][rows])
+    else:
+        out["normal"][rows] = shading
+        out["position"][rows] = d * t[idx, None]
+        out["albedo"][rows] = np.take(geo.triangle_albedo, p, axis=0)
     out["depth"][rows] = depth[idx]
     out["mask"][rows] = 1.0
 
