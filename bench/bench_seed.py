@@ -104,7 +104,7 @@ def main():
     print(f"seed pipeline on {scene.name} at {w}x{h}; medians of {a.runs} runs after warm-up")
     ref = None if a.no_reference else time_reference(scene, scene.view, a.ref_runs)
     if ref:
-        print(f"numpy float64 reference: " + ", ".join(f"{n} {v:.1f} ms" for n, v in ref.items())
+        print("numpy float64 reference: " + ", ".join(f"{n} {v:.1f} ms" for n, v in ref.items())
               + f"; total {sum(ref.values()):.1f} ms")
     for pi, di, _, _ in all_devices():
         dev = get_device(f"{pi}:{di}")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .common import onb_frisvad  # noqa: F401  (re-exported for the RT references)
+
 U32 = np.uint32
 
 
@@ -85,13 +87,3 @@ def hemisphere_uniform(u: np.ndarray) -> np.ndarray:
     r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
     phi = 2.0 * np.pi * u[..., 1]
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
-
-
-def onb_frisvad(n: np.ndarray):
-    """Tangent and bitangent around unit normals (..., 3), as common.h's onb_frisvad."""
-    s = np.where(n[..., 2] >= 0, 1.0, -1.0)
-    a = -1.0 / (s + n[..., 2])
-    c = n[..., 0] * n[..., 1] * a
-    t = np.stack([1 + s * n[..., 0] ** 2 * a, s * c, -s * n[..., 0]], -1)
-    b = np.stack([c, s + n[..., 1] ** 2 * a, -n[..., 1]], -1)
-    return t, b
