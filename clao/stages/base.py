@@ -60,9 +60,6 @@ class View:
     def aspect(self) -> float:
         return self.width / self.height
 
-    def defines(self) -> dict:
-        return {}
-
     def kernel_args(self):
         """(width, height, aspect·tan, tan) as the kernels' projection arguments."""
         return (np.int32(self.width), np.int32(self.height),
@@ -115,8 +112,6 @@ class RunContext:
     progress: bool = False
     events: list = field(default_factory=list)
     transfer_events: list = field(default_factory=list)
-    shared: dict = field(default_factory=dict)   # per-run caches (e.g. a scene's BVH)
-    host_transfer_ms: float = 0.0
 
     def seed_for(self, params) -> int:
         """The node's own `seed` parameter, else one derived from the run's seed and name."""
