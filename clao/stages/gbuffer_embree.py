@@ -81,12 +81,14 @@ def shade_hits(d_view: np.ndarray, t: np.ndarray, prim: np.ndarray, u: np.ndarra
     p = prim[idx]
     d = d_view[idx]
     contiguous = isinstance(rows, slice)       # then write straight into the outputs
+    # np.take buffers `out` in its default mode="raise"; ids from Embree are valid, so
+    # mode="clip" writes in place (several times faster)
     shading = out["normal"][rows] if contiguous else np.empty((len(p), 3), np.float32)
-    np.take(geo.normal0, p, axis=0, out=shading)
-    term = np.take(geo.normal_du, p, axis=0)
+    np.take(geo.normal0, p, axis=0, out=shading, mode="clip")
+    term = np.take(geo.normal_du, p, axis=0, mode="clip")
     term *= u[idx, None]
     shading += term
-    np.take(geo.normal_dv, p, axis=0, out=term)
+    np.take(geo.normal_dv, p, axis=0, out=term, mode="clip")
     term *= v[idx, None]
     shading += term
     # the per-triangle normals already face the camera (SceneGeometry); keep the shading
@@ -102,7 +104,7 @@ def shade_hits(d_view: np.ndarray, t: np.ndarray, prim: np.ndarray, u: np.ndarra
     shading /= s_len[:, None]
     if contiguous:
         np.multiply(d, t[idx, None], out=out["position"][rows])
-        np.take(geo.triangle_albedo, p, axis=0, out=out["albedo"][rows])
+        np.take(geo.triangle_albedo, p, axis=0, out=out["albedo"][rows], mode="clip")
     else:
         out["normal"][rows] = shading
         out["position"][rows] = d * t[idx, None]
