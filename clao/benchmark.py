@@ -54,7 +54,7 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
                         rows.append({
                             "device": info["name"], "platform": info["platform"],
                             "driver": info["driver"], "graph": graph.name,
-                            "scene": scene.name, "size": [scene.width, scene.height],
+                            "scene": scene.name, "size": rep["size"],
                             "node": node, "stage": stage,
                             "clock": "host" if host else "device",
                             "median_ms": float(np.median(vals)), "min_ms": float(np.min(vals)),

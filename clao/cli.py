@@ -62,6 +62,7 @@ def cmd_render(args) -> int:
     parse_size(args.size)
     scene = load_scene(args.scene)
     make_plan(graph, args.output or None, scene.effects)
+    check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
     result = render(scene, graph, device=dev, size=args.size, overrides=overrides,
@@ -80,6 +81,20 @@ def cmd_render(args) -> int:
         print(f"not written: {item['output']} ({item['reason']})")
     print(f"wrote {out / 'report.json'}")
     return 0
+
+
+def check_out_dir(out: str) -> None:
+    """--out must be a folder or creatable as one; checked before any work, created later."""
+    import os
+    path = Path(out).absolute()
+    if path.exists() and not path.is_dir():
+        raise UserError(f"--out {out}: exists and is not a folder", fix="give a folder path")
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise UserError(f"--out {out}: cannot create a folder under {parent}",
+                        fix="give a writable folder path")
 
 
 def cmd_devices(args) -> int:
@@ -107,7 +122,11 @@ def cmd_graph_show(args) -> int:
     plan = make_plan(graph, args.output or None, effects)
     print(plan.describe())
     if args.dot:
-        Path(args.dot).write_text(plan.to_dot())
+        try:
+            Path(args.dot).write_text(plan.to_dot())
+        except OSError as exc:
+            raise UserError(f"--dot {args.dot}: cannot write ({exc.strerror})",
+                            fix="give a path in a writable folder") from None
         print(f"wrote {args.dot}")
     return 0
 
@@ -118,7 +137,9 @@ def cmd_validate(args) -> int:
     from .yamlio import load_file
     for f in args.files:
         data = load_file(f)
-        is_graph = isinstance(data, dict) and "nodes" in data
+        scene_keys = {"camera", "image", "objects", "lights", "effects"}
+        is_graph = isinstance(data, dict) and bool({"nodes", "outputs"} & set(data)) \
+            and not (scene_keys & set(data))
         if is_graph:
             g = load_graph(f)
             print(f"{f}: valid graph {g.name!r} ({len(g.nodes)} nodes, outputs "

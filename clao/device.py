@@ -76,12 +76,20 @@ def select_device(spec: str | None = None) -> "Device":
 
     Default: `$CLAO_DEVICE`, else the first GPU, else the first CPU device.
     """
+    from_env = False
     if spec is None or spec == "":
         spec = os.environ.get("CLAO_DEVICE") or None
+        from_env = spec is not None
     found = all_devices()
     if not found:
         raise NoOpenCLError("no OpenCL platform or device found", fix=INSTALL_HINT)
-    dev = _pick(found, spec)
+    try:
+        dev = _pick(found, spec)
+    except DeviceSelectionError as exc:
+        if from_env:
+            exc.message = f"$CLAO_DEVICE={spec}: {exc.message}"
+            exc.fix = f"unset CLAO_DEVICE or set it to a present device; {exc.fix}"
+        raise
     key = dev.int_ptr
     if key not in _DEVICES:
         _DEVICES[key] = Device(dev)

@@ -69,7 +69,12 @@ def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
     import imageio.v3 as iio
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        from .errors import UserError
+        raise UserError(f"cannot create the output folder ({exc.strerror})", file=str(out_dir),
+                        fix="give a writable folder as --out") from None
     # encode everything first so that a failure writes nothing
     encoded = {}
     ranges = {}

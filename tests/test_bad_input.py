@@ -118,3 +118,56 @@ def test_gbuffer_load_without_fov(tmp_path, capsys):
                      "outputs: {m: gbuffer.mask}\n")
     code, _, err = _run(["render", "--graph", str(graph), "--out", str(tmp_path / "o")], capsys)
     assert code == 2 and "fov_y" in err
+
+
+def test_out_is_a_file(tmp_path, capsys):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    code, _, err = _run(["render", "--size", "8x8", "--out", str(f)], capsys)
+    assert code == 2 and "not a folder" in err
+
+
+def test_dot_unwritable(tmp_path, capsys):
+    code, _, err = _run(["graph", "show", "ssao", "--dot", str(tmp_path / "no" / "g.dot")],
+                        capsys)
+    assert code == 2 and "--dot" in err
+
+
+def test_bad_env_device_is_named(monkeypatch, capsys):
+    monkeypatch.setenv("CLAO_DEVICE", "no-such-device")
+    code, _, err = _run(["render", "--size", "8x8"], capsys)
+    assert code == 2 and "$CLAO_DEVICE" in err
+
+
+def test_validate_scene_with_stray_nodes_key(tmp_path, capsys):
+    p = tmp_path / "s.yaml"
+    p.write_text("nodes: [1, 2]\ncamera: {fov_y: 40}\n")
+    code, _, err = _run(["validate", str(p)], capsys)
+    assert code == 2 and "'nodes'" in err and "scene" in err
+
+
+def test_gbuffer_load_silhouettes_and_far_clip(tmp_path):
+    """A loaded depth-only G-buffer keeps every silhouette pixel, reconstructs normals that
+    agree with the renderer's, and clips on its near/far parameters."""
+    import clao
+    from clao.graph.spec import graph_from_text
+    from clao.scene import scene_from_dict
+    s = scene_from_dict({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0]},
+                         "image": {"width": 65, "height": 41},
+                         "objects": [{"primitive": "sphere", "radius": 0.5,
+                                      "subdivisions": 4}]})
+    r = clao.render(s, outputs=["gbuffer.depth", "gbuffer.normal", "gbuffer.mask"]).outputs
+    np.savez(tmp_path / "gb.npz", depth=r["gbuffer.depth"], fov_y=60.0)
+    for far, expect_fewer in ((None, False), (2.8, True)):
+        extra = f", far: {far}" if far else ""
+        text = (f"nodes:\n  gbuffer: {{stage: gbuffer.load, params: {{path: "
+                f"'{tmp_path / 'gb.npz'}'{extra}}}}}\noutputs: {{m: gbuffer.mask, "
+                "n: gbuffer.normal}\n")
+        o = clao.render(s, graph_from_text(text, "g.yaml")).outputs
+        m, mt = o["m"] > 0, r["gbuffer.mask"] > 0
+        if expect_fewer:
+            assert 0 < m.sum() < mt.sum()
+        else:
+            assert np.array_equal(m, mt)
+        cos = (o["n"] * r["gbuffer.normal"]).sum(-1)[m & mt]
+        assert cos.min() > 0.95

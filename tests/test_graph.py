@@ -158,6 +158,13 @@ class TestPlan:
         assert "ao" not in plan.steps[1].inputs          # shading runs with AO = 1
         assert set(plan.dropped_outputs) == {"ao", "raw"}
 
+    def test_effects_cull_what_only_fed_dropped_outputs(self):
+        plan = make_plan(graph_from_text(GOOD, "g.yaml"), outputs=["image"],
+                         effects={"shading": False})
+        assert plan.order == [] and "image" in plan.dropped_outputs
+        plan = make_plan(graph_from_text(GOOD, "g.yaml"), outputs=["ao"], effects={"ao": False})
+        assert plan.order == [] and "effects.ao: false" in plan.dropped_outputs["ao"]
+
     def test_effect_shading_off(self):
         plan = make_plan(graph_from_text(GOOD, "g.yaml"), effects={"shading": False})
         assert "shade" in plan.culled and "image" in plan.dropped_outputs

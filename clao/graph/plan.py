@@ -95,6 +95,17 @@ class Plan:
         return "\n".join(out)
 
 
+def _root_reason(node: str, culled: dict[str, str], graph: GraphSpec) -> str:
+    """Why `node` is culled, followed back through culled producers to the first cause."""
+    first = culled[node]
+    while culled[node].startswith("its input"):     # the graph is acyclic: this ends
+        sources = [src for src, _ in graph.nodes[node].inputs.values() if src in culled]
+        if not sources:
+            break
+        node = sources[0]
+    return first if culled[node] == first else f"{first}; at the root, {node!r}: {culled[node]}"
+
+
 def make_plan(graph: GraphSpec, outputs: list[str] | None = None,
               effects: dict | None = None) -> Plan:
     effects = {"ao": True, "shading": True, **(effects or {})}
@@ -134,8 +145,17 @@ def make_plan(graph: GraphSpec, outputs: list[str] | None = None,
             steps.append(Step(name, spec.stage, inputs))
     running = {s.node for s in steps}
     produced = {k: v for k, v in requested.items() if v[0] in running}
-    dropped = {k: f"node {v[0]!r} is culled: {culled[v[0]]}" for k, v in requested.items()
-               if v[0] not in running}
+    dropped = {k: f"node {v[0]!r} is culled: {_root_reason(v[0], culled, graph)}"
+               for k, v in requested.items() if v[0] not in running}
+    # a node whose only readers were culled by an effect is no longer needed either
+    still_needed: set[str] = {node for node, _ in produced.values()}
+    for s in reversed(steps):
+        if s.node in still_needed:
+            still_needed |= {src for src, _ in s.inputs.values()}
+    for s in steps:
+        if s.node not in still_needed:
+            culled[s.node] = "no requested output needs it (its readers are culled)"
+    steps = [s for s in steps if s.node in still_needed]
     # lifetimes: release every intermediate after its last reader, keep requested outputs
     keep = set(produced.values())
     last_use: dict[tuple[str, str], int] = {}

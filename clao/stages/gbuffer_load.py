@@ -22,27 +22,41 @@ from .base import Image, RunContext, Stage, StageParams, View
 from .gbuffer_embree import GBUFFER_PORTS, view_directions
 
 
+def _one_sided(p: np.ndarray, valid: np.ndarray, axis: int):
+    """dp along `axis` per pixel: of the two one-sided differences whose neighbour is valid,
+    the one with the smaller depth change (so a silhouette or a depth jump is not crossed)."""
+    fwd = np.zeros_like(p)
+    ok_f = np.zeros(valid.shape, bool)
+    lo = [slice(None)] * 2
+    hi = [slice(None)] * 2
+    lo[axis], hi[axis] = slice(None, -1), slice(1, None)
+    lo, hi = tuple(lo), tuple(hi)
+    fwd[lo] = p[hi] - p[lo]
+    ok_f[lo] = valid[hi] & valid[lo]
+    bwd = np.zeros_like(p)
+    ok_b = np.zeros(valid.shape, bool)
+    bwd[hi] = p[hi] - p[lo]
+    ok_b[hi] = valid[hi] & valid[lo]
+    use_f = ok_f & (~ok_b | (np.abs(fwd[..., 2]) <= np.abs(bwd[..., 2])))
+    return np.where(use_f[..., None], fwd, bwd), ok_f | ok_b
+
+
 def _reconstruct_normals(position: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Normals from the cross product of screen-space position differences (central where
-    both neighbours are valid, one-sided otherwise), facing the camera."""
-    p = position.astype(np.float64)
-    dx = np.zeros_like(p)
-    dy = np.zeros_like(p)
-    dx[:, 1:-1] = p[:, 2:] - p[:, :-2]
-    dx[:, 0] = p[:, 1] - p[:, 0] if p.shape[1] > 1 else 0
-    dx[:, -1] = p[:, -1] - p[:, -2] if p.shape[1] > 1 else 0
-    dy[1:-1] = p[:-2] - p[2:]
-    dy[0] = p[0] - p[1] if p.shape[0] > 1 else 0
-    dy[-1] = p[-2] - p[-1] if p.shape[0] > 1 else 0
-    n = np.cross(dx, dy)
+    """Normals from the cross product of screen-space position differences, each one-sided
+    towards the valid neighbour with the smaller depth change, facing the camera. Pixels
+    without a valid neighbour along both axes get no normal (zero)."""
+    p = np.where(valid[..., None], position, 0.0).astype(np.float64)
+    dx, ok_x = _one_sided(p, valid, 1)
+    dy, ok_y = _one_sided(p, valid, 0)
+    n = np.cross(dx, -dy)                       # rows grow downwards
     length = np.linalg.norm(n, axis=-1, keepdims=True)
     n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-    flip = (n * p).sum(-1, keepdims=True) > 0
-    n = np.where(flip, -n, n)
-    return np.where(valid[..., None], n, 0.0)
+    n = np.where((n * p).sum(-1, keepdims=True) > 0, -n, n)
+    return np.where((valid & ok_x & ok_y)[..., None], n, 0.0)
 
 
-def load_npz(path: str | Path, fov_y: float | None = None):
+def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
+             far: float = np.inf):
     path = Path(path)
     try:
         data = np.load(path, allow_pickle=False)
@@ -70,6 +84,7 @@ def load_npz(path: str | Path, fov_y: float | None = None):
             raise UserError(f"position has shape {position.shape}, expected HxWx3",
                             file=str(path), fix="store view-space positions as HxWx3")
         h, w = position.shape[:2]
+        nan_pixels = np.isnan(position).any(-1)
     else:
         depth_in = np.asarray(data["depth"], np.float64)
         if depth_in.ndim != 2:
@@ -79,8 +94,10 @@ def load_npz(path: str | Path, fov_y: float | None = None):
         view = View(w, h, fov_y)
         rows, cols = np.mgrid[0:h, 0:w]
         d = view_directions(view, rows, cols)
-        with np.errstate(invalid="ignore"):
-            position = d * (depth_in / -d[..., 2])[..., None]
+        nan_pixels = np.isnan(depth_in)
+        given = np.isfinite(depth_in) & (depth_in > 0)
+        position = d * (np.where(given, depth_in, 0.0) / -d[..., 2])[..., None]
+        position[~given] = np.inf                  # background, without 0·inf NaNs
     if h < 1 or w < 1:
         raise UserError("the G-buffer is empty", file=str(path), fix="save a non-empty image")
 
@@ -93,7 +110,7 @@ def load_npz(path: str | Path, fov_y: float | None = None):
 
     with np.errstate(invalid="ignore"):
         depth = -position[..., 2]
-        valid = np.isfinite(position).all(-1) & (depth > 0)
+        valid = np.isfinite(position).all(-1) & (depth > 0) & (depth >= near) & (depth <= far)
     if "mask" in keys:
         valid &= _check("mask", (h, w)) > 0.5
     if "normal" in keys:
@@ -103,22 +120,20 @@ def load_npz(path: str | Path, fov_y: float | None = None):
             valid &= np.isfinite(length) & (length > 1e-12)
         normal = np.divide(normal, length[..., None], out=np.zeros_like(normal),
                            where=valid[..., None])
-        facing = (normal * np.nan_to_num(position)).sum(-1) > 0
+        nan_pixels |= np.isnan(normal).any(-1)
+        facing = (normal * np.where(valid[..., None], position, 0.0)).sum(-1) > 0
         normal = np.where(facing[..., None], -normal, normal)
     else:
-        normal = _reconstruct_normals(np.nan_to_num(position), valid)
+        normal = _reconstruct_normals(position, valid)
         valid &= np.linalg.norm(normal, axis=-1) > 0
     albedo = _check("albedo", (h, w, 3)) if "albedo" in keys else np.full((h, w, 3), 0.8)
     albedo = np.clip(np.nan_to_num(albedo), 0.0, 1.0)
-    nan_pixels = np.isnan(position).any(-1)
-    if "normal" in keys:
-        nan_pixels |= np.isnan(np.asarray(data["normal"], np.float64)).any(-1)
     dropped = int(nan_pixels.sum())
     v3 = valid[..., None]
-    gb = {"position": np.where(v3, np.nan_to_num(position), 0.0),
+    gb = {"position": np.where(v3, position, 0.0),
           "normal": np.where(v3, normal, 0.0),
           "albedo": np.where(v3, albedo, 0.0),
-          "depth": np.where(valid, np.nan_to_num(depth), np.inf),
+          "depth": np.where(valid, depth, np.inf),
           "mask": valid.astype(np.float64)}
     return {k: v.astype(np.float32) for k, v in gb.items()}, View(w, h, fov_y), dropped
 
@@ -138,7 +153,7 @@ class LoadGBuffer(Stage):
         far: float = Field(float("inf"), gt=0)
 
     def run(self, ctx: RunContext, inputs, params):
-        gb, view, dropped = load_npz(params.path, params.fov_y)
+        gb, view, dropped = load_npz(params.path, params.fov_y, params.near, params.far)
         if dropped:
             print(f"clao: warning: {params.path}: {dropped} pixels with non-finite or "
                   "degenerate values treated as background", file=sys.stderr)
