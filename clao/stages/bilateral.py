@@ -13,7 +13,7 @@ import numpy as np
 from pydantic import Field
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View, run_stage
+from .base import Image, Port, RunContext, Stage, StageParams, View, param, run_stage
 
 KERNEL_FILE = "bilateral.cl"
 
@@ -29,9 +29,12 @@ def gaussian_weights(radius: int, sigma: float) -> np.ndarray:
 
 class BilateralParams(StageParams):
     axis: Literal["x", "y"] = Field("x", description="x: along rows; y: along columns")
-    radius: int = Field(4, ge=0, le=256, description="half-width in pixels; 0 = copy")
-    sigma: float = Field(2.0, gt=0, allow_inf_nan=False, description="Gaussian sigma, pixels")
-    depth_threshold: float = Field(0.05, ge=0, description="max |depth change| / depth kept")
+    radius: int = param(4, tune=(0, 8), ge=0, le=256,
+                        description="half-width in pixels; 0 = copy")
+    sigma: float = param(2.0, tune=(0.5, 6.0), gt=0, allow_inf_nan=False,
+                         description="Gaussian sigma, pixels")
+    depth_threshold: float = param(0.05, tune=(0.005, 0.5), log=True, ge=0,
+                                   description="max |depth change| / depth kept")
 
 
 @register

@@ -16,7 +16,8 @@ from pydantic import Field
 
 from ..accel.upload import bvh_buffers, view_to_world_rows
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams
+from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, StageParams,
+                   param)
 
 # Ray origins move off the surface by ORIGIN_OFFSET times the largest magnitude that went
 # into the position (see rtao.cl); shared with ao.rtao_embree.
@@ -26,10 +27,11 @@ RAYS_PER_LAUNCH = 1 << 23     # ~8 M rays a launch: well under a second on any G
 
 class RTAOParams(StageParams):
     samples: int = Field(256, ge=1, le=1 << 20, description="rays per pixel")
-    max_distance: float = Field(float("inf"), gt=0, description="occluder range, world units")
+    max_distance: float = param(float("inf"), role=ROLE_AO_RADIUS, gt=0,
+                                description="occluder range, world units")
     weighting: Literal["cosine", "uniform"] = "cosine"
     batch: int = Field(0, ge=0, description="samples per launch; 0 chooses")
-    seed: Optional[int] = Field(None, ge=0)
+    seed: Optional[int] = param(None, role=ROLE_SEED, ge=0)
 
 
 def batch_size(params: RTAOParams, pixels: int) -> int:

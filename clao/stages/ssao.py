@@ -10,10 +10,10 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import Field
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View, run_stage
+from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
+                   StageParams, View, param, run_stage)
 
 KERNEL_FILE = "ssao.cl"
 
@@ -62,16 +62,20 @@ def sample_arrays(samples: int, noise_size: int, seed: int) -> tuple[np.ndarray,
 
 
 class SSAOParams(StageParams):
-    samples: int = Field(32, ge=1, le=4096, description="hemisphere samples per pixel")
-    radius: float = Field(0.5, gt=0, allow_inf_nan=False,
+    samples: int = param(32, tune=(4, 128), log=True, ge=1, le=4096,
+                         description="hemisphere samples per pixel")
+    radius: float = param(0.5, role=ROLE_AO_RADIUS, gt=0, allow_inf_nan=False,
                           description="hemisphere radius, world units")
-    bias: float = Field(0.025, ge=0, allow_inf_nan=False,
+    bias: float = param(0.025, role=ROLE_LENGTH, tune=(0.0, 0.2), ge=0, allow_inf_nan=False,
                         description="depth bias against self-occlusion, world units")
-    noise_size: int = Field(4, ge=1, le=64, description="noise texture edge, pixels")
-    depth_test: Literal["nearest", "plane"] = Field(
-        "nearest", description="nearest: the seed's tap depth; plane: the tap's tangent-plane "
+    noise_size: int = param(4, tune=[1, 2, 4, 8], ge=1, le=64,
+                            description="noise texture edge, pixels")
+    depth_test: Literal["nearest", "plane"] = param(
+        "nearest", tune=["nearest", "plane"],
+        description="nearest: the seed's tap depth; plane: the tap's tangent-plane "
         "depth along the sample's ray (no self-occlusion at grazing angles)")
-    seed: int | None = Field(None, description="own seed; default derives from the run's")
+    seed: int | None = param(None, role=ROLE_SEED, ge=0,
+                             description="own seed; default derives from the run's")
 
 
 @register
