@@ -1,8 +1,10 @@
 """OpenCL devices: selection, one context and profiling queue each, kernels built once.
 
 A `Device` owns one context and one in-order queue with profiling enabled. Programs are
-built from `kernels/<file>.cl` with compile-time parameters passed as `-D` defines, cached
-per (file, defines), and each kernel object is fetched from its program once.
+built from `<file>.cl` with compile-time parameters passed as `-D` defines, cached per (file,
+defines, search path), and each kernel object is fetched from its program once. The file is
+looked up in the running stage's own kernel folders (a plugin's package, `Stage.kernel_package`)
+and then in clao's `kernels/`; every folder of that path is an include path.
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .errors import DeviceMemoryError, DeviceSelectionError, KernelBuildError, NoOpenCLError
-from .resources import kernels_dir
+from .resources import kernels_dir, stage_kernel_dirs
 
 INSTALL_HINT = ("install an OpenCL driver: `pip install pocl-binary-distribution` (CPU, PoCL) "
                 "or `pip install clao[pocl]`, or your GPU vendor's OpenCL ICD")
@@ -162,18 +164,26 @@ class Device:
         return f"{i['name']} [{i['type']}] on {i['platform']} (driver {i['driver']})"
 
     # ---- programs and kernels ----------------------------------------------------------
-    def program(self, file: str, defines: dict[str, Any] | None = None):
-        key = (file, tuple(sorted((defines or {}).items())))
+    @staticmethod
+    def kernel_search_path() -> tuple:
+        """Where kernel files are looked up now: the running stage's folders, then clao's."""
+        return (*stage_kernel_dirs(), kernels_dir())
+
+    def program(self, file: str, defines: dict[str, Any] | None = None, search=None):
+        search = tuple(search) if search is not None else self.kernel_search_path()
+        key = (file, search, tuple(sorted((defines or {}).items())))
         prog = self._programs.get(key)
         if prog is not None:
             return prog
-        path = kernels_dir() / file
+        path = next((d / file for d in search if (d / file).is_file()), search[0] / file)
         try:
             source = path.read_text()
         except OSError as exc:
-            raise KernelBuildError(f"kernel source missing ({exc})", file=str(path),
-                                   fix="reinstall clao; kernels/ ships as package data") from None
-        options = [f"-I{kernels_dir()}"]
+            raise KernelBuildError(
+                f"kernel source missing ({exc}); looked in {', '.join(map(str, search))}",
+                file=str(path), fix="reinstall the package of the stage; kernels ship as "
+                "package data") from None
+        options = [f"-I{d}" for d in search]
         for name, value in sorted((defines or {}).items()):
             options.append(f"-D{name}={_define_value(value)}")
         with warnings.catch_warnings():
@@ -190,10 +200,11 @@ class Device:
         return prog
 
     def kernel(self, file: str, name: str, defines: dict[str, Any] | None = None):
-        key = (file, name, tuple(sorted((defines or {}).items())))
+        search = self.kernel_search_path()
+        key = (file, name, search, tuple(sorted((defines or {}).items())))
         k = self._kernels.get(key)
         if k is None:
-            k = getattr(self.program(file, defines), name)
+            k = getattr(self.program(file, defines, search), name)
             self._kernels[key] = k
         return k
 

@@ -1,6 +1,10 @@
 """Where packaged kernels, graphs and scenes live, in a checkout and after `pip install .`."""
 from __future__ import annotations
 
+import contextlib
+import importlib
+import importlib.resources
+from contextvars import ContextVar
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parent.parent
@@ -15,6 +19,43 @@ def _folder(kind: str) -> Path:
 
 def kernels_dir() -> Path:
     return _folder("kernels")
+
+
+# Kernel folders of the stage that is running, searched before clao's own kernels/ (which
+# always comes last, so a plugin's kernel can `#include "common.h"`). Set around every
+# `Stage.run` from the stage's `kernel_package` (see `Stage.kernel_dirs`).
+_STAGE_KERNEL_DIRS: ContextVar[tuple[Path, ...]] = ContextVar("clao_stage_kernel_dirs",
+                                                              default=())
+
+
+def stage_kernel_dirs() -> tuple[Path, ...]:
+    """The running stage's own kernel folders (empty for clao's stages)."""
+    return _STAGE_KERNEL_DIRS.get()
+
+
+@contextlib.contextmanager
+def using_kernel_dirs(dirs):
+    """Within the block, kernels are looked up in `dirs` first, then in clao's kernels/."""
+    token = _STAGE_KERNEL_DIRS.set(tuple(Path(d) for d in dirs))
+    try:
+        yield
+    finally:
+        _STAGE_KERNEL_DIRS.reset(token)
+
+
+def package_dir(package: str) -> Path:
+    """The folder of an importable package on disk (a plugin's kernels are package data)."""
+    from .errors import EnvironmentProblem
+    try:
+        root = importlib.resources.files(importlib.import_module(package))
+    except Exception as exc:
+        raise EnvironmentProblem(f"kernel package {package!r} cannot be imported ({exc})",
+                                 fix="install the package that provides the stage") from None
+    path = Path(str(root))
+    if not path.is_dir():
+        raise EnvironmentProblem(f"kernel package {package!r} is not a folder on disk ({root})",
+                                 fix="install the package unzipped (pip installs it so)")
+    return path
 
 
 def graphs_dir() -> Path:

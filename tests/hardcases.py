@@ -7,9 +7,11 @@ Mesh-file cases (degenerate triangles, inconsistent winding) write their OBJ int
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 
 def _cam(pos, look, fov=60.0, near=0.05, far=1000.0, up=(0, 1, 0)):
@@ -135,41 +137,107 @@ def build(name: str, tmp: Path):
     return scene_from_dict(data, base=tmp), L
 
 
-AO_GRAPH = """\
-name: hard_cases
-nodes:
-  gbuffer: {stage: gbuffer.embree}
-  ssao:
-    stage: ao.ssao
-    inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
-    params: {samples: 16, radius: 0.5, bias: 0.025}
-  rtao:
-    stage: ao.rtao
-    inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
-    params: {samples: 32}
-  rtao_embree:
-    stage: ao.rtao_embree
-    inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
-    params: {samples: 32}
-  blur_x:
-    stage: filter.bilateral
-    inputs: {src: ssao.ao, depth: gbuffer.depth}
-    params: {axis: x, radius: 4, sigma: 2.0}
-  blur_y:
-    stage: filter.bilateral
-    inputs: {src: blur_x.out, depth: gbuffer.depth}
-    params: {axis: y, radius: 4, sigma: 2.0}
-outputs: {ssao: ssao.ao, rtao: rtao.ao, rtao_embree: rtao_embree.ao, blurred: blur_y.out,
-          mask: gbuffer.mask, depth: gbuffer.depth, position: gbuffer.position,
-          normal: gbuffer.normal}
-"""
-
-AO_OUTPUTS = ("ssao", "rtao", "rtao_embree", "blurred")
+# ---- the AO graph every case renders -------------------------------------------------
+# Built from the registry, not from a list: every packaged graph (graphs/*.yaml) that has an
+# `ao.*` node brings its AO node and its denoiser (its `ao` and `filter` nodes) with the
+# packaged parameters, so a new technique is in the suite as soon as its graph is packaged.
+# The two independent ray-traced references are the suite's own ground truth: they are named
+# here, with fewer samples than the packaged `rtao` graph, which they replace.
+REFERENCES = {"rtao": "ao.rtao", "rtao_embree": "ao.rtao_embree"}
+REFERENCE_SAMPLES = 32
+GBUFFER_PORTS = ("position", "normal", "depth")
 
 
-def length_overrides(L: float) -> dict:
-    """Every length parameter of AO_GRAPH scaled with the scene."""
-    return {"ssao.radius": 0.5 * L, "ssao.bias": 0.025 * L}
+@dataclass(frozen=True)
+class Technique:
+    graph: str                     # the packaged graph it comes from
+    node: str                      # its AO node in the hard-case graph
+    stage: type                    # the stage class (its tolerances: Stage docstring)
+    outputs: tuple[str, ...]       # hard-case graph outputs holding its AO: raw, denoised
+
+
+def _renamed(graph: str, node: str) -> str:
+    return node if node == graph else f"{graph}_{node}"
+
+
+def _technique_graphs():
+    """[(graph name, GraphSpec)] of every packaged graph with a non-reference AO node."""
+    from clao.graph.spec import load_graph
+    from clao.resources import packaged_names
+    found = []
+    for name in packaged_names("graphs"):
+        spec = load_graph(name)
+        ao = [n for n, s in spec.nodes.items() if s.stage.startswith("ao.")]
+        if ao and not all(spec.nodes[n].stage in REFERENCES.values() for n in ao):
+            found.append((name, spec))
+    return found
+
+
+def _compose(gbuffer: dict, references: bool):
+    """(graph dict, [Technique]) for the hard-case graph."""
+    from clao.stages import get_stage
+    nodes = {"gbuffer": gbuffer}
+    outputs = {}
+    techniques = []
+    for gname, spec in _technique_graphs():
+        for n, s in spec.nodes.items():
+            if s.stage.split(".")[0] not in ("ao", "filter"):
+                continue
+            nodes[_renamed(gname, n)] = {
+                "stage": s.stage, "params": dict(s.params),
+                "inputs": {port: f"{src if src == 'gbuffer' else _renamed(gname, src)}.{p}"
+                           for port, (src, p) in s.inputs.items()}}
+        denoised = spec.outputs.get("ao")
+        for n, s in spec.nodes.items():
+            if not s.stage.startswith("ao."):
+                continue
+            node = _renamed(gname, n)
+            outputs[node] = f"{node}.ao"
+            names = [node]
+            if denoised is not None and denoised[0] != n:
+                outputs[f"{gname}_denoised"] = f"{_renamed(gname, denoised[0])}.{denoised[1]}"
+                names.append(f"{gname}_denoised")
+            techniques.append(Technique(gname, node, get_stage(s.stage), tuple(names)))
+    if references:
+        for node, stage in REFERENCES.items():
+            nodes[node] = {"stage": stage, "params": {"samples": REFERENCE_SAMPLES},
+                           "inputs": {p: f"gbuffer.{p}" for p in GBUFFER_PORTS}}
+            outputs[node] = f"{node}.ao"
+    for port in ("mask", "depth", "position", "normal"):
+        outputs[port] = f"gbuffer.{port}"
+    return {"name": "hard_cases", "nodes": nodes, "outputs": outputs}, techniques
+
+
+def ao_graph_text(gbuffer: dict | None = None, references: bool = True) -> str:
+    """The hard-case graph as YAML: G-buffer (Embree unless given), every technique with
+    its packaged denoiser, and (unless `references=False`) the two RT references."""
+    data, _ = _compose(gbuffer or {"stage": "gbuffer.embree"}, references)
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def techniques() -> list[Technique]:
+    """Every technique of the hard-case graph (found from the packaged graphs)."""
+    return _compose({"stage": "gbuffer.embree"}, True)[1]
+
+
+AO_GRAPH = ao_graph_text()
+TECHNIQUES = techniques()
+AO_OUTPUTS = tuple(o for t in TECHNIQUES for o in t.outputs) + tuple(REFERENCES)
+
+
+def length_overrides(L: float, graph=None) -> dict:
+    """Every world-space length parameter of the hard-case graph (the `length` and
+    `ao_radius` roles its stages declare), at its graph value scaled by L."""
+    from clao.graph.spec import graph_from_text
+    from clao.stages.base import ROLE_LENGTH, params_with_role
+    graph = graph or graph_from_text(AO_GRAPH, "hard_cases.yaml")
+    out = {}
+    for node, params in graph.validated_params().items():
+        for name in params_with_role(type(params), ROLE_LENGTH):
+            value = getattr(params, name)
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                out[f"{node}.{name}"] = value * L
+    return out
 
 
 def view_rows(scene) -> np.ndarray:

@@ -8,6 +8,7 @@ import pytest
 from clao.errors import GraphError
 from clao.graph.plan import make_plan
 from clao.graph.spec import graph_from_text, load_graph
+from clao.resources import packaged_names
 
 GOOD = textwrap.dedent("""\
     name: t
@@ -41,15 +42,25 @@ class TestValidation:
         assert list(g.nodes) == ["gbuffer", "ssao", "blur", "shade"]
         assert g.outputs["ao"] == ("blur", "out")
 
-    @pytest.mark.parametrize("name", ["ssao", "rtao", "hbao", "gtao", "sao"])
+    @pytest.mark.parametrize("name", packaged_names("graphs"))
     def test_packaged_graphs_load(self, name):
-        from clao.resources import graphs_dir
-        if not (graphs_dir() / f"{name}.yaml").exists():
-            pytest.skip(f"graph {name} is not packaged yet")
+        """Every graph in graphs/ loads (a stage it names that is not registered fails,
+        it does not skip) and keeps SPEC's contract: a `gbuffer` node with the five ports,
+        an `ao` output, and an AO node named after the graph whose AO radius (its
+        `ao_radius` parameter) is what `--set <graph>.<radius>` sets."""
+        from clao.stages.base import ROLE_AO_RADIUS, params_with_role
         g = load_graph(name)
         assert "gbuffer" in g.nodes
         for port in ("position", "normal", "albedo", "depth", "mask"):
             assert port in g.nodes["gbuffer"].stage_cls.outputs
+        assert "ao" in g.outputs
+        assert name in g.nodes and g.nodes[name].stage.startswith("ao."), name
+        assert params_with_role(g.nodes[name].stage_cls.Params, ROLE_AO_RADIUS)
+
+    def test_packaged_graph_list_is_the_folder(self):
+        from clao.resources import graphs_dir
+        assert packaged_names("graphs") == sorted(p.stem for p in graphs_dir().glob("*.yaml"))
+        assert {"ssao", "rtao"} <= set(packaged_names("graphs"))
 
     def test_unknown_stage_names_line_and_suggests(self):
         e = _err(GOOD.replace("stage: ao.ssao", "stage: ao.sssao"))

@@ -1,32 +1,51 @@
 """Hard cases stay finite and correct on every AO stage: the scene suite of hardcases.py,
 invariances (scale, rigid motion of scene and camera together), tiny and odd image sizes,
-one sample, tiny and huge radii, NaN in a user's G-buffer, and the blur's edge cases."""
+one sample, tiny and huge radii, NaN in a user's G-buffer, and the blur's edge cases.
+
+The techniques are not listed here: `hardcases.TECHNIQUES` is every `ao.*` stage with a
+packaged graph, and each stage declares its own open-plane tolerance (`Stage` docstring)."""
 from __future__ import annotations
 
-import dataclasses
-
+import annotated_types
 import numpy as np
 import pytest
 
 import clao
 from clao.graph.spec import graph_from_text
-from hardcases import AO_GRAPH, AO_OUTPUTS, CASES, build, length_overrides
+from clao.stages.base import ROLE_AO_RADIUS, ROLE_SEED, param_roles, params_with_role
+from hardcases import (AO_GRAPH, AO_OUTPUTS, CASES, REFERENCES, TECHNIQUES, ao_graph_text,
+                       build, length_overrides)
 
 GRAPH = graph_from_text(AO_GRAPH, "hard_cases.yaml")
+AO_NODES = [t.node for t in TECHNIQUES] + list(REFERENCES)
 
 
 def render_case(scene, device, L=1.0, **extra):
-    overrides = {**length_overrides(L), **extra}
+    overrides = {**length_overrides(L, GRAPH), **extra}
     return clao.render(scene, GRAPH, device=device, overrides=overrides).outputs
 
 
-def check_invariants(out):
+def check_invariants(out, names=AO_OUTPUTS):
     bg = out["mask"] == 0
-    for name in AO_OUTPUTS:
+    for name in names:
         ao = out[name]
         assert np.isfinite(ao).all(), f"{name}: non-finite values"
         assert ao.min() >= 0.0 and ao.max() <= 1.0, f"{name}: outside [0, 1]"
         assert (ao[bg] == 1.0).all(), f"{name}: background is not exactly 1"
+
+
+def test_every_packaged_technique_is_in_the_suite():
+    """The suite is driven by the packaged graphs: each one with an AO node that is not a
+    reference contributes a technique, and the seed's SSAO is among them."""
+    from clao.graph.spec import load_graph
+    from clao.resources import packaged_names
+    graphs = {t.graph for t in TECHNIQUES}
+    for name in packaged_names("graphs"):
+        stages = {s.stage for s in load_graph(name).nodes.values()}
+        if any(st.startswith("ao.") and st not in REFERENCES.values() for st in stages):
+            assert name in graphs, name
+    assert "ao.ssao" in {t.stage.name for t in TECHNIQUES}
+    assert len(set(AO_OUTPUTS)) == len(AO_OUTPUTS)
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -41,23 +60,36 @@ def test_case_finite_in_range_background_one(case, tmp_path, device):
         assert abs(diff.mean()) < 0.02 and np.mean(np.abs(diff) > 0.25) < 0.02, case
 
 
+def _open_plane_deficit(out, name, m) -> float:
+    """Mean of 1 − AO over the plane: 0 exactly when every pixel is 1 (AO <= 1)."""
+    return float(np.mean(1.0 - out[name][m].astype(np.float64)))
+
+
 @pytest.mark.parametrize("case", ["grazing_0.01deg", "grazing_89.99deg"])
 def test_open_plane_is_unoccluded(case, tmp_path, device):
-    """Nothing occludes an open plane: RT AO exactly 1 (no self-shadowing at grazing)."""
+    """Nothing occludes an open plane: RT AO exactly 1 (no self-shadowing at grazing), and
+    each technique within its own `open_plane_tolerance`: exactly 1 for SSAO, a mean within
+    0.02 of 1 for the slice methods. At grazing incidence a technique may need its
+    `open_plane_params` (SSAO's nearest-pixel depth test sees the plane's own depth steps
+    as occluders, a known limit in docs/hard_cases.md; `depth_test: plane` removes it)."""
     scene, L = build(case, tmp_path)
     out = render_case(scene, device, L)
     m = out["mask"] > 0
     assert m.any()
     assert (out["rtao"][m] == 1.0).all() and (out["rtao_embree"][m] == 1.0).all()
-    if case == "grazing_89.99deg":
-        assert (out["ssao"][m] == 1.0).all()
-    # at grazing incidence the seed's nearest-pixel depth test sees the plane's own depth
-    # steps as occluders (a known screen-space limitation, in docs/hard_cases.md): finite
-    # and in range is what is promised there, checked by check_invariants ...
     check_invariants(out)
-    # ... and `depth_test: plane` (the tap's tangent-plane depth) removes it exactly
-    plane = render_case(scene, device, L, **{"ssao.depth_test": "plane"})
-    assert (plane["ssao"][m] == 1.0).all()
+    tuned = {f"{t.node}.{k}": v for t in TECHNIQUES for k, v in t.stage.open_plane_params.items()}
+    if tuned:
+        out_tuned = render_case(scene, device, L, **tuned)
+        check_invariants(out_tuned)
+    for t in TECHNIQUES:
+        tol = t.stage.open_plane_tolerance
+        for name in t.outputs:
+            got = _open_plane_deficit(out_tuned if t.stage.open_plane_params else out, name, m)
+            assert got <= tol, f"{name} ({t.stage.name}): mean 1 - AO = {got:.4g} > {tol}"
+            if case == "grazing_89.99deg":        # seen from above, the defaults suffice
+                got = _open_plane_deficit(out, name, m)
+                assert got <= tol, f"{name} ({t.stage.name}), defaults: {got:.4g} > {tol}"
 
 
 @pytest.mark.parametrize("case,ref", [("tiny_1e-4", 1.0), ("huge_1e4", 1.0),
@@ -87,10 +119,12 @@ def test_scale_and_translation_invariance(case, ref, tmp_path, device):
     # far from the origin float32 itself quantises the scene: ulp(1e5) = 0.008 and
     # ulp(1e6) = 0.06 of a unit-sized scene, so the bound grows with the distance
     tol_rt = {"far_1e5": 0.01, "far_1e6": 0.05}.get(case, 0.01)
-    tol_ssao = {"far_1e5": 0.05, "far_1e6": 0.1}.get(case, 0.02)
+    tol_screen = {"far_1e5": 0.05, "far_1e6": 0.1}.get(case, 0.02)
     assert np.abs(out["rtao"][m] - base["rtao"][m]).mean() < tol_rt
     assert np.abs(out["rtao_embree"][m] - base["rtao"][m]).mean() < tol_rt + 0.01
-    assert np.abs(out["ssao"][m] - base["ssao"][m]).mean() < tol_ssao
+    for t in TECHNIQUES:
+        for name in t.outputs:
+            assert np.abs(out[name][m] - base[name][m]).mean() < tol_screen, name
 
 
 def test_rotation_invariance(tmp_path, device):
@@ -111,8 +145,8 @@ def test_rotation_invariance(tmp_path, device):
     ob = render_case(scene_from_dict(b), device)
     m = (oa["mask"] > 0) & (ob["mask"] > 0)
     assert np.mean((oa["mask"] > 0) == (ob["mask"] > 0)) > 0.99
-    assert np.abs(oa["ssao"][m] - ob["ssao"][m]).mean() < 0.02
-    assert np.abs(oa["rtao"][m] - ob["rtao"][m]).mean() < 0.02
+    for name in [o for t in TECHNIQUES for o in t.outputs] + ["rtao"]:
+        assert np.abs(oa[name][m] - ob[name][m]).mean() < 0.02, name
 
 
 def _rot_y(deg):
@@ -127,21 +161,45 @@ def _matrix(t):
     return transform_matrix(TransformSpec(**t))
 
 
-@pytest.mark.parametrize("extra", [{"ssao.samples": 1, "rtao.samples": 1,
-                                    "rtao_embree.samples": 1},
-                                   {"ssao.radius": 1e-6},
-                                   {"ssao.radius": 1e6, "rtao.max_distance": 1e6},
-                                   {"rtao.max_distance": 1e-6, "rtao_embree.max_distance": 1e-6}])
+def _smallest_counts() -> dict:
+    """Every integer parameter of every AO node at its smallest allowed value (one sample,
+    one slice, one step, ...): read from the models' bounds, seeds aside."""
+    out = {}
+    for node in AO_NODES:
+        params = GRAPH.nodes[node].stage_cls.Params
+        roles = param_roles(params)
+        for name, f in params.model_fields.items():
+            if f.annotation is not int or roles.get(name) == ROLE_SEED:
+                continue
+            for bound in f.metadata:
+                if isinstance(bound, annotated_types.Ge):
+                    out[f"{node}.{name}"] = int(bound.ge)
+                elif isinstance(bound, annotated_types.Gt):
+                    out[f"{node}.{name}"] = int(bound.gt) + 1
+    return out
+
+
+def _radii(value: float) -> dict:
+    """The AO radius (`ao_radius` role) of every AO node, references included, at `value`."""
+    return {f"{node}.{name}": value for node in AO_NODES
+            for name in params_with_role(GRAPH.nodes[node].stage_cls.Params, ROLE_AO_RADIUS)}
+
+
+@pytest.mark.parametrize("extra", ["fewest", "radius_1e-6", "radius_1e6"])
 def test_extreme_parameters(extra, tmp_path, device):
     scene, L = build("inside_box", tmp_path)
-    out = render_case(scene, device, 1.0, **extra)
+    overrides = {"fewest": _smallest_counts, "radius_1e-6": lambda: _radii(1e-6),
+                 "radius_1e6": lambda: _radii(1e6)}[extra]()
+    if extra == "fewest":
+        assert "rtao.samples" in overrides            # the bounds were found
+    out = render_case(scene, device, 1.0, **overrides)
     check_invariants(out)
-    if extra.get("ssao.radius") == 1e-6:
+    if extra == "radius_1e-6":
         m = out["mask"] > 0
-        assert out["ssao"][m].mean() > 0.95       # a vanishing radius sees no occluders
-    if extra.get("rtao.max_distance") == 1e-6:
-        m = out["mask"] > 0
-        assert out["rtao"][m].mean() > 0.99
+        for t in TECHNIQUES:          # a vanishing radius sees no occluders
+            for name in t.outputs:
+                assert out[name][m].mean() > 0.95, name
+        assert out["rtao"][m].mean() > 0.99 and out["rtao_embree"][m].mean() > 0.99
 
 
 def test_float32_kernel_matches_float64_reference_on_hard_cases(tmp_path, device):
@@ -228,7 +286,8 @@ class TestBlurEdges:
 
 
 def test_user_gbuffer_with_nan_never_spreads(tmp_path, device):
-    """A user's G-buffer with NaN and inf: those pixels become background, AO finite."""
+    """A user's G-buffer with NaN and inf: those pixels become background, and every
+    technique's AO (raw and denoised) is finite there and 1."""
     rng = np.random.default_rng(0)
     h, w = 24, 32
     depth = rng.uniform(2, 3, (h, w)).astype(np.float32)
@@ -239,16 +298,11 @@ def test_user_gbuffer_with_nan_never_spreads(tmp_path, device):
     normal[7, 8] = np.nan
     normal[9, 10] = 0
     np.savez(tmp_path / "gb.npz", depth=depth, normal=normal, fov_y=60.0)
-    text = f"""\
-nodes:
-  gbuffer: {{stage: gbuffer.load, params: {{path: '{tmp_path / 'gb.npz'}'}}}}
-  ssao:
-    stage: ao.ssao
-    inputs: {{position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}}
-  blur: {{stage: filter.bilateral, inputs: {{src: ssao.ao, depth: gbuffer.depth}}}}
-outputs: {{ao: blur.out, mask: gbuffer.mask}}
-"""
+    text = ao_graph_text({"stage": "gbuffer.load", "params": {"path": str(tmp_path / "gb.npz")}},
+                         references=False)
     out = clao.render("demo", graph_from_text(text, "g.yaml"), device=device).outputs
-    assert np.isfinite(out["ao"]).all()
-    for i, j in [(3, 4), (5, 6), (7, 8), (9, 10)]:
-        assert out["mask"][i, j] == 0 and out["ao"][i, j] == 1
+    names = [o for t in TECHNIQUES for o in t.outputs]
+    check_invariants(out, names)
+    for name in names:
+        for i, j in [(3, 4), (5, 6), (7, 8), (9, 10)]:
+            assert out["mask"][i, j] == 0 and out[name][i, j] == 1, name

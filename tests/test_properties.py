@@ -12,7 +12,7 @@ import clao
 from clao.graph.spec import graph_from_text
 from clao.scene import scene_from_dict
 from clao.stages import View, run_stage
-from hardcases import AO_GRAPH
+from hardcases import AO_GRAPH, AO_OUTPUTS
 
 GRAPH = graph_from_text(AO_GRAPH, "hard_cases.yaml")
 sizes = st.tuples(st.integers(1, 29), st.integers(1, 23))
@@ -93,7 +93,7 @@ def test_every_ao_stage_on_random_scenes(data, size):
     out = clao.render(scene, GRAPH, device="cpu", overrides={
         "rtao.samples": 8, "rtao_embree.samples": 8, "ssao.samples": 8}).outputs
     bg = out["mask"] == 0
-    for name in ("ssao", "rtao", "rtao_embree", "blurred"):
+    for name in AO_OUTPUTS:
         ao = out[name]
         assert np.isfinite(ao).all() and ao.min() >= 0 and ao.max() <= 1, name
         assert (ao[bg] == 1).all(), name

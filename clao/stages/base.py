@@ -8,6 +8,7 @@ runner, not the stage, records profiling events: a stage launches through `ctx.l
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 import zlib
@@ -18,6 +19,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from ..device import LOCAL_2D, Device, event_ms, global_2d
+from ..resources import package_dir, using_kernel_dirs
 
 FAMILIES = ("gbuffer", "ao", "filter", "shade")
 
@@ -211,6 +213,21 @@ class RunContext:
 
 
 class Stage:
+    """One node kind of a graph. Besides its name, ports, `Params` and `run`, a stage declares:
+
+    `kernel_package`: the importable package whose folder holds the stage's `.cl` files as
+        package data (a plugin sets it to its own package, e.g. `"clao_ao_example"`). While
+        the stage runs, `ctx.device.kernel(file, ...)` looks `file` up there first and then
+        in clao's `kernels/`, and both folders are include paths, so a plugin's kernel can
+        `#include "common.h"`. None (clao's own stages): clao's `kernels/` only.
+    `open_plane_tolerance`: what the hard-case suite (`tests/hardcases.py`) allows on an open
+        plane, where nothing occludes: the mean of 1 − AO over the plane's pixels must be at
+        most this. 0 (the default: SSAO, the ray-traced references) means every pixel is
+        exactly 1; slice-based methods (HBAO, GTAO, VBAO) declare 0.02, the issue's flat-floor
+        tolerance, because their horizon quantisation is not exact.
+    `open_plane_params`: parameter values under which that promise holds at grazing
+        incidence (e.g. SSAO's `{"depth_test": "plane"}`); {} means the defaults.
+    """
     name: ClassVar[str] = ""
     inputs: ClassVar[dict[str, Port]] = {}
     outputs: ClassVar[dict[str, Port]] = {}
@@ -218,10 +235,31 @@ class Stage:
     on_host: ClassVar[bool] = False      # host stages report device_ms = None
     needs_scene: ClassVar[bool] = False  # traces the scene's geometry (not a loaded G-buffer)
     doc: ClassVar[str] = ""
+    kernel_package: ClassVar[str | None] = None
+    open_plane_tolerance: ClassVar[float] = 0.0
+    open_plane_params: ClassVar[dict[str, Any]] = {}
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        run = cls.__dict__.get("run")
+        if run is not None and not getattr(run, "_clao_kernel_scoped", False):
+            # every run sees its own stage's kernel folders, however it is called (graph
+            # runner, run_stage, a stage running another), and no stage sees another's
+            @functools.wraps(run)
+            def scoped_run(self, *args, **kw):
+                with using_kernel_dirs(type(self).kernel_dirs()):
+                    return run(self, *args, **kw)
+            scoped_run._clao_kernel_scoped = True
+            cls.run = scoped_run
 
     @classmethod
     def family(cls) -> str:
         return cls.name.split(".", 1)[0]
+
+    @classmethod
+    def kernel_dirs(cls) -> tuple:
+        """The stage's own kernel folders, searched before clao's `kernels/`."""
+        return (package_dir(cls.kernel_package),) if cls.kernel_package else ()
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params) -> dict[str, Image]:
         raise NotImplementedError

@@ -89,6 +89,9 @@ class SSAO(Stage):
     }
     outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background")}
     Params = SSAOParams
+    # exactly 1 on an open plane (the default tolerance 0), at grazing incidence only with
+    # the tangent-plane depth test; the seed's nearest-pixel test is a documented limit
+    open_plane_params = {"depth_test": "plane"}
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SSAOParams):
         view = ctx.require_view()
