@@ -110,11 +110,15 @@ def _entry_points() -> list[EntryPoint]:
     """The group's entry points, clao's own first, each value once."""
     eps, seen = [], set()
     for ep in sorted(entry_points(group=GROUP),
-                     key=lambda e: (_dist_name(e) != "clao", _dist_name(e), e.name)):
+                     key=lambda e: (not _is_clao_own(e), _dist_name(e), e.name)):
         if ep.value not in seen:
             seen.add(ep.value)
             eps.append(ep)
     return eps
+
+
+def _is_clao_own(ep: EntryPoint) -> bool:
+    return _dist_name(ep) == "clao" or ep.module.split(".")[0] == "clao"
 
 
 def _dist_name(ep: EntryPoint) -> str:
@@ -159,33 +163,33 @@ def _load_plugin(ep: EntryPoint) -> list[type[Stage]] | None:
     """The plugin's stage classes; None for clao's own entry point when its metadata is
     stale (the fallback then loads the built-ins)."""
     global _collecting
-    label = _plugin_label(ep)
     collected: list[type[Stage]] = []
     _collecting = collected
     try:
         try:
             value = ep.load()
         except (ImportError, AttributeError) as exc:
-            if _dist_name(ep) == "clao" and ep.value != BUILTIN_ENTRY_POINT:
+            if _is_clao_own(ep) and ep.value != BUILTIN_ENTRY_POINT:
                 return None             # stale metadata of an older clao: not a plugin
-            raise _plugin_failed(label, exc) from exc
+            raise _plugin_failed(ep, exc) from exc
         except Exception as exc:
-            raise _plugin_failed(label, exc) from exc
+            raise _plugin_failed(ep, exc) from exc
         try:
             return _classes_of(value, ep.module, collected)
         except PluginError:
             raise
         except Exception as exc:
-            raise _plugin_failed(label, exc) from exc
+            raise _plugin_failed(ep, exc) from exc
     finally:
         _collecting = None
 
 
-def _plugin_failed(label: str, exc: BaseException) -> PluginError:
+def _plugin_failed(ep: EntryPoint, exc: BaseException) -> PluginError:
     detail = " ".join(str(exc).split()) or "(no message)"
-    return PluginError(f"{label} failed to load: {exc.__class__.__name__}: {detail}",
-                       fix="fix or reinstall the package that provides it, or uninstall it "
-                           "(`pip uninstall <package>`)")
+    package = _dist_name(ep) or "<the package that provides it>"
+    return PluginError(f"{_plugin_label(ep)} failed to load: {exc.__class__.__name__}: "
+                       f"{detail}", fix=f"fix or reinstall {package}, or uninstall it "
+                       f"(`pip uninstall {package}`)")
 
 
 def _load() -> None:
