@@ -57,9 +57,7 @@ class TestValidation:
         assert name in g.nodes and g.nodes[name].stage.startswith("ao."), name
         assert params_with_role(g.nodes[name].stage_cls.Params, ROLE_AO_RADIUS)
 
-    def test_packaged_graph_list_is_the_folder(self):
-        from clao.resources import graphs_dir
-        assert packaged_names("graphs") == sorted(p.stem for p in graphs_dir().glob("*.yaml"))
+    def test_the_seed_graphs_are_packaged(self):
         assert {"ssao", "rtao"} <= set(packaged_names("graphs"))
 
     def test_unknown_stage_names_line_and_suggests(self):

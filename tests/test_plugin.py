@@ -16,7 +16,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLE = ROOT / "examples" / "clao-ao-example"
-CLAO_SOURCES = ("clao", "kernels", "graphs", "scenes", "pyproject.toml", "README.md")
+
+
+def _clao_sources() -> list[str]:
+    """What building clao reads: pyproject, readme, and every folder it maps to a package."""
+    import tomllib
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    folders = {"clao", *config["tool"]["setuptools"].get("package-dir", {}).values()}
+    readme = config["project"].get("readme")
+    return sorted(folders) + ["pyproject.toml"] + ([readme] if isinstance(readme, str) else [])
+
+
 BUILD_LITTER = shutil.ignore_patterns("*.egg-info", "build", "dist", "__pycache__",
                                       ".pytest_cache", "*.pyc")
 # clao's pyproject uses an SPDX `license` string; older setuptools cannot build it
@@ -59,7 +69,7 @@ def plugin_venv(tmp_path_factory):
                and Path(p).is_dir()]
     (venv_site / "_clao_test_environment.pth").write_text("\n".join(running) + "\n")
     src = tmp / "src"
-    for name in CLAO_SOURCES:                 # a copy, so the build leaves no litter here
+    for name in _clao_sources():              # a copy, so the build leaves no litter here
         s = ROOT / name
         if s.is_dir():
             shutil.copytree(s, src / "clao" / name, ignore=BUILD_LITTER)

@@ -97,7 +97,9 @@ def load_package(package_name: str) -> list[type[Stage]]:
     found: list[type[Stage]] = []
     for name in stage_modules(package):
         importlib.import_module(name)
-        found.extend(_BY_MODULE.get(name, ()))
+        for module, classes in list(_BY_MODULE.items()):
+            if module == name or module.startswith(name + "."):    # a stage subpackage
+                found.extend(c for c in classes if c not in found)
     return found
 
 
