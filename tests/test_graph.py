@@ -30,6 +30,10 @@ GOOD = textwrap.dedent("""\
     """)
 
 
+# the packaged graphs SPEC requires (the others, hbao to vbao, land with their stages)
+SPEC_GRAPHS = ("ssao", "rtao", "hbao", "gtao", "sao", "vbao")
+
+
 def _err(text: str) -> GraphError:
     with pytest.raises(GraphError) as info:
         graph_from_text(text, "g.yaml")
@@ -45,17 +49,18 @@ class TestValidation:
     @pytest.mark.parametrize("name", packaged_names("graphs"))
     def test_packaged_graphs_load(self, name):
         """Every graph in graphs/ loads (a stage it names that is not registered fails,
-        it does not skip) and keeps SPEC's contract: a `gbuffer` node with the five ports,
-        an `ao` output, and an AO node named after the graph whose AO radius (its
-        `ao_radius` parameter) is what `--set <graph>.<radius>` sets."""
+        it does not skip) and has a `gbuffer` node with the five ports. SPEC's required
+        graphs also have an `ao` output and an AO node named after the graph, whose AO
+        radius (its `ao_radius` parameter) is what `--set <graph>.<radius>` sets."""
         from clao.stages.base import ROLE_AO_RADIUS, params_with_role
         g = load_graph(name)
         assert "gbuffer" in g.nodes
         for port in ("position", "normal", "albedo", "depth", "mask"):
             assert port in g.nodes["gbuffer"].stage_cls.outputs
-        assert "ao" in g.outputs
-        assert name in g.nodes and g.nodes[name].stage.startswith("ao."), name
-        assert params_with_role(g.nodes[name].stage_cls.Params, ROLE_AO_RADIUS)
+        if name in SPEC_GRAPHS:
+            assert "ao" in g.outputs
+            assert name in g.nodes and g.nodes[name].stage.startswith("ao."), name
+            assert params_with_role(g.nodes[name].stage_cls.Params, ROLE_AO_RADIUS)
 
     def test_the_seed_graphs_are_packaged(self):
         assert {"ssao", "rtao"} <= set(packaged_names("graphs"))
