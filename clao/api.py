@@ -3,6 +3,7 @@ over this."""
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,12 +11,14 @@ from typing import Any
 
 import numpy as np
 
+from . import progress as clao_progress
 from .device import get_device
 from .errors import UserError
-from .graph.plan import Plan, make_plan
+from .graph.plan import Plan, make_plan, prepare_params
 from .graph.run import run_plan
 from .graph.spec import GraphSpec, load_graph
 from .scene import Scene, load_scene
+from .stages.base import View
 
 
 @dataclass
@@ -23,6 +26,20 @@ class Result:
     outputs: dict[str, np.ndarray]
     report: dict
     plan: Plan
+    view: View | None = None     # the camera the outputs were made with (fov, size, clip)
+
+
+@dataclass
+class PreparedRun:
+    """Everything about a run that is checked before a device is chosen."""
+    scene: Scene
+    graph: GraphSpec
+    params: dict
+    plan: Plan
+    width: int                   # of the images the run makes (a loaded G-buffer's own)
+    height: int
+    started: float               # perf_counter() when preparing began (for wall_ms)
+    load_ms: float
 
 
 def parse_size(size) -> tuple[int, int] | None:
@@ -41,39 +58,81 @@ def parse_size(size) -> tuple[int, int] | None:
     return w, h
 
 
+def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao",
+                *, size=None, overrides: dict[str, Any] | None = None,
+                outputs: list[str] | None = None) -> PreparedRun:
+    """Load and check every file and value of a run, touching no device: the graph, its
+    parameters (and the files they name), the scene, the size and the outputs."""
+    t0 = time.perf_counter()
+    graph_spec = graph if isinstance(graph, GraphSpec) else load_graph(graph)
+    params = graph_spec.validated_params(overrides)
+    wh = parse_size(size)
+    if isinstance(scene, Scene):
+        scene_obj = scene
+        load_ms = scene.load_ms            # loaded before this call: counted all the same
+    else:
+        scene_obj = load_scene(scene)
+        load_ms = scene_obj.load_ms
+    if wh:
+        scene_obj = dataclasses.replace(scene_obj, width=wh[0], height=wh[1])
+    plan = make_plan(graph_spec, outputs, scene_obj.effects)
+    params = prepare_params(plan, params, overrides)
+    width, height = scene_obj.width, scene_obj.height
+    for step in plan.steps:
+        produced = graph_spec.nodes[step.node].stage_cls.produced_size(params[step.node])
+        if produced:
+            width, height = produced
+    return PreparedRun(scene_obj, graph_spec, params, plan, width, height,
+                       t0 - (load_ms * 1e-3 if isinstance(scene, Scene) else 0.0), load_ms)
+
+
 def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao", *,
            device=None, size=None, overrides: dict[str, Any] | None = None,
            outputs: list[str] | None = None, seed: int = 0, out_dir: str | Path | None = None,
            progress: bool = False) -> Result:
     """Render `scene` through `graph`; return the requested outputs (float32 arrays, as in
-    NAME.npy) and the report (as report.json). With `out_dir`, also write the files."""
-    t0 = time.perf_counter()
-    graph_spec = graph if isinstance(graph, GraphSpec) else load_graph(graph)
-    params = graph_spec.validated_params(overrides)
-    scene_obj = scene if isinstance(scene, Scene) else load_scene(scene)
-    wh = parse_size(size)
-    if wh:
-        scene_obj = dataclasses.replace(scene_obj, width=wh[0], height=wh[1])
-    plan = make_plan(graph_spec, outputs, scene_obj.effects)
+    NAME.npy), the report (as report.json) and the `View` the outputs were made with.
+    With `out_dir`, also write the files. `progress` shows bars for long work on stderr."""
+    with clao_progress.enabled_for(progress):
+        prepared = prepare_run(scene, graph, size=size, overrides=overrides, outputs=outputs)
+        return render_prepared(prepared, device=device, seed=seed, out_dir=out_dir)
+
+
+def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
+                    out_dir: str | Path | None = None) -> Result:
+    """Run a `prepare_run` result on a device (the second half of `render`)."""
+    scene_obj, graph_spec, plan = prepared.scene, prepared.graph, prepared.plan
     dev = get_device(device)
     view = scene_obj.view
-    peak, largest = plan.peak_image_bytes(view.width, view.height)
-    dev.check_memory(peak, f"graph {graph_spec.name} at {view.width}x{view.height}", largest)
-    result = run_plan(plan, dev, params, scene=scene_obj, view=view, seed=seed,
-                      progress=progress)
-    size_out = [result.view.width, result.view.height] if result.view else [view.width,
-                                                                            view.height]
+    if scene_obj.objects and not any(scene_obj.objects_in_view()) and any(
+            graph_spec.nodes[s.node].stage_cls.needs_scene for s in plan.steps):
+        warn(f"{scene_obj.path or scene_obj.name}: no object is in the camera's view; the "
+             "image will be background only (check camera.position and look_at)")
+    need = plan.memory_needed(prepared.params, prepared.width, prepared.height,
+                              scene_obj.triangle_count)
+    dev.check_run_memory(need, f"graph {graph_spec.name} at {prepared.width}x{prepared.height}")
+    result = run_plan(plan, dev, prepared.params, scene=scene_obj, view=view, seed=seed,
+                      progress=clao_progress.enabled())
+    out_view = result.view or view
     report = {
         "device": {k: dev.info()[k] for k in ("platform", "name", "type", "driver")},
-        "scene": scene_obj.name, "graph": graph_spec.name, "size": size_out, "seed": int(seed),
+        "scene": scene_obj.name, "graph": graph_spec.name,
+        "size": [out_view.width, out_view.height], "seed": int(seed),
         "stages": result.stages,
         "culled": [{"node": n, "reason": r} for n, r in plan.culled.items()],
         "not_written": [{"output": k, "reason": r} for k, r in plan.dropped_outputs.items()],
         "total_device_ms": float(sum(s["device_ms"] or 0.0 for s in result.stages)),
         "transfer_ms": float(result.transfer_ms),
-        "wall_ms": float((time.perf_counter() - t0) * 1e3),
+        "load_ms": float(prepared.load_ms),
     }
     if out_dir is not None:
         from .output import write_outputs
-        write_outputs(out_dir, result.outputs, result.ports, report)
-    return Result(result.outputs, report, plan)
+        extra = {"scene.yaml": scene_obj.yaml_text} if scene_obj.yaml_text else {}
+        report["wall_ms"] = float((time.perf_counter() - prepared.started) * 1e3)
+        write_outputs(out_dir, result.outputs, result.ports, report, extra_files=extra)
+    report["wall_ms"] = float((time.perf_counter() - prepared.started) * 1e3)
+    return Result(result.outputs, report, plan, out_view)
+
+
+def warn(message: str) -> None:
+    print(f"clao: warning: {message}", file=sys.stderr)

@@ -49,36 +49,32 @@ def stage_table(stages: list[dict], culled: list[dict]) -> str:
 
 
 def cmd_render(args) -> int:
-    from .api import parse_size, render
+    from . import progress
+    from .api import prepare_run, render_prepared
     from .device import get_device
-    from .graph.plan import make_plan
-    from .graph.spec import load_graph
-    from .scene import load_scene
 
+    progress.enable(progress.wanted(args.no_progress))
     # every file and value is checked before a device is chosen or touched
-    graph = load_graph(args.graph)
     overrides = _overrides(args.set)
-    graph.validated_params(overrides)
-    parse_size(args.size)
-    scene = load_scene(args.scene)
-    make_plan(graph, args.output or None, scene.effects)
+    prepared = prepare_run(args.scene, args.graph, size=args.size, overrides=overrides,
+                           outputs=args.output or None)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
-    result = render(scene, graph, device=dev, size=args.size, overrides=overrides,
-                    outputs=args.output or None, seed=args.seed, out_dir=args.out,
-                    progress=sys.stderr.isatty())
+    result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out)
     rep = result.report
     print(f"scene {rep['scene']}, graph {rep['graph']}, {rep['size'][0]}x{rep['size'][1]}, "
           f"seed {rep['seed']}")
     print(stage_table(rep["stages"], rep["culled"]))
     print(f"  total device {rep['total_device_ms']:.3f} ms, transfers {rep['transfer_ms']:.3f}"
-          f" ms, wall {rep['wall_ms']:.1f} ms")
+          f" ms, scene load {rep['load_ms']:.1f} ms, wall {rep['wall_ms']:.1f} ms")
     out = Path(args.out)
     for name in result.outputs:
         print(f"wrote {out / (name + '.npy')} and {out / (name + '.png')}")
     for item in rep.get("not_written", []):
         print(f"not written: {item['output']} ({item['reason']})")
+    for path in rep.get("extra_files", []):
+        print(f"wrote {path} (the scene used; edit it and render it again)")
     print(f"wrote {out / 'report.json'}")
     return 0
 
@@ -132,23 +128,37 @@ def cmd_graph_show(args) -> int:
 
 
 def cmd_validate(args) -> int:
+    """Check every file, printing one line for each, then exit 2 if any was bad."""
+    bad = 0
+    for f in args.files:
+        try:
+            _validate_one(f)
+        except ClaoError as exc:
+            if args.debug:
+                raise
+            print(f"clao: error: {exc}", file=sys.stderr)
+            bad += 1
+    if bad and len(args.files) > 1:
+        print(f"clao: {bad} of {len(args.files)} files are not valid", file=sys.stderr)
+    return 2 if bad else 0
+
+
+def _validate_one(f: str) -> None:
     from .graph.spec import load_graph
     from .scene import load_scene
     from .yamlio import load_file
-    for f in args.files:
-        data = load_file(f)
-        scene_keys = {"camera", "image", "objects", "lights", "effects"}
-        is_graph = isinstance(data, dict) and bool({"nodes", "outputs"} & set(data)) \
-            and not (scene_keys & set(data))
-        if is_graph:
-            g = load_graph(f)
-            print(f"{f}: valid graph {g.name!r} ({len(g.nodes)} nodes, outputs "
-                  f"{', '.join(g.outputs)})")
-        else:
-            s = load_scene(f)
-            print(f"{f}: valid scene {s.name!r} ({len(s.objects)} objects, "
-                  f"{s.triangle_count} triangles, {s.width}x{s.height})")
-    return 0
+    data = load_file(f)
+    scene_keys = {"camera", "image", "objects", "lights", "effects"}
+    is_graph = isinstance(data, dict) and bool({"nodes", "outputs"} & set(data)) \
+        and not (scene_keys & set(data))
+    if is_graph:
+        g = load_graph(f)
+        print(f"{f}: valid graph {g.name!r} ({len(g.nodes)} nodes, outputs "
+              f"{', '.join(g.outputs)})")
+    else:
+        s = load_scene(f)
+        print(f"{f}: valid scene {s.name!r} ({len(s.objects)} objects, "
+              f"{s.triangle_count} triangles, {s.width}x{s.height})")
 
 
 def cmd_bench(args) -> int:
@@ -172,6 +182,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
     r.add_argument("--output", action="append", default=[], metavar="NAME")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--no-progress", action="store_true",
+                   help="no progress bars (they show only when stderr is a terminal)")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     r.set_defaults(fn=cmd_render)
@@ -214,6 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .device import show_build_logs
+    show_build_logs(args.debug)
     try:
         return int(args.fn(args) or 0)
     except ClaoError as exc:
@@ -235,15 +249,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f"clao: internal error: {exc.__class__.__name__}: {exc} "
               "(this is a bug in clao; run with --debug for the traceback)", file=sys.stderr)
         return 1
+    finally:
+        show_build_logs(False)
 
 
 def _environment_problem(exc: Exception) -> str | None:
+    """The message for an OpenCL failure that the machine causes (out of memory, a
+    driver's runtime failure), or None. `LogicError` (an invalid argument or work-group
+    size) is clao's bug, not the machine's, and is reported as one."""
     try:
         import pyopencl as cl
     except ImportError:
         return None
-    if isinstance(exc, (cl.MemoryError, cl.LogicError, cl.RuntimeError)):
-        return (f"OpenCL failed: {exc} (fix: try a smaller --size or another --device)")
+    if isinstance(exc, cl.LogicError):
+        return None
+    if isinstance(exc, cl.MemoryError):
+        return f"OpenCL ran out of memory: {exc} (fix: try a smaller --size or another --device)"
+    if isinstance(exc, cl.RuntimeError):
+        return f"OpenCL failed: {exc} (fix: try another --device or update its driver)"
     return None
 
 

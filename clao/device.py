@@ -7,13 +7,17 @@ per (file, defines), and each kernel object is fetched from its program once.
 from __future__ import annotations
 
 import os
+import re
+import sys
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import DeviceMemoryError, DeviceSelectionError, KernelBuildError, NoOpenCLError
+from .errors import (DeviceMemoryError, DeviceSelectionError, HostMemoryError, InternalError,
+                     KernelBuildError, NoOpenCLError)
 from .resources import kernels_dir
 
 INSTALL_HINT = ("install an OpenCL driver: `pip install pocl-binary-distribution` (CPU, PoCL) "
@@ -22,7 +26,6 @@ INSTALL_HINT = ("install an OpenCL driver: `pip install pocl-binary-distribution
 # Fixed launch shape for image kernels: PoCL compiles a kernel per work-group size, so every
 # 2-D image kernel uses the same one; 16x8 = 128 work-items also suits NVIDIA's warps.
 LOCAL_2D = (16, 8)
-LOCAL_1D = 64
 
 
 def _cl():
@@ -134,6 +137,7 @@ class Device:
     cl_device: Any
     _programs: dict = field(default_factory=dict, repr=False)
     _kernels: dict = field(default_factory=dict, repr=False)
+    _work_group_limits: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         cl = _cl()
@@ -169,25 +173,52 @@ class Device:
             return prog
         path = kernels_dir() / file
         try:
-            source = path.read_text()
+            source = resolve_includes(path)
         except OSError as exc:
             raise KernelBuildError(f"kernel source missing ({exc})", file=str(path),
                                    fix="reinstall clao; kernels/ ships as package data") from None
-        options = [f"-I{kernels_dir()}"]
+        options = []
         for name, value in sorted((defines or {}).items()):
             options.append(f"-D{name}={_define_value(value)}")
+        # with --debug, a fresh cache so that the compiler runs and its warnings are shown
+        cache_dir = _debug_cache_dir() if _SHOW_BUILD_LOGS else None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # compiler chatter; a failed build raises below
             try:
-                prog = self.cl.Program(self.context, source).build(options=options)
+                prog = self.cl.Program(self.context, source).build(options=options,
+                                                                   cache_dir=cache_dir)
             except self.cl.RuntimeError as exc:
                 log = str(exc)
                 raise KernelBuildError(
                     f"OpenCL kernel failed to build on {self.name}:\n{log}", file=str(path),
                     fix="this device's OpenCL C compiler rejected the kernel; try another "
                         "--device or update its driver") from None
+        if _SHOW_BUILD_LOGS:
+            log = prog.get_build_info(self.cl_device, self.cl.program_build_info.LOG).strip()
+            if log:
+                print(f"clao: kernel build log for {file} on {self.name}:\n{log}",
+                      file=sys.stderr)
         self._programs[key] = prog
         return prog
+
+    def check_work_group(self, kernel, local_size) -> None:
+        """Raise `InternalError` (a bug, exit 1) rather than launch `kernel` with a
+        work-group this device cannot run it with (CL_KERNEL_WORK_GROUP_SIZE)."""
+        key = kernel.int_ptr
+        limit = self._work_group_limits.get(key)
+        if limit is None:
+            limit = int(kernel.get_work_group_info(
+                self.cl.kernel_work_group_info.WORK_GROUP_SIZE, self.cl_device))
+            self._work_group_limits[key] = limit
+        items = int(np.prod(local_size))
+        dims = list(self.cl_device.max_work_item_sizes)
+        if items > limit or any(n > m for n, m in zip(local_size, dims)):
+            raise InternalError(
+                f"kernel {kernel.function_name} would launch work-groups of "
+                f"{'x'.join(map(str, local_size))} = {items} work-items, but {self.name} runs "
+                f"it with at most {limit} (at most {'x'.join(map(str, dims))} per dimension)",
+                fix="this is a bug in clao for this device: please report it with the output "
+                    "of `clao devices` and of the command run with --debug")
 
     def kernel(self, file: str, name: str, defines: dict[str, Any] | None = None):
         key = (file, name, tuple(sorted((defines or {}).items())))
@@ -213,6 +244,20 @@ class Device:
                 f"(at most {one / 2**20:.0f} MiB in one buffer)",
                 fix="use a smaller --size, or another --device")
 
+    def check_run_memory(self, need, what: str) -> None:
+        """Raise (exit 3) before a run whose `MemoryNeed` cannot fit: the device's buffers
+        in its memory, and the host's arrays, plus the device's buffers on a CPU device
+        (its memory is the host's), in the memory the host has available now."""
+        self.check_memory(need.device, what, need.largest)
+        host = need.host + (need.device if self.type == "CPU" else 0)
+        available, source = available_host_memory()
+        if available is not None and host > available:
+            on_cpu = " (with the CPU device's buffers)" if self.type == "CPU" else ""
+            raise HostMemoryError(
+                f"{what} needs {host / 2**20:.0f} MiB of host memory{on_cpu}; "
+                f"{available / 2**20:.0f} MiB is available ({source})",
+                fix="use a smaller --size, fewer --output, or free memory")
+
     def upload(self, array: np.ndarray):
         """A read-write buffer holding `array` (contiguous) and the copy's event."""
         cl = self.cl
@@ -230,6 +275,74 @@ class Device:
         if out.nbytes:
             event = self.cl.enqueue_copy(self.queue, out, buf, is_blocking=True)
         return out, event
+
+
+def _read_int(path: str) -> int | None:
+    try:
+        text = Path(path).read_text().strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None     # cgroup v2 "max" means no limit
+
+
+def available_host_memory() -> tuple[int | None, str]:
+    """(bytes this process can still allocate, where that figure comes from): the least
+    of MemAvailable and the cgroup's limit less its usage; (None, "") where unknown."""
+    found = []
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                found.append((int(line.split()[1]) * 1024, "MemAvailable"))
+    except (OSError, ValueError, IndexError):
+        pass
+    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        limit, usage = _read_int(limit_file), _read_int(usage_file)
+        if limit is not None and usage is not None and limit < 1 << 60:
+            found.append((max(limit - usage, 0), "the cgroup's memory limit"))
+            break
+    if not found:
+        return None, ""
+    return min(found)
+
+
+_INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"[^\n]*$', re.MULTILINE)
+
+
+def resolve_includes(path: Path, depth: int = 0) -> str:
+    """The kernel source with its `#include "x.h"` headers (beside it) written in, so that
+    no include path reaches the compiler: a folder name with a space breaks `-I` on some
+    drivers. `#line` keeps the compiler's messages pointing at the right file and line."""
+    text = path.read_text()
+    if depth > 16:
+        raise KernelBuildError("#include nesting deeper than 16", file=str(path),
+                               fix="a header includes itself")
+
+    def inline(match):
+        header = path.parent / match.group(1)
+        after = text.count("\n", 0, match.end()) + 2
+        return (f'#line 1 "{match.group(1)}"\n' + resolve_includes(header, depth + 1)
+                + f'\n#line {after} "{path.name}"')
+
+    return _INCLUDE.sub(inline, text)
+
+
+_SHOW_BUILD_LOGS = False
+_DEBUG_CACHE: list[str] = []
+
+
+def show_build_logs(on: bool) -> None:
+    """Print each kernel's compiler output (warnings) to stderr: the command line's --debug."""
+    global _SHOW_BUILD_LOGS
+    _SHOW_BUILD_LOGS = bool(on)
+
+
+def _debug_cache_dir() -> str:
+    if not _DEBUG_CACHE:
+        import tempfile
+        _DEBUG_CACHE.append(tempfile.mkdtemp(prefix="clao-kernels-"))
+    return _DEBUG_CACHE[0]
 
 
 def _define_value(value) -> str:

@@ -39,12 +39,23 @@ class GraphError(UserError):
     pass
 
 
-class ParamError(UserError):
-    pass
-
-
 class DeviceSelectionError(UserError):
     pass
+
+
+class InputShapeError(UserError, ValueError):
+    """Arrays given to a stage that do not have the shapes its ports declare."""
+
+
+class UnknownStageError(UserError, KeyError):
+    """A stage name that is not registered (a KeyError too, for code that looks names up)."""
+
+    __str__ = ClaoError.__str__
+
+
+class InternalError(ClaoError):
+    """A bug in clao (or in a stage) found before it could do damage: exit 1."""
+    exit_code = 1
 
 
 class EnvironmentProblem(ClaoError):
@@ -60,4 +71,8 @@ class KernelBuildError(EnvironmentProblem):
 
 
 class DeviceMemoryError(EnvironmentProblem):
+    pass
+
+
+class HostMemoryError(EnvironmentProblem):
     pass

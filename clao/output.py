@@ -65,7 +65,9 @@ def _save_npy(path: str, array) -> None:
 
 
 def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
-                  report: dict) -> dict[str, list[str]]:
+                  report: dict, extra_files: dict[str, str] | None = None) -> dict[str, list[str]]:
+    """Write every output's .npy and .png, then `extra_files` ({name: text}, such as the
+    scene.yaml made for a bare mesh), then report.json; return {output: [files]}."""
     import imageio.v3 as iio
 
     out_dir = Path(out_dir)
@@ -95,6 +97,9 @@ def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
         _atomic_write(png, lambda t, p=encoded[name]: iio.imwrite(t, p, extension=".png"))
         written[name] = [str(npy), str(png)]
     report = dict(report)
+    for name, text in (extra_files or {}).items():
+        _atomic_write(out_dir / name, lambda t, x=text: Path(t).write_text(x))
+        report.setdefault("extra_files", []).append(str(out_dir / name))
     report["png_ranges"] = ranges
     report["files"] = written
     _atomic_write(out_dir / "report.json",

@@ -7,6 +7,7 @@ relative to the scene file. Every problem is a `SceneError` naming the file and 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional, Union
@@ -14,6 +15,7 @@ from typing import Literal, Optional, Union
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from . import progress
 from .errors import SceneError
 from .resources import packaged_names, resolve_named
 from .schema import line_at, validate
@@ -202,6 +204,8 @@ class Scene:
     lights: list[Light] | None = None           # None: the file names no lights
     effects: dict = field(default_factory=lambda: {"ao": True, "shading": True})
     cache: dict = field(default_factory=dict, repr=False)   # acceleration structures, once
+    load_ms: float = 0.0                        # reading files and computing normals
+    yaml_text: str | None = None                # the scene file made for a bare mesh
 
     def cached(self, key, build):
         """`build()` once per scene: Embree scenes and BVHs are shared by every stage."""
@@ -246,6 +250,32 @@ class Scene:
         if not out:
             return np.zeros((0, 3, 3), np.float32)
         return np.concatenate(out).astype(np.float32)
+
+    def objects_in_view(self) -> list[bool]:
+        """For each object, whether its bounding box may meet the camera's view frustum
+        (False only where it lies wholly outside one of the frustum's planes)."""
+        c = self.camera
+        m = c.view_matrix
+        t = math.tan(math.radians(c.fov_y) / 2.0)
+        a = self.width / self.height
+        # inward plane normals in view space (the camera looks down -Z); planes through 0
+        planes = [np.array([1.0, 0.0, -a * t]), np.array([-1.0, 0.0, -a * t]),
+                  np.array([0.0, 1.0, -t]), np.array([0.0, -1.0, -t])]
+        # inside the frustum is p·x >= 0 for all four
+        out = []
+        for o in self.objects:
+            if not len(o.vertices):
+                out.append(False)
+                continue
+            lo, hi = o.vertices.min(0), o.vertices.max(0)
+            corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                                for z in (lo[2], hi[2])])
+            v = corners @ m[:3, :3].T + m[:3, 3]
+            depth = -v[:, 2]
+            outside = (depth.max() < c.near or depth.min() > c.far
+                       or any((v @ p).max() < 0 for p in planes))
+            out.append(not outside)
+        return out
 
     def albedos(self) -> np.ndarray:
         return np.array([o.albedo for o in self.objects], np.float32).reshape(-1, 3)
@@ -312,20 +342,101 @@ def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
     if not path.is_file():
         raise SceneError(f"mesh file not found: {path}", file=file, line=line,
                          fix="mesh paths are relative to the scene file; check the name")
+    is_obj = path.suffix.lower() == ".obj"
+    if is_obj:
+        check_obj_vertices(path, file, line)
     try:
-        mesh = trimesh.load(str(path), force="mesh")
+        with progress.task(f"loading {path.name}"):
+            mesh = trimesh.load(str(path), force="mesh")
+    except ModuleNotFoundError as exc:  # trimesh guesses a text encoding with an extra
+        raise SceneError(f"cannot load mesh {path}: it is not UTF-8 text (reading it would "
+                         f"need the optional package {exc.name!r})", file=file, line=line,
+                         fix="save the mesh as UTF-8 text, or as binary PLY, STL or GLB") \
+            from None
     except Exception as exc:  # trimesh raises many kinds for unreadable or unknown files
-        raise SceneError(f"cannot load mesh {path.name}: {exc}", file=file, line=line,
+        if is_obj:
+            check_obj_faces(path, file, line)
+        raise SceneError(f"cannot load mesh {path}: {exc}", file=file, line=line,
                          fix="give a mesh trimesh reads (OBJ, PLY, STL, GLB, OFF, ...)") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise SceneError(f"mesh {path.name} has no triangles", file=file, line=line,
+        if is_obj:
+            check_obj_faces(path, file, line)
+        raise SceneError(f"mesh {path} has no triangles", file=file, line=line,
                          fix="check the file holds faces, not only points or lines")
     return mesh, _file_has_normals(path)
 
 
-def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int | None):
+def _obj_error(path: Path, line_no: int, what: str, file, line) -> SceneError:
+    return SceneError(f"mesh {path} line {line_no}: {what}", file=file, line=line,
+                      fix="repair or re-export the mesh; the file may be truncated or corrupt")
+
+
+def _obj_lines(path: Path, file, line) -> list[bytes]:
+    data = path.read_bytes()
+    if b"\0" in data[:1 << 16]:
+        raise SceneError(f"mesh {path} is binary data, not a text OBJ", file=file, line=line,
+                         fix="give an OBJ text file, or the file's real extension "
+                             "(.ply, .stl, .glb, ...)")
+    return data.splitlines()
+
+
+def check_obj_vertices(path: Path, file=None, line=None) -> None:
+    """Every `v` line of an OBJ has three finite coordinates (trimesh would drop NaN
+    vertices and their faces silently, and misread short lines)."""
+    lines = _obj_lines(path, file, line)
+    numbers = [(i, l.split()[1:4]) for i, l in enumerate(lines) if l[:2] in (b"v ", b"v\t")]
+    if not numbers:
+        return
+    try:
+        coords = np.array([c for _, c in numbers], dtype=np.float64)
+    except ValueError:
+        for i, c in numbers:
+            try:
+                if len([float(x) for x in c]) != 3:
+                    raise ValueError
+            except ValueError:
+                raise _obj_error(path, i + 1, "a vertex needs three numbers: "
+                                 + lines[i].decode("utf-8", "replace").strip(), file, line) \
+                    from None
+        raise
+    bad = np.flatnonzero(~np.isfinite(coords).all(1))
+    if len(bad):
+        i = numbers[bad[0]][0]
+        raise _obj_error(path, i + 1, f"vertex {bad[0] + 1} is not finite ("
+                         + lines[i].decode("utf-8", "replace").strip() + ")"
+                         + (f"; {len(bad)} such vertices" if len(bad) > 1 else ""), file, line)
+
+
+def check_obj_faces(path: Path, file=None, line=None) -> None:
+    """Find the first `f` line of an OBJ that names a missing vertex or is cut short
+    (run when trimesh fails, to say which line is wrong)."""
+    lines = _obj_lines(path, file, line)
+    total = sum(1 for l in lines if l[:2] in (b"v ", b"v\t"))
+    seen = 0
+    for i, l in enumerate(lines):
+        head = l[:2]
+        if head in (b"v ", b"v\t"):
+            seen += 1
+        elif head in (b"f ", b"f\t"):
+            corners = l.split()[1:]
+            if len(corners) < 3:
+                raise _obj_error(path, i + 1, f"a face needs three vertices, this one has "
+                                 f"{len(corners)}", file, line)
+            for c in corners:
+                try:
+                    k = int(c.split(b"/", 1)[0])
+                except ValueError:
+                    raise _obj_error(path, i + 1, f"face corner {c.decode('utf-8', 'replace')!r}"
+                                     " is not a vertex number", file, line) from None
+                if k == 0 or k > total or k < -seen:
+                    raise _obj_error(path, i + 1, f"face names vertex {k}, but the file has "
+                                     f"{total} vertices", file, line)
+
+
+def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int | None,
+                 loaded=None):
     if spec.mesh is not None:
-        mesh, has_normals = _load_mesh(spec, base, file, line)
+        mesh, has_normals = loaded or _load_mesh(spec, base, file, line)
         name = spec.name or Path(spec.mesh).stem
     else:
         mesh, has_normals = _primitive(spec)
@@ -335,7 +446,13 @@ def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int 
     if not np.isfinite(vertices).all():
         raise SceneError(f"object {name!r} has vertices that are NaN or infinite", file=file,
                          line=line, fix="repair the mesh; clao does not guess missing vertices")
-    normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
+    if len(faces) and (faces.min() < 0 or faces.max() >= len(vertices)):
+        raise SceneError(f"object {name!r} has faces that name missing vertices", file=file,
+                         line=line, fix="repair or re-export the mesh")
+    smooth = spec.normals == "smooth" if spec.normals else has_normals
+    # vertex normals only where they are used: computing them is most of a big mesh's load
+    normals = np.asarray(mesh.vertex_normals, dtype=np.float64) if smooth else \
+        np.zeros_like(vertices)
     m = transform_matrix(spec.transform)
     if not np.isfinite(m).all() or abs(np.linalg.det(m[:3, :3])) < 1e-300:
         raise SceneError(f"object {name!r} has a singular or non-finite transform", file=file,
@@ -345,28 +462,114 @@ def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int 
     normals = normals @ normal_m.T
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
-    smooth = spec.normals == "smooth" if spec.normals else has_normals
     return SceneObject(name, vertices, faces, normals, np.array(spec.material.albedo), smooth)
 
 
+SCENE_SUFFIXES = (".yaml", ".yml")
+
+
 def load_scene(name_or_path: str | Path = "demo") -> Scene:
+    """A scene file, a packaged scene's name, or a bare mesh file (framed automatically)."""
+    t0 = time.perf_counter()
     path = resolve_named("scenes", name_or_path)
     if path is None:
         raise SceneError(f"no scene file or packaged scene named {str(name_or_path)!r}",
                          fix=f"give a path or one of: {', '.join(packaged_names('scenes'))}")
+    if path.suffix.lower() not in SCENE_SUFFIXES and is_mesh_file(path):
+        scene = framed_mesh_scene(path)
+    else:
+        scene = _load_scene_file(path)
+    scene.load_ms = (time.perf_counter() - t0) * 1e3
+    return scene
+
+
+def _load_scene_file(path: Path) -> Scene:
     file = str(path)
     data = load_file(path, SceneError)
     if data is None:
-        data = LDict()
+        raise SceneError("the scene file is empty", file=file,
+                         fix="give at least `objects:` (a mesh or a primitive); see SPEC.md")
     if not isinstance(data, dict):
         raise SceneError("a scene file must be a mapping (camera:, image:, objects: ...)",
                          file=file, line=getattr(data, "line", 1), fix="see SPEC.md")
     spec = validate(SceneSpec, data, file=file, what="the scene", error_cls=SceneError)
+    if not spec.objects:
+        raise SceneError("the scene has no objects", file=file,
+                         line=line_at(data, ("objects",)) if "objects" in data else None,
+                         fix="add `objects:` with at least one `mesh:` or `primitive:`")
     objects = []
     for i, ospec in enumerate(spec.objects):
         line = line_at(data, ("objects", i))
         objects.append(build_object(ospec, i, path.parent, file, line))
     return _scene_from_spec(spec, path, objects)
+
+
+def is_mesh_file(path: Path) -> bool:
+    """Whether trimesh has a loader for the file's extension."""
+    import trimesh
+    return path.suffix.lower().lstrip(".") in trimesh.available_formats()
+
+
+# A bare mesh's framing: seen from the front-right and above (azimuth 35°, elevation 25°,
+# a three-quarter view), the bounding sphere filling FILL of the narrower field of view.
+FRAME_AZIMUTH_DEG = 35.0
+FRAME_ELEVATION_DEG = 25.0
+FRAME_FOV_Y = 40.0
+FRAME_FILL = 0.8
+
+
+def framing_for(vertices: np.ndarray, width: int, height: int) -> dict:
+    """The scene dict (without the mesh) that frames `vertices` (world space): camera
+    fitted to their bounding sphere, a ground plane under them, one light."""
+    lo, hi = vertices.min(0), vertices.max(0)
+    centre = (lo + hi) / 2.0
+    radius = float(max(np.linalg.norm(vertices - centre, axis=1).max(), 1e-6))
+    half = math.radians(FRAME_FOV_Y) / 2.0
+    half_narrow = min(half, math.atan(math.tan(half) * width / height))
+    distance = radius / (math.sin(half_narrow) * FRAME_FILL)
+    az, el = math.radians(FRAME_AZIMUTH_DEG), math.radians(FRAME_ELEVATION_DEG)
+    direction = np.array([math.sin(az) * math.cos(el), math.sin(el),
+                          math.cos(az) * math.cos(el)])
+    position = centre + distance * direction
+
+    def r(v):
+        return [float(f"{x:.6g}") for x in v]
+
+    ground = 20.0 * radius
+    return {
+        "camera": {"position": r(position), "look_at": r(centre), "up": [0, 1, 0],
+                   "fov_y": FRAME_FOV_Y, "near": float(f"{distance * 1e-3:.6g}"),
+                   "far": float(f"{(distance + ground) * 2:.6g}")},
+        "image": {"width": width, "height": height},
+        "objects": [{"primitive": "plane", "name": "ground", "size": [ground, ground],
+                     "transform": {"translate": r([centre[0], lo[1], centre[2]])},
+                     "material": {"albedo": [0.7, 0.7, 0.7]}}],
+        "lights": [{"type": "directional", "direction": [-0.4, -1.0, -0.3], "intensity": 0.8},
+                   {"type": "point", "position": r(position), "intensity": 0.25}],
+        "effects": {"ao": True, "shading": True},
+    }
+
+
+def framed_mesh_scene(path: Path) -> Scene:
+    """A scene for a bare mesh file: the mesh on a ground plane, framed by `framing_for`,
+    lit by a default light. `Scene.yaml_text` holds the scene file that says the same."""
+    import yaml
+    path = path.resolve()
+    image = ImageSpec()
+    spec_mesh = ObjectSpec(mesh=str(path))
+    mesh, has_normals = _load_mesh(spec_mesh, path.parent, str(path), None)
+    data = framing_for(np.asarray(mesh.vertices, np.float64), image.width, image.height)
+    data = {"name": path.stem, "description": f"{path.name}, framed automatically", **data}
+    data["objects"].insert(0, {"mesh": str(path)})
+    spec = validate(SceneSpec, data, file=str(path), what="the scene", error_cls=SceneError)
+    objects = [build_object(spec.objects[0], 0, path.parent, str(path), None,
+                            loaded=(mesh, has_normals)),
+               build_object(spec.objects[1], 1, path.parent, str(path), None)]
+    scene = _scene_from_spec(spec, path, objects)
+    scene.yaml_text = (f"# made by clao for the bare mesh {path.name}; edit and render it "
+                       "with `clao render scene.yaml`\n"
+                       + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+    return scene
 
 
 def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:

@@ -26,6 +26,18 @@ class Step:
     release_after: list[tuple[str, str]] = field(default_factory=list)
 
 
+# The scene's triangles as the tracers hold them: world-space vertices, corner normals,
+# Embree's copy and a BVH (nodes and reordered triangles), rounded up.
+BYTES_PER_TRIANGLE = 256
+
+
+@dataclass(frozen=True)
+class MemoryNeed:
+    device: int      # device buffers at the peak
+    largest: int     # the largest single device buffer
+    host: int        # host arrays at the peak, beyond the device's own
+
+
 @dataclass
 class Plan:
     graph: GraphSpec
@@ -48,6 +60,35 @@ class Plan:
             for ref in step.release_after:
                 live.pop(ref, None)
         return peak, largest
+
+    def memory_needed(self, params: dict, width: int, height: int,
+                      triangles: int = 0) -> "MemoryNeed":
+        """Device and host bytes a W x H run of this plan needs at its peak: the images
+        alive at once (from the lifetimes), each stage's declared scratch, the host copies
+        (host stages' outputs, the downloads of the requested outputs and their PNG
+        encoding) and the scene's triangles with their acceleration structures."""
+        pixels = width * height
+        image_peak, largest = self.peak_image_bytes(width, height)
+        scratch = host_work = host_outputs = 0
+        for step in self.steps:
+            cls = self.graph.nodes[step.node].stage_cls
+            p = params[step.node]
+            scratch = max(scratch, cls.scratch_bytes(p, width, height))
+            host_work = max(host_work, cls.host_bytes(p, width, height))
+            if cls.on_host:
+                host_outputs += sum(4 * pixels * port.channels
+                                    for port in cls.outputs.values())
+        downloads = sum(4 * pixels * self.graph.nodes[n].stage_cls.outputs[p].channels
+                        for n, p in self.outputs.values())
+        # PNG encoding: one output at a time as float64 and a few temporaries of that size,
+        # plus the 8-bit pixels of every output, kept until all are written
+        widest = max((self.graph.nodes[n].stage_cls.outputs[p].channels
+                      for n, p in self.outputs.values()), default=0)
+        encoding = 4 * 8 * pixels * widest + downloads // 4
+        scene_bytes = triangles * BYTES_PER_TRIANGLE if any(
+            self.graph.nodes[s.node].stage_cls.needs_scene for s in self.steps) else 0
+        return MemoryNeed(device=image_peak + scratch + scene_bytes, largest=largest,
+                          host=host_outputs + host_work + downloads + encoding + scene_bytes)
 
     @property
     def order(self) -> list[str]:
@@ -169,3 +210,24 @@ def make_plan(graph: GraphSpec, outputs: list[str] | None = None,
             steps[i].release_after.append(ref)
     culled_ordered = {n: culled[n] for n in graph.nodes if n in culled}
     return Plan(graph, steps, culled_ordered, produced, dropped)
+
+
+def prepare_params(plan: Plan, params: dict, overrides: dict | None = None) -> dict:
+    """Each running node's parameters after its stage's `prepare` (files checked, paths
+    made relative to the file that names them: the graph file, or the working folder for
+    a `--set`), before any device is chosen."""
+    from pathlib import Path
+
+    from ..stages.base import ParamSource
+    graph = plan.graph
+    graph_dir = Path(graph.file).parent if graph.file and not graph.file.startswith("<") \
+        else Path(".")
+    out = dict(params)
+    for step in plan.steps:
+        spec = graph.nodes[step.node]
+        from_set = frozenset(k.split(".", 1)[1] for k in (overrides or {})
+                             if k.split(".", 1)[0] == step.node)
+        source = ParamSource(graph.file, step.node, spec.line, dict(spec.param_lines),
+                             from_set, graph_dir)
+        out[step.node] = spec.stage_cls.prepare(params[step.node], source)
+    return out

@@ -49,7 +49,14 @@ def stage_names() -> list[str]:
 
 def get_stage(name: str) -> type[Stage]:
     _load()
-    return _REGISTRY[name]
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        from ..errors import UnknownStageError
+        from ..yamlio import did_you_mean
+        raise UnknownStageError(f"no stage named {name!r}",
+                                fix=did_you_mean(name, _REGISTRY) or
+                                f"stages: {', '.join(sorted(_REGISTRY))}") from None
 
 
 def has_stage(name: str) -> bool:

@@ -12,6 +12,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from ..errors import InputShapeError
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams, View, param, run_stage
 
@@ -52,7 +53,7 @@ class Bilateral(Stage):
         src, depth = inputs["src"], inputs["depth"]
         height, width = src.shape[:2]
         if tuple(depth.shape[:2]) != (height, width):
-            raise ValueError(f"input 'depth' is {depth.shape}, expected {height}x{width}")
+            raise InputShapeError(f"input 'depth' is {depth.shape}, expected {height}x{width}")
         out = ctx.alloc((height, width))
         if params.radius == 0:                      # pass-through: a device-side copy
             event = ctx.device.cl.enqueue_copy(ctx.device.queue, out.buf,

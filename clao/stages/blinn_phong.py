@@ -15,6 +15,7 @@ from types import SimpleNamespace
 import numpy as np
 from pydantic import Field, field_validator
 
+from ..errors import InputShapeError
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams, run_stage
 
@@ -110,7 +111,7 @@ class BlinnPhong(Stage):
         height, width = mask.shape[:2]
         for name, img in inputs.items():
             if img is not None and tuple(img.shape[:2]) != (height, width):
-                raise ValueError(f"input {name!r} is {img.shape}, expected {height}x{width}")
+                raise InputShapeError(f"input {name!r} is {img.shape}, expected {height}x{width}")
         table = scene_lights(ctx.scene)
         lbuf = Image.from_host(table).device_buffer(ctx)
         ao = inputs.get("ao")

@@ -55,14 +55,55 @@ def _reconstruct_normals(position: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return np.where((valid & ok_x & ok_y)[..., None], n, 0.0)
 
 
+NPZ_FIX = "save it with numpy.savez(path, depth=..., normal=..., fov_y=...)"
+
+
+def check_npz_file(path: Path, file: str | None = None, line: int | None = None) -> None:
+    """The file exists and is a zip archive (what numpy.savez writes): one clear error
+    naming the resolved path and the YAML line that named it."""
+    where = f"gbuffer.load path {path}"
+    if not path.is_file():
+        raise UserError(f"{where}: no such file" if not path.exists() else
+                        f"{where}: is not a file", file=file, line=line,
+                        fix="a relative path starts from the folder of the file that names "
+                            "it; check the name")
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+    except OSError as exc:
+        raise UserError(f"{where}: cannot read it ({exc.strerror})", file=file, line=line,
+                        fix="check the file's permissions") from None
+    if head != b"PK\x03\x04":
+        raise UserError(f"{where}: is not an .npz archive", file=file, line=line, fix=NPZ_FIX)
+
+
+def npz_image_size(path: Path) -> tuple[int, int] | None:
+    """(W, H) of the G-buffer in an .npz, from its array headers, without loading it."""
+    import zipfile
+    try:
+        with zipfile.ZipFile(path) as zf:
+            names = zf.namelist()
+            for key, dims in (("position", 3), ("depth", 2)):
+                if f"{key}.npy" in names:
+                    with zf.open(f"{key}.npy") as fh:
+                        major, _ = np.lib.format.read_magic(fh)
+                        read_header = (np.lib.format.read_array_header_1_0 if major == 1
+                                       else np.lib.format.read_array_header_2_0)
+                        shape, _, _ = read_header(fh)
+                    if len(shape) == dims and min(shape[:2]) >= 1:
+                        return int(shape[1]), int(shape[0])
+                    return None
+    except (OSError, ValueError, zipfile.BadZipFile):
+        return None             # load_npz gives the error, with what is wrong
+    return None
+
+
 def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
              far: float = np.inf):
     path = Path(path)
+    check_npz_file(path)
     try:
         data = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise UserError("G-buffer file not found", file=str(path),
-                        fix="set gbuffer.path to an .npz with position or depth") from None
     except Exception as exc:
         raise UserError(f"cannot read the G-buffer ({exc})", file=str(path),
                         fix="save it with numpy.savez(path, depth=..., normal=..., fov_y=...)") \
@@ -84,7 +125,7 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
             raise UserError(f"position has shape {position.shape}, expected HxWx3",
                             file=str(path), fix="store view-space positions as HxWx3")
         h, w = position.shape[:2]
-        nan_pixels = np.isnan(position).any(-1)
+        nan_pixels = ~np.isfinite(position).all(-1)
     else:
         depth_in = np.asarray(data["depth"], np.float64)
         if depth_in.ndim != 2:
@@ -94,7 +135,7 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
         view = View(w, h, fov_y)
         rows, cols = np.mgrid[0:h, 0:w]
         d = view_directions(view, rows, cols)
-        nan_pixels = np.isnan(depth_in)
+        nan_pixels = np.isnan(depth_in) | np.isneginf(depth_in)
         given = np.isfinite(depth_in) & (depth_in > 0)
         position = d * (np.where(given, depth_in, 0.0) / -d[..., 2])[..., None]
         position[~given] = np.inf                  # background, without 0·inf NaNs
@@ -115,12 +156,12 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
         valid &= _check("mask", (h, w)) > 0.5
     if "normal" in keys:
         normal = _check("normal", (h, w, 3))
+        nan_pixels |= ~np.isfinite(normal).all(-1)      # before the division hides them
         length = np.linalg.norm(normal, axis=-1)
         with np.errstate(invalid="ignore"):
             valid &= np.isfinite(length) & (length > 1e-12)
         normal = np.divide(normal, length[..., None], out=np.zeros_like(normal),
                            where=valid[..., None])
-        nan_pixels |= np.isnan(normal).any(-1)
         facing = (normal * np.where(valid[..., None], position, 0.0)).sum(-1) > 0
         normal = np.where(facing[..., None], -normal, normal)
     else:
@@ -128,6 +169,10 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
         valid &= np.linalg.norm(normal, axis=-1) > 0
     albedo = _check("albedo", (h, w, 3)) if "albedo" in keys else np.full((h, w, 3), 0.8)
     albedo = np.clip(np.nan_to_num(albedo), 0.0, 1.0)
+    if not valid.any():
+        raise UserError(f"the G-buffer has no valid pixel: all {h * w} are background, "
+                        "non-finite or degenerate", file=str(path),
+                        fix="check the arrays saved (depth > 0, finite positions and normals)")
     dropped = int(nan_pixels.sum())
     v3 = valid[..., None]
     gb = {"position": np.where(v3, position, 0.0),
@@ -145,12 +190,27 @@ class LoadGBuffer(Stage):
     inputs = {}
     outputs = GBUFFER_PORTS
     on_host = True
+    host_bytes_per_pixel = 256     # float64 working copies of every array while loading
 
     class Params(StageParams):
-        path: str = Field(..., min_length=1)
+        path: str = Field(..., min_length=1,
+                          description="the .npz; relative to the file that names it")
         fov_y: Optional[float] = Field(None, gt=0, lt=180)
         near: float = Field(0.0, ge=0)
         far: float = Field(float("inf"), gt=0)
+
+    @classmethod
+    def prepare(cls, params, source):
+        file, line, base = source.where("path")
+        path = Path(params.path).expanduser()
+        if not path.is_absolute():
+            path = (base / path).resolve()
+        check_npz_file(path, file, line)
+        return params.model_copy(update={"path": str(path)})
+
+    @classmethod
+    def produced_size(cls, params):
+        return npz_image_size(Path(params.path))
 
     def run(self, ctx: RunContext, inputs, params):
         gb, view, dropped = load_npz(params.path, params.fov_y, params.near, params.far)

@@ -11,6 +11,7 @@ from typing import Literal
 
 import numpy as np
 
+from ..errors import InputShapeError
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
                    StageParams, View, param, run_stage)
@@ -116,7 +117,7 @@ class SSAO(Stage):
 def _check_shapes(inputs: dict[str, Image], height: int, width: int) -> None:
     for name, img in inputs.items():
         if img is not None and tuple(img.shape[:2]) != (height, width):
-            raise ValueError(f"input {name!r} is {img.shape}, expected {height}x{width}")
+            raise InputShapeError(f"input {name!r} is {img.shape}, expected {height}x{width}")
 
 
 def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,
