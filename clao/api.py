@@ -17,7 +17,7 @@ from .errors import UserError
 from .graph.plan import Plan, make_plan, prepare_params
 from .graph.run import run_plan
 from .graph.spec import GraphSpec, load_graph
-from .scene import Scene, load_scene
+from .scene import Scene, framed_scene_yaml, load_scene
 from .stages.base import View
 
 
@@ -127,7 +127,10 @@ def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
     }
     if out_dir is not None:
         from .output import write_outputs
-        extra = {"scene.yaml": scene_obj.yaml_text} if scene_obj.yaml_text else {}
+        scene_text = framed_scene_yaml(scene_obj)
+        extra = {"scene.yaml": scene_text} if scene_text else {}
+        if extra:
+            report["extra_files"] = [str(Path(out_dir) / name) for name in extra]
         report["wall_ms"] = float((time.perf_counter() - prepared.started) * 1e3)
         write_outputs(out_dir, result.outputs, result.ports, report, extra_files=extra)
     report["wall_ms"] = float((time.perf_counter() - prepared.started) * 1e3)

@@ -249,7 +249,7 @@ class Device:
         in its memory, and the host's arrays, plus the device's buffers on a CPU device
         (its memory is the host's), in the memory the host has available now."""
         self.check_memory(need.device, what, need.largest)
-        host = need.host + (need.device if self.type == "CPU" else 0)
+        host = max(need.host + (need.device if self.type == "CPU" else 0), need.host_after)
         available, source = available_host_memory()
         if available is not None and host > available:
             on_cpu = " (with the CPU device's buffers)" if self.type == "CPU" else ""

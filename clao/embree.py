@@ -27,7 +27,9 @@ def embree_scene(scene):
         if len(tris):
             mesh_construction.TriangleMesh(es, np.ascontiguousarray(tris, np.float32))
         return es
-    return scene.cached("embree", build)
+    from .progress import task
+    with task(f"Embree build ({scene.triangle_count} triangles)"):
+        return scene.cached("embree", build)
 
 
 def chunked_map(fn, n: int, chunk: int = CHUNK, progress=None):

@@ -18,8 +18,8 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
 
 def to_png_pixels(array: np.ndarray, encoding: str):
     """8-bit pixels for `array` under SPEC.md's rules; returns (pixels, value range or None)."""
-    a = np.asarray(array, dtype=np.float64)
-    value_range = None
+    a = np.asarray(array, dtype=np.float32)      # 8-bit output: float32 is plenty, and half
+    value_range = None                           # the memory of float64 on a large image
     if encoding == "color":
         v = srgb_encode(a)
     elif encoding == "normal":
@@ -99,7 +99,6 @@ def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
     report = dict(report)
     for name, text in (extra_files or {}).items():
         _atomic_write(out_dir / name, lambda t, x=text: Path(t).write_text(x))
-        report.setdefault("extra_files", []).append(str(out_dir / name))
     report["png_ranges"] = ranges
     report["files"] = written
     _atomic_write(out_dir / "report.json",

@@ -205,7 +205,7 @@ class Scene:
     effects: dict = field(default_factory=lambda: {"ao": True, "shading": True})
     cache: dict = field(default_factory=dict, repr=False)   # acceleration structures, once
     load_ms: float = 0.0                        # reading files and computing normals
-    yaml_text: str | None = None                # the scene file made for a bare mesh
+    framed_from: dict | None = None             # a bare mesh's scene, as a scene file's data
 
     def cached(self, key, build):
         """`build()` once per scene: Embree scenes and BVHs are shared by every stage."""
@@ -535,7 +535,7 @@ def framing_for(vertices: np.ndarray, width: int, height: int) -> dict:
     def r(v):
         return [float(f"{x:.6g}") for x in v]
 
-    ground = 20.0 * radius
+    ground = float(f"{20.0 * radius:.3g}")
     return {
         "camera": {"position": r(position), "look_at": r(centre), "up": [0, 1, 0],
                    "fov_y": FRAME_FOV_Y, "near": float(f"{distance * 1e-3:.6g}"),
@@ -552,8 +552,7 @@ def framing_for(vertices: np.ndarray, width: int, height: int) -> dict:
 
 def framed_mesh_scene(path: Path) -> Scene:
     """A scene for a bare mesh file: the mesh on a ground plane, framed by `framing_for`,
-    lit by a default light. `Scene.yaml_text` holds the scene file that says the same."""
-    import yaml
+    lit by a default light. `framed_scene_yaml` gives the scene file that says the same."""
     path = path.resolve()
     image = ImageSpec()
     spec_mesh = ObjectSpec(mesh=str(path))
@@ -566,10 +565,19 @@ def framed_mesh_scene(path: Path) -> Scene:
                             loaded=(mesh, has_normals)),
                build_object(spec.objects[1], 1, path.parent, str(path), None)]
     scene = _scene_from_spec(spec, path, objects)
-    scene.yaml_text = (f"# made by clao for the bare mesh {path.name}; edit and render it "
-                       "with `clao render scene.yaml`\n"
-                       + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+    scene.framed_from = data
     return scene
+
+
+def framed_scene_yaml(scene: Scene) -> str | None:
+    """The scene file for a bare mesh's scene (at the scene's image size), or None."""
+    import yaml
+    if scene.framed_from is None:
+        return None
+    data = dict(scene.framed_from, image={"width": scene.width, "height": scene.height})
+    return (f"# made by clao for the bare mesh {Path(scene.path).name}; edit it and render it "
+            "with `clao render scene.yaml`\n"
+            + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
 
 
 def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:

@@ -8,8 +8,13 @@ triangle tests, so they may disagree where a ray passes within rounding of a tri
   * depth and position: within 1e-5 relative (|Δ| / |value|) on >= 99.9% of the pixels
     both hit (the rest: edge pixels that hit the neighbouring triangle across a depth
     step);
-  * normal: dot > 0.999 on >= 99.9% of those pixels (the rest: creases, where the ray hits
-    the edge between two faces and either face's normal is right);
+  * normal: dot > 0.999 wherever both hit, except at pixels where the hit point lies on
+    (within rounding of) more than one surface: a crease, where the ray meets the edge
+    between two faces and either face's normal is right. There each G-buffer's normal must
+    be that of a triangle through its hit point (`normals_explained`). The Cornell box's
+    floor-wall creases lie on an image diagonal, so a fixed share of the pixels (7 of 9000
+    at 96 x 96 on PoCL; more on other CPUs) is such an edge: a share threshold measured
+    float32 luck, not correctness;
   * albedo: equal on >= 99.9% of them.
 Images are >= 96 pixels across so that a crease seen end-on (the Cornell box's floor edges
 lie on image diagonals) stays below 0.1% of the pixels.
@@ -71,7 +76,37 @@ def silhouette(mask):
     return edge
 
 
-def compare(a, b, what):
+def normals_explained(scene, out, pixels, tol=1e-5, bary_tol=1e-4):
+    """For each pixel (row, col), whether `out`'s normal is the normal (interpolated where
+    smooth, facing the camera) of some triangle that passes through `out`'s hit point."""
+    view = scene.camera.view_matrix
+    rot = view[:3, :3]
+    tris = scene.triangles().astype(np.float64) @ rot.T + view[:3, 3]       # view space
+    corners = scene.corner_normals().astype(np.float64) @ rot.T
+    v0, e1, e2 = tris[:, 0], tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]
+    ng = np.cross(e1, e2)
+    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+    d11, d12, d22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    det = d11 * d22 - d12 * d12
+    scale = np.abs(tris).reshape(len(tris), -1).max(1)
+    ok = []
+    for i, j in pixels:
+        p, n = out["position"][i, j].astype(np.float64), out["normal"][i, j]
+        q = p - v0
+        on_plane = np.abs((q * ng).sum(1)) <= tol * np.maximum(scale, np.abs(p).max())
+        b1 = ((q * e1).sum(1) * d22 - (q * e2).sum(1) * d12) / det
+        b2 = ((q * e2).sum(1) * d11 - (q * e1).sum(1) * d12) / det
+        inside = on_plane & (b1 >= -bary_tol) & (b2 >= -bary_tol) & (b1 + b2 <= 1 + bary_tol)
+        k = np.flatnonzero(inside)
+        cand = ((1 - b1[k] - b2[k])[:, None] * corners[k, 0] + b1[k, None] * corners[k, 1]
+                + b2[k, None] * corners[k, 2])
+        cand /= np.maximum(np.linalg.norm(cand, axis=1, keepdims=True), 1e-300)
+        cand *= np.where((cand * p).sum(1) > 0, -1.0, 1.0)[:, None]        # face the camera
+        ok.append(bool(len(k)) and bool(((cand * n).sum(1) > 0.999).any()))
+    return np.array(ok, bool)
+
+
+def compare(a, b, what, scene=None):
     ma, mb = a["mask"] > 0, b["mask"] > 0
     bad_mask = ma != mb
     assert bad_mask.mean() <= 0.001, f"{what}: {bad_mask.sum()} mask pixels differ"
@@ -88,7 +123,15 @@ def compare(a, b, what):
           f" albedo differs {1 - alb.mean():.5f}")
     assert np.mean(rel_d <= 1e-5) >= 0.999, f"{what}: depth"
     assert np.mean(rel_p <= 1e-5) >= 0.999, f"{what}: position"
-    assert np.mean(dot > 0.999) >= 0.999, f"{what}: normals"
+    if scene is None:
+        assert np.mean(dot > 0.999) >= 0.999, f"{what}: normals"
+    else:
+        differ = np.argwhere(both & ((a["normal"] * b["normal"]).sum(-1) <= 0.999))
+        for name, out in (("gbuffer.raycast", a), ("gbuffer.embree", b)):
+            wrong = differ[~normals_explained(scene, out, differ)]
+            assert not len(wrong), (f"{what}: {name}'s normal is no surface's at its hit "
+                                    f"point at pixels {wrong[:10].tolist()}")
+        assert np.mean(dot > 0.999) >= 0.99, f"{what}: normals differ on many crease pixels"
     assert alb.mean() >= 0.999, f"{what}: albedo"
 
 
@@ -96,7 +139,7 @@ def test_demo_matches_embree(device):
     scene = load_scene("demo")
     a, b = gbuffers(scene, device, (160, 90))
     assert_background(a)
-    compare(a, b, "demo")
+    compare(a, b, "demo", scene)
 
 
 @pytest.mark.parametrize("name,size", [("cornell", (96, 96)), ("bunny", (96, 96)),
@@ -106,7 +149,7 @@ def test_real_meshes_match_embree(device, shared_scenes, name, size):
     a, b = gbuffers(scene, device, size)
     assert_background(a)
     assert_background(b)
-    compare(a, b, name)
+    compare(a, b, name, scene)
 
 
 def test_near_far_clipping(device):
@@ -143,3 +186,18 @@ def test_empty_region_and_empty_scene(device):
         a, b = gbuffers(scene, device, (32, 24))
         for out in (a, b):
             assert np.all(assert_background(out))
+
+
+def test_crease_normals_are_checked_against_the_scene():
+    """`normals_explained` accepts either face's normal on a crease and rejects a normal
+    that no triangle through the hit point has (so the crease allowance hides no bug)."""
+    scene = scene_from_dict({"camera": {"position": [2, 2, 3], "look_at": [0, 0, 0]},
+                             "objects": [{"primitive": "box", "extents": [1, 1, 1]}]})
+    view = scene.camera.view_matrix
+    edge = np.array([0.5, 0.5, 0.1])                    # on the edge of faces +x and +y
+    p = view[:3, :3] @ edge + view[:3, 3]
+    out = {"position": p[None, None].astype(np.float32)}
+    for world_n, expect in (([1, 0, 0], True), ([0, 1, 0], True), ([0, 0, 1], False),
+                            ([0.7071, 0.7071, 0], False)):
+        out["normal"] = (view[:3, :3] @ np.array(world_n, float))[None, None]
+        assert normals_explained(scene, out, [(0, 0)])[0] == expect, world_n

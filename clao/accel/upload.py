@@ -6,8 +6,10 @@ import numpy as np
 
 
 def scene_bvh(scene):
+    from ..progress import task
     from .bvh import build_bvh
-    return scene.cached("bvh", lambda: build_bvh(scene.triangles()))
+    with task(f"BVH build ({scene.triangle_count} triangles)"):
+        return scene.cached("bvh", lambda: build_bvh(scene.triangles()))
 
 
 def bvh_buffers(ctx):

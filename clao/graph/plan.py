@@ -35,7 +35,8 @@ BYTES_PER_TRIANGLE = 256
 class MemoryNeed:
     device: int      # device buffers at the peak
     largest: int     # the largest single device buffer
-    host: int        # host arrays at the peak, beyond the device's own
+    host: int        # host arrays while the graph runs, beyond the device's own
+    host_after: int = 0  # host arrays while the outputs are encoded and written
 
 
 @dataclass
@@ -80,15 +81,17 @@ class Plan:
                                     for port in cls.outputs.values())
         downloads = sum(4 * pixels * self.graph.nodes[n].stage_cls.outputs[p].channels
                         for n, p in self.outputs.values())
-        # PNG encoding: one output at a time as float64 and a few temporaries of that size,
-        # plus the 8-bit pixels of every output, kept until all are written
+        # PNG encoding (after the device buffers are released): one output at a time in
+        # float32 with up to five temporaries of its size, and the 8-bit pixels of every
+        # output, kept until all are written
         widest = max((self.graph.nodes[n].stage_cls.outputs[p].channels
                       for n, p in self.outputs.values()), default=0)
-        encoding = 4 * 8 * pixels * widest + downloads // 4
+        encoding = 5 * 4 * pixels * widest + downloads // 4
         scene_bytes = triangles * BYTES_PER_TRIANGLE if any(
             self.graph.nodes[s.node].stage_cls.needs_scene for s in self.steps) else 0
         return MemoryNeed(device=image_peak + scratch + scene_bytes, largest=largest,
-                          host=host_outputs + host_work + downloads + encoding + scene_bytes)
+                          host=host_outputs + host_work + downloads + scene_bytes,
+                          host_after=downloads + encoding)
 
     @property
     def order(self) -> list[str]:

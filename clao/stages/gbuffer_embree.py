@@ -154,15 +154,9 @@ def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.nd
         shade_hits(d, t_hit, prim, hits["u"], hits["v"], geo, view.near, view.far, out,
                    slice(start, stop))
 
-    bar = None
-    if progress and n >= 1 << 20:
-        from tqdm import tqdm
-        bar = tqdm(total=n, unit="ray", desc="Embree G-buffer", leave=False)
-    try:
-        chunked_map(work, n, chunk=rows_per_chunk * W, progress=bar)
-    finally:
-        if bar is not None:
-            bar.close()
+    from ..progress import bar, enabled_for
+    with enabled_for(progress), bar(n, "Embree G-buffer", "ray") as rays:
+        chunked_map(work, n, chunk=rows_per_chunk * W, progress=rays)
     return {k: v.reshape((H, W, 3) if v.ndim == 2 else (H, W)) for k, v in out.items()}
 
 

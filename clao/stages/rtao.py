@@ -45,9 +45,11 @@ class RTAO(Stage):
     name = "ao.rtao"
     doc = "ray-traced AO reference on the device (BVH in OpenCL)"
     inputs = {"position": Port("vec3"), "normal": Port("vec3"), "depth": Port("scalar")}
-    outputs = {"ao": Port("scalar"), "stderr": Port("scalar", doc="standard error of ao")}
+    outputs = {"ao": Port("scalar"), "stderr": Port("scalar", doc="standard error of ao",
+                                                    encoding="range")}
     Params = RTAOParams
     needs_scene = True
+    scratch_bytes_per_pixel = 36      # origin and world normal (float4 each), visible count
 
     def run(self, ctx: RunContext, inputs, params: RTAOParams):
         view = ctx.require_view()
