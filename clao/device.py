@@ -203,20 +203,30 @@ class Device:
 
     def check_work_group(self, kernel, local_size) -> None:
         """Raise `InternalError` (a bug, exit 1) rather than launch `kernel` with a
-        work-group this device cannot run it with (CL_KERNEL_WORK_GROUP_SIZE)."""
+        work-group this device cannot run it with: more work-items than
+        CL_KERNEL_WORK_GROUP_SIZE or the device's per-dimension sizes, or other than the
+        kernel's `reqd_work_group_size`."""
         key = kernel.int_ptr
-        limit = self._work_group_limits.get(key)
-        if limit is None:
-            limit = int(kernel.get_work_group_info(
-                self.cl.kernel_work_group_info.WORK_GROUP_SIZE, self.cl_device))
-            self._work_group_limits[key] = limit
-        items = int(np.prod(local_size))
+        known = self._work_group_limits.get(key)
+        if known is None:
+            info = self.cl.kernel_work_group_info
+            known = (int(kernel.get_work_group_info(info.WORK_GROUP_SIZE, self.cl_device)),
+                     tuple(int(n) for n in kernel.get_work_group_info(
+                         info.COMPILE_WORK_GROUP_SIZE, self.cl_device)))
+            self._work_group_limits[key] = known
+        limit, required = known
+        local = tuple(int(n) for n in local_size)
+        items = int(np.prod(local))
         dims = list(self.cl_device.max_work_item_sizes)
-        if items > limit or any(n > m for n, m in zip(local_size, dims)):
+        needed = required[:len(local)] if any(required) else None
+        if items > limit or any(n > m for n, m in zip(local, dims)) or \
+                (needed is not None and needed != local):
+            rule = (f"requires {'x'.join(map(str, needed))}" if needed is not None and
+                    needed != local else f"runs it with at most {limit} work-items (at most "
+                    f"{'x'.join(map(str, dims))} per dimension)")
             raise InternalError(
                 f"kernel {kernel.function_name} would launch work-groups of "
-                f"{'x'.join(map(str, local_size))} = {items} work-items, but {self.name} runs "
-                f"it with at most {limit} (at most {'x'.join(map(str, dims))} per dimension)",
+                f"{'x'.join(map(str, local))} = {items} work-items, but {self.name} {rule}",
                 fix="this is a bug in clao for this device: please report it with the output "
                     "of `clao devices` and of the command run with --debug")
 

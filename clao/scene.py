@@ -382,8 +382,13 @@ def _obj_lines(path: Path, file, line) -> list[bytes]:
 
 def check_obj_vertices(path: Path, file=None, line=None) -> None:
     """Every `v` line of an OBJ has three finite coordinates (trimesh would drop NaN
-    vertices and their faces silently, and misread short lines)."""
+    vertices and their faces silently, and misread short lines), and the last line is
+    not a face cut short (a truncated file)."""
     lines = _obj_lines(path, file, line)
+    last = next((i for i in range(len(lines) - 1, -1, -1) if lines[i].strip()), None)
+    if last is not None and lines[last][:2] in (b"f ", b"f\t") and len(lines[last].split()) < 4:
+        raise _obj_error(path, last + 1, "a face needs three vertices, this one has "
+                         f"{len(lines[last].split()) - 1}", file, line)      # cut off
     numbers = [(i, l.split()[1:4]) for i, l in enumerate(lines) if l[:2] in (b"v ", b"v\t")]
     if not numbers:
         return
@@ -535,7 +540,7 @@ def framing_for(vertices: np.ndarray, width: int, height: int) -> dict:
     def r(v):
         return [float(f"{x:.6g}") for x in v]
 
-    ground = float(f"{20.0 * radius:.3g}")
+    ground = float(f"{100.0 * radius:.3g}")      # reaches near the horizon
     return {
         "camera": {"position": r(position), "look_at": r(centre), "up": [0, 1, 0],
                    "fov_y": FRAME_FOV_Y, "near": float(f"{distance * 1e-3:.6g}"),

@@ -96,8 +96,8 @@ outputs: {{ao: rtao.ao}}
 
 
 @pytest.mark.parametrize("content,needle", [
-    (None, "not found"),
-    (b"not an npz", "cannot read"),
+    (None, "no such file"),
+    (b"not an npz", "not an .npz"),
 ])
 def test_gbuffer_load_bad_file(tmp_path, capsys, content, needle):
     gb = tmp_path / "gb.npz"
@@ -171,3 +171,236 @@ def test_gbuffer_load_silhouettes_and_far_clip(tmp_path):
             assert np.array_equal(m, mt)
         cos = (o["n"] * r["gbuffer.normal"]).sum(-1)[m & mt]
         assert cos.min() > 0.95
+
+
+# ---- broken mesh files: one line naming the file and what is wrong, exit 2 ---------------
+OBJ_OK = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n"
+
+
+@pytest.mark.parametrize("content,needles", [
+    (bytes(range(256)) * 8, ["binary"]),                                        # binary
+    (OBJ_OK.encode()[:-3], ["line 6", "three vertices"]),                       # truncated
+    ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1\nf 1 2 3\n".encode(), ["line 4", "three numbers"]),
+    (OBJ_OK.replace("f 2 4 3", "f 2 7 3").encode(), ["line 6", "vertex 7"]),   # corrupt
+    (OBJ_OK.replace("v 1 1 0", "v 1 nan 0").encode(), ["line 4", "not finite"]),  # NaN
+])
+def test_broken_obj(tmp_path, capsys, content, needles):
+    (tmp_path / "m.obj").write_bytes(content)
+    (tmp_path / "s.yaml").write_text("camera: {position: [0, 0, 3]}\nobjects:\n"
+                                     "  - mesh: m.obj\n")
+    code, _, err = _run(["render", str(tmp_path / "s.yaml"), "--size", "8x8", "--out",
+                         str(tmp_path / "o")], capsys)
+    assert code == 2 and err.count("\n") == 1, err
+    assert "m.obj" in err and "s.yaml:3" in err
+    for needle in needles:
+        assert needle in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_non_utf8_obj_without_the_encoding_guesser(tmp_path, capsys, monkeypatch):
+    """trimesh guesses a non-UTF-8 file's encoding with an optional package; without it the
+    message says what is wrong with the file, not which module is missing."""
+    import sys
+    monkeypatch.setitem(sys.modules, "charset_normalizer", None)
+    (tmp_path / "m.obj").write_bytes(("# mod\xe8le\n" + OBJ_OK).encode("latin-1"))
+    (tmp_path / "s.yaml").write_text("objects:\n  - mesh: m.obj\n")
+    code, _, err = _run(["render", str(tmp_path / "s.yaml"), "--size", "8x8", "--out",
+                         str(tmp_path / "o")], capsys)
+    if code == 0:
+        pytest.skip("this trimesh reads latin-1 without charset_normalizer")
+    assert code == 2 and "UTF-8" in err and "m.obj" in err
+
+
+# ---- empty scenes, scenes with no objects, objects out of view ---------------------------
+@pytest.mark.parametrize("text,needle", [("", "empty"), ("# nothing yet\n", "empty"),
+                                         ("camera: {fov_y: 40}\n", "no objects"),
+                                         ("objects: []\n", "no objects")])
+def test_empty_scene_is_a_user_error(tmp_path, capsys, text, needle):
+    (tmp_path / "s.yaml").write_text(text)
+    code, _, err = _run(["render", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "o")],
+                        capsys)
+    assert code == 2 and needle in err and "s.yaml" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_objects_out_of_view_warn(tmp_path, capsys):
+    (tmp_path / "s.yaml").write_text("camera: {position: [0, 0, 3], look_at: [0, 0, 6]}\n"
+                                     "objects:\n  - {primitive: sphere}\n")
+    code, _, err = _run(["render", str(tmp_path / "s.yaml"), "--size", "8x8", "--out",
+                         str(tmp_path / "o")], capsys)
+    assert code == 0 and "warning" in err and "view" in err
+
+
+def test_objects_in_view_is_conservative():
+    from clao.scene import scene_from_dict
+    s = scene_from_dict({"camera": {"position": [0, 2, 3], "look_at": [0, 0, 0]},
+                         "objects": [{"primitive": "plane", "size": [100, 100]},  # corners out
+                                     {"primitive": "sphere", "transform":
+                                      {"translate": [0, 0, 10]}},               # behind
+                                     {"primitive": "sphere", "transform":
+                                      {"translate": [30, 0, 0]}}]})             # to the side
+    assert s.objects_in_view() == [True, False, False]
+
+
+# ---- gbuffer.load ------------------------------------------------------------------------
+def _load_graph(folder, path_text, extra=""):
+    g = folder / "g.yaml"
+    g.write_text("nodes:\n"
+                 f"  gbuffer: {{stage: gbuffer.load, params: {{path: '{path_text}'{extra}}}}}\n"
+                 "outputs: {m: gbuffer.mask, n: gbuffer.normal}\n")
+    return g
+
+
+def test_gbuffer_load_path_is_relative_to_the_graph(tmp_path, capsys, monkeypatch):
+    (tmp_path / "graphs").mkdir()
+    np.savez(tmp_path / "graphs" / "gb.npz", depth=np.full((4, 6), 2.0, np.float32),
+             fov_y=60.0)
+    g = _load_graph(tmp_path / "graphs", "gb.npz")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    code, _, err = _run(["render", "--graph", str(g), "--out", "o"], capsys)
+    assert code == 0, err
+    assert np.load(elsewhere / "o" / "m.npy").shape == (4, 6)
+    # a --set path is the command line's: relative to the working folder
+    code, _, err = _run(["render", "--graph", str(g), "--set", "gbuffer.path=gb.npz",
+                         "--out", "o"], capsys)
+    assert code == 2 and str(elsewhere / "gb.npz") in err and "--set gbuffer.path" in err
+
+
+def test_gbuffer_load_missing_file_names_path_and_line_before_any_device(tmp_path, capsys,
+                                                                         monkeypatch):
+    def no_device(*a, **k):
+        raise AssertionError("a device was chosen before the file was checked")
+
+    monkeypatch.setattr("clao.api.get_device", no_device)
+    monkeypatch.setattr("clao.device.get_device", no_device)
+    g = _load_graph(tmp_path, "missing.npz")
+    code, _, err = _run(["render", "--graph", str(g), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and str(tmp_path / "missing.npz") in err and "g.yaml:2" in err
+
+
+def test_gbuffer_load_text_file_as_npz(tmp_path, capsys):
+    (tmp_path / "gb.npz").write_text("depth,normal\n1,2\n")
+    g = _load_graph(tmp_path, "gb.npz")
+    code, _, err = _run(["render", "--graph", str(g), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "not an .npz" in err and "pickle" not in err
+
+
+def test_gbuffer_load_counts_nan_normals(tmp_path, capsys):
+    depth = np.full((10, 20), 2.0, np.float32)
+    normal = np.zeros((10, 20, 3), np.float32)
+    normal[..., 2] = 1.0
+    depth[0, :] = np.nan                    # 20 pixels with a NaN depth
+    normal[5:7, :] = np.nan                 # 40 more with a NaN normal
+    np.savez(tmp_path / "gb.npz", depth=depth, normal=normal, fov_y=60.0)
+    g = _load_graph(tmp_path, "gb.npz")
+    code, _, err = _run(["render", "--graph", str(g), "--out", str(tmp_path / "o")], capsys)
+    assert code == 0 and " 60 pixels" in err
+
+
+def test_gbuffer_load_all_nan_is_an_error(tmp_path, capsys):
+    np.savez(tmp_path / "gb.npz", depth=np.full((4, 4), np.nan, np.float32), fov_y=60.0)
+    g = _load_graph(tmp_path, "gb.npz")
+    code, _, err = _run(["render", "--graph", str(g), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "no valid pixel" in err
+    assert not (tmp_path / "o").exists()
+
+
+# ---- validate reports every file ---------------------------------------------------------
+def test_validate_reports_every_file(tmp_path, capsys):
+    from clao.resources import scenes_dir
+    bad1 = tmp_path / "a.yaml"
+    bad1.write_text("camera: {fov_y: 500}\nobjects: [{primitive: box}]\n")
+    bad2 = tmp_path / "c.yaml"
+    bad2.write_text("nodes:\n  g: {stage: gbuffer.nope}\noutputs: {m: g.mask}\n")
+    code, out, err = _run(["validate", str(bad1), str(scenes_dir() / "demo.yaml"), str(bad2)],
+                          capsys)
+    assert code == 2
+    assert "a.yaml:1" in err and "c.yaml:2" in err and "2 of 3" in err
+    assert "valid scene 'demo'" in out
+
+
+# ---- exit codes --------------------------------------------------------------------------
+def test_every_seed_parameter_rejects_negatives():
+    from pydantic import ValidationError
+
+    from clao.stages import get_stage, stage_names
+    from clao.stages.base import ROLE_SEED, params_with_role
+    checked = 0
+    for name in stage_names():
+        model = get_stage(name).Params
+        for p in params_with_role(model, ROLE_SEED):
+            with pytest.raises(ValidationError):
+                model(**{p: -1})
+            checked += 1
+    assert checked >= 2
+
+
+def test_negative_seed_on_the_command_line(tmp_path, capsys):
+    code, _, err = _run(["render", "--set", "ssao.seed=-1", "--out", str(tmp_path)], capsys)
+    assert code == 2 and "seed" in err
+
+
+def test_run_stage_errors_are_user_errors(device):
+    from clao.errors import InputShapeError, UserError
+    from clao.stages import View, run_stage
+    view = View(8, 6, 60.0)
+    good = {"position": np.zeros((6, 8, 3), np.float32), "normal": np.zeros((6, 8, 3),
+            np.float32), "depth": np.ones((6, 8), np.float32)}
+    with pytest.raises(UserError, match="ao.ssoa"):
+        run_stage("ao.ssoa", good, view, device)
+    with pytest.raises(UserError, match="'depth'"):
+        run_stage("ao.ssao", {k: v for k, v in good.items() if k != "depth"}, view, device)
+    with pytest.raises(UserError, match="'colour'"):
+        run_stage("ao.ssao", {**good, "colour": good["depth"]}, view, device)
+    with pytest.raises(InputShapeError, match="'depth'"):
+        run_stage("ao.ssao", {**good, "depth": np.ones((6, 7), np.float32)}, view, device)
+    with pytest.raises(InputShapeError, match="view"):
+        run_stage("ao.ssao", good, View(9, 6, 60.0), device)
+    with pytest.raises(InputShapeError, match="'normal'"):
+        run_stage("ao.ssao", {**good, "normal": good["depth"]}, view, device)
+
+
+def test_opencl_logic_error_is_a_bug_not_the_environment(monkeypatch, tmp_path, capsys):
+    import pyopencl as cl
+
+    def broken(*a, **k):
+        raise cl.LogicError("clEnqueueNDRangeKernel failed: INVALID_WORK_GROUP_SIZE")
+
+    monkeypatch.setattr("clao.api.run_plan", broken)
+    code, _, err = _run(["render", "--size", "8x8", "--out", str(tmp_path)], capsys)
+    assert code == 1 and "bug" in err and "--debug" in err and "--size" not in err
+
+
+def test_work_group_size_is_checked_before_launch(device):
+    from clao.errors import InternalError
+    from clao.stages.base import RunContext
+    prog = device.cl.Program(device.context, """
+        __kernel __attribute__((reqd_work_group_size(4, 4, 1)))
+        void small_groups(__global float* x) { x[get_global_id(0)] = 1.0f; }""").build()
+    kernel = prog.small_groups
+    ctx = RunContext(device=device)
+    buf = device.empty(4 * 64 * 64)
+    with pytest.raises(InternalError, match="small_groups") as info:
+        ctx.launch_image(kernel, 64, 64, buf)
+    assert info.value.exit_code == 1 and "requires 4x4" in str(info.value)
+    assert not ctx.events                    # nothing was enqueued
+
+
+def test_kernel_warnings_shown_with_debug(tmp_path, monkeypatch, device, capsys):
+    import uuid
+
+    from clao import device as device_mod
+    tag = uuid.uuid4().hex[:8]
+    (tmp_path / "warn.cl").write_text(f"#warning clao-test-{tag}\n"
+                                      "__kernel void k(__global float* x) { x[0] = 1.0f; }\n")
+    monkeypatch.setattr("clao.device.kernels_dir", lambda: tmp_path)
+    device.program("warn.cl", {"QUIET": tag})
+    assert f"clao-test-{tag}" not in capsys.readouterr().err
+    device_mod.show_build_logs(True)
+    try:
+        device.program("warn.cl", {"LOUD": tag})
+    finally:
+        device_mod.show_build_logs(False)
+    assert f"clao-test-{tag}" in capsys.readouterr().err

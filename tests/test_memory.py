@@ -1,0 +1,101 @@
+"""The memory check before a run: device buffers, host copies and declared scratch, against
+the memory the host has available now (on a CPU device its buffers are host memory too);
+exit 3 before anything is allocated."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clao.cli import main
+from clao.device import Device, available_host_memory
+from clao.graph.plan import make_plan
+from clao.graph.spec import graph_from_text, load_graph
+
+GiB = 1 << 30
+
+
+def _need(graph, w, h, triangles=0):
+    g = load_graph(graph) if isinstance(graph, str) else graph
+    return make_plan(g).memory_needed(g.validated_params(), w, h, triangles)
+
+
+def test_the_issue_sizes_against_a_23_gb_host(monkeypatch, device):
+    """16384x16384 on a 23 GB machine (PoCL said 21.5 GiB of device memory) grew past the
+    RAM; 16384x8192 ran. The check must refuse the first and let the second through."""
+    monkeypatch.setattr("clao.device.available_host_memory", lambda: (23 * 10**9, "test"))
+    monkeypatch.setattr(Device, "memory_limits", lambda self: (int(21.5 * GiB), 8 * GiB))
+    monkeypatch.setattr(Device, "type", property(lambda self: "CPU"))
+    from clao.errors import HostMemoryError
+    with pytest.raises(HostMemoryError, match="host memory"):
+        device.check_run_memory(_need("ssao", 16384, 16384), "ssao at 16384x16384")
+    device.check_run_memory(_need("ssao", 16384, 8192), "ssao at 16384x8192")
+
+
+def test_host_copies_count_on_a_gpu_too(monkeypatch, device):
+    """On a GPU the device buffers are not host memory, but the host copies still are."""
+    monkeypatch.setattr(Device, "type", property(lambda self: "GPU"))
+    monkeypatch.setattr(Device, "memory_limits", lambda self: (1 << 50, 1 << 50))
+    need = _need("ssao", 4096, 4096)
+    host = max(need.host, need.host_after)
+    assert host < need.host + need.device          # the device's buffers are not counted
+    monkeypatch.setattr("clao.device.available_host_memory", lambda: (host, "test"))
+    device.check_run_memory(need, "x")
+    monkeypatch.setattr("clao.device.available_host_memory", lambda: (host - 1, "test"))
+    with pytest.raises(Exception, match="host memory"):
+        device.check_run_memory(need, "x")
+
+
+def test_cli_exits_3_before_any_allocation(monkeypatch, tmp_path, capsys):
+    monkeypatch.setattr("clao.device.available_host_memory", lambda: (256 << 20, "test"))
+
+    def no_alloc(*a, **k):
+        raise AssertionError("allocated before the memory check")
+
+    monkeypatch.setattr(Device, "empty", no_alloc)
+    monkeypatch.setattr(Device, "upload", no_alloc)
+    monkeypatch.setattr("clao.embree.embree_scene", no_alloc)
+    code = main(["render", "--size", "4096x4096", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 3 and "host memory" in err and "--size" in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_declared_scratch_is_counted():
+    """ao.rtao allocates origins, world normals and hit counts (36 B a pixel) beyond its
+    outputs; the need includes them."""
+    from clao.stages import get_stage
+    rtao = get_stage("ao.rtao")
+    assert rtao.scratch_bytes(None, 100, 10) >= 36 * 1000
+    g = load_graph("rtao")
+    plan = make_plan(g)
+    images, _ = plan.peak_image_bytes(640, 360)
+    assert _need(g, 640, 360).device >= images + 36 * 640 * 360
+
+
+def test_scene_triangles_are_counted():
+    assert _need("rtao", 64, 64, 10**6).device - _need("rtao", 64, 64, 0).device >= 10**8
+
+
+def test_gbuffer_load_is_checked_at_the_file_size(tmp_path, monkeypatch, device):
+    """A gbuffer.load graph's images are the file's size, whatever the scene says."""
+    import clao
+    np.savez(tmp_path / "gb.npz", depth=np.full((30, 40), 2.0, np.float32), fov_y=60.0)
+    g = graph_from_text(f"nodes:\n  gbuffer: {{stage: gbuffer.load, params: {{path: "
+                        f"'{tmp_path / 'gb.npz'}'}}}}\noutputs: {{m: gbuffer.mask}}\n", "g.yaml")
+    seen = {}
+    real = Device.check_run_memory
+
+    def spy(self, need, what):
+        seen["what"] = what
+        return real(self, need, what)
+
+    monkeypatch.setattr(Device, "check_run_memory", spy)
+    r = clao.render("demo", graph=g, size=(4000, 3000), device=device)
+    assert "40x30" in seen["what"] and r.outputs["m"].shape == (30, 40)
+
+
+def test_available_host_memory_reads_the_machine():
+    available, source = available_host_memory()
+    if available is None:
+        pytest.skip("no /proc/meminfo or cgroup here")
+    assert available > 0 and source
