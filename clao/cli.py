@@ -146,7 +146,14 @@ def cmd_validate(args) -> int:
 def _validate_one(f: str) -> None:
     from .graph.spec import load_graph
     from .scene import load_scene
+    from .scene import is_mesh_file
     from .yamlio import load_file
+    path = Path(f)
+    if path.suffix.lower() not in (".yaml", ".yml") and path.is_file() and is_mesh_file(path):
+        s = load_scene(path)
+        print(f"{f}: valid mesh ({len(s.objects[0].faces)} triangles; `clao render {f}` frames "
+              "it on a ground plane)")
+        return
     data = load_file(f)
     scene_keys = {"camera", "image", "objects", "lights", "effects"}
     is_graph = isinstance(data, dict) and bool({"nodes", "outputs"} & set(data)) \

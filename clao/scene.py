@@ -407,7 +407,7 @@ def check_obj_vertices(path: Path, file=None, line=None) -> None:
     bad = np.flatnonzero(~np.isfinite(coords).all(1))
     if len(bad):
         i = numbers[bad[0]][0]
-        raise _obj_error(path, i + 1, f"vertex {bad[0] + 1} is not finite ("
+        raise _obj_error(path, i + 1, f"vertex {bad[0] + 1} is NaN or infinite ("
                          + lines[i].decode("utf-8", "replace").strip() + ")"
                          + (f"; {len(bad)} such vertices" if len(bad) > 1 else ""), file, line)
 

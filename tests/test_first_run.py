@@ -253,3 +253,9 @@ def test_result_gives_the_view(tmp_path):
                                   "depth": r.outputs["gbuffer.depth"]}, r.view,
                       base_seed=0, node="ssao")
     assert np.array_equal(again["ao"], r.outputs["ao_raw"])
+
+
+def test_validate_a_bare_mesh(bunny_like, capsys):
+    path, _ = bunny_like
+    code, out, err = _run(["validate", str(path)], capsys)
+    assert code == 0 and "valid mesh" in out and "320 triangles" in out, err

@@ -88,7 +88,7 @@ class TestBadInput:
     def test_nan_vertices_rejected(self, tmp_path):
         (tmp_path / "nan.obj").write_text("v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n")
         e = _err(tmp_path, "objects:\n  - {mesh: nan.obj}\n")
-        assert "NaN" in e.message or "no triangles" in e.message
+        assert "NaN" in e.message and "line 2" in e.message     # not "no triangles"
 
     def test_both_mesh_and_primitive(self, tmp_path):
         e = _err(tmp_path, "objects:\n  - {primitive: box, mesh: a.obj}\n")
