@@ -321,9 +321,10 @@ _INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"[^\n]*$', re.MULTILI
 
 
 def resolve_includes(path: Path, depth: int = 0) -> str:
-    """The kernel source with its `#include "x.h"` headers (beside it) written in, so that
-    no include path reaches the compiler: a folder name with a space breaks `-I` on some
-    drivers. `#line` keeps the compiler's messages pointing at the right file and line."""
+    """The kernel source with its `#include "x.h"` headers (beside the including file, else
+    in kernels/) written in, so that no include path reaches the compiler: a folder name
+    with a space breaks `-I` on some drivers. `#line` keeps the compiler's messages
+    pointing at the right file and line."""
     text = path.read_text()
     if depth > 16:
         raise KernelBuildError("#include nesting deeper than 16", file=str(path),
@@ -331,6 +332,8 @@ def resolve_includes(path: Path, depth: int = 0) -> str:
 
     def inline(match):
         header = path.parent / match.group(1)
+        if not header.is_file():                # as `-I kernels/` would: the shared headers
+            header = kernels_dir() / match.group(1)
         after = text.count("\n", 0, match.end()) + 2
         return (f'#line 1 "{match.group(1)}"\n' + resolve_includes(header, depth + 1)
                 + f'\n#line {after} "{path.name}"')
