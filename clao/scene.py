@@ -7,6 +7,7 @@ relative to the scene file. Every problem is a `SceneError` naming the file and 
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -371,51 +372,50 @@ def _obj_error(path: Path, line_no: int, what: str, file, line) -> SceneError:
                       fix="repair or re-export the mesh; the file may be truncated or corrupt")
 
 
-def _obj_lines(path: Path, file, line) -> list[bytes]:
+def _obj_bytes(path: Path, file, line) -> bytes:
     data = path.read_bytes()
     if b"\0" in data[:1 << 16]:
         raise SceneError(f"mesh {path} is binary data, not a text OBJ", file=file, line=line,
                          fix="give an OBJ text file, or the file's real extension "
                              "(.ply, .stl, .glb, ...)")
-    return data.splitlines()
+    return data
+
+
+# `v` lines with fewer than three numbers, and `v` lines holding a NaN or an infinity,
+# searched over the whole file at C speed (a per-line Python loop costs as much as the
+# load); each pattern starts with a literal, which `re` scans for quickly
+_SHORT_VERTEX = re.compile(rb"\nv[ \t]+\S+(?:[ \t]+\S+)?[ \t]*\r?\n")
+_NONFINITE_VERTEX = re.compile(rb"\nv[ \t][^\n]*?(?<![a-z])(?:nan|inf)", re.I)
 
 
 def check_obj_vertices(path: Path, file=None, line=None) -> None:
     """Every `v` line of an OBJ has three finite coordinates (trimesh would drop NaN
     vertices and their faces silently, and misread short lines), and the last line is
     not a face cut short (a truncated file)."""
-    lines = _obj_lines(path, file, line)
-    last = next((i for i in range(len(lines) - 1, -1, -1) if lines[i].strip()), None)
-    if last is not None and lines[last][:2] in (b"f ", b"f\t") and len(lines[last].split()) < 4:
-        raise _obj_error(path, last + 1, "a face needs three vertices, this one has "
-                         f"{len(lines[last].split()) - 1}", file, line)      # cut off
-    numbers = [(i, l.split()[1:4]) for i, l in enumerate(lines) if l[:2] in (b"v ", b"v\t")]
-    if not numbers:
-        return
-    try:
-        coords = np.array([c for _, c in numbers], dtype=np.float64)
-    except ValueError:
-        for i, c in numbers:
-            try:
-                if len([float(x) for x in c]) != 3:
-                    raise ValueError
-            except ValueError:
-                raise _obj_error(path, i + 1, "a vertex needs three numbers: "
-                                 + lines[i].decode("utf-8", "replace").strip(), file, line) \
-                    from None
-        raise
-    bad = np.flatnonzero(~np.isfinite(coords).all(1))
-    if len(bad):
-        i = numbers[bad[0]][0]
-        raise _obj_error(path, i + 1, f"vertex {bad[0] + 1} is NaN or infinite ("
-                         + lines[i].decode("utf-8", "replace").strip() + ")"
-                         + (f"; {len(bad)} such vertices" if len(bad) > 1 else ""), file, line)
+    data = _obj_bytes(path, file, line)
+    last = data.rstrip().rsplit(b"\n", 1)[-1]
+    if last[:2] in (b"f ", b"f\t") and len(last.split()) < 4:
+        raise _obj_error(path, data.rstrip().count(b"\n") + 1, "a face needs three "
+                         f"vertices, this one has {len(last.split()) - 1}", file, line)
+    text = b"\n" + data + b"\n"           # every line, the first and last too, in newlines
+    checks = [(_SHORT_VERTEX, "a vertex needs three numbers")]
+    lowered = data.lower()
+    if b"nan" in lowered or b"inf" in lowered:
+        checks.append((_NONFINITE_VERTEX, "a vertex is NaN or infinite"))
+    for pattern, what in checks:
+        found = pattern.search(text)
+        if found is not None:
+            start = found.start() + 1
+            end = text.find(b"\n", start)
+            shown = text[start:end].decode("utf-8", "replace").strip()
+            raise _obj_error(path, text.count(b"\n", 0, start), f"{what}: {shown}", file,
+                             line)
 
 
 def check_obj_faces(path: Path, file=None, line=None) -> None:
     """Find the first `f` line of an OBJ that names a missing vertex or is cut short
     (run when trimesh fails, to say which line is wrong)."""
-    lines = _obj_lines(path, file, line)
+    lines = _obj_bytes(path, file, line).splitlines()
     total = sum(1 for l in lines if l[:2] in (b"v ", b"v\t"))
     seen = 0
     for i, l in enumerate(lines):

@@ -182,7 +182,7 @@ OBJ_OK = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n"
     (OBJ_OK.encode()[:-3], ["line 6", "three vertices"]),                       # truncated
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1\nf 1 2 3\n".encode(), ["line 4", "three numbers"]),
     (OBJ_OK.replace("f 2 4 3", "f 2 7 3").encode(), ["line 6", "vertex 7"]),   # corrupt
-    (OBJ_OK.replace("v 1 1 0", "v 1 nan 0").encode(), ["line 4", "NaN or infinite"]), # NaN
+    (OBJ_OK.replace("v 1 1 0", "v 1 nan 0").encode(), ["line 4", "NaN or infinite", "v 1 nan 0"]), # NaN
 ])
 def test_broken_obj(tmp_path, capsys, content, needles):
     (tmp_path / "m.obj").write_bytes(content)
