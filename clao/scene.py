@@ -548,9 +548,10 @@ def framing_for(vertices: np.ndarray, width: int, height: int) -> dict:
         "image": {"width": width, "height": height},
         "objects": [{"primitive": "plane", "name": "ground", "size": [ground, ground],
                      "transform": {"translate": r([centre[0], lo[1], centre[2]])},
-                     "material": {"albedo": [0.7, 0.7, 0.7]}}],
-        "lights": [{"type": "directional", "direction": [-0.4, -1.0, -0.3], "intensity": 0.8},
-                   {"type": "point", "position": r(position), "intensity": 0.25}],
+                     "material": {"albedo": [0.6, 0.6, 0.6]}}],
+        # the demo's balance: a key light from above and to one side, a weak camera fill
+        "lights": [{"type": "directional", "direction": [-0.4, -1.0, -0.3], "intensity": 0.55},
+                   {"type": "point", "position": r(position), "intensity": 0.2}],
         "effects": {"ao": True, "shading": True},
     }
 
