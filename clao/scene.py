@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from . import progress
-from .errors import SceneError
+from .errors import EnvironmentProblem, SceneError
 from .resources import packaged_names, resolve_named
 from .schema import line_at, validate
 from .yamlio import LDict, load_file
@@ -349,11 +349,15 @@ def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
     try:
         with progress.task(f"loading {path.name}"):
             mesh = trimesh.load(str(path), force="mesh")
-    except ModuleNotFoundError as exc:  # trimesh guesses a text encoding with an extra
-        raise SceneError(f"cannot load mesh {path}: it is not UTF-8 text (reading it would "
-                         f"need the optional package {exc.name!r})", file=file, line=line,
-                         fix="save the mesh as UTF-8 text, or as binary PLY, STL or GLB") \
-            from None
+    except ModuleNotFoundError as exc:
+        if exc.name in ("charset_normalizer", "chardet"):  # trimesh's encoding guesser
+            raise SceneError(f"cannot load mesh {path}: it is not UTF-8 text (reading it "
+                             f"would need the optional package {exc.name!r})", file=file,
+                             line=line, fix="save the mesh as UTF-8 text, or as binary PLY, "
+                             "STL or GLB") from None
+        raise EnvironmentProblem(f"reading {path.suffix} meshes needs the optional package "
+                                 f"{exc.name!r}, which is not installed", file=file, line=line,
+                                 fix=f"pip install {exc.name}") from None
     except Exception as exc:  # trimesh raises many kinds for unreadable or unknown files
         if is_obj:
             check_obj_faces(path, file, line)

@@ -404,3 +404,18 @@ def test_kernel_warnings_shown_with_debug(tmp_path, monkeypatch, device, capsys)
     finally:
         device_mod.show_build_logs(False)
     assert f"clao-test-{tag}" in capsys.readouterr().err
+
+
+def test_mesh_format_needing_a_missing_package_is_the_environment(tmp_path, capsys,
+                                                                  monkeypatch):
+    import trimesh
+
+    def needs_lxml(*a, **k):
+        raise ModuleNotFoundError("No module named 'lxml'", name="lxml")
+
+    monkeypatch.setattr(trimesh, "load", needs_lxml)
+    (tmp_path / "m.dae").write_text("<COLLADA/>")
+    (tmp_path / "s.yaml").write_text("objects:\n  - mesh: m.dae\n")
+    code, _, err = _run(["render", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "o")],
+                        capsys)
+    assert code == 3 and "pip install lxml" in err
