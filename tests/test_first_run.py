@@ -10,7 +10,6 @@ import shutil
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +31,10 @@ def _run(args, capsys):
 def test_scipy_is_a_dependency():
     """trimesh computes vertex normals through scipy.sparse; without it a Python loop and a
     logged traceback per object."""
+    try:
+        import tomllib
+    except ImportError:                         # Python 3.10
+        tomllib = pytest.importorskip("tomli")
     deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
     assert any(d.split(">")[0].split("=")[0].strip() == "scipy" for d in deps)
 
