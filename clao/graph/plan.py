@@ -10,6 +10,7 @@ with it (the AO blurs). An optional input from a culled node is simply left unco
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import networkx as nx
 
@@ -24,6 +25,25 @@ class Step:
     stage: str
     inputs: dict[str, tuple[str, str]]     # port → (node, port), culled producers removed
     release_after: list[tuple[str, str]] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ParamSource:
+    """Where a node's parameters were written: the graph file and the node's YAML lines,
+    and which of them a `--set` gave instead (relative paths in those start from the
+    working folder; in the file's, from the file's folder)."""
+    file: str
+    node: str
+    line: int | None = None
+    param_lines: dict = field(default_factory=dict)
+    from_set: frozenset = frozenset()
+    base_dir: Path = Path(".")
+
+    def where(self, param: str) -> tuple[str, int | None, Path]:
+        """(file or `--set NODE.PARAM`, line, folder that a relative path starts from)."""
+        if param in self.from_set:
+            return f"--set {self.node}.{param}", None, Path(".")
+        return self.file, self.param_lines.get(param, self.line), self.base_dir
 
 
 # The scene's triangles as the tracers hold them: world-space vertices, corner normals,
@@ -219,9 +239,6 @@ def prepare_params(plan: Plan, params: dict, overrides: dict | None = None) -> d
     """Each running node's parameters after its stage's `prepare` (files checked, paths
     made relative to the file that names them: the graph file, or the working folder for
     a `--set`), before any device is chosen."""
-    from pathlib import Path
-
-    from ..stages.base import ParamSource
     graph = plan.graph
     graph_dir = Path(graph.file).parent if graph.file and not graph.file.startswith("<") \
         else Path(".")

@@ -12,7 +12,6 @@ import math
 import time
 import zlib
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -213,25 +212,6 @@ class RunContext:
         return self.view
 
 
-@dataclass(frozen=True)
-class ParamSource:
-    """Where a node's parameters were written: the graph file and the node's YAML lines,
-    and which of them a `--set` gave instead (relative paths in those start from the
-    working folder; in the file's, from the file's folder)."""
-    file: str
-    node: str
-    line: int | None = None
-    param_lines: dict = field(default_factory=dict)
-    from_set: frozenset = frozenset()
-    base_dir: Path = Path(".")
-
-    def where(self, param: str) -> tuple[str, int | None, Path]:
-        """(file or `--set NODE.PARAM`, line, folder that a relative path starts from)."""
-        if param in self.from_set:
-            return f"--set {self.node}.{param}", None, Path(".")
-        return self.file, self.param_lines.get(param, self.line), self.base_dir
-
-
 class Stage:
     name: ClassVar[str] = ""
     inputs: ClassVar[dict[str, Port]] = {}
@@ -260,9 +240,10 @@ class Stage:
         return cls.host_bytes_per_pixel * width * height
 
     @classmethod
-    def prepare(cls, params, source: ParamSource):
+    def prepare(cls, params, source):
         """Check the files the parameters name and resolve their paths, before a device is
-        chosen; return the parameters to run with (raise `UserError` naming `source`)."""
+        chosen; return the parameters to run with (raise `UserError` naming the place
+        `source.where(param)` gives: a `clao.graph.plan.ParamSource`)."""
         return params
 
     @classmethod
@@ -273,43 +254,6 @@ class Stage:
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params) -> dict[str, Image]:
         raise NotImplementedError
-
-
-def check_stage_inputs(cls: type[Stage], inputs: dict[str, np.ndarray],
-                       view: View | None) -> None:
-    """The arrays given to a stage match its ports: known names, every required port,
-    H x W for scalars and H x W x 3 for vectors, one H x W for all (the view's if given)."""
-    from ..errors import InputShapeError, UserError
-    from ..yamlio import did_you_mean
-    for port in inputs:
-        if port not in cls.inputs:
-            raise UserError(f"stage {cls.name} has no input {port!r}",
-                            fix=did_you_mean(port, cls.inputs) or
-                            f"inputs: {', '.join(cls.inputs) or 'none'}")
-    missing = [p for p, spec in cls.inputs.items()
-               if not spec.optional and inputs.get(p) is None]
-    if missing:
-        raise UserError(f"stage {cls.name} needs input {', '.join(map(repr, missing))}",
-                        fix=f"pass every required input: "
-                            f"{', '.join(p for p, s in cls.inputs.items() if not s.optional)}")
-    size = (view.height, view.width) if view is not None else None
-    for port, array in inputs.items():
-        if array is None:
-            continue
-        shape = np.shape(array)
-        want = "H x W x 3" if cls.inputs[port].kind == "vec3" else "H x W"
-        ok = len(shape) == 3 and shape[2] == 3 if cls.inputs[port].kind == "vec3" \
-            else len(shape) == 2
-        if not ok:
-            raise InputShapeError(f"stage {cls.name}: input {port!r} has shape {shape}, "
-                                  f"expected {want}", fix=f"give {port} as a {want} array")
-        if size is None:
-            size = tuple(shape[:2])
-        elif tuple(shape[:2]) != size:
-            raise InputShapeError(
-                f"stage {cls.name}: input {port!r} is {shape[1]}x{shape[0]} (W x H), the "
-                f"{'view' if view is not None else 'other inputs'} {size[1]}x{size[0]}",
-                fix="give every input, and the view, the same width and height")
 
 
 def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View | None,
@@ -326,6 +270,7 @@ def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View | None,
     from ..device import get_device
     from . import get_stage
 
+    from .checks import check_stage_inputs
     cls = get_stage(stage_name)
     check_stage_inputs(cls, inputs, view)
     dev = get_device(device)
