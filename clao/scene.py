@@ -389,7 +389,8 @@ def _obj_bytes(path: Path, file, line) -> bytes:
 # searched over the whole file at C speed (a per-line Python loop costs as much as the
 # load); each pattern starts with a literal, which `re` scans for quickly
 _SHORT_VERTEX = re.compile(rb"\nv[ \t]+\S+(?:[ \t]+\S+)?[ \t]*\r?\n")
-_NONFINITE_VERTEX = re.compile(rb"\nv[ \t][^\n]*?(?<![a-z])(?:nan|inf)", re.I)
+_NONFINITE_VERTEX = re.compile(rb"\nv[ \t][^\n]*?(?<![a-z])(?:nan|inf(?:inity)?)(?![a-z])",
+                               re.I)
 
 
 def check_obj_vertices(path: Path, file=None, line=None) -> None:

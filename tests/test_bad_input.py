@@ -419,3 +419,13 @@ def test_mesh_format_needing_a_missing_package_is_the_environment(tmp_path, caps
     code, _, err = _run(["render", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "o")],
                         capsys)
     assert code == 3 and "pip install lxml" in err
+
+
+def test_obj_checks_accept_what_trimesh_reads(tmp_path):
+    """Comments that spell nan or inf, vertex colours, CRLF line ends and a missing final
+    newline are not errors."""
+    from clao.scene import check_obj_vertices
+    text = ("# info: nan-free\r\nv 0 0 0 # inference\r\nv 1 0 0 0.5 0.5 0.5\r\nv 0 1 0\r\n"
+            "vn 0 0 1\r\nf 1 2 3")
+    (tmp_path / "ok.obj").write_bytes(text.encode())
+    check_obj_vertices(tmp_path / "ok.obj")
