@@ -353,8 +353,11 @@ def show_build_logs(on: bool) -> None:
 
 def _debug_cache_dir() -> str:
     if not _DEBUG_CACHE:
+        import atexit
+        import shutil
         import tempfile
         _DEBUG_CACHE.append(tempfile.mkdtemp(prefix="clao-kernels-"))
+        atexit.register(shutil.rmtree, _DEBUG_CACHE[0], ignore_errors=True)
     return _DEBUG_CACHE[0]
 
 
