@@ -6,6 +6,7 @@ Every `ClaoError` is printed as one line (file, YAML line, fix) with its exit st
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
@@ -235,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from .device import show_build_logs
     show_build_logs(args.debug)
+    library_logs = _LibraryLogs()
+    if not args.debug:                   # with --debug, Python's own handling: tracebacks
+        logging.getLogger().addHandler(library_logs)
     try:
         return int(args.fn(args) or 0)
     except ClaoError as exc:
@@ -258,6 +262,23 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         show_build_logs(False)
+        logging.getLogger().removeHandler(library_logs)
+
+
+class _LibraryLogs(logging.Handler):
+    """Libraries' warnings (trimesh's, say) as one line each, once, without the traceback
+    that Python's last-resort handler would print."""
+
+    def __init__(self):
+        super().__init__(logging.WARNING)
+        self.seen: set[tuple[str, str]] = set()
+
+    def emit(self, record):
+        key = (record.name, record.getMessage())
+        if key not in self.seen:
+            self.seen.add(key)
+            print(f"clao: warning: {record.name}: {record.getMessage()} (run with --debug "
+                  "for details)", file=sys.stderr)
 
 
 def _environment_problem(exc: Exception) -> str | None:

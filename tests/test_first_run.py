@@ -262,3 +262,17 @@ def test_validate_a_bare_mesh(bunny_like, capsys):
     path, _ = bunny_like
     code, out, err = _run(["validate", str(path)], capsys)
     assert code == 0 and "valid mesh" in out and "320 triangles" in out, err
+
+
+def test_library_warnings_are_one_line_without_traceback(tmp_path):
+    """Without scipy, trimesh logs a traceback per mesh ("unable to use sparse matrix");
+    a normal run shows each library warning once, as one line."""
+    code = ("import sys; sys.modules['scipy'] = None; sys.modules['scipy.sparse'] = None\n"
+            "from clao.cli import main\n"
+            f"sys.exit(main(['render', '--size', '16x8', '--out', {str(tmp_path / 'o')!r}]))\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == len(set(lines)) and all(l.startswith("clao: warning:") for l in lines)
