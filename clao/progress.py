@@ -56,10 +56,10 @@ class _NoBar:
         return False
 
 
-def bar(total: int | float | None, desc: str, unit: str = "it"):
-    """A tqdm bar (shown after SHOW_AFTER_S) while progress is on, else a do-nothing one.
-    Use as a context manager, or call `close()`."""
-    if not _ENABLED:
+def bar(total: int | float | None, desc: str, unit: str = "it", enabled: bool | None = None):
+    """A tqdm bar (shown after SHOW_AFTER_S) while progress is on (or `enabled`), else a
+    do-nothing one. Use as a context manager, or call `close()`."""
+    if not (_ENABLED if enabled is None else enabled):
         return _NoBar()
     from tqdm import tqdm
     return tqdm(total=total, desc=desc, unit=unit, leave=False, delay=SHOW_AFTER_S,

@@ -276,3 +276,14 @@ def test_library_warnings_are_one_line_without_traceback(tmp_path):
     assert "Traceback" not in proc.stderr
     lines = proc.stderr.splitlines()
     assert len(lines) == len(set(lines)) and all(l.startswith("clao: warning:") for l in lines)
+
+
+def test_progress_bar_shows_on_request(monkeypatch, capsys):
+    from clao import progress
+    monkeypatch.setattr(progress, "SHOW_AFTER_S", 0.0)
+    with progress.bar(4, "rays", enabled=False) as b:
+        b.update(4)
+    assert capsys.readouterr().err == ""
+    with progress.bar(4, "rays", enabled=True) as b:
+        b.update(4)
+    assert "rays" in capsys.readouterr().err

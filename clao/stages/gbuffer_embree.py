@@ -154,8 +154,8 @@ def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.nd
         shade_hits(d, t_hit, prim, hits["u"], hits["v"], geo, view.near, view.far, out,
                    slice(start, stop))
 
-    from ..progress import bar, enabled_for
-    with enabled_for(progress), bar(n, "Embree G-buffer", "ray") as rays:
+    from ..progress import bar
+    with bar(n, "Embree G-buffer", "ray", enabled=progress) as rays:
         chunked_map(work, n, chunk=rows_per_chunk * W, progress=rays)
     return {k: v.reshape((H, W, 3) if v.ndim == 2 else (H, W)) for k, v in out.items()}
 
