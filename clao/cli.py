@@ -178,7 +178,8 @@ def cmd_bench(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="clao", description="Ambient occlusion on OpenCL, as a graph of stages.")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    p.add_argument("--debug", action="store_true",
+                   help="show tracebacks, library warnings and kernel compiler output")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser("render", help="render a scene through a graph")
@@ -193,7 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true",
                    help="no progress bars (they show only when stderr is a terminal)")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                   help="show tracebacks")
+                   help="show tracebacks, library warnings and kernel compiler output")
     r.set_defaults(fn=cmd_render)
 
     d = sub.add_parser("devices", help="list OpenCL platforms and devices")
