@@ -9,13 +9,17 @@ and then in clao's `kernels/`; every folder of that path is an include path.
 from __future__ import annotations
 
 import os
+import re
+import sys
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import DeviceMemoryError, DeviceSelectionError, KernelBuildError, NoOpenCLError
+from .errors import (DeviceMemoryError, DeviceSelectionError, HostMemoryError, InternalError,
+                     KernelBuildError, NoOpenCLError)
 from .resources import kernels_dir, stage_kernel_dirs
 
 INSTALL_HINT = ("install an OpenCL driver: `pip install pocl-binary-distribution` (CPU, PoCL) "
@@ -24,7 +28,6 @@ INSTALL_HINT = ("install an OpenCL driver: `pip install pocl-binary-distribution
 # Fixed launch shape for image kernels: PoCL compiles a kernel per work-group size, so every
 # 2-D image kernel uses the same one; 16x8 = 128 work-items also suits NVIDIA's warps.
 LOCAL_2D = (16, 8)
-LOCAL_1D = 64
 
 
 def _cl():
@@ -136,6 +139,7 @@ class Device:
     cl_device: Any
     _programs: dict = field(default_factory=dict, repr=False)
     _kernels: dict = field(default_factory=dict, repr=False)
+    _work_group_limits: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         cl = _cl()
@@ -177,27 +181,64 @@ class Device:
             return prog
         path = next((d / file for d in search if (d / file).is_file()), search[0] / file)
         try:
-            source = path.read_text()
+            source = resolve_includes(path, search=search)
         except OSError as exc:
             raise KernelBuildError(
                 f"kernel source missing ({exc}); looked in {', '.join(map(str, search))}",
                 file=str(path), fix="reinstall the package of the stage; kernels ship as "
                 "package data") from None
-        options = [f"-I{d}" for d in search]
+        options = []      # includes are resolved on the host: no -I reaches the compiler
         for name, value in sorted((defines or {}).items()):
             options.append(f"-D{name}={_define_value(value)}")
+        # with --debug, a fresh cache so that the compiler runs and its warnings are shown
+        cache_dir = _debug_cache_dir() if _SHOW_BUILD_LOGS else None
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # compiler chatter; a failed build raises below
             try:
-                prog = self.cl.Program(self.context, source).build(options=options)
+                prog = self.cl.Program(self.context, source).build(options=options,
+                                                                   cache_dir=cache_dir)
             except self.cl.RuntimeError as exc:
                 log = str(exc)
                 raise KernelBuildError(
                     f"OpenCL kernel failed to build on {self.name}:\n{log}", file=str(path),
                     fix="this device's OpenCL C compiler rejected the kernel; try another "
                         "--device or update its driver") from None
+        if _SHOW_BUILD_LOGS:
+            log = prog.get_build_info(self.cl_device, self.cl.program_build_info.LOG).strip()
+            if log:
+                print(f"clao: kernel build log for {file} on {self.name}:\n{log}",
+                      file=sys.stderr)
         self._programs[key] = prog
         return prog
+
+    def check_work_group(self, kernel, local_size) -> None:
+        """Raise `InternalError` (a bug, exit 1) rather than launch `kernel` with a
+        work-group this device cannot run it with: more work-items than
+        CL_KERNEL_WORK_GROUP_SIZE or the device's per-dimension sizes, or other than the
+        kernel's `reqd_work_group_size`."""
+        key = kernel.int_ptr
+        known = self._work_group_limits.get(key)
+        if known is None:
+            info = self.cl.kernel_work_group_info
+            known = (int(kernel.get_work_group_info(info.WORK_GROUP_SIZE, self.cl_device)),
+                     tuple(int(n) for n in kernel.get_work_group_info(
+                         info.COMPILE_WORK_GROUP_SIZE, self.cl_device)))
+            self._work_group_limits[key] = known
+        limit, required = known
+        local = tuple(int(n) for n in local_size)
+        items = int(np.prod(local))
+        dims = list(self.cl_device.max_work_item_sizes)
+        needed = required[:len(local)] if any(required) else None
+        if items > limit or any(n > m for n, m in zip(local, dims)) or \
+                (needed is not None and needed != local):
+            rule = (f"requires {'x'.join(map(str, needed))}" if needed is not None and
+                    needed != local else f"runs it with at most {limit} work-items (at most "
+                    f"{'x'.join(map(str, dims))} per dimension)")
+            raise InternalError(
+                f"kernel {kernel.function_name} would launch work-groups of "
+                f"{'x'.join(map(str, local))} = {items} work-items, but {self.name} {rule}",
+                fix="this is a bug in clao for this device: please report it with the output "
+                    "of `clao devices` and of the command run with --debug")
 
     def kernel(self, file: str, name: str, defines: dict[str, Any] | None = None):
         search = self.kernel_search_path()
@@ -224,6 +265,20 @@ class Device:
                 f"(at most {one / 2**20:.0f} MiB in one buffer)",
                 fix="use a smaller --size, or another --device")
 
+    def check_run_memory(self, need, what: str) -> None:
+        """Raise (exit 3) before a run whose `MemoryNeed` cannot fit: the device's buffers
+        in its memory, and the host's arrays, plus the device's buffers on a CPU device
+        (its memory is the host's), in the memory the host has available now."""
+        self.check_memory(need.device, what, need.largest)
+        host = max(need.host + (need.device if self.type == "CPU" else 0), need.host_after)
+        available, source = available_host_memory()
+        if available is not None and host > available:
+            on_cpu = " (with the CPU device's buffers)" if self.type == "CPU" else ""
+            raise HostMemoryError(
+                f"{what} needs {host / 2**20:.0f} MiB of host memory{on_cpu}; "
+                f"{available / 2**20:.0f} MiB is available ({source})",
+                fix="use a smaller --size, fewer --output, or free memory")
+
     def upload(self, array: np.ndarray):
         """A read-write buffer holding `array` (contiguous) and the copy's event."""
         cl = self.cl
@@ -241,6 +296,82 @@ class Device:
         if out.nbytes:
             event = self.cl.enqueue_copy(self.queue, out, buf, is_blocking=True)
         return out, event
+
+
+def _read_int(path: str) -> int | None:
+    try:
+        text = Path(path).read_text().strip()
+    except OSError:
+        return None
+    return int(text) if text.isdigit() else None     # cgroup v2 "max" means no limit
+
+
+def available_host_memory() -> tuple[int | None, str]:
+    """(bytes this process can still allocate, where that figure comes from): the least
+    of MemAvailable and the cgroup's limit less its usage; (None, "") where unknown."""
+    found = []
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                found.append((int(line.split()[1]) * 1024, "MemAvailable"))
+    except (OSError, ValueError, IndexError):
+        pass
+    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        limit, usage = _read_int(limit_file), _read_int(usage_file)
+        if limit is not None and usage is not None and limit < 1 << 60:
+            found.append((max(limit - usage, 0), "the cgroup's memory limit"))
+            break
+    if not found:
+        return None, ""
+    return min(found)
+
+
+_INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"[^\n]*$', re.MULTILINE)
+
+
+def resolve_includes(path: Path, depth: int = 0, search: tuple = ()) -> str:
+    """The kernel source with its `#include "x.h"` headers (beside the including file, else
+    in the stage's kernel search path, which ends with clao's kernels/) written in, so that
+    no include path reaches the compiler: a folder name with a space breaks `-I` on some
+    drivers. `#line` keeps the compiler's messages pointing at the right file and line."""
+    text = path.read_text()
+    if depth > 16:
+        raise KernelBuildError("#include nesting deeper than 16", file=str(path),
+                               fix="a header includes itself")
+
+    def inline(match):
+        header = path.parent / match.group(1)
+        for folder in (*search, kernels_dir()):  # as `-I` per folder would
+            if header.is_file():
+                break
+            header = Path(folder) / match.group(1)
+        after = text.count("\n", 0, match.end()) + 2
+        return (f'#line 1 "{match.group(1)}"\n' + resolve_includes(header, depth + 1, search)
+                + f'\n#line {after} "{path.name}"')
+
+    return _INCLUDE.sub(inline, text)
+
+
+_SHOW_BUILD_LOGS = False
+_DEBUG_CACHE: list[str] = []
+
+
+def show_build_logs(on: bool) -> None:
+    """Print each kernel's compiler output (warnings) to stderr: the command line's --debug."""
+    global _SHOW_BUILD_LOGS
+    _SHOW_BUILD_LOGS = bool(on)
+
+
+def _debug_cache_dir() -> str:
+    if not _DEBUG_CACHE:
+        import atexit
+        import shutil
+        import tempfile
+        _DEBUG_CACHE.append(tempfile.mkdtemp(prefix="clao-kernels-"))
+        atexit.register(shutil.rmtree, _DEBUG_CACHE[0], ignore_errors=True)
+    return _DEBUG_CACHE[0]
 
 
 def _define_value(value) -> str:

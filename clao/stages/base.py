@@ -189,6 +189,8 @@ class RunContext:
         return zlib.crc32(f"{self.base_seed}:{self.node}".encode()) & 0x7FFFFFFF
 
     def launch(self, kernel, global_size, local_size, *args):
+        if local_size is not None:
+            self.device.check_work_group(kernel, local_size)
         event = kernel(self.device.queue, global_size, local_size, *args)
         self.events.append(event)
         return event
@@ -252,6 +254,11 @@ class Stage:
             scoped_run._clao_kernel_scoped = True
             cls.run = scoped_run
 
+    # Memory beyond the output images, per pixel, for the memory check before a run:
+    # device buffers the stage allocates and releases itself, and host arrays it builds.
+    scratch_bytes_per_pixel: ClassVar[int] = 0
+    host_bytes_per_pixel: ClassVar[int] = 0
+
     @classmethod
     def family(cls) -> str:
         return cls.name.split(".", 1)[0]
@@ -260,6 +267,29 @@ class Stage:
     def kernel_dirs(cls) -> tuple:
         """The stage's own kernel folders, searched before clao's `kernels/`."""
         return (package_dir(cls.kernel_package),) if cls.kernel_package else ()
+
+    @classmethod
+    def scratch_bytes(cls, params, width: int, height: int) -> int:
+        """Device scratch of one run at W x H (override where it depends on params)."""
+        return cls.scratch_bytes_per_pixel * width * height
+
+    @classmethod
+    def host_bytes(cls, params, width: int, height: int) -> int:
+        """Host memory of one run at W x H beyond its outputs."""
+        return cls.host_bytes_per_pixel * width * height
+
+    @classmethod
+    def prepare(cls, params, source):
+        """Check the files the parameters name and resolve their paths, before a device is
+        chosen; return the parameters to run with (raise `UserError` naming the place
+        `source.where(param)` gives: a `clao.graph.plan.ParamSource`)."""
+        return params
+
+    @classmethod
+    def produced_size(cls, params) -> tuple[int, int] | None:
+        """(W, H) of the images this stage makes when it does not follow the scene's camera
+        (a G-buffer read from a file); None otherwise. Called after `prepare`."""
+        return None
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params) -> dict[str, Image]:
         raise NotImplementedError
@@ -279,7 +309,9 @@ def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View | None,
     from ..device import get_device
     from . import get_stage
 
+    from .checks import check_stage_inputs
     cls = get_stage(stage_name)
+    check_stage_inputs(cls, inputs, view)
     dev = get_device(device)
     ctx = RunContext(device=dev, view=view, scene=scene, base_seed=base_seed,
                      node=node or stage_name.split(".")[-1])
