@@ -8,6 +8,9 @@
  *     miss *t_out = tmax (as passed) and u = v = 0.
  *   bvh_any_hit(): 1 if any triangle is hit with tmin < t < tmax, else 0;
  *     stops at the first hit found (shadow / ambient-occlusion rays).
+ *   bvh_triangle(), bvh_triangle_id(): a leaf-order triangle's v0, e1, e2 and id.
+ *   Kernels normally include trace.h, which picks this binary layout or the 4-wide
+ *   one of bvh4.h.
  *   Both sides of a triangle are hit (no culling).  tmax may be INFINITY.
  *   A ray with a NaN or infinite component in org or dir, or a NaN tmin or
  *   tmax, hits nothing.  dir need not be normalised (t is in units of dir).
@@ -236,6 +239,24 @@ int bvh_any_hit(__global const float4* nodes_min, __global const float4* nodes_m
         count = as_int(nodes_max[next].w);
     }
     return 0;
+}
+
+/* Leaf-order triangle j's v0, e1, e2 and original triangle id. */
+inline void bvh_triangle(__global const float4* nodes_min, __global const float4* nodes_max,
+                         __global const float4* tri_v0, __global const float4* tri_e1,
+                         __global const float4* tri_e2, int j,
+                         float3* v0, float3* e1, float3* e2)
+{
+    *v0 = tri_v0[j].xyz;
+    *e1 = tri_e1[j].xyz;
+    *e2 = tri_e2[j].xyz;
+}
+
+inline int bvh_triangle_id(__global const float4* nodes_min, __global const float4* nodes_max,
+                           __global const float4* tri_v0, __global const float4* tri_e1,
+                           __global const float4* tri_e2, int j)
+{
+    return as_int(tri_v0[j].w);
 }
 
 #endif /* CLAO_BVH_H */

@@ -1,18 +1,22 @@
-"""BVH builder (clao.accel.build_bvh) and OpenCL traversal (kernels/bvh.h).
+"""BVH builders (clao.accel.build_bvh, build_wide_bvh) and OpenCL traversal (kernels/bvh.h,
+kernels/bvh4.h through kernels/trace.h).
 
-Builder: structural invariants on random soups, degenerate inputs and a real mesh.
-Traversal: a test-only kernel that includes bvh.h casts rays; results are compared with
-a float64 brute-force Moller-Trumbore in numpy (exact bounds, see `_check_against_brute`)
-and with embreex on real meshes (statistical agreement, tolerances stated there).
+Builders: structural invariants on random soups, degenerate inputs and real meshes, for the
+binary tree and for the 4-wide tree collapsed from it.
+Traversal: a test-only kernel that includes trace.h casts rays, once per layout
+(`tracer` is parametrised over both, so every traversal test covers the binary and the
+wide BVH whatever this CPU would pick); results are compared with a float64 brute-force
+Moller-Trumbore in numpy (exact bounds, see `_check_against_brute`) and with embreex on
+real meshes (statistical agreement, tolerances stated there).
 """
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from clao.accel import KERNEL_DIR, MAX_DEPTH, SWEEP_MAX, build_bvh
+from clao.accel import LAYOUTS, MAX_DEPTH, SWEEP_MAX, build_bvh, build_wide_bvh
+from clao.accel.wide import STACK_SIZE, WIDTH
+from clao.resources import kernels_dir
 
 try:
     from hypothesis import given, settings
@@ -20,7 +24,6 @@ try:
 except ImportError:  # pragma: no cover
     given = None
 
-SCENES = Path(__file__).resolve().parents[1].parent / "shared" / "scenes"
 LOCAL = 64          # fixed work-group size (PoCL compiles per size)
 
 
@@ -223,37 +226,162 @@ if given is not None:
         check_invariants(build_bvh(tris, leaf_size=leaf_size, bins=bins), tris)
 
 
-def _mesh(name):
-    if not SCENES.is_dir():
-        pytest.skip(f"real test meshes not present ({SCENES} is absent)")
+def _mesh(shared_scenes, name):
+    """A mesh of the real test scenes (conftest's `shared_scenes`: $CLAO_SHARED_SCENES,
+    else ../shared/scenes; the test skips when they are absent)."""
     import trimesh
-    return trimesh.load(str(SCENES / name), force="mesh")
+    return trimesh.load(str(shared_scenes / name), force="mesh")
 
 
-def test_real_mesh_invariants():
-    m = _mesh("teapot.obj")
+def test_real_mesh_invariants(shared_scenes):
+    m = _mesh(shared_scenes, "teapot.obj")
     tris = m.triangles
     bvh = build_bvh(tris)
     check_invariants(bvh, tris)
-    m = _mesh("cornell_box.obj")
+    m = _mesh(shared_scenes, "cornell_box.obj")
     check_invariants(build_bvh(m.triangles, leaf_size=1), m.triangles)
 
 
-def test_sponza_invariants():
-    tris = _mesh("sponza_dabrovic.obj").triangles
+def test_sponza_invariants(shared_scenes):
+    tris = _mesh(shared_scenes, "sponza_dabrovic.obj").triangles
     bvh = build_bvh(tris)
     check_invariants(bvh, tris)
     assert bvh.depth <= 40 and bvh.sah_cost() < 200
 
 
 # ---------------------------------------------------------------------------------------
+# 4-wide BVH invariants
+
+def _wide_stack_need_recursive(refs, valid, node=0):
+    """Worst-case stack use of bvh4.h's traversal, counted plainly by recursion: a node
+    pushes its k children, pops one and recurses, so peak = max(k, k - 1 + deepest)."""
+    k = int(np.sum(valid[node]))
+    inner = [int(r) for r, v in zip(refs[node], valid[node]) if v and r >= 0]
+    below = max((_wide_stack_need_recursive(refs, valid, c) for c in inner), default=0)
+    return max(k, k - 1 + below)
+
+
+def check_wide_invariants(wide, bvh, tris):
+    """Assert the structural invariants of `wide`, collapsed from `bvh` over `tris`."""
+    tris = np.asarray(tris, np.float64)
+    N = len(tris)
+    K, B = wide.num_nodes, wide.num_blocks
+    assert wide.nodes.dtype == np.float32 and wide.nodes.shape == (8 * K, 4)
+    assert wide.tris.dtype == np.float32 and wide.tris.shape == (12 * B, 4)
+    assert wide.nodes.flags.c_contiguous and wide.tris.flags.c_contiguous
+    refs = wide.child_refs.astype(np.int64)
+    boxes = wide.child_boxes.astype(np.float64)           # (K, slot, min/max, xyz)
+    valid = ~np.isinf(boxes[:, :, 0, 0])
+    # unused slots: the empty box (+inf, -inf) and reference 0; used ones are finite
+    assert np.all(boxes[~valid][:, 0] == np.inf) and np.all(boxes[~valid][:, 1] == -np.inf)
+    assert np.all(refs[~valid] == 0)
+    assert np.all(np.isfinite(boxes[valid])) and np.all(boxes[valid][:, 0] <= boxes[valid][:, 1])
+    # slots are filled from the left; every node but a lone-leaf root has >= 2 children
+    assert np.all(valid[:, :-1] >= valid[:, 1:])
+    nchild = valid.sum(1)
+    assert np.all(nchild >= 2) or (K == 1 and nchild[0] == 1)
+    # greedy collapse: a node with fewer than 4 children has only leaf children
+    inner = valid & (refs >= 0)
+    assert not np.any(inner[nchild < WIDTH])
+    # every inner node but the root referenced exactly once, from an earlier node
+    parents = np.zeros(K, np.int64)
+    np.add.at(parents, refs[inner], 1)
+    assert parents[0] == 0 and np.all(parents[1:] == 1)
+    assert np.all(refs[inner] > np.nonzero(inner)[0])
+    # a child's box contains all of its own children's boxes
+    for node, slot in zip(*np.nonzero(inner)):
+        c = refs[node, slot]
+        cb = boxes[c][valid[c]]
+        assert np.all(cb[:, 0] >= boxes[node, slot, 0]) and np.all(cb[:, 1] <= boxes[node, slot, 1])
+    # leaves: blocks in range, every triangle in exactly one lane, and inside its leaf box
+    leaf = valid & (refs < 0)
+    enc = ~refs[leaf]
+    first, nb = enc >> 3, (enc & 7) + 1
+    assert np.all(first >= 0) and np.all(first + nb <= B)
+    cover = np.zeros(B, np.int64)
+    for f, n in zip(first, nb):
+        cover[f:f + n] += 1
+    assert np.all(cover == 1)
+    ids = wide.tri_index
+    assert ids.shape == (4 * B,) and ids.dtype == np.int32
+    assert np.array_equal(wide.tris.view(np.int32).reshape(B, 12, 4)[:, 9].reshape(-1), ids)
+    real = ids >= 0
+    if bvh.tri_index[0] >= 0:
+        assert np.array_equal(np.sort(ids[real]), np.arange(N))
+    slot_tris = wide.block_triangles().astype(np.float64)
+    assert np.all(slot_tris[~real] == 0)                       # padding: zero triangles
+    src = np.argsort(bvh.tri_index) if bvh.tri_index[0] >= 0 else None
+    if src is not None:    # the geometry equals the binary tree's float32 v0, e1, e2
+        rows = src[ids[real]]
+        v = np.stack([bvh.tri_v0[rows, :3], bvh.tri_e1[rows, :3], bvh.tri_e2[rows, :3]], 1)
+        got = wide.tris.reshape(B, 12, 4)[:, :9].transpose(0, 2, 1).reshape(-1, 3, 3)[real]
+        np.testing.assert_array_equal(got, v)
+    lo, hi = boxes[..., 0, :], boxes[..., 1, :]
+    for (node, slot), f, n in zip(zip(*np.nonzero(leaf)), first, nb):
+        t = slot_tris[4 * f:4 * (f + n)][real[4 * f:4 * (f + n)]]
+        assert np.all(t.min(1) >= lo[node, slot]) and np.all(t.max(1) <= hi[node, slot])
+    # the stack bound the builder computed is the plain recursive count, within the stack
+    assert wide.stack_need == _wide_stack_need_recursive(refs, valid)
+    assert wide.stack_need <= STACK_SIZE
+    assert wide.depth <= bvh.depth
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 17, 100, 1000, 5000])
+@pytest.mark.parametrize("leaf_size", [1, 4, 9])
+def test_wide_invariants(n, leaf_size):
+    tris = random_soup(n, seed=n + 1)
+    bvh = build_bvh(tris, leaf_size=leaf_size)
+    wide = build_wide_bvh(bvh)
+    check_wide_invariants(wide, bvh, tris)
+    assert wide.rule == "sah"
+    if n >= 100:     # collapsing halves the depth, roughly, and cuts the node count
+        assert wide.depth <= (bvh.depth + 1) // 2 + 3
+        assert wide.num_nodes <= bvh.num_nodes / 3 + 1
+
+
+def test_wide_degenerate_inputs():
+    empty = build_bvh(np.zeros((0, 3, 3)))
+    w = build_wide_bvh(empty)
+    assert w.num_nodes == 1 and w.num_blocks == 1 and np.all(w.tri_index == -1)
+    tris = np.repeat(np.array([[[0, 0, 0], [1, 0, 0], [0, 1, 0]]], float), 333, axis=0)
+    b = build_bvh(tris)
+    check_wide_invariants(build_wide_bvh(b), b, tris)
+    with pytest.raises(ValueError):
+        build_wide_bvh(build_bvh(random_soup(200), leaf_size=40))   # > 8 blocks a leaf
+
+
+def test_wide_deep_tree_falls_back_to_height_rule():
+    """A tree too deep for the area rule's stack is collapsed by subtree height; one too
+    deep for either is refused (the stage then keeps the binary layout)."""
+    n = 3000
+    x = 1.02 ** np.arange(n)
+    tris = np.zeros((n, 3, 3))
+    tris[:, :, 0] = x[:, None] + np.array([0.0, 1e-3, 0.0]) * x[:, None]
+    tris[:, 1, 2] = 1e-3 * x
+    bvh = build_bvh(tris, leaf_size=1)
+    w = build_wide_bvh(bvh)                   # the area rule would need 72 entries here
+    check_wide_invariants(w, bvh, tris)
+    assert w.rule == "height" and w.stack_need <= STACK_SIZE
+    assert w.depth <= (bvh.depth + 1) // 2 + 1
+    with pytest.raises(ValueError):
+        build_wide_bvh(bvh, stack_size=24)
+
+
+def test_wide_real_meshes(shared_scenes):
+    for name in ("teapot.obj", "cornell_box.obj", "sponza_dabrovic.obj"):
+        tris = _mesh(shared_scenes, name).triangles
+        bvh = build_bvh(tris)
+        wide = build_wide_bvh(bvh)
+        check_wide_invariants(wide, bvh, tris)
+        assert wide.stats["lane_fill"] > 0.5
+
+
+# ---------------------------------------------------------------------------------------
 # OpenCL traversal
 
 TRACE_SRC = r"""
-#include "bvh.h"
-__kernel void trace(__global const float4* nmin, __global const float4* nmax,
-                    __global const float4* v0, __global const float4* e1,
-                    __global const float4* e2,
+#include "trace.h"
+__kernel void trace(BVH_PARAMS,
                     __global const float4* org, __global const float4* dir,
                     __global const float* tmin, __global const float* tmax, const int n,
                     __global float4* hit, __global int* id, __global int* any)
@@ -261,24 +389,28 @@ __kernel void trace(__global const float4* nmin, __global const float4* nmax,
     int i = get_global_id(0);
     if (i >= n) return;
     float t, u, v;
-    id[i] = bvh_closest_hit(nmin, nmax, v0, e1, e2, org[i].xyz, dir[i].xyz, tmin[i], tmax[i],
-                            &t, &u, &v);
+    const int s = trace_closest(BVH_ARGS, org[i].xyz, dir[i].xyz, tmin[i], tmax[i],
+                                &t, &u, &v);
+    id[i] = s >= 0 ? trace_triangle_id(BVH_ARGS, s) : -1;
     hit[i] = (float4)(t, u, v, 0.0f);
-    any[i] = bvh_any_hit(nmin, nmax, v0, e1, e2, org[i].xyz, dir[i].xyz, tmin[i], tmax[i]);
+    any[i] = trace_any(BVH_ARGS, org[i].xyz, dir[i].xyz, tmin[i], tmax[i]);
 }
 """
 
 
-@pytest.fixture(scope="module")
-def tracer(device):
+@pytest.fixture(scope="module", params=LAYOUTS)
+def tracer(device, request):
     """trace(bvh, org, dir, tmin, tmax) -> (id in original ids or -1, t, u, v, any) on each
-    OpenCL device of the session (conftest's `device`: PoCL on CI)."""
-    return make_tracer(device.context, device.queue)
+    OpenCL device of the session (conftest's `device`: PoCL on CI), once with the binary
+    BVH given and once with the 4-wide BVH collapsed from it."""
+    return make_tracer(device.context, device.queue, request.param)
 
 
-def make_tracer(ctx, queue):
+def make_tracer(ctx, queue, layout="binary"):
     import pyopencl as cl
-    prog = cl.Program(ctx, TRACE_SRC).build(options=[f"-I{KERNEL_DIR}"])
+    wide = layout == "wide"
+    prog = cl.Program(ctx, TRACE_SRC).build(
+        options=[f"-I{kernels_dir()}", f"-DBVH_WIDE={int(wide)}"])
     kern = prog.trace
     mf = cl.mem_flags
 
@@ -290,8 +422,9 @@ def make_tracer(ctx, queue):
         d4[:, :3] = dirs
         tmn = np.broadcast_to(np.asarray(tmin, np.float32), (n,)).copy()
         tmx = np.broadcast_to(np.asarray(tmax, np.float32), (n,)).copy()
+        arrays = (build_wide_bvh(bvh) if wide else bvh).device_arrays()
         ins = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
-               for a in (*bvh.device_arrays(), o4, d4, tmn, tmx)]
+               for a in (*arrays, o4, d4, tmn, tmx)]
         hit = np.empty((n, 4), np.float32)
         ids = np.empty(n, np.int32)
         anyh = np.empty(n, np.int32)
@@ -301,8 +434,7 @@ def make_tracer(ctx, queue):
         for a, b in zip((hit, ids, anyh), outs):
             cl.enqueue_copy(queue, a, b)
         queue.finish()
-        orig = np.where(ids >= 0, bvh.tri_index[np.maximum(ids, 0)], -1)
-        return orig, hit[:, 0], hit[:, 1], hit[:, 2], anyh
+        return ids, hit[:, 0], hit[:, 1], hit[:, 2], anyh
 
     return run
 
@@ -533,12 +665,12 @@ def _ao_rays(tris, n, rng, scale):
 
 
 @pytest.mark.parametrize("name", ["teapot.obj", "cornell_box.obj", "stanford-bunny.obj"])
-def test_trace_vs_embree(tracer, name):
+def test_trace_vs_embree(tracer, shared_scenes, name):
     """Agreement with Embree on camera and AO rays (both float32, so not bit-exact):
     hit/miss differs on <= 0.2% of rays; where both hit, t agrees to 1e-4 relative on
     >= 99.8%, and the triangle ids agree on >= 99.8% once ties are allowed (both
     triangles hit at the same t to 1e-4: shared edges, coplanar overlapping faces)."""
-    m = _mesh(name)
+    m = _mesh(shared_scenes, name)
     tris = np.asarray(m.triangles, np.float64)
     bvh = build_bvh(tris)
     scene = _embree(tris)
