@@ -1,38 +1,55 @@
-"""Ray-traced AO throughput: `ao.rtao` (OpenCL BVH) on every OpenCL device against
-`ao.rtao_embree` (host, a thread per core) on the same scenes, G-buffers and rays; the
-primary-ray G-buffer `gbuffer.raycast` against `gbuffer.embree`; and, on each GPU, the time
-of a full-HD reference (1920x1080, 256 spp by default).
+"""Ray-traced AO throughput: `ao.rtao` (OpenCL BVH) per BVH layout on every OpenCL device,
+side by side with the bare embreex occlusion query on the same rays; `gbuffer.raycast` per
+layout against `gbuffer.embree`; and, on each GPU, the time of a full-HD reference.
 
-Rays are the AO rays actually traced: foreground pixels x samples (background pixels trace
-none). OpenCL stages are timed by their profiling events (kernel ms; the host ms around the
-stage is shown too), host stages by the wall clock around them. Every figure is the median
-of --runs after one warm-up render (BVH and Embree builds, kernel compiles).
+The AO rays are the ones `ao.rtao` traces: from every foreground pixel of the camera's
+G-buffer (`gbuffer.embree`), the robust origin of `ao.rtao_embree.ray_origins`, `--samples`
+cosine-distributed Owen-scrambled Sobol directions about the shading normal, reflected above
+the hit triangle's plane (SPEC), of length `--max-distance` (1.5 by default). The bare
+query traces exactly those rays (float32, generated with the numpy twins beforehand, not
+timed) with `embreex` OCCLUDED on `--threads` threads (2 by default), chunks of 65536 rays;
+`ao.rtao` is timed by its kernels' profiling events (device ms). Each figure is the median
+of --runs after a warm-up (BVH and Embree builds, kernel compiles); the ratio column is
+rays/s over the bare query's rays/s measured in the same run. The CPU model, LLVM's name
+for it and each OpenCL platform's version (PoCL's, with its LLVM) head the output.
 
-    python bench/bench_rtao.py [--scenes sponza,dragon,cornell] [--size 1280x720]
-        [--samples 64] [--runs 3] [--devices all|SPEC,...] [--no-embree]
-        [--reference-size 1920x1080] [--reference-samples 256] [--json FILE]
+    python bench/bench_rtao.py                      # Sponza, 1280x720, 16 spp, R = 1.5
+    python bench/bench_rtao.py --scenes sponza,dragon --size 640x360 --samples 32
+        [--runs 3] [--threads 2] [--devices all|SPEC,...] [--max-distance 1.5|inf]
+        [--reference-size 1920x1080] [--reference-samples 1024] [--no-reference]
+        [--json FILE]
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
+import math
 import os
+import platform
 import statistics
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import clao
-from clao.device import all_devices, get_device
-from clao.embree import worker_count
-from clao.graph.spec import graph_from_text
-from clao.scene import load_scene
-from scenes import SCENES, scene_file
+import clao  # noqa: E402
+from clao.accel import LAYOUTS  # noqa: E402
+from clao.accel.upload import auto_layout  # noqa: E402
+from clao.device import all_devices, get_device  # noqa: E402
+from clao.graph.spec import graph_from_text  # noqa: E402
+from clao.scene import load_scene  # noqa: E402
+from scenes import SCENES, scene_file  # noqa: E402
+
+CHUNK = 1 << 16
+SEED = 1          # the AO node's own seed, so the bare query's rays are the same
 
 
-def ao_graph(stage: str, samples: int):
+def ao_graph(stage: str, samples: int, max_distance, layout: str | None = None):
+    extra = f", bvh: {layout}" if layout else ""
     return graph_from_text(f"""
 name: bench_rtao
 nodes:
@@ -40,20 +57,22 @@ nodes:
   rtao:
     stage: {stage}
     inputs: {{position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}}
-    params: {{samples: {samples}, max_distance: inf, weighting: cosine}}
-outputs: {{ao: rtao.ao, mask: gbuffer.mask}}
+    params: {{samples: {samples}, max_distance: {max_distance}, weighting: cosine,
+              seed: {SEED}{extra}}}
+outputs: {{ao: rtao.ao, mask: gbuffer.mask, position: gbuffer.position,
+          normal: gbuffer.normal, depth: gbuffer.depth}}
 """, "<bench_rtao>")
 
 
-def gbuffer_graph(stage: str):
-    return graph_from_text(f"name: bench_gbuffer\nnodes:\n  gbuffer: {{stage: {stage}}}\n"
+def gbuffer_graph(stage: str, layout: str | None = None):
+    params = f", params: {{bvh: {layout}}}" if layout else ""
+    return graph_from_text(f"name: bench_gbuffer\nnodes:\n  gbuffer: {{stage: {stage}{params}}}\n"
                            "outputs: {depth: gbuffer.depth, mask: gbuffer.mask}\n",
                            "<bench_gbuffer>")
 
 
-def stage_times(result, node):
-    s = next(s for s in result.report["stages"] if s["node"] == node)
-    return s["device_ms"], s["host_ms"]
+def node_entry(result, node):
+    return next(s for s in result.report["stages"] if s["node"] == node)
 
 
 def timed(scene, graph, device, node, runs):
@@ -62,11 +81,72 @@ def timed(scene, graph, device, node, runs):
     dev_ms, host_ms, res = [], [], None
     for _ in range(runs):
         res = clao.render(scene, graph, device=device)
-        d, h = stage_times(res, node)
-        host_ms.append(h)
-        if d is not None:
-            dev_ms.append(d)
+        s = node_entry(res, node)
+        host_ms.append(s["host_ms"])
+        if s["device_ms"] is not None:
+            dev_ms.append(s["device_ms"])
     return (statistics.median(dev_ms) if dev_ms else None, statistics.median(host_ms), res)
+
+
+def ao_rays(scene, gbuf, samples, seed):
+    """The AO rays of `ao.rtao` for this G-buffer (float32 origins, directions), from the
+    numpy twins: origins as rtao_origins, Sobol directions, reflection above the facet."""
+    from clao.embree import embree_scene
+    from clao.reference.sampling import (hemisphere_cosine, onb_frisvad, pixel_seeds,
+                                         reflect_below_geometric, sobol_owen_2d)
+    from clao.stages.rtao_embree import ray_origins
+
+    depth = gbuf["depth"].reshape(-1)
+    h, w = gbuf["depth"].shape
+    flat = np.flatnonzero(np.isfinite(depth) & (depth > 0))
+    org, n = ray_origins(gbuf["position"].reshape(-1, 3)[flat],
+                         gbuf["normal"].reshape(-1, 3)[flat], scene)
+    # the hit triangle's face normal, turned to the camera side
+    inv = np.linalg.inv(scene.camera.view_matrix)
+    cam = inv[:3, 3].astype(np.float32)
+    p = gbuf["position"].reshape(-1, 3)[flat].astype(np.float64) @ inv[:3, :3].T + inv[:3, 3]
+    hits = embree_scene(scene).run(np.ascontiguousarray(np.broadcast_to(cam, p.shape),
+                                                        np.float32),
+                                   np.ascontiguousarray(p - cam, np.float32),
+                                   query="INTERSECT", output=1)
+    prim = hits["primID"]
+    tri = scene.triangles()[np.maximum(prim, 0)].astype(np.float64)
+    ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+    ng *= np.where(((cam - p) * ng).sum(1, keepdims=True) < 0, -1.0, 1.0)
+    ng = np.where((prim >= 0)[:, None], ng, n)
+    t, b = onb_frisvad(n)
+    seeds = pixel_seeds(w * h, seed)[flat]
+    idx = np.arange(samples, dtype=np.uint32)[:, None]
+    loc = hemisphere_cosine(sobol_owen_2d(idx, seeds[None, :]))            # (S, P, 3)
+    d = loc[..., 0:1] * t + loc[..., 1:2] * b + loc[..., 2:3] * n
+    d = reflect_below_geometric(d, ng[None])
+    o = np.broadcast_to(org, d.shape)
+    return (np.ascontiguousarray(o.reshape(-1, 3), np.float32),
+            np.ascontiguousarray(d.reshape(-1, 3), np.float32))
+
+
+def bare_occluded(es, org, dirs, far, threads, runs):
+    """Median seconds of embreex OCCLUDED over all rays on `threads` threads (one warm-up),
+    and the fraction of occluded rays."""
+    bounds = [(s, min(s + CHUNK, len(org))) for s in range(0, len(org), CHUNK)]
+    dist = np.full(len(org), np.float32(far if math.isfinite(far) else 1e37))
+
+    def part(b):
+        s, e = b
+        return int((es.run(org[s:e], dirs[s:e], dists=dist[s:e].copy(),
+                           query="OCCLUDED") != -1).sum())
+
+    def run():
+        with ThreadPoolExecutor(threads) as ex:
+            return sum(ex.map(part, bounds))
+    occluded = run()
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), occluded / max(len(org), 1)
 
 
 def parse_wh(s):
@@ -74,121 +154,139 @@ def parse_wh(s):
     return w, h
 
 
-def fmt_ms(v):
-    return f"{'-':>10}" if v is None else f"{v:10.1f}"
+def machine_lines(devices):
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        import llvmlite.binding as llvm
+        llvm.initialize_native_target()
+        llvm_cpu = llvm.get_host_cpu_name()
+    except Exception:  # noqa: BLE001 - optional, only for the header
+        llvm_cpu = "unknown (llvmlite absent)"
+    lines = [f"CPU: {cpu} (LLVM: {llvm_cpu}), {os.cpu_count()} CPUs"]
+    for d in devices:
+        i = d.info()
+        cd = d.cl_device
+        lines.append(f"OpenCL: {i['name']} [{i['type']}] | {cd.platform.version.strip()} | "
+                     f"driver {i['driver']} | {i['compute_units']} compute units | native "
+                     f"float vector width {cd.native_vector_width_float} -> auto BVH "
+                     f"{auto_layout(cd).layout}")
+    return lines
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--scenes", default="sponza,dragon,cornell")
+    ap.add_argument("--scenes", default="sponza")
     ap.add_argument("--size", default="1280x720")
-    ap.add_argument("--samples", type=int, default=64, help="AO rays per pixel")
+    ap.add_argument("--samples", type=int, default=16, help="AO rays per pixel")
+    ap.add_argument("--max-distance", type=float, default=1.5, help="AO ray length")
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=2, help="threads of the bare Embree query")
     ap.add_argument("--devices", default="all", help="all, or comma-separated device specs")
-    ap.add_argument("--no-embree", action="store_true", help="skip ao.rtao_embree (slow "
-                    "on few cores)")
-    ap.add_argument("--embree-samples", type=int, default=None,
-                    help="samples for ao.rtao_embree (default --samples); rays/s compare")
+    ap.add_argument("--layouts", default=",".join(LAYOUTS))
     ap.add_argument("--reference-size", default="1920x1080")
-    ap.add_argument("--reference-samples", type=int, default=256)
+    ap.add_argument("--reference-samples", type=int, default=1024)
     ap.add_argument("--no-reference", action="store_true")
+    ap.add_argument("--no-gbuffer", action="store_true", help="skip the gbuffer.raycast rows")
     ap.add_argument("--json", default=None, help="also write the rows here")
     a = ap.parse_args()
+    if a.runs < 1 or a.samples < 1 or a.threads < 1:
+        ap.error("--runs, --samples and --threads must be >= 1")
 
     if a.devices == "all":
         devices = [get_device(f"{pi}:{di}") for pi, di, _, _ in all_devices()]
     else:
         devices = [get_device(s.strip()) for s in a.devices.split(",") if s.strip()]
+    layouts = [s.strip() for s in a.layouts.split(",") if s.strip()]
     w, h = parse_wh(a.size)
     rw, rh = parse_wh(a.reference_size)
     names = [s.strip() for s in a.scenes.split(",") if s.strip()]
-    host = f"host: {worker_count()} threads ({os.cpu_count()} CPUs)"
-    print("devices: " + "; ".join(f"{d.name} [{d.type}, {d.info()['platform']}, driver "
-                                   f"{d.info()['driver']}]" for d in devices) + f"; {host}")
+    for line in machine_lines(devices):
+        print(line)
+    R = a.max_distance
+    print(f"AO rays: {a.samples} spp, length {R}; bare query: embreex OCCLUDED, "
+          f"{a.threads} threads; medians of {a.runs} runs after a warm-up")
     rows = []
     for name in names:
         path = scene_file(name) if name in SCENES else None
         if name in SCENES and path is None:
-            print(f"{name}: ../shared/scenes is absent; skipped")
+            print(f"{name}: the shared scenes are absent ($CLAO_SHARED_SCENES); skipped")
             continue
-        t = time.perf_counter()
-        scene = load_scene(path or name)
-        load_s = time.perf_counter() - t
-        scene = dataclasses.replace(scene, width=w, height=h)
-        print(f"\n{name}: {scene.triangle_count} triangles, {w}x{h}, load {load_s:.1f} s")
+        scene = dataclasses.replace(load_scene(path or name), width=w, height=h)
+        print(f"\n{name}: {scene.triangle_count} triangles, {w}x{h}")
+        base = clao.render(scene, ao_graph("ao.rtao", a.samples, R, layouts[0]),
+                           device=devices[0], seed=0)
+        org, dirs = ao_rays(scene, base.outputs, a.samples, SEED)
+        from clao.embree import embree_scene
+        bare_s, occ = bare_occluded(embree_scene(scene), org, dirs, R, a.threads, a.runs)
+        bare = len(org) / bare_s / 1e6
+        print(f"  bare embreex OCCLUDED ({a.threads} threads): {len(org) / 1e6:.2f} M rays, "
+              f"{bare_s * 1e3:.1f} ms, {bare:.2f} M rays/s, {occ:.3f} occluded")
+        rows.append({"scene": name, "what": "embreex OCCLUDED (bare)", "device": "host",
+                     "layout": "-", "rays": len(org), "ms": bare_s * 1e3, "mrays_s": bare,
+                     "ratio": 1.0})
         for dev in devices:
-            d_ms, h_ms, res = timed(scene, ao_graph("ao.rtao", a.samples), dev, "rtao", a.runs)
-            fg = int((res.outputs["mask"] > 0).sum())
-            rays = fg * a.samples
-            rows.append({"scene": name, "what": "ao.rtao", "device": dev.name,
-                         "type": dev.type, "size": [w, h], "samples": a.samples, "rays": rays,
-                         "device_ms": d_ms, "host_ms": h_ms,
-                         "mrays_s": rays / (d_ms * 1e3) if d_ms else None})
-            gr_d, gr_h, _ = timed(scene, gbuffer_graph("gbuffer.raycast"), dev, "gbuffer",
-                                  a.runs)
-            rows.append({"scene": name, "what": "gbuffer.raycast", "device": dev.name,
-                         "type": dev.type, "size": [w, h], "samples": 1, "rays": w * h,
-                         "device_ms": gr_d, "host_ms": gr_h,
-                         "mrays_s": w * h / (gr_d * 1e3) if gr_d else None})
-        _, ge_h, _ = timed(scene, gbuffer_graph("gbuffer.embree"), devices[0], "gbuffer",
-                           a.runs)
-        rows.append({"scene": name, "what": "gbuffer.embree", "device": "Embree (host)",
-                     "type": "host", "size": [w, h], "samples": 1, "rays": w * h,
-                     "device_ms": None, "host_ms": ge_h, "mrays_s": w * h / (ge_h * 1e3)})
-        if not a.no_embree:
-            n = a.embree_samples or a.samples
-            _, e_h, res = timed(scene, ao_graph("ao.rtao_embree", n), devices[0], "rtao",
-                                a.runs)
-            rays = int((res.outputs["mask"] > 0).sum()) * n
-            rows.append({"scene": name, "what": "ao.rtao_embree", "device": "Embree (host)",
-                         "type": "host", "size": [w, h], "samples": n, "rays": rays,
-                         "device_ms": None, "host_ms": e_h, "mrays_s": rays / (e_h * 1e3)})
+            auto = auto_layout(dev.cl_device).layout
+            for lay in layouts:
+                d_ms, _, res = timed(scene, ao_graph("ao.rtao", a.samples, R, lay), dev,
+                                     "rtao", a.runs)
+                fg = int((res.outputs["mask"] > 0).sum())
+                rays = fg * a.samples
+                mr = rays / (d_ms * 1e3)
+                occ_cl = 1.0 - float(res.outputs["ao"][res.outputs["mask"] > 0].mean())
+                tag = f"{lay}{' (auto)' if lay == auto else ''}"
+                print(f"  ao.rtao {tag:<14} {dev.name[:40]:<40} {d_ms:9.1f} ms "
+                      f"{mr:8.2f} M rays/s  {mr / bare:5.2f}x bare  ({occ_cl:.3f} occluded)")
+                rows.append({"scene": name, "what": "ao.rtao", "device": dev.name,
+                             "layout": lay, "auto": lay == auto, "rays": rays, "ms": d_ms,
+                             "mrays_s": mr, "ratio": mr / bare})
+            if not a.no_gbuffer:
+                for lay in layouts:
+                    g_ms, _, _ = timed(scene, gbuffer_graph("gbuffer.raycast", lay), dev,
+                                       "gbuffer", a.runs)
+                    mr = w * h / (g_ms * 1e3)
+                    print(f"  gbuffer.raycast {lay:<6} {dev.name[:40]:<40} {g_ms:9.1f} ms "
+                          f"{mr:8.2f} M rays/s")
+                    rows.append({"scene": name, "what": "gbuffer.raycast", "device": dev.name,
+                                 "layout": lay, "rays": w * h, "ms": g_ms, "mrays_s": mr})
+        if not a.no_gbuffer:
+            _, ge_h, _ = timed(scene, gbuffer_graph("gbuffer.embree"), devices[0], "gbuffer",
+                               a.runs)
+            print(f"  gbuffer.embree (host) {ge_h:9.1f} ms {w * h / (ge_h * 1e3):8.2f} M rays/s")
+            rows.append({"scene": name, "what": "gbuffer.embree", "device": "host",
+                         "layout": "-", "rays": w * h, "ms": ge_h,
+                         "mrays_s": w * h / (ge_h * 1e3)})
         if not a.no_reference:
             ref = dataclasses.replace(scene, width=rw, height=rh)
             for dev in devices:
                 if dev.type != "GPU":
                     continue
-                g = ao_graph("ao.rtao", a.reference_samples)
-                clao.render(ref, g, device=dev)
-                walls, kernels = [], []
-                for _ in range(a.runs):
-                    t = time.perf_counter()
-                    res = clao.render(ref, g, device=dev)
-                    walls.append((time.perf_counter() - t) * 1e3)
-                    kernels.append(stage_times(res, "rtao")[0])
-                rays = int((res.outputs["mask"] > 0).sum()) * a.reference_samples
-                d_ms = statistics.median(kernels)
-                rows.append({"scene": name, "what": f"reference {rw}x{rh} "
-                             f"{a.reference_samples} spp", "device": dev.name,
-                             "type": dev.type, "size": [rw, rh],
-                             "samples": a.reference_samples, "rays": rays, "device_ms": d_ms,
-                             "host_ms": statistics.median(walls),
-                             "mrays_s": rays / (d_ms * 1e3)})
-        for r in rows:
-            if r["scene"] == name:
-                print(f"  {r['what']:<28} {r['device'][:44]:<44} {fmt_ms(r['device_ms'])} "
-                      f"{fmt_ms(r['host_ms'])} {r['mrays_s'] or 0:9.1f}")
-
-    print(f"\nsummary (median of {a.runs} runs after warm-up; device ms = OpenCL profiling, "
-          "host ms = wall around the stage, or the whole render for the reference rows)")
-    head = (f"{'scene':<8} {'what':<28} {'device':<44} {'size':>9} {'spp':>5} "
-            f"{'Mrays':>8} {'device ms':>10} {'host ms':>10} {'Mrays/s':>9}")
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        print(f"{r['scene']:<8} {r['what']:<28} {r['device'][:44]:<44} "
-              f"{r['size'][0]:>4}x{r['size'][1]:<4} {r['samples']:>5} {r['rays'] / 1e6:8.2f} "
-              f"{fmt_ms(r['device_ms'])} {fmt_ms(r['host_ms'])} {r['mrays_s'] or 0:9.1f}")
-    # speed-ups of ao.rtao over Embree per scene
-    for name in names:
-        emb = next((r for r in rows if r["scene"] == name and r["what"] == "ao.rtao_embree"),
-                   None)
-        if emb is None:
-            continue
-        for r in rows:
-            if r["scene"] == name and r["what"] == "ao.rtao" and r["mrays_s"]:
-                print(f"{name}: ao.rtao on {r['device']} is {r['mrays_s'] / emb['mrays_s']:.2f}x "
-                      f"Embree's rays/s")
+                for lay in layouts:
+                    g = ao_graph("ao.rtao", a.reference_samples, R, lay)
+                    clao.render(ref, g, device=dev)
+                    walls, kernels = [], []
+                    for _ in range(a.runs):
+                        t = time.perf_counter()
+                        res = clao.render(ref, g, device=dev)
+                        walls.append((time.perf_counter() - t) * 1e3)
+                        kernels.append(node_entry(res, "rtao")["device_ms"])
+                    rays = int((res.outputs["mask"] > 0).sum()) * a.reference_samples
+                    d_ms = statistics.median(kernels)
+                    print(f"  reference {rw}x{rh} {a.reference_samples} spp {lay:<6} "
+                          f"{dev.name[:30]}: {d_ms:.1f} ms kernels, "
+                          f"{statistics.median(walls):.1f} ms wall, "
+                          f"{rays / (d_ms * 1e6):.2f} G rays/s")
+                    rows.append({"scene": name, "what": f"reference {rw}x{rh} "
+                                 f"{a.reference_samples} spp", "device": dev.name,
+                                 "layout": lay, "rays": rays, "ms": d_ms,
+                                 "wall_ms": statistics.median(walls),
+                                 "mrays_s": rays / (d_ms * 1e3)})
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
 

@@ -9,21 +9,18 @@
  * [near, far] and misses are background (depth +inf, the rest 0, mask 0).
  *
  * Work-group: any 2-D shape (launched 16x8), bounds-checked. Buffers:
- *   nodes_*, tri_*                   the BVH of bvh.h (world space, leaf order)
+ *   BVH_PARAMS                       the BVH (world space), binary or 4-wide by BVH_WIDE
+ *                                    (trace.h; the same traversal as rtao.cl)
  *   tri_n0, tri_ndu, tri_ndv, tri_ng float4[F]  view-space corner-normal terms and geometric
- *                                    normal, in the BVH's leaf order
- *   tri_albedo                       float4[F]  linear RGB
+ *                                    normal, by original triangle id
+ *   tri_albedo                       float4[F]  linear RGB, by original triangle id
  *   position, normal, albedo         float[H*W*3] (vstore3); depth, mask float[H*W]
  * Camera: view→world rotation rows row0..row2 (xyz) with the camera position in w.
  */
 #include "common.h"
-#include "bvh.h"
+#include "trace.h"
 
-__kernel void raycast_gbuffer(__global const float4* restrict nodes_min,
-                              __global const float4* restrict nodes_max,
-                              __global const float4* restrict tri_v0,
-                              __global const float4* restrict tri_e1,
-                              __global const float4* restrict tri_e2,
+__kernel void raycast_gbuffer(BVH_PARAMS,
                               __global const float4* restrict tri_n0,
                               __global const float4* restrict tri_ndu,
                               __global const float4* restrict tri_ndv,
@@ -50,8 +47,8 @@ __kernel void raycast_gbuffer(__global const float4* restrict nodes_min,
     const float t0 = near / inv_len;                       /* near / -d.z */
     const float3 org = (float3)(row0.w, row1.w, row2.w) + dw * t0;
     float t, u, v;
-    const int hit = bvh_closest_hit(nodes_min, nodes_max, tri_v0, tri_e1, tri_e2, org, dw,
-                                    0.0f, INFINITY, &t, &u, &v);
+    const int slot = trace_closest(BVH_ARGS, org, dw, 0.0f, INFINITY, &t, &u, &v);
+    const int hit = slot >= 0 ? trace_triangle_id(BVH_ARGS, slot) : -1;
     float3 p = (float3)(0.0f), n = (float3)(0.0f), a = (float3)(0.0f);
     float z = INFINITY, m = 0.0f;
     if (hit >= 0) {

@@ -5,6 +5,10 @@
  * cosine-distributed, A = mean V) or the unweighted hemisphere average (COSINE = 0: uniform
  * directions, A = mean V), V = 0 where a ray from p hits geometry within max_distance.
  * Directions come from sampling.h: Owen-scrambled Sobol points, decorrelated per pixel.
+ * A direction sampled about the shading normal n that falls below the hit triangle's plane
+ * (n_g·ω < 0, n_g its face normal turned to the camera side) is reflected into it,
+ * ω − 2(n_g·ω)n_g (SPEC; twin: clao.reference.sampling.reflect_below_geometric), so a convex
+ * object alone has AO 1 everywhere however coarse its smooth shading.
  *
  `rtao_origins` (once) moves p and n to world space (the G-buffer is view space, the BVH
  * world space: row0..row2 are the view → world 3x4 matrix, rotation | translation) and
@@ -22,15 +26,16 @@
  * Work-group: any 2-D shape (launched 16x8), bounds-checked. Buffers (row-major, row 0 top):
  *   position, normal  float[H*W*3]  view space (vload3); background: depth +inf
  *   depth             float[H*W]
- *   nodes_*, tri_*    the BVH of bvh.h
- *   origin            float4[H*W]   world-space ray origin; .w = 1 geometry, 0 background
+ *   BVH_PARAMS        the BVH, binary (bvh.h) or 4-wide (bvh4.h) by BVH_WIDE (trace.h)
+ *   origin            float4[H*W]   world-space ray origin; as_int(.w): 0 background,
+ *                                   slot + 1 of the hit triangle, -1 geometry without one
  *   world_normal      float4[H*W]   world-space unit normal
  *   visible           float[H*W]    running count of unoccluded rays (accumulate)
  *   ao, stderr_out    float[H*W]    results (finish); background: ao 1, stderr 0
  */
 #include "common.h"
 #include "sampling.h"
-#include "bvh.h"
+#include "trace.h"
 
 #ifndef COSINE
 #define COSINE 1
@@ -45,15 +50,12 @@ inline float max_abs3(float3 v) { v = fabs(v); return fmax(fmax(v.x, v.y), v.z);
  * ORIGIN_OFFSET times the largest magnitude that went into computing p: |p_world|,
  * |p_view| + |camera| (the transform) and the vertices of the triangle p lies on, found by
  * a ray from the camera through p (a hit point's error scales with its triangle's vertex
- * magnitudes, not with its own). origin.w = 1 for geometry, 0 for background. */
+ * magnitudes, not with its own). as_int(origin.w) = that triangle's slot + 1 (accumulate
+ * reads its plane from it), 0 for background, -1 where the camera ray found none. */
 __kernel void rtao_origins(__global const float* restrict position,
                            __global const float* restrict normal,
                            __global const float* restrict depth,
-                           __global const float4* restrict nodes_min,
-                           __global const float4* restrict nodes_max,
-                           __global const float4* restrict tri_v0,
-                           __global const float4* restrict tri_e1,
-                           __global const float4* restrict tri_e2,
+                           BVH_PARAMS,
                            __global float4* restrict origin,
                            __global float4* restrict world_normal,
                            int width, int height, float4 row0, float4 row1, float4 row2)
@@ -75,36 +77,44 @@ __kernel void rtao_origins(__global const float* restrict position,
                                              dot(row2.xyz, nv)), (float3)(0.0f, 1.0f, 0.0f));
     float scale = fmax(max_abs3(p), max_abs3(pv) + max_abs3(cam));
     float t, u, v;
-    const int tri = bvh_closest_hit(nodes_min, nodes_max, tri_v0, tri_e1, tri_e2, cam, p - cam,
-                                    0.0f, 2.0f, &t, &u, &v);
+    const int tri = trace_closest(BVH_ARGS, cam, p - cam, 0.0f, 2.0f, &t, &u, &v);
     if (tri >= 0) {
-        const float3 v0 = tri_v0[tri].xyz;
-        scale = fmax(scale, fmax(max_abs3(v0), fmax(max_abs3(v0 + tri_e1[tri].xyz),
-                                                    max_abs3(v0 + tri_e2[tri].xyz))));
+        float3 v0, e1, e2;
+        trace_triangle(BVH_ARGS, tri, &v0, &e1, &e2);
+        scale = fmax(scale, fmax(max_abs3(v0), fmax(max_abs3(v0 + e1), max_abs3(v0 + e2))));
     }
-    origin[c] = (float4)(p + n * (scale * ORIGIN_OFFSET), 1.0f);
+    origin[c] = (float4)(p + n * (scale * ORIGIN_OFFSET), as_float(tri >= 0 ? tri + 1 : -1));
     world_normal[c] = (float4)(n, 0.0f);
+}
+
+/* The hit triangle's unit face normal turned to the camera side (the side the shading
+   normal n, which faces the camera, is on); n itself where there is no triangle. */
+inline float3 geometric_normal(BVH_PARAMS, int slot, float3 org, float3 cam, float3 n)
+{
+    if (slot < 0) return n;
+    float3 v0, e1, e2;
+    trace_triangle(BVH_ARGS, slot, &v0, &e1, &e2);
+    const float3 g = safe_normalize(cross(e1, e2), n);
+    return dot(g, cam - org) < 0.0f ? -g : g;
 }
 
 __kernel void rtao_accumulate(__global const float4* restrict origin,
                               __global const float4* restrict world_normal,
-                              __global const float4* restrict nodes_min,
-                              __global const float4* restrict nodes_max,
-                              __global const float4* restrict tri_v0,
-                              __global const float4* restrict tri_e1,
-                              __global const float4* restrict tri_e2,
+                              BVH_PARAMS,
                               __global float* restrict visible,
                               int width, int height, float max_distance,
-                              uint sample_begin, uint sample_count, uint seed)
+                              uint sample_begin, uint sample_count, uint seed, float4 camera)
 {
     const int j = get_global_id(0);
     const int i = get_global_id(1);
     if (j >= width || i >= height) return;
     const int c = i * width + j;
     const float4 o4 = origin[c];
-    if (o4.w == 0.0f) return;
+    const int tag = as_int(o4.w);
+    if (tag == 0) return;
     const float3 org = o4.xyz;
     const float3 n = world_normal[c].xyz;
+    const float3 ng = geometric_normal(BVH_ARGS, tag - 1, org, camera.xyz, n);
     float3 t, b;
     onb_frisvad(n, &t, &b);
 
@@ -117,9 +127,10 @@ __kernel void rtao_accumulate(__global const float4* restrict origin,
 #else
         const float3 l = hemisphere_uniform(u);
 #endif
-        const float3 dir = l.x * t + l.y * b + l.z * n;
-        count += bvh_any_hit(nodes_min, nodes_max, tri_v0, tri_e1, tri_e2, org, dir, 0.0f,
-                             max_distance) ? 0.0f : 1.0f;
+        float3 dir = l.x * t + l.y * b + l.z * n;
+        const float below = dir.x * ng.x + dir.y * ng.y + dir.z * ng.z;
+        if (below < 0.0f) dir -= (2.0f * below) * ng;      /* reflect into the facet's side */
+        count += trace_any(BVH_ARGS, org, dir, 0.0f, max_distance) ? 0.0f : 1.0f;
     }
     visible[c] += count;
 }

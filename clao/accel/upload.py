@@ -1,8 +1,51 @@
-"""The scene's BVH, built once per scene and uploaded once per device, shared by every
-stage that traces rays (`ao.rtao`, `gbuffer.raycast`)."""
+"""The scene's BVH, built once per scene and layout and uploaded once per device, shared by
+every stage that traces rays (`ao.rtao`, `gbuffer.raycast`), and the per-device choice of
+layout (binary, kernels/bvh.h, or 4-wide, kernels/bvh4.h)."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+#: SIMD width (native float vector width) from which the 4-wide BVH pays: its slab and
+#: triangle tests are float4 operations inside one work-item.
+WIDE_MIN_VECTOR_WIDTH = 4
+
+
+@dataclass(frozen=True)
+class LayoutChoice:
+    layout: str          # "binary" | "wide"
+    reason: str
+
+    @property
+    def defines(self) -> dict:
+        return {"BVH_WIDE": 1 if self.layout == "wide" else 0}
+
+    def report(self) -> dict:
+        return {"bvh": self.layout, "bvh_reason": self.reason}
+
+
+def auto_layout(cl_device) -> LayoutChoice:
+    """The BVH layout for a device, from its reported properties (never its name).
+
+    A device whose work-items have SIMD lanes of their own (CPUs: PoCL reports a native
+    float vector width of 4-16) runs bvh4.h's float4 tests as one vector instruction per
+    node, so the 4-wide tree wins (measured on PoCL: bench/bench_rtao.py). A device whose
+    work-item is a scalar lane of a SIMT warp (GPUs report width 1) gains nothing from
+    float4 and pays 128-byte node reads: the binary tree there, Aila & Laine's traversal.
+    (Not yet measured on a GPU: bench_rtao.py prints both layouts for that.)"""
+    width = int(getattr(cl_device, "native_vector_width_float", 1) or 1)
+    if width >= WIDE_MIN_VECTOR_WIDTH:
+        return LayoutChoice("wide", f"native float vector width {width} >= "
+                            f"{WIDE_MIN_VECTOR_WIDTH}: float4 node tests are SIMD per work-item")
+    return LayoutChoice("binary", f"native float vector width {width} < "
+                        f"{WIDE_MIN_VECTOR_WIDTH}: scalar work-items, binary traversal")
+
+
+def choose_layout(device, requested: str = "auto") -> LayoutChoice:
+    if requested in ("binary", "wide"):
+        return LayoutChoice(requested, "forced by the stage's bvh parameter")
+    return auto_layout(device.cl_device)
 
 
 def scene_bvh(scene):
@@ -10,13 +53,34 @@ def scene_bvh(scene):
     return scene.cached("bvh", lambda: build_bvh(scene.triangles()))
 
 
-def bvh_buffers(ctx):
-    """(bvh, [nodes_min, nodes_max, tri_v0, tri_e1, tri_e2] device buffers) for ctx.scene.
+def scene_wide_bvh(scene):
+    """The 4-wide BVH, or None where the tree is too deep for bvh4.h's stack."""
+    from .wide import build_wide_bvh
+
+    def build():
+        try:
+            return build_wide_bvh(scene_bvh(scene))
+        except ValueError:
+            return None
+    return scene.cached("bvh4", build)
+
+
+def bvh_buffers(ctx, layout: str = "auto"):
+    """(choice, tri_index, device buffers) of ctx.scene's BVH in the layout for ctx.device
+    (`layout`: auto, binary or wide). The buffers go to the kernels' BVH_PARAMS and
+    `choice.defines` to their build; `tri_index` maps slots to original triangle ids.
 
     The upload is recorded as a transfer the first time a device needs it."""
     scene = ctx.scene
-    bvh = scene_bvh(scene)
-    key = ("bvh_buffers", ctx.device.cl_device.int_ptr)
+    choice = choose_layout(ctx.device, layout)
+    bvh = None
+    if choice.layout == "wide":
+        bvh = scene_wide_bvh(scene)
+        if bvh is None:
+            choice = LayoutChoice("binary", "the 4-wide tree would overflow bvh4.h's stack")
+    if bvh is None:
+        bvh = scene_bvh(scene)
+    key = ("bvh_buffers", choice.layout, ctx.device.cl_device.int_ptr)
 
     def upload():
         ctx.device.check_memory(bvh.nbytes, f"the BVH of {scene.triangle_count} triangles")
@@ -27,7 +91,7 @@ def bvh_buffers(ctx):
             bufs.append(buf)
         return bufs
 
-    return bvh, scene.cached(key, upload)
+    return choice, bvh.tri_index, scene.cached(key, upload)
 
 
 def view_to_world_rows(view_matrix: np.ndarray):

@@ -44,6 +44,7 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
         stage = cls()
         ctx.node = step.node
         ctx.events = []
+        ctx.notes = {}
         if cls.needs_scene and ctx.scene is None:
             raise GraphError(f"node {step.node!r} ({step.stage}) traces the scene's geometry, "
                              "but this run's G-buffer comes from a file (gbuffer.load)",
@@ -65,7 +66,8 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
         kernel_ms = sum(event_ms(e) for e in ctx.events)
         stages.append({"node": step.node, "stage": step.stage,
                        "device_ms": None if cls.on_host and not ctx.events else kernel_ms,
-                       "host_ms": host_ms, "params": _jsonable(params[step.node])})
+                       "host_ms": host_ms, "params": _jsonable(params[step.node]),
+                       **({"strategy": dict(ctx.notes)} if ctx.notes else {})})
         for ref in step.release_after:
             img = values.pop(ref, None)
             if img is not None and img not in values.values():

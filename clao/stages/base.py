@@ -178,6 +178,11 @@ class RunContext:
     progress: bool = False
     events: list = field(default_factory=list)
     transfer_events: list = field(default_factory=list)
+    notes: dict = field(default_factory=dict)
+
+    def note(self, items: dict) -> None:
+        """Record per-device choices (a strategy and why) in this node's report.json entry."""
+        self.notes.update(items)
 
     def seed_for(self, params) -> int:
         """The node's own `seed` parameter, else one derived from the run's seed and name."""

@@ -2,12 +2,16 @@
 `gbuffer.embree` (positions, normals, mask), so a whole pipeline can stay on the GPU."""
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+from pydantic import Field
 
 from ..accel.upload import bvh_buffers, view_to_world_rows
 from . import register
 from .base import Image, RunContext, Stage, StageParams
 from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
+from .rtao import BVH_LAYOUT_DOC
 
 
 def _f4(a: np.ndarray) -> np.ndarray:
@@ -25,25 +29,26 @@ class RaycastGBuffer(Stage):
     needs_scene = True
 
     class Params(StageParams):
-        pass
+        bvh: Literal["auto", "binary", "wide"] = Field("auto", description=BVH_LAYOUT_DOC)
 
     def run(self, ctx: RunContext, inputs, params):
         scene = ctx.scene
         view = ctx.require_view()
         w, h = view.width, view.height
-        bvh, bvh_bufs = bvh_buffers(ctx)
+        choice, _, bvh_bufs = bvh_buffers(ctx, params.bvh)
+        ctx.note(choice.report())
         vm = scene.camera.view_matrix
         key = ("raycast_shading", ctx.device.cl_device.int_ptr, vm.tobytes())
 
         def upload():
             geo = scene_geometry(scene)
-            order = bvh.tri_index
             bufs = []
             for arr in (geo.normal0, geo.normal_du, geo.normal_dv, geo.face_normals_view,
                         geo.triangle_albedo):
-                # no triangles: the BVH holds one unhittable dummy (tri_index -1)
-                buf, event = ctx.device.upload(_f4(arr[order]) if len(arr) else
-                                               np.zeros((max(len(order), 1), 4), np.float32))
+                # by original triangle id (the kernel maps BVH slots to ids); no triangles:
+                # the BVH holds one unhittable dummy, and the buffer one row
+                buf, event = ctx.device.upload(_f4(arr) if len(arr) else
+                                               np.zeros((1, 4), np.float32))
                 ctx.record_transfer(event)
                 bufs.append(buf)
             return bufs
@@ -52,7 +57,7 @@ class RaycastGBuffer(Stage):
         out = {"position": ctx.alloc((h, w, 3)), "normal": ctx.alloc((h, w, 3)),
                "albedo": ctx.alloc((h, w, 3)), "depth": ctx.alloc((h, w)),
                "mask": ctx.alloc((h, w))}
-        k = ctx.device.kernel("raycast.cl", "raycast_gbuffer")
+        k = ctx.device.kernel("raycast.cl", "raycast_gbuffer", choice.defines)
         ctx.launch_image(k, w, h, *bvh_bufs, *shading,
                          *(out[n].buf for n in ("position", "normal", "albedo", "depth", "mask")),
                          *view.kernel_args(), *view_to_world_rows(vm),

@@ -12,6 +12,7 @@ import math
 from typing import Literal, Optional
 
 import numpy as np
+import pyopencl.cltypes as cltypes
 from pydantic import Field
 
 from ..accel.upload import bvh_buffers, view_to_world_rows
@@ -34,6 +35,14 @@ class RTAOParams(StageParams):
     seed: Optional[int] = param(None, role=ROLE_SEED, ge=0)
 
 
+BVH_LAYOUT_DOC = ("BVH layout: auto (per device, from its SIMD width; recorded in "
+                  "report.json), binary or wide (4-wide); the result is the same")
+
+
+class RTAOOpenCLParams(RTAOParams):
+    bvh: Literal["auto", "binary", "wide"] = Field("auto", description=BVH_LAYOUT_DOC)
+
+
 def batch_size(params: RTAOParams, pixels: int) -> int:
     if params.batch:
         return min(params.batch, params.samples)
@@ -46,15 +55,16 @@ class RTAO(Stage):
     doc = "ray-traced AO reference on the device (BVH in OpenCL)"
     inputs = {"position": Port("vec3"), "normal": Port("vec3"), "depth": Port("scalar")}
     outputs = {"ao": Port("scalar"), "stderr": Port("scalar", doc="standard error of ao")}
-    Params = RTAOParams
+    Params = RTAOOpenCLParams
     needs_scene = True
 
-    def run(self, ctx: RunContext, inputs, params: RTAOParams):
+    def run(self, ctx: RunContext, inputs, params: RTAOOpenCLParams):
         view = ctx.require_view()
         w, h = view.width, view.height
-        _, bvh_bufs = bvh_buffers(ctx)
+        choice, _, bvh_bufs = bvh_buffers(ctx, params.bvh)
+        ctx.note(choice.report())
         defines = {"COSINE": 1 if params.weighting == "cosine" else 0,
-                   "ORIGIN_OFFSET": float(ORIGIN_OFFSET)}
+                   "ORIGIN_OFFSET": float(ORIGIN_OFFSET), **choice.defines}
         org_k = ctx.device.kernel("rtao.cl", "rtao_origins", defines)
         acc = ctx.device.kernel("rtao.cl", "rtao_accumulate", defines)
         fin = ctx.device.kernel("rtao.cl", "rtao_finish", defines)
@@ -69,6 +79,7 @@ class RTAO(Stage):
         ctx.events.append(ctx.device.cl.enqueue_fill_buffer(
             ctx.device.queue, visible.buf, np.float32(0), 0, visible.nbytes))
         rows = view_to_world_rows(ctx.scene.camera.view_matrix)
+        camera = cltypes.make_float4(rows[0]["w"], rows[1]["w"], rows[2]["w"], 0.0)
         ctx.launch_image(org_k, w, h, pos, nrm, dep, *bvh_bufs, origin.buf, world_n.buf,
                          np.int32(w), np.int32(h), *rows)
         seed = np.uint32(ctx.seed_for(params) & 0xFFFFFFFF)
@@ -84,7 +95,7 @@ class RTAO(Stage):
                 count = min(step, params.samples - begin)
                 ctx.launch_image(acc, w, h, origin.buf, world_n.buf, *bvh_bufs, visible.buf,
                                  np.int32(w), np.int32(h), max_d, np.uint32(begin),
-                                 np.uint32(count), seed)
+                                 np.uint32(count), seed, camera)
                 if bar is not None:
                     ctx.device.queue.finish()
                     bar.update(count)
