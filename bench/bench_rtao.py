@@ -8,9 +8,10 @@ cosine-distributed Owen-scrambled Sobol directions about the shading normal, ref
 the hit triangle's plane (SPEC), of length `--max-distance` (1.5 by default). The bare
 query traces exactly those rays (float32, generated with the numpy twins beforehand, not
 timed) with `embreex` OCCLUDED on `--threads` threads (2 by default), chunks of 65536 rays;
-`ao.rtao` is timed by its kernels' profiling events (device ms). Each figure is the median
-of --runs after a warm-up (BVH and Embree builds, kernel compiles); the ratio column is
-rays/s over the bare query's rays/s measured in the same run. The CPU model, LLVM's name
+`ao.rtao` is timed by its kernels' profiling events (device ms). The two alternate, --runs
+pairs after a warm-up of each (BVH and Embree builds, kernel compiles), so both see the
+same machine load; figures are medians, and the ratio is the median over the pairs of
+ao.rtao's rays/s over the bare query's. The CPU model, LLVM's name
 for it and each OpenCL platform's version (PoCL's, with its LLVM) head the output.
 
     python bench/bench_rtao.py                      # Sponza, 1280x720, 16 spp, R = 1.5
@@ -126,9 +127,9 @@ def ao_rays(scene, gbuf, samples, seed):
             np.ascontiguousarray(d.reshape(-1, 3), np.float32))
 
 
-def bare_occluded(es, org, dirs, far, threads, runs):
-    """Median seconds of embreex OCCLUDED over all rays on `threads` threads (one warm-up),
-    and the fraction of occluded rays."""
+def bare_occluded(es, org, dirs, far, threads):
+    """A function running embreex OCCLUDED over all rays on `threads` threads (chunks of
+    CHUNK rays), returning the fraction of occluded rays."""
     bounds = [(s, min(s + CHUNK, len(org))) for s in range(0, len(org), CHUNK)]
     dist = np.full(len(org), np.float32(far if math.isfinite(far) else 1e37))
 
@@ -139,14 +140,26 @@ def bare_occluded(es, org, dirs, far, threads, runs):
 
     def run():
         with ThreadPoolExecutor(threads) as ex:
-            return sum(ex.map(part, bounds))
-    occluded = run()
-    times = []
+            return sum(ex.map(part, bounds)) / max(len(org), 1)
+    return run
+
+
+def side_by_side(bare, scene, graph, device, runs):
+    """Alternate the bare query and an `ao.rtao` render, `runs` pairs after a warm-up of
+    each (so both see the same machine load). Returns (median bare s, median rtao kernel
+    ms, median of the per-pair rays/s ratios, last result)."""
+    bare()
+    clao.render(scene, graph, device=device)
+    bare_s, rtao_ms, ratios, res = [], [], [], None
     for _ in range(runs):
         t0 = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), occluded / max(len(org), 1)
+        bare()
+        bare_s.append(time.perf_counter() - t0)
+        res = clao.render(scene, graph, device=device)
+        rtao_ms.append(node_entry(res, "rtao")["device_ms"])
+        ratios.append(bare_s[-1] * 1e3 / rtao_ms[-1])       # same rays: time ratio
+    return (statistics.median(bare_s), statistics.median(rtao_ms), statistics.median(ratios),
+            res)
 
 
 def parse_wh(s):
@@ -224,28 +237,27 @@ def main():
                            device=devices[0], seed=0)
         org, dirs = ao_rays(scene, base.outputs, a.samples, SEED)
         from clao.embree import embree_scene
-        bare_s, occ = bare_occluded(embree_scene(scene), org, dirs, R, a.threads, a.runs)
-        bare = len(org) / bare_s / 1e6
-        print(f"  bare embreex OCCLUDED ({a.threads} threads): {len(org) / 1e6:.2f} M rays, "
-              f"{bare_s * 1e3:.1f} ms, {bare:.2f} M rays/s, {occ:.3f} occluded")
-        rows.append({"scene": name, "what": "embreex OCCLUDED (bare)", "device": "host",
-                     "layout": "-", "rays": len(org), "ms": bare_s * 1e3, "mrays_s": bare,
-                     "ratio": 1.0})
+        bare = bare_occluded(embree_scene(scene), org, dirs, R, a.threads)
+        occ = bare()
+        print(f"  {len(org) / 1e6:.2f} M AO rays, {occ:.3f} of them occluded (bare query)")
         for dev in devices:
             auto = auto_layout(dev.cl_device).layout
             for lay in layouts:
-                d_ms, _, res = timed(scene, ao_graph("ao.rtao", a.samples, R, lay), dev,
-                                     "rtao", a.runs)
+                bare_s, d_ms, ratio, res = side_by_side(
+                    bare, scene, ao_graph("ao.rtao", a.samples, R, lay), dev, a.runs)
                 fg = int((res.outputs["mask"] > 0).sum())
                 rays = fg * a.samples
-                mr = rays / (d_ms * 1e3)
+                assert rays == len(org), (rays, len(org))
+                mr, mb = rays / (d_ms * 1e3), rays / (bare_s * 1e6)
                 occ_cl = 1.0 - float(res.outputs["ao"][res.outputs["mask"] > 0].mean())
                 tag = f"{lay}{' (auto)' if lay == auto else ''}"
-                print(f"  ao.rtao {tag:<14} {dev.name[:40]:<40} {d_ms:9.1f} ms "
-                      f"{mr:8.2f} M rays/s  {mr / bare:5.2f}x bare  ({occ_cl:.3f} occluded)")
+                print(f"  ao.rtao {tag:<13} {dev.name[:36]:<36} {d_ms:8.1f} ms {mr:7.2f} M/s"
+                      f" | bare {bare_s * 1e3:7.1f} ms {mb:7.2f} M/s | ao.rtao / bare "
+                      f"{ratio:5.2f}x  ({occ_cl:.3f} occluded)")
                 rows.append({"scene": name, "what": "ao.rtao", "device": dev.name,
                              "layout": lay, "auto": lay == auto, "rays": rays, "ms": d_ms,
-                             "mrays_s": mr, "ratio": mr / bare})
+                             "mrays_s": mr, "bare_ms": bare_s * 1e3, "bare_mrays_s": mb,
+                             "ratio": ratio})
             if not a.no_gbuffer:
                 for lay in layouts:
                     g_ms, _, _ = timed(scene, gbuffer_graph("gbuffer.raycast", lay), dev,

@@ -13,6 +13,8 @@ triangle tests, so they may disagree where a ray passes within rounding of a tri
   * albedo: equal on >= 99.9% of them.
 Images are >= 96 pixels across so that a crease seen end-on (the Cornell box's floor edges
 lie on image diagonals) stays below 0.1% of the pixels.
+The synthetic-scene tests run once per BVH layout (`bvh: binary | wide`, forced), so both
+traversals are covered whatever this device would pick; the real-mesh ones use `auto`.
 """
 from __future__ import annotations
 
@@ -28,15 +30,20 @@ from clao.scene import load_scene, scene_from_dict
 PORTS = ("position", "normal", "albedo", "depth", "mask")
 
 
-def gbuffer_graph(stage):
+LAYOUTS = ("binary", "wide")
+
+
+def gbuffer_graph(stage, layout=None):
     outs = ", ".join(f"{p}: gbuffer.{p}" for p in PORTS)
-    return graph_from_text(f"name: gb\nnodes:\n  gbuffer: {{stage: {stage}}}\n"
+    params = f", params: {{bvh: {layout}}}" if layout else ""
+    return graph_from_text(f"name: gb\nnodes:\n  gbuffer: {{stage: {stage}{params}}}\n"
                            f"outputs: {{{outs}}}\n", "<gbuffer graph>")
 
 
-def gbuffers(scene, device, size):
-    return [clao.render(scene, gbuffer_graph(s), device=device, size=size).outputs
-            for s in ("gbuffer.raycast", "gbuffer.embree")]
+def gbuffers(scene, device, size, layout=None):
+    """(gbuffer.raycast with BVH `layout` (None: auto), gbuffer.embree) outputs."""
+    return [clao.render(scene, gbuffer_graph(s, lay), device=device, size=size).outputs
+            for s, lay in (("gbuffer.raycast", layout), ("gbuffer.embree", None))]
 
 
 def real_scene(shared: Path, name: str):
@@ -92,9 +99,10 @@ def compare(a, b, what):
     assert alb.mean() >= 0.999, f"{what}: albedo"
 
 
-def test_demo_matches_embree(device):
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_demo_matches_embree(device, layout):
     scene = load_scene("demo")
-    a, b = gbuffers(scene, device, (160, 90))
+    a, b = gbuffers(scene, device, (160, 90), layout)
     assert_background(a)
     compare(a, b, "demo")
 
@@ -109,7 +117,8 @@ def test_real_meshes_match_embree(device, shared_scenes, name, size):
     compare(a, b, name)
 
 
-def test_near_far_clipping(device):
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_near_far_clipping(device, layout):
     """Hits with depth outside [near, far] are background; rays start on the near plane, so
     what lies behind a clipped object shows through it, as in gbuffer.embree."""
     scene = scene_from_dict({
@@ -119,7 +128,7 @@ def test_near_far_clipping(device):
                     # a box straddling the near plane, in front of the floor
                     {"primitive": "box", "extents": [1.5, 1.5, 1.5],
                      "transform": {"translate": [0, 1.2, 3.3]}}]})
-    a, b = gbuffers(scene, device, (96, 64))
+    a, b = gbuffers(scene, device, (96, 64), layout)
     bg = assert_background(a)
     fg = ~bg
     assert bg.any() and fg.any()
@@ -131,7 +140,8 @@ def test_near_far_clipping(device):
     compare(a, b, "near/far")
 
 
-def test_empty_region_and_empty_scene(device):
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_empty_region_and_empty_scene(device, layout):
     """A camera looking away from everything, and a scene with no objects at all: every
     pixel background, exactly as SPEC says."""
     away = scene_from_dict({
@@ -140,6 +150,6 @@ def test_empty_region_and_empty_scene(device):
                     {"primitive": "sphere", "radius": 1, "transform": {"translate": [0, 1, -5]}}]})
     empty = scene_from_dict({"camera": {"position": [0, 1, 3]}, "objects": []})
     for scene in (away, empty):
-        a, b = gbuffers(scene, device, (32, 24))
+        a, b = gbuffers(scene, device, (32, 24), layout)
         for out in (a, b):
             assert np.all(assert_background(out))

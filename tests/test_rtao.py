@@ -31,7 +31,9 @@ import clao
 from clao.graph.spec import graph_from_text
 from clao.scene import load_scene, scene_from_dict
 
-STAGES = ("ao.rtao", "ao.rtao_embree")
+# ao.rtao once per BVH layout (forced: CI covers the one its CPU would not pick), and the
+# Embree reference; "stage:layout" is split by `render`
+STAGES = ("ao.rtao:binary", "ao.rtao:wide", "ao.rtao_embree")
 FAST = 48          # image side in the fast tests
 GBUFFER_OUTPUTS = ["gbuffer.position", "gbuffer.normal", "gbuffer.mask"]
 
@@ -55,7 +57,10 @@ outputs: {{ao: rtao.ao, stderr: rtao.stderr}}
 
 def render(scene, device, stage="ao.rtao", size=(FAST, FAST), run_seed=0,
            gbuffer="gbuffer.embree", **params):
-    """Outputs ao, stderr and the G-buffer; `params` are the AO node's, `run_seed` the run's."""
+    """Outputs ao, stderr and the G-buffer; `params` are the AO node's, `run_seed` the run's.
+    `stage` may name a BVH layout too: "ao.rtao:wide"."""
+    if ":" in stage:
+        stage, params["bvh"] = stage.split(":")
     res = clao.render(scene, ao_graph(stage, gbuffer, **params), device=device, size=size,
                       outputs=["ao", "stderr", *GBUFFER_OUTPUTS], seed=run_seed)
     return res.outputs
@@ -569,3 +574,94 @@ def test_opencl_vs_embree_real_meshes(device, shared_scenes, name, size):
     assert abs(diff.mean()) <= 4 * pooled
     assert np.mean(np.abs(diff) <= 2.0 / n) >= 0.99       # almost all within two ray flips
     assert np.all(a["ao"][~fg] == 1) and np.all(b["ao"][~fg] == 1)
+
+
+# --------------------------------------------------------------------------------------
+# rays below the facet (SPEC: reflected above the hit triangle's plane), BVH layouts
+@pytest.mark.parametrize("stage", [s for s in STAGES if s.startswith("ao.rtao:")])
+def test_coarse_smooth_sphere_alone_is_unoccluded(device, stage):
+    """A subdivision-1 icosphere (80 faces, shading normals up to ~20 degrees off their
+    facets) alone in space: every direction is reflected above the hit facet's plane, and a
+    convex mesh lies below each of its facets' planes, so AO is exactly 1 everywhere. Without
+    the reflection about (1 - cos δ)/2 of the rays would re-enter the sphere."""
+    scene = scene_from_dict({
+        "camera": {"position": [2.2, 1.5, 2.5], "look_at": [0, 0, 0], "fov_y": 50,
+                   "near": 0.01, "far": 100},
+        "objects": [{"primitive": "sphere", "radius": 1.0, "subdivisions": 1,
+                     "normals": "smooth"}]})
+    for weighting in ("cosine", "uniform"):
+        out = render(scene, device, stage, size=(40, 40), samples=256, weighting=weighting)
+        fg = out["gbuffer.mask"] > 0
+        assert fg.sum() > 300
+        p, n, _ = world(scene, out)
+        # the test bites: shading normals are well off the facets (the sphere's radial
+        # direction at p vs the nearest facet normal, which differ by up to ~20 degrees)
+        m = trimesh.creation.icosphere(subdivisions=1, radius=1.0)
+        cos_dev = (n[fg] @ m.face_normals.T).max(1)
+        assert np.median(cos_dev) < math.cos(math.radians(5))
+        bad = out["ao"][fg] != 1.0
+        assert not bad.any(), f"{weighting}: {bad.sum()} of {fg.sum()} pixels below 1 " \
+                              f"(min {out['ao'][fg].min()})"
+
+
+def test_reflect_below_geometric_twin():
+    """The float64 twin: directions below the plane are mirrored into it (unit length kept,
+    the in-plane part kept), the others untouched."""
+    from clao.reference.sampling import reflect_below_geometric
+
+    rng = np.random.default_rng(5)
+    w = rng.normal(size=(2000, 3))
+    w /= np.linalg.norm(w, axis=1, keepdims=True)
+    g = rng.normal(size=(2000, 3))
+    g /= np.linalg.norm(g, axis=1, keepdims=True)
+    r = reflect_below_geometric(w, g)
+    d = (w * g).sum(1)
+    below = d < 0
+    assert 0.3 < below.mean() < 0.7
+    np.testing.assert_array_equal(r[~below], w[~below])
+    np.testing.assert_allclose((r * g).sum(1)[below], -d[below], atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(r, axis=1), 1.0, atol=1e-12)
+    t_w = w - d[:, None] * g
+    t_r = r - (r * g).sum(1)[:, None] * g
+    np.testing.assert_allclose(t_r, t_w, atol=1e-12)
+
+
+def test_layouts_agree_and_choice_is_reported(device):
+    """Both BVH layouts trace the same rays to the same answers (float32 triangle tests
+    written alike: identical but for rare grazing rays), and report.json records the
+    layout each node used and why; `auto` follows the device's native float vector width."""
+    from clao.accel.upload import auto_layout
+
+    scene = load_scene("demo")
+    outs, notes = {}, {}
+    for layout in ("binary", "wide", "auto"):
+        res = clao.render(scene, ao_graph("ao.rtao", "gbuffer.raycast", samples=64,
+                                          bvh=layout),
+                          device=device, size=(48, 27), outputs=["ao"], seed=0)
+        outs[layout] = res.outputs["ao"]
+        notes[layout] = {s["node"]: s.get("strategy") for s in res.report["stages"]}
+    assert np.mean(outs["binary"] == outs["wide"]) >= 0.99
+    assert np.abs(outs["binary"] - outs["wide"]).mean() < 1e-3
+    picked = auto_layout(device.cl_device).layout
+    np.testing.assert_array_equal(outs["auto"], outs[picked])
+    for layout in ("binary", "wide"):
+        assert notes[layout]["rtao"]["bvh"] == layout
+        assert "forced" in notes[layout]["rtao"]["bvh_reason"]
+    for layout in ("binary", "wide", "auto"):     # gbuffer.raycast left on auto
+        assert notes[layout]["gbuffer"]["bvh"] == picked
+        assert "vector width" in notes[layout]["gbuffer"]["bvh_reason"]
+    assert notes["auto"]["rtao"]["bvh"] == picked
+    assert "vector width" in notes["auto"]["rtao"]["bvh_reason"]
+
+
+def test_auto_layout_reads_properties_not_names():
+    from clao.accel.upload import auto_layout
+
+    class Dev:
+        def __init__(self, width, name):
+            self.native_vector_width_float = width
+            self.name = name
+    assert auto_layout(Dev(1, "pthread-Intel CPU")).layout == "binary"     # name ignored
+    assert auto_layout(Dev(8, "NVIDIA H100")).layout == "wide"
+    assert auto_layout(Dev(4, "x")).layout == "wide"
+    assert auto_layout(Dev(2, "x")).layout == "binary"
