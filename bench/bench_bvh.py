@@ -1,20 +1,22 @@
-"""BVH build time and ray throughput: clao.accel (numpy builder, OpenCL kernels/bvh.h)
-against embreex on the same rays.
+"""BVH build time and ray throughput: clao.accel (numpy builders; OpenCL kernels/bvh.h and
+kernels/bvh4.h through kernels/trace.h) against embreex on the same rays.
 
 Prints
-  * build time of `build_bvh` (median of --runs after one warm-up) for Sponza, the
-    dragon, the Cornell box and a synthesised 1M-triangle scene (10 dragons side by
-    side), with node count, depth and SAH cost;
+  * build time of `build_bvh` and of `build_wide_bvh` (the 4-wide collapse of that tree),
+    each the median of --runs after one warm-up, for Sponza, the dragon, the Cornell box
+    and a synthesised 1M-triangle scene (10 dragons side by side), with node counts,
+    depths, SAH cost, the wide tree's stack bound and SIMD lane fill;
   * rays/s of closest-hit and any-hit with a plain OpenCL traversal kernel (one ray per
-    work-item, local size 64) on every OpenCL device present, and of embreex (one
-    thread, and one thread per core on chunks of rays) on the same rays: primary rays of
+    work-item, local size 64) per BVH layout on every OpenCL device present, and of
+    embreex (one thread, and one thread per core on chunks of rays) on the same rays:
+    primary rays of
     a --width x --height camera, and one cosine-hemisphere AO ray per primary hit
     (tmax = 5% of the scene diagonal).  Each timing is the median of --runs after a
     warm-up launch (PoCL compiles kernels at the first launch); the rays are on the
     device beforehand and results stay there (no transfers timed).
   * the fraction of rays whose hit/miss and triangle agree with embreex (sanity).
 
-Meshes come from ../shared/scenes (beside the checkout); absent scenes are skipped.
+Meshes come from $CLAO_SHARED_SCENES, else ../shared/scenes beside the checkout.
 Usage: python bench/bench_bvh.py [--runs 3] [--width 1280 --height 720] [--no-rays]
 """
 from __future__ import annotations
@@ -31,9 +33,10 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from clao.accel import KERNEL_DIR, build_bvh  # noqa: E402
-
-SHARED = ROOT.parent / "shared" / "scenes"
+sys.path.insert(0, str(ROOT / "bench"))
+from clao.accel import LAYOUTS, build_bvh, build_wide_bvh  # noqa: E402
+from clao.resources import kernels_dir  # noqa: E402
+from scenes import SHARED  # noqa: E402  ($CLAO_SHARED_SCENES, else ../shared/scenes)
 
 # camera: position, look-at, vertical fov (degrees); None = framed from the bounds
 SCENES = {
@@ -44,25 +47,22 @@ SCENES = {
 }
 
 KERNELS = r"""
-#include "bvh.h"
-#define BVH_ARGS __global const float4* nmin, __global const float4* nmax, \
-    __global const float4* v0, __global const float4* e1, __global const float4* e2
-__kernel void closest(BVH_ARGS, __global const float4* org, __global const float4* dir,
+#include "trace.h"
+__kernel void closest(BVH_PARAMS, __global const float4* org, __global const float4* dir,
                       const float tmin, const float tmax, const int n, __global float4* out)
 {
     int i = get_global_id(0);
     if (i >= n) return;
     float t, u, v;
-    int id = bvh_closest_hit(nmin, nmax, v0, e1, e2, org[i].xyz, dir[i].xyz, tmin, tmax,
-                             &t, &u, &v);
-    out[i] = (float4)(t, u, v, as_float(id));
+    int s = trace_closest(BVH_ARGS, org[i].xyz, dir[i].xyz, tmin, tmax, &t, &u, &v);
+    out[i] = (float4)(t, u, v, as_float(s >= 0 ? trace_triangle_id(BVH_ARGS, s) : -1));
 }
-__kernel void occluded(BVH_ARGS, __global const float4* org, __global const float4* dir,
+__kernel void occluded(BVH_PARAMS, __global const float4* org, __global const float4* dir,
                        const float tmin, const float tmax, const int n, __global int* out)
 {
     int i = get_global_id(0);
     if (i >= n) return;
-    out[i] = bvh_any_hit(nmin, nmax, v0, e1, e2, org[i].xyz, dir[i].xyz, tmin, tmax);
+    out[i] = trace_any(BVH_ARGS, org[i].xyz, dir[i].xyz, tmin, tmax);
 }
 """
 LOCAL = 64
@@ -142,13 +142,15 @@ def f4(a):
 
 
 class CLTracer:
-    def __init__(self, device):
+    def __init__(self, device, layout):
         import pyopencl as cl
         self.cl = cl
         self.device = device
+        self.layout = layout
         self.ctx = cl.Context([device])
         self.queue = cl.CommandQueue(self.ctx)
-        self.prog = cl.Program(self.ctx, KERNELS).build(options=[f"-I{KERNEL_DIR}"])
+        self.prog = cl.Program(self.ctx, KERNELS).build(
+            options=[f"-I{kernels_dir()}", f"-DBVH_WIDE={int(layout == 'wide')}"])
         self.k_closest = self.prog.closest
         self.k_occluded = self.prog.occluded
 
@@ -157,9 +159,11 @@ class CLTracer:
         return self.cl.Buffer(self.ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(arr))
 
     def prepare(self, bvh, org, dirs, tmax):
+        """`bvh`: (binary, wide) trees; this tracer uploads its layout's."""
         cl = self.cl
         n = len(org)
-        bufs = [self.upload(a) for a in bvh.device_arrays()]
+        tree = bvh[1] if self.layout == "wide" else bvh[0]
+        bufs = [self.upload(a) for a in tree.device_arrays()]
         o, d = self.upload(f4(org)), self.upload(f4(dirs))
         out_c = cl.Buffer(self.ctx, cl.mem_flags.WRITE_ONLY, n * 16)
         out_o = cl.Buffer(self.ctx, cl.mem_flags.WRITE_ONLY, n * 4)
@@ -180,8 +184,7 @@ class CLTracer:
             cl.enqueue_copy(self.queue, c, out_c)
             cl.enqueue_copy(self.queue, a, out_o)
             self.queue.finish()
-            ids = c[:, 3].view(np.int32)
-            return np.where(ids >= 0, bvh.tri_index[np.maximum(ids, 0)], -1), c[:, 0], a
+            return c[:, 3].view(np.int32).copy(), c[:, 0], a
 
         return closest, occluded, results
 
@@ -221,19 +224,27 @@ def main(argv=None):
     print(f"numpy {numpy.__version__}, {os.cpu_count()} CPUs")
     loaded = {}
 
-    print("\n== BVH build (clao.accel.build_bvh, leaf_size=4, bins=16; median of "
-          f"{args.runs} after a warm-up) ==")
-    print(f"{'scene':15s} {'triangles':>10s} {'build s':>8s} {'nodes':>9s} {'depth':>5s} {'SAH':>7s}")
+    print("\n== BVH build (clao.accel.build_bvh, leaf_size=4, bins=16, then build_wide_bvh "
+          f"on that tree; median of {args.runs} after a warm-up) ==")
+    print(f"{'scene':15s} {'triangles':>10s} {'build s':>8s} {'nodes':>9s} {'depth':>5s} "
+          f"{'SAH':>7s} | {'wide s':>7s} {'nodes':>8s} {'depth':>5s} {'stack':>5s} "
+          f"{'rule':>6s} {'lanes':>5s}")
     for name in names:
         tris = load_triangles(name)
         holder = {}
 
         def build():
             holder["bvh"] = build_bvh(tris)
+
+        def collapse():
+            holder["wide"] = build_wide_bvh(holder["bvh"])
         dt = median_time(build, args.runs)
-        bvh = holder["bvh"]
-        loaded[name] = (tris, bvh)
-        print(f"{name:15s} {len(tris):10d} {dt:8.3f} {bvh.num_nodes:9d} {bvh.depth:5d} {bvh.sah_cost():7.1f}",
+        dw = median_time(collapse, args.runs)
+        bvh, wide = holder["bvh"], holder["wide"]
+        loaded[name] = (tris, (bvh, wide))
+        print(f"{name:15s} {len(tris):10d} {dt:8.3f} {bvh.num_nodes:9d} {bvh.depth:5d} "
+              f"{bvh.sah_cost():7.1f} | {dw:7.3f} {wide.num_nodes:8d} {wide.depth:5d} "
+              f"{wide.stack_need:5d} {wide.rule:>6s} {wide.stats['lane_fill']:5.2f}",
               flush=True)
     if args.no_rays:
         return 0
@@ -247,7 +258,7 @@ def main(argv=None):
         print(f"\nOpenCL device: {dev.name.strip()} | {dev.platform.name.strip()} "
               f"{dev.platform.version.strip()} | driver {dev.driver_version.strip()} | "
               f"{dev.max_compute_units} compute units")
-        tracers.append(CLTracer(dev))
+        tracers += [CLTracer(dev, layout) for layout in LAYOUTS]
     threads = os.cpu_count() or 1
 
     print(f"\n== rays/s (Mrays/s), {args.width}x{args.height} primary rays, 1 AO ray per hit; "
@@ -284,7 +295,7 @@ def main(argv=None):
                 eh, gh = e_res["primID"] >= 0, ids >= 0
                 agree = (np.mean(eh == gh), np.mean(ids[eh & gh] == e_res["primID"][eh & gh]),
                          np.mean((anyh == 1) == e_occ))
-                print(f"  {label:8s} {n:8d} {'OpenCL ' + tr.device.name.strip()[:37]:44s} "
+                print(f"  {label:8s} {n:8d} {tr.layout + ' ' + tr.device.name.strip()[:37]:44s} "
                       f"{n / tc / 1e6:8.2f} {n / to / 1e6:8.2f}  "
                       f"{agree[0]:.4f} {agree[1]:.4f} {agree[2]:.4f}", flush=True)
     return 0
