@@ -17,7 +17,7 @@
  * launches it batch after batch (kernel time limits, progress); `rtao_finish` turns the count
  * into AO and its standard error.
  *
- * Ray origins: p moves along n by a scale-aware distance, ORIGIN_OFFSET (2^-20) times the
+ * Ray origins: p moves along n by a scale-aware distance, ORIGIN_OFFSET (2^-21) times the
  * largest magnitude that went into computing p — as Wächter and Binder (Ray Tracing Gems
  * ch. 6) bound a hit point's float error by its magnitude, here also counting the view →
  * world transform and the hit triangle's vertices — so no surface shadows itself at any
@@ -30,6 +30,8 @@
  *   origin            float4[H*W]   world-space ray origin; as_int(.w): 0 background,
  *                                   slot + 1 of the hit triangle, -1 geometry without one
  *   world_normal      float4[H*W]   world-space unit normal
+ *   face_normal       float4[F]     world-space unit face normal by original triangle id
+ *                                   (0 for degenerate triangles)
  *   visible           float[H*W]    running count of unoccluded rays (accumulate)
  *   ao, stderr_out    float[H*W]    results (finish); background: ao 1, stderr 0
  */
@@ -41,7 +43,7 @@
 #define COSINE 1
 #endif
 #ifndef ORIGIN_OFFSET
-#define ORIGIN_OFFSET 9.5367431640625e-07f   /* 2^-20 (~8-16 float32 ulps) of the scale */
+#define ORIGIN_OFFSET 4.76837158203125e-07f   /* 2^-21 (~4-8 float32 ulps) of the scale */
 #endif
 
 inline float max_abs3(float3 v) { v = fabs(v); return fmax(fmax(v.x, v.y), v.z); }
@@ -87,20 +89,22 @@ __kernel void rtao_origins(__global const float* restrict position,
     world_normal[c] = (float4)(n, 0.0f);
 }
 
-/* The hit triangle's unit face normal turned to the camera side (the side the shading
-   normal n, which faces the camera, is on); n itself where there is no triangle. */
-inline float3 geometric_normal(BVH_PARAMS, int slot, float3 org, float3 cam, float3 n)
+/* The hit triangle's unit face normal (face_normal: computed in float64 from the scene's
+   vertices, so far from the origin it is the facet's plane and not float32's rounding of
+   it), turned to the camera side; n itself where there is no triangle. */
+inline float3 geometric_normal(BVH_PARAMS, __global const float4* restrict face_normal,
+                               int slot, float3 org, float3 cam, float3 n)
 {
     if (slot < 0) return n;
-    float3 v0, e1, e2;
-    trace_triangle(BVH_ARGS, slot, &v0, &e1, &e2);
-    const float3 g = safe_normalize(cross(e1, e2), n);
+    const float3 g = face_normal[trace_triangle_id(BVH_ARGS, slot)].xyz;
+    if (!(dot(g, g) > 0.5f)) return n;              /* degenerate triangle: stored as 0 */
     return dot(g, cam - org) < 0.0f ? -g : g;
 }
 
 __kernel void rtao_accumulate(__global const float4* restrict origin,
                               __global const float4* restrict world_normal,
                               BVH_PARAMS,
+                              __global const float4* restrict face_normal,
                               __global float* restrict visible,
                               int width, int height, float max_distance,
                               uint sample_begin, uint sample_count, uint seed, float4 camera)
@@ -114,7 +118,7 @@ __kernel void rtao_accumulate(__global const float4* restrict origin,
     if (tag == 0) return;
     const float3 org = o4.xyz;
     const float3 n = world_normal[c].xyz;
-    const float3 ng = geometric_normal(BVH_ARGS, tag - 1, org, camera.xyz, n);
+    const float3 ng = geometric_normal(BVH_ARGS, face_normal, tag - 1, org, camera.xyz, n);
     float3 t, b;
     onb_frisvad(n, &t, &b);
 

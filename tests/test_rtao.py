@@ -665,3 +665,25 @@ def test_auto_layout_reads_properties_not_names():
     assert auto_layout(Dev(8, "NVIDIA H100")).layout == "wide"
     assert auto_layout(Dev(4, "x")).layout == "wide"
     assert auto_layout(Dev(2, "x")).layout == "binary"
+
+
+def test_work_group_fits_kernel_limit(device):
+    """Tracing kernels launch with 16x8 work-groups, or fewer rows / columns where the
+    compiled kernel reports a smaller CL_KERNEL_WORK_GROUP_SIZE (GPUs with big stacks)."""
+    import pyopencl as cl
+
+    from clao.accel.upload import _local_shape, fit_local_shape
+
+    assert fit_local_shape((16, 8), 1024) == (16, 8)
+    assert fit_local_shape((16, 8), 128) == (16, 8)
+    assert fit_local_shape((16, 8), 100) == (16, 4)
+    assert fit_local_shape((16, 8), 32) == (16, 2)
+    assert fit_local_shape((16, 8), 8) == (8, 1)
+    assert fit_local_shape((16, 8), 1) == (1, 1)
+    for layout in (0, 1):
+        k = device.kernel("rtao.cl", "rtao_accumulate", {"BVH_WIDE": layout, "COSINE": 1,
+                                                          "ORIGIN_OFFSET": 2.0 ** -20})
+        limit = k.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                      device.cl_device)
+        wx, wy = _local_shape(device, k, (16, 8))
+        assert wx * wy <= limit

@@ -94,6 +94,62 @@ def bvh_buffers(ctx, layout: str = "auto"):
     return choice, bvh.tri_index, scene.cached(key, upload)
 
 
+def face_normal_buffer(ctx):
+    """Device buffer float4[F]: each triangle's unit face normal, world space, computed in
+    float64 from the scene's vertices (0 for degenerate triangles; one zero row if the
+    scene has none), by original triangle id. Uploaded once per scene and device."""
+    scene = ctx.scene
+    key = ("face_normals", ctx.device.cl_device.int_ptr)
+
+    def upload():
+        out = np.zeros((max(scene.triangle_count, 1), 4), np.float32)
+        if scene.objects and scene.triangle_count:
+            tri = np.concatenate([o.vertices[o.faces] for o in scene.objects]).astype(np.float64)
+            g = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            length = np.linalg.norm(g, axis=1, keepdims=True)
+            ok = (length[:, 0] > 0) & np.isfinite(length[:, 0])
+            out[ok, :3] = g[ok] / length[ok]
+        buf, event = ctx.device.upload(out)
+        ctx.record_transfer(event)
+        return buf
+
+    return scene.cached(key, upload)
+
+
+def launch_traced(ctx, kernel, width: int, height: int, *args):
+    """Launch a ray-tracing image kernel with the usual 16x8 work-groups, or fewer rows
+    where the compiled kernel allows fewer work-items (CL_KERNEL_WORK_GROUP_SIZE: a GPU
+    compiler may cap it for kernels with a large private BVH stack), so it never fails
+    with an invalid work-group size."""
+    from ..device import LOCAL_2D, global_2d
+
+    local = _local_shape(ctx.device, kernel, LOCAL_2D)
+    return ctx.launch(kernel, global_2d(width, height, local), local, *args)
+
+
+_LOCAL_SHAPES: dict = {}      # (device, kernel) -> work-group shape; kernels live as long
+
+
+def _local_shape(device, kernel, preferred):
+    key = (device.cl_device.int_ptr, kernel.int_ptr)
+    if key not in _LOCAL_SHAPES:
+        cl = device.cl
+        limit = int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                               device.cl_device))
+        _LOCAL_SHAPES[key] = fit_local_shape(preferred, limit)
+    return _LOCAL_SHAPES[key]
+
+
+def fit_local_shape(preferred, limit: int):
+    """`preferred` (wx, wy), rows then columns halved until wx * wy <= limit."""
+    wx, wy = preferred
+    while wx * wy > limit and wy > 1:
+        wy //= 2
+    while wx * wy > limit and wx > 1:
+        wx //= 2
+    return wx, wy
+
+
 def view_to_world_rows(view_matrix: np.ndarray):
     """Three float4 rows (rotation | translation) of the view → world transform."""
     inv = np.linalg.inv(np.asarray(view_matrix, np.float64))

@@ -7,7 +7,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from ..accel.upload import bvh_buffers, view_to_world_rows
+from ..accel.upload import bvh_buffers, launch_traced, view_to_world_rows
 from . import register
 from .base import Image, RunContext, Stage, StageParams
 from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
@@ -58,7 +58,7 @@ class RaycastGBuffer(Stage):
                "albedo": ctx.alloc((h, w, 3)), "depth": ctx.alloc((h, w)),
                "mask": ctx.alloc((h, w))}
         k = ctx.device.kernel("raycast.cl", "raycast_gbuffer", choice.defines)
-        ctx.launch_image(k, w, h, *bvh_bufs, *shading,
+        launch_traced(ctx, k, w, h, *bvh_bufs, *shading,
                          *(out[n].buf for n in ("position", "normal", "albedo", "depth", "mask")),
                          *view.kernel_args(), *view_to_world_rows(vm),
                          np.float32(max(view.near, 0.0)),

@@ -15,14 +15,18 @@ import numpy as np
 import pyopencl.cltypes as cltypes
 from pydantic import Field
 
-from ..accel.upload import bvh_buffers, view_to_world_rows
+from ..accel.upload import (bvh_buffers, face_normal_buffer, launch_traced,
+                            view_to_world_rows)
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, StageParams,
                    param)
 
 # Ray origins move off the surface by ORIGIN_OFFSET times the largest magnitude that went
-# into the position (see rtao.cl); shared with ao.rtao_embree.
-ORIGIN_OFFSET = 2.0 ** -20
+# into the position (see rtao.cl); shared with ao.rtao_embree. 2^-21 is 4-8 float32 ulps of
+# that magnitude: since directions below the facet are reflected above it (SPEC), the offset
+# only has to clear the rounding of p across the facet's plane, not the neighbourhood a
+# below-plane ray would reach; far from the origin (1e6) it halves the offset's bias.
+ORIGIN_OFFSET = 2.0 ** -21
 RAYS_PER_LAUNCH = 1 << 23     # ~8 M rays a launch: well under a second on any GPU
 
 
@@ -62,6 +66,7 @@ class RTAO(Stage):
         view = ctx.require_view()
         w, h = view.width, view.height
         choice, _, bvh_bufs = bvh_buffers(ctx, params.bvh)
+        face_n = face_normal_buffer(ctx)
         ctx.note(choice.report())
         defines = {"COSINE": 1 if params.weighting == "cosine" else 0,
                    "ORIGIN_OFFSET": float(ORIGIN_OFFSET), **choice.defines}
@@ -80,7 +85,7 @@ class RTAO(Stage):
             ctx.device.queue, visible.buf, np.float32(0), 0, visible.nbytes))
         rows = view_to_world_rows(ctx.scene.camera.view_matrix)
         camera = cltypes.make_float4(rows[0]["w"], rows[1]["w"], rows[2]["w"], 0.0)
-        ctx.launch_image(org_k, w, h, pos, nrm, dep, *bvh_bufs, origin.buf, world_n.buf,
+        launch_traced(ctx, org_k, w, h, pos, nrm, dep, *bvh_bufs, origin.buf, world_n.buf,
                          np.int32(w), np.int32(h), *rows)
         seed = np.uint32(ctx.seed_for(params) & 0xFFFFFFFF)
         max_d = np.float32(params.max_distance if math.isfinite(params.max_distance)
@@ -93,9 +98,9 @@ class RTAO(Stage):
         try:
             for begin in range(0, params.samples, step):
                 count = min(step, params.samples - begin)
-                ctx.launch_image(acc, w, h, origin.buf, world_n.buf, *bvh_bufs, visible.buf,
-                                 np.int32(w), np.int32(h), max_d, np.uint32(begin),
-                                 np.uint32(count), seed, camera)
+                launch_traced(ctx, acc, w, h, origin.buf, world_n.buf, *bvh_bufs, face_n,
+                              visible.buf, np.int32(w), np.int32(h), max_d, np.uint32(begin),
+                              np.uint32(count), seed, camera)
                 if bar is not None:
                     ctx.device.queue.finish()
                     bar.update(count)
