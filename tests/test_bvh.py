@@ -414,7 +414,9 @@ def make_tracer(ctx, queue, layout="binary"):
     kern = prog.trace
     mf = cl.mem_flags
 
-    def run(bvh, org, dirs, tmin=0.0, tmax=np.inf):
+    def run(bvh, org, dirs, tmin=0.0, tmax=np.inf, stack_size=STACK_SIZE):
+        """`stack_size`: the stack bound the wide collapse must meet (a smaller one forces
+        its subtree-height rule)."""
         n = len(org)
         o4 = np.zeros((n, 4), np.float32)
         d4 = np.zeros((n, 4), np.float32)
@@ -422,7 +424,7 @@ def make_tracer(ctx, queue, layout="binary"):
         d4[:, :3] = dirs
         tmn = np.broadcast_to(np.asarray(tmin, np.float32), (n,)).copy()
         tmx = np.broadcast_to(np.asarray(tmax, np.float32), (n,)).copy()
-        arrays = (build_wide_bvh(bvh) if wide else bvh).device_arrays()
+        arrays = (build_wide_bvh(bvh, stack_size) if wide else bvh).device_arrays()
         ins = [cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
                for a in (*arrays, o4, d4, tmn, tmx)]
         hit = np.empty((n, 4), np.float32)
@@ -599,6 +601,13 @@ def test_trace_deep_tree(tracer):
     dirs = np.tile([1.0, 0.0, 0.0], (2000, 1))
     dirs[1000:] *= -1
     ids, t, u, v, anyh = tracer(bvh, org, dirs)
+    _check_against_brute(tris, org, dirs, 0.0, np.inf, ids, t, anyh)
+    # the wide tree's area rule needs 62 of the 64 stack entries here (the bound is tight
+    # and holds); with a 40-entry bound the collapse falls back to the subtree-height rule,
+    # whose tree must trace the same
+    assert build_wide_bvh(bvh).stack_need == 62
+    assert build_wide_bvh(bvh, 40).rule == "height"
+    ids, t, u, v, anyh = tracer(bvh, org, dirs, stack_size=40)
     _check_against_brute(tris, org, dirs, 0.0, np.inf, ids, t, anyh)
 
 
