@@ -31,8 +31,9 @@
  *   distance is widened by BVH_SLAB_SLACK relative. Triangles: Moller-Trumbore on 4 lanes
  *   at once, barycentric tests widened by BVH_TRI_EPS, det == 0 rejected. Every min, max
  *   and select is a vector ?: (no builtin calls in the loops: PoCL would leave them out
- *   of line). Children are visited nearest first (a 4-element sort of the hit slots);
- *   the closest hit skips popped entries beyond the current hit.
+ *   of line). The closest hit visits children nearest first (a 4-element sort of the hit
+ *   slots) and skips popped entries beyond the current hit; the any hit visits them in
+ *   slot order (BVH4_ANY_SORT=1 sorts there too: measured slower on PoCL for AO rays).
  *
  * Compile without -cl-fast-relaxed-math / -cl-finite-math-only (IEEE inf / NaN needed).
  */
@@ -47,6 +48,10 @@
 #endif
 #ifndef BVH_DIR_EPS
 #define BVH_DIR_EPS 1e-20f
+#endif
+#ifndef BVH4_ANY_SORT
+#define BVH4_ANY_SORT 0     /* any hit: 1 = nearest child first; 0 = slot order (faster on
+                               PoCL for AO rays: no branchy sort, the stop comes anyway) */
 #endif
 #ifndef BVH_SLAB_SLACK
 #define BVH_SLAB_SLACK 4e-7f
@@ -158,6 +163,7 @@ int bvh4_any_hit(__global const float4* restrict nodes, __global const float4* r
         if (ref >= 0) {
             __global const float4* node = nodes + 8 * ref;
             const float4 d = bvh4_slabs(node, &r, tmin4, tmax4);
+#if BVH4_ANY_SORT
             float ds[4];
             int cs[4];
             bvh4_sort_desc(d, as_int4(node[6]), ds, cs);
@@ -165,6 +171,13 @@ int bvh4_any_hit(__global const float4* restrict nodes, __global const float4* r
             for (int k = 0; k < 4; ++k)
                 if (ds[k] < INFINITY)
                     stack[sp++] = cs[k];
+#else
+            const int4 c = as_int4(node[6]);
+            if (d.w < INFINITY) stack[sp++] = c.w;
+            if (d.z < INFINITY) stack[sp++] = c.z;
+            if (d.y < INFINITY) stack[sp++] = c.y;
+            if (d.x < INFINITY) stack[sp++] = c.x;
+#endif
         } else {
             const int enc = ~ref;
             __global const float4* b = tris + 12 * (enc >> 3);
