@@ -12,16 +12,21 @@ import math
 from typing import Literal, Optional
 
 import numpy as np
+import pyopencl.cltypes as cltypes
 from pydantic import Field
 
-from ..accel.upload import bvh_buffers, view_to_world_rows
+from ..accel.upload import (bvh_buffers, face_normal_buffer, launch_traced,
+                            view_to_world_rows)
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, StageParams,
                    param)
 
 # Ray origins move off the surface by ORIGIN_OFFSET times the largest magnitude that went
-# into the position (see rtao.cl); shared with ao.rtao_embree.
-ORIGIN_OFFSET = 2.0 ** -20
+# into the position (see rtao.cl); shared with ao.rtao_embree. 2^-21 is 4-8 float32 ulps of
+# that magnitude: since directions below the facet are reflected above it (SPEC), the offset
+# only has to clear the rounding of p across the facet's plane, not the neighbourhood a
+# below-plane ray would reach; far from the origin (1e6) it halves the offset's bias.
+ORIGIN_OFFSET = 2.0 ** -21
 RAYS_PER_LAUNCH = 1 << 23     # ~8 M rays a launch: well under a second on any GPU
 
 
@@ -32,6 +37,14 @@ class RTAOParams(StageParams):
     weighting: Literal["cosine", "uniform"] = "cosine"
     batch: int = Field(0, ge=0, description="samples per launch; 0 chooses")
     seed: Optional[int] = param(None, role=ROLE_SEED, ge=0)
+
+
+BVH_LAYOUT_DOC = ("BVH layout: auto (per device, from its SIMD width; recorded in "
+                  "report.json), binary or wide (4-wide); the result is the same")
+
+
+class RTAOOpenCLParams(RTAOParams):
+    bvh: Literal["auto", "binary", "wide"] = Field("auto", description=BVH_LAYOUT_DOC)
 
 
 def batch_size(params: RTAOParams, pixels: int) -> int:
@@ -47,16 +60,18 @@ class RTAO(Stage):
     inputs = {"position": Port("vec3"), "normal": Port("vec3"), "depth": Port("scalar")}
     outputs = {"ao": Port("scalar"), "stderr": Port("scalar", doc="standard error of ao",
                                                     encoding="range")}
-    Params = RTAOParams
+    Params = RTAOOpenCLParams
     needs_scene = True
     scratch_bytes_per_pixel = 36      # origin and world normal (float4 each), visible count
 
-    def run(self, ctx: RunContext, inputs, params: RTAOParams):
+    def run(self, ctx: RunContext, inputs, params: RTAOOpenCLParams):
         view = ctx.require_view()
         w, h = view.width, view.height
-        _, bvh_bufs = bvh_buffers(ctx)
+        choice, _, bvh_bufs = bvh_buffers(ctx, params.bvh)
+        face_n = face_normal_buffer(ctx)
+        ctx.note(choice.report())
         defines = {"COSINE": 1 if params.weighting == "cosine" else 0,
-                   "ORIGIN_OFFSET": float(ORIGIN_OFFSET)}
+                   "ORIGIN_OFFSET": float(ORIGIN_OFFSET), **choice.defines}
         org_k = ctx.device.kernel("rtao.cl", "rtao_origins", defines)
         acc = ctx.device.kernel("rtao.cl", "rtao_accumulate", defines)
         fin = ctx.device.kernel("rtao.cl", "rtao_finish", defines)
@@ -71,7 +86,8 @@ class RTAO(Stage):
         ctx.events.append(ctx.device.cl.enqueue_fill_buffer(
             ctx.device.queue, visible.buf, np.float32(0), 0, visible.nbytes))
         rows = view_to_world_rows(ctx.scene.camera.view_matrix)
-        ctx.launch_image(org_k, w, h, pos, nrm, dep, *bvh_bufs, origin.buf, world_n.buf,
+        camera = cltypes.make_float4(rows[0]["w"], rows[1]["w"], rows[2]["w"], 0.0)
+        launch_traced(ctx, org_k, w, h, pos, nrm, dep, *bvh_bufs, origin.buf, world_n.buf,
                          np.int32(w), np.int32(h), *rows)
         seed = np.uint32(ctx.seed_for(params) & 0xFFFFFFFF)
         max_d = np.float32(params.max_distance if math.isfinite(params.max_distance)
@@ -84,9 +100,9 @@ class RTAO(Stage):
         try:
             for begin in range(0, params.samples, step):
                 count = min(step, params.samples - begin)
-                ctx.launch_image(acc, w, h, origin.buf, world_n.buf, *bvh_bufs, visible.buf,
-                                 np.int32(w), np.int32(h), max_d, np.uint32(begin),
-                                 np.uint32(count), seed)
+                launch_traced(ctx, acc, w, h, origin.buf, world_n.buf, *bvh_bufs, face_n,
+                              visible.buf, np.int32(w), np.int32(h), max_d, np.uint32(begin),
+                              np.uint32(count), seed, camera)
                 if bar is not None:
                     ctx.device.queue.finish()
                     bar.update(count)
