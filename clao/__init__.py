@@ -3,7 +3,7 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .api import Result, render  # noqa: E402
+from .api import Result, load_sweep, render, sweep  # noqa: E402
 from .errors import ClaoError, EnvironmentProblem, UserError  # noqa: E402
 
-__all__ = ["render", "Result", "ClaoError", "UserError", "EnvironmentProblem", "__version__"]
+__all__ = ["render", "sweep", "load_sweep", "Result", "ClaoError", "UserError", "EnvironmentProblem", "__version__"]

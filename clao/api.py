@@ -77,3 +77,35 @@ def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "
         from .output import write_outputs
         write_outputs(out_dir, result.outputs, result.ports, report)
     return Result(result.outputs, report, plan)
+
+
+def sweep(scenes=("demo",), graphs=None, *, grid: dict | None = None, sizes=(None,),
+          device=None, workers: int = 0, runs: int = 3, reference_samples: int = 1024,
+          seed: int = 0, resume: bool = False, out_dir: str | Path = "out",
+          scheduler: str | None = None, progress: bool = False) -> list[dict]:
+    """Sweep `grid` ({"node.param": [values]}) over scenes × cameras × sizes × graphs, each
+    combination against the cached ray-traced reference; write `out_dir`'s sweep.csv,
+    sweep.json, sweep.md and pareto.png, and return the rows (dicts, as in sweep.json).
+
+    `device` is a spec, a list of specs, or "all". `workers=0` (the default here) runs in
+    this process; `workers=N` starts a local Dask cluster of N workers per device;
+    `scheduler` uses an existing cluster. `clao.load_sweep(folder)` reads rows back.
+    """
+    from .evidence.sweep import SweepSpec, run_sweep
+    devices = device if isinstance(device, (list, tuple)) else [device]
+    spec = SweepSpec(scenes=[str(s) for s in scenes],
+                     graphs=None if graphs is None else [str(g) for g in
+                                                         ([graphs] if isinstance(graphs, str)
+                                                          else graphs)],
+                     grid={k: (v if v == "auto" else list(v)) for k, v in (grid or {}).items()},
+                     sizes=[parse_size(s) for s in sizes], devices=list(devices),
+                     runs=runs, reference_samples=reference_samples, seed=seed,
+                     workers=workers)
+    return run_sweep(spec, out_dir, resume=resume, scheduler=scheduler, progress=progress,
+                     echo=lambda *a, **k: None)
+
+
+def load_sweep(folder: str | Path) -> list[dict]:
+    """The rows of a finished (or interrupted) `clao sweep` folder."""
+    from .evidence.sweep import load_sweep as _load
+    return _load(folder)

@@ -158,6 +158,47 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def sweep_spec_from_args(args):
+    """The sweep's spec from `clao sweep` arguments: a sweep file as the base (if given),
+    each flag given on the command line replacing the file's value."""
+    from .api import parse_size
+    from .evidence.sweep import SweepSpec, is_sweep_file, load_sweep_file, parse_grid_arg
+    files = [s for s in args.inputs if is_sweep_file(s)]
+    scenes = [s for s in args.inputs if s not in files]
+    if len(files) > 1:
+        raise UserError(f"give one sweep file, not {len(files)} ({', '.join(files)})",
+                        fix="merge them into one sweep file")
+    spec = load_sweep_file(files[0]) if files else SweepSpec()
+    if scenes:
+        spec.scenes = scenes
+    if args.graph:
+        spec.graphs = args.graph
+    for item in args.grid:
+        key, values = parse_grid_arg(item)
+        spec.grid[key] = values
+        spec.where.pop(key, None)
+    if args.size:
+        spec.sizes = [parse_size(s) for s in args.size]
+    if args.device:
+        spec.devices = [d.strip() for d in args.device.split(",") if d.strip()] or [None]
+    for name in ("workers", "runs", "reference_samples", "seed"):
+        value = getattr(args, name)
+        if value is not None:
+            setattr(spec, name, value)
+            spec.where.pop(name, None)
+    return spec
+
+
+def cmd_sweep(args) -> int:
+    from .evidence.sweep import plan_sweep, run_sweep
+    spec = sweep_spec_from_args(args)
+    plan_sweep(spec)                       # every file, grid entry and value checked first
+    check_out_dir(args.out)
+    run_sweep(spec, args.out, resume=args.resume, scheduler=args.scheduler,
+              progress=None if not args.no_progress else False)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="clao", description="Ambient occlusion on OpenCL, as a graph of stages.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -208,6 +249,48 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     b.set_defaults(fn=cmd_bench)
+
+    sw = sub.add_parser("sweep", help="error against device time over a parameter grid",
+                        description="Render every combination of scenes (and their cameras), "
+                        "sizes, graphs and grid values; compare each output `ao` with the "
+                        "cached ray-traced reference; write sweep.csv, sweep.json, sweep.md "
+                        "and pareto.png.")
+    sw.add_argument("inputs", nargs="*", metavar="SCENE|SWEEP.yaml",
+                    help="scenes (files or packaged names; default demo), or one sweep file "
+                    "with scenes:, graphs:, grid:, sizes:, devices:, runs:, reference_samples:")
+    sw.add_argument("--graph", action="append", default=[], metavar="GRAPH",
+                    help="graph to sweep (repeatable; default: every packaged graph with an "
+                    "`ao` output other than the reference)")
+    sw.add_argument("--grid", action="append", default=[], metavar="NODE.PARAM=V1,V2,...",
+                    help="values of one parameter (repeatable; applies to every graph with "
+                    "that node; `auto` takes 4 values of the declared tuning range; default: "
+                    "the AO node's first integer tuning parameter, auto)")
+    sw.add_argument("--size", action="append", default=[], metavar="WxH",
+                    help="image size (repeatable; default each scene's own)")
+    sw.add_argument("--device", default=None, metavar="SPEC[,SPEC...]|all",
+                    help="devices whose workers share the combinations (default "
+                    "$CLAO_DEVICE, else the first GPU, else the CPU)")
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="worker processes per device (default 1; 0 runs everything in this "
+                    "process, without Dask)")
+    sw.add_argument("--runs", type=int, default=None, metavar="N",
+                    help="timed runs per combination after one warm-up; the median is kept "
+                    "(default 3)")
+    sw.add_argument("--reference-samples", type=int, default=None, metavar="N",
+                    dest="reference_samples",
+                    help="rays per pixel of the ray-traced reference (default 1024)")
+    sw.add_argument("--seed", type=int, default=None, help="base seed of every render "
+                    "(default 0)")
+    sw.add_argument("--resume", action="store_true",
+                    help="skip combinations already committed in --out")
+    sw.add_argument("--out", default="out", help="output folder (default ./out)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on an existing Dask cluster, tcp://HOST:PORT (default "
+                    "$CLAO_DASK_SCHEDULER; else a local cluster, one worker per device)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                    help="show tracebacks")
+    sw.set_defaults(fn=cmd_sweep)
     return p
 
 

@@ -141,6 +141,7 @@ class SceneSpec(_Strict):
     name: Optional[str] = None
     description: Optional[str] = None
     camera: CameraSpec = CameraSpec()
+    cameras: Optional[list[CameraSpec]] = Field(None, min_length=1)   # several views
     image: ImageSpec = ImageSpec()
     objects: list[ObjectSpec] = Field(default_factory=list)
     lights: Optional[list[LightSpec]] = None     # absent: a default light from the camera
@@ -202,6 +203,23 @@ class Scene:
     lights: list[Light] | None = None           # None: the file names no lights
     effects: dict = field(default_factory=lambda: {"ao": True, "shading": True})
     cache: dict = field(default_factory=dict, repr=False)   # acceleration structures, once
+    cameras: list[Camera] = field(default_factory=list)     # a `cameras:` list; else [camera]
+
+    def __post_init__(self):
+        if not self.cameras:
+            self.cameras = [self.camera]
+
+    def with_camera(self, index: int) -> "Scene":
+        """The same scene seen through camera `index` of its `cameras:` list; the geometry
+        and its acceleration structures are shared (their caches are camera-independent or
+        keyed by the view)."""
+        if not 0 <= index < len(self.cameras):
+            raise SceneError(f"scene {self.name!r} has {len(self.cameras)} camera(s); there is "
+                             f"no camera {index}", file=self.path,
+                             fix=f"use a camera index in 0..{len(self.cameras) - 1}")
+        import dataclasses
+        return dataclasses.replace(self, camera=self.cameras[index], cameras=self.cameras,
+                                   cache=self.cache)
 
     def cached(self, key, build):
         """`build()` once per scene: Embree scenes and BVHs are shared by every stage."""
@@ -369,17 +387,22 @@ def load_scene(name_or_path: str | Path = "demo") -> Scene:
     return _scene_from_spec(spec, path, objects)
 
 
+def _camera(c: CameraSpec) -> Camera:
+    return Camera(np.array(c.position, float), np.array(c.look_at, float),
+                  np.array(c.up, float), c.fov_y, c.near, c.far)
+
+
 def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:
-    c = spec.camera
-    camera = Camera(np.array(c.position, float), np.array(c.look_at, float),
-                    np.array(c.up, float), c.fov_y, c.near, c.far)
+    cameras = [_camera(c) for c in spec.cameras] if spec.cameras else [_camera(spec.camera)]
+    camera = cameras[0]
     lights = [Light(ls.type, None if ls.position is None else np.array(ls.position, float),
                     None if ls.direction is None else np.array(ls.direction, float),
                     np.array(ls.color, float), ls.intensity, ls.falloff)
               for ls in spec.lights] if spec.lights is not None else None
     name = spec.name or (path.stem if path else "scene")
     return Scene(name, str(path) if path else None, camera, spec.image.width, spec.image.height,
-                 objects, lights, {"ao": spec.effects.ao, "shading": spec.effects.shading})
+                 objects, lights, {"ao": spec.effects.ao, "shading": spec.effects.shading},
+                 cameras=cameras)
 
 
 def scene_from_dict(data: dict, base: Path | str = ".", file: str = "<dict>") -> Scene:

@@ -1,0 +1,12 @@
+"""The evidence layer: sweeps, references, metrics, plots, benchmarks' plots, the cluster.
+
+It sits on top of `clao.render` and names no technique: what a parameter means comes from
+the roles stages declare (`clao.stages.base.param_roles`), never from a stage's name.
+
+- `metrics`: MAE, RMSE, PSNR, SSIM and bias over mask pixels (scikit-image).
+- `reference`: the ray-traced reference AO, computed once and cached by content.
+- `sweep`: a grid → independent pickleable jobs → rows, committed as they complete.
+- `cluster`: the one module that knows Dask (a local cluster, or `--scheduler`).
+- `plots`: pareto.png (error against device time) and scaling.png (bench).
+- `images`: ao_error.png and compare.png for a render against its reference.
+"""
