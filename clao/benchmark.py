@@ -1,8 +1,13 @@
-"""`clao bench`: per-stage device time of graphs on devices, medians after warm-up.
+"""`clao bench`: per-stage time of graphs on devices and how it grows with resolution.
 
-One warm-up run per combination first (PoCL compiles each kernel at its first launch),
-then `runs` timed runs; each row is device × graph × scene × size × node with the median,
-min and max of the node's device ms (host ms for host stages).
+For every device (all present, or those named) × scene × size × graph: one warm-up render
+(PoCL compiles each kernel at its first launch; BVHs and Embree scenes are built), then
+`runs` timed renders. Each row is device × graph × scene × size × node, with the median,
+min and max of the node's device ms (host ms for host stages, `clock: host`), throughput
+in pixels/s, and for ray-traced stages rays/s (primary rays: one per pixel; AO rays: the
+stage's `samples` per geometry pixel). Every row carries the device's name, platform and
+driver version. Writes `bench.json` (the rows), prints a table, and draws `scaling.png`
+(time against pixel count per device and stage, log axes).
 """
 from __future__ import annotations
 
@@ -16,49 +21,107 @@ import numpy as np
 
 from .api import parse_size, render
 from .device import all_devices, get_device
+from .errors import UserError
 from .graph.spec import load_graph
 from .scene import load_scene
 
 
-def _devices(spec: str):
+def bench_devices(spec: str | None):
+    """`all` (or nothing): every OpenCL device present; else comma-separated specs."""
     if spec in (None, "", "all"):
         return [get_device(f"{pi}:{di}") for pi, di, _, _ in all_devices()]
-    return [get_device(s.strip()) for s in spec.split(",") if s.strip()]
+    return [get_device(s.strip()) for s in str(spec).split(",") if s.strip()]
+
+
+def check_runs(runs: int) -> int:
+    if not isinstance(runs, int) or isinstance(runs, bool) or runs < 1:
+        raise UserError(f"--runs {runs}: needs at least one timed run",
+                        fix="give --runs 1 or more (default 5)")
+    return runs
+
+
+def rays_per_pixel(stage_cls, params) -> float | None:
+    """Rays a ray-traced stage casts per pixel it shades: a G-buffer stage that traces the
+    scene casts one primary ray per pixel; a stage that traces from the G-buffer casts its
+    `samples` per geometry pixel. None for stages that trace nothing."""
+    if not stage_cls.needs_scene:
+        return None
+    if stage_cls.family() == "gbuffer":
+        return 1.0
+    samples = getattr(params, "samples", None)
+    return float(samples) if samples is not None else None
 
 
 def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out",
-              echo=print) -> list[dict]:
+              overrides=None, echo=print, plot: bool = True) -> list[dict]:
+    """Time every device × scene × size × graph; write bench.json (+ scaling.png); return
+    the rows."""
+    from .evidence.provenance import cpu_model, git_commit
+    from . import __version__
+    check_runs(runs)
+    overrides = dict(overrides or {})
+    graph_specs = [load_graph(g) for g in graphs]
+    for g in graph_specs:         # --set applies to the graphs that have its node
+        g.validated_params({k: v for k, v in overrides.items() if k.split(".")[0] in g.nodes})
+    unknown = [k for k in overrides
+               if not any(k.split(".")[0] in g.nodes for g in graph_specs)]
+    if unknown:
+        raise UserError(f"--set {unknown[0]}: no graph being benchmarked has node "
+                        f"{unknown[0].split('.')[0]!r}", fix="check the node name")
+    wh_list = [parse_size(s) for s in sizes]
+    base_scenes = [load_scene(s) for s in scenes]
+    devs = bench_devices(devices)
     rows = []
-    devs = _devices(devices)
     for dev in devs:
         info = dev.info()
-        for scene_name in scenes:
-            base_scene = load_scene(scene_name)
-            for size in sizes:
-                wh = parse_size(size)
+        for base_scene in base_scenes:
+            for wh in wh_list:
                 scene = dataclasses.replace(base_scene, width=wh[0], height=wh[1]) if wh \
                     else base_scene
-                for graph_name in graphs:
-                    graph = load_graph(graph_name)
-                    render(scene, graph, device=dev)              # warm-up: compiles, BVHs
+                pixels = scene.width * scene.height
+                geometry_pixels = None
+                for graph in graph_specs:
+                    mine = {k: v for k, v in overrides.items() if k.split(".")[0] in graph.nodes}
+                    params = graph.validated_params(mine)
+                    first = render(scene, graph, device=dev, overrides=mine)   # warm-up
                     samples: dict[str, list] = {}
-                    stages: dict[str, str] = {}
-                    for _ in range(max(1, runs)):
-                        rep = render(scene, graph, device=dev).report
+                    stages: dict[str, tuple] = {}
+                    for _ in range(runs):
+                        rep = render(scene, graph, device=dev, overrides=mine).report
                         for s in rep["stages"]:
                             ms = s["device_ms"] if s["device_ms"] is not None else s["host_ms"]
                             samples.setdefault(s["node"], []).append(ms)
                             stages[s["node"]] = (s["stage"], s["device_ms"] is None)
                     for node, vals in samples.items():
                         stage, host = stages[node]
+                        cls = graph.nodes[node].stage_cls
+                        median = float(np.median(vals))
+                        rpp = rays_per_pixel(cls, params[node])
+                        rays = None
+                        if rpp is not None:
+                            if cls.family() == "gbuffer":
+                                rays = rpp * pixels
+                            else:
+                                if geometry_pixels is None:
+                                    geometry_pixels = _geometry_pixels(scene, graph, dev)
+                                rays = rpp * geometry_pixels
+                        secs = median / 1e3
                         rows.append({
                             "device": info["name"], "platform": info["platform"],
-                            "driver": info["driver"], "graph": graph.name,
-                            "scene": scene.name, "size": rep["size"],
-                            "node": node, "stage": stage,
+                            "driver": info["driver"], "device_type": info["type"],
+                            "opencl_version": info["version"],
+                            "graph": graph.name, "scene": scene.name, "size": rep["size"],
+                            "pixels": pixels, "node": node, "stage": stage,
                             "clock": "host" if host else "device",
-                            "median_ms": float(np.median(vals)), "min_ms": float(np.min(vals)),
-                            "max_ms": float(np.max(vals)), "runs": len(vals)})
+                            "median_ms": median, "min_ms": float(np.min(vals)),
+                            "max_ms": float(np.max(vals)), "runs": len(vals),
+                            "pixels_per_s": pixels / secs if secs > 0 else None,
+                            "rays": rays,
+                            "rays_per_s": rays / secs if rays is not None and secs > 0
+                            else None,
+                            "params": {k: v for k, v in rep_params(first.report, node).items()},
+                            "clao_version": __version__, "git_commit": git_commit(),
+                            "cpu_model": cpu_model()})
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out, prefix=".bench.", suffix=".tmp")
@@ -67,17 +130,61 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
     os.replace(tmp, out / "bench.json")
     echo(format_rows(rows))
     echo(f"wrote {out / 'bench.json'}")
+    if plot and rows:
+        from .evidence.plots import scaling_plot
+        scaling_plot(rows, out / "scaling.png")
+        echo(f"wrote {out / 'scaling.png'}")
     return rows
 
 
+def rep_params(report: dict, node: str) -> dict:
+    for s in report["stages"]:
+        if s["node"] == node:
+            return s.get("params", {})
+    return {}
+
+
+def _geometry_pixels(scene, graph, dev) -> int:
+    """Pixels where the graph's G-buffer hits geometry (where AO rays are cast)."""
+    from .evidence.reference import gbuffer_node
+    mask = render(scene, graph, device=dev, outputs=[f"{gbuffer_node(graph)}.mask"]).outputs
+    return int((next(iter(mask.values())) > 0.5).sum())
+
+
+def _rate(v: float | None, unit: str) -> str:
+    if v is None:
+        return "-"
+    for scale, prefix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if v >= scale:
+            return f"{v / scale:.2f} {prefix}{unit}"
+    return f"{v:.0f} {unit}"
+
+
 def format_rows(rows: list[dict]) -> str:
-    head = ("device", "graph", "scene", "size", "node", "median ms", "min", "max")
-    table = [head]
+    """The bench table: one block per device (its full name and driver version above it)."""
+    blocks = []
+    devices = []
     for r in rows:
-        clock = " (host)" if r["clock"] == "host" else ""
-        table.append((r["device"][:40], r["graph"], r["scene"], "x".join(map(str, r["size"])),
-                      r["node"] + clock, f"{r['median_ms']:.3f}", f"{r['min_ms']:.3f}",
-                      f"{r['max_ms']:.3f}"))
-    widths = [max(len(str(row[i])) for row in table) for i in range(len(head))]
-    return "\n".join("  ".join(str(c).ljust(widths[i]) for i, c in enumerate(row))
-                     for row in table)
+        key = (r["device"], r["platform"], r["driver"])
+        if key not in devices:
+            devices.append(key)
+    head = ("graph", "scene", "size", "node", "median ms", "min", "max", "pixels/s", "rays/s")
+    for device, platform, driver in devices:
+        table = [head]
+        for r in rows:
+            if (r["device"], r["platform"], r["driver"]) != (device, platform, driver):
+                continue
+            clock = " (host)" if r["clock"] == "host" else ""
+            table.append((r["graph"], r["scene"], "x".join(map(str, r["size"])),
+                          r["node"] + clock, f"{r['median_ms']:.3f}", f"{r['min_ms']:.3f}",
+                          f"{r['max_ms']:.3f}", _rate(r.get("pixels_per_s"), "px/s"),
+                          _rate(r.get("rays_per_s"), "rays/s")))
+        widths = [max(len(str(row[i])) for row in table) for i in range(len(head))]
+        lines = [f"device: {device} — {platform}, driver {driver}"]
+        for k, row in enumerate(table):
+            lines.append("  " + "  ".join(str(c).rjust(widths[i]) if i >= 4 else
+                                          str(c).ljust(widths[i]) for i, c in enumerate(row)))
+            if k == 0:
+                lines.append("  " + "  ".join("-" * w for w in widths))
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks)

@@ -62,6 +62,7 @@ def cmd_render(args) -> int:
     parse_size(args.size)
     scene = load_scene(args.scene)
     make_plan(graph, args.output or None, scene.effects)
+    check_reference_request(args)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
@@ -80,7 +81,48 @@ def cmd_render(args) -> int:
     for item in rep.get("not_written", []):
         print(f"not written: {item['output']} ({item['reason']})")
     print(f"wrote {out / 'report.json'}")
+    if args.reference:
+        render_against_reference(args, scene, graph, result, dev)
     return 0
+
+
+def check_reference_request(args) -> None:
+    """`--reference` needs the AO output; checked before any work."""
+    if args.reference and args.output and "ao" not in args.output:
+        raise UserError("--reference compares output `ao`, which --output leaves out",
+                        fix="add --output ao")
+
+
+def render_against_reference(args, scene, graph, result, dev) -> None:
+    """`clao render --reference [N]`: the cached ray-traced reference of the same scene,
+    camera, size and AO radius; writes ao_error.png and compare.png and prints metrics."""
+    from .evidence.images import write_error_images
+    from .evidence.reference import (ReferenceRequest, ao_radius, fastest_device_spec,
+                                     gbuffer_node, get_reference)
+    if "ao" not in result.outputs:
+        raise UserError(f"graph {graph.name!r} produced no `ao` output to compare",
+                        fix="use a graph with an `ao` output")
+    params = graph.validated_params(_overrides(args.set))
+    _, _, radius = ao_radius(graph, params)
+    gnode = gbuffer_node(graph)
+    w, h = result.report["size"]
+    seen = scene if (w, h) == (scene.width, scene.height) else \
+        __import__("dataclasses").replace(scene, width=w, height=h)
+    req = ReferenceRequest(str(args.scene), int(getattr(args, "camera", 0) or 0), (w, h),
+                           graph.nodes[gnode].stage,
+                           tuple(sorted(params[gnode].model_dump().items())), radius,
+                           args.reference).with_key(seen)
+    ref, cached = get_reference(req, scene=seen, device=fastest_device_spec(),
+                                progress=sys.stderr.isatty())
+    metrics = write_error_images(args.out, result.outputs["ao"], ref, label=graph.name)
+    how = "cached" if cached else f"computed in {ref.meta['ms'] / 1e3:.1f} s"
+    psnr = metrics["psnr"]
+    print(f"against the reference ({ref.meta['stage']}, {ref.meta['samples']} spp, "
+          f"radius {radius:g}, {how}): MAE {metrics['mae']:.4f}, RMSE {metrics['rmse']:.4f} "
+          f"(noise floor {metrics['noise_floor']:.4f}), SSIM {metrics['ssim']:.4f}, "
+          f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, bias {metrics['bias']:+.4f}")
+    out = Path(args.out)
+    print(f"wrote {out / 'ao_error.png'} and {out / 'compare.png'}")
 
 
 def check_out_dir(out: str) -> None:
@@ -152,9 +194,12 @@ def cmd_validate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .benchmark import run_bench
+    from .benchmark import check_runs, run_bench
+    check_runs(args.runs)
+    check_out_dir(args.out)
     run_bench(scenes=args.scenes or ["demo"], graphs=args.graph or ["ssao"],
-              devices=args.devices, sizes=args.size or [None], runs=args.runs, out_dir=args.out)
+              devices=args.devices, sizes=args.size or [None], runs=args.runs, out_dir=args.out,
+              overrides=_overrides(args.set))
     return 0
 
 
@@ -213,6 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
     r.add_argument("--output", action="append", default=[], metavar="NAME")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--reference", type=int, nargs="?", const=1024, default=None, metavar="N",
+                   help="also compare output ao with the cached ray-traced reference (N rays "
+                   "per pixel, default 1024): writes ao_error.png and compare.png")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     r.set_defaults(fn=cmd_render)
@@ -239,13 +287,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="show tracebacks")
     v.set_defaults(fn=cmd_validate)
 
-    b = sub.add_parser("bench", help="time graphs per stage on devices")
-    b.add_argument("scenes", nargs="*")
-    b.add_argument("--graph", action="append", default=[])
-    b.add_argument("--devices", default="all")
-    b.add_argument("--size", action="append", default=[])
-    b.add_argument("--runs", type=int, default=5)
-    b.add_argument("--out", default="out")
+    b = sub.add_parser("bench", help="time graphs per stage on devices",
+                       description="Time each stage of graphs on every OpenCL device (or those "
+                       "named) over a series of sizes; write bench.json and scaling.png and "
+                       "print a table with each device's name and driver version.")
+    b.add_argument("scenes", nargs="*", metavar="SCENE",
+                   help="scene files or packaged names (default demo)")
+    b.add_argument("--graph", action="append", default=[], metavar="GRAPH",
+                   help="graph to time (repeatable; default ssao)")
+    b.add_argument("--devices", default="all", metavar="all|SPEC,...",
+                   help="devices to time: all (default) or comma-separated cpu, gpu, P:D or "
+                   "parts of names")
+    b.add_argument("--size", action="append", default=[], metavar="WxH",
+                   help="image size (repeatable, a resolution series; default the scene's)")
+    b.add_argument("--runs", type=int, default=5, metavar="N",
+                   help="timed runs after one warm-up; median, min and max kept (default 5)")
+    b.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override a parameter in the graphs that have the node (repeatable)")
+    b.add_argument("--out", default="out", metavar="DIR",
+                   help="folder for bench.json and scaling.png (default ./out)")
     b.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     b.set_defaults(fn=cmd_bench)

@@ -83,6 +83,7 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
             # the device is the worker's own ($CLAO_DEVICE), so the job names none
             futures.append(client.submit(run_job, replace(job, device=None), ref,
                                          key=f"row-{job.id}", pure=False))
+        t_submit = time.perf_counter()
         kinds = {f.key: "ref" for f in ref_futures.values()}
         for fut in as_completed(list(ref_futures.values()) + futures):
             value = fut.result()
@@ -90,7 +91,9 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
                 on_reference(value)
             else:
                 on_row(value)
-        return {"workers": workers, "cluster_startup_ms": startup_ms}
+        return {"worker_names": workers, "cluster_startup_ms": startup_ms,
+                "compute_wall_ms": (time.perf_counter() - t_submit) * 1e3,
+                "slots": len(workers)}
     finally:
         client.close()
         if cluster is not None:

@@ -91,14 +91,18 @@ def scaling_plot(rows: list[dict], path: str | Path) -> None:
             pts = [p for p in pts if p[1] > 0]
             if not pts:
                 continue
-            label = node if len(devices) == 1 else f"{node} · {device} ({driver})"
+            host = any(r["clock"] == "host" for r in mine if r["node"] == node)
+            name = node + (" (host)" if host else "")
+            label = name if len(devices) == 1 else f"{name} · {device} (driver {driver})"
             ax.plot(*zip(*pts), marker=MARKERS[devices.index(device) % len(MARKERS)],
                     color=cmap(nodes.index(node) % 10), label=label)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("pixels per frame")
         ax.set_ylabel("median time per frame (ms; device, host for host stages)")
-        title = graph if len(devices) != 1 else f"{graph} — {devices[0]}"
+        drivers = sorted({s[1] for s in series})
+        title = graph if len(devices) != 1 else \
+            f"{graph} — {devices[0]} (driver {', '.join(drivers)})"
         ax.set_title(title, fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)

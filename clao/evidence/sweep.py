@@ -664,10 +664,12 @@ def write_outputs(out_dir: Path, rows: list[dict], spec: SweepSpec, plan: SweepP
     refs = sorted(references, key=lambda r: (str(r.get("scene")), r.get("camera", 0)))
     n_new = meta.get("new_rows", 0)
     overhead = None
-    if n_new and meta.get("scheduler") is None and spec.workers >= 1:
-        slots = max(1, spec.workers * max(1, len(meta.get("devices") or [None])))
+    if n_new and "compute_wall_ms" in meta:
+        # Dask's cost per task: the cluster's busy time (wall from submission to the last
+        # result, times its slots) less what the tasks themselves took, per task
         ref_ms = sum(r.get("ms", 0) for r in references if not r.get("cached"))
-        overhead = (meta["wall_ms"] * slots - meta["task_wall_ms"] - ref_ms) / n_new
+        overhead = (meta["compute_wall_ms"] * meta["slots"] - meta["task_wall_ms"]
+                    - ref_ms) / n_new
     doc = {"provenance": prov,
            "spec": {"scenes": spec.scenes, "graphs": spec.graphs, "grid": spec.grid,
                     "sizes": [None if s is None else list(s) for s in spec.sizes],
