@@ -21,9 +21,10 @@ def error_limit(error: np.ndarray, mask: np.ndarray) -> float:
 
 def _error_axes(ax, fig, error, mask, lim):
     import numpy.ma as ma
-    img = ax.imshow(ma.masked_where(mask <= 0.5, error), cmap="RdBu_r", vmin=-lim, vmax=lim,
+    import matplotlib
+    cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="0.6")   # background grey
+    img = ax.imshow(ma.masked_where(mask <= 0.5, error), cmap=cmap, vmin=-lim, vmax=lim,
                     interpolation="nearest")
-    img.cmap.set_bad("0.6")
     bar = fig.colorbar(img, ax=ax, fraction=0.046, pad=0.03)
     bar.set_label("technique − reference (AO; + too bright)")
     ax.set_axis_off()

@@ -1,0 +1,195 @@
+"""`clao sweep` end to end on a tiny size, resume after a kill, bad grids, the Python API."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import clao
+from clao.cli import main
+from clao.evidence.metrics import compare
+from clao.evidence.reference import ReferenceCache
+
+SIZE = "32x18"
+FAST = ["--size", SIZE, "--reference-samples", "16", "--runs", "1", "--workers", "0",
+        "--no-progress"]
+
+TWO_CAMERAS = """cameras:
+  - {position: [2.0, 1.5, 3.0], look_at: [0, 0.4, 0], fov_y: 50}
+  - {position: [-2.5, 1.0, 2.0], look_at: [0, 0.4, 0], fov_y: 60, near: 0.1, far: 50}
+image: {width: 32, height: 18}
+objects:
+  - {primitive: plane, size: [6, 6]}
+  - {primitive: box, extents: [0.8, 0.8, 0.8], transform: {translate: [0, 0.4, 0]}}
+  - {primitive: sphere, radius: 0.3, subdivisions: 2, transform: {translate: [0.8, 0.3, 0.3]}}
+"""
+
+
+@pytest.fixture(autouse=True)
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def test_tiny_sweep_end_to_end(tmp_path, capsys):
+    out = tmp_path / "sw"
+    rc = main(["sweep", "demo", "--graph", "ssao", "--grid", "ssao.samples=4,8",
+               "--grid", "blur_x.radius=0,2", *FAST, "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    for name in ("sweep.csv", "sweep.json", "sweep.md", "pareto.png", "rows.jsonl"):
+        assert (out / name).is_file(), name
+    doc = json.loads((out / "sweep.json").read_text())
+    rows = doc["rows"]
+    assert len(rows) == 4
+    assert {(r["params"]["ssao.samples"], r["params"]["blur_x.radius"]) for r in rows} == \
+        {(4, 0), (4, 2), (8, 0), (8, 2)}
+    for r in rows:
+        assert r["size"] == SIZE and r["technique"] == "ssao" and r["ao_node"] == "ssao"
+        assert r["radius"] == 0.5 and r["reference_samples"] == 16
+        assert r["time_ms"] > 0 and set(r["stage_ms"]) == {"ssao", "blur_x", "blur_y"}
+        assert r["time_ms"] == pytest.approx(sum(r["stage_ms"].values()), rel=0.5)
+        assert 0 < r["rmse"] < 1 and 0 <= r["mae"] <= r["rmse"] and -1 < r["bias"] < 1
+        assert r["rmse_corrected"] <= r["rmse"] and r["noise_floor"] > 0
+        assert r["driver"] and r["device"] and r["worker"] == "local"
+    prov = doc["provenance"]
+    assert prov["clao_version"] == clao.__version__ and prov["kernel_sources_hash"]
+    assert prov["devices"][0]["driver"]
+    assert len(doc["references"]) == 1 and not doc["references"][0]["cached"]
+    with open(out / "sweep.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == 4 and "ssao.samples" in table[0] and "ms:ssao" in table[0]
+    md = (out / "sweep.md").read_text()
+    assert "Pareto" in md and "| ssao |" in md
+    png = (out / "pareto.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert clao.load_sweep(out) == rows
+    # the row's metrics are those of the same render against the cached reference
+    r = next(x for x in rows if x["params"] == {"ssao.samples": 8, "blur_x.radius": 2})
+    ref = ReferenceCache().get(r["reference_key"])
+    res = clao.render("demo", "ssao", size=(32, 18), outputs=["ao"],
+                      overrides={"ssao.samples": 8, "blur_x.radius": 2})
+    m = compare(res.outputs["ao"], ref.ao, ref.mask)
+    for k in ("mae", "rmse", "ssim", "bias"):
+        assert r[k] == pytest.approx(m[k], rel=1e-9, abs=1e-12)
+
+    # a second sweep hits the cached reference; --resume then skips everything
+    rc = main(["sweep", "demo", "--graph", "ssao", "--grid", "ssao.samples=4,8",
+               "--grid", "blur_x.radius=0,2", *FAST, "--out", str(out), "--resume"])
+    assert rc == 0
+    assert "4 already done" in capsys.readouterr().out
+    assert len((out / "rows.jsonl").read_text().splitlines()) == 4
+    assert clao.load_sweep(out) == rows
+
+
+def test_python_api_and_cameras(tmp_path):
+    scene = tmp_path / "two.yaml"
+    scene.write_text(TWO_CAMERAS)
+    rows = clao.sweep([str(scene)], graphs=["ssao"], grid={"ssao.radius": [0.3, 0.6]},
+                      reference_samples=8, runs=1, out_dir=tmp_path / "api")
+    assert len(rows) == 4                     # 2 cameras x 2 radii
+    assert sorted((r["camera"], r["radius"]) for r in rows) == \
+        [(0, 0.3), (0, 0.6), (1, 0.3), (1, 0.6)]
+    # each camera and radius has its own reference: the reference's max_distance is the
+    # technique's radius
+    assert len({r["reference_key"] for r in rows}) == 4
+    doc = json.loads((tmp_path / "api" / "sweep.json").read_text())
+    assert sorted(x["max_distance"] for x in doc["references"]) == [0.3, 0.3, 0.6, 0.6]
+    assert clao.load_sweep(tmp_path / "api") == rows
+
+
+def test_sweep_file(tmp_path):
+    (tmp_path / "two.yaml").write_text(TWO_CAMERAS)
+    (tmp_path / "s.yaml").write_text(
+        "scenes: [two.yaml]\ngraphs: [ssao]\ngrid: {ssao.samples: [4, 8]}\nsizes: [24x16]\n"
+        "runs: 1\nreference_samples: 8\n")
+    out = tmp_path / "o"
+    assert main(["sweep", str(tmp_path / "s.yaml"), "--workers", "0", "--no-progress",
+                 "--out", str(out)]) == 0
+    rows = clao.load_sweep(out)
+    assert len(rows) == 4 and {r["size"] for r in rows} == {"24x16"}
+
+
+def test_default_grid_comes_from_the_tuning_space(tmp_path):
+    from clao.evidence.sweep import SweepSpec, plan_sweep
+    from clao.stages.base import tuning_space
+    from clao.stages.ssao import SSAOParams
+    plan = plan_sweep(SweepSpec(graphs=["ssao"], sizes=[(16, 8)]))
+    space = tuning_space(SSAOParams)["samples"]
+    values = sorted(dict(j.overrides)["ssao.samples"] for j in plan.jobs)
+    assert len(values) == 4 and values[0] == space["low"] and values[-1] == space["high"]
+
+
+@pytest.mark.parametrize("grid,words", [
+    (["--grid", "nosuch.samples=1,2"], ["no graph being swept has a node 'nosuch'"]),
+    (["--grid", "ssao.sampels=1,2"], ["no parameter 'sampels'", "samples"]),
+    (["--grid", "ssao.samples=8,0"], ["ssao.samples", "value 0"]),
+    (["--grid", "ssao.radius=-1"], ["ssao.radius", "value -1"]),
+    (["--grid", "ssao.samples="], ["empty"]),
+    (["--grid", "ssao.samples"], ["NODE.PARAM=V1,V2"]),
+    (["--runs", "0"], ["runs must be at least 1"]),
+])
+def test_bad_grids_exit_2(tmp_path, capsys, grid, words):
+    out = tmp_path / "bad"
+    rc = main(["sweep", "demo", "--graph", "ssao", *FAST, *grid, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert "Traceback" not in err and err.count("\n") == 1
+    for w in words:
+        assert w in err
+    assert not out.exists()
+
+
+def test_bad_sweep_file_names_the_line(tmp_path, capsys):
+    f = tmp_path / "s.yaml"
+    f.write_text("scenes: [demo]\ngraphs: [ssao]\ngrid:\n  ssao.samples: []\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{f}:4:" in err and "empty" in err
+    f.write_text("scenes: [demo]\ngraphs: [ssao]\ngrid:\n  ssao.samples: [4, 5000]\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert f"{f}:4:" in capsys.readouterr().err
+    f.write_text("scenes: [demo]\ngrids: {}\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert "did you mean 'grid'" in capsys.readouterr().err
+
+
+def test_resume_after_a_killed_sweep(tmp_path, cache):
+    """Kill a sweep (SIGKILL, as a crash) after some rows are committed; --resume keeps
+    them as they were and runs only the rest."""
+    out = tmp_path / "killed"
+    args = [sys.executable, "-m", "clao", "sweep", "demo", "--graph", "ssao",
+            "--grid", "ssao.samples=3,5,7,9,11,13,15,17", *FAST, "--out", str(out)]
+    env = dict(os.environ, CLAO_CACHE=str(cache))
+    proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    log = out / "rows.jsonl"
+    deadline = time.monotonic() + 240
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log.is_file() and len(log.read_text().splitlines()) >= 2:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the sweep finished before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    before = [json.loads(x) for x in log.read_text().splitlines()]
+    assert 2 <= len(before) < 8
+    assert not (out / "sweep.json").exists()         # killed: nothing but committed rows
+    rc = subprocess.run(args + ["--resume"], env=env, capture_output=True, text=True)
+    assert rc.returncode == 0, rc.stderr
+    assert f"({len(before)} already done)" in rc.stdout
+    rows = clao.load_sweep(out)
+    assert sorted(r["params"]["ssao.samples"] for r in rows) == [3, 5, 7, 9, 11, 13, 15, 17]
+    kept = {r["id"]: r for r in rows}
+    for r in before:                                  # the killed run's rows, untouched
+        assert kept[r["id"]] == r and r["worker_pid"] == proc.pid
+    assert len({r["worker_pid"] for r in rows}) == 2
