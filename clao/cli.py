@@ -105,10 +105,13 @@ def render_against_reference(args, scene, graph, result, dev) -> None:
     params = graph.validated_params(_overrides(args.set))
     _, _, radius = ao_radius(graph, params)
     gnode = gbuffer_node(graph)
+    import dataclasses
     w, h = result.report["size"]
-    seen = scene if (w, h) == (scene.width, scene.height) else \
-        __import__("dataclasses").replace(scene, width=w, height=h)
-    req = ReferenceRequest(str(args.scene), int(getattr(args, "camera", 0) or 0), (w, h),
+    camera = int(getattr(args, "camera", 0) or 0)        # the view the render used
+    seen = scene.with_camera(camera) if camera else scene
+    if (w, h) != (seen.width, seen.height):
+        seen = dataclasses.replace(seen, width=w, height=h)
+    req = ReferenceRequest(str(args.scene), camera, (w, h),
                            graph.nodes[gnode].stage,
                            tuple(sorted(params[gnode].model_dump().items())), radius,
                            args.reference).with_key(seen)

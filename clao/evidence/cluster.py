@@ -38,10 +38,15 @@ def worker_specs(devices: list[str | None], per_device: int) -> dict:
 
 
 def local_cluster(devices: list[str | None], per_device: int):
+    """A SpecCluster whose scheduler hands every ready task to the workers at once
+    (`worker-saturation: inf`): a worker then starts its next render the moment one ends,
+    instead of waiting a scheduler round trip — renders are short and all alike."""
+    import dask
     from distributed import Scheduler, SpecCluster
     scheduler = {"cls": Scheduler, "options": {"dashboard_address": None}}
-    return SpecCluster(workers=worker_specs(devices, per_device), scheduler=scheduler,
-                       silence_logs=40, name="clao-sweep")
+    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf")}):
+        return SpecCluster(workers=worker_specs(devices, per_device), scheduler=scheduler,
+                           silence_logs=40, name="clao-sweep")
 
 
 def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | None],
@@ -55,16 +60,30 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
 
     from .jobs import reference_task, run_job
 
+    from ..errors import EnvironmentProblem
+
     t0 = time.perf_counter()
     cluster = None
     if scheduler:
-        client = Client(scheduler, timeout="30s")
+        try:
+            client = Client(scheduler, timeout="30s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise EnvironmentProblem(f"cannot reach the Dask scheduler at {scheduler} ({exc})",
+                                     fix="start one with `dask scheduler` and give its "
+                                     "tcp://HOST:PORT, or leave --scheduler out for a local "
+                                     "cluster") from None
     else:
         cluster = local_cluster(devices, per_device)
         client = Client(cluster)
     try:
         expected = 1 if scheduler else len(worker_specs(devices, per_device))
-        client.wait_for_workers(expected, timeout=120)
+        try:
+            client.wait_for_workers(expected, timeout=120)
+        except TimeoutError:
+            raise EnvironmentProblem(f"no Dask worker joined within 120 s (wanted {expected})",
+                                     fix="start workers with `clao-worker ADDRESS` (or `dask "
+                                     "worker ADDRESS --nthreads 1`), CLAO_DEVICE set per "
+                                     "GPU") from None
         startup_ms = (time.perf_counter() - t0) * 1e3
         workers = sorted(str(w["name"]) for w in client.scheduler_info()["workers"].values())
         ref_futures = {}
@@ -86,7 +105,17 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
         t_submit = time.perf_counter()
         kinds = {f.key: "ref" for f in ref_futures.values()}
         for fut in as_completed(list(ref_futures.values()) + futures):
-            value = fut.result()
+            try:
+                value = fut.result()
+            except RuntimeError as exc:
+                if "deserializ" in str(exc).lower():
+                    raise EnvironmentProblem(
+                        "the Dask scheduler or a worker cannot load clao's tasks "
+                        f"({str(exc).splitlines()[0]})",
+                        fix="install clao (the same version) where the scheduler and the "
+                            "workers run; start the scheduler with that Python's "
+                            "`dask scheduler`") from None
+                raise
             if kinds.get(fut.key) == "ref":
                 on_reference(value)
             else:

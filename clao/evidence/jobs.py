@@ -116,6 +116,7 @@ def run_job(job: Job, reference: Reference) -> dict:
     from ..device import get_device
 
     t0 = time.perf_counter()
+    started_at = time.time()
     scene = load_scene_cached(job.scene, job.camera)
     graph = load_graph_cached(job.graph)
     overrides = dict(job.overrides)
@@ -166,6 +167,7 @@ def run_job(job: Job, reference: Reference) -> dict:
         "reference_key": reference.key, "reference_samples": reference.meta.get("samples"),
         "reference_stage": reference.meta.get("stage"),
         "wall_ms": (time.perf_counter() - t0) * 1e3,
+        "started_at": started_at, "finished_at": time.time(),
     }
     row.update(job.labels)
     return row

@@ -311,7 +311,6 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
     """Check the whole spec (graphs, scenes, grid, values) and expand it into jobs, before
     any device work. Bad input raises `UserError` (exit 2)."""
     from ..graph.spec import load_graph
-    from ..scene import load_scene
     check_spec(spec)
     graph_names = spec.graphs if spec.graphs is not None else _technique_graphs()
     if not graph_names:
@@ -338,7 +337,7 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
     for s in spec.scenes:
         path = Path(s)
         source = str(path.resolve()) if path.is_file() else s
-        scenes[source] = load_scene(source)
+        scenes[source] = load_scene_cached(source, 0)
     jobs, refs = [], {}
     for source, scene in scenes.items():
         for cam in range(len(scene.cameras)):
@@ -504,6 +503,10 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
         if rows:
             write_outputs(out, rows, spec, plan, list(ref_records.values()), meta)
     echo(f"wrote {', '.join(str(out / f) for f in OUTPUT_FILES)}")
+    noisy = sum(bool(r.get("floor_warning")) for r in rows)
+    if noisy:
+        print(f"clao: warning: in {noisy} of {len(rows)} rows the reference's noise floor "
+              "exceeds half the row's RMSE; raise --reference-samples", file=sys.stderr)
     return rows
 
 
