@@ -62,7 +62,7 @@ def cmd_render(args) -> int:
     parse_size(args.size)
     scene = load_scene(args.scene)
     make_plan(graph, args.output or None, scene.effects)
-    check_reference_request(args)
+    check_reference_request(args, graph)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
@@ -81,16 +81,23 @@ def cmd_render(args) -> int:
     for item in rep.get("not_written", []):
         print(f"not written: {item['output']} ({item['reason']})")
     print(f"wrote {out / 'report.json'}")
-    if args.reference:
+    if args.reference is not None:
         render_against_reference(args, scene, graph, result, dev)
     return 0
 
 
-def check_reference_request(args) -> None:
-    """`--reference` needs the AO output; checked before any work."""
-    if args.reference and args.output and "ao" not in args.output:
+def check_reference_request(args, graph) -> None:
+    """`--reference` needs the AO output and an AO radius; checked before any work."""
+    if args.reference is None:
+        return
+    from .evidence.reference import ao_radius
+    if args.reference < 1:
+        raise UserError(f"--reference {args.reference}: needs at least one ray per pixel",
+                        fix="give --reference N with N ≥ 1 (default 1024)")
+    if args.output and "ao" not in args.output:
         raise UserError("--reference compares output `ao`, which --output leaves out",
                         fix="add --output ao")
+    ao_radius(graph, graph.validated_params(_overrides(args.set)))
 
 
 def render_against_reference(args, scene, graph, result, dev) -> None:
