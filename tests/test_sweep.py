@@ -193,3 +193,26 @@ def test_resume_after_a_killed_sweep(tmp_path, cache):
     for r in before:                                  # the killed run's rows, untouched
         assert kept[r["id"]] == r and r["worker_pid"] == proc.pid
     assert len({r["worker_pid"] for r in rows}) == 2
+
+
+def test_ctrl_c_writes_what_is_done(tmp_path, cache):
+    """SIGINT (Ctrl-C) mid-sweep: exit 130, and the outputs hold the committed rows."""
+    out = tmp_path / "interrupted"
+    args = [sys.executable, "-m", "clao", "sweep", "demo", "--graph", "ssao",
+            "--grid", "ssao.samples=19,21,23,25,27,29", *FAST, "--out", str(out)]
+    proc = subprocess.Popen(args, env=dict(os.environ, CLAO_CACHE=str(cache)),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log = out / "rows.jsonl"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        if log.is_file() and log.read_text().count("\n") >= 1:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the sweep finished before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    committed = [json.loads(x) for x in log.read_text().splitlines()]
+    assert clao.load_sweep(out) == committed and 1 <= len(committed) < 6
+    assert (out / "sweep.csv").read_text().count("\n") == len(committed) + 1
