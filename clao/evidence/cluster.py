@@ -21,19 +21,33 @@ from typing import Callable
 WORKER_PREFIX = "clao"
 
 
+FAST = "clao-gpu"      # a Dask resource that GPU workers of a local cluster hold
+
+
+def _is_gpu(spec: str | None) -> bool:
+    from ..device import get_device
+    try:
+        return get_device(spec).type == "GPU"
+    except Exception:     # a worker's device is its own business; the client may lack it
+        return False
+
+
 def worker_specs(devices: list[str | None], per_device: int) -> dict:
     """SpecCluster worker specs: `per_device` single-threaded Nannies per device, named
-    `clao-<device>-<slot>`, each with its own `CLAO_DEVICE`."""
+    `clao-<device>-<slot>`, each with its own `CLAO_DEVICE`. GPU workers hold the resource
+    `clao-gpu`, so that references (the long tasks) run on the fastest device present."""
     from distributed import Nanny
     specs = {}
     for d, dev in enumerate(devices or [None]):
         env = {"CLAO_DEVICE": dev} if dev else {}
         env.update({"OMP_NUM_THREADS": "1"})
+        resources = {FAST: 1} if _is_gpu(dev) else {}
         for slot in range(max(1, per_device)):
             name = f"{WORKER_PREFIX}-{(dev or 'default').replace(':', '.')}-{slot}"
             specs[name] = {"cls": Nanny,
                            "options": {"nthreads": 1, "env": env, "name": name,
-                                       "memory_limit": 0, "silence_logs": 40}}
+                                       "memory_limit": 0, "silence_logs": 40,
+                                       "resources": resources}}
     return specs
 
 
@@ -86,10 +100,13 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
                                      "GPU") from None
         startup_ms = (time.perf_counter() - t0) * 1e3
         workers = sorted(str(w["name"]) for w in client.scheduler_info()["workers"].values())
+        has_gpu = any(FAST in (w.get("resources") or {})
+                      for w in client.scheduler_info()["workers"].values())
         ref_futures = {}
         for key, req in missing.items():
             ref_futures[key] = client.submit(reference_task, req, key=f"reference-{key[:16]}",
-                                             pure=False)
+                                             pure=False,
+                                             resources={FAST: 1} if has_gpu else None)
         scattered = {}
         futures = []
         for job in jobs:
