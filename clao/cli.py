@@ -334,7 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--grid", action="append", default=[], metavar="NODE.PARAM=V1,V2,...",
                     help="values of one parameter (repeatable; applies to every graph with "
                     "that node; `auto` takes 4 values of the declared tuning range; default: "
-                    "the AO node's first integer tuning parameter, auto)")
+                    "the AO node's first tunable integer range or preset, auto)")
     sw.add_argument("--size", action="append", default=[], metavar="WxH",
                     help="image size (repeatable; default each scene's own)")
     sw.add_argument("--device", default=None, metavar="SPEC[,SPEC...]|all",

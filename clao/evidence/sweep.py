@@ -231,20 +231,33 @@ def auto_values(params_cls, param: str, n: int = AUTO_SETTINGS) -> list:
     if "choices" in space:
         return list(space["choices"])
     lo, hi = space["low"], space["high"]
-    ann = params_cls.model_fields[param].annotation
     pts = np.geomspace(lo, hi, n) if space["log"] and lo > 0 else np.linspace(lo, hi, n)
-    if ann is int or (isinstance(lo, int) and isinstance(hi, int)):
+    if _is_int(params_cls.model_fields[param].annotation) or (isinstance(lo, int) and
+                                                               isinstance(hi, int)):
         return sorted({int(round(v)) for v in pts})
     return [float(f"{v:.4g}") for v in pts]
 
 
+def _is_int(annotation) -> bool:
+    """int, or Optional[int] / int | None."""
+    import typing
+    if annotation is int:
+        return True
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    return len(args) == 1 and args[0] is int
+
+
 def default_grid(graph) -> dict[str, list]:
-    """Without a grid: the AO node's first integer tuning parameter (stage declaration
-    order) over `AUTO_SETTINGS` values of its range; nothing when it declares none."""
+    """Without a grid: the AO node's first tunable parameter (stage declaration order)
+    that is an integer range (over `AUTO_SETTINGS` values of it) or a list of choices other
+    than on/off (a quality preset: every choice); nothing when it declares none."""
     node = ao_node(graph)
     cls = graph.nodes[node].stage_cls.Params
     for name, space in tuning_space(cls).items():
-        if "low" in space and cls.model_fields[name].annotation is int:
+        integer_range = "low" in space and _is_int(cls.model_fields[name].annotation)
+        presets = "choices" in space and len(space["choices"]) > 1 and \
+            not all(isinstance(c, bool) for c in space["choices"])
+        if integer_range or presets:
             return {f"{node}.{name}": auto_values(cls, name)}
     return {}
 
