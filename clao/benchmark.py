@@ -56,8 +56,7 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
               overrides=None, echo=print, plot: bool = True) -> list[dict]:
     """Time every device × scene × size × graph; write bench.json (+ scaling.png); return
     the rows."""
-    from .evidence.provenance import cpu_model, git_commit
-    from . import __version__
+    from .evidence.provenance import row_provenance
     check_runs(runs)
     overrides = dict(overrides or {})
     graph_specs = [load_graph(g) for g in graphs]
@@ -120,8 +119,7 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
                             "rays_per_s": rays / secs if rays is not None and secs > 0
                             else None,
                             "params": {k: v for k, v in rep_params(first.report, node).items()},
-                            "clao_version": __version__, "git_commit": git_commit(),
-                            "cpu_model": cpu_model()})
+                            **row_provenance()})
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out, prefix=".bench.", suffix=".tmp")

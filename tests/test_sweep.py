@@ -59,6 +59,8 @@ def test_tiny_sweep_end_to_end(tmp_path, capsys):
         assert 0 < r["rmse"] < 1 and 0 <= r["mae"] <= r["rmse"] and -1 < r["bias"] < 1
         assert r["rmse_corrected"] <= r["rmse"] and r["noise_floor"] > 0
         assert r["driver"] and r["device"] and r["worker"] == "local"
+        assert r["clao_version"] == clao.__version__ and r["kernel_sources_hash"]
+        assert r["cpu_model"]
     prov = doc["provenance"]
     assert prov["clao_version"] == clao.__version__ and prov["kernel_sources_hash"]
     assert prov["devices"][0]["driver"]

@@ -169,6 +169,8 @@ def run_job(job: Job, reference: Reference) -> dict:
         "wall_ms": (time.perf_counter() - t0) * 1e3,
         "started_at": started_at, "finished_at": time.time(),
     }
+    from .provenance import row_provenance
+    row.update(row_provenance())
     row.update(job.labels)
     return row
 

@@ -49,3 +49,11 @@ def provenance(devices=()) -> dict:
             "reference_estimator": estimator_version(), "cpu_model": cpu_model(),
             "python": platform.python_version(), "host": platform.node(),
             "devices": [device_record(d) for d in devices]}
+
+
+def row_provenance() -> dict:
+    """What every row carries about the code and host that made it."""
+    from .. import __version__
+    from .reference import kernel_sources_hash
+    return {"clao_version": __version__, "git_commit": git_commit(),
+            "kernel_sources_hash": kernel_sources_hash(), "cpu_model": cpu_model()}

@@ -547,7 +547,8 @@ CSV_COLUMNS = ("scene", "camera", "size", "graph", "technique", "ao_stage", "rad
                "time_ms", "gbuffer_ms", "mae", "rmse", "rmse_corrected", "noise_floor",
                "floor_warning", "psnr", "ssim", "bias", "device", "driver", "platform",
                "worker", "worker_pid", "host", "runs", "seed", "wall_ms", "reference_samples",
-               "reference_stage", "reference_key", "id")
+               "reference_stage", "reference_key", "clao_version", "git_commit",
+               "kernel_sources_hash", "cpu_model", "id")
 
 
 def rows_to_csv(rows: list[dict], grid_keys: Iterable[str]) -> str:
