@@ -218,3 +218,28 @@ def test_ctrl_c_writes_what_is_done(tmp_path, cache):
     committed = [json.loads(x) for x in log.read_text().splitlines()]
     assert clao.load_sweep(out) == committed and 1 <= len(committed) < 6
     assert (out / "sweep.csv").read_text().count("\n") == len(committed) + 1
+
+
+def test_scene_cameras_list(tmp_path):
+    from clao.errors import SceneError
+    from clao.scene import load_scene
+    f = tmp_path / "two.yaml"
+    f.write_text(TWO_CAMERAS)
+    scene = load_scene(f)
+    assert len(scene.cameras) == 2 and scene.camera is scene.cameras[0]
+    second = scene.with_camera(1)
+    assert second.camera.fov_y == 60 and second.camera.far == 50
+    assert second.cache is scene.cache                  # geometry structures shared
+    with pytest.raises(SceneError, match="no camera 2"):
+        scene.with_camera(2)
+    f.write_text(TWO_CAMERAS.split("image:")[0].split("cameras:")[0] + "cameras: []\n")
+    with pytest.raises(SceneError):
+        load_scene(f)
+    assert len(load_scene("demo").cameras) == 1
+
+
+def test_scene_without_ao_is_refused(tmp_path, capsys):
+    f = tmp_path / "noao.yaml"
+    f.write_text("objects:\n  - {primitive: plane}\neffects: {ao: false}\n")
+    assert main(["sweep", str(f), "--graph", "ssao", *FAST, "--out", str(tmp_path / "o")]) == 2
+    assert "no AO to compare" in capsys.readouterr().err

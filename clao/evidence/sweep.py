@@ -351,6 +351,14 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
         path = Path(s)
         source = str(path.resolve()) if path.is_file() else s
         scenes[source] = load_scene_cached(source, 0)
+    from ..graph.plan import make_plan
+    for source, scene in scenes.items():
+        for gname, g in graphs.items():
+            dropped = make_plan(g, ["ao"], scene.effects).dropped_outputs
+            if "ao" in dropped:
+                raise UserError(f"scene {scene.name!r} gives graph {gname!r} no AO to "
+                                f"compare: {dropped['ao']}", file=scene.path,
+                                fix="sweep a scene with effects: {ao: true}")
     jobs, refs = [], {}
     for source, scene in scenes.items():
         for cam in range(len(scene.cameras)):
@@ -495,7 +503,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
         bar.update(1)
 
     try:
-        if spec.workers == 0 and not scheduler:
+        if not todo:
+            pass
+        elif spec.workers == 0 and not scheduler:
             run_inline(todo, missing, references, devices, on_reference, on_row, progress,
                        reference_device)
         else:
