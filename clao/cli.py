@@ -62,7 +62,7 @@ def cmd_render(args) -> int:
     parse_size(args.size)
     scene = load_scene(args.scene)
     make_plan(graph, args.output or None, scene.effects)
-    check_reference_request(args, graph)
+    check_reference_request(args)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
@@ -82,37 +82,45 @@ def cmd_render(args) -> int:
         print(f"not written: {item['output']} ({item['reason']})")
     print(f"wrote {out / 'report.json'}")
     if args.reference is not None:
-        render_against_reference(args, scene, graph, result, dev)
+        render_against_reference(args, result)
     return 0
 
 
-def check_reference_request(args, graph) -> None:
+def check_reference_request(args) -> None:
     """`--reference` needs the AO output and an AO radius; checked before any work."""
-    if args.reference is None:
+    if getattr(args, "reference", None) is None:
         return
     from .evidence.reference import ao_radius
+    from .graph.spec import load_graph
     if args.reference < 1:
         raise UserError(f"--reference {args.reference}: needs at least one ray per pixel",
                         fix="give --reference N with N ≥ 1 (default 1024)")
     if args.output and "ao" not in args.output:
         raise UserError("--reference compares output `ao`, which --output leaves out",
                         fix="add --output ao")
+    graph = load_graph(args.graph)
     ao_radius(graph, graph.validated_params(_overrides(args.set)))
 
 
-def render_against_reference(args, scene, graph, result, dev) -> None:
+def render_against_reference(args, result, scene=None, graph=None) -> None:
     """`clao render --reference [N]`: the cached ray-traced reference of the same scene,
-    camera, size and AO radius; writes ao_error.png and compare.png and prints metrics."""
+    camera, size and AO radius; writes ao_error.png and compare.png and prints metrics.
+    `scene` and `graph` are the render's (loaded again from `args` when not given)."""
+    import dataclasses
+
     from .evidence.images import write_error_images
     from .evidence.reference import (ReferenceRequest, ao_radius, fastest_device_spec,
                                      gbuffer_node, get_reference)
+    from .graph.spec import load_graph
+    from .scene import load_scene
+    scene = scene if scene is not None else load_scene(args.scene)
+    graph = graph if graph is not None else load_graph(args.graph)
     if "ao" not in result.outputs:
         raise UserError(f"graph {graph.name!r} produced no `ao` output to compare",
                         fix="use a graph with an `ao` output")
     params = graph.validated_params(_overrides(args.set))
     _, _, radius = ao_radius(graph, params)
     gnode = gbuffer_node(graph)
-    import dataclasses
     w, h = result.report["size"]
     camera = int(getattr(args, "camera", 0) or 0)        # the view the render used
     seen = scene.with_camera(camera) if camera else scene
