@@ -163,13 +163,19 @@ def test_bad_sweep_file_names_the_line(tmp_path, capsys):
     assert "did you mean 'grid'" in capsys.readouterr().err
 
 
+def _slow_env(cache):
+    """PoCL's kernel cache off: every combination (a new SAMPLES define) compiles its
+    kernel again, so a sweep lasts long enough to be interrupted mid-run."""
+    return dict(os.environ, CLAO_CACHE=str(cache), POCL_KERNEL_CACHE="0")
+
+
 def test_resume_after_a_killed_sweep(tmp_path, cache):
     """Kill a sweep (SIGKILL, as a crash) after some rows are committed; --resume keeps
     them as they were and runs only the rest."""
     out = tmp_path / "killed"
     args = [sys.executable, "-m", "clao", "sweep", "demo", "--graph", "ssao",
             "--grid", "ssao.samples=3,5,7,9,11,13,15,17", *FAST, "--out", str(out)]
-    env = dict(os.environ, CLAO_CACHE=str(cache))
+    env = _slow_env(cache)
     proc = subprocess.Popen(args, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     log = out / "rows.jsonl"
@@ -202,8 +208,8 @@ def test_ctrl_c_writes_what_is_done(tmp_path, cache):
     out = tmp_path / "interrupted"
     args = [sys.executable, "-m", "clao", "sweep", "demo", "--graph", "ssao",
             "--grid", "ssao.samples=19,21,23,25,27,29", *FAST, "--out", str(out)]
-    proc = subprocess.Popen(args, env=dict(os.environ, CLAO_CACHE=str(cache)),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(args, env=_slow_env(cache), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
     log = out / "rows.jsonl"
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:

@@ -524,13 +524,39 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
         meta.update(wall_ms=wall_ms, interrupted=interrupted, new_rows=len(new_rows),
                     task_wall_ms=float(sum(r["wall_ms"] for r in new_rows)))
         if rows:
-            write_outputs(out, rows, spec, plan, list(ref_records.values()), meta)
+            with deferred_interrupt():
+                write_outputs(out, rows, spec, plan, list(ref_records.values()), meta)
     echo(f"wrote {', '.join(str(out / f) for f in OUTPUT_FILES)}")
     noisy = sum(bool(r.get("floor_warning")) for r in rows)
     if noisy:
         print(f"clao: warning: in {noisy} of {len(rows)} rows the reference's noise floor "
               "exceeds half the row's RMSE; raise --reference-samples", file=sys.stderr)
     return rows
+
+
+class deferred_interrupt:
+    """Hold a Ctrl-C that arrives while the outputs are written, then raise it: the four
+    files always describe the same rows (each is also written atomically)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+        self.pending = False
+        self.previous = None
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._hold)
+        return self
+
+    def _hold(self, signum, frame):
+        self.pending = True
+
+    def __exit__(self, *exc):
+        import signal
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+        if self.pending and exc[0] is None:
+            raise KeyboardInterrupt
+        return False
 
 
 def run_inline(jobs, missing, references, devices, on_reference, on_row, progress,
