@@ -216,7 +216,9 @@ class Device:
         work-group this device cannot run it with: more work-items than
         CL_KERNEL_WORK_GROUP_SIZE or the device's per-dimension sizes, or other than the
         kernel's `reqd_work_group_size`."""
-        key = kernel.int_ptr
+        # keyed by the kernel object itself (held here), never by its address: a freed
+        # kernel's address is reused by the next one built, with other limits
+        key = kernel
         known = self._work_group_limits.get(key)
         if known is None:
             info = self.cl.kernel_work_group_info
