@@ -2,31 +2,192 @@
 occlusion queries — a second, independent reference for cross-checks and for machines
 without a good OpenCL device.
 
-Same directions (the numpy twin of sampling.h, bit-exact points), same origin offset, same
-outputs. Pixel chunks run on a thread per core (embreex releases the GIL).
+Same directions (the twin of sampling.h, bit-exact points), the same origin offset, the same
+reflection of directions below the geometric plane (`clao.reference.rtao`), same outputs.
+
+Speed: Embree's query costs ~100 ns a ray, so anything numpy does per ray (a dozen array
+passes over the hash, the mapping and the frame) costs more than the query itself. The
+per-ray arithmetic is therefore one compiled pass (numba, `nogil`): it writes a block of
+rays that fits in L2 into per-thread buffers, Embree answers them, the pass counts the
+unoccluded ones, and the next block reuses the buffers. Pixel chunks run on a thread per
+core, so one thread's ray generation overlaps the other's queries.
 """
 from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
-from ..reference.sampling import (hemisphere_cosine, hemisphere_uniform, onb_frisvad,
-                                  pixel_seeds, sobol_owen_2d)
+from ..reference.rtao import face_normals_toward
+from ..reference.sampling import hash_combine, onb_frisvad, pixel_seeds
 from . import register
 from .base import Image, RunContext, Stage
 from . import rtao as _rtao
 from .rtao import RTAO, RTAOParams
 
-PIXELS_PER_CHUNK = 4096
-RAYS_PER_QUERY = 1 << 16
+PIXELS_PER_CHUNK = 2048       # a thread's unit of work (progress and load balance)
+RAYS_PER_QUERY = 8192         # a block: 8192 x 32 B of rays and distances stay in L2
+
+U = np.uint64
+M32 = np.uint64(0xFFFFFFFF)
+
+@numba.njit(inline="always")
+def _reverse_bits32(x):
+    x = ((x >> U(1)) & U(0x55555555)) | ((x & U(0x55555555)) << U(1))
+    x = ((x >> U(2)) & U(0x33333333)) | ((x & U(0x33333333)) << U(2))
+    x = ((x >> U(4)) & U(0x0F0F0F0F)) | ((x & U(0x0F0F0F0F)) << U(4))
+    x = ((x >> U(8)) & U(0x00FF00FF)) | ((x & U(0x00FF00FF)) << U(8))
+    return ((x >> U(16)) | (x << U(16))) & M32
+
+
+@numba.njit(inline="always")
+def _laine_karras(x, seed):
+    x = (x + seed) & M32
+    x ^= (x * U(0x6C50B47C)) & M32
+    x ^= (x * U(0xB82F1E52)) & M32
+    x ^= (x * U(0xC7AFE638)) & M32
+    x ^= (x * U(0x8D22F6E6)) & M32
+    return x
+
+
+@numba.njit(inline="always")
+def _superset_parity(x):
+    """Bit k of the result: the XOR of the bits j of x whose 5-bit position j has every bit
+    of k (the zeta transform over subsets). Sobol's dimension 1 matrix is the Pascal matrix
+    mod 2, and by Lucas's theorem reverse_bits32(sobol_dim1(i)) is exactly this of i: five
+    steps instead of sampling.h's 32."""
+    x ^= (x & U(0xAAAAAAAA)) >> U(1)
+    x ^= (x & U(0xCCCCCCCC)) >> U(2)
+    x ^= (x & U(0xF0F0F0F0)) >> U(4)
+    x ^= (x & U(0xFF00FF00)) >> U(8)
+    x ^= (x & U(0xFFFF0000)) >> U(16)
+    return x
+
+
+@numba.njit(inline="always")
+def _sobol_owen_2d(index, seed_i, seed_x, seed_y):
+    """sampling.h `sobol_owen_2d` for one point: (u0, u1) float64, the twin's values.
+    Reversals that cancel are left out: nested_uniform_scramble(reverse_bits(i), s) is
+    reverse(LK(i, s)), and reverse(sobol_dim1(i)) is _superset_parity(i)."""
+    i = _reverse_bits32(_laine_karras(_reverse_bits32(index), seed_i))
+    x = _reverse_bits32(_laine_karras(i, seed_x))
+    y = _reverse_bits32(_laine_karras(_superset_parity(i), seed_y))
+    return (x >> U(8)) * (1.0 / 16777216.0), (y >> U(8)) * (1.0 / 16777216.0)
+
+
+# sin and cos of phi = 2 pi u: Cody-Waite reduction by pi/2 (q <= 4, so q * PIO2_HI is
+# exact) and Taylor polynomials on [-pi/4, pi/4] (truncation < 1e-16). Within an ulp or two
+# of libm's float64 values, so the float32 directions equal those of np.cos / np.sin (see
+# tests/test_rtao_embree.py); unlike libm calls the loop below vectorises.
+PIO2_HI = 1.57079632673412561417e+00
+PIO2_LO = 6.07710050650619224932e-11
+SIN_C1, SIN_C2, SIN_C3, SIN_C4, SIN_C5, SIN_C6, SIN_C7 = (
+    -1.0 / 6, 1.0 / 120, -1.0 / 5040, 1.0 / 362880, -1.0 / 39916800, 1.0 / 6227020800,
+    -1.0 / 1307674368000)
+COS_C1, COS_C2, COS_C3, COS_C4, COS_C5, COS_C6, COS_C7, COS_C8 = (
+    -1.0 / 2, 1.0 / 24, -1.0 / 720, 1.0 / 40320, -1.0 / 3628800, 1.0 / 479001600,
+    -1.0 / 87178291200, 1.0 / 20922789888000)
+
+
+@numba.njit(inline="always")
+def _cos_sin(phi):
+    q = np.floor(phi * (2.0 / np.pi) + 0.5)
+    x = (phi - q * PIO2_HI) - q * PIO2_LO
+    z = x * x
+    s = x * (1.0 + z * (SIN_C1 + z * (SIN_C2 + z * (SIN_C3 + z * (SIN_C4 + z * (
+        SIN_C5 + z * (SIN_C6 + z * SIN_C7)))))))
+    c = 1.0 + z * (COS_C1 + z * (COS_C2 + z * (COS_C3 + z * (COS_C4 + z * (
+        COS_C5 + z * (COS_C6 + z * (COS_C7 + z * COS_C8)))))))
+    # quadrant k: cos(phi) = (c, -s, -c, s)[k], sin(phi) = (s, c, -s, -c)[k]; blended with
+    # exact 0/1 and ±1 factors rather than branches, so that the caller's loop vectorises
+    k = np.int64(q)
+    odd = np.float64(k & 1)
+    even = 1.0 - odd
+    cos_sign = 1.0 - 2.0 * np.float64(((k + 1) >> 1) & 1)
+    sin_sign = 1.0 - 2.0 * np.float64((k >> 1) & 1)
+    return (even * c + odd * s) * cos_sign, (even * s + odd * c) * sin_sign
+
+
+@numba.njit(nogil=True, cache=True)
+def ao_rays(k0, k1, samples, cosine, far, origin, frame, geo_normal, seeds, tmin,
+            out_origin, out_dir, out_dist):
+    """Rays k0..k1 of a chunk (ray k: pixel k // samples, sample k % samples) into the
+    first k1 - k0 rows of the out_ buffers, as float32 Embree rays.
+
+    Per ray, in the order of the numpy twin: the point (sampling.h), the hemisphere mapping,
+    ω = l.x t + l.y b + l.z n in float64, the reflection below the geometric plane
+    (reference.rtao.reflect_below), float32; then the origin steps tmin along ω (embreex
+    counts hits at t = 0, bvh.h only t > 0) and the range shortens by as much.
+
+    Written so that LLVM vectorises the inner loop over a pixel's samples: per-pixel values
+    hoisted, selects instead of branches, and flat 1-D outputs with constant strides (2-D
+    indexing goes through run-time strides, which the vectoriser cannot interleave)."""
+    two_pi = 2.0 * np.pi
+    for p in range(k0 // samples, (k1 - 1) // samples + 1):
+        s_begin = max(k0 - p * samples, 0)
+        s_end = min(k1 - p * samples, samples)
+        seed_i, seed_x, seed_y = seeds[p, 0], seeds[p, 1], seeds[p, 2]
+        tx, ty, tz = frame[p, 0], frame[p, 1], frame[p, 2]
+        bx, by, bz = frame[p, 3], frame[p, 4], frame[p, 5]
+        nx, ny, nz = frame[p, 6], frame[p, 7], frame[p, 8]
+        gx, gy, gz = geo_normal[p, 0], geo_normal[p, 1], geo_normal[p, 2]
+        ox, oy, oz = origin[p, 0], origin[p, 1], origin[p, 2]
+        step = tmin[p]
+        dist = far - step
+        r0 = p * samples - k0 + s_begin
+        n = s_end - s_begin
+        od = out_dir.reshape(-1)[3 * r0:3 * (r0 + n)]
+        oo = out_origin.reshape(-1)[3 * r0:3 * (r0 + n)]
+        ot = out_dist[r0:r0 + n]
+        for j in range(n):
+            u0, u1 = _sobol_owen_2d(U(s_begin + j), seed_i, seed_x, seed_y)
+            lz_c = np.sqrt(max(1.0 - u0, 0.0))
+            rad_c = np.sqrt(u0)
+            lz_u = 1.0 - u0
+            rad_u = np.sqrt(max(1.0 - lz_u * lz_u, 0.0))
+            rad = rad_c if cosine else rad_u
+            lz = lz_c if cosine else lz_u
+            cos_phi, sin_phi = _cos_sin(two_pi * u1)
+            lx = rad * cos_phi
+            ly = rad * sin_phi
+            wx = lx * tx + ly * bx + lz * nx
+            wy = lx * ty + ly * by + lz * ny
+            wz = lx * tz + ly * bz + lz * nz
+            d = wx * gx + wy * gy + wz * gz
+            two_d = 2.0 * d if d < 0.0 else 0.0
+            dx = np.float32(wx - two_d * gx)
+            dy = np.float32(wy - two_d * gy)
+            dz = np.float32(wz - two_d * gz)
+            od[3 * j + 0] = dx
+            od[3 * j + 1] = dy
+            od[3 * j + 2] = dz
+            oo[3 * j + 0] = ox + dx * step
+            oo[3 * j + 1] = oy + dy * step
+            oo[3 * j + 2] = oz + dz * step
+            ot[j] = dist
+
+
+@numba.njit(nogil=True, cache=True)
+def count_unoccluded(k0, samples, hits, visible):
+    """visible[pixel] += 1 for each ray k0 + r whose query answered 'not occluded' (-1)."""
+    p = k0 // samples
+    sample = k0 - p * samples
+    for r in range(hits.shape[0]):
+        if hits[r] < 0:
+            visible[p] += 1.0
+        sample += 1
+        if sample == samples:
+            sample = 0
+            p += 1
 
 
 def ray_origins(p_view: np.ndarray, n_view: np.ndarray, scene):
-    """World-space origins offset along the normal, and world normals, as rtao.cl's
-    `rtao_origins`: the offset scales with |p|, |p_view| + |camera| and the vertices of the
-    triangle a camera ray through p hits."""
-    from ..embree import embree_scene
+    """World-space origins offset along the normal, world shading normals and geometric
+    normals, as rtao.cl's `rtao_origins`: the offset scales with |p|, |p_view| + |camera|
+    and the vertices of the triangle a camera ray through p hits; that triangle's face
+    normal, turned to the camera, is the geometric normal (0 where the ray finds none)."""
+    from ..embree import chunked_map, embree_scene
 
     inv = np.linalg.inv(scene.camera.view_matrix)
     rot = inv[:3, :3].astype(np.float32)
@@ -35,16 +196,26 @@ def ray_origins(p_view: np.ndarray, n_view: np.ndarray, scene):
     n = n_view.astype(np.float64) @ rot.T.astype(np.float64)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
     scale = np.maximum(np.abs(p).max(1), np.abs(p_view).max(1) + np.abs(cam).max())
+    ng = np.zeros_like(n)       # none found (or degenerate): no reflection
     if len(p) and scene.triangle_count:
+        es = embree_scene(scene)
         d = (p - cam).astype(np.float32)
-        hits = embree_scene(scene).run(np.ascontiguousarray(np.broadcast_to(cam, d.shape)), d,
-                                       query="INTERSECT", output=1)
-        prim = hits["primID"]
-        ok = (prim >= 0) & (hits["tfar"] < 2.0)
-        tri_mag = np.abs(scene.triangles()[prim[ok]]).reshape(-1, 9).max(1)
-        scale[ok] = np.maximum(scale[ok], tri_mag)
+        eye = np.ascontiguousarray(np.broadcast_to(cam, d.shape))
+        prim = np.concatenate(chunked_map(
+            lambda s, e: _camera_hits(es, eye[s:e], d[s:e]), len(d)))
+        ok = prim >= 0
+        tris = scene.triangles()[prim[ok]]
+        scale[ok] = np.maximum(scale[ok], np.abs(tris).reshape(-1, 9).max(1))
+        tris = tris.astype(np.float64)
+        ng[ok] = face_normals_toward(tris[:, 0], tris[:, 1], tris[:, 2], cam.astype(np.float64))
     org = p + (n * (scale * _rtao.ORIGIN_OFFSET)[:, None]).astype(np.float32)
-    return org.astype(np.float32), n
+    return org.astype(np.float32), n, ng
+
+
+def _camera_hits(es, eye, d):
+    """Primitive ids of the camera rays toward the G-buffer points (-1 where none at t < 2)."""
+    hits = es.run(eye, d, query="INTERSECT", output=1)
+    return np.where(hits["tfar"] < 2.0, hits["primID"], -1)
 
 
 def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=math.inf,
@@ -55,35 +226,37 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
     es = embree_scene(scene)
     h, w = depth.shape
     flat = np.flatnonzero(np.isfinite(depth.reshape(-1)) & (depth.reshape(-1) > 0))
-    org, n = ray_origins(position.reshape(-1, 3)[flat], normal.reshape(-1, 3)[flat], scene)
+    org, n, ng = ray_origins(position.reshape(-1, 3)[flat], normal.reshape(-1, 3)[flat], scene)
     t, b = onb_frisvad(n)
-    seeds = pixel_seeds(w * h, seed)[flat]
-    mapping = hemisphere_cosine if weighting == "cosine" else hemisphere_uniform
+    frame = np.ascontiguousarray(np.concatenate([t, b, n], axis=1))       # (P, 9) float64
+    with np.errstate(over="ignore"):
+        ps = pixel_seeds(w * h, seed)[flat]
+        seeds = np.stack([hash_combine(ps, 0x5BD1E995), hash_combine(ps, 1),
+                          hash_combine(ps, 2)], axis=1).astype(np.uint64)
+    ng = np.ascontiguousarray(ng)
     far = np.float32(max_distance if math.isfinite(max_distance) else np.inf)
     visible = np.zeros(len(flat), np.float64)
     tmin = (np.abs(org).max(1) * 2.0 ** -22).astype(np.float32) if len(org) else \
         np.zeros(0, np.float32)
+    cosine = weighting == "cosine"
 
     def work(start, stop):
-        count = np.zeros(stop - start, np.float64)
-        group = max(1, RAYS_PER_QUERY // (stop - start))
-        o = org[start:stop]
-        for s0 in range(0, samples, group):
-            idx = np.arange(s0, min(s0 + group, samples), dtype=np.uint32)[:, None]
-            u = sobol_owen_2d(idx, seeds[None, start:stop])          # (G, P, 2)
-            loc = mapping(u)
-            d = (loc[..., 0:1] * t[start:stop] + loc[..., 1:2] * b[start:stop]
-                 + loc[..., 2:3] * n[start:stop]).astype(np.float32).reshape(-1, 3)
-            oo = np.broadcast_to(o, (len(idx),) + o.shape).reshape(-1, 3)
-            # embreex counts hits at t = 0, bvh.h only t > 0: a ray starting exactly in
-            # another surface's plane (a crease) would be blocked here only; step a few
-            # ulps along the ray first so both references share the t > 0 convention
-            step = np.repeat(tmin[start:stop][None, :], len(idx), 0).reshape(-1)
-            oo = oo + d * step[:, None]
-            hit = es.run(np.ascontiguousarray(oo, np.float32), np.ascontiguousarray(d),
-                         query="OCCLUDED", dists=(far - step).astype(np.float32))
-            count += (hit.reshape(len(idx), -1) < 0).sum(0)
-        visible[start:stop] = count
+        # the chunk's pixels; rays k = pixel * samples + sample, in blocks that fit in L2
+        o, fr, g, sd, tm = org[start:stop], frame[start:stop], ng[start:stop], \
+            seeds[start:stop], tmin[start:stop]
+        vis = visible[start:stop]
+        block = min(RAYS_PER_QUERY, (stop - start) * samples)
+        ray_o = np.empty((block, 3), np.float32)
+        ray_d = np.empty((block, 3), np.float32)
+        dist = np.empty(block, np.float32)
+        total = (stop - start) * samples
+        for k0 in range(0, total, block):
+            k1 = min(k0 + block, total)
+            m = k1 - k0
+            ao_rays(k0, k1, samples, cosine, far, o, fr, g, sd, tm,
+                    ray_o, ray_d, dist)
+            hits = es.run(ray_o[:m], ray_d[:m], query="OCCLUDED", dists=dist[:m])
+            count_unoccluded(k0, samples, hits, vis)
 
     bar = None
     if progress and samples * len(flat) >= 1 << 24:
