@@ -15,12 +15,13 @@ core, so one thread's ray generation overlaps the other's queries.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 
 from ..reference.rtao import face_normals_toward
-from ..reference.sampling import hash_combine, onb_frisvad, pixel_seeds
+from ..reference.sampling import hash_u32
 from . import register
 from .base import Image, RunContext, Stage
 from . import rtao as _rtao
@@ -49,6 +50,21 @@ def _laine_karras(x, seed):
     x ^= (x * U(0xC7AFE638)) & M32
     x ^= (x * U(0x8D22F6E6)) & M32
     return x
+
+
+@numba.njit(inline="always")
+def _hash_u32(x):
+    x ^= x >> U(16)
+    x = (x * U(0x7FEB352D)) & M32
+    x ^= x >> U(15)
+    x = (x * U(0x846CA68B)) & M32
+    return x ^ (x >> U(16))
+
+
+@numba.njit(inline="always")
+def _hash_combine(seed, v):
+    return _hash_u32(seed ^ ((v + U(0x9E3779B9) + ((seed << U(6)) & M32) + (seed >> U(2)))
+                             & M32))
 
 
 @numba.njit(inline="always")
@@ -110,12 +126,14 @@ def _cos_sin(phi):
 
 
 @numba.njit(nogil=True, cache=True)
-def ao_rays(k0, k1, samples, cosine, far, origin, frame, geo_normal, seeds, tmin,
-            out_origin, out_dir, out_dist):
+def ao_rays(k0, k1, samples, cosine, far, origin, frame, geo_normal, pixel, seed_hash,
+            tmin, out_origin, out_dir, out_dist):
     """Rays k0..k1 of a chunk (ray k: pixel k // samples, sample k % samples) into the
     first k1 - k0 rows of the out_ buffers, as float32 Embree rays.
 
-    Per ray, in the order of the numpy twin: the point (sampling.h), the hemisphere mapping,
+    `pixel` holds the image index of each pixel and `seed_hash` is hash_u32(seed): the
+    scramble seeds are sampling.h's (`pixel_seeds`). Per ray, in the order of the numpy
+    twin: the point (sampling.h), the hemisphere mapping,
     ω = l.x t + l.y b + l.z n in float64, the reflection below the geometric plane
     (reference.rtao.reflect_below), float32; then the origin steps tmin along ω (embreex
     counts hits at t = 0, bvh.h only t > 0) and the range shortens by as much.
@@ -127,7 +145,10 @@ def ao_rays(k0, k1, samples, cosine, far, origin, frame, geo_normal, seeds, tmin
     for p in range(k0 // samples, (k1 - 1) // samples + 1):
         s_begin = max(k0 - p * samples, 0)
         s_end = min(k1 - p * samples, samples)
-        seed_i, seed_x, seed_y = seeds[p, 0], seeds[p, 1], seeds[p, 2]
+        pixel_seed = _hash_combine(seed_hash, U(pixel[p]))
+        seed_i = _hash_combine(pixel_seed, U(0x5BD1E995))
+        seed_x = _hash_combine(pixel_seed, U(1))
+        seed_y = _hash_combine(pixel_seed, U(2))
         tx, ty, tz = frame[p, 0], frame[p, 1], frame[p, 2]
         bx, by, bz = frame[p, 3], frame[p, 4], frame[p, 5]
         nx, ny, nz = frame[p, 6], frame[p, 7], frame[p, 8]
@@ -182,40 +203,155 @@ def count_unoccluded(k0, samples, hits, visible):
             p += 1
 
 
+@numba.njit(nogil=True, cache=True)
+def _to_world(p_view, n_view, rot32, cam, rot64, p_out, n_out, d_out):
+    """View → world for G-buffer points (float32) and normals (float64, unit), and the
+    camera rays toward the points (d = p − camera, float32), as rtao.cl's `rtao_origins`."""
+    for i in range(p_view.shape[0]):
+        x, y, z = p_view[i, 0], p_view[i, 1], p_view[i, 2]
+        nx, ny, nz = np.float64(n_view[i, 0]), np.float64(n_view[i, 1]), \
+            np.float64(n_view[i, 2])
+        for a in range(3):
+            p_out[i, a] = rot32[a, 0] * x + rot32[a, 1] * y + rot32[a, 2] * z + cam[a]
+            n_out[i, a] = rot64[a, 0] * nx + rot64[a, 1] * ny + rot64[a, 2] * nz
+            d_out[i, a] = p_out[i, a] - cam[a]
+        length = np.sqrt(n_out[i, 0] ** 2 + n_out[i, 1] ** 2 + n_out[i, 2] ** 2)
+        length = max(length, 1e-30)
+        for a in range(3):
+            n_out[i, a] /= length
+
+
+@numba.njit(nogil=True, cache=True)
+def _offset_origins(p_view, p, n, prim, tfar, tri_mag, tri_normal, cam_mag, offset,
+                    org_out, ng_out, tmin_out, frame_out):
+    """Origins p + n · scale · ORIGIN_OFFSET (scale: |p|, |p_view| + |camera|, the hit
+    triangle's vertices), the hit triangle's geometric normal (0 where the camera ray found
+    none before t = 2), the t > 0 step |origin| · 2^-22, and the frame (t, b, n) of
+    `reference.common.onb_frisvad` in its order of operations."""
+    for i in range(p.shape[0]):
+        x, y, z = n[i, 0], n[i, 1], n[i, 2]
+        sgn = 1.0 if z >= 0 else -1.0
+        a = -1.0 / (sgn + z)
+        c = x * y * a
+        frame_out[i, 0] = 1.0 + sgn * x * x * a
+        frame_out[i, 1] = sgn * c
+        frame_out[i, 2] = -sgn * x
+        frame_out[i, 3] = c
+        frame_out[i, 4] = sgn + y * y * a
+        frame_out[i, 5] = -y
+        frame_out[i, 6] = x
+        frame_out[i, 7] = y
+        frame_out[i, 8] = z
+        scale = max(max(abs(p[i, 0]), abs(p[i, 1]), abs(p[i, 2])),
+                    max(abs(p_view[i, 0]), abs(p_view[i, 1]), abs(p_view[i, 2])) + cam_mag)
+        t = prim[i]
+        hit = t >= 0 and tfar[i] < 2.0
+        if hit:
+            scale = max(scale, tri_mag[t])
+        off = scale * offset
+        big = np.float32(0.0)
+        for a in range(3):
+            org_out[i, a] = p[i, a] + np.float32(n[i, a] * off)
+            ng_out[i, a] = tri_normal[t, a] if hit else 0.0
+            big = max(big, abs(org_out[i, a]))
+        tmin_out[i] = big * np.float32(2.0 ** -22)
+
+
+def triangle_tables(scene):
+    """Per triangle: the largest vertex magnitude (float32) and the unit face normal
+    turned to the camera (float64, `reference.rtao.face_normals_toward`), cached per view."""
+    def build():
+        tris = scene.triangles()
+        mag = np.abs(tris).reshape(-1, 9).max(1) if len(tris) else np.zeros(0, np.float32)
+        cam = np.linalg.inv(scene.camera.view_matrix)[:3, 3].astype(np.float32)
+        t64 = tris.astype(np.float64)
+        ng = face_normals_toward(t64[:, 0], t64[:, 1], t64[:, 2], cam.astype(np.float64))
+        if not len(tris):           # a gather target for pixels no triangle covers
+            mag, ng = np.zeros(1, np.float32), np.zeros((1, 3))
+        return np.ascontiguousarray(mag, np.float32), np.ascontiguousarray(ng)
+    return scene.cached(("rtao_triangles", scene.camera.view_matrix.tobytes()), build)
+
+
 def ray_origins(p_view: np.ndarray, n_view: np.ndarray, scene):
-    """World-space origins offset along the normal, world shading normals and geometric
-    normals, as rtao.cl's `rtao_origins`: the offset scales with |p|, |p_view| + |camera|
-    and the vertices of the triangle a camera ray through p hits; that triangle's face
-    normal, turned to the camera, is the geometric normal (0 where the ray finds none)."""
+    """World-space origins offset along the normal, world shading normals, geometric
+    normals, t > 0 steps and shading frames, as rtao.cl's `rtao_origins`: the offset scales with |p|,
+    |p_view| + |camera| and the vertices of the triangle a camera ray through p hits; that
+    triangle's face normal, turned to the camera, is the geometric normal (0 where the ray
+    finds none). Chunks on a thread per core, like the AO rays."""
     from ..embree import chunked_map, embree_scene
 
     inv = np.linalg.inv(scene.camera.view_matrix)
-    rot = inv[:3, :3].astype(np.float32)
-    cam = inv[:3, 3].astype(np.float32)
-    p = p_view.astype(np.float32) @ rot.T + cam
-    n = n_view.astype(np.float64) @ rot.T.astype(np.float64)
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
-    scale = np.maximum(np.abs(p).max(1), np.abs(p_view).max(1) + np.abs(cam).max())
-    ng = np.zeros_like(n)       # none found (or degenerate): no reflection
-    if len(p) and scene.triangle_count:
-        es = embree_scene(scene)
-        d = (p - cam).astype(np.float32)
-        eye = np.ascontiguousarray(np.broadcast_to(cam, d.shape))
-        prim = np.concatenate(chunked_map(
-            lambda s, e: _camera_hits(es, eye[s:e], d[s:e]), len(d)))
-        ok = prim >= 0
-        tris = scene.triangles()[prim[ok]]
-        scale[ok] = np.maximum(scale[ok], np.abs(tris).reshape(-1, 9).max(1))
-        tris = tris.astype(np.float64)
-        ng[ok] = face_normals_toward(tris[:, 0], tris[:, 1], tris[:, 2], cam.astype(np.float64))
-    org = p + (n * (scale * _rtao.ORIGIN_OFFSET)[:, None]).astype(np.float32)
-    return org.astype(np.float32), n, ng
+    rot64 = np.ascontiguousarray(inv[:3, :3])
+    rot32 = rot64.astype(np.float32)
+    cam = np.ascontiguousarray(inv[:3, 3], np.float32)
+    p_view = np.ascontiguousarray(p_view, np.float32)
+    n_view = np.ascontiguousarray(n_view, np.float32)
+    count = len(p_view)
+    p = np.empty((count, 3), np.float32)
+    n = np.empty((count, 3), np.float64)
+    org = np.empty((count, 3), np.float32)
+    ng = np.zeros((count, 3), np.float64)
+    tmin = np.empty(count, np.float32)
+    frame = np.empty((count, 9), np.float64)
+    tri_mag, tri_normal = triangle_tables(scene)
+    es = embree_scene(scene) if scene.triangle_count else None
+    cam_mag = np.float32(np.abs(cam).max())
+
+    def work(start, stop):
+        m = stop - start
+        d = np.empty((m, 3), np.float32)
+        _to_world(p_view[start:stop], n_view[start:stop], rot32, cam, rot64, p[start:stop],
+                  n[start:stop], d)
+        if es is not None:
+            hits = es.run(np.ascontiguousarray(np.broadcast_to(cam, d.shape)), d,
+                          query="INTERSECT", output=1)
+            prim, tfar = hits["primID"], hits["tfar"]
+        else:
+            prim, tfar = np.full(m, -1, np.int32), np.full(m, np.inf, np.float32)
+        _offset_origins(p_view[start:stop], p[start:stop], n[start:stop], prim, tfar, tri_mag,
+                        tri_normal, cam_mag, np.float32(_rtao.ORIGIN_OFFSET),
+                        org[start:stop], ng[start:stop], tmin[start:stop], frame[start:stop])
+
+    chunked_map(work, count)
+    return org, n, ng, tmin, frame
 
 
-def _camera_hits(es, eye, d):
-    """Primitive ids of the camera rays toward the G-buffer points (-1 where none at t < 2)."""
-    hits = es.run(eye, d, query="INTERSECT", output=1)
-    return np.where(hits["tfar"] < 2.0, hits["primID"], -1)
+@dataclass
+class AORays:
+    """Per-pixel ray state of one `ao.rtao_embree` run (P = foreground pixels): ray k is
+    sample k % samples of pixel k // samples; `generate` writes rays k0..k1."""
+    flat: np.ndarray            # (P,) int64 indices of the foreground pixels in the H*W image
+    origin: np.ndarray          # (P, 3) float32 world-space offset origins
+    frame: np.ndarray           # (P, 9) float64 tangent, bitangent, shading normal
+    geo_normal: np.ndarray      # (P, 3) float64 unit geometric normal (0: none)
+    seed_hash: np.uint64        # hash_u32(seed): pixel_seeds is hash_combine(it, pixel)
+    tmin: np.ndarray            # (P,) float32 step along the ray (t > 0 convention)
+    samples: int
+    far: np.float32
+    cosine: bool
+
+    @property
+    def count(self) -> int:
+        return len(self.flat) * self.samples
+
+    def generate(self, k0, k1, out_origin, out_dir, out_dist, pixels=slice(None)):
+        """Rays k0..k1 (counted from the first pixel of `pixels`) into the out_ buffers."""
+        ao_rays(k0, k1, self.samples, self.cosine, self.far, self.origin[pixels],
+                self.frame[pixels], self.geo_normal[pixels], self.flat[pixels],
+                self.seed_hash, self.tmin[pixels], out_origin, out_dir, out_dist)
+
+
+def ao_ray_setup(scene, position, normal, depth, *, samples=256, max_distance=math.inf,
+                 weighting="cosine", seed=0) -> AORays:
+    """The rays of `rtao_embree` for a view-space G-buffer (H x W [x 3])."""
+    flat = np.flatnonzero(np.isfinite(depth.reshape(-1)) & (depth.reshape(-1) > 0))
+    org, n, ng, tmin, frame = ray_origins(position.reshape(-1, 3)[flat],
+                                          normal.reshape(-1, 3)[flat], scene)
+    with np.errstate(over="ignore"):
+        seed_hash = np.uint64(hash_u32(np.uint32(seed & 0xFFFFFFFF)))
+    return AORays(flat, org, frame, ng, seed_hash, tmin, samples,
+                  np.float32(max_distance if math.isfinite(max_distance) else np.inf),
+                  weighting == "cosine")
 
 
 def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=math.inf,
@@ -225,36 +361,24 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
 
     es = embree_scene(scene)
     h, w = depth.shape
-    flat = np.flatnonzero(np.isfinite(depth.reshape(-1)) & (depth.reshape(-1) > 0))
-    org, n, ng = ray_origins(position.reshape(-1, 3)[flat], normal.reshape(-1, 3)[flat], scene)
-    t, b = onb_frisvad(n)
-    frame = np.ascontiguousarray(np.concatenate([t, b, n], axis=1))       # (P, 9) float64
-    with np.errstate(over="ignore"):
-        ps = pixel_seeds(w * h, seed)[flat]
-        seeds = np.stack([hash_combine(ps, 0x5BD1E995), hash_combine(ps, 1),
-                          hash_combine(ps, 2)], axis=1).astype(np.uint64)
-    ng = np.ascontiguousarray(ng)
-    far = np.float32(max_distance if math.isfinite(max_distance) else np.inf)
+    rays = ao_ray_setup(scene, position, normal, depth, samples=samples,
+                        max_distance=max_distance, weighting=weighting, seed=seed)
+    flat = rays.flat
     visible = np.zeros(len(flat), np.float64)
-    tmin = (np.abs(org).max(1) * 2.0 ** -22).astype(np.float32) if len(org) else \
-        np.zeros(0, np.float32)
-    cosine = weighting == "cosine"
 
     def work(start, stop):
         # the chunk's pixels; rays k = pixel * samples + sample, in blocks that fit in L2
-        o, fr, g, sd, tm = org[start:stop], frame[start:stop], ng[start:stop], \
-            seeds[start:stop], tmin[start:stop]
-        vis = visible[start:stop]
-        block = min(RAYS_PER_QUERY, (stop - start) * samples)
+        pixels = slice(start, stop)
+        vis = visible[pixels]
+        total = (stop - start) * samples
+        block = min(RAYS_PER_QUERY, total)
         ray_o = np.empty((block, 3), np.float32)
         ray_d = np.empty((block, 3), np.float32)
         dist = np.empty(block, np.float32)
-        total = (stop - start) * samples
         for k0 in range(0, total, block):
             k1 = min(k0 + block, total)
             m = k1 - k0
-            ao_rays(k0, k1, samples, cosine, far, o, fr, g, sd, tm,
-                    ray_o, ray_d, dist)
+            rays.generate(k0, k1, ray_o, ray_d, dist, pixels)
             hits = es.run(ray_o[:m], ray_d[:m], query="OCCLUDED", dists=dist[:m])
             count_unoccluded(k0, samples, hits, vis)
 

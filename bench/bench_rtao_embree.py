@@ -1,0 +1,120 @@
+"""`ao.rtao_embree` against the bare embreex occlusion query on the same AO rays.
+
+Sponza at 1280x720 by default: the G-buffer by `gbuffer.embree`, then
+  * bare: embreex `OCCLUDED` over the stage's own rays (made beforehand by the stage's ray
+    generator, so exactly the same origins, directions and ranges), split over the same
+    threads in 64 k-ray chunks: what Embree alone does;
+  * clao: the whole `ao.rtao_embree` stage (camera-ray pre-pass for the origins and the
+    geometric normals, ray generation, queries, counting, AO and stderr).
+Prints both rates (AO rays/s, rays = foreground pixels x samples), the ratio, and the
+pre-pass alone; medians of --runs after one warm-up, the three taking turns run by run.
+
+    python bench/bench_rtao_embree.py [--scene sponza] [--size 1280x720] [--samples 16]
+        [--max-distance inf] [--runs 5]          # CLAO_THREADS=N sets the thread count
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from scenes import scene_file  # noqa: E402
+
+from clao.embree import CHUNK, chunked_map, embree_scene, worker_count  # noqa: E402
+from clao.scene import load_scene  # noqa: E402
+from clao.stages.gbuffer_embree import embree_gbuffer  # noqa: E402
+from clao.stages.rtao_embree import ao_ray_setup, ray_origins, rtao_embree  # noqa: E402
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def llvm_cpu() -> str:
+    try:
+        import llvmlite.binding as llvm
+        return llvm.get_host_cpu_name()
+    except Exception:       # llvmlite absent or failing: the CPU name is informational
+        return "?"
+
+
+def median_times(fns, runs):
+    """Median wall time of each function; one warm-up each, then the functions take turns
+    run by run, so that load from elsewhere falls on all of them alike."""
+    for fn in fns:
+        fn()
+    times = [[] for _ in fns]
+    for _ in range(runs):
+        for fn, ts in zip(fns, times):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+    return [statistics.median(ts) for ts in times]
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--scene", default="sponza")
+    ap.add_argument("--size", default="1280x720")
+    ap.add_argument("--samples", type=int, default=16)
+    ap.add_argument("--max-distance", type=float, default=math.inf)
+    ap.add_argument("--runs", type=int, default=5)
+    a = ap.parse_args()
+    path = scene_file(a.scene)
+    if path is None:
+        print("../shared/scenes is absent; nothing to measure")
+        return
+    w, h = (int(x) for x in a.size.split("x"))
+    scene = load_scene(path)
+    scene.width, scene.height = w, h
+    es = embree_scene(scene)
+    gb = embree_gbuffer(scene, scene.view)
+    pos, nrm, dep = gb["position"], gb["normal"], gb["depth"]
+    kw = dict(samples=a.samples, max_distance=a.max_distance, weighting="cosine", seed=0)
+    rays = ao_ray_setup(scene, pos, nrm, dep, **kw)
+    n = rays.count
+    o = np.empty((n, 3), np.float32)
+    d = np.empty((n, 3), np.float32)
+    dist = np.empty(n, np.float32)
+    rays.generate(0, n, o, d, dist)
+
+    def bare():
+        chunked_map(lambda s, e: es.run(o[s:e], d[s:e], query="OCCLUDED", dists=dist[s:e]),
+                    n, chunk=CHUNK)
+
+    def stage():
+        rtao_embree(scene, pos, nrm, dep, **kw)
+
+    fg = rays.flat
+    p_view, n_view = pos.reshape(-1, 3)[fg], nrm.reshape(-1, 3)[fg]
+
+    def prepass():
+        ray_origins(p_view, n_view, scene)
+
+    t_bare, t_stage, t_pre = median_times([bare, stage, prepass], a.runs)
+    print(f"CPU {cpu_model()} (LLVM: {llvm_cpu()}), {worker_count()} threads")
+    print(f"scene {a.scene} ({scene.triangle_count} triangles), {w}x{h}, {len(fg)} foreground "
+          f"px x {a.samples} spp = {n / 1e6:.2f} M AO rays, max_distance {a.max_distance}")
+    print(f"bare embreex OCCLUDED, same rays : {t_bare * 1e3:8.1f} ms  {n / t_bare / 1e6:6.2f} "
+          f"M rays/s")
+    print(f"clao ao.rtao_embree (whole stage): {t_stage * 1e3:8.1f} ms  "
+          f"{n / t_stage / 1e6:6.2f} M rays/s")
+    print(f"  of which the camera-ray pre-pass: {t_pre * 1e3:7.1f} ms")
+    print(f"ratio clao / bare rays/s         : {t_bare / t_stage:8.2f}x   (target >= 0.70x)")
+
+
+if __name__ == "__main__":
+    main()
