@@ -1,0 +1,190 @@
+"""`ao.rtao_embree`'s compiled ray generation against the float64 twins, and SPEC's
+reflection of directions below the geometric plane (issue 7 item 17).
+
+* The compiled pass (numba) gives the twin's rays bit for bit: `reference.sampling` points
+  and mappings, `reference.common.onb_frisvad`, `reference.rtao.reflect_below`, float32,
+  the t > 0 step. Its shortcuts (Sobol dimension 1 by a subset-parity transform, a
+  polynomial sin/cos) are checked on their own too: the first exactly, the second to 2 ulp
+  of float64 (which leaves the float32 directions equal).
+* A smooth-shaded subdivision-1 icosphere alone in space: AO exactly 1 on every pixel (the
+  shading normals there deviate from the facets by up to ~19°, so without the reflection
+  several % of the rays would enter the sphere), from several views and at several scales.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import clao
+from clao.graph.spec import graph_from_text
+from clao.reference import rtao as ref_rtao
+from clao.reference import sampling as ref
+from clao.scene import scene_from_dict
+from clao.stages import rtao_embree as rte
+
+
+def twin_rays(origin, n, ng, tmin, pixel, seed, samples, cosine, far):
+    """The float64 twin of `rtao_embree.ao_rays`, pixel-major (ray k: pixel k // samples):
+    origins, directions, ranges, and the sampled directions before the reflection."""
+    t, b = ref.onb_frisvad(n)
+    ps = ref.pixel_seeds(int(pixel.max()) + 1, seed)[pixel]
+    u = ref.sobol_owen_2d(np.arange(samples, dtype=np.uint32)[None, :], ps[:, None])
+    loc = (ref.hemisphere_cosine if cosine else ref.hemisphere_uniform)(u)     # (P, S, 3)
+    w = loc[..., 0:1] * t[:, None] + loc[..., 1:2] * b[:, None] + loc[..., 2:3] * n[:, None]
+    sampled = w
+    w = ref_rtao.reflect_below(w, np.broadcast_to(ng[:, None], w.shape))
+    d = w.astype(np.float32).reshape(-1, 3)
+    step = np.repeat(tmin, samples)
+    o = np.repeat(origin, samples, 0) + d * step[:, None]
+    return o, d, (np.float32(far) - step).astype(np.float32), sampled
+
+
+def random_pixels(rng, count, with_ng):
+    n = rng.normal(size=(count, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    n[:4] = [[0, 0, 1], [0, 0, -1], [1, 0, 0], [0, -1, 0]]         # frame edge cases
+    if with_ng:     # geometric normals up to ~40° off the shading normal, some exactly it
+        ng = n + rng.normal(scale=0.4, size=n.shape)
+        ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+        ng[::7] = n[::7]
+    else:
+        ng = np.zeros_like(n)
+    origin = rng.normal(scale=10.0, size=(count, 3)).astype(np.float32)
+    tmin = (np.abs(origin).max(1) * 2.0 ** -22).astype(np.float32)
+    pixel = np.sort(rng.choice(100000, count, replace=False)).astype(np.int64)
+    return origin, n, ng, tmin, pixel
+
+
+@pytest.mark.parametrize("cosine", [True, False])
+@pytest.mark.parametrize("with_ng", [False, True])
+def test_ao_rays_match_twin(cosine, with_ng):
+    rng = np.random.default_rng(11 + cosine + 2 * with_ng)
+    count, samples, seed, far = 600, 37, 1234567, 2.5
+    origin, n, ng, tmin, pixel = random_pixels(rng, count, with_ng)
+    o_ref, d_ref, dist_ref, w = twin_rays(origin, n, ng, tmin, pixel, seed, samples, cosine,
+                                          far)
+    if with_ng:     # the reflection is exercised: some directions start below the plane
+        below = (ng[:, None] * w).sum(-1) < -1e-9
+        assert below.mean() > 0.01
+    t, b = ref.onb_frisvad(n)
+    frame = np.ascontiguousarray(np.concatenate([t, b, n], 1))
+    with np.errstate(over="ignore"):
+        seed_hash = np.uint64(ref.hash_u32(np.uint32(seed)))
+    rays = rte.AORays(pixel, origin, frame, np.ascontiguousarray(ng), seed_hash, tmin,
+                      samples, np.float32(far), cosine)
+    total = rays.count
+    o = np.full((total, 3), np.nan, np.float32)
+    d = np.full((total, 3), np.nan, np.float32)
+    dist = np.full(total, np.nan, np.float32)
+    # in uneven blocks that start and end inside pixels, as the stage's threads do
+    bounds = [0, 5, 37, 38, 1000, 4096, 9000, total]
+    for k0, k1 in zip(bounds[:-1], bounds[1:]):
+        rays.generate(k0, k1, o[k0:], d[k0:], dist[k0:])
+    np.testing.assert_array_equal(d, d_ref)
+    np.testing.assert_array_equal(o, o_ref)
+    np.testing.assert_array_equal(dist, dist_ref)
+    # a sub-range of pixels, as a thread's chunk sees it
+    sub = slice(100, 130)
+    m = 30 * samples
+    o2, d2, t2 = (np.empty((m, 3), np.float32), np.empty((m, 3), np.float32),
+                  np.empty(m, np.float32))
+    rays.generate(0, m, o2, d2, t2, sub)
+    np.testing.assert_array_equal(d2, d_ref[100 * samples:130 * samples])
+
+
+def test_superset_parity_is_reversed_sobol_dim1():
+    import numba
+
+    @numba.njit
+    def parity(x):
+        out = np.empty_like(x)
+        for i in range(x.size):
+            out[i] = rte._superset_parity(x[i])
+        return out
+
+    rng = np.random.default_rng(3)
+    x = np.concatenate([np.arange(4096), rng.integers(0, 2 ** 32, 100000),
+                        [2 ** 32 - 1, 2 ** 31]]).astype(np.uint64)
+    want = ref.reverse_bits32(ref.sobol_dim1(x.astype(np.uint32)))
+    np.testing.assert_array_equal(parity(x), want.astype(np.uint64))
+
+
+def test_cos_sin_within_2_ulp():
+    import numba
+
+    @numba.njit
+    def cos_sin(phi):
+        c = np.empty_like(phi)
+        s = np.empty_like(phi)
+        for i in range(phi.size):
+            c[i], s[i] = rte._cos_sin(phi[i])
+        return c, s
+
+    u = np.concatenate([np.arange(1 << 16) / 65536.0,
+                        np.random.default_rng(5).integers(0, 1 << 24, 200000) / 16777216.0])
+    phi = 2.0 * np.pi * u
+    c, s = cos_sin(phi)
+    for got, want in ((c, np.cos(phi)), (s, np.sin(phi))):
+        ulp = np.spacing(np.maximum(np.abs(want), 2.0 ** -30))
+        assert np.all(np.abs(got - want) <= 2 * ulp)
+        np.testing.assert_array_equal(got.astype(np.float32)[np.abs(want) > 1e-6],
+                                      want.astype(np.float32)[np.abs(want) > 1e-6])
+
+
+# --------------------------------------------------------------------------------------
+# SPEC: directions below the geometric plane are reflected into it
+def lone_sphere(cam, scale):
+    return scene_from_dict({
+        "camera": {"position": [c * scale for c in cam], "look_at": [0, 0, 0], "fov_y": 40,
+                   "near": 0.01 * scale, "far": 100 * scale},
+        "objects": [{"primitive": "sphere", "radius": scale, "subdivisions": 1}]})
+
+
+GRAPH = """
+name: lone_sphere
+nodes:
+  gbuffer: {stage: gbuffer.embree}
+  rtao:
+    stage: ao.rtao_embree
+    inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
+    params: {samples: 256}
+outputs: {ao: rtao.ao, mask: gbuffer.mask, normal: gbuffer.normal, position: gbuffer.position}
+"""
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 1e4])
+@pytest.mark.parametrize("cam", [(0.0, 0.0, 3.5), (2.1, 1.7, 1.9), (0.3, 4.0, 0.2)])
+def test_lone_icosphere_unoccluded(device, cam, scale):
+    scene = lone_sphere(cam, scale)
+    out = clao.render(scene, graph_from_text(GRAPH, "<test>"), device=device, size=(48, 40),
+                      outputs=["ao", "mask", "normal"]).outputs
+    fg = out["mask"] > 0
+    assert fg.sum() > 300
+    bad = out["ao"][fg] != 1.0
+    assert not bad.any(), (f"{bad.sum()} of {fg.sum()} pixels below 1; min AO "
+                           f"{out['ao'][fg].min()}")
+
+
+def test_lone_icosphere_needs_the_reflection(device):
+    """The test above can fail: on the same G-buffer, many shading-normal directions of the
+    twin lie below the hit facet, and tracing them unreflected does occlude."""
+    scene = lone_sphere((2.1, 1.7, 1.9), 1.0)
+    out = clao.render(scene, graph_from_text(GRAPH, "<test>"), device=device, size=(48, 40),
+                      outputs=["ao", "mask", "normal", "position"]).outputs
+    fg = (out["mask"] > 0).reshape(-1)
+    rays = rte.ao_ray_setup(scene, out["position"], out["normal"],
+                            np.where(out["mask"] > 0, 1.0, np.inf).astype(np.float32),
+                            samples=64)
+    assert len(rays.flat) == fg.sum()
+    unreflected = rte.AORays(rays.flat, rays.origin, rays.frame,
+                             np.zeros_like(rays.geo_normal), rays.seed_hash, rays.tmin,
+                             rays.samples, rays.far, rays.cosine)
+    o = np.empty((rays.count, 3), np.float32)
+    d = np.empty((rays.count, 3), np.float32)
+    dist = np.empty(rays.count, np.float32)
+    unreflected.generate(0, rays.count, o, d, dist)
+    below = (d.reshape(len(rays.flat), -1, 3) * rays.geo_normal[:, None]).sum(-1) < 0
+    assert below.mean() > 0.005
+    from clao.embree import embree_scene
+    hit = embree_scene(scene).run(o, d, query="OCCLUDED", dists=dist) >= 0
+    assert hit.mean() > 0.005
