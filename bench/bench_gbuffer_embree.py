@@ -1,13 +1,17 @@
 """Embree G-buffer against the bare embreex query for the same rays (Sponza, 1280x720).
 
 Prints the median of `--runs` after one warm-up for: the bare `INTERSECT` query of the
-primary rays on one thread, the same split across threads as clao does, and clao's
-whole `gbuffer.embree` stage (ray generation, query, normals, albedo, depth), and the ratios.
+primary rays (with the u, v, primID output the stage reads) on one thread, the same split
+across threads as clao does, and clao's whole `gbuffer.embree` stage (ray generation,
+query, normals, albedo, depth, mask), and the ratios. The three take turns run by run, so
+that load from elsewhere falls on all of them alike.
+
+    python bench/bench_gbuffer_embree.py [--scene sponza] [--size 1280x720] [--runs 7]
+        # CLAO_THREADS=N sets the thread count; target: clao / bare threaded <= 1.3x
 """
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -15,21 +19,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_rtao_embree import cpu_model, llvm_cpu, median_times  # noqa: E402
 from scenes import scene_file  # noqa: E402
 
 from clao.embree import chunked_map, embree_scene, worker_count  # noqa: E402
 from clao.scene import load_scene  # noqa: E402
 from clao.stages.gbuffer_embree import embree_gbuffer, view_directions  # noqa: E402
-
-
-def median_time(fn, runs):
-    fn()
-    times = []
-    for _ in range(runs):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
 
 
 def main():
@@ -64,15 +59,14 @@ def main():
     def clao_stage():
         embree_gbuffer(scene, view)
 
-    t1 = median_time(bare_one, a.runs)
-    t2 = median_time(bare_threads, a.runs)
-    t3 = median_time(clao_stage, a.runs)
-    print(f"scene {a.scene} ({scene.triangle_count} triangles), {w}x{h}, "
-          f"{worker_count()} threads; load {t_load:.2f} s, Embree build {t_build * 1e3:.0f} ms")
+    t1, t2, t3 = median_times([bare_one, bare_threads, clao_stage], a.runs)
+    print(f"CPU {cpu_model()} (LLVM: {llvm_cpu()}), {worker_count()} threads")
+    print(f"scene {a.scene} ({scene.triangle_count} triangles), {w}x{h}; load {t_load:.2f} s, "
+          f"Embree build {t_build * 1e3:.0f} ms")
     print(f"bare embreex INTERSECT, 1 thread : {t1 * 1e3:8.1f} ms")
     print(f"bare embreex INTERSECT, threaded : {t2 * 1e3:8.1f} ms")
     print(f"clao gbuffer.embree (whole stage): {t3 * 1e3:8.1f} ms")
-    print(f"ratio clao / bare threaded       : {t3 / t2:8.2f}x")
+    print(f"ratio clao / bare threaded       : {t3 / t2:8.2f}x   (target <= 1.30x)")
     print(f"ratio clao / bare 1 thread       : {t3 / t1:8.2f}x")
 
 

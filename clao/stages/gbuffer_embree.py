@@ -6,6 +6,7 @@ objects (the face normal otherwise), turned into view space and flipped to face 
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from . import register
@@ -113,14 +114,80 @@ def shade_hits(d_view: np.ndarray, t: np.ndarray, prim: np.ndarray, u: np.ndarra
     out["mask"][rows] = 1.0
 
 
+@numba.njit(nogil=True, cache=True)
+def primary_rays(r0, r1, xs, ys, rot, origin, near, d_view, org, d_world, t0):
+    """Rays through the pixel centres of image rows r0..r1 (W = len(xs)), float32 as
+    `view_directions`: the unit view-space direction, its world-space turn (view → world is
+    rot's transpose), the start on the near plane (t0 = near / -d.z) and the origin there."""
+    width = xs.shape[0]
+    for row in range(r1 - r0):
+        y = ys[r0 + row]
+        for col in range(width):
+            i = row * width + col
+            x = xs[col]
+            inv_len = np.float32(1.0) / np.sqrt(x * x + y * y + np.float32(1.0))
+            dx, dy, dz = x * inv_len, y * inv_len, -inv_len
+            d_view[i, 0], d_view[i, 1], d_view[i, 2] = dx, dy, dz
+            t = near * (np.float32(1.0) / inv_len)
+            t0[i] = t
+            for a in range(3):
+                w = dx * rot[0, a] + dy * rot[1, a] + dz * rot[2, a]
+                d_world[i, a] = w
+                org[i, a] = origin[a] + w * t
+
+
+@numba.njit(nogil=True, cache=True)
+def shade(d_view, t0, tfar, prim, hit_u, hit_v, normal0, normal_du, normal_dv, face_normal,
+          albedo, near, far, position_out, normal_out, albedo_out, depth_out, mask_out):
+    """The G-buffer values of one chunk of primary rays, in the order of `shade_hits`:
+    where a ray hit within [near, far] (depth = t · −d.z), the interpolated shading normal
+    n0 + u·(n1 − n0) + v·(n2 − n0), kept where it faces the camera and else the (camera
+    facing) face normal, normalised; position d·t, the triangle's albedo, depth, mask 1.
+    The outputs hold the background values already; misses leave them."""
+    for i in range(prim.shape[0]):
+        p = prim[i]
+        if p < 0:
+            continue
+        t = tfar[i] + t0[i]
+        dx, dy, dz = d_view[i, 0], d_view[i, 1], d_view[i, 2]
+        depth = t * -dz
+        if not (np.isfinite(t) and depth >= near and depth <= far):
+            continue
+        u, v = hit_u[i], hit_v[i]
+        sx = normal0[p, 0] + normal_du[p, 0] * u + normal_dv[p, 0] * v
+        sy = normal0[p, 1] + normal_du[p, 1] * u + normal_dv[p, 1] * v
+        sz = normal0[p, 2] + normal_du[p, 2] * u + normal_dv[p, 2] * v
+        s_dot = sx * dx + sy * dy + sz * dz
+        s_len = np.sqrt(sx * sx + sy * sy + sz * sz)
+        if not (s_len > np.float32(1e-12) and s_dot < 0):
+            gx, gy, gz = face_normal[p, 0], face_normal[p, 1], face_normal[p, 2]
+            g_len = np.sqrt(gx * gx + gy * gy + gz * gz)
+            if g_len > 0:
+                sx, sy, sz = gx / g_len, gy / g_len, gz / g_len
+            else:
+                sx, sy, sz = -dx, -dy, -dz
+            s_len = np.float32(1.0)
+        normal_out[i, 0], normal_out[i, 1], normal_out[i, 2] = sx / s_len, sy / s_len, sz / s_len
+        position_out[i, 0], position_out[i, 1], position_out[i, 2] = dx * t, dy * t, dz * t
+        albedo_out[i, 0] = albedo[p, 0]
+        albedo_out[i, 1] = albedo[p, 1]
+        albedo_out[i, 2] = albedo[p, 2]
+        depth_out[i] = depth
+        mask_out[i] = 1.0
+
+
 def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.ndarray]:
-    """The scene's G-buffer as numpy arrays (H x W [x 3] float32), by Embree."""
+    """The scene's G-buffer as numpy arrays (H x W [x 3] float32), by Embree.
+
+    Per chunk of rows, on a thread per core: one compiled pass makes the rays into the
+    chunk's buffers, Embree intersects them, one compiled pass writes the outputs (numpy
+    spent more on these per-ray steps than Embree on the query)."""
     from ..embree import CHUNK, chunked_map, embree_scene
 
     es = embree_scene(scene)
     geo = scene_geometry(scene)
     cam = scene.camera
-    rot = cam.view_matrix[:3, :3].astype(np.float32)      # world → view; rows = view axes
+    rot = np.ascontiguousarray(cam.view_matrix[:3, :3], np.float32)   # world → view
     origin = cam.position.astype(np.float32)
     W, H = view.width, view.height
     n = W * H
@@ -131,35 +198,31 @@ def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.nd
     out = {"position": np.zeros((n, 3), np.float32), "normal": np.zeros((n, 3), np.float32),
            "albedo": np.zeros((n, 3), np.float32), "depth": np.full(n, np.inf, np.float32),
            "mask": np.zeros(n, np.float32)}
-    has_geometry = len(geo.face_normals_view) > 0
     rows_per_chunk = max(1, CHUNK // max(W, 1))
+    near, far = np.float32(view.near), np.float32(view.far)
 
     def work(start, stop):
         r0, r1 = start // W, stop // W
-        d = np.empty((r1 - r0, W, 3), np.float32)
-        d[..., 0] = xs[None, :]
-        d[..., 1] = ys[r0:r1, None]
-        d[..., 2] = -1.0
-        d = d.reshape(-1, 3)
-        inv_len = 1.0 / np.sqrt(np.einsum("ij,ij->i", d, d))
-        d *= inv_len[:, None]                       # unit view-space directions
-        if not has_geometry:
-            return
-        d_world = d @ rot                           # view → world is the transpose
-        t0 = near_offset * (1.0 / inv_len)          # start on the near plane: near / -d.z
-        org = origin + d_world * t0[:, None]
+        m = stop - start
+        d_view = np.empty((m, 3), np.float32)
+        org = np.empty((m, 3), np.float32)
+        d_world = np.empty((m, 3), np.float32)
+        t0 = np.empty(m, np.float32)
+        primary_rays(r0, r1, xs, ys, rot, origin, near_offset, d_view, org, d_world, t0)
         hits = es.run(org, d_world, query="INTERSECT", output=1)
-        prim = hits["primID"]
-        t_hit = np.where(prim >= 0, hits["tfar"] + t0, np.inf).astype(np.float32)
-        shade_hits(d, t_hit, prim, hits["u"], hits["v"], geo, view.near, view.far, out,
-                   slice(start, stop))
+        sl = slice(start, stop)
+        shade(d_view, t0, hits["tfar"], hits["primID"], hits["u"], hits["v"], geo.normal0,
+              geo.normal_du, geo.normal_dv, geo.face_normals_view, geo.triangle_albedo,
+              near, far, out["position"][sl], out["normal"][sl], out["albedo"][sl],
+              out["depth"][sl], out["mask"][sl])
 
     bar = None
     if progress and n >= 1 << 20:
         from tqdm import tqdm
         bar = tqdm(total=n, unit="ray", desc="Embree G-buffer", leave=False)
     try:
-        chunked_map(work, n, chunk=rows_per_chunk * W, progress=bar)
+        if len(geo.face_normals_view):
+            chunked_map(work, n, chunk=rows_per_chunk * W, progress=bar)
     finally:
         if bar is not None:
             bar.close()
