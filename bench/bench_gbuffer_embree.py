@@ -59,7 +59,8 @@ def main():
     def clao_stage():
         embree_gbuffer(scene, view)
 
-    t1, t2, t3 = median_times([bare_one, bare_threads, clao_stage], a.runs)
+    cpu = []
+    t1, t2, t3 = median_times([bare_one, bare_threads, clao_stage], a.runs, cpu)
     print(f"CPU {cpu_model()} (LLVM: {llvm_cpu()}), {worker_count()} threads")
     print(f"scene {a.scene} ({scene.triangle_count} triangles), {w}x{h}; load {t_load:.2f} s, "
           f"Embree build {t_build * 1e3:.0f} ms")
@@ -68,6 +69,8 @@ def main():
     print(f"clao gbuffer.embree (whole stage): {t3 * 1e3:8.1f} ms")
     print(f"ratio clao / bare threaded       : {t3 / t2:8.2f}x   (target <= 1.30x)")
     print(f"ratio clao / bare 1 thread       : {t3 / t1:8.2f}x")
+    print(f"clao / bare threaded by CPU time : {cpu[2] / cpu[1]:8.2f}x   (process CPU time, all "
+          f"threads: less sensitive to other load)")
 
 
 if __name__ == "__main__":

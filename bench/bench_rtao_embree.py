@@ -8,6 +8,10 @@ Sponza at 1280x720 by default: the G-buffer by `gbuffer.embree`, then
     geometric normals, ray generation, queries, counting, AO and stderr).
 Prints both rates (AO rays/s, rays = foreground pixels x samples), the ratio, and the
 pre-pass alone; medians of --runs after one warm-up, the three taking turns run by run.
+The ratio is also given by process CPU time (all threads), which other processes on a
+shared machine disturb less than the wall clock, and for the AO rays alone: the pre-pass
+is one closest-hit query a pixel, about two AO rays' worth, so at 4 spp it alone holds the
+whole stage to about 0.7x of the bare AO query.
 
     python bench/bench_rtao_embree.py [--scene sponza] [--size 1280x720] [--samples 16]
         [--max-distance inf] [--runs 5]          # CLAO_THREADS=N sets the thread count
@@ -51,17 +55,24 @@ def llvm_cpu() -> str:
         return "?"
 
 
-def median_times(fns, runs):
+def median_times(fns, runs, cpu=None):
     """Median wall time of each function; one warm-up each, then the functions take turns
-    run by run, so that load from elsewhere falls on all of them alike."""
+    run by run, so that load from elsewhere falls on all of them alike. With a list `cpu`,
+    also appends each function's median process CPU time (all threads): less sensitive to
+    other processes on a shared machine than the wall clock."""
     for fn in fns:
         fn()
     times = [[] for _ in fns]
+    cpu_times = [[] for _ in fns]
     for _ in range(runs):
-        for fn, ts in zip(fns, times):
+        for fn, ts, cs in zip(fns, times, cpu_times):
+            c = time.process_time()
             t = time.perf_counter()
             fn()
             ts.append(time.perf_counter() - t)
+            cs.append(time.process_time() - c)
+    if cpu is not None:
+        cpu.extend(statistics.median(cs) for cs in cpu_times)
     return [statistics.median(ts) for ts in times]
 
 
@@ -89,7 +100,11 @@ def main():
     o = np.empty((n, 3), np.float32)
     d = np.empty((n, 3), np.float32)
     dist = np.empty(n, np.float32)
-    rays.generate(0, n, o, d, dist)
+    k = 0
+    for p0, p1, s0, s1 in rays.blocks():        # the stage's own order
+        m = (p1 - p0) * (s1 - s0)
+        rays.generate(p0, p1, s0, s1, o[k:k + m], d[k:k + m], dist[k:k + m])
+        k += m
 
     def bare():
         chunked_map(lambda s, e: es.run(o[s:e], d[s:e], query="OCCLUDED", dists=dist[s:e]),
@@ -99,12 +114,12 @@ def main():
         rtao_embree(scene, pos, nrm, dep, **kw)
 
     fg = rays.flat
-    p_view, n_view = pos.reshape(-1, 3)[fg], nrm.reshape(-1, 3)[fg]
 
     def prepass():
-        ray_origins(p_view, n_view, scene)
+        ray_origins(pos, nrm, fg, scene)
 
-    t_bare, t_stage, t_pre = median_times([bare, stage, prepass], a.runs)
+    cpu = []
+    t_bare, t_stage, t_pre = median_times([bare, stage, prepass], a.runs, cpu)
     print(f"CPU {cpu_model()} (LLVM: {llvm_cpu()}), {worker_count()} threads")
     print(f"scene {a.scene} ({scene.triangle_count} triangles), {w}x{h}, {len(fg)} foreground "
           f"px x {a.samples} spp = {n / 1e6:.2f} M AO rays, max_distance {a.max_distance}")
@@ -114,6 +129,10 @@ def main():
           f"{n / t_stage / 1e6:6.2f} M rays/s")
     print(f"  of which the camera-ray pre-pass: {t_pre * 1e3:7.1f} ms")
     print(f"ratio clao / bare rays/s         : {t_bare / t_stage:8.2f}x   (target >= 0.70x)")
+    print(f"the same by process CPU time     : {cpu[0] / cpu[1]:8.2f}x   (bare {cpu[0]:.2f} s, "
+          f"clao {cpu[1]:.2f} s, pre-pass {cpu[2]:.2f} s)")
+    print(f"AO rays alone (clao − pre-pass)  : {t_bare / (t_stage - t_pre):8.2f}x wall, "
+          f"{cpu[0] / (cpu[1] - cpu[2]):.2f}x CPU time")
 
 
 if __name__ == "__main__":

@@ -55,11 +55,12 @@ def random_pixels(rng, count, with_ng):
     return origin, n, ng, tmin, pixel
 
 
+@pytest.mark.parametrize("samples", [5, 37])
 @pytest.mark.parametrize("cosine", [True, False])
 @pytest.mark.parametrize("with_ng", [False, True])
-def test_ao_rays_match_twin(cosine, with_ng):
-    rng = np.random.default_rng(11 + cosine + 2 * with_ng)
-    count, samples, seed, far = 600, 37, 1234567, 2.5
+def test_ao_rays_match_twin(cosine, with_ng, samples):
+    rng = np.random.default_rng(11 + cosine + 2 * with_ng + samples)
+    count, seed, far = 600, 1234567, 2.5
     origin, n, ng, tmin, pixel = random_pixels(rng, count, with_ng)
     o_ref, d_ref, dist_ref, w = twin_rays(origin, n, ng, tmin, pixel, seed, samples, cosine,
                                           far)
@@ -70,26 +71,28 @@ def test_ao_rays_match_twin(cosine, with_ng):
     frame = np.ascontiguousarray(np.concatenate([t, b, n], 1))
     with np.errstate(over="ignore"):
         seed_hash = np.uint64(ref.hash_u32(np.uint32(seed)))
-    rays = rte.AORays(pixel, origin, frame, np.ascontiguousarray(ng), seed_hash, tmin,
-                      samples, np.float32(far), cosine)
-    total = rays.count
-    o = np.full((total, 3), np.nan, np.float32)
-    d = np.full((total, 3), np.nan, np.float32)
-    dist = np.full(total, np.nan, np.float32)
-    # in uneven blocks that start and end inside pixels, as the stage's threads do
-    bounds = [0, 5, 37, 38, 1000, 4096, 9000, total]
-    for k0, k1 in zip(bounds[:-1], bounds[1:]):
-        rays.generate(k0, k1, o[k0:], d[k0:], dist[k0:])
-    np.testing.assert_array_equal(d, d_ref)
-    np.testing.assert_array_equal(o, o_ref)
-    np.testing.assert_array_equal(dist, dist_ref)
-    # a sub-range of pixels, as a thread's chunk sees it
-    sub = slice(100, 130)
-    m = 30 * samples
-    o2, d2, t2 = (np.empty((m, 3), np.float32), np.empty((m, 3), np.float32),
-                  np.empty(m, np.float32))
-    rays.generate(0, m, o2, d2, t2, sub)
-    np.testing.assert_array_equal(d2, d_ref[100 * samples:130 * samples])
+    seeds = np.empty((3, count), np.uint64)
+    rte.pixel_scramble_seeds(pixel, seed_hash, seeds)
+    rays = rte.AORays(pixel, np.ascontiguousarray(origin.T), np.ascontiguousarray(frame.T),
+                      np.ascontiguousarray(ng.T), seeds, tmin, samples, np.float32(far), cosine)
+    want = [a.reshape(count, samples, -1) for a in (o_ref, d_ref, dist_ref)]
+    # blocks of a few pixels x all samples, of one pixel x part of its samples (the
+    # sample-inner loop), and a thread's sub-range of pixels
+    for start, stop, size in ((0, count, 1000), (0, count, 20), (100, 130, 8192)):
+        seen = np.zeros((count, samples), bool)
+        for p0, p1, s0, s1 in rays.blocks(start, stop, size):
+            m = (p1 - p0) * (s1 - s0)
+            assert m <= size
+            got = (np.full((m, 3), np.nan, np.float32), np.full((m, 3), np.nan, np.float32),
+                   np.full(m, np.nan, np.float32))
+            rays.generate(p0, p1, s0, s1, *got)
+            for g, w in zip(got, want):
+                block = w[p0:p1, s0:s1]
+                if rte._sample_major.py_func(p1 - p0, s1 - s0):
+                    block = block.transpose(1, 0, 2)
+                np.testing.assert_array_equal(g, block.reshape(g.shape))
+            seen[p0:p1, s0:s1] = True
+        assert seen[start:stop].all() and not seen[:start].any() and not seen[stop:].any()
 
 
 def test_superset_parity_is_reversed_sobol_dim1():
@@ -177,13 +180,14 @@ def test_lone_icosphere_needs_the_reflection(device):
                             samples=64)
     assert len(rays.flat) == fg.sum()
     unreflected = rte.AORays(rays.flat, rays.origin, rays.frame,
-                             np.zeros_like(rays.geo_normal), rays.seed_hash, rays.tmin,
+                             np.zeros_like(rays.geo_normal), rays.seeds, rays.tmin,
                              rays.samples, rays.far, rays.cosine)
     o = np.empty((rays.count, 3), np.float32)
     d = np.empty((rays.count, 3), np.float32)
     dist = np.empty(rays.count, np.float32)
-    unreflected.generate(0, rays.count, o, d, dist)
-    below = (d.reshape(len(rays.flat), -1, 3) * rays.geo_normal[:, None]).sum(-1) < 0
+    unreflected.generate(0, len(rays.flat), 0, rays.samples, o, d, dist)     # pixel-major
+    assert not rte._sample_major.py_func(len(rays.flat), rays.samples)
+    below = (d.reshape(-1, rays.samples, 3) * rays.geo_normal.T[:, None]).sum(-1) < 0
     assert below.mean() > 0.005
     from clao.embree import embree_scene
     hit = embree_scene(scene).run(o, d, query="OCCLUDED", dists=dist) >= 0

@@ -29,6 +29,14 @@ from .rtao import RTAO, RTAOParams
 
 PIXELS_PER_CHUNK = 2048       # a thread's unit of work (progress and load balance)
 RAYS_PER_QUERY = 8192         # a block: 8192 x 32 B of rays and distances stay in L2
+# the loop over rays vectorises over a pixel's samples where there are enough of them
+# (9 ns a ray on a 2 GHz AVX-512 core), else across pixels (18 ns: more loads a ray)
+PIXEL_MAJOR_SAMPLES = 16
+
+
+@numba.njit(inline="always")
+def _sample_major(npix, nsamp):
+    return nsamp < PIXEL_MAJOR_SAMPLES and npix >= 8
 
 U = np.uint64
 M32 = np.uint64(0xFFFFFFFF)
@@ -125,136 +133,191 @@ def _cos_sin(phi):
     return (even * c + odd * s) * cos_sign, (even * s + odd * c) * sin_sign
 
 
-@numba.njit(nogil=True, cache=True)
-def ao_rays(k0, k1, samples, cosine, far, origin, frame, geo_normal, pixel, seed_hash,
-            tmin, out_origin, out_dir, out_dist):
-    """Rays k0..k1 of a chunk (ray k: pixel k // samples, sample k % samples) into the
-    first k1 - k0 rows of the out_ buffers, as float32 Embree rays.
+@numba.njit(inline="always")
+def _ray(sample, cosine, far, ox, oy, oz, tx, ty, tz, bx, by, bz, nx, ny, nz, gx, gy, gz,
+         seed_i, seed_x, seed_y, step):
+    """Ray `sample` of a pixel (origin o, frame t, b, n, geometric normal g, scramble seeds,
+    t > 0 step) as float32 (direction, origin, range).
 
-    `pixel` holds the image index of each pixel and `seed_hash` is hash_u32(seed): the
-    scramble seeds are sampling.h's (`pixel_seeds`). Per ray, in the order of the numpy
-    twin: the point (sampling.h), the hemisphere mapping,
+    In the order of the numpy twin: the point (sampling.h), the hemisphere mapping,
     ω = l.x t + l.y b + l.z n in float64, the reflection below the geometric plane
-    (reference.rtao.reflect_below), float32; then the origin steps tmin along ω (embreex
-    counts hits at t = 0, bvh.h only t > 0) and the range shortens by as much.
-
-    Written so that LLVM vectorises the inner loop over a pixel's samples: per-pixel values
-    hoisted, selects instead of branches, and flat 1-D outputs with constant strides (2-D
-    indexing goes through run-time strides, which the vectoriser cannot interleave)."""
-    two_pi = 2.0 * np.pi
-    for p in range(k0 // samples, (k1 - 1) // samples + 1):
-        s_begin = max(k0 - p * samples, 0)
-        s_end = min(k1 - p * samples, samples)
-        pixel_seed = _hash_combine(seed_hash, U(pixel[p]))
-        seed_i = _hash_combine(pixel_seed, U(0x5BD1E995))
-        seed_x = _hash_combine(pixel_seed, U(1))
-        seed_y = _hash_combine(pixel_seed, U(2))
-        tx, ty, tz = frame[p, 0], frame[p, 1], frame[p, 2]
-        bx, by, bz = frame[p, 3], frame[p, 4], frame[p, 5]
-        nx, ny, nz = frame[p, 6], frame[p, 7], frame[p, 8]
-        gx, gy, gz = geo_normal[p, 0], geo_normal[p, 1], geo_normal[p, 2]
-        ox, oy, oz = origin[p, 0], origin[p, 1], origin[p, 2]
-        step = tmin[p]
-        dist = far - step
-        r0 = p * samples - k0 + s_begin
-        n = s_end - s_begin
-        od = out_dir.reshape(-1)[3 * r0:3 * (r0 + n)]
-        oo = out_origin.reshape(-1)[3 * r0:3 * (r0 + n)]
-        ot = out_dist[r0:r0 + n]
-        for j in range(n):
-            u0, u1 = _sobol_owen_2d(U(s_begin + j), seed_i, seed_x, seed_y)
-            lz_c = np.sqrt(max(1.0 - u0, 0.0))
-            rad_c = np.sqrt(u0)
-            lz_u = 1.0 - u0
-            rad_u = np.sqrt(max(1.0 - lz_u * lz_u, 0.0))
-            rad = rad_c if cosine else rad_u
-            lz = lz_c if cosine else lz_u
-            cos_phi, sin_phi = _cos_sin(two_pi * u1)
-            lx = rad * cos_phi
-            ly = rad * sin_phi
-            wx = lx * tx + ly * bx + lz * nx
-            wy = lx * ty + ly * by + lz * ny
-            wz = lx * tz + ly * bz + lz * nz
-            d = wx * gx + wy * gy + wz * gz
-            two_d = 2.0 * d if d < 0.0 else 0.0
-            dx = np.float32(wx - two_d * gx)
-            dy = np.float32(wy - two_d * gy)
-            dz = np.float32(wz - two_d * gz)
-            od[3 * j + 0] = dx
-            od[3 * j + 1] = dy
-            od[3 * j + 2] = dz
-            oo[3 * j + 0] = ox + dx * step
-            oo[3 * j + 1] = oy + dy * step
-            oo[3 * j + 2] = oz + dz * step
-            ot[j] = dist
+    (reference.rtao.reflect_below), float32; then the origin steps `step` along ω (embreex
+    counts hits at t = 0, bvh.h only t > 0) and the range shortens by as much. Scalars in
+    and out, selects rather than branches: the callers' loops vectorise."""
+    u0, u1 = _sobol_owen_2d(U(sample), seed_i, seed_x, seed_y)
+    lz_c = np.sqrt(max(1.0 - u0, 0.0))
+    rad_c = np.sqrt(u0)
+    lz_u = 1.0 - u0
+    rad_u = np.sqrt(max(1.0 - lz_u * lz_u, 0.0))
+    rad = rad_c if cosine else rad_u
+    lz = lz_c if cosine else lz_u
+    cos_phi, sin_phi = _cos_sin(2.0 * np.pi * u1)
+    lx = rad * cos_phi
+    ly = rad * sin_phi
+    wx = lx * tx + ly * bx + lz * nx
+    wy = lx * ty + ly * by + lz * ny
+    wz = lx * tz + ly * bz + lz * nz
+    d = wx * gx + wy * gy + wz * gz
+    two_d = 2.0 * d if d < 0.0 else 0.0
+    dx = np.float32(wx - two_d * gx)
+    dy = np.float32(wy - two_d * gy)
+    dz = np.float32(wz - two_d * gz)
+    return dx, dy, dz, ox + dx * step, oy + dy * step, oz + dz * step, far - step
 
 
 @numba.njit(nogil=True, cache=True)
-def count_unoccluded(k0, samples, hits, visible):
-    """visible[pixel] += 1 for each ray k0 + r whose query answered 'not occluded' (-1)."""
-    p = k0 // samples
-    sample = k0 - p * samples
-    for r in range(hits.shape[0]):
-        if hits[r] < 0:
-            visible[p] += 1.0
-        sample += 1
-        if sample == samples:
-            sample = 0
-            p += 1
+def ao_rays(p0, p1, s0, s1, cosine, far, origin, frame, geo_normal, seeds, tmin,
+            out_origin, out_dir, out_dist):
+    """Samples s0..s1 of pixels p0..p1 into the flat out_ buffers, as float32 Embree rays,
+    sample-major (row (s − s0)·(p1 − p0) + (p − p0)) where the block has few samples a
+    pixel (`_sample_major`), else pixel-major (row (p − p0)·(s1 − s0) + (s − s0)).
+
+    Per-pixel inputs are transposed (`AORays`: origin 3 x P, frame 9 x P, geo_normal 3 x P,
+    seeds 3 x P) and taken apart into 1-D rows here, so that the loop over pixels loads
+    them contiguously and vectorises (interleaved loads of stride 9 do not, nor 2-D
+    indexing with run-time strides, nor arrays handed to a function inside the loop, which
+    costs reference-count calls). With many samples a pixel, the inner loop runs over
+    samples instead, the pixel's values held in registers."""
+    # rows of the block's pixels, indexed from 0 in the loops: an index LLVM can prove
+    # non-negative needs no wrap-around select, so the array bounds are known
+    ox, oy, oz = origin[0, p0:p1], origin[1, p0:p1], origin[2, p0:p1]
+    tx, ty, tz = frame[0, p0:p1], frame[1, p0:p1], frame[2, p0:p1]
+    bx, by, bz = frame[3, p0:p1], frame[4, p0:p1], frame[5, p0:p1]
+    nx, ny, nz = frame[6, p0:p1], frame[7, p0:p1], frame[8, p0:p1]
+    gx, gy, gz = geo_normal[0, p0:p1], geo_normal[1, p0:p1], geo_normal[2, p0:p1]
+    sdi, sdx, sdy = seeds[0, p0:p1], seeds[1, p0:p1], seeds[2, p0:p1]
+    steps = tmin[p0:p1]
+    npix = p1 - p0
+    if _sample_major(npix, s1 - s0):
+        for s in range(s0, s1):
+            row = (s - s0) * npix
+            od = out_dir[3 * row:3 * (row + npix)]
+            oo = out_origin[3 * row:3 * (row + npix)]
+            ot = out_dist[row:row + npix]
+            for q in range(npix):
+                dx, dy, dz, qx, qy, qz, dist = _ray(
+                    s, cosine, far, ox[q], oy[q], oz[q], tx[q], ty[q], tz[q], bx[q], by[q],
+                    bz[q], nx[q], ny[q], nz[q], gx[q], gy[q], gz[q], sdi[q], sdx[q], sdy[q],
+                    steps[q])
+                od[3 * q], od[3 * q + 1], od[3 * q + 2] = dx, dy, dz
+                oo[3 * q], oo[3 * q + 1], oo[3 * q + 2] = qx, qy, qz
+                ot[q] = dist
+    else:
+        for q in range(npix):
+            # per-pixel values as scalars: the sample loop keeps them in registers
+            pox, poy, poz, ptx, pty, ptz = ox[q], oy[q], oz[q], tx[q], ty[q], tz[q]
+            pbx, pby, pbz, pnx, pny, pnz = bx[q], by[q], bz[q], nx[q], ny[q], nz[q]
+            pgx, pgy, pgz, psi, psx, psy = gx[q], gy[q], gz[q], sdi[q], sdx[q], sdy[q]
+            step = steps[q]
+            row = q * (s1 - s0)
+            od = out_dir[3 * row:3 * (row + s1 - s0)]
+            oo = out_origin[3 * row:3 * (row + s1 - s0)]
+            ot = out_dist[row:row + s1 - s0]
+            for j in range(s1 - s0):
+                dx, dy, dz, qx, qy, qz, dist = _ray(
+                    s0 + j, cosine, far, pox, poy, poz, ptx, pty, ptz, pbx, pby, pbz, pnx,
+                    pny, pnz, pgx, pgy, pgz, psi, psx, psy, step)
+                od[3 * j], od[3 * j + 1], od[3 * j + 2] = dx, dy, dz
+                oo[3 * j], oo[3 * j + 1], oo[3 * j + 2] = qx, qy, qz
+                ot[j] = dist
 
 
 @numba.njit(nogil=True, cache=True)
-def _to_world(p_view, n_view, rot32, cam, rot64, p_out, n_out, d_out):
-    """View → world for G-buffer points (float32) and normals (float64, unit), and the
-    camera rays toward the points (d = p − camera, float32), as rtao.cl's `rtao_origins`."""
-    for i in range(p_view.shape[0]):
-        x, y, z = p_view[i, 0], p_view[i, 1], p_view[i, 2]
-        nx, ny, nz = np.float64(n_view[i, 0]), np.float64(n_view[i, 1]), \
-            np.float64(n_view[i, 2])
-        for a in range(3):
-            p_out[i, a] = rot32[a, 0] * x + rot32[a, 1] * y + rot32[a, 2] * z + cam[a]
-            n_out[i, a] = rot64[a, 0] * nx + rot64[a, 1] * ny + rot64[a, 2] * nz
-            d_out[i, a] = p_out[i, a] - cam[a]
+def count_unoccluded(p0, p1, s0, s1, hits, visible):
+    """visible[p] += 1 for each ray of the block (in `ao_rays`' order) that the query
+    answered 'not occluded' (-1)."""
+    npix, nsamp = p1 - p0, s1 - s0
+    sample_major = _sample_major(npix, nsamp)
+    for q in range(npix):
+        count = 0.0
+        for j in range(nsamp):
+            r = j * npix + q if sample_major else q * nsamp + j
+            if hits[r] < 0:
+                count += 1.0
+        visible[p0 + q] += count
+
+
+@numba.njit(nogil=True, cache=True)
+def _to_world(position, normal, pixels, rot32, cam, rot64, p_out, n_out, d_out):
+    """View → world for the G-buffer points (float32) and normals (float64, unit) of image
+    pixels `pixels` (position, normal: H*W x 3), and the camera rays toward the points
+    (d = p − camera, float32), as rtao.cl's `rtao_origins`."""
+    for i in range(pixels.shape[0]):
+        c = pixels[i]
+        x, y, z = position[c, 0], position[c, 1], position[c, 2]
+        nx, ny, nz = np.float64(normal[c, 0]), np.float64(normal[c, 1]), \
+            np.float64(normal[c, 2])
+        for k in range(3):
+            p_out[i, k] = rot32[k, 0] * x + rot32[k, 1] * y + rot32[k, 2] * z + cam[k]
+            n_out[i, k] = rot64[k, 0] * nx + rot64[k, 1] * ny + rot64[k, 2] * nz
+            d_out[i, k] = p_out[i, k] - cam[k]
         length = np.sqrt(n_out[i, 0] ** 2 + n_out[i, 1] ** 2 + n_out[i, 2] ** 2)
         length = max(length, 1e-30)
-        for a in range(3):
-            n_out[i, a] /= length
+        for k in range(3):
+            n_out[i, k] /= length
 
 
 @numba.njit(nogil=True, cache=True)
-def _offset_origins(p_view, p, n, prim, tfar, tri_mag, tri_normal, cam_mag, offset,
+def _offset_origins(position, pixels, p, n, prim, tri_mag, tri_normal, cam_mag, offset,
                     org_out, ng_out, tmin_out, frame_out):
     """Origins p + n · scale · ORIGIN_OFFSET (scale: |p|, |p_view| + |camera|, the hit
     triangle's vertices), the hit triangle's geometric normal (0 where the camera ray found
-    none before t = 2), the t > 0 step |origin| · 2^-22, and the frame (t, b, n) of
-    `reference.common.onb_frisvad` in its order of operations."""
+    none before t = 2: prim −1), the t > 0 step |origin| · 2^-22, and the frame (t, b, n) of
+    `reference.common.onb_frisvad` in its order of operations. Outputs are transposed
+    (component-major: org_out 3 x P, ng_out 3 x P, frame_out 9 x P), as `ao_rays` reads them."""
     for i in range(p.shape[0]):
         x, y, z = n[i, 0], n[i, 1], n[i, 2]
         sgn = 1.0 if z >= 0 else -1.0
         a = -1.0 / (sgn + z)
         c = x * y * a
-        frame_out[i, 0] = 1.0 + sgn * x * x * a
-        frame_out[i, 1] = sgn * c
-        frame_out[i, 2] = -sgn * x
-        frame_out[i, 3] = c
-        frame_out[i, 4] = sgn + y * y * a
-        frame_out[i, 5] = -y
-        frame_out[i, 6] = x
-        frame_out[i, 7] = y
-        frame_out[i, 8] = z
+        frame_out[0, i] = 1.0 + sgn * x * x * a
+        frame_out[1, i] = sgn * c
+        frame_out[2, i] = -sgn * x
+        frame_out[3, i] = c
+        frame_out[4, i] = sgn + y * y * a
+        frame_out[5, i] = -y
+        frame_out[6, i] = x
+        frame_out[7, i] = y
+        frame_out[8, i] = z
+        px = pixels[i]
         scale = max(max(abs(p[i, 0]), abs(p[i, 1]), abs(p[i, 2])),
-                    max(abs(p_view[i, 0]), abs(p_view[i, 1]), abs(p_view[i, 2])) + cam_mag)
+                    max(abs(position[px, 0]), abs(position[px, 1]), abs(position[px, 2]))
+                    + cam_mag)
         t = prim[i]
-        hit = t >= 0 and tfar[i] < 2.0
+        hit = t >= 0
         if hit:
             scale = max(scale, tri_mag[t])
         off = scale * offset
         big = np.float32(0.0)
-        for a in range(3):
-            org_out[i, a] = p[i, a] + np.float32(n[i, a] * off)
-            ng_out[i, a] = tri_normal[t, a] if hit else 0.0
-            big = max(big, abs(org_out[i, a]))
+        for k in range(3):
+            o = p[i, k] + np.float32(n[i, k] * off)
+            org_out[k, i] = o
+            ng_out[k, i] = tri_normal[t, k] if hit else 0.0
+            big = max(big, abs(o))
         tmin_out[i] = big * np.float32(2.0 ** -22)
+
+
+@numba.njit(nogil=True, cache=True)
+def _finish(pixels, visible, samples, ao, err):
+    """AO = visible / samples at the pixels (ao, err preset to the background's 1 and 0),
+    and its binomial standard error sqrt(a(1 − a)/(N − 1)) (1 for a single sample)."""
+    for i in range(pixels.shape[0]):
+        a = min(max(visible[i] / samples, 0.0), 1.0)
+        ao[pixels[i]] = a
+        err[pixels[i]] = np.sqrt(a * (1 - a) / (samples - 1)) if samples > 1 else 1.0
+
+
+@numba.njit(nogil=True, cache=True)
+def pixel_scramble_seeds(pixel, seed_hash, out):
+    """sampling.h's per-pixel seeds of sobol_owen_2d (index, x, y scrambles) for image
+    pixels `pixel`, into out (3 x P); seed_hash is hash_u32(seed), so pixel_seed =
+    hash_combine(it, pixel). 1-D rows in the loop, so that it vectorises."""
+    seed_i, seed_x, seed_y = out[0], out[1], out[2]
+    for i in range(pixel.shape[0]):
+        pixel_seed = _hash_combine(seed_hash, U(pixel[i]))
+        seed_i[i] = _hash_combine(pixel_seed, U(0x5BD1E995))
+        seed_x[i] = _hash_combine(pixel_seed, U(1))
+        seed_y[i] = _hash_combine(pixel_seed, U(2))
 
 
 def triangle_tables(scene):
@@ -272,59 +335,60 @@ def triangle_tables(scene):
     return scene.cached(("rtao_triangles", scene.camera.view_matrix.tobytes()), build)
 
 
-def ray_origins(p_view: np.ndarray, n_view: np.ndarray, scene):
-    """World-space origins offset along the normal, world shading normals, geometric
-    normals, t > 0 steps and shading frames, as rtao.cl's `rtao_origins`: the offset scales with |p|,
-    |p_view| + |camera| and the vertices of the triangle a camera ray through p hits; that
-    triangle's face normal, turned to the camera, is the geometric normal (0 where the ray
-    finds none). Chunks on a thread per core, like the AO rays."""
-    from ..embree import chunked_map, embree_scene
+def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, scene):
+    """For the G-buffer pixels `pixels` (indices into the H*W x 3 view-space `position`
+    and `normal`): ray origins offset along the normal (3 x P), geometric normals (3 x P),
+    t > 0 steps (P) and shading frames (9 x P), in world space, as rtao.cl's
+    `rtao_origins`. The offset scales with |p|, |p_view| + |camera| and the vertices of
+    the triangle that a camera ray through p hits before t = 2; that triangle's face
+    normal, turned to the camera, is the geometric normal (0 where the ray finds none).
+    Chunks on a thread per core, like the AO rays."""
+    from ..embree import CHUNK, chunked_map, embree_scene
 
     inv = np.linalg.inv(scene.camera.view_matrix)
     rot64 = np.ascontiguousarray(inv[:3, :3])
     rot32 = rot64.astype(np.float32)
     cam = np.ascontiguousarray(inv[:3, 3], np.float32)
-    p_view = np.ascontiguousarray(p_view, np.float32)
-    n_view = np.ascontiguousarray(n_view, np.float32)
-    count = len(p_view)
-    p = np.empty((count, 3), np.float32)
-    n = np.empty((count, 3), np.float64)
-    org = np.empty((count, 3), np.float32)
-    ng = np.zeros((count, 3), np.float64)
+    position = np.ascontiguousarray(position.reshape(-1, 3), np.float32)
+    normal = np.ascontiguousarray(normal.reshape(-1, 3), np.float32)
+    count = len(pixels)
+    org = np.empty((3, count), np.float32)
+    ng = np.empty((3, count), np.float64)
     tmin = np.empty(count, np.float32)
-    frame = np.empty((count, 9), np.float64)
+    frame = np.empty((9, count), np.float64)
     tri_mag, tri_normal = triangle_tables(scene)
     es = embree_scene(scene) if scene.triangle_count else None
     cam_mag = np.float32(np.abs(cam).max())
+    eye = np.empty((min(CHUNK, count), 3), np.float32)      # read-only, shared by threads
+    eye[:] = cam
 
     def work(start, stop):
         m = stop - start
+        px = pixels[start:stop]
+        p = np.empty((m, 3), np.float32)
+        n = np.empty((m, 3), np.float64)
         d = np.empty((m, 3), np.float32)
-        _to_world(p_view[start:stop], n_view[start:stop], rot32, cam, rot64, p[start:stop],
-                  n[start:stop], d)
-        if es is not None:
-            hits = es.run(np.ascontiguousarray(np.broadcast_to(cam, d.shape)), d,
-                          query="INTERSECT", output=1)
-            prim, tfar = hits["primID"], hits["tfar"]
-        else:
-            prim, tfar = np.full(m, -1, np.int32), np.full(m, np.inf, np.float32)
-        _offset_origins(p_view[start:stop], p[start:stop], n[start:stop], prim, tfar, tri_mag,
-                        tri_normal, cam_mag, np.float32(_rtao.ORIGIN_OFFSET),
-                        org[start:stop], ng[start:stop], tmin[start:stop], frame[start:stop])
+        _to_world(position, normal, px, rot32, cam, rot64, p, n, d)
+        # prim ids only (no u, v, normals to write), within t < 2 by the range itself
+        prim = es.run(eye[:m], d, query="INTERSECT", dists=np.float32(2.0)) \
+            if es is not None else np.full(m, -1, np.int32)
+        _offset_origins(position, px, p, n, prim, tri_mag, tri_normal, cam_mag,
+                        np.float32(_rtao.ORIGIN_OFFSET), org[:, start:stop],
+                        ng[:, start:stop], tmin[start:stop], frame[:, start:stop])
 
-    chunked_map(work, count)
-    return org, n, ng, tmin, frame
+    chunked_map(work, count, chunk=CHUNK)
+    return org, ng, tmin, frame
 
 
 @dataclass
 class AORays:
-    """Per-pixel ray state of one `ao.rtao_embree` run (P = foreground pixels): ray k is
-    sample k % samples of pixel k // samples; `generate` writes rays k0..k1."""
+    """Per-pixel ray state of one `ao.rtao_embree` run (P = foreground pixels), stored
+    component-major (transposed), as the compiled pass reads it."""
     flat: np.ndarray            # (P,) int64 indices of the foreground pixels in the H*W image
-    origin: np.ndarray          # (P, 3) float32 world-space offset origins
-    frame: np.ndarray           # (P, 9) float64 tangent, bitangent, shading normal
-    geo_normal: np.ndarray      # (P, 3) float64 unit geometric normal (0: none)
-    seed_hash: np.uint64        # hash_u32(seed): pixel_seeds is hash_combine(it, pixel)
+    origin: np.ndarray          # (3, P) float32 world-space offset origins
+    frame: np.ndarray           # (9, P) float64 tangent, bitangent, shading normal
+    geo_normal: np.ndarray      # (3, P) float64 unit geometric normal (0: none)
+    seeds: np.ndarray           # (3, P) uint64 scramble seeds of sobol_owen_2d
     tmin: np.ndarray            # (P,) float32 step along the ray (t > 0 convention)
     samples: int
     far: np.float32
@@ -334,22 +398,33 @@ class AORays:
     def count(self) -> int:
         return len(self.flat) * self.samples
 
-    def generate(self, k0, k1, out_origin, out_dir, out_dist, pixels=slice(None)):
-        """Rays k0..k1 (counted from the first pixel of `pixels`) into the out_ buffers."""
-        ao_rays(k0, k1, self.samples, self.cosine, self.far, self.origin[pixels],
-                self.frame[pixels], self.geo_normal[pixels], self.flat[pixels],
-                self.seed_hash, self.tmin[pixels], out_origin, out_dir, out_dist)
+    def blocks(self, start=0, stop=None, rays=RAYS_PER_QUERY):
+        """(p0, p1, s0, s1) blocks of at most `rays` rays that cover pixels start..stop."""
+        stop = len(self.flat) if stop is None else stop
+        group = max(1, rays // self.samples)
+        span = min(self.samples, rays)
+        for p0 in range(start, stop, group):
+            for s0 in range(0, self.samples, span):
+                yield p0, min(p0 + group, stop), s0, min(s0 + span, self.samples)
+
+    def generate(self, p0, p1, s0, s1, out_origin, out_dir, out_dist):
+        """The block's rays into the first (p1 − p0)(s1 − s0) rows of the (N, 3), (N, 3),
+        (N,) float32 C-contiguous buffers, in `ao_rays`' order."""
+        ao_rays(p0, p1, s0, s1, self.cosine, self.far, self.origin, self.frame,
+                self.geo_normal, self.seeds, self.tmin, out_origin.reshape(-1),
+                out_dir.reshape(-1), out_dist)
 
 
 def ao_ray_setup(scene, position, normal, depth, *, samples=256, max_distance=math.inf,
                  weighting="cosine", seed=0) -> AORays:
     """The rays of `rtao_embree` for a view-space G-buffer (H x W [x 3])."""
     flat = np.flatnonzero(np.isfinite(depth.reshape(-1)) & (depth.reshape(-1) > 0))
-    org, n, ng, tmin, frame = ray_origins(position.reshape(-1, 3)[flat],
-                                          normal.reshape(-1, 3)[flat], scene)
+    org, ng, tmin, frame = ray_origins(position, normal, flat, scene)
     with np.errstate(over="ignore"):
         seed_hash = np.uint64(hash_u32(np.uint32(seed & 0xFFFFFFFF)))
-    return AORays(flat, org, frame, ng, seed_hash, tmin, samples,
+    seeds = np.empty((3, len(flat)), np.uint64)
+    pixel_scramble_seeds(flat, seed_hash, seeds)
+    return AORays(flat, org, frame, ng, seeds, tmin, samples,
                   np.float32(max_distance if math.isfinite(max_distance) else np.inf),
                   weighting == "cosine")
 
@@ -367,20 +442,15 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
     visible = np.zeros(len(flat), np.float64)
 
     def work(start, stop):
-        # the chunk's pixels; rays k = pixel * samples + sample, in blocks that fit in L2
-        pixels = slice(start, stop)
-        vis = visible[pixels]
-        total = (stop - start) * samples
-        block = min(RAYS_PER_QUERY, total)
-        ray_o = np.empty((block, 3), np.float32)
-        ray_d = np.empty((block, 3), np.float32)
-        dist = np.empty(block, np.float32)
-        for k0 in range(0, total, block):
-            k1 = min(k0 + block, total)
-            m = k1 - k0
-            rays.generate(k0, k1, ray_o, ray_d, dist, pixels)
+        # the chunk's pixels, in blocks of rays that fit in L2, into per-thread buffers
+        ray_o = np.empty((RAYS_PER_QUERY, 3), np.float32)
+        ray_d = np.empty((RAYS_PER_QUERY, 3), np.float32)
+        dist = np.empty(RAYS_PER_QUERY, np.float32)
+        for p0, p1, s0, s1 in rays.blocks(start, stop):
+            m = (p1 - p0) * (s1 - s0)
+            rays.generate(p0, p1, s0, s1, ray_o, ray_d, dist)
             hits = es.run(ray_o[:m], ray_d[:m], query="OCCLUDED", dists=dist[:m])
-            count_unoccluded(k0, samples, hits, vis)
+            count_unoccluded(p0, p1, s0, s1, hits, visible)
 
     bar = None
     if progress and samples * len(flat) >= 1 << 24:
@@ -391,11 +461,9 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
     finally:
         if bar is not None:
             bar.close()
-    a = np.clip(visible / samples, 0.0, 1.0)
     ao = np.ones(w * h, np.float32)
     err = np.zeros(w * h, np.float32)
-    ao[flat] = a
-    err[flat] = np.sqrt(a * (1 - a) / (samples - 1)) if samples > 1 else 1.0
+    _finish(flat, visible, samples, ao, err)
     return ao.reshape(h, w), err.reshape(h, w)
 
 
