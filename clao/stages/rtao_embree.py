@@ -248,7 +248,13 @@ def _to_world(position, normal, pixels, rot32, cam, rot64, p_out, n_out, d_out):
         nx, ny, nz = np.float64(normal[c, 0]), np.float64(normal[c, 1]), \
             np.float64(normal[c, 2])
         for k in range(3):
-            p_out[i, k] = rot32[k, 0] * x + rot32[k, 1] * y + rot32[k, 2] * z + cam[k]
+            # rot·p as fused multiply-adds, each rounded once to float32 (a float32
+            # product is exact in float64), then + camera: the float32 matmul this
+            # replaces did the same
+            acc = np.float32(np.float64(rot32[k, 0]) * x)
+            acc = np.float32(np.float64(rot32[k, 1]) * y + acc)
+            acc = np.float32(np.float64(rot32[k, 2]) * z + acc)
+            p_out[i, k] = acc + cam[k]
             n_out[i, k] = rot64[k, 0] * nx + rot64[k, 1] * ny + rot64[k, 2] * nz
             d_out[i, k] = p_out[i, k] - cam[k]
         length = np.sqrt(n_out[i, 0] ** 2 + n_out[i, 1] ** 2 + n_out[i, 2] ** 2)
@@ -346,8 +352,8 @@ def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, sc
     from ..embree import CHUNK, chunked_map, embree_scene
 
     inv = np.linalg.inv(scene.camera.view_matrix)
-    rot64 = np.ascontiguousarray(inv[:3, :3])
-    rot32 = rot64.astype(np.float32)
+    rot32 = np.ascontiguousarray(inv[:3, :3], np.float32)       # as rtao.cl's float rows
+    rot64 = rot32.astype(np.float64)
     cam = np.ascontiguousarray(inv[:3, 3], np.float32)
     position = np.ascontiguousarray(position.reshape(-1, 3), np.float32)
     normal = np.ascontiguousarray(normal.reshape(-1, 3), np.float32)
