@@ -1,7 +1,7 @@
 """`gbuffer.embree`'s compiled passes against their plain versions: the primary rays
 against `view_directions` (float64), the shading pass against `shade_hits` (numpy, the
-same float32 operations) on the same Embree hits, on the demo scene and, where present,
-Sponza (smooth and flat triangles, misses, the near and far planes)."""
+same float32 operations, bit for bit) on the same Embree hits, on primitives (smooth and
+flat triangles, misses, the near and far planes) and, where present, Sponza."""
 from __future__ import annotations
 
 import numpy as np
@@ -77,11 +77,8 @@ def test_shade_matches_shade_hits(which):
           np.float32(view.far), got["position"], got["normal"], got["albedo"], got["depth"],
           got["mask"])
     assert 0.05 < want["mask"].mean() < 0.95, name        # hits and background both
-    for k in ("mask", "albedo", "depth", "position"):
+    for k in ("mask", "albedo", "depth", "position", "normal"):
         np.testing.assert_array_equal(got[k], want[k], err_msg=f"{name} {k}")
-    # einsum may sum the three products in another order: 2 float32 ulps
-    np.testing.assert_allclose(got["normal"], want["normal"], rtol=0, atol=2.5e-7,
-                               err_msg=name)
 
 
 def test_empty_scene_is_background():
@@ -108,7 +105,5 @@ def test_sponza_matches_numpy_shading(shared_scenes):
     shade_hits(d_view, t_hit, prim, hits["u"], hits["v"], geo, view.near, view.far, want,
                slice(0, n))
     got = embree_gbuffer(scene, view)
-    for k in ("mask", "depth", "position"):
+    for k in ("mask", "depth", "position", "normal", "albedo"):
         np.testing.assert_array_equal(got[k].reshape(want[k].shape), want[k], err_msg=k)
-    np.testing.assert_allclose(got["normal"].reshape(-1, 3), want["normal"], rtol=0,
-                               atol=2.5e-7)

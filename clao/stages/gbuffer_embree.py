@@ -131,7 +131,11 @@ def primary_rays(r0, r1, xs, ys, rot, origin, near, d_view, org, d_world, t0):
             t = near * (np.float32(1.0) / inv_len)
             t0[i] = t
             for a in range(3):
-                w = dx * rot[0, a] + dy * rot[1, a] + dz * rot[2, a]
+                # d · rot[:, a] as fused multiply-adds, each rounded once to float32 (a
+                # float32 product is exact in float64): as the float32 matmul it replaces
+                w = np.float32(np.float64(dx) * rot[0, a])
+                w = np.float32(np.float64(dy) * rot[1, a] + w)
+                w = np.float32(np.float64(dz) * rot[2, a] + w)
                 d_world[i, a] = w
                 org[i, a] = origin[a] + w * t
 
