@@ -1,9 +1,9 @@
 """`ao.rtao_embree`'s compiled ray generation against the float64 twins, and SPEC's
 reflection of directions below the geometric plane (issue 7 item 17).
 
-* The compiled pass (numba) gives the twin's rays bit for bit: `reference.sampling` points
-  and mappings, `reference.common.onb_frisvad`, `reference.rtao.reflect_below`, float32,
-  the t > 0 step. Its shortcuts (Sobol dimension 1 by a subset-parity transform, a
+* The compiled pass (numba) gives the twin's rays bit for bit: `reference.sampling` points,
+  mappings and `reflect_below_geometric` (shared with `ao.rtao`'s tests),
+  `reference.common.onb_frisvad`, float32, the t > 0 step. Its shortcuts (Sobol dimension 1 by a subset-parity transform, a
   polynomial sin/cos) are checked on their own too: the first exactly, the second to 2 ulp
   of float64 (which leaves the float32 directions equal).
 * A smooth-shaded subdivision-1 icosphere alone in space: AO exactly 1 on every pixel (the
@@ -17,7 +17,6 @@ import pytest
 
 import clao
 from clao.graph.spec import graph_from_text
-from clao.reference import rtao as ref_rtao
 from clao.reference import sampling as ref
 from clao.scene import scene_from_dict
 from clao.stages import rtao_embree as rte
@@ -32,7 +31,7 @@ def twin_rays(origin, n, ng, tmin, pixel, seed, samples, cosine, far):
     loc = (ref.hemisphere_cosine if cosine else ref.hemisphere_uniform)(u)     # (P, S, 3)
     w = loc[..., 0:1] * t[:, None] + loc[..., 1:2] * b[:, None] + loc[..., 2:3] * n[:, None]
     sampled = w
-    w = ref_rtao.reflect_below(w, np.broadcast_to(ng[:, None], w.shape))
+    w = ref.reflect_below_geometric(w, np.broadcast_to(ng[:, None], w.shape))
     d = w.astype(np.float32).reshape(-1, 3)
     step = np.repeat(tmin, samples)
     o = np.repeat(origin, samples, 0) + d * step[:, None]

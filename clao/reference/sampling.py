@@ -87,3 +87,13 @@ def hemisphere_uniform(u: np.ndarray) -> np.ndarray:
     r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
     phi = 2.0 * np.pi * u[..., 1]
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], -1)
+
+
+def reflect_below_geometric(omega: np.ndarray, n_g: np.ndarray) -> np.ndarray:
+    """SPEC's convention for directions sampled about the shading normal: one below the
+    hit triangle's plane (n_g·ω < 0; n_g its unit face normal turned to the camera side)
+    is reflected into it, ω − 2(n_g·ω) n_g; the others are kept. (..., 3) float64."""
+    omega = np.asarray(omega, np.float64)
+    n_g = np.asarray(n_g, np.float64)
+    d = (omega * n_g).sum(-1, keepdims=True)
+    return np.where(d < 0, omega - 2.0 * d * n_g, omega)

@@ -3,7 +3,8 @@ occlusion queries — a second, independent reference for cross-checks and for m
 without a good OpenCL device.
 
 Same directions (the twin of sampling.h, bit-exact points), the same origin offset, the same
-reflection of directions below the geometric plane (`clao.reference.rtao`), same outputs.
+reflection of directions below the geometric plane (SPEC; twin
+`clao.reference.sampling.reflect_below_geometric`, as rtao.cl), same outputs.
 
 Speed: Embree's query costs ~100 ns a ray, so anything numpy does per ray (a dozen array
 passes over the hash, the mapping and the frame) costs more than the query itself. The
@@ -20,7 +21,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ..reference.rtao import face_normals_toward
 from ..reference.sampling import hash_u32
 from . import register
 from .base import Image, RunContext, Stage
@@ -141,7 +141,8 @@ def _ray(sample, cosine, far, ox, oy, oz, tx, ty, tz, bx, by, bz, nx, ny, nz, gx
 
     In the order of the numpy twin: the point (sampling.h), the hemisphere mapping,
     ω = l.x t + l.y b + l.z n in float64, the reflection below the geometric plane
-    (reference.rtao.reflect_below), float32; then the origin steps `step` along ω (embreex
+    (reference.sampling.reflect_below_geometric: d = ω·n_g summed x, y, z; where d < 0,
+    ω − (2d) n_g, as rtao.cl), float32; then the origin steps `step` along ω (embreex
     counts hits at t = 0, bvh.h only t > 0) and the range shortens by as much. Scalars in
     and out, selects rather than branches: the callers' loops vectorise."""
     u0, u1 = _sobol_owen_2d(U(sample), seed_i, seed_x, seed_y)
@@ -264,12 +265,14 @@ def _to_world(position, normal, pixels, rot32, cam, rot64, p_out, n_out, d_out):
 
 
 @numba.njit(nogil=True, cache=True)
-def _offset_origins(position, pixels, p, n, prim, tri_mag, tri_normal, cam_mag, offset,
+def _offset_origins(position, pixels, p, n, prim, tri_mag, tri_normal, cam, cam_mag, offset,
                     org_out, ng_out, tmin_out, frame_out):
     """Origins p + n · scale · ORIGIN_OFFSET (scale: |p|, |p_view| + |camera|, the hit
-    triangle's vertices), the hit triangle's geometric normal (0 where the camera ray found
-    none before t = 2: prim −1), the t > 0 step |origin| · 2^-22, and the frame (t, b, n) of
-    `reference.common.onb_frisvad` in its order of operations. Outputs are transposed
+    triangle's vertices); the geometric normal: the hit triangle's unit face normal turned
+    to the camera side of the origin (g·(camera − origin) < 0: −g), or the shading normal
+    where the camera ray found no triangle before t = 2 (prim −1) or it is degenerate, as
+    rtao.cl's `geometric_normal`; the t > 0 step |origin| · 2^-22; and the frame (t, b, n)
+    of `reference.common.onb_frisvad` in its order of operations. Outputs are transposed
     (component-major: org_out 3 x P, ng_out 3 x P, frame_out 9 x P), as `ao_rays` reads them."""
     for i in range(p.shape[0]):
         x, y, z = n[i, 0], n[i, 1], n[i, 2]
@@ -290,17 +293,27 @@ def _offset_origins(position, pixels, p, n, prim, tri_mag, tri_normal, cam_mag, 
                     max(abs(position[px, 0]), abs(position[px, 1]), abs(position[px, 2]))
                     + cam_mag)
         t = prim[i]
-        hit = t >= 0
-        if hit:
+        if t >= 0:
             scale = max(scale, tri_mag[t])
         off = scale * offset
         big = np.float32(0.0)
+        side = 0.0
         for k in range(3):
             o = p[i, k] + np.float32(n[i, k] * off)
             org_out[k, i] = o
-            ng_out[k, i] = tri_normal[t, k] if hit else 0.0
             big = max(big, abs(o))
+            if t >= 0:
+                side += tri_normal[t, k] * (np.float64(cam[k]) - np.float64(o))
         tmin_out[i] = big * np.float32(2.0 ** -22)
+        usable = t >= 0 and (tri_normal[t, 0] ** 2 + tri_normal[t, 1] ** 2
+                             + tri_normal[t, 2] ** 2) > 0.5
+        for k in range(3):
+            if not usable:
+                ng_out[k, i] = n[i, k]
+            elif side < 0.0:
+                ng_out[k, i] = -tri_normal[t, k]
+            else:
+                ng_out[k, i] = tri_normal[t, k]
 
 
 @numba.njit(nogil=True, cache=True)
@@ -327,18 +340,23 @@ def pixel_scramble_seeds(pixel, seed_hash, out):
 
 
 def triangle_tables(scene):
-    """Per triangle: the largest vertex magnitude (float32) and the unit face normal
-    turned to the camera (float64, `reference.rtao.face_normals_toward`), cached per view."""
+    """Per triangle: the largest vertex magnitude (float32, of the vertices Embree holds)
+    and the unit face normal, computed in float64 from the scene's own vertices (0 where
+    degenerate), as `ao.rtao`'s face-normal buffer. Cached per scene; one zero row if the
+    scene has no triangles (a gather target that no pixel uses)."""
     def build():
-        tris = scene.triangles()
-        mag = np.abs(tris).reshape(-1, 9).max(1) if len(tris) else np.zeros(0, np.float32)
-        cam = np.linalg.inv(scene.camera.view_matrix)[:3, 3].astype(np.float32)
-        t64 = tris.astype(np.float64)
-        ng = face_normals_toward(t64[:, 0], t64[:, 1], t64[:, 2], cam.astype(np.float64))
-        if not len(tris):           # a gather target for pixels no triangle covers
-            mag, ng = np.zeros(1, np.float32), np.zeros((1, 3))
-        return np.ascontiguousarray(mag, np.float32), np.ascontiguousarray(ng)
-    return scene.cached(("rtao_triangles", scene.camera.view_matrix.tobytes()), build)
+        count = max(scene.triangle_count, 1)
+        mag = np.zeros(count, np.float32)
+        normal = np.zeros((count, 3), np.float64)
+        if scene.objects and scene.triangle_count:
+            mag[:] = np.abs(scene.triangles()).reshape(-1, 9).max(1)
+            tri = np.concatenate([o.vertices[o.faces] for o in scene.objects]).astype(np.float64)
+            g = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            length = np.linalg.norm(g, axis=1, keepdims=True)
+            ok = (length[:, 0] > 0) & np.isfinite(length[:, 0])
+            normal[ok] = g[ok] / length[ok]
+        return mag, normal
+    return scene.cached("rtao_embree_triangles", build)
 
 
 def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, scene):
@@ -347,7 +365,8 @@ def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, sc
     t > 0 steps (P) and shading frames (9 x P), in world space, as rtao.cl's
     `rtao_origins`. The offset scales with |p|, |p_view| + |camera| and the vertices of
     the triangle that a camera ray through p hits before t = 2; that triangle's face
-    normal, turned to the camera, is the geometric normal (0 where the ray finds none).
+    normal, turned to the camera, is the geometric normal (the shading normal where the
+    ray finds none).
     Chunks on a thread per core, like the AO rays."""
     from ..embree import CHUNK, chunked_map, embree_scene
 
@@ -378,7 +397,7 @@ def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, sc
         # prim ids only (no u, v, normals to write), within t < 2 by the range itself
         prim = es.run(eye[:m], d, query="INTERSECT", dists=np.float32(2.0)) \
             if es is not None else np.full(m, -1, np.int32)
-        _offset_origins(position, px, p, n, prim, tri_mag, tri_normal, cam_mag,
+        _offset_origins(position, px, p, n, prim, tri_mag, tri_normal, cam, cam_mag,
                         np.float32(_rtao.ORIGIN_OFFSET), org[:, start:stop],
                         ng[:, start:stop], tmin[start:stop], frame[:, start:stop])
 
@@ -393,7 +412,7 @@ class AORays:
     flat: np.ndarray            # (P,) int64 indices of the foreground pixels in the H*W image
     origin: np.ndarray          # (3, P) float32 world-space offset origins
     frame: np.ndarray           # (9, P) float64 tangent, bitangent, shading normal
-    geo_normal: np.ndarray      # (3, P) float64 unit geometric normal (0: none)
+    geo_normal: np.ndarray      # (3, P) float64 unit geometric normal (or shading normal)
     seeds: np.ndarray           # (3, P) uint64 scramble seeds of sobol_owen_2d
     tmin: np.ndarray            # (P,) float32 step along the ray (t > 0 convention)
     samples: int
