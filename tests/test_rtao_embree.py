@@ -191,3 +191,55 @@ def test_lone_icosphere_needs_the_reflection(device):
     from clao.embree import embree_scene
     hit = embree_scene(scene).run(o, d, query="OCCLUDED", dists=dist) >= 0
     assert hit.mean() > 0.005
+
+
+def test_ray_origins_match_numpy():
+    """The compiled pre-pass against the same steps in numpy (float64 where the pass is
+    float64): world points and normals, the camera ray's triangle, the scale-aware offset,
+    the frame, and the geometric normal (face normal turned to the camera; the shading
+    normal where the camera ray finds nothing)."""
+    from clao.embree import embree_scene
+    from clao.stages import gbuffer_embree
+    from clao.stages.base import View
+    from clao.stages.rtao import ORIGIN_OFFSET
+
+    scene = lone_sphere((2.1, 1.7, 1.9), 1.0)
+    view = View(40, 30, 40.0, 0.01, 100.0)
+    gb = gbuffer_embree.embree_gbuffer(scene, view)
+    pos, nrm = gb["position"].reshape(-1, 3), gb["normal"].reshape(-1, 3)
+    pixels = np.flatnonzero(gb["mask"].reshape(-1) > 0)
+    org, ng, tmin, frame = rte.ray_origins(gb["position"], gb["normal"], pixels, scene)
+
+    inv = np.linalg.inv(scene.camera.view_matrix)
+    rot = inv[:3, :3].astype(np.float32).astype(np.float64)
+    cam = inv[:3, 3].astype(np.float32)
+    pv = pos[pixels].astype(np.float64)
+    p = pv @ rot.T + cam
+    n = nrm[pixels].astype(np.float64) @ rot.T
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    np.testing.assert_allclose(frame[6:9].T, n, rtol=0, atol=1e-15)
+    t, b = ref.onb_frisvad(frame[6:9].T)
+    np.testing.assert_allclose(frame[0:3].T, t, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(frame[3:6].T, b, rtol=0, atol=1e-15)
+    d = (p - cam).astype(np.float32)
+    prim = embree_scene(scene).run(np.repeat(cam[None], len(d), 0), d, query="INTERSECT",
+                                   dists=np.float32(2.0))
+    assert (prim >= 0).mean() > 0.99
+    tris = scene.triangles()
+    scale = np.maximum(np.abs(p).max(1), np.abs(pv).max(1) + np.abs(cam).max())
+    scale = np.where(prim >= 0, np.maximum(scale, np.abs(tris[prim]).reshape(-1, 9).max(1)),
+                     scale)
+    want = p + n * (scale * ORIGIN_OFFSET)[:, None]
+    np.testing.assert_allclose(org.T, want, rtol=0, atol=4 * np.spacing(np.float32(
+        np.abs(want).max())))
+    np.testing.assert_array_equal(tmin, (np.abs(org).max(0) * 2.0 ** -22).astype(np.float32))
+    v = np.concatenate([o.vertices[o.faces] for o in scene.objects]).astype(np.float64)
+    g = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    g /= np.linalg.norm(g, axis=1, keepdims=True)
+    g = g[np.maximum(prim, 0)]
+    g = np.where(((cam - org.T.astype(np.float64)) * g).sum(1, keepdims=True) < 0, -g, g)
+    g = np.where(prim[:, None] >= 0, g, n)
+    np.testing.assert_allclose(ng.T, g, rtol=0, atol=1e-15)
+    # they face the camera, and smooth shading tilts the shading normals off them
+    assert np.all(((cam - org.T) * ng.T).sum(1) > 0)
+    assert np.degrees(np.arccos(np.clip((ng * frame[6:9]).sum(0), -1, 1))).max() > 5

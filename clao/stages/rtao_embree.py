@@ -6,12 +6,15 @@ Same directions (the twin of sampling.h, bit-exact points), the same origin offs
 reflection of directions below the geometric plane (SPEC; twin
 `clao.reference.sampling.reflect_below_geometric`, as rtao.cl), same outputs.
 
-Speed: Embree's query costs ~100 ns a ray, so anything numpy does per ray (a dozen array
+Speed: Embree's query costs ~120 ns a ray, so anything numpy does per ray (a dozen array
 passes over the hash, the mapping and the frame) costs more than the query itself. The
-per-ray arithmetic is therefore one compiled pass (numba, `nogil`): it writes a block of
-rays that fits in L2 into per-thread buffers, Embree answers them, the pass counts the
-unoccluded ones, and the next block reuses the buffers. Pixel chunks run on a thread per
-core, so one thread's ray generation overlaps the other's queries.
+per-ray arithmetic is therefore one compiled, vectorised pass (numba, `nogil`, ~10-18 ns a
+ray): it writes a block of rays that fits in L2 into per-thread buffers, Embree answers
+them, a second pass counts the unoccluded ones, and the next block reuses the buffers.
+Pixel chunks run on a thread per core, so one thread's ray generation overlaps the
+other's queries. The per-pixel pre-pass (world space, the camera ray that finds the hit
+triangle, frames, seeds) is compiled and threaded the same way. Results equal the former
+numpy version bit for bit where no direction is reflected.
 """
 from __future__ import annotations
 
@@ -34,12 +37,15 @@ RAYS_PER_QUERY = 8192         # a block: 8192 x 32 B of rays and distances stay 
 PIXEL_MAJOR_SAMPLES = 16
 
 
-@numba.njit(inline="always")
-def _sample_major(npix, nsamp):
-    return nsamp < PIXEL_MAJOR_SAMPLES and npix >= 8
-
 U = np.uint64
 M32 = np.uint64(0xFFFFFFFF)
+
+
+@numba.njit(inline="always")
+def _sample_major(npix, nsamp):
+    """Whether a block of npix pixels x nsamp samples is laid out sample-major."""
+    return nsamp < PIXEL_MAJOR_SAMPLES and npix >= 8
+
 
 @numba.njit(inline="always")
 def _reverse_bits32(x):
