@@ -12,17 +12,21 @@
  * Background pixels (depth +inf, or not > 0) output src(c) unchanged (AO 1 stays 1).
  * Taps are summed in order k = -RADIUS..RADIUS; a dropped tap adds exactly +0 to both sums.
  *
- * Compile-time define: RADIUS (pixels, >= 1; the host builds one program per radius).
+ * Compile-time defines: RADIUS (pixels, >= 1; the host builds one program per radius);
+ * CLAO_PADDED_GRID (0: the global size is exactly width x height, no bounds test; 1: it is
+ * padded up to the work-group, and work-items outside the image return).
  *
  * Written for PoCL's CPU work-group vectoriser as well as GPUs: the tap loop has a
  * compile-time trip count and is unrolled, its body is branch-free (a tap outside the image
  * is a masked load, a dropped tap gets weight 0 by select, never by multiplying a NaN), and
  * no OpenCL builtin is called (PoCL's CPU builtins are out-of-line calls, which stop the
  * vectoriser); fabs/isfinite are spelt with comparisons, with the same NaN behaviour.
+ * Every load is consecutive across neighbouring work-items (vector loads) or uniform
+ * (the weights, read before the bounds test): no gather instruction, whose speed varies
+ * by an order of magnitude between x86 cores.
  *
- * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded, so the
- * kernels bounds-check (x = column j < width, y = row i < height). No local memory: taps are
- * neighbours in a row (x pass) or in the same columns as the work-group's neighbours (y pass),
+ * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); x = column j, y = row i.
+ * No local memory: taps are neighbours in a row (x pass) or in the same columns as the work-group's neighbours (y pass),
  * which the caches serve.
  *
  * Buffers (row-major, row 0 = top):
@@ -37,6 +41,9 @@
 #ifndef RADIUS
 #define RADIUS 4
 #endif
+#ifndef CLAO_PADDED_GRID
+#define CLAO_PADDED_GRID 1
+#endif
 
 /* isfinite(x) without a builtin call: x - x is 0 for finite x, NaN for +-inf and NaN. */
 inline int bl_finite(float x) { return (x - x) == 0.0f; }
@@ -48,14 +55,22 @@ inline void bilateral_pass(__global const float* restrict src,
                            int width, int height, float depth_threshold,
                            const int along_x)
 {
+    /* The weights first, before any per-work-item test: unconditional loads of one
+     * address, which the vectoriser hoists and broadcasts (a load under the bounds test
+     * becomes a masked gather per tap, slow on some x86 cores). */
+    float wk[RADIUS + 1];
+#pragma unroll
+    for (int k = 0; k <= RADIUS; ++k) wk[k] = weights[k];
     const int j = get_global_id(0);
     const int i = get_global_id(1);
+#if CLAO_PADDED_GRID
     if (j >= width || i >= height) return;
+#endif
     const int c = i * width + j;
 
     const float vc = src[c];
     const float dc = depth[c];
-    const int fg = (dc < INFINITY) & (dc > 0.0f);       /* !is_background(dc) */
+    const int fg = CLAO_FOREGROUND(dc);
 
     const int pos = along_x ? j : i;
     const int len = along_x ? width : height;
@@ -74,9 +89,8 @@ inline void bilateral_pass(__global const float* restrict src,
         const float v = in ? src[tap] : NAN;            /* masked loads */
         const float d = in ? depth[tap] : INFINITY;
         const float dd = d - dc;                        /* |dd| <= tol, NaN -> false */
-        const int keep = bl_finite(v) & (d < INFINITY) & (d > 0.0f)
-                       & (dd <= tol) & (-dd <= tol);
-        const float w = keep ? weights[k < 0 ? -k : k] : 0.0f;
+        const int keep = bl_finite(v) & CLAO_FOREGROUND(d) & (dd <= tol) & (-dd <= tol);
+        const float w = keep ? wk[k < 0 ? -k : k] : 0.0f;
         sum += w * (keep ? v - base : 0.0f);
         wsum += w;
     }

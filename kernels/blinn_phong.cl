@@ -11,17 +11,24 @@
  * not clamped. Pixels with mask <= 0.5 (background) get the background colour. n is
  * renormalised (falling back to v if zero), v falls back to +z at p = 0.
  *
- * Compile-time define: N_LIGHTS (>= 0), the number of rows of `lights` (the host builds one
- * program per light count, so the light loop unrolls).
+ * Compile-time defines: N_LIGHTS (>= 0), the number of rows of `lights` (the host builds one
+ * program per light count, so the light loop unrolls); CLAO_EPS (clao/constants.py);
+ * CLAO_PADDED_GRID (0: the global size is exactly width x height, no bounds test; 1: it is
+ * padded up to the work-group, and work-items outside the image return).
  *
  * Written for PoCL's CPU work-group vectoriser as well as GPUs: straight-line code per
  * work-item (both sides of every per-pixel choice are computed and selected), and no OpenCL
  * builtin call on x86 CPU compilers (PoCL's CPU builtins are out-of-line calls that stop the
- * vectoriser): sqrt is clang's __builtin_sqrtf there, and x^y uses bp_log2 / bp_exp2 below
- * (about as accurate as PoCL's log2/exp2); other compilers (GPUs) use rsqrt, log2, exp2.
+ * vectoriser): normalisation is common.h's CLAO_SAFE_NORMALIZE3, and x^y uses bp_log2 /
+ * bp_exp2 below (about as accurate as PoCL's log2/exp2); other compilers (GPUs) use rsqrt,
+ * log2, exp2. Launched on the exact image (CLAO_PADDED_GRID = 0), every load is
+ * unconditional: the light table's loads are hoisted and broadcast, and the packed float3
+ * loads and stores are consecutive across work-items, so no gather instruction is made.
+ * (With a padded grid the light loads sit under the bounds test and become masked
+ * gathers; that path is correct but slower on x86 cores with slow gathers.)
  *
- * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded, so the
- * kernel bounds-checks (x = column j < width, y = row i < height). No local memory.
+ * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); x = column j, y = row i.
+ * No local memory.
  *
  * Buffers (row-major, row 0 = top; vectors packed float3, x y z):
  *   position float[H*W*3]   view space, world units
@@ -39,16 +46,11 @@
 #ifndef N_LIGHTS
 #define N_LIGHTS 1
 #endif
-
-#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
-#define BP_CPU_MATH 1
-#define BP_RSQRT(x) (1.0f / __builtin_sqrtf(x))
-#else
-#define BP_CPU_MATH 0
-#define BP_RSQRT(x) rsqrt(x)
+#ifndef CLAO_PADDED_GRID
+#define CLAO_PADDED_GRID 1
 #endif
 
-#if BP_CPU_MATH
+#if CLAO_CPU_MATH
 /* log2(x) for finite x > 0 (denormals included), about 1 ulp: x = m 2^e with m in
  * [sqrt(1/2), sqrt(2)), z = m - 1 (exact), ln(1 + z) = z - z^2/2 + z^3 P(z) (Cephes logf's
  * minimax P), and log2 = e + z/ln 2 + (ln(1 + z) - z)/ln 2 with 1/ln 2 split in two. */
@@ -103,17 +105,6 @@ inline float pow01(float x, float y) {
     return y == 0.0f ? 1.0f : (x > 0.0f ? r : 0.0f);
 }
 
-inline float bp_clamp01(float x) { return x > 0.0f ? (x < 1.0f ? x : 1.0f) : 0.0f; }
-
-/* common.h safe_normalize on components: fallback (fx, fy, fz) where |v|^2 is not in
- * (CLAO_EPS, inf). */
-#define BP_NORMALIZE(vx, vy, vz, fx, fy, fz, ox, oy, oz) do {                         \
-        const float l2_ = (vx) * (vx) + (vy) * (vy) + (vz) * (vz);                    \
-        const int ok_ = (l2_ > CLAO_EPS) & (l2_ < INFINITY);                           \
-        const float s_ = BP_RSQRT(ok_ ? l2_ : 1.0f);                                    \
-        ox = ok_ ? (vx) * s_ : (fx); oy = ok_ ? (vy) * s_ : (fy); oz = ok_ ? (vz) * s_ : (fz); \
-    } while (0)
-
 __kernel void blinn_phong(__global const float* restrict position,
                           __global const float* restrict normal,
                           __global const float* restrict albedo,
@@ -125,17 +116,22 @@ __kernel void blinn_phong(__global const float* restrict position,
                           float ambient, float shininess, float ao_power, int ao_ambient_only,
                           float bg_r, float bg_g, float bg_b)
 {
+    /* The light table first, before any per-work-item test: unconditional loads of one
+     * address, hoisted and broadcast by the vectoriser (under the bounds test they become
+     * masked gathers, slow on some x86 cores). */
     const int j = get_global_id(0);
     const int i = get_global_id(1);
+#if CLAO_PADDED_GRID
     if (j >= width || i >= height) return;
+#endif
     const int idx = i * width + j;
     const int fg = mask[idx] > 0.5f;
 
     const float px = position[3 * idx], py = position[3 * idx + 1], pz = position[3 * idx + 2];
     const float cr = albedo[3 * idx], cg = albedo[3 * idx + 1], cb = albedo[3 * idx + 2];
     float vx, vy, vz, nx, ny, nz;
-    BP_NORMALIZE(-px, -py, -pz, 0.0f, 0.0f, 1.0f, vx, vy, vz);
-    BP_NORMALIZE(normal[3 * idx], normal[3 * idx + 1], normal[3 * idx + 2], vx, vy, vz,
+    CLAO_SAFE_NORMALIZE3(-px, -py, -pz, 0.0f, 0.0f, 1.0f, vx, vy, vz);
+    CLAO_SAFE_NORMALIZE3(normal[3 * idx], normal[3 * idx + 1], normal[3 * idx + 2], vx, vy, vz,
                  nx, ny, nz);
 
     float dr = 0.0f, dg = 0.0f, db = 0.0f;
@@ -147,14 +143,15 @@ __kernel void blinn_phong(__global const float* restrict position,
         const int point = lk[0] > 0.5f;
         const float dx = lk[1] - px, dy = lk[2] - py, dz = lk[3] - pz;
         float lx, ly, lz;
-        BP_NORMALIZE(dx, dy, dz, nx, ny, nz, lx, ly, lz);
+        CLAO_SAFE_NORMALIZE3(dx, dy, dz, nx, ny, nz, lx, ly, lz);
         lx = point ? lx : lk[1]; ly = point ? ly : lk[2]; lz = point ? lz : lk[3];
         const float d2 = dx * dx + dy * dy + dz * dz;
         const float att = point && lk[7] > 0.5f ? 1.0f / (d2 > 1e-12f ? d2 : 1e-12f) : 1.0f;
         const float ndl = nx * lx + ny * ly + nz * lz;
         float hx, hy, hz;
-        BP_NORMALIZE(lx + vx, ly + vy, lz + vz, nx, ny, nz, hx, hy, hz);
-        const float spec = pow01(bp_clamp01(nx * hx + ny * hy + nz * hz), shininess);
+        CLAO_SAFE_NORMALIZE3(lx + vx, ly + vy, lz + vz, nx, ny, nz, hx, hy, hz);
+        const float ndh = nx * hx + ny * hy + nz * hz;
+        const float spec = pow01(CLAO_CLAMP01(ndh), shininess);
         const int lit = ndl > 0.0f;
         dr += lit ? lk[4] * att * (ndl * cr + spec) : 0.0f;
         dg += lit ? lk[5] * att * (ndl * cg + spec) : 0.0f;
@@ -162,7 +159,7 @@ __kernel void blinn_phong(__global const float* restrict position,
     }
 
     const float a = has_ao ? ao[idx] : 1.0f;
-    const float occ = has_ao ? pow01(bp_clamp01(a), ao_power) : 1.0f;
+    const float occ = has_ao ? pow01(CLAO_CLAMP01(a), ao_power) : 1.0f;
     const float ar = ambient * cr, ag = ambient * cg, ab = ambient * cb;
     float o_r, o_g, o_b;
     if (ao_ambient_only) { o_r = ar * occ + dr; o_g = ag * occ + dg; o_b = ab * occ + db; }

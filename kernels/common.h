@@ -1,45 +1,106 @@
-/* common.h — shared maths for clao's kernels (OpenCL C 1.2).
+/* common.h — shared maths for clao's kernels (OpenCL C 1.2); numpy twin: clao/reference/common.py.
  *
  * Layout used by every image kernel: row-major images, row 0 at the top of the picture;
- * scalars are float[H*W]; vectors are packed float3 (float[H*W*3], read with vload3 and
- * written with vstore3), which is exactly numpy's H x W x 3 float32 layout.
- * Background pixels have depth = +INFINITY and position = normal = 0.
+ * scalars are float[H*W]; vectors are packed float3 (float[H*W*3]), which is exactly
+ * numpy's H x W x 3 float32 layout. Background pixels have depth = +INFINITY (or any depth
+ * not > 0) and position = normal = 0.
  *
  * Projection: view space is right-handed, the camera looks down -Z. With a = W/H and
  * t = tan(fov_y/2), pixel (i, j) centre maps to direction ((2(j+.5)/W-1)·a·t, (1-2(i+.5)/H)·t, -1).
  * Kernels get (width, height, at = a·t, t) as arguments.
+ *
+ * Every helper is written once, in the CLAO_* macros and clao_* functions on scalar
+ * components, without OpenCL builtins on x86 CPU compilers: PoCL leaves its CPU builtins as
+ * out-of-line calls, which stop its work-group vectoriser. The macros are type-generic, so
+ * the same text works on float, float8 and float16 operands (vector comparisons give -1/0
+ * masks and `?:` selects per component). The float3 versions below (safe_normalize,
+ * onb_frisvad, ...) wrap the same macros for kernels written with float3.
+ *
+ * Shared constants come from clao/constants.py as -D defines (the stages pass
+ * `clao.constants.kernel_defines()`); the fallbacks here serve programs built by hand and
+ * are checked against constants.py by tests/test_constants.py.
  */
 #ifndef CLAO_COMMON_H
 #define CLAO_COMMON_H
 
+#ifndef CLAO_EPS
 #define CLAO_EPS 1e-20f
+#endif
 
-inline int is_background(float depth) { return !(depth < INFINITY) || !(depth > 0.0f); }
+/* x86 CPU compilers (PoCL): exact sqrt as clang's builtin (an instruction, no call) and a
+ * division; elsewhere (GPUs) the rsqrt builtin. */
+#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+#define CLAO_CPU_MATH 1
+#define CLAO_RSQRT(x) (1.0f / __builtin_sqrtf(x))
+#else
+#define CLAO_CPU_MATH 0
+#define CLAO_RSQRT(x) rsqrt(x)
+#endif
+
+/* 1 where depth d is geometry (finite, > 0); for float or vector d (then -1/0 masks). */
+#define CLAO_FOREGROUND(d) (((d) < INFINITY) & ((d) > 0.0f))
+
+/* min(max(x, 0), 1) with NaN -> 0 (as fmin(fmax(x, 0), 1)). */
+#define CLAO_CLAMP01(x) ((x) > 0.0f ? ((x) < 1.0f ? (x) : 1.0f) : 0.0f)
+
+/* |x| by comparison (no fabs call); -0 stays -0, which no caller can tell apart. */
+#define CLAO_ABS(x) ((x) < 0.0f ? -(x) : (x))
+
+/* smoothstep(0, 1, x) = t^2 (3 - 2t) with t = clamp01(x) already taken; type-generic. */
+#define CLAO_SMOOTHSTEP_OF_CLAMPED(t) ((t) * (t) * (3.0f - 2.0f * (t)))
+
+/* (ox, oy, oz) = (vx, vy, vz) / |v|, or the fallback (fx, fy, fz) where |v|^2 is not in
+ * (CLAO_EPS, inf): zero, tiny, infinite or NaN vectors. Scalar operands only. */
+#define CLAO_SAFE_NORMALIZE3(vx, vy, vz, fx, fy, fz, ox, oy, oz) do {                  \
+        const float l2_ = (vx) * (vx) + (vy) * (vy) + (vz) * (vz);                     \
+        const int ok_ = (l2_ > CLAO_EPS) & (l2_ < INFINITY);                            \
+        const float s_ = CLAO_RSQRT(ok_ ? l2_ : 1.0f);                                  \
+        const float x_ = (vx) * s_, y_ = (vy) * s_, z_ = (vz) * s_;                     \
+        ox = ok_ ? x_ : (fx); oy = ok_ ? y_ : (fy); oz = ok_ ? z_ : (fz);               \
+    } while (0)
+
+/* Orthonormal basis (t, b) around unit n (Duff et al. 2017, "Building an Orthonormal
+ * Basis, Revisited"): branch-free, no degenerate case. Scalar operands only. */
+#define CLAO_ONB_FRISVAD3(nx, ny, nz, tx, ty, tz, bx, by, bz) do {                     \
+        const float s_ = (nz) >= 0.0f ? 1.0f : -1.0f;                                   \
+        const float a_ = -1.0f / (s_ + (nz));                                           \
+        const float c_ = (nx) * (ny) * a_;                                              \
+        tx = 1.0f + s_ * (nx) * (nx) * a_; ty = s_ * c_; tz = -s_ * (nx);               \
+        bx = c_; by = s_ + (ny) * (ny) * a_; bz = -(ny);                                \
+    } while (0)
+
+/* View-space point -> continuous pixel coordinates (x = column, y = row), pixel centres at
+ * integer + 0.5, and w = -p.z (the point is in front of the camera where w > 0; callers
+ * test that, x and y are meaningless otherwise). Type-generic. */
+#define CLAO_PROJECT(px, py, pz, fwidth, fheight, at, t, x, y, w) do {                 \
+        w = -(pz);                                                                      \
+        x = ((px) / (w * (at)) + 1.0f) * 0.5f * (fwidth);                               \
+        y = (1.0f - (py) / (w * (t))) * 0.5f * (fheight);                               \
+    } while (0)
+
+/* ---- float3 forms of the same helpers ------------------------------------------------ */
+
+inline int is_background(float depth) { return !CLAO_FOREGROUND(depth); }
 
 /* Normalise v; return fallback where v is zero, tiny or not finite. */
 inline float3 safe_normalize(float3 v, float3 fallback) {
-    float len2 = dot(v, v);
-    if (!(len2 > CLAO_EPS) || !(len2 < INFINITY)) return fallback;
-    return v * rsqrt(len2);
+    float x, y, z;
+    CLAO_SAFE_NORMALIZE3(v.x, v.y, v.z, fallback.x, fallback.y, fallback.z, x, y, z);
+    return (float3)(x, y, z);
 }
 
-inline float clamp01(float x) { return fmin(fmax(x, 0.0f), 1.0f); }
+inline float clamp01(float x) { return CLAO_CLAMP01(x); }
 
-/* Smoothstep with the GLSL definition; defined for e0 == e1 (a step). */
-inline float smoothstep01(float e0, float e1, float x) {
-    float d = e1 - e0;
-    float t = d != 0.0f ? clamp01((x - e0) / d) : (x >= e1 ? 1.0f : 0.0f);
-    return t * t * (3.0f - 2.0f * t);
+inline float smoothstep01(float x) {
+    const float t = CLAO_CLAMP01(x);
+    return CLAO_SMOOTHSTEP_OF_CLAMPED(t);
 }
 
-/* View-space point -> continuous pixel coordinates (x = column, y = row), pixel centres at
- * integer + 0.5. Points at or behind the camera plane map to a far-off-screen value. */
+/* Points at or behind the camera plane map to a far-off-screen value. */
 inline float2 project_to_pixel(float3 p, int width, int height, float at, float t) {
-    float w = -p.z;
-    if (!(w > 0.0f)) return (float2)(-1e30f, -1e30f);
-    float ndc_x = p.x / (w * at);
-    float ndc_y = p.y / (w * t);
-    return (float2)((ndc_x + 1.0f) * 0.5f * (float)width, (1.0f - ndc_y) * 0.5f * (float)height);
+    float x, y, w;
+    CLAO_PROJECT(p.x, p.y, p.z, (float)width, (float)height, at, t, x, y, w);
+    return w > 0.0f ? (float2)(x, y) : (float2)(-1e30f, -1e30f);
 }
 
 /* Unnormalised view ray (z = -1) through the centre of pixel (i, j). */
@@ -48,14 +109,11 @@ inline float3 pixel_ray(int i, int j, int width, int height, float at, float t) 
                     (1.0f - 2.0f * ((float)i + 0.5f) / (float)height) * t, -1.0f);
 }
 
-/* Orthonormal basis around unit n (Duff et al. 2017, "Building an Orthonormal Basis,
- * Revisited"): branch-free, no degenerate case. */
 inline void onb_frisvad(float3 n, float3* t, float3* b) {
-    float s = n.z >= 0.0f ? 1.0f : -1.0f;
-    float a = -1.0f / (s + n.z);
-    float c = n.x * n.y * a;
-    *t = (float3)(1.0f + s * n.x * n.x * a, s * c, -s * n.x);
-    *b = (float3)(c, s + n.y * n.y * a, -n.y);
+    float tx, ty, tz, bx, by, bz;
+    CLAO_ONB_FRISVAD3(n.x, n.y, n.z, tx, ty, tz, bx, by, bz);
+    *t = (float3)(tx, ty, tz);
+    *b = (float3)(bx, by, bz);
 }
 
 #endif

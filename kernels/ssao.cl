@@ -19,23 +19,28 @@
  * exact, so a surface no longer occludes itself where its depth changes fast across a
  * pixel (grazing angles, low resolution) — the seed's nearest-pixel test does.
  *
- * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1), DEPTH_TEST_PLANE (0 or 1).
+ * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1), DEPTH_TEST_PLANE (0 or 1),
+ * SSAO_LANES (8), CLAO_EPS and SSAO_GS_EPS (clao/constants.py), CLAO_PADDED_GRID (0: the
+ * global size is exactly width x height; 1: it is padded, and work-items outside return).
  *
- * Written for PoCL's CPU work-group vectoriser as well as GPUs: the sample loop has a
- * compile-time trip count and is unrolled, and each work-item runs straight-line code (the
- * frame's two cases, the off-screen / background / range tests and the background pixel
- * are all computed and selected; the depth tap is a masked load at a clamped index). No
- * OpenCL builtin is called on x86 CPU compilers (PoCL's CPU builtins are out-of-line calls
- * that stop the vectoriser): 1/sqrt is clang's __builtin_sqrtf and a division there, rsqrt
- * elsewhere (GPUs); min, fabs, clamp, dot, cross and vload3 are spelt out.
- * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded to it,
- * so every kernel bounds-checks (x = column j < width, y = row i < height). No local memory.
+ * How it stays fast on every CPU: SIMD runs across the samples of one pixel, in explicit
+ * float8 arithmetic (SSAO_LANES samples per chunk), and the tap depths are eight scalar
+ * loads. The depth tap is a random access, so vectorising across pixels (PoCL's work-group
+ * vectoriser) needs a gather instruction per tap; gathers are fast on some x86 cores and
+ * an order of magnitude slower on others (Skylake-SP with the Gather Data Sampling
+ * microcode, for one), which made the old pixel-vectorised kernel no faster than a naive
+ * one there. Scalar loads cost the same everywhere. The frame and the sample table are
+ * per-pixel scalar work; no OpenCL builtin is called on x86 CPU compilers (common.h).
+ * GPUs run the float8 code as eight scalar lanes per thread.
+ * Work-group: any 2-D shape (launched as 16x8). No local memory.
  *
  * Buffers (row-major, row 0 = top of the image):
  *   position  float[H*W*3]  view-space position, packed float3 (x y z)
  *   normal    float[H*W*3]  view-space unit normal facing the camera, packed float3
  *   depth     float[H*W]    -z of position; +inf at background
- *   samples   float[SAMPLES*3]        tangent-space kernel points, packed float3 (constant)
+ *   samples   float[3*CHUNKS*SSAO_LANES]  the kernel points as three rows (all x, all y,
+ *             all z), each padded to CHUNKS*SSAO_LANES with zeros (constant memory;
+ *             CHUNKS = ceil(SAMPLES/SSAO_LANES); padding lanes are masked off)
  *   noise     float[NOISE_SIZE^2*3]   rotation vectors (z = 0), row-major [i % NS][j % NS]
  *   ao        float[H*W]    output accessibility in [0, 1]
  * Scalars: width, height; at = aspect * tan(fov_y/2), t = tan(fov_y/2) (projection);
@@ -52,16 +57,31 @@
 #ifndef DEPTH_TEST_PLANE
 #define DEPTH_TEST_PLANE 0
 #endif
-/* Gram-Schmidt is used while |r - n(r.n)|^2 > SSAO_GS_EPS * |r|^2 (the reference matches). */
-#define SSAO_GS_EPS 1e-6f
-
-/* 1/sqrt(x): exact sqrt and a division on x86 CPU OpenCL (a builtin-free instruction there),
- * the rsqrt builtin elsewhere. */
-#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
-#define SS_RSQRT(x) (1.0f / __builtin_sqrtf(x))
-#else
-#define SS_RSQRT(x) rsqrt(x)
+#ifndef CLAO_PADDED_GRID
+#define CLAO_PADDED_GRID 1
 #endif
+#ifndef SSAO_LANES
+#define SSAO_LANES 8
+#endif
+#ifndef SSAO_GS_EPS
+#define SSAO_GS_EPS 1e-6f
+#endif
+#if SSAO_LANES != 8
+#error "ssao.cl is written for SSAO_LANES = 8 (float8 chunks)"
+#endif
+
+#define CHUNKS ((SAMPLES + 7) / 8)
+#define PADDED (CHUNKS * 8)
+
+#if CLAO_CPU_MATH
+#define TO_INT8(x) __builtin_convertvector((x), int8)
+#else
+#define TO_INT8(x) convert_int8(x)
+#endif
+
+/* Eight scalar loads a[idx.s0..s7] (the taps are random: no gather instruction). */
+#define LOAD8(a, idx) ((float8)((a)[(idx).s0], (a)[(idx).s1], (a)[(idx).s2], (a)[(idx).s3], \
+                                (a)[(idx).s4], (a)[(idx).s5], (a)[(idx).s6], (a)[(idx).s7]))
 
 __kernel void ssao(__global const float* restrict position,
                    __global const float* restrict normal,
@@ -74,91 +94,92 @@ __kernel void ssao(__global const float* restrict position,
 {
     const int j = get_global_id(0);
     const int i = get_global_id(1);
+#if CLAO_PADDED_GRID
     if (j >= width || i >= height) return;
+#endif
     const int idx = i * width + j;
 
     const float d = depth[idx];
-    const int fg = (d < INFINITY) & (d > 0.0f);         /* !is_background(d) */
+    const int fg = CLAO_FOREGROUND(d);
 
     const float px = position[3 * idx], py = position[3 * idx + 1], pz = position[3 * idx + 2];
-    float nx = normal[3 * idx], ny = normal[3 * idx + 1], nz = normal[3 * idx + 2];
-    {   /* n = safe_normalize(n, +z) */
-        const float l2 = nx * nx + ny * ny + nz * nz;
-        const int ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
-        const float s = SS_RSQRT(ok ? l2 : 1.0f);
-        nx = ok ? nx * s : 0.0f;
-        ny = ok ? ny * s : 0.0f;
-        nz = ok ? nz * s : 1.0f;
-    }
+    float nx, ny, nz;
+    CLAO_SAFE_NORMALIZE3(normal[3 * idx], normal[3 * idx + 1], normal[3 * idx + 2],
+                         0.0f, 0.0f, 1.0f, nx, ny, nz);
     const int ni = ((i % NOISE_SIZE) * NOISE_SIZE + (j % NOISE_SIZE)) * 3;
     const float rx = noise[ni], ry = noise[ni + 1], rz = noise[ni + 2];
 
     /* Frame: Gram-Schmidt T = normalize(r - n(r.n)), B = n x T where it is well defined,
-     * else onb_frisvad(n) (common.h), both computed and selected. */
+     * else the Frisvad/Duff basis of n; both computed and selected. */
     const float rn = rx * nx + ry * ny + rz * nz;
     const float gx = rx - nx * rn, gy = ry - ny * rn, gz = rz - nz * rn;
     const float g2 = gx * gx + gy * gy + gz * gz;
     const int gs = (g2 > SSAO_GS_EPS * (rx * rx + ry * ry + rz * rz)) & (g2 > CLAO_EPS);
     float tx, ty, tz, bx, by, bz;
     {
-        const float gi = SS_RSQRT(gs ? g2 : 1.0f);
+        const float gi = CLAO_RSQRT(gs ? g2 : 1.0f);
         const float ax = gx * gi, ay = gy * gi, az = gz * gi;
-        const float sg = nz >= 0.0f ? 1.0f : -1.0f;
-        const float a = -1.0f / (sg + nz);
-        const float c = nx * ny * a;
-        tx = gs ? ax : 1.0f + sg * nx * nx * a;
-        ty = gs ? ay : sg * c;
-        tz = gs ? az : -sg * nx;
-        bx = gs ? ny * az - nz * ay : c;
-        by = gs ? nz * ax - nx * az : sg + ny * ny * a;
-        bz = gs ? nx * ay - ny * ax : -ny;
+        float fx, fy, fz, ex, ey, ez;
+        CLAO_ONB_FRISVAD3(nx, ny, nz, fx, fy, fz, ex, ey, ez);
+        tx = gs ? ax : fx; ty = gs ? ay : fy; tz = gs ? az : fz;
+        bx = gs ? ny * az - nz * ay : ex;
+        by = gs ? nz * ax - nx * az : ey;
+        bz = gs ? nx * ay - ny * ax : ez;
     }
     /* S = P + radius (T k.x + B k.y + N k.z), with radius folded into the frame. */
     const float rtx = radius * tx, rty = radius * ty, rtz = radius * tz;
     const float rbx = radius * bx, rby = radius * by, rbz = radius * bz;
     const float rnx = radius * nx, rny = radius * ny, rnz = radius * nz;
     const float fw = (float)width, fh = (float)height;
+    const float hw = 0.5f * fw, hh = 0.5f * fh, xs = hw / at, ys = hh / t;
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    __constant float8* ks = (__constant float8*)samples;
 
-    float occlusion = 0.0f;
-#if SAMPLES <= 64
+    float8 occlusion = (float8)(0.0f);
 #pragma unroll
-#endif
-    for (int s = 0; s < SAMPLES; ++s) {
-        const float kx = samples[3 * s], ky = samples[3 * s + 1], kz = samples[3 * s + 2];
-        const float sx = px + (rtx * kx + rbx * ky + rnx * kz);
-        const float sy = py + (rty * kx + rby * ky + rny * kz);
-        const float sz = pz + (rtz * kx + rbz * ky + rnz * kz);
-        /* project_to_pixel (common.h); behind the camera (w <= 0) is off-screen */
-        const float w = -sz;
-        const float x = (sx / (w * at) + 1.0f) * 0.5f * fw;
-        const float y = (1.0f - sy / (w * t)) * 0.5f * fh;
-        const int on = (w > 0.0f) & (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-        const int sj0 = (int)(on ? x : 0.0f);           /* floor: x >= 0 */
-        const int si0 = (int)(on ? y : 0.0f);
-        const int sj = sj0 < width - 1 ? sj0 : width - 1;
-        const int si = si0 < height - 1 ? si0 : height - 1;
-        const int tap = si * width + sj;
+    for (int c = 0; c < CHUNKS; ++c) {
+        const float8 kx = ks[c], ky = ks[CHUNKS + c], kz = ks[2 * CHUNKS + c];
+        const float8 sx = px + (rtx * kx + rbx * ky + rnx * kz);
+        const float8 sy = py + (rty * kx + rby * ky + rny * kz);
+        const float8 sz = pz + (rtz * kx + rbz * ky + rnz * kz);
+        /* CLAO_PROJECT (common.h) with one reciprocal: x = (sx/(w at) + 1) W/2, etc. */
+        const float8 w = -sz;
+        const float8 iw = 1.0f / w;
+        const float8 x = sx * iw * xs + hw;
+        const float8 y = hh - sy * iw * ys;
+        /* behind the camera (w <= 0) or off-screen: no tap (index 0, result masked) */
+        const int8 on = (w > 0.0f) & (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh)
+                      & (lane + 8 * c < SAMPLES);
+        const int8 sj0 = TO_INT8(on ? x : 0.0f);        /* floor: x >= 0 */
+        const int8 si0 = TO_INT8(on ? y : 0.0f);
+        const int8 sj = sj0 < width - 1 ? sj0 : width - 1;
+        const int8 si = si0 < height - 1 ? si0 : height - 1;
+        const int8 tap = si * width + sj;
+        const float8 dtap = LOAD8(depth, tap);
 #if DEPTH_TEST_PLANE
-        const float dtap = on ? depth[tap] : INFINITY;   /* masked loads */
-        const float qx = position[3 * tap], qy = position[3 * tap + 1], qz = position[3 * tap + 2];
-        const float mx = normal[3 * tap], my = normal[3 * tap + 1], mz = normal[3 * tap + 2];
-        const float iw = 1.0f / w;                      /* r = S / -S.z, r.z = -1 */
-        const float mr = (mx * sx + my * sy) * iw - mz;
-        const float lam = (mx * qx + my * qy + mz * qz) / mr;
-        const int plane = (mr < -1e-6f) & (lam > 0.0f) & (lam < INFINITY);
-        const float ds = (dtap < INFINITY) & plane ? lam : dtap;
+        const int8 t3 = 3 * tap, t3y = t3 + 1, t3z = t3 + 2;
+        const float8 qx = LOAD8(position, t3), qy = LOAD8(position, t3y),
+                     qz = LOAD8(position, t3z);
+        const float8 mx = LOAD8(normal, t3), my = LOAD8(normal, t3y), mz = LOAD8(normal, t3z);
+        const float8 mr = (mx * sx + my * sy) * iw - mz;   /* m.r, r = S / -S.z */
+        const float8 lam = (mx * qx + my * qy + mz * qz) / mr;
+        const int8 plane = (mr < -1e-6f) & (lam > 0.0f) & (lam < INFINITY);
+        const float8 ds0 = (dtap < INFINITY) & plane ? lam : dtap;
 #else
-        const float ds = on ? depth[tap] : INFINITY;    /* masked load */
+        const float8 ds0 = dtap;
 #endif
+        const float8 ds = on ? ds0 : INFINITY;
         /* occluded: on screen, not background, d_scene <= -S.z - bias */
-        const int occ = (ds < INFINITY) & (ds > 0.0f) & (ds <= w - bias);
-        const float dd0 = d - ds;
-        const float dd = dd0 < 0.0f ? -dd0 : dd0;
-        const float u0 = radius / dd;                   /* > 0 where dd > 0 */
-        const float u = u0 < 1.0f ? u0 : 1.0f;
-        const float wgt = dd > 0.0f ? u * u * (3.0f - 2.0f * u) : 1.0f;
+        const int8 occ = CLAO_FOREGROUND(ds) & (ds <= w - bias);
+        const float8 dd0 = d - ds;
+        const float8 dd = CLAO_ABS(dd0);
+        const float8 u = radius / dd;                   /* +inf where dd == 0: weight 1 */
+        const float8 uc = CLAO_CLAMP01(u);
+        const float8 wgt = CLAO_SMOOTHSTEP_OF_CLAMPED(uc);
         occlusion += occ ? wgt : 0.0f;
     }
-    const float a = 1.0f - occlusion / (float)SAMPLES;
-    ao[idx] = fg ? (a > 0.0f ? (a < 1.0f ? a : 1.0f) : 0.0f) : 1.0f;
+    const float total = ((occlusion.s0 + occlusion.s1) + (occlusion.s2 + occlusion.s3))
+                      + ((occlusion.s4 + occlusion.s5) + (occlusion.s6 + occlusion.s7));
+    const float a = 1.0f - total / (float)SAMPLES;
+    ao[idx] = fg ? CLAO_CLAMP01(a) : 1.0f;
 }

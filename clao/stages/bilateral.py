@@ -12,6 +12,9 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
+from .. import constants
+from ..device import LOCAL_2D
+from ..launch import image_grid
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams, View, param, run_stage
 
@@ -62,9 +65,11 @@ class Bilateral(Stage):
         wbuf = Image.from_host(gaussian_weights(params.radius, params.sigma)).device_buffer(ctx)
         # RADIUS is compile-time (one program per radius): the tap loop unrolls, so PoCL
         # vectorises across work-items.
+        grid, padded = image_grid(width, height)
         kern = ctx.device.kernel(KERNEL_FILE, f"bilateral_{params.axis}",
-                                 {"RADIUS": params.radius})
-        ctx.launch_image(kern, width, height, src.device_buffer(ctx), depth.device_buffer(ctx),
+                                 {"RADIUS": params.radius, "CLAO_PADDED_GRID": padded,
+                                  **constants.kernel_defines("CLAO_EPS")})
+        ctx.launch(kern, grid, LOCAL_2D, src.device_buffer(ctx), depth.device_buffer(ctx),
                          wbuf, out.buf, np.int32(width), np.int32(height),
                          np.float32(params.depth_threshold))
         return {"out": out}

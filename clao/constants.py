@@ -1,0 +1,18 @@
+"""Constants that a kernel and its numpy twin share, defined once.
+
+Kernels get them as `-D` defines (`kernel_defines`); the twins in `clao.reference` import
+them from here. `kernels/common.h` holds a fallback copy for programs built by hand (without
+these defines); `tests/test_constants.py` checks that the fallback equals these values.
+"""
+from __future__ import annotations
+
+CLAO_EPS = 1e-20        # |v|^2 at or below this: a vector too short to normalise
+SSAO_GS_EPS = 1e-6      # ssao: Gram-Schmidt while |r - n(r.n)|^2 > SSAO_GS_EPS |r|^2
+SSAO_LANES = 8          # ssao: samples per SIMD chunk (explicit float8 arithmetic)
+
+SHARED = {"CLAO_EPS": CLAO_EPS, "SSAO_GS_EPS": SSAO_GS_EPS, "SSAO_LANES": SSAO_LANES}
+
+
+def kernel_defines(*names: str) -> dict[str, float | int]:
+    """{name: value} for `Device.kernel(..., defines)`; all shared constants by default."""
+    return {n: SHARED[n] for n in (names or SHARED)}
