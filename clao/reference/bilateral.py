@@ -3,9 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def _background(depth: np.ndarray) -> np.ndarray:
-    return ~((depth < np.inf) & (depth > 0))
+from .common import is_background as _background
 
 
 def bilateral_reference(src: np.ndarray, depth: np.ndarray, axis: str, weights: np.ndarray,

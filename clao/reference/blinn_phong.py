@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ssao import safe_normalize
+from .common import clamp01, safe_normalize
 
 
 def _dot(a, b):
@@ -38,13 +38,13 @@ def blinn_phong_reference(position, normal, albedo, mask, ao, lights, *, ambient
             l = np.broadcast_to(lv, p.shape)
         ndl = _dot(n, l)
         h = safe_normalize(l + v, n)
-        spec = np.clip(_dot(n, h), 0.0, 1.0) ** shininess
+        spec = clamp01(_dot(n, h)) ** shininess
         direct += np.where(ndl > 0, row[4:7] * att * (ndl * c + spec), 0.0)
     if ao is None:
         occ = np.ones(p.shape[:2] + (1,))
     else:
         a = np.asarray(ao, np.float64)[..., None]
-        occ = np.fmin(np.fmax(a, 0.0), 1.0) ** ao_power
+        occ = clamp01(a) ** ao_power
     amb = ambient * c
     out = amb * occ + direct if ao_ambient_only else (amb + direct) * occ
     fg = np.asarray(mask)[..., None] > 0.5

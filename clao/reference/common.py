@@ -1,17 +1,22 @@
-"""Numpy float64 twins of `kernels/common.h`: the shared maths every reference uses."""
+"""Numpy float64 twins of `kernels/common.h`: the shared maths every reference uses.
+
+Each function mirrors one CLAO_* macro (and the float3 wrapper of the same name) of
+common.h; the constants come from `clao.constants`, as the kernels' -D defines do.
+"""
 from __future__ import annotations
 
 import numpy as np
 
-CLAO_EPS = 1e-20       # common.h
+from ..constants import CLAO_EPS  # noqa: F401  (re-exported for the references)
 
 
 def is_background(depth: np.ndarray) -> np.ndarray:
+    """common.h `is_background`, i.e. not CLAO_FOREGROUND."""
     return ~((depth < np.inf) & (depth > 0))
 
 
 def safe_normalize(v: np.ndarray, fallback) -> np.ndarray:
-    """common.h `safe_normalize` over (..., 3) arrays."""
+    """common.h CLAO_SAFE_NORMALIZE3 / `safe_normalize` over (..., 3) arrays."""
     len2 = (v * v).sum(-1, keepdims=True)
     ok = (len2 > CLAO_EPS) & (len2 < np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -20,7 +25,7 @@ def safe_normalize(v: np.ndarray, fallback) -> np.ndarray:
 
 
 def onb_frisvad(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """common.h `onb_frisvad` over (..., 3) unit normals: (tangent, bitangent)."""
+    """common.h CLAO_ONB_FRISVAD3 / `onb_frisvad` over (..., 3) unit normals: (t, b)."""
     x, y, z = n[..., 0], n[..., 1], n[..., 2]
     s = np.where(z >= 0, 1.0, -1.0)
     a = -1.0 / (s + z)
@@ -30,13 +35,20 @@ def onb_frisvad(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, b
 
 
+def clamp01(x: np.ndarray) -> np.ndarray:
+    """common.h CLAO_CLAMP01 / `clamp01`: min(max(x, 0), 1), NaN -> 0."""
+    return np.where(x > 0, np.where(x < 1, x, 1.0), 0.0)
+
+
 def smoothstep01(x: np.ndarray) -> np.ndarray:
+    """common.h CLAO_SMOOTHSTEP_OF_CLAMPED(CLAO_CLAMP01(x)) / `smoothstep01`."""
     t = np.clip(x, 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
 
 
 def project_to_pixel(p: np.ndarray, width: int, height: int, at: float, t: float):
-    """common.h `project_to_pixel`: continuous (x = column, y = row); NaN behind camera."""
+    """common.h CLAO_PROJECT / `project_to_pixel`: continuous (x = column, y = row); NaN
+    behind the camera."""
     w = -p[..., 2]
     ok = w > 0
     ws = np.where(ok, w, 1.0)

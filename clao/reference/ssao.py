@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-GS_EPS = 1e-6          # SSAO_GS_EPS in ssao.cl
+from ..constants import SSAO_GS_EPS as GS_EPS  # ssao.cl gets it as -DSSAO_GS_EPS
 from .common import (CLAO_EPS, is_background, onb_frisvad, project_to_pixel,  # noqa: F401
                      safe_normalize, smoothstep01)
 

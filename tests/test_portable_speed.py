@@ -1,0 +1,191 @@
+"""The speed measures of issue 8 keep results unchanged, and the benchmark's yardsticks
+compute the same thing as the kernels they measure.
+
+- Each image kernel compiles in two launch forms (`clao.launch.image_grid`): the exact
+  image without a bounds test, and a padded grid with one. Both are forced here on every
+  device and must agree bit for bit, and with the float64 twins.
+- Blinn-Phong pads its light table with black lights (`kernel_light_table`); that must add
+  exactly nothing.
+- The naive kernels of `bench/naive/` (the yardsticks of `bench/bench_seed.py`) agree with
+  the tuned kernels.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import synthetic_gbuffer
+
+import clao.stages.bilateral as bilateral_stage
+import clao.stages.blinn_phong as blinn_stage
+import clao.stages.ssao as ssao_stage
+from clao.device import LOCAL_2D, global_2d
+from clao.launch import image_grid
+from clao.reference.blinn_phong import blinn_phong_reference
+from clao.reference.ssao import ssao_reference
+from clao.stages.bilateral import bilateral, gaussian_weights
+from clao.stages.blinn_phong import DEFAULT_LIGHT, blinn_phong, kernel_light_table, pack_lights
+from clao.stages.base import run_stage
+from clao.stages.ssao import SSAOParams, sample_arrays, ssao
+
+NAIVE = Path(__file__).resolve().parents[1] / "bench" / "naive"
+STAGE_MODULES = (ssao_stage, bilateral_stage, blinn_stage)
+
+
+def test_image_grid():
+    assert image_grid(48, 32) == ((48, 32), 0)
+    assert image_grid(37, 23) == (global_2d(37, 23), 1)
+    assert image_grid(1280, 720) == ((1280, 720), 0)
+    assert image_grid(1366, 768) == (global_2d(1366, 768), 1)
+
+
+@pytest.fixture
+def force_padded(monkeypatch):
+    """Launch every seed kernel on the padded grid, with its bounds test, even where the
+    work-group tiles the image."""
+    def padded(width, height):
+        return global_2d(width, height), 1
+    for module in STAGE_MODULES:
+        monkeypatch.setattr(module, "image_grid", padded)
+
+
+def _all_stages(device, gb, view):
+    ao = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device, seed=3)
+    inputs = {k: gb[k] for k in ("position", "normal", "depth")}
+    ao_plane = run_stage("ao.ssao", inputs, view, device, node="ssao",
+                         params=SSAOParams(depth_test="plane", seed=3))["ao"]
+    blurred = bilateral(ao, gb["depth"], axis="y", device=device)
+    color = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], blurred,
+                        device=device)
+    return ao, ao_plane, blurred, color
+
+
+def test_padded_and_exact_grids_agree(device, monkeypatch):
+    gb, view = synthetic_gbuffer(48, 32)                # LOCAL_2D tiles it: exact grid
+    assert image_grid(48, 32)[1] == 0
+    exact = _all_stages(device, gb, view)
+    def padded(width, height):
+        return global_2d(width, height), 1
+    for module in STAGE_MODULES:
+        monkeypatch.setattr(module, "image_grid", padded)
+    forced = _all_stages(device, gb, view)
+    for a, b in zip(exact, forced):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_padded_grid_matches_reference(device, force_padded):
+    gb, view = synthetic_gbuffer(48, 32)
+    kernel, noise = sample_arrays(32, 4, 3)
+    ao = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device, seed=3)
+    ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], view, kernel, noise,
+                         0.5, 0.025)
+    diff = np.abs(ao - ref)
+    assert (diff > 1e-4).mean() < 0.01 and diff.max() <= 2.0 / 32 + 1e-6
+
+
+@pytest.mark.parametrize("samples", [1, 7, 8, 9, 33])
+def test_ssao_sample_counts_not_multiple_of_lanes(device, samples):
+    """The float8 chunks mask off the padding lanes of the last chunk."""
+    gb, view = synthetic_gbuffer(37, 23)
+    kernel, noise = sample_arrays(samples, 4, 11)
+    ao = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device,
+              samples=samples, seed=11, bias=0.0)
+    ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], view, kernel, noise,
+                         0.5, 0.0)
+    diff = np.abs(ao - ref)
+    assert (diff > 1e-4).mean() < 0.02 and diff.max() <= 2.0 / samples + 1e-6
+
+
+def test_sample_table_layout():
+    kernel = np.arange(27, dtype=np.float32).reshape(9, 3)
+    table = ssao_stage.sample_table(kernel).reshape(3, -1)
+    assert table.shape == (3, 16)
+    np.testing.assert_array_equal(table[:, :9], kernel.T)
+    assert (table[:, 9:] == 0).all()
+
+
+@pytest.mark.parametrize("n_lights", [0, 1, 3])
+def test_black_light_padding_adds_nothing(device, n_lights):
+    gb, _ = synthetic_gbuffer(37, 23)
+    rng = np.random.default_rng(n_lights)
+    ao = rng.random(gb["depth"].shape).astype(np.float32)
+    lights = [DEFAULT_LIGHT] * n_lights
+    table = pack_lights(lights)
+    padded = kernel_light_table(table)
+    assert len(padded) >= blinn_stage.MIN_KERNEL_LIGHTS and len(padded) >= len(table)
+    out = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
+                      lights=lights, device=device)
+    ref = blinn_phong_reference(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
+                                table)
+    np.testing.assert_allclose(out, ref, rtol=1e-5, atol=1e-6)
+
+
+# ---- the naive yardsticks of bench/bench_seed.py ------------------------------------------
+
+def _naive(device, name):
+    return device.cl.Program(device.context, (NAIVE / f"{name}.cl").read_text()).build()
+
+
+def _run(device, kern, shape, args, out_shape):
+    cl = device.cl
+    height, width = shape
+    out = cl.Buffer(device.context, cl.mem_flags.READ_WRITE,
+                    int(np.prod(out_shape)) * 4)
+    buf = [out if a is None else a for a in args]
+    kern(device.queue, global_2d(width, height), LOCAL_2D, *buf).wait()
+    res = np.empty(out_shape, np.float32)
+    cl.enqueue_copy(device.queue, res, out)
+    return res
+
+
+def _buf(device, a):
+    cl = device.cl
+    return cl.Buffer(device.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR,
+                     hostbuf=np.ascontiguousarray(a, np.float32))
+
+
+def test_naive_ssao_agrees(device):
+    gb, view = synthetic_gbuffer(37, 23)
+    h, w = gb["depth"].shape
+    kernel, noise = sample_arrays(16, 4, 5)
+    _, _, at, t = view.kernel_args()
+    args = [_buf(device, gb["position"]), _buf(device, gb["normal"]),
+            _buf(device, gb["depth"]), _buf(device, kernel), _buf(device, noise), None,
+            np.int32(w), np.int32(h), at, t, np.float32(0.5), np.float32(0.025),
+            np.int32(16), np.int32(4)]
+    naive = _run(device, _naive(device, "ssao").ssao_naive, (h, w), args, (h, w))
+    fast = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device, samples=16,
+                seed=5)
+    diff = np.abs(naive - fast)
+    assert (diff > 1e-4).mean() < 0.01 and diff.max() <= 2.0 / 16 + 1e-6
+
+
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_naive_bilateral_agrees(device, axis):
+    gb, _ = synthetic_gbuffer(37, 23)
+    h, w = gb["depth"].shape
+    src = np.random.default_rng(2).random((h, w)).astype(np.float32)
+    args = [_buf(device, src), _buf(device, gb["depth"]),
+            _buf(device, gaussian_weights(4, 2.0)), None, np.int32(w), np.int32(h),
+            np.float32(0.05), np.int32(4), np.int32(axis == "x")]
+    naive = _run(device, _naive(device, "bilateral").bilateral_naive, (h, w), args, (h, w))
+    fast = bilateral(src, gb["depth"], axis=axis, device=device)
+    np.testing.assert_allclose(naive, fast, rtol=1e-5, atol=1e-6)
+
+
+def test_naive_blinn_phong_agrees(device):
+    gb, _ = synthetic_gbuffer(37, 23)
+    h, w = gb["depth"].shape
+    ao = np.random.default_rng(4).random((h, w)).astype(np.float32)
+    table = pack_lights([DEFAULT_LIGHT])
+    args = [_buf(device, gb["position"]), _buf(device, gb["normal"]),
+            _buf(device, gb["albedo"]), _buf(device, gb["mask"]), _buf(device, ao),
+            _buf(device, table), None, np.int32(w), np.int32(h), np.int32(1),
+            np.float32(0.3), np.float32(16.0), np.float32(2.0), np.int32(0),
+            np.float32(0), np.float32(0), np.float32(0), np.int32(len(table))]
+    naive = _run(device, _naive(device, "blinn_phong").blinn_phong_naive, (h, w), args,
+                 (h, w, 3))
+    fast = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
+                       lights=[DEFAULT_LIGHT], device=device)
+    np.testing.assert_allclose(naive, fast, rtol=1e-4, atol=1e-5)
