@@ -50,23 +50,32 @@
 #define CLAO_SMOOTHSTEP_OF_CLAMPED(t) ((t) * (t) * (3.0f - 2.0f * (t)))
 
 /* (ox, oy, oz) = (vx, vy, vz) / |v|, or the fallback (fx, fy, fz) where |v|^2 is not in
- * (CLAO_EPS, inf): zero, tiny, infinite or NaN vectors. Scalar operands only. */
-#define CLAO_SAFE_NORMALIZE3(vx, vy, vz, fx, fy, fz, ox, oy, oz) do {                  \
-        const float l2_ = (vx) * (vx) + (vy) * (vy) + (vz) * (vz);                     \
-        const int ok_ = (l2_ > CLAO_EPS) & (l2_ < INFINITY);                            \
-        const float s_ = CLAO_RSQRT(ok_ ? l2_ : 1.0f);                                  \
-        const float x_ = (vx) * s_, y_ = (vy) * s_, z_ = (vz) * s_;                     \
-        ox = ok_ ? x_ : (fx); oy = ok_ ? y_ : (fy); oz = ok_ ? z_ : (fz);               \
+ * (CLAO_EPS, inf): zero, tiny, infinite or NaN vectors. Scalar operands. */
+#define CLAO_SAFE_NORMALIZE3(vx, vy, vz, fx, fy, fz, ox, oy, oz) \
+    CLAO_SAFE_NORMALIZE3_T(float, int, CLAO_RSQRT, vx, vy, vz, fx, fy, fz, ox, oy, oz)
+
+/* The same for any float type T with its integer mask type IT and a 1/sqrt for T
+ * (CLAO_RSQRT for float; kernels pass their own for vector types). */
+#define CLAO_SAFE_NORMALIZE3_T(T, IT, RSQRT, vx, vy, vz, fx, fy, fz, ox, oy, oz) do {      \
+        const T l2_ = (vx) * (vx) + (vy) * (vy) + (vz) * (vz);                          \
+        const IT ok_ = (l2_ > CLAO_EPS) & (l2_ < INFINITY);                              \
+        const T s_ = RSQRT(ok_ ? l2_ : 1.0f);                                            \
+        const T x_ = (vx) * s_, y_ = (vy) * s_, z_ = (vz) * s_;                          \
+        ox = ok_ ? x_ : (fx); oy = ok_ ? y_ : (fy); oz = ok_ ? z_ : (fz);                \
     } while (0)
 
 /* Orthonormal basis (t, b) around unit n (Duff et al. 2017, "Building an Orthonormal
- * Basis, Revisited"): branch-free, no degenerate case. Scalar operands only. */
-#define CLAO_ONB_FRISVAD3(nx, ny, nz, tx, ty, tz, bx, by, bz) do {                     \
-        const float s_ = (nz) >= 0.0f ? 1.0f : -1.0f;                                   \
-        const float a_ = -1.0f / (s_ + (nz));                                           \
-        const float c_ = (nx) * (ny) * a_;                                              \
-        tx = 1.0f + s_ * (nx) * (nx) * a_; ty = s_ * c_; tz = -s_ * (nx);               \
-        bx = c_; by = s_ + (ny) * (ny) * a_; bz = -(ny);                                \
+ * Basis, Revisited"): branch-free, no degenerate case. Scalar operands. */
+#define CLAO_ONB_FRISVAD3(nx, ny, nz, tx, ty, tz, bx, by, bz) \
+    CLAO_ONB_FRISVAD3_T(float, nx, ny, nz, tx, ty, tz, bx, by, bz)
+
+/* The same for any float type T. */
+#define CLAO_ONB_FRISVAD3_T(T, nx, ny, nz, tx, ty, tz, bx, by, bz) do {                 \
+        const T s_ = (nz) >= 0.0f ? (T)(1.0f) : (T)(-1.0f);                              \
+        const T a_ = -1.0f / (s_ + (nz));                                                \
+        const T c_ = (nx) * (ny) * a_;                                                   \
+        tx = 1.0f + s_ * (nx) * (nx) * a_; ty = s_ * c_; tz = -s_ * (nx);                \
+        bx = c_; by = s_ + (ny) * (ny) * a_; bz = -(ny);                                 \
     } while (0)
 
 /* View-space point -> continuous pixel coordinates (x = column, y = row), pixel centres at

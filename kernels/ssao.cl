@@ -19,28 +19,29 @@
  * exact, so a surface no longer occludes itself where its depth changes fast across a
  * pixel (grazing angles, low resolution) — the seed's nearest-pixel test does.
  *
- * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1), DEPTH_TEST_PLANE (0 or 1),
- * SSAO_LANES (8), CLAO_EPS and SSAO_GS_EPS (clao/constants.py), CLAO_PADDED_GRID (0: the
- * global size is exactly width x height; 1: it is padded, and work-items outside return).
+ * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1), DEPTH_TEST_PLANE (0 or 1);
+ * from clao/constants.py: CLAO_EPS, SSAO_GS_EPS, SSAO_PIXELS_PER_ITEM (8).
  *
- * How it stays fast on every CPU: SIMD runs across the samples of one pixel, in explicit
- * float8 arithmetic (SSAO_LANES samples per chunk), and the tap depths are eight scalar
- * loads. The depth tap is a random access, so vectorising across pixels (PoCL's work-group
- * vectoriser) needs a gather instruction per tap; gathers are fast on some x86 cores and
- * an order of magnitude slower on others (Skylake-SP with the Gather Data Sampling
- * microcode, for one), which made the old pixel-vectorised kernel no faster than a naive
- * one there. Scalar loads cost the same everywhere. The frame and the sample table are
- * per-pixel scalar work; no OpenCL builtin is called on x86 CPU compilers (common.h).
- * GPUs run the float8 code as eight scalar lanes per thread.
- * Work-group: any 2-D shape (launched as 16x8). No local memory.
+ * Work-items: each one shades SSAO_PIXELS_PER_ITEM = 8 neighbouring pixels of one row,
+ * (i, 8x .. 8x+7) for global id (x, i), in explicit float8 arithmetic; lanes past the right
+ * edge work on the edge pixel and are not stored. The global size is (ceil(W/8), H) padded
+ * up to the work-group (launched as 16x8), and every work-item bounds-checks. No local memory.
+ *
+ * Why explicit SIMD, and why this way: the depth tap is a random access. Vectorising one
+ * pixel per work-item across a work-group (PoCL's work-group vectoriser) turns every tap
+ * into a gather instruction, and x86 gathers are fast on some cores and an order of
+ * magnitude slower on others (Skylake-SP with the Gather Data Sampling microcode, for one);
+ * the old kernel was no faster than a naive one there. Here the taps are eight scalar loads
+ * each, which cost the same on every CPU, and all arithmetic runs on float8 across the 8
+ * pixels, so nothing depends on the compiler's choice of vectorisation. The sample table is
+ * read as uniform scalars. No OpenCL builtin is called on x86 CPU compilers (common.h); GPUs
+ * run each float8 as eight scalar lanes of one thread.
  *
  * Buffers (row-major, row 0 = top of the image):
  *   position  float[H*W*3]  view-space position, packed float3 (x y z)
  *   normal    float[H*W*3]  view-space unit normal facing the camera, packed float3
  *   depth     float[H*W]    -z of position; +inf at background
- *   samples   float[3*CHUNKS*SSAO_LANES]  the kernel points as three rows (all x, all y,
- *             all z), each padded to CHUNKS*SSAO_LANES with zeros (constant memory;
- *             CHUNKS = ceil(SAMPLES/SSAO_LANES); padding lanes are masked off)
+ *   samples   float[SAMPLES*3]        tangent-space kernel points, packed float3 (constant)
  *   noise     float[NOISE_SIZE^2*3]   rotation vectors (z = 0), row-major [i % NS][j % NS]
  *   ao        float[H*W]    output accessibility in [0, 1]
  * Scalars: width, height; at = aspect * tan(fov_y/2), t = tan(fov_y/2) (projection);
@@ -57,29 +58,29 @@
 #ifndef DEPTH_TEST_PLANE
 #define DEPTH_TEST_PLANE 0
 #endif
-#ifndef CLAO_PADDED_GRID
-#define CLAO_PADDED_GRID 1
-#endif
-#ifndef SSAO_LANES
-#define SSAO_LANES 8
-#endif
 #ifndef SSAO_GS_EPS
 #define SSAO_GS_EPS 1e-6f
 #endif
-#if SSAO_LANES != 8
-#error "ssao.cl is written for SSAO_LANES = 8 (float8 chunks)"
+#ifndef SSAO_PIXELS_PER_ITEM
+#define SSAO_PIXELS_PER_ITEM 8
 #endif
-
-#define CHUNKS ((SAMPLES + 7) / 8)
-#define PADDED (CHUNKS * 8)
+#if SSAO_PIXELS_PER_ITEM != 8
+#error "ssao.cl is written for SSAO_PIXELS_PER_ITEM = 8 (float8 lanes)"
+#endif
 
 #if CLAO_CPU_MATH
 #define TO_INT8(x) __builtin_convertvector((x), int8)
+/* 1/sqrt per lane exactly as CLAO_RSQRT (no call into PoCL's library) */
+#define RSQRT8(x) (1.0f / (float8)(__builtin_sqrtf((x).s0), __builtin_sqrtf((x).s1),        \
+                                   __builtin_sqrtf((x).s2), __builtin_sqrtf((x).s3),        \
+                                   __builtin_sqrtf((x).s4), __builtin_sqrtf((x).s5),        \
+                                   __builtin_sqrtf((x).s6), __builtin_sqrtf((x).s7)))
 #else
 #define TO_INT8(x) convert_int8(x)
+#define RSQRT8(x) rsqrt(x)
 #endif
 
-/* Eight scalar loads a[idx.s0..s7] (the taps are random: no gather instruction). */
+/* Eight scalar loads a[idx.s0..s7]: random taps without a gather instruction. */
 #define LOAD8(a, idx) ((float8)((a)[(idx).s0], (a)[(idx).s1], (a)[(idx).s2], (a)[(idx).s3], \
                                 (a)[(idx).s4], (a)[(idx).s5], (a)[(idx).s6], (a)[(idx).s7]))
 
@@ -92,64 +93,63 @@ __kernel void ssao(__global const float* restrict position,
                    int width, int height, float at, float t,
                    float radius, float bias)
 {
-    const int j = get_global_id(0);
+    const int j0 = 8 * (int)get_global_id(0);
     const int i = get_global_id(1);
-#if CLAO_PADDED_GRID
-    if (j >= width || i >= height) return;
-#endif
-    const int idx = i * width + j;
+    if (j0 >= width || i >= height) return;
+    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
+    const int8 jv = j0 + lane;
+    const int8 valid = jv < width;
+    const int8 jc = valid ? jv : width - 1;
+    const int8 idx = i * width + jc;                    /* lanes past the edge: edge pixel */
+    const int8 i3 = 3 * idx, i3y = i3 + 1, i3z = i3 + 2;
 
-    const float d = depth[idx];
-    const int fg = CLAO_FOREGROUND(d);
-
-    const float px = position[3 * idx], py = position[3 * idx + 1], pz = position[3 * idx + 2];
-    float nx, ny, nz;
-    CLAO_SAFE_NORMALIZE3(normal[3 * idx], normal[3 * idx + 1], normal[3 * idx + 2],
-                         0.0f, 0.0f, 1.0f, nx, ny, nz);
-    const int ni = ((i % NOISE_SIZE) * NOISE_SIZE + (j % NOISE_SIZE)) * 3;
-    const float rx = noise[ni], ry = noise[ni + 1], rz = noise[ni + 2];
+    const float8 d = LOAD8(depth, idx);
+    const int8 fg = CLAO_FOREGROUND(d);
+    const float8 px = LOAD8(position, i3), py = LOAD8(position, i3y), pz = LOAD8(position, i3z);
+    float8 nx, ny, nz;
+    CLAO_SAFE_NORMALIZE3_T(float8, int8, RSQRT8, LOAD8(normal, i3), LOAD8(normal, i3y),
+                           LOAD8(normal, i3z), 0.0f, 0.0f, 1.0f, nx, ny, nz);
+    const int8 ni = ((i % NOISE_SIZE) * NOISE_SIZE + (jc % NOISE_SIZE)) * 3;
+    const float8 rx = LOAD8(noise, ni), ry = LOAD8(noise, ni + 1), rz = LOAD8(noise, ni + 2);
 
     /* Frame: Gram-Schmidt T = normalize(r - n(r.n)), B = n x T where it is well defined,
      * else the Frisvad/Duff basis of n; both computed and selected. */
-    const float rn = rx * nx + ry * ny + rz * nz;
-    const float gx = rx - nx * rn, gy = ry - ny * rn, gz = rz - nz * rn;
-    const float g2 = gx * gx + gy * gy + gz * gz;
-    const int gs = (g2 > SSAO_GS_EPS * (rx * rx + ry * ry + rz * rz)) & (g2 > CLAO_EPS);
-    float tx, ty, tz, bx, by, bz;
+    const float8 rn = rx * nx + ry * ny + rz * nz;
+    const float8 gx = rx - nx * rn, gy = ry - ny * rn, gz = rz - nz * rn;
+    const float8 g2 = gx * gx + gy * gy + gz * gz;
+    const int8 gs = (g2 > SSAO_GS_EPS * (rx * rx + ry * ry + rz * rz)) & (g2 > CLAO_EPS);
+    float8 tx, ty, tz, bx, by, bz;
     {
-        const float gi = CLAO_RSQRT(gs ? g2 : 1.0f);
-        const float ax = gx * gi, ay = gy * gi, az = gz * gi;
-        float fx, fy, fz, ex, ey, ez;
-        CLAO_ONB_FRISVAD3(nx, ny, nz, fx, fy, fz, ex, ey, ez);
+        const float8 gi = RSQRT8(gs ? g2 : 1.0f);
+        const float8 ax = gx * gi, ay = gy * gi, az = gz * gi;
+        float8 fx, fy, fz, ex, ey, ez;
+        CLAO_ONB_FRISVAD3_T(float8, nx, ny, nz, fx, fy, fz, ex, ey, ez);
         tx = gs ? ax : fx; ty = gs ? ay : fy; tz = gs ? az : fz;
         bx = gs ? ny * az - nz * ay : ex;
         by = gs ? nz * ax - nx * az : ey;
         bz = gs ? nx * ay - ny * ax : ez;
     }
     /* S = P + radius (T k.x + B k.y + N k.z), with radius folded into the frame. */
-    const float rtx = radius * tx, rty = radius * ty, rtz = radius * tz;
-    const float rbx = radius * bx, rby = radius * by, rbz = radius * bz;
-    const float rnx = radius * nx, rny = radius * ny, rnz = radius * nz;
+    const float8 rtx = radius * tx, rty = radius * ty, rtz = radius * tz;
+    const float8 rbx = radius * bx, rby = radius * by, rbz = radius * bz;
+    const float8 rnx = radius * nx, rny = radius * ny, rnz = radius * nz;
     const float fw = (float)width, fh = (float)height;
     const float hw = 0.5f * fw, hh = 0.5f * fh, xs = hw / at, ys = hh / t;
-    const int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7);
-    __constant float8* ks = (__constant float8*)samples;
 
     float8 occlusion = (float8)(0.0f);
 #pragma unroll
-    for (int c = 0; c < CHUNKS; ++c) {
-        const float8 kx = ks[c], ky = ks[CHUNKS + c], kz = ks[2 * CHUNKS + c];
+    for (int s = 0; s < SAMPLES; ++s) {
+        const float kx = samples[3 * s], ky = samples[3 * s + 1], kz = samples[3 * s + 2];
         const float8 sx = px + (rtx * kx + rbx * ky + rnx * kz);
         const float8 sy = py + (rty * kx + rby * ky + rny * kz);
         const float8 sz = pz + (rtz * kx + rbz * ky + rnz * kz);
-        /* CLAO_PROJECT (common.h) with one reciprocal: x = (sx/(w at) + 1) W/2, etc. */
+        /* CLAO_PROJECT (common.h) with one reciprocal: x = (sx/(w at) + 1) W/2, etc.;
+         * behind the camera (w <= 0) or off-screen: no tap (index 0, result masked) */
         const float8 w = -sz;
         const float8 iw = 1.0f / w;
         const float8 x = sx * iw * xs + hw;
         const float8 y = hh - sy * iw * ys;
-        /* behind the camera (w <= 0) or off-screen: no tap (index 0, result masked) */
-        const int8 on = (w > 0.0f) & (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh)
-                      & (lane + 8 * c < SAMPLES);
+        const int8 on = (w > 0.0f) & (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
         const int8 sj0 = TO_INT8(on ? x : 0.0f);        /* floor: x >= 0 */
         const int8 si0 = TO_INT8(on ? y : 0.0f);
         const int8 sj = sj0 < width - 1 ? sj0 : width - 1;
@@ -168,8 +168,7 @@ __kernel void ssao(__global const float* restrict position,
 #else
         const float8 ds0 = dtap;
 #endif
-        const float8 ds = on ? ds0 : INFINITY;
-        /* occluded: on screen, not background, d_scene <= -S.z - bias */
+        const float8 ds = on ? ds0 : INFINITY;          /* no tap: never occludes */
         const int8 occ = CLAO_FOREGROUND(ds) & (ds <= w - bias);
         const float8 dd0 = d - ds;
         const float8 dd = CLAO_ABS(dd0);
@@ -178,8 +177,20 @@ __kernel void ssao(__global const float* restrict position,
         const float8 wgt = CLAO_SMOOTHSTEP_OF_CLAMPED(uc);
         occlusion += occ ? wgt : 0.0f;
     }
-    const float total = ((occlusion.s0 + occlusion.s1) + (occlusion.s2 + occlusion.s3))
-                      + ((occlusion.s4 + occlusion.s5) + (occlusion.s6 + occlusion.s7));
-    const float a = 1.0f - total / (float)SAMPLES;
-    ao[idx] = fg ? CLAO_CLAMP01(a) : 1.0f;
+    const float8 a = 1.0f - occlusion / (float)SAMPLES;
+    const float8 res = fg ? CLAO_CLAMP01(a) : 1.0f;
+    const int o = i * width + j0;
+    if (j0 + 8 <= width) {
+        ao[o] = res.s0; ao[o + 1] = res.s1; ao[o + 2] = res.s2; ao[o + 3] = res.s3;
+        ao[o + 4] = res.s4; ao[o + 5] = res.s5; ao[o + 6] = res.s6; ao[o + 7] = res.s7;
+    } else {
+        const int n = width - j0;
+        ao[o] = res.s0;
+        if (n > 1) ao[o + 1] = res.s1;
+        if (n > 2) ao[o + 2] = res.s2;
+        if (n > 3) ao[o + 3] = res.s3;
+        if (n > 4) ao[o + 4] = res.s4;
+        if (n > 5) ao[o + 5] = res.s5;
+        if (n > 6) ao[o + 6] = res.s6;
+    }
 }

@@ -36,7 +36,7 @@ def test_twins_use_the_constants():
 def test_kernel_defines_reach_the_build(device):
     """The stages pass the constants as -D: a kernel sees the value from constants.py."""
     src = ("__kernel void k(__global float* out) { out[0] = CLAO_EPS * 1e20f; "
-           "out[1] = SSAO_GS_EPS; out[2] = (float)SSAO_LANES; }")
+           "out[1] = SSAO_GS_EPS; out[2] = (float)SSAO_PIXELS_PER_ITEM; }")
     cl = device.cl
     opts = [f"-D{k}={v!r}{'f' if isinstance(v, float) else ''}"
             for k, v in constants.kernel_defines().items()]
@@ -45,7 +45,7 @@ def test_kernel_defines_reach_the_build(device):
     prog.k(device.queue, (1,), None, buf)
     out = np.empty(3, np.float32)
     cl.enqueue_copy(device.queue, out, buf)
-    np.testing.assert_allclose(out, [1.0, constants.SSAO_GS_EPS, constants.SSAO_LANES],
+    np.testing.assert_allclose(out, [1.0, constants.SSAO_GS_EPS, constants.SSAO_PIXELS_PER_ITEM],
                                rtol=1e-6)
 
 

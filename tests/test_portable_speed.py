@@ -1,9 +1,11 @@
 """The speed measures of issue 8 keep results unchanged, and the benchmark's yardsticks
 compute the same thing as the kernels they measure.
 
-- Each image kernel compiles in two launch forms (`clao.launch.image_grid`): the exact
-  image without a bounds test, and a padded grid with one. Both are forced here on every
-  device and must agree bit for bit, and with the float64 twins.
+- The bilateral and Blinn-Phong kernels compile in two launch forms
+  (`clao.launch.image_grid`): the exact image without a bounds test, and a padded grid with
+  one. Both are forced here on every device and must agree bit for bit, and with the
+  float64 twins. SSAO shades 8 pixels per work-item; widths that are and are not multiples
+  of 8 (48, 37) cover its full and partial blocks.
 - Blinn-Phong pads its light table with black lights (`kernel_light_table`); that must add
   exactly nothing.
 - The naive kernels of `bench/naive/` (the yardsticks of `bench/bench_seed.py`) agree with
@@ -30,7 +32,7 @@ from clao.stages.base import run_stage
 from clao.stages.ssao import SSAOParams, sample_arrays, ssao
 
 NAIVE = Path(__file__).resolve().parents[1] / "bench" / "naive"
-STAGE_MODULES = (ssao_stage, bilateral_stage, blinn_stage)
+STAGE_MODULES = (bilateral_stage, blinn_stage)
 
 
 def test_image_grid():
@@ -84,10 +86,10 @@ def test_padded_grid_matches_reference(device, force_padded):
     assert (diff > 1e-4).mean() < 0.01 and diff.max() <= 2.0 / 32 + 1e-6
 
 
-@pytest.mark.parametrize("samples", [1, 7, 8, 9, 33])
-def test_ssao_sample_counts_not_multiple_of_lanes(device, samples):
-    """The float8 chunks mask off the padding lanes of the last chunk."""
-    gb, view = synthetic_gbuffer(37, 23)
+@pytest.mark.parametrize("samples,width", [(1, 37), (7, 48), (33, 41), (32, 1)])
+def test_ssao_sizes_and_sample_counts(device, samples, width):
+    """Partial 8-pixel blocks at the right edge (widths 37, 41, 1) and odd sample counts."""
+    gb, view = synthetic_gbuffer(width, 23)
     kernel, noise = sample_arrays(samples, 4, 11)
     ao = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device,
               samples=samples, seed=11, bias=0.0)
@@ -97,12 +99,10 @@ def test_ssao_sample_counts_not_multiple_of_lanes(device, samples):
     assert (diff > 1e-4).mean() < 0.02 and diff.max() <= 2.0 / samples + 1e-6
 
 
-def test_sample_table_layout():
-    kernel = np.arange(27, dtype=np.float32).reshape(9, 3)
-    table = ssao_stage.sample_table(kernel).reshape(3, -1)
-    assert table.shape == (3, 16)
-    np.testing.assert_array_equal(table[:, :9], kernel.T)
-    assert (table[:, 9:] == 0).all()
+def test_ssao_launch_grid():
+    assert ssao_stage.launch_grid(48, 32) == (16, 32)          # 6 items, padded to 16
+    assert ssao_stage.launch_grid(1280, 720) == (160, 720)
+    assert ssao_stage.launch_grid(37, 23) == (16, 24)
 
 
 @pytest.mark.parametrize("n_lights", [0, 1, 3])

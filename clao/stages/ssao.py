@@ -12,8 +12,7 @@ from typing import Literal
 import numpy as np
 
 from .. import constants
-from ..device import LOCAL_2D
-from ..launch import image_grid
+from ..device import LOCAL_2D, global_2d
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
                    StageParams, View, param, run_stage)
@@ -52,15 +51,11 @@ def make_noise(size: int, rng: np.random.Generator) -> np.ndarray:
     return noise.astype(np.float32)
 
 
-def sample_table(kernel: np.ndarray) -> np.ndarray:
-    """The kernel points as `ssao.cl` reads them: rows x, y, z, each padded with zeros to a
-    multiple of SSAO_LANES, float32 (3 * padded,)."""
-    lanes = constants.SSAO_LANES
-    n = len(kernel)
-    padded = -(-n // lanes) * lanes
-    table = np.zeros((3, padded), np.float32)
-    table[:, :n] = np.asarray(kernel, np.float32).T
-    return table.ravel()
+def launch_grid(width: int, height: int) -> tuple[int, int]:
+    """`ssao.cl`'s global size: one work-item per SSAO_PIXELS_PER_ITEM pixels of a row,
+    padded up to the work-group LOCAL_2D."""
+    per_item = constants.SSAO_PIXELS_PER_ITEM
+    return global_2d(-(-int(width) // per_item), height)
 
 
 def sample_arrays(samples: int, noise_size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -111,16 +106,15 @@ class SSAO(Stage):
         _check_shapes(inputs, height, width)
         kernel_pts, noise = sample_arrays(params.samples, params.noise_size,
                                           ctx.seed_for(params))
-        kbuf = Image.from_host(sample_table(kernel_pts)).device_buffer(ctx)
+        kbuf = Image.from_host(kernel_pts).device_buffer(ctx)
         nbuf = Image.from_host(noise).device_buffer(ctx)
         out = ctx.alloc((height, width))
-        grid, padded = image_grid(width, height)
         kern = ctx.device.kernel(KERNEL_FILE, "ssao",
                                  {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size,
                                   "DEPTH_TEST_PLANE": int(params.depth_test == "plane"),
-                                  "CLAO_PADDED_GRID": padded, **constants.kernel_defines()})
+                                  **constants.kernel_defines()})
         _, _, at, t = view.kernel_args()
-        ctx.launch(kern, grid, LOCAL_2D,
+        ctx.launch(kern, launch_grid(width, height), LOCAL_2D,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          depth.device_buffer(ctx), kbuf, nbuf, out.buf,
