@@ -119,12 +119,14 @@ __kernel void blinn_phong(__global const float* restrict position,
     /* The light table first, before any per-work-item test: unconditional loads of one
      * address, hoisted and broadcast by the vectoriser (under the bounds test they become
      * masked gathers, slow on some x86 cores). */
-    const int j = get_global_id(0);
-    const int i = get_global_id(1);
+    /* size_t indices: the address stays affine in the work-item id, so the vectoriser
+     * sees consecutive (interleaved) accesses rather than gathers */
+    const size_t j = get_global_id(0);
+    const size_t i = get_global_id(1);
 #if CLAO_PADDED_GRID
-    if (j >= width || i >= height) return;
+    if (j >= (size_t)width || i >= (size_t)height) return;
 #endif
-    const int idx = i * width + j;
+    const size_t idx = i * (size_t)width + j;
     const int fg = mask[idx] > 0.5f;
 
     const float px = position[3 * idx], py = position[3 * idx + 1], pz = position[3 * idx + 2];
