@@ -1,13 +1,10 @@
 """The speed measures of issue 8 keep results unchanged, and the benchmark's yardsticks
 compute the same thing as the kernels they measure.
 
-- The bilateral and Blinn-Phong kernels compile in two launch forms
-  (`clao.launch.image_grid`): the exact image without a bounds test, and a padded grid with
-  one. Both are forced here on every device and must agree bit for bit, and with the
-  float64 twins. SSAO shades 8 pixels per work-item; widths that are and are not multiples
-  of 8 (48, 37) cover its full and partial blocks.
-- Blinn-Phong pads its light table with black lights (`kernel_light_table`); that must add
-  exactly nothing.
+- The bilateral kernel compiles in two launch forms (`clao.launch.image_grid`): the exact
+  image without a bounds test, and a padded grid with one. Both are forced here on every
+  device and must agree bit for bit. SSAO and Blinn-Phong shade 8 pixels of a row per
+  work-item; widths that are and are not multiples of 8 cover full and partial blocks.
 - The naive kernels of `bench/naive/` (the yardsticks of `bench/bench_seed.py`) agree with
   the tuned kernels.
 """
@@ -20,19 +17,18 @@ import pytest
 from conftest import synthetic_gbuffer
 
 import clao.stages.bilateral as bilateral_stage
-import clao.stages.blinn_phong as blinn_stage
 import clao.stages.ssao as ssao_stage
 from clao.device import LOCAL_2D, global_2d
 from clao.launch import image_grid
 from clao.reference.blinn_phong import blinn_phong_reference
 from clao.reference.ssao import ssao_reference
 from clao.stages.bilateral import bilateral, gaussian_weights
-from clao.stages.blinn_phong import DEFAULT_LIGHT, blinn_phong, kernel_light_table, pack_lights
+from clao.stages.blinn_phong import DEFAULT_LIGHT, blinn_phong, pack_lights
 from clao.stages.base import run_stage
 from clao.stages.ssao import SSAOParams, sample_arrays, ssao
 
 NAIVE = Path(__file__).resolve().parents[1] / "bench" / "naive"
-STAGE_MODULES = (bilateral_stage, blinn_stage)
+STAGE_MODULES = (bilateral_stage,)
 
 
 def test_image_grid():
@@ -105,15 +101,13 @@ def test_ssao_launch_grid():
     assert ssao_stage.launch_grid(37, 23) == (16, 24)
 
 
-@pytest.mark.parametrize("n_lights", [0, 1, 3])
-def test_black_light_padding_adds_nothing(device, n_lights):
-    gb, _ = synthetic_gbuffer(37, 23)
+@pytest.mark.parametrize("n_lights,width", [(0, 37), (1, 41), (1, 48), (3, 1), (2, 9)])
+def test_blinn_phong_blocks_and_light_counts(device, n_lights, width):
+    gb, _ = synthetic_gbuffer(width, 23)
     rng = np.random.default_rng(n_lights)
     ao = rng.random(gb["depth"].shape).astype(np.float32)
     lights = [DEFAULT_LIGHT] * n_lights
     table = pack_lights(lights)
-    padded = kernel_light_table(table)
-    assert len(padded) >= blinn_stage.MIN_KERNEL_LIGHTS and len(padded) >= len(table)
     out = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
                       lights=lights, device=device)
     ref = blinn_phong_reference(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,

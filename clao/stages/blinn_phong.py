@@ -16,8 +16,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from .. import constants
-from ..device import LOCAL_2D
-from ..launch import image_grid
+from ..device import LOCAL_2D, global_2d
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams, run_stage
 
@@ -78,21 +77,6 @@ def scene_lights(scene) -> np.ndarray:
     return pack_lights(lights, vm)
 
 
-# PoCL (LLVM 14) pairs the colour channels of a one-light loop into 2-wide SIMD before its
-# work-group vectoriser runs, and then cannot vectorise across pixels (5x slower). Kernels
-# therefore get at least this many rows; the extra rows are black (they add exactly +0).
-MIN_KERNEL_LIGHTS = 2
-
-
-def kernel_light_table(table: np.ndarray) -> np.ndarray:
-    """`table` padded with black directional lights to MIN_KERNEL_LIGHTS rows."""
-    missing = MIN_KERNEL_LIGHTS - len(table)
-    if missing <= 0:
-        return table
-    black = np.tile(np.array([0, 0, 0, 1, 0, 0, 0, 0], np.float32), (missing, 1))
-    return np.concatenate([table.reshape(-1, LIGHT_FLOATS), black]).astype(np.float32)
-
-
 class BlinnPhongParams(StageParams):
     ambient: float = Field(0.3, ge=0, allow_inf_nan=False, description="ambient factor")
     shininess: float = Field(16.0, ge=0, allow_inf_nan=False, description="specular exponent")
@@ -129,17 +113,17 @@ class BlinnPhong(Stage):
         for name, img in inputs.items():
             if img is not None and tuple(img.shape[:2]) != (height, width):
                 raise ValueError(f"input {name!r} is {img.shape}, expected {height}x{width}")
-        table = kernel_light_table(scene_lights(ctx.scene))
+        table = scene_lights(ctx.scene)
         lbuf = Image.from_host(table).device_buffer(ctx)
         ao = inputs.get("ao")
         ao_buf = ao.device_buffer(ctx) if ao is not None else ctx.device.empty(4)
         out = ctx.alloc((height, width, 3))
-        # N_LIGHTS is compile-time (one program per light count): the light loop unrolls,
-        # so PoCL vectorises across work-items.
-        grid, padded = image_grid(width, height)
+        # N_LIGHTS is compile-time (one program per light count): the light loop unrolls.
+        # One work-item shades BP_PIXELS_PER_ITEM pixels of a row (kernels/blinn_phong.cl).
+        grid = global_2d(-(-width // constants.BP_PIXELS_PER_ITEM), height)
         kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong",
-                                 {"N_LIGHTS": len(table), "CLAO_PADDED_GRID": padded,
-                                  **constants.kernel_defines("CLAO_EPS")})
+                                 {"N_LIGHTS": len(table),
+                                  **constants.kernel_defines("CLAO_EPS", "BP_PIXELS_PER_ITEM")})
         bg = [np.float32(c) for c in params.background]
         ctx.launch(kern, grid, LOCAL_2D,
                          inputs["position"].device_buffer(ctx),
