@@ -9,6 +9,7 @@ the kernels compile with `CLAO_PADDED_GRID=0` and have no such test.
 from __future__ import annotations
 
 from .device import LOCAL_2D
+from .errors import KernelBuildError
 
 
 def image_grid(width: int, height: int) -> tuple[tuple[int, int], int]:
@@ -18,3 +19,20 @@ def image_grid(width: int, height: int) -> tuple[tuple[int, int], int]:
     if width % lx == 0 and height % ly == 0:
         return (int(width), int(height)), 0
     return (-(-int(width) // lx) * lx, -(-int(height) // ly) * ly), 1
+
+
+def check_work_group(kernel, device, local=LOCAL_2D) -> None:
+    """Raise `KernelBuildError` (exit 3) where the compiled kernel cannot run work-groups of
+    `local` on this device (CL_KERNEL_WORK_GROUP_SIZE, e.g. a GPU compiler that needed
+    many registers), instead of failing inside the launch."""
+    cl = device.cl
+    limit = int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                           device.cl_device))
+    size = 1
+    for n in local:
+        size *= int(n)
+    if size > limit:
+        raise KernelBuildError(
+            f"kernel {kernel.function_name} runs at most {limit} work-items per work-group "
+            f"on {device.name}; clao launches {'x'.join(map(str, local))} = {size}",
+            fix="use another --device, or report this device and driver to clao")

@@ -183,3 +183,15 @@ def test_naive_blinn_phong_agrees(device):
     fast = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
                        lights=[DEFAULT_LIGHT], device=device)
     np.testing.assert_allclose(naive, fast, rtol=1e-4, atol=1e-5)
+
+
+def test_work_group_checked(device):
+    """The stages check LOCAL_2D against CL_KERNEL_WORK_GROUP_SIZE before launching."""
+    from clao.errors import KernelBuildError
+    from clao.launch import check_work_group
+    kern = device.kernel("bilateral.cl", "bilateral_x", {"RADIUS": 2})
+    check_work_group(kern, device)
+    limit = int(kern.get_work_group_info(device.cl.kernel_work_group_info.WORK_GROUP_SIZE,
+                                         device.cl_device))
+    with pytest.raises(KernelBuildError, match="work-items per work-group"):
+        check_work_group(kern, device, (limit + 1, 1))

@@ -14,7 +14,7 @@ from pydantic import Field
 
 from .. import constants
 from ..device import LOCAL_2D
-from ..launch import image_grid
+from ..launch import check_work_group, image_grid
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams, View, param, run_stage
 
@@ -69,6 +69,7 @@ class Bilateral(Stage):
         kern = ctx.device.kernel(KERNEL_FILE, f"bilateral_{params.axis}",
                                  {"RADIUS": params.radius, "CLAO_PADDED_GRID": padded,
                                   **constants.kernel_defines("CLAO_EPS")})
+        check_work_group(kern, ctx.device)
         ctx.launch(kern, grid, LOCAL_2D, src.device_buffer(ctx), depth.device_buffer(ctx),
                          wbuf, out.buf, np.int32(width), np.int32(height),
                          np.float32(params.depth_threshold))

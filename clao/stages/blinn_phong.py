@@ -17,6 +17,7 @@ from pydantic import Field, field_validator
 
 from .. import constants
 from ..device import LOCAL_2D, global_2d
+from ..launch import check_work_group
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams, run_stage
 
@@ -124,6 +125,7 @@ class BlinnPhong(Stage):
         kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong",
                                  {"N_LIGHTS": len(table),
                                   **constants.kernel_defines("CLAO_EPS", "BP_PIXELS_PER_ITEM")})
+        check_work_group(kern, ctx.device)
         bg = [np.float32(c) for c in params.background]
         ctx.launch(kern, grid, LOCAL_2D,
                          inputs["position"].device_buffer(ctx),

@@ -13,6 +13,7 @@ import numpy as np
 
 from .. import constants
 from ..device import LOCAL_2D, global_2d
+from ..launch import check_work_group
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
                    StageParams, View, param, run_stage)
@@ -113,6 +114,7 @@ class SSAO(Stage):
                                  {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size,
                                   "DEPTH_TEST_PLANE": int(params.depth_test == "plane"),
                                   **constants.kernel_defines()})
+        check_work_group(kern, ctx.device)
         _, _, at, t = view.kernel_args()
         ctx.launch(kern, launch_grid(width, height), LOCAL_2D,
                          inputs["position"].device_buffer(ctx),
