@@ -79,12 +79,18 @@
     } while (0)
 
 /* View-space point -> continuous pixel coordinates (x = column, y = row), pixel centres at
- * integer + 0.5, and w = -p.z (the point is in front of the camera where w > 0; callers
- * test that, x and y are meaningless otherwise). Type-generic. */
-#define CLAO_PROJECT(px, py, pz, fwidth, fheight, at, t, x, y, w) do {                 \
-        w = -(pz);                                                                      \
-        x = ((px) / (w * (at)) + 1.0f) * 0.5f * (fwidth);                               \
-        y = (1.0f - (py) / (w * (t))) * 0.5f * (fheight);                               \
+ * integer + 0.5: x = (p.x / (w at) + 1) W/2, y = (1 - p.y / (w t)) H/2 with w = -p.z, taken
+ * with one reciprocal iw = 1/w and the per-image constants of CLAO_PROJECTION_CONSTANTS.
+ * The point is in front of the camera where w > 0; callers test that (x and y are
+ * meaningless otherwise). Type-generic in the point; the constants are scalars. */
+#define CLAO_PROJECTION_CONSTANTS(fwidth, fheight, at, t, hw, hh, xs, ys) do {          \
+        hw = 0.5f * (fwidth); hh = 0.5f * (fheight); xs = hw / (at); ys = hh / (t);       \
+    } while (0)
+#define CLAO_PROJECT(px, py, pz, hw, hh, xs, ys, x, y, w, iw) do {                         \
+        w = -(pz);                                                                          \
+        iw = 1.0f / w;                                                                      \
+        x = (px) * iw * (xs) + (hw);                                                        \
+        y = (hh) - (py) * iw * (ys);                                                        \
     } while (0)
 
 /* ---- float3 forms of the same helpers ------------------------------------------------ */
@@ -107,8 +113,9 @@ inline float smoothstep01(float x) {
 
 /* Points at or behind the camera plane map to a far-off-screen value. */
 inline float2 project_to_pixel(float3 p, int width, int height, float at, float t) {
-    float x, y, w;
-    CLAO_PROJECT(p.x, p.y, p.z, (float)width, (float)height, at, t, x, y, w);
+    float hw, hh, xs, ys, x, y, w, iw;
+    CLAO_PROJECTION_CONSTANTS((float)width, (float)height, at, t, hw, hh, xs, ys);
+    CLAO_PROJECT(p.x, p.y, p.z, hw, hh, xs, ys, x, y, w, iw);
     return w > 0.0f ? (float2)(x, y) : (float2)(-1e30f, -1e30f);
 }
 

@@ -134,7 +134,8 @@ __kernel void ssao(__global const float* restrict position,
     const float8 rbx = radius * bx, rby = radius * by, rbz = radius * bz;
     const float8 rnx = radius * nx, rny = radius * ny, rnz = radius * nz;
     const float fw = (float)width, fh = (float)height;
-    const float hw = 0.5f * fw, hh = 0.5f * fh, xs = hw / at, ys = hh / t;
+    float hw, hh, xs, ys;
+    CLAO_PROJECTION_CONSTANTS(fw, fh, at, t, hw, hh, xs, ys);
 
     float8 occlusion = (float8)(0.0f);
 #pragma unroll
@@ -143,12 +144,9 @@ __kernel void ssao(__global const float* restrict position,
         const float8 sx = px + (rtx * kx + rbx * ky + rnx * kz);
         const float8 sy = py + (rty * kx + rby * ky + rny * kz);
         const float8 sz = pz + (rtz * kx + rbz * ky + rnz * kz);
-        /* CLAO_PROJECT (common.h) with one reciprocal: x = (sx/(w at) + 1) W/2, etc.;
-         * behind the camera (w <= 0) or off-screen: no tap (index 0, result masked) */
-        const float8 w = -sz;
-        const float8 iw = 1.0f / w;
-        const float8 x = sx * iw * xs + hw;
-        const float8 y = hh - sy * iw * ys;
+        /* behind the camera (w <= 0) or off-screen: no tap (index 0, result masked) */
+        float8 x, y, w, iw;
+        CLAO_PROJECT(sx, sy, sz, hw, hh, xs, ys, x, y, w, iw);
         const int8 on = (w > 0.0f) & (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
         const int8 sj0 = TO_INT8(on ? x : 0.0f);        /* floor: x >= 0 */
         const int8 si0 = TO_INT8(on ? y : 0.0f);
