@@ -28,8 +28,9 @@
 #endif
 
 /* x86 CPU compilers (PoCL): exact sqrt as clang's builtin (an instruction, no call) and a
- * division; elsewhere (GPUs) the rsqrt builtin. */
-#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+ * division; elsewhere (GPUs) the rsqrt builtin. -DCLAO_NO_CPU_MATH=1 takes the GPU path on
+ * any compiler (the tests use it to run the GPU code on PoCL). */
+#if !defined(CLAO_NO_CPU_MATH) && defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
 #define CLAO_CPU_MATH 1
 #define CLAO_RSQRT(x) (1.0f / __builtin_sqrtf(x))
 #else

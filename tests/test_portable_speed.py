@@ -195,3 +195,38 @@ def test_work_group_checked(device):
                                          device.cl_device))
     with pytest.raises(KernelBuildError, match="work-items per work-group"):
         check_work_group(kern, device, (limit + 1, 1))
+
+
+@pytest.fixture
+def gpu_math(monkeypatch):
+    """Compile the seed kernels' non-x86 path (rsqrt, log2, exp2, convert_int8: what NVIDIA's
+    compiler gets) on whatever device runs the tests."""
+    from clao import constants
+    plain = constants.kernel_defines
+
+    def with_gpu_math(*names):
+        return {**plain(*names), "CLAO_NO_CPU_MATH": 1}
+    monkeypatch.setattr(constants, "kernel_defines", with_gpu_math)
+
+
+@pytest.mark.parametrize("depth_test", ["nearest", "plane"])
+def test_gpu_math_path_ssao(device, gpu_math, depth_test):
+    gb, view = synthetic_gbuffer(45, 23)
+    kernel, noise = sample_arrays(16, 4, 8)
+    inputs = {k: gb[k] for k in ("position", "normal", "depth")}
+    ao = run_stage("ao.ssao", inputs, view, device, node="ssao",
+                   params=SSAOParams(samples=16, seed=8, depth_test=depth_test))["ao"]
+    ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], view, kernel, noise,
+                         0.5, 0.025, depth_test=depth_test)
+    diff = np.abs(ao - ref)
+    assert (diff > 1e-4).mean() < 0.02 and diff.max() <= 2.0 / 16 + 1e-6
+
+
+def test_gpu_math_path_blinn_phong(device, gpu_math):
+    gb, _ = synthetic_gbuffer(45, 23)
+    ao = np.random.default_rng(6).random(gb["depth"].shape).astype(np.float32)
+    out = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
+                      lights=[DEFAULT_LIGHT], device=device)
+    ref = blinn_phong_reference(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
+                                pack_lights([DEFAULT_LIGHT]))
+    np.testing.assert_allclose(out, ref, rtol=1e-4, atol=1e-5)
