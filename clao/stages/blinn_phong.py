@@ -16,6 +16,8 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from ..errors import InputShapeError
+from .. import constants
+from ..device import LOCAL_2D, global_2d
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams, run_stage
 
@@ -117,11 +119,14 @@ class BlinnPhong(Stage):
         ao = inputs.get("ao")
         ao_buf = ao.device_buffer(ctx) if ao is not None else ctx.device.empty(4)
         out = ctx.alloc((height, width, 3))
-        # N_LIGHTS is compile-time (one program per light count): the light loop unrolls,
-        # so PoCL vectorises across work-items.
-        kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong", {"N_LIGHTS": len(table)})
+        # N_LIGHTS is compile-time (one program per light count): the light loop unrolls.
+        # One work-item shades BP_PIXELS_PER_ITEM pixels of a row (kernels/blinn_phong.cl).
+        grid = global_2d(-(-width // constants.BP_PIXELS_PER_ITEM), height)
+        kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong",
+                                 {"N_LIGHTS": len(table),
+                                  **constants.kernel_defines("CLAO_EPS", "BP_PIXELS_PER_ITEM")})
         bg = [np.float32(c) for c in params.background]
-        ctx.launch_image(kern, width, height,
+        ctx.launch(kern, grid, LOCAL_2D,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          inputs["albedo"].device_buffer(ctx),

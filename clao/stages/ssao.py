@@ -12,6 +12,8 @@ from typing import Literal
 import numpy as np
 
 from ..errors import InputShapeError
+from .. import constants
+from ..device import LOCAL_2D, global_2d
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
                    StageParams, View, param, run_stage)
@@ -48,6 +50,13 @@ def make_noise(size: int, rng: np.random.Generator) -> np.ndarray:
     noise = np.zeros((s, s, 3))
     noise[..., :2] = rng.uniform(-1.0, 1.0, (s, s, 2))
     return noise.astype(np.float32)
+
+
+def launch_grid(width: int, height: int) -> tuple[int, int]:
+    """`ssao.cl`'s global size: one work-item per SSAO_PIXELS_PER_ITEM pixels of a row,
+    padded up to the work-group LOCAL_2D."""
+    per_item = constants.SSAO_PIXELS_PER_ITEM
+    return global_2d(-(-int(width) // per_item), height)
 
 
 def sample_arrays(samples: int, noise_size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -106,9 +115,10 @@ class SSAO(Stage):
         out = ctx.alloc((height, width))
         kern = ctx.device.kernel(KERNEL_FILE, "ssao",
                                  {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size,
-                                  "DEPTH_TEST_PLANE": int(params.depth_test == "plane")})
+                                  "DEPTH_TEST_PLANE": int(params.depth_test == "plane"),
+                                  **constants.kernel_defines()})
         _, _, at, t = view.kernel_args()
-        ctx.launch_image(kern, width, height,
+        ctx.launch(kern, launch_grid(width, height), LOCAL_2D,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          depth.device_buffer(ctx), kbuf, nbuf, out.buf,
