@@ -92,7 +92,6 @@ def timed(scene, graph, device, node, runs):
 def ao_rays(scene, gbuf, samples, seed):
     """The AO rays of `ao.rtao` for this G-buffer (float32 origins, directions), from the
     numpy twins: origins as rtao_origins, Sobol directions, reflection above the facet."""
-    from clao.embree import embree_scene
     from clao.reference.sampling import (hemisphere_cosine, onb_frisvad, pixel_seeds,
                                          reflect_below_geometric, sobol_owen_2d)
     from clao.stages.rtao_embree import ray_origins
@@ -100,22 +99,10 @@ def ao_rays(scene, gbuf, samples, seed):
     depth = gbuf["depth"].reshape(-1)
     h, w = gbuf["depth"].shape
     flat = np.flatnonzero(np.isfinite(depth) & (depth > 0))
-    org, n = ray_origins(gbuf["position"].reshape(-1, 3)[flat],
-                         gbuf["normal"].reshape(-1, 3)[flat], scene)
-    # the hit triangle's face normal, turned to the camera side
-    inv = np.linalg.inv(scene.camera.view_matrix)
-    cam = inv[:3, 3].astype(np.float32)
-    p = gbuf["position"].reshape(-1, 3)[flat].astype(np.float64) @ inv[:3, :3].T + inv[:3, 3]
-    hits = embree_scene(scene).run(np.ascontiguousarray(np.broadcast_to(cam, p.shape),
-                                                        np.float32),
-                                   np.ascontiguousarray(p - cam, np.float32),
-                                   query="INTERSECT", output=1)
-    prim = hits["primID"]
-    tri = scene.triangles()[np.maximum(prim, 0)].astype(np.float64)
-    ng = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
-    ng *= np.where(((cam - p) * ng).sum(1, keepdims=True) < 0, -1.0, 1.0)
-    ng = np.where((prim >= 0)[:, None], ng, n)
+    # origins, geometric normals (the hit triangle's, turned to the camera) and shading
+    # frames exactly as ao.rtao_embree makes them
+    org, ng, _tmin, frame = ray_origins(gbuf["position"], gbuf["normal"], flat, scene)
+    org, ng, n = org.T, ng.T, frame[6:9].T
     t, b = onb_frisvad(n)
     seeds = pixel_seeds(w * h, seed)[flat]
     idx = np.arange(samples, dtype=np.uint32)[:, None]
