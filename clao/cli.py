@@ -158,6 +158,13 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from .evidence.report import build_report
+    path = build_report(args.dir)
+    print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="clao", description="Ambient occlusion on OpenCL, as a graph of stages.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -208,6 +215,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     b.set_defaults(fn=cmd_bench)
+
+    rp = sub.add_parser("report", help="write DIR/report.html for a render, bench or sweep "
+                                       "folder (self-contained, viewable offline)")
+    rp.add_argument("dir", help="the --out folder of `clao render`, `clao bench` or "
+                                "`clao sweep`")
+    rp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                    help="show tracebacks")
+    rp.set_defaults(fn=cmd_report)
     return p
 
 
