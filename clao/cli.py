@@ -165,6 +165,15 @@ def cmd_report(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from .evidence.tune import tune
+    tune(args.graph, args.scenes or ["demo"], budget_ms=args.budget_ms, device=args.device,
+         trials=args.trials, out_dir=args.out, size=args.size, runs=args.runs,
+         reference_samples=args.reference_samples, metric=args.metric, seed=args.seed,
+         progress=not args.no_progress and sys.stderr.isatty())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="clao", description="Ambient occlusion on OpenCL, as a graph of stages.")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -223,6 +232,31 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                     help="show tracebacks")
     rp.set_defaults(fn=cmd_report)
+
+    t = sub.add_parser("tune", help="search a graph's parameters for the lowest error "
+                                    "against the reference within a device-time budget")
+    t.add_argument("graph", help="a graph YAML or a packaged graph's name")
+    t.add_argument("scenes", nargs="*", help="scenes to tune on (default: demo); each "
+                   "scene's cameras (or a seeded orbit) are split into tuning and held-out "
+                   "views")
+    t.add_argument("--budget-ms", required=True, metavar="X",
+                   help="device time allowed for every node after the G-buffer, ms")
+    t.add_argument("--device", default=None, help="cpu, gpu, P:D or part of a device name")
+    t.add_argument("--trials", type=int, default=30, help="optuna trials (default 30)")
+    t.add_argument("--out", default="out", help="folder for best.yaml, trials.csv, "
+                   "tune.json and the resumable optuna journal")
+    t.add_argument("--size", default="320x180", help="image size WxH (default 320x180)")
+    t.add_argument("--runs", type=int, default=3, help="timed runs per view after a "
+                   "warm-up; the median counts (default 3)")
+    t.add_argument("--reference-samples", type=int, default=256,
+                   help="rays per pixel of the cached reference (default 256)")
+    t.add_argument("--metric", default="mae", choices=["mae", "rmse"],
+                   help="error to minimise against the reference (default mae)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the search and the renders")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                   help="show tracebacks")
+    t.set_defaults(fn=cmd_tune)
     return p
 
 

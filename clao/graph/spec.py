@@ -16,7 +16,7 @@ from ..schema import validate
 from ..stages import get_stage, has_stage, stage_names
 from ..yamlio import LDict, check_keys, did_you_mean, load_file, load_text
 
-GRAPH_KEYS = ("name", "description", "nodes", "outputs")
+GRAPH_KEYS = ("name", "description", "nodes", "outputs", "tune")
 NODE_KEYS = ("stage", "inputs", "params")
 
 
@@ -43,6 +43,8 @@ class GraphSpec:
     nodes: dict[str, NodeSpec]
     outputs: dict[str, tuple[str, str]]
     output_lines: dict[str, int | None] = field(default_factory=dict)
+    tune: dict[str, list] = field(default_factory=dict)     # `clao tune` narrowing
+    tune_lines: dict[str, int | None] = field(default_factory=dict)
 
     def validated_params(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
         """Each node's pydantic Params, with `node.param` overrides applied and checked."""
@@ -122,6 +124,37 @@ def load_graph(name_or_path: str | Path = "ssao") -> GraphSpec:
         raise GraphError(f"no graph file or packaged graph named {str(name_or_path)!r}",
                          fix=f"give a path or one of: {', '.join(packaged_names('graphs'))}")
     return parse_graph(load_file(path, GraphError), str(path))
+
+
+def _parse_tune(data, nodes: dict[str, NodeSpec], file: str):
+    """The optional `tune: {node.param: [low, high] or [v1, v2, ...]}` section (SPEC.md);
+    what it may name is checked further by `clao tune` against the stages' declarations."""
+    raw = data.get("tune")
+    if raw is None:
+        return {}, {}
+    line = data.key_line("tune") if isinstance(data, LDict) else None
+    if not isinstance(raw, dict):
+        raise GraphError("tune: must map NODE.PARAM to [low, high] or a list of choices",
+                         file=file, line=line, fix="e.g. tune: {ssao.samples: [8, 32]}")
+    tune, lines = {}, {}
+    for key, values in raw.items():
+        kline = raw.key_line(key) if isinstance(raw, LDict) else line
+        node, _, param = str(key).partition(".")
+        if node not in nodes:
+            raise GraphError(f"tune: {key}: no node {node!r}", file=file, line=kline,
+                             fix=did_you_mean(node, nodes) or f"nodes: {', '.join(nodes)}")
+        fields = nodes[node].stage_cls.Params.model_fields
+        if param not in fields:
+            raise GraphError(f"tune: {key}: stage {nodes[node].stage} has no parameter "
+                             f"{param!r}", file=file, line=kline,
+                             fix=did_you_mean(param, fields) or
+                             f"parameters: {', '.join(fields) or 'none'}")
+        if not isinstance(values, list) or not values:
+            raise GraphError(f"tune: {key} must be [low, high] or a non-empty list of choices",
+                             file=file, line=kline, fix=f"e.g. {key}: [8, 32]")
+        tune[str(key)] = list(values)
+        lines[str(key)] = kline
+    return tune, lines
 
 
 def graph_from_text(text: str, file: str = "<text>") -> GraphSpec:
@@ -218,8 +251,9 @@ def parse_graph(data: Any, file: str) -> GraphSpec:
                              f"outputs of {node}: {', '.join(nodes[node].stage_cls.outputs)}")
         outputs[str(oname)] = (node, port)
         output_lines[str(oname)] = oline
+    tune, tune_lines = _parse_tune(data, nodes, file)
     spec = GraphSpec(str(data.get("name") or Path(file).stem), str(data.get("description") or ""),
-                     file, nodes, outputs, output_lines)
+                     file, nodes, outputs, output_lines, tune, tune_lines)
     g = spec.digraph()
     try:
         cycle = nx.find_cycle(g)
