@@ -32,14 +32,14 @@ REPORT_NAME = "report.html"
 # entry point
 
 def folder_kind(folder: Path) -> str:
-    """'sweep', 'bench' or 'render', from the file the folder holds."""
-    for name, kind in (("sweep.json", "sweep"), ("bench.json", "bench"),
-                       ("report.json", "render")):
+    """'sweep', 'tune', 'bench' or 'render', from the file the folder holds."""
+    for name, kind in (("sweep.json", "sweep"), ("tune.json", "tune"),
+                       ("bench.json", "bench"), ("report.json", "render")):
         if (folder / name).is_file():
             return kind
-    raise UserError(f"{folder} holds no report.json, bench.json or sweep.json",
-                    fix="pass the --out folder of a `clao render`, `clao bench` or "
-                        "`clao sweep` run")
+    raise UserError(f"{folder} holds no report.json, bench.json, sweep.json or tune.json",
+                    fix="pass the --out folder of a `clao render`, `clao bench`, "
+                        "`clao sweep` or `clao tune` run")
 
 
 def build_report(folder: str | Path) -> Path:
@@ -48,7 +48,8 @@ def build_report(folder: str | Path) -> Path:
     if not folder.is_dir():
         raise UserError(f"{folder} is not a folder", fix="pass the --out folder of a run")
     kind = folder_kind(folder)
-    builder = {"render": _render_page, "bench": _bench_page, "sweep": _sweep_page}[kind]
+    builder = {"render": _render_page, "bench": _bench_page, "sweep": _sweep_page,
+               "tune": _tune_page}[kind]
     title, body = builder(folder)
     page = _page(title, body)
     target = folder / REPORT_NAME
@@ -600,3 +601,74 @@ def _budget_reading(rows: list[dict], err_key: str) -> str:
                          f"{_fmt(_row_time(best))} ms</li>")
         lines.append(f"<p>On <b>{_esc(device)}</b>:</p><ul>{''.join(items)}</ul>")
     return "".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
+# tune folders
+
+def _tune_page(folder: Path) -> tuple[str, str]:
+    import csv
+
+    import plotly.graph_objects as go
+
+    summary = _read_json(folder / "tune.json")
+    metric = str(summary.get("metric", "mae")).upper()
+    budget = summary.get("budget_ms")
+    title = f"clao tune — {summary.get('graph', '?')}"
+    parts = [f"<h1>{_esc(title)}</h1>",
+             f'<p class="meta">scenes {_esc(", ".join(summary.get("scenes", [])))}, '
+             f'{_esc(_fmt(summary.get("size")))}, budget <b>{_fmt(budget)} ms</b> of device '
+             f'time on {_esc(summary.get("device", "?"))} (driver '
+             f'{_esc(summary.get("driver", "?"))}); {summary.get("trials", 0)} trials; '
+             f'error is {metric} against the ray-traced reference '
+             f'({summary.get("reference_samples", "?")} spp).</p>']
+    best, default = summary.get("best"), summary.get("default", {})
+    rows = [["default settings", default.get("error_tuned_views"),
+             default.get("error_held_out"), default.get("time_ms"), {}]]
+    if best:
+        rows.append([f"best (trial {best.get('trial')})", best.get("error_tuned_views"),
+                     best.get("error_held_out"), best.get("time_ms"), best.get("params", {})])
+    parts += ["<h2>Result</h2>",
+              _table(["settings", f"{metric}, tuning views", f"{metric}, held-out views",
+                      "device ms (re-measured)", "parameters"], rows)]
+    if best is None:
+        parts.append(f"<p>{_esc(summary.get('note', 'no setting fits the budget'))}</p>")
+    else:
+        parts.append('<p>The ready graph: <a href="best.yaml">best.yaml</a>; every trial: '
+                     '<a href="trials.csv">trials.csv</a>.</p>')
+    trials_path = folder / "trials.csv"
+    trials = list(csv.DictReader(trials_path.open())) if trials_path.is_file() else []
+    done = [t for t in trials if t.get("error") and t.get("time_ms")]
+    if done:
+        fig = go.Figure()
+        keys = [k for k in trials[0] if k not in ("trial", "state", "error", "time_ms",
+                                                   "within_budget")]
+        for ok, label, colour in (("1", "within budget", "#2ca02c"),
+                                  ("0", "over budget", "#d62728")):
+            ts = [t for t in done if t.get("within_budget") == ok]
+            if ts:
+                fig.add_scatter(
+                    x=[float(t["time_ms"]) for t in ts], y=[float(t["error"]) for t in ts],
+                    mode="markers", name=label, marker=dict(color=colour, size=9),
+                    text=["trial " + t["trial"] + "<br>" + "<br>".join(
+                        f"{k} = {t[k]}" for k in keys) for t in ts],
+                    hovertemplate="%{text}<br>%{x:.4g} ms, " + metric + " %{y:.4g}<extra></extra>")
+        if budget:
+            fig.add_vline(x=float(budget), line_dash="dash", annotation_text="budget")
+        fig.update_layout(title="Trials: error against device time",
+                          xaxis_title="device time, ms", yaxis_title=f"{metric}", height=480)
+        parts += ["<h2>Trial history</h2>", _figure_html(fig, "trials")]
+        parts.append(_table(list(trials[0]), ([_num_or_text(t[k]) for k in trials[0]]
+                                              for t in trials), sortable=True,
+                            table_id="trials-table"))
+    return title, "".join(parts)
+
+
+def _num_or_text(v: str):
+    try:
+        return int(v)
+    except (TypeError, ValueError):
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return v
