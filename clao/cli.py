@@ -62,6 +62,7 @@ def cmd_render(args) -> int:
     parse_size(args.size)
     scene = load_scene(args.scene)
     make_plan(graph, args.output or None, scene.effects)
+    check_reference_request(args)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
@@ -80,7 +81,48 @@ def cmd_render(args) -> int:
     for item in rep.get("not_written", []):
         print(f"not written: {item['output']} ({item['reason']})")
     print(f"wrote {out / 'report.json'}")
+    if args.reference:
+        render_against_reference(args, scene, graph, result, dev)
     return 0
+
+
+def check_reference_request(args) -> None:
+    """`--reference` needs the AO output; checked before any work."""
+    if args.reference and args.output and "ao" not in args.output:
+        raise UserError("--reference compares output `ao`, which --output leaves out",
+                        fix="add --output ao")
+
+
+def render_against_reference(args, scene, graph, result, dev) -> None:
+    """`clao render --reference [N]`: the cached ray-traced reference of the same scene,
+    camera, size and AO radius; writes ao_error.png and compare.png and prints metrics."""
+    from .evidence.images import write_error_images
+    from .evidence.reference import (ReferenceRequest, ao_radius, fastest_device_spec,
+                                     gbuffer_node, get_reference)
+    if "ao" not in result.outputs:
+        raise UserError(f"graph {graph.name!r} produced no `ao` output to compare",
+                        fix="use a graph with an `ao` output")
+    params = graph.validated_params(_overrides(args.set))
+    _, _, radius = ao_radius(graph, params)
+    gnode = gbuffer_node(graph)
+    w, h = result.report["size"]
+    seen = scene if (w, h) == (scene.width, scene.height) else \
+        __import__("dataclasses").replace(scene, width=w, height=h)
+    req = ReferenceRequest(str(args.scene), int(getattr(args, "camera", 0) or 0), (w, h),
+                           graph.nodes[gnode].stage,
+                           tuple(sorted(params[gnode].model_dump().items())), radius,
+                           args.reference).with_key(seen)
+    ref, cached = get_reference(req, scene=seen, device=fastest_device_spec(),
+                                progress=sys.stderr.isatty())
+    metrics = write_error_images(args.out, result.outputs["ao"], ref, label=graph.name)
+    how = "cached" if cached else f"computed in {ref.meta['ms'] / 1e3:.1f} s"
+    psnr = metrics["psnr"]
+    print(f"against the reference ({ref.meta['stage']}, {ref.meta['samples']} spp, "
+          f"radius {radius:g}, {how}): MAE {metrics['mae']:.4f}, RMSE {metrics['rmse']:.4f} "
+          f"(noise floor {metrics['noise_floor']:.4f}), SSIM {metrics['ssim']:.4f}, "
+          f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, bias {metrics['bias']:+.4f}")
+    out = Path(args.out)
+    print(f"wrote {out / 'ao_error.png'} and {out / 'compare.png'}")
 
 
 def check_out_dir(out: str) -> None:
@@ -152,9 +194,53 @@ def cmd_validate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .benchmark import run_bench
+    from .benchmark import check_runs, run_bench
+    check_runs(args.runs)
+    check_out_dir(args.out)
     run_bench(scenes=args.scenes or ["demo"], graphs=args.graph or ["ssao"],
-              devices=args.devices, sizes=args.size or [None], runs=args.runs, out_dir=args.out)
+              devices=args.devices, sizes=args.size or [None], runs=args.runs, out_dir=args.out,
+              overrides=_overrides(args.set))
+    return 0
+
+
+def sweep_spec_from_args(args):
+    """The sweep's spec from `clao sweep` arguments: a sweep file as the base (if given),
+    each flag given on the command line replacing the file's value."""
+    from .api import parse_size
+    from .evidence.sweep import SweepSpec, is_sweep_file, load_sweep_file, parse_grid_arg
+    files = [s for s in args.inputs if is_sweep_file(s)]
+    scenes = [s for s in args.inputs if s not in files]
+    if len(files) > 1:
+        raise UserError(f"give one sweep file, not {len(files)} ({', '.join(files)})",
+                        fix="merge them into one sweep file")
+    spec = load_sweep_file(files[0]) if files else SweepSpec()
+    if scenes:
+        spec.scenes = scenes
+    if args.graph:
+        spec.graphs = args.graph
+    for item in args.grid:
+        key, values = parse_grid_arg(item)
+        spec.grid[key] = values
+        spec.where.pop(key, None)
+    if args.size:
+        spec.sizes = [parse_size(s) for s in args.size]
+    if args.device:
+        spec.devices = [d.strip() for d in args.device.split(",") if d.strip()] or [None]
+    for name in ("workers", "runs", "reference_samples", "seed"):
+        value = getattr(args, name)
+        if value is not None:
+            setattr(spec, name, value)
+            spec.where.pop(name, None)
+    return spec
+
+
+def cmd_sweep(args) -> int:
+    from .evidence.sweep import plan_sweep, run_sweep
+    spec = sweep_spec_from_args(args)
+    plan_sweep(spec)                       # every file, grid entry and value checked first
+    check_out_dir(args.out)
+    run_sweep(spec, args.out, resume=args.resume, scheduler=args.scheduler,
+              progress=None if not args.no_progress else False)
     return 0
 
 
@@ -188,6 +274,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
     r.add_argument("--output", action="append", default=[], metavar="NAME")
     r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--reference", type=int, nargs="?", const=1024, default=None, metavar="N",
+                   help="also compare output ao with the cached ray-traced reference (N rays "
+                   "per pixel, default 1024): writes ao_error.png and compare.png")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     r.set_defaults(fn=cmd_render)
@@ -214,13 +303,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="show tracebacks")
     v.set_defaults(fn=cmd_validate)
 
-    b = sub.add_parser("bench", help="time graphs per stage on devices")
-    b.add_argument("scenes", nargs="*")
-    b.add_argument("--graph", action="append", default=[])
-    b.add_argument("--devices", default="all")
-    b.add_argument("--size", action="append", default=[])
-    b.add_argument("--runs", type=int, default=5)
-    b.add_argument("--out", default="out")
+    b = sub.add_parser("bench", help="time graphs per stage on devices",
+                       description="Time each stage of graphs on every OpenCL device (or those "
+                       "named) over a series of sizes; write bench.json and scaling.png and "
+                       "print a table with each device's name and driver version.")
+    b.add_argument("scenes", nargs="*", metavar="SCENE",
+                   help="scene files or packaged names (default demo)")
+    b.add_argument("--graph", action="append", default=[], metavar="GRAPH",
+                   help="graph to time (repeatable; default ssao)")
+    b.add_argument("--devices", default="all", metavar="all|SPEC,...",
+                   help="devices to time: all (default) or comma-separated cpu, gpu, P:D or "
+                   "parts of names")
+    b.add_argument("--size", action="append", default=[], metavar="WxH",
+                   help="image size (repeatable, a resolution series; default the scene's)")
+    b.add_argument("--runs", type=int, default=5, metavar="N",
+                   help="timed runs after one warm-up; median, min and max kept (default 5)")
+    b.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override a parameter in the graphs that have the node (repeatable)")
+    b.add_argument("--out", default="out", metavar="DIR",
+                   help="folder for bench.json and scaling.png (default ./out)")
     b.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     b.set_defaults(fn=cmd_bench)
@@ -257,6 +358,48 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     t.set_defaults(fn=cmd_tune)
+
+    sw = sub.add_parser("sweep", help="error against device time over a parameter grid",
+                        description="Render every combination of scenes (and their cameras), "
+                        "sizes, graphs and grid values; compare each output `ao` with the "
+                        "cached ray-traced reference; write sweep.csv, sweep.json, sweep.md "
+                        "and pareto.png.")
+    sw.add_argument("inputs", nargs="*", metavar="SCENE|SWEEP.yaml",
+                    help="scenes (files or packaged names; default demo), or one sweep file "
+                    "with scenes:, graphs:, grid:, sizes:, devices:, runs:, reference_samples:")
+    sw.add_argument("--graph", action="append", default=[], metavar="GRAPH",
+                    help="graph to sweep (repeatable; default: every packaged graph with an "
+                    "`ao` output other than the reference)")
+    sw.add_argument("--grid", action="append", default=[], metavar="NODE.PARAM=V1,V2,...",
+                    help="values of one parameter (repeatable; applies to every graph with "
+                    "that node; `auto` takes 4 values of the declared tuning range; default: "
+                    "the AO node's first integer tuning parameter, auto)")
+    sw.add_argument("--size", action="append", default=[], metavar="WxH",
+                    help="image size (repeatable; default each scene's own)")
+    sw.add_argument("--device", default=None, metavar="SPEC[,SPEC...]|all",
+                    help="devices whose workers share the combinations (default "
+                    "$CLAO_DEVICE, else the first GPU, else the CPU)")
+    sw.add_argument("--workers", type=int, default=None, metavar="N",
+                    help="worker processes per device (default 1; 0 runs everything in this "
+                    "process, without Dask)")
+    sw.add_argument("--runs", type=int, default=None, metavar="N",
+                    help="timed runs per combination after one warm-up; the median is kept "
+                    "(default 3)")
+    sw.add_argument("--reference-samples", type=int, default=None, metavar="N",
+                    dest="reference_samples",
+                    help="rays per pixel of the ray-traced reference (default 1024)")
+    sw.add_argument("--seed", type=int, default=None, help="base seed of every render "
+                    "(default 0)")
+    sw.add_argument("--resume", action="store_true",
+                    help="skip combinations already committed in --out")
+    sw.add_argument("--out", default="out", help="output folder (default ./out)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on an existing Dask cluster, tcp://HOST:PORT (default "
+                    "$CLAO_DASK_SCHEDULER; else a local cluster, one worker per device)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                    help="show tracebacks")
+    sw.set_defaults(fn=cmd_sweep)
     return p
 
 
