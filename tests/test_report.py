@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -70,7 +71,9 @@ def _images_decoded(driver) -> list[str]:
 def _hover_text(driver, div_id: str, curve: int, point: int) -> str:
     return driver.execute_script(f"""
         const gd = document.getElementById('{div_id}');
-        Plotly.Fx.hover(gd, [{{curveNumber: {curve}, pointNumber: {point}}}]);
+        Plotly.Fx.unhover(gd);
+        const sub = (gd.data[{curve}].xaxis || 'x') + (gd.data[{curve}].yaxis || 'y');
+        Plotly.Fx.hover(gd, [{{curveNumber: {curve}, pointNumber: {point}}}], sub);
         return [...gd.querySelectorAll('.hoverlayer text')].map(t => t.textContent).join(' | ');
     """)
 
@@ -149,3 +152,79 @@ def test_report_html_is_self_contained(render_dir):
     # thumbnails inlined, full-size files linked relatively
     assert 'src="data:image/png;base64,' in text and 'href="ao.png"' in text
     assert str(render_dir) not in text.replace(str(render_dir / "report.json"), "")
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("sweep")
+    cache = tmp_path_factory.mktemp("cache")
+    old = os.environ.get("CLAO_CACHE")
+    os.environ["CLAO_CACHE"] = str(cache)
+    try:
+        assert main(["sweep", "demo", "--graph", "ssao", "--grid", "ssao.samples=4,8,16",
+                     "--size", "64x36", "--reference-samples", "16", "--workers", "0",
+                     "--runs", "1", "--out", str(out), "--no-progress"]) == 0
+    finally:
+        if old is None:
+            os.environ.pop("CLAO_CACHE", None)
+        else:
+            os.environ["CLAO_CACHE"] = old
+    return out
+
+
+def test_sweep_report_in_browser(sweep_dir, tmp_path):
+    page = build_report(sweep_dir)
+    data = json.loads((sweep_dir / "sweep.json").read_text())
+    rows = data["rows"] if isinstance(data, dict) else data
+    driver = require_browser()
+    try:
+        _open(driver, page)
+        assert console_errors(driver) == []
+        assert _images_decoded(driver) == []
+        driver.save_screenshot(str(_screenshot_dir(tmp_path) / "report_sweep.png"))
+        plot = driver.find_element("id", "pareto")
+        assert non_blank_fraction(element_pixels(plot)) > 0.02
+        # hover the points of the first series: each names its own parameter value
+        trace = driver.execute_script(
+            "const d = document.getElementById('pareto').data[0];"
+            "return {x: d.x, y: d.y, n: d.x.length};")
+        seen = set()
+        for i in range(trace["n"]):
+            text = _hover_text(driver, "pareto", 0, i)
+            assert "ssao.samples = " in text, text
+            seen.add(re.search(r"ssao\.samples = (\d+)", text).group(1))
+        assert seen == {"4", "8", "16"}
+        assert len(driver.find_elements("css selector", "#sweep-table tbody tr")) == len(rows)
+        # sorting the table by a numeric column orders it
+        header = driver.find_element("xpath", "//table[@id='sweep-table']//th[.='mae']")
+        header.click()
+        col = [th.text for th in driver.find_elements("css selector", "#sweep-table th")
+               ].index("mae")
+        values = [float(tr.find_elements("css selector", "td")[col].get_attribute("data-v"))
+                  for tr in driver.find_elements("css selector", "#sweep-table tbody tr")]
+        assert values == sorted(values)
+    finally:
+        driver.quit()
+
+
+def test_tune_report_in_browser(tmp_path, monkeypatch):
+    monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "tune"
+    assert main(["tune", "ssao", "--size", "48x27", "--reference-samples", "16", "--runs", "1",
+                 "--budget-ms", "20", "--trials", "3", "--out", str(out),
+                 "--no-progress"]) == 0
+    page = build_report(out)
+    trials = list(__import__("csv").DictReader((out / "trials.csv").open()))
+    driver = require_browser()
+    try:
+        _open(driver, page)
+        assert console_errors(driver) == []
+        driver.save_screenshot(str(_screenshot_dir(tmp_path) / "report_tune.png"))
+        plot = driver.find_element("id", "trials")
+        assert non_blank_fraction(element_pixels(plot)) > 0.02
+        text = _hover_text(driver, "trials", 0, 0)
+        first = next(t for t in trials if t["error"] and t["within_budget"] == "1")
+        assert f"trial {first['trial']}" in text and "ssao.samples = " in text
+        assert re.search(rf"ssao\.samples = {first['ssao.samples']}(?!\d)", text), text
+    finally:
+        driver.quit()

@@ -86,6 +86,7 @@ table.sortable th{cursor:pointer} table.sortable th:after{content:" \\2195";colo
 .thumb{max-width:100%;image-rendering:auto;border:1px solid #ccc}
 .cmp{position:relative;display:inline-block;line-height:0} .cmp .top{position:absolute;top:0;left:0;
 overflow:hidden;height:100%;border-right:2px solid #e33} .cmp .top img{max-width:none}
+.tablewrap{overflow-x:auto;max-width:100%}
 code{background:#f4f4f4;padding:0 3px} .note{color:#555;font-size:12px}
 """
 
@@ -139,7 +140,7 @@ def _table(head: list[str], rows: Iterable[list[Any]], sortable: bool = False,
     cls = ' class="sortable"' if sortable else ""
     tid = f' id="{table_id}"' if table_id else ""
     onclick = ' onclick="claoSort(this)"' if sortable else ""
-    out = [f"<table{cls}{tid}><thead><tr>"]
+    out = [f'<div class="tablewrap"><table{cls}{tid}><thead><tr>']
     out += [f"<th{onclick}>{_esc(h)}</th>" for h in head]
     out.append("</tr></thead><tbody>")
     for row in rows:
@@ -149,7 +150,7 @@ def _table(head: list[str], rows: Iterable[list[Any]], sortable: bool = False,
                 and not isinstance(v, bool) else ""
             cells.append(f"<td{sort_key}>{v if isinstance(v, _Raw) else _esc(_fmt(v))}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
-    out.append("</tbody></table>")
+    out.append("</tbody></table></div>")
     return "".join(out)
 
 

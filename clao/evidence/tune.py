@@ -170,10 +170,9 @@ def orbit_cameras(scene, count: int = ORBIT_CAMERAS, seed: int = 0) -> list:
 
 def scene_views(scene) -> list:
     """(scene seen through camera k) for each camera the scene offers, or the orbit."""
-    count = int(getattr(scene, "camera_count", 1) or 1)
-    if count > 1 and hasattr(scene, "with_camera"):
-        return [scene.with_camera(k) for k in range(count)]
-    return [dataclasses.replace(scene, camera=c, cache=scene.cache)
+    if len(scene.cameras) > 1:
+        return [scene.with_camera(k) for k in range(len(scene.cameras))]
+    return [dataclasses.replace(scene, camera=c, cameras=[c], cache=scene.cache)
             for c in orbit_cameras(scene)]
 
 
@@ -376,10 +375,8 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     storage = JournalStorage(JournalFileBackend(str(out / "tune.journal")))
     name = _study_name(g, scene_names, size, budget, metric)
 
-    def constraints(trial):
-        return [trial.user_attrs.get("time_ms", math.inf) - budget]
-
-    sampler = optuna.samplers.TPESampler(seed=seed, constraints_func=constraints,
+    # the budget is a constraint (feasible where time − budget ≤ 0), not a penalty
+    sampler = optuna.samplers.TPESampler(seed=seed,
                                          n_startup_trials=min(8, max(2, trials // 3)))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(study_name=name, storage=storage, direction="minimize",
@@ -393,6 +390,7 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
         result = score(overrides, tune_views, budget_ms=budget)
         trial.set_user_attr("time_ms", result.time_ms)
         trial.set_user_attr("per_view", result.per_view)
+        trial.set_constraint("time_over_budget_ms", result.time_ms - budget)
         if result.pruned:
             raise optuna.TrialPruned(f"{result.time_ms:.3f} ms on the first view, over "
                                      f"{PRUNE_FACTOR}× the budget")
