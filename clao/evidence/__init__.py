@@ -9,4 +9,6 @@ the roles stages declare (`clao.stages.base.param_roles`), never from a stage's 
 - `cluster`: the one module that knows Dask (a local cluster, or `--scheduler`).
 - `plots`: pareto.png (error against device time) and scaling.png (bench).
 - `images`: ao_error.png and compare.png for a render against its reference.
+- `report`: `clao report`, one self-contained HTML page for a render, bench, sweep or tune.
+- `tune`: `clao tune`, optuna's search of a graph's declared parameters under a time budget.
 """
