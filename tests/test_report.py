@@ -194,6 +194,15 @@ def test_sweep_report_in_browser(sweep_dir, tmp_path):
             assert "ssao.samples = " in text, text
             seen.add(re.search(r"ssao\.samples = (\d+)", text).group(1))
         assert seen == {"4", "8", "16"}
+        # each point opens its own images: the AO and the signed error beside the sweep
+        links = driver.execute_script("return document.getElementById('pareto').data[0]"
+                                      ".customdata;")
+        assert len(set(links)) == trace["n"]
+        for link in links:
+            assert (sweep_dir / link).is_file(), link
+        for row in rows:
+            assert (sweep_dir / row["images"]["ao"]).is_file()
+            assert (sweep_dir / row["images"]["error"]).is_file()
         assert len(driver.find_elements("css selector", "#sweep-table tbody tr")) == len(rows)
         # sorting the table by a numeric column orders it
         header = driver.find_element("xpath", "//table[@id='sweep-table']//th[.='mae']")

@@ -172,6 +172,9 @@ def run_job(job: Job, reference: Reference) -> dict:
     from .provenance import row_provenance
     row.update(row_provenance())
     row.update(job.labels)
+    # the AO image travels back with the row (a worker writes no files); the client writes
+    # it beside the sweep and drops it from the row (`sweep.write_row_images`)
+    row["_ao"] = np.asarray(ao, np.float32)
     return row
 
 

@@ -399,6 +399,43 @@ def read_log(out_dir: Path) -> list[dict]:
     return rows
 
 
+IMAGES_DIR = "images"
+
+
+def write_row_images(out_dir: Path, row: dict, reference: Reference | None) -> None:
+    """Write a row's AO (`images/<id>_ao.png`, grey) and its signed error against the
+    reference (`images/<id>_error.png`: red too bright, blue too dark, grey background, on a
+    symmetric scale given in the row), and name them in `row["images"]`; the report links
+    each point of its Pareto plot to them. Takes the AO array out of the row."""
+    import imageio.v3 as iio
+    import matplotlib
+
+    from ..output import _atomic_write, to_png_pixels
+    from .images import error_limit
+
+    ao = row.pop("_ao", None)
+    if ao is None:
+        return
+    folder = Path(out_dir) / IMAGES_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    images = {"ao": f"{IMAGES_DIR}/{row['id']}_ao.png"}
+    pixels = to_png_pixels(ao, "unit")[0]
+    _atomic_write(Path(out_dir) / images["ao"], lambda p: iio.imwrite(p, pixels,
+                                                                       extension=".png"))
+    if reference is not None and reference.ao.shape == ao.shape:
+        err = ao.astype(np.float64) - reference.ao
+        mask = np.asarray(reference.mask) > 0.5
+        lim = error_limit(err, reference.mask)
+        rgba = matplotlib.colormaps["RdBu_r"]((np.clip(err / lim, -1, 1) + 1) / 2)
+        rgb = (rgba[..., :3] * 255 + 0.5).astype(np.uint8)
+        rgb[~mask] = 128
+        images["error"] = f"{IMAGES_DIR}/{row['id']}_error.png"
+        _atomic_write(Path(out_dir) / images["error"],
+                      lambda p: iio.imwrite(p, rgb, extension=".png"))
+        row["error_image_limit"] = float(lim)
+    row["images"] = images
+
+
 class RowLog:
     """Append-only, fsynced row log: a row is committed once its line is on disk."""
 
@@ -498,6 +535,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
         ref_records[ref.key] = {**ref.meta, "cached": False}
 
     def on_row(row: dict):
+        write_row_images(out, row, references.get(row.get("reference_key")))
         log.commit(row)
         rows.append(row)
         bar.update(1)
