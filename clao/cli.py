@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from .errors import ClaoError, EnvironmentProblem, UserError
+from .output import output_files
 
 
 class _Parser(argparse.ArgumentParser):
@@ -75,8 +76,9 @@ def cmd_render(args) -> int:
     print(f"  total device {rep['total_device_ms']:.3f} ms, transfers {rep['transfer_ms']:.3f}"
           f" ms, wall {rep['wall_ms']:.1f} ms")
     out = Path(args.out)
-    for name in result.outputs:
-        print(f"wrote {out / (name + '.npy')} and {out / (name + '.png')}")
+    for name, value in result.outputs.items():
+        files = [str(out / f) for f in output_files(name, value)]
+        print(f"wrote {', '.join(files[:-1])} and {files[-1]}")
     for item in rep.get("not_written", []):
         print(f"not written: {item['output']} ({item['reason']})")
     print(f"wrote {out / 'report.json'}")

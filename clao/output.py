@@ -1,6 +1,11 @@
 """Writing a run's outputs: NAME.npy (float32) and NAME.png, then report.json — each file
 written under a temporary name and renamed, so no failure leaves half a file, and the
-report is written last, so it never describes outputs that do not exist."""
+report is written last, so it never describes outputs that do not exist.
+
+A MIP-chain output (a "mip" port, a list of levels) is written as NAME.npz, its levels
+under the keys `level0`, `level1`, ... (float32, level 0 full size), and one PNG per level,
+NAME.level0.png, NAME.level1.png, ...; a "range" encoding normalises every level over the
+same range (all levels' finite values), recorded once in report.json's `png_ranges`."""
 from __future__ import annotations
 
 import json
@@ -16,9 +21,30 @@ def srgb_encode(linear: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.0031308, 12.92 * c, 1.055 * np.power(c, 1.0 / 2.4) - 0.055)
 
 
-def to_png_pixels(array: np.ndarray, encoding: str):
-    """8-bit pixels for `array` under SPEC.md's rules; returns (pixels, value range or None)."""
+def is_mip_value(value) -> bool:
+    """A MIP chain's host value: a list (or tuple) of level arrays."""
+    return isinstance(value, (list, tuple))
+
+
+def output_files(name: str, value) -> list[str]:
+    """The file names an output `name` holding `value` is written as."""
+    if is_mip_value(value):
+        return [f"{name}.npz"] + [f"{name}.level{k}.png" for k in range(len(value))]
+    return [f"{name}.npy", f"{name}.png"]
+
+
+def _range_mask(a: np.ndarray) -> np.ndarray:
+    # geometry only: finite depth, or a non-zero position (background is exactly 0)
+    return np.isfinite(a) if a.ndim == 2 else np.isfinite(a).all(-1) & np.any(a != 0, -1)
+
+
+def to_png_pixels(array: np.ndarray, encoding: str, value_range=None):
+    """8-bit pixels for `array` under SPEC.md's rules; returns (pixels, value range or None).
+
+    For "range", `value_range` (lo, hi) fixes the normalisation (a MIP chain's levels share
+    one); by default it is the range of the geometry pixels."""
     a = np.asarray(array, dtype=np.float64)
+    fixed_range = value_range
     value_range = None
     if encoding == "color":
         v = srgb_encode(a)
@@ -26,9 +52,10 @@ def to_png_pixels(array: np.ndarray, encoding: str):
         v = np.clip(np.nan_to_num(a) * 0.5 + 0.5, 0, 1)
         v = v * np.any(a != 0, axis=-1, keepdims=True)     # background stays black
     elif encoding == "range":
-        # geometry only: finite depth, or a non-zero position (background is exactly 0)
-        m = np.isfinite(a) if a.ndim == 2 else np.isfinite(a).all(-1) & np.any(a != 0, -1)
-        if m.any():
+        m = _range_mask(a)
+        if fixed_range is not None:
+            lo, hi = float(fixed_range[0]), float(fixed_range[1])
+        elif m.any():
             sel = a[m]
             lo, hi = float(sel.min()), float(sel.max())
         else:
@@ -64,6 +91,23 @@ def _save_npy(path: str, array) -> None:
         np.save(fh, np.asarray(array, np.float32))
 
 
+def _save_npz(path: str, levels) -> None:
+    with open(path, "wb") as fh:
+        np.savez(fh, **{f"level{k}": np.asarray(a, np.float32) for k, a in enumerate(levels)})
+
+
+def _encode_levels(levels, encoding: str):
+    """PNG pixels of each level of a MIP chain, and the shared range (or None)."""
+    shared = None
+    if encoding == "range":
+        finite = [np.asarray(a, np.float64)[_range_mask(np.asarray(a, np.float64))]
+                  for a in levels]
+        finite = np.concatenate(finite) if finite else np.zeros(0)
+        shared = [float(finite.min()), float(finite.max())] if finite.size else [0.0, 1.0]
+    pixels = [to_png_pixels(a, encoding, shared)[0] for a in levels]
+    return pixels, shared
+
+
 def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
                   report: dict) -> dict[str, list[str]]:
     import imageio.v3 as iio
@@ -80,7 +124,10 @@ def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
     ranges = {}
     for name, arr in outputs.items():
         enc = ports[name].png_encoding if name in ports else "unit"
-        pixels, value_range = to_png_pixels(arr, enc)
+        if is_mip_value(arr):
+            pixels, value_range = _encode_levels(arr, enc)
+        else:
+            pixels, value_range = to_png_pixels(arr, enc)
         encoded[name] = pixels
         if value_range is not None:
             ranges[name] = value_range
@@ -90,10 +137,15 @@ def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
         stale.unlink()
     written: dict[str, list[str]] = {}
     for name, arr in outputs.items():
-        npy, png = out_dir / f"{name}.npy", out_dir / f"{name}.png"
-        _atomic_write(npy, lambda t, a=arr: _save_npy(t, a))
-        _atomic_write(png, lambda t, p=encoded[name]: iio.imwrite(t, p, extension=".png"))
-        written[name] = [str(npy), str(png)]
+        files = [out_dir / f for f in output_files(name, arr)]
+        if is_mip_value(arr):
+            _atomic_write(files[0], lambda t, a=arr: _save_npz(t, a))
+            for png, p in zip(files[1:], encoded[name]):
+                _atomic_write(png, lambda t, p=p: iio.imwrite(t, p, extension=".png"))
+        else:
+            _atomic_write(files[0], lambda t, a=arr: _save_npy(t, a))
+            _atomic_write(files[1], lambda t, p=encoded[name]: iio.imwrite(t, p, extension=".png"))
+        written[name] = [str(f) for f in files]
     report = dict(report)
     report["png_ranges"] = ranges
     report["files"] = written

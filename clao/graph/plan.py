@@ -37,13 +37,13 @@ class Plan:
     def peak_image_bytes(self, width: int, height: int) -> tuple[int, int]:
         """(peak bytes of images alive at once, largest single image) for a W x H run,
         from the plan's lifetimes; stages' small tables and scratch buffers are extra."""
-        pixel = 4 * width * height
         live: dict[tuple[str, str], int] = {}
         peak = largest = 0
         for step in self.steps:
             for port, p in self.graph.nodes[step.node].stage_cls.outputs.items():
-                live[(step.node, port)] = pixel * p.channels
-                largest = max(largest, pixel * p.channels)
+                nbytes = p.nbytes(width, height)        # a MIP chain counts all its levels
+                live[(step.node, port)] = nbytes
+                largest = max(largest, nbytes)
             peak = max(peak, sum(live.values()))
             for ref in step.release_after:
                 live.pop(ref, None)

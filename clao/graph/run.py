@@ -72,7 +72,7 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                 img.release()
     outputs, ports = {}, {}
     for name, (node, port) in plan.outputs.items():
-        outputs[name] = values[(node, port)].host_array(ctx)
+        outputs[name] = values[(node, port)].value(ctx)   # a list of levels for a MIP chain
         ports[name] = plan.graph.nodes[node].stage_cls.outputs[port]
     device.queue.finish()
     wall_ms = (time.perf_counter() - t_start) * 1e3

@@ -22,12 +22,36 @@ from ..device import LOCAL_2D, Device, event_ms, global_2d
 FAMILIES = ("gbuffer", "ao", "filter", "shade")
 
 
+PORT_KINDS = ("scalar", "vec3", "mip")
+
+
+def mip_shapes(height: int, width: int, levels: int | None = None) -> list[tuple[int, int]]:
+    """(rows, columns) of each level of a MIP chain over an H x W image.
+
+    Level k is max(1, H >> k) x max(1, W >> k), OpenGL's sizes; `levels` None gives every
+    level down to 1 x 1, which is also the most a chain can have (longer requests stop
+    there).
+    """
+    height, width = int(height), int(width)
+    full = max(height, width).bit_length()          # floor(log2(max)) + 1 levels to 1x1
+    count = full if levels is None else max(1, min(int(levels), full))
+    return [(max(1, height >> k), max(1, width >> k)) for k in range(count)]
+
+
 @dataclass(frozen=True)
 class Port:
-    kind: str = "scalar"          # "scalar" (H x W) or "vec3" (H x W x 3)
+    """A stage's input or output. Kinds: "scalar" (H x W float32), "vec3" (H x W x 3) and
+    "mip", a scalar MIP chain: level 0 is H x W, level k as `mip_shapes`, held on the
+    device as one buffer with the levels packed one after another (level 0 first, each
+    row-major). On the host a MIP value is a list of (rows, columns) float32 arrays."""
+    kind: str = "scalar"
     optional: bool = False
     doc: str = ""
     encoding: str = ""            # PNG: "unit" (grey, [0,1]), "color" (sRGB), "normal", "range"
+
+    def __post_init__(self):
+        if self.kind not in PORT_KINDS:
+            raise ValueError(f"unknown port kind {self.kind!r}; one of {PORT_KINDS}")
 
     @property
     def png_encoding(self) -> str:
@@ -36,6 +60,13 @@ class Port:
     @property
     def channels(self) -> int:
         return 3 if self.kind == "vec3" else 1
+
+    def nbytes(self, width: int, height: int) -> int:
+        """Device bytes of one value of this port for a W x H run. A MIP chain counts every
+        level down to 1 x 1 (at most 4/3 of level 0), the most any chain of it can hold."""
+        if self.kind == "mip":
+            return 4 * sum(h * w for h, w in mip_shapes(height, width))
+        return 4 * int(width) * int(height) * self.channels
 
 
 class StageParams(BaseModel):
@@ -133,21 +164,69 @@ class View:
 
 
 class Image:
-    """An H x W (x 3) float32 image on the host, the device, or both."""
+    """An H x W (x 3) float32 image, or a MIP chain, on the host, the device, or both.
 
-    def __init__(self, shape, host: np.ndarray | None = None, buf=None):
+    A MIP chain (`levels` >= 1; a "mip" port's value) has `shape` = level 0's (H, W) and
+    holds its levels packed in one buffer (`level_offsets`); `host` is then that packed
+    1-D array, and `value()` / `level_arrays()` give the levels as a list.
+    """
+
+    def __init__(self, shape, host: np.ndarray | None = None, buf=None, levels: int = 0):
         self.shape = tuple(int(s) for s in shape)
         self.host = host
         self.buf = buf
+        self.levels = int(levels)
+
+    @property
+    def is_mip(self) -> bool:
+        return self.levels > 0
+
+    @property
+    def level_shapes(self) -> list[tuple[int, int]]:
+        return mip_shapes(self.shape[0], self.shape[1], self.levels) if self.is_mip else []
+
+    @property
+    def level_offsets(self) -> list[int]:
+        """Element offset of each level in the packed buffer (level 0 at 0)."""
+        sizes = [h * w for h, w in self.level_shapes]
+        return [int(x) for x in np.concatenate([[0], np.cumsum(sizes)[:-1]])] if sizes else []
+
+    @property
+    def storage_shape(self) -> tuple[int, ...]:
+        """Shape of the buffer's contents: the image's, or (total elements,) for a chain."""
+        if self.is_mip:
+            return (sum(h * w for h, w in self.level_shapes),)
+        return self.shape
 
     @property
     def nbytes(self) -> int:
-        return int(np.prod(self.shape)) * 4
+        return int(np.prod(self.storage_shape)) * 4
 
     @classmethod
     def from_host(cls, array: np.ndarray) -> "Image":
         a = np.ascontiguousarray(array, dtype=np.float32)
         return cls(a.shape, host=a)
+
+    @classmethod
+    def from_levels(cls, levels) -> "Image":
+        """A MIP chain from its levels (level 0 first), each (rows, columns); the sizes must
+        follow `mip_shapes` of level 0."""
+        arrays = [np.asarray(a, dtype=np.float32) for a in levels]
+        if not arrays:
+            raise ValueError("a MIP chain needs at least one level")
+        want = mip_shapes(*arrays[0].shape[:2], len(arrays))
+        got = [a.shape for a in arrays]
+        if len(want) != len(got) or any(tuple(g) != w for g, w in zip(got, want)):
+            raise ValueError(f"MIP levels {got} do not halve as {want}")
+        packed = np.concatenate([a.ravel() for a in arrays])
+        return cls(arrays[0].shape, host=packed, levels=len(arrays))
+
+    @classmethod
+    def from_value(cls, value) -> "Image":
+        """An array (image) or a list/tuple of arrays (MIP chain)."""
+        if isinstance(value, (list, tuple)):
+            return cls.from_levels(value)
+        return cls.from_host(value)
 
     def device_buffer(self, ctx: "RunContext"):
         if self.buf is None:
@@ -156,10 +235,21 @@ class Image:
         return self.buf
 
     def host_array(self, ctx: "RunContext") -> np.ndarray:
+        """What the buffer holds: the image, or a chain's packed 1-D levels."""
         if self.host is None:
-            self.host, event = ctx.device.download(self.buf, self.shape)
+            self.host, event = ctx.device.download(self.buf, self.storage_shape)
             ctx.record_transfer(event)
         return self.host
+
+    def level_arrays(self, ctx: "RunContext") -> list[np.ndarray]:
+        """A MIP chain's levels, level 0 first, as (rows, columns) views of the host copy."""
+        packed = self.host_array(ctx)
+        return [packed[o:o + h * w].reshape(h, w)
+                for o, (h, w) in zip(self.level_offsets, self.level_shapes)]
+
+    def value(self, ctx: "RunContext"):
+        """The host value a graph output holds: an array, or a list of levels for a chain."""
+        return self.level_arrays(ctx) if self.is_mip else self.host_array(ctx)
 
     def release(self) -> None:
         if self.buf is not None:
@@ -204,6 +294,14 @@ class RunContext:
         img.buf = self.device.empty(img.nbytes)
         return img
 
+    def alloc_mip(self, height: int, width: int, levels: int) -> Image:
+        """An uninitialised MIP chain of `levels` levels (fewer if 1 x 1 comes first)."""
+        count = len(mip_shapes(height, width, levels))
+        img = Image((height, width), levels=count)
+        self.device.check_memory(img.nbytes, f"a {width}x{height} MIP chain of {count} levels")
+        img.buf = self.device.empty(img.nbytes)
+        return img
+
     def require_view(self) -> View:
         if self.view is None:
             raise RuntimeError(f"node {self.node!r} needs a camera, but no G-buffer stage ran")
@@ -231,7 +329,7 @@ def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View | None,
               device: Device | str | None = None, *, scene=None, base_seed: int = 0,
               node: str | None = None, params=None, **param_values) -> dict:
     """Run one stage on numpy arrays, without a graph: `{port: array}` in, `{port: array}`
-    out, plus `_device_ms` and `_host_ms`.
+    out, plus `_device_ms` and `_host_ms`. A "mip" port takes and gives a list of levels.
 
     Parameters come as keywords (`samples=16`, `seed=3`: a node's own seed) or as a ready
     `params` model. `base_seed` and `node` are what a graph run would derive a seed from
@@ -246,10 +344,10 @@ def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View | None,
     ctx = RunContext(device=dev, view=view, scene=scene, base_seed=base_seed,
                      node=node or stage_name.split(".")[-1])
     model = params if params is not None else cls.Params(**param_values)
-    images = {k: Image.from_host(v) for k, v in inputs.items() if v is not None}
+    images = {k: Image.from_value(v) for k, v in inputs.items() if v is not None}
     t0 = time.perf_counter()
     out = cls().run(ctx, images, model)
-    result = {k: v.host_array(ctx) for k, v in out.items() if v is not None}
+    result = {k: v.value(ctx) for k, v in out.items() if v is not None}
     dev.queue.finish()
     result["_device_ms"] = sum(event_ms(e) for e in ctx.events)
     result["_host_ms"] = (time.perf_counter() - t0) * 1e3

@@ -1,0 +1,72 @@
+"""`filter.depth_mip`: a depth MIP chain, downsampled as SAO does (`kernels/depth_mip.cl`).
+
+Level 0 is the depth; each further level picks one texel of every 2 x 2 of the level above
+on a rotated grid (never averages: a mean depth across an edge invents an occluder). The
+output is a "mip" port: one device buffer with the levels packed, a list of arrays on the
+host. Screen-space AO stages read wide taps from coarser levels, so their cost stops
+growing with the radius (`ao.sao`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import register
+from .base import Image, Port, RunContext, Stage, StageParams, View, param, run_stage
+
+KERNEL_FILE = "depth_mip.cl"
+DEFAULT_LEVELS = 6          # SAO's MAX_MIP_LEVEL 5, plus level 0
+
+
+class DepthMipParams(StageParams):
+    levels: int = param(DEFAULT_LEVELS, ge=1, le=16,
+                        description="levels including level 0 (fewer where 1x1 comes first)")
+
+
+def build_depth_mip(ctx: RunContext, depth: Image, levels: int) -> Image:
+    """Enqueue the chain of `depth` (an H x W device image) and return it (kernels and the
+    level-0 copy are recorded as the running node's events)."""
+    height, width = depth.shape[:2]
+    chain = ctx.alloc_mip(height, width, levels)
+    cl = ctx.device.cl
+    ctx.events.append(cl.enqueue_copy(ctx.device.queue, chain.buf, depth.device_buffer(ctx),
+                                      byte_count=4 * height * width))
+    if chain.levels > 1:
+        kern = ctx.device.kernel(KERNEL_FILE, "depth_mip_level")
+        offsets, shapes = chain.level_offsets, chain.level_shapes
+        for k in range(1, chain.levels):
+            (sh, sw), (dh, dw) = shapes[k - 1], shapes[k]
+            ctx.launch_image(kern, dw, dh, chain.buf,
+                             np.int32(offsets[k - 1]), np.int32(sw), np.int32(sh),
+                             np.int32(offsets[k]), np.int32(dw), np.int32(dh))
+    return chain
+
+
+@register
+class DepthMip(Stage):
+    name = "filter.depth_mip"
+    doc = "depth MIP chain, one texel of each 2x2 picked on a rotated grid (SAO)"
+    inputs = {"depth": Port("scalar", doc="-z of the view-space position; +inf at background")}
+    outputs = {"mip": Port("mip", encoding="range",
+                           doc="levels 0.. of the depth; level k is (H>>k) x (W>>k), at least 1")}
+    Params = DepthMipParams
+
+    def run(self, ctx: RunContext, inputs: dict[str, Image], params: DepthMipParams):
+        return {"mip": build_depth_mip(ctx, inputs["depth"], params.levels)}
+
+
+def depth_mip(depth: np.ndarray, *, levels: int = DEFAULT_LEVELS, view: View | None = None,
+              device=None) -> list[np.ndarray]:
+    """SAO's depth MIP chain of `depth`.
+
+    Args:
+        depth: view depth (-z), world units, +inf at background, (H, W).
+        levels: levels including level 0 (the chain stops early at 1 x 1).
+        view: unused; accepted for symmetry with the other stages.
+        device: a `Device`, a device spec string, or None for the default device.
+
+    Returns:
+        [level 0 (= depth), level 1, ...], float32, level k of shape
+        (max(1, H >> k), max(1, W >> k)).
+    """
+    out = run_stage(DepthMip.name, {"depth": depth}, view, device, levels=levels)
+    return out["mip"]

@@ -1,0 +1,176 @@
+/* sao.cl — Scalable Ambient Obscurance (stage `ao.sao`): McGuire, Osman, Bukowski and
+ * Hennessy 2011, "The Alchemy Screen-Space Ambient Obscurance Algorithm", with the
+ * structure of McGuire, Mara and Luebke 2012, "Scalable Ambient Obscurance" (spiral taps,
+ * depth MIP chain, positions and normals from depth).
+ *
+ * For pixel (i, j) with depth d (-z), C = d r(i, j) its view-space position (r the pixel's
+ * view ray, z = -1) and n its unit normal (from the normal buffer, or reconstructed from
+ * depth by depth_normals.h when NORMALS_FROM_DEPTH), SAMPLES taps lie on a spiral:
+ *     alpha_k = (k + 1/2) / SAMPLES,  theta_k = 2 pi TURNS alpha_k + phi(i, j),
+ *     tap pixel = (i, j) + trunc(alpha_k R_px (sin theta_k, cos theta_k))  (row, column),
+ * with R_px = disk_scale / d the radius projected at C (disk_scale = radius H / (2 t)) and
+ * phi the pixel's spin: one of SPIN_COUNT evenly spaced angles, picked by a hash of
+ * (seed, pixel) (sampling.h). The tap's depth z is read from the depth MIP chain at level
+ *     m = clamp(floor(log2(alpha_k R_px)) - LOG_MAX_OFFSET, 0, LEVELS - 1)
+ * (texel (row >> m, column >> m), clamped to the level), and Q = z r(tap pixel) is its
+ * position at the tap pixel's own centre, as in SAO. With v = Q - C:
+ *     AO = max(0, 1 - ao_scale * sum_k w_k max(0, v.n - bias d) / (v.v + epsilon))^CONTRAST
+ * where ao_scale = 2 sigma / SAMPLES (the host folds sigma = intensity * radius in) and w_k
+ * = [v.v < radius^2] (FALLOFF_SMOOTH = 0), or SAO's smooth falloff (1 - v.v / radius^2)^3
+ * clamped at 0 (FALLOFF_SMOOTH = 1, the reference shader's (r^2 - v.v)^3 / r^6). McGuire
+ * writes + bias z_C with z_C < 0; here d = -z_C > 0. Taps off the image or on background
+ * are dropped (weight 0). Background pixels get AO exactly 1.
+ *
+ * Compile-time defines: SAMPLES (>= 1), LEVELS (MIP levels read, >= 1), LOG_MAX_OFFSET,
+ * SPIN_COUNT (spins table entries, a power of two; the hash's top log2 bits pick one),
+ * SPIN_BITS = log2(SPIN_COUNT), FALLOFF_SMOOTH (0/1), NORMALS_FROM_DEPTH (0/1), CONTRAST
+ * (the exponent k, an integer >= 1: a product, no pow call).
+ *
+ * Written for PoCL's CPU work-group vectoriser as well as GPUs (as ssao.cl): the tap loop
+ * has a compile-time trip count and is unrolled; each work-item runs straight-line code
+ * (off-image, background and level choices are computed and selected; loads are masked at
+ * clamped indices); no OpenCL builtin is called on x86 CPU compilers (1/sqrt via
+ * depth_normals.h's DN_RSQRT; trunc is the int conversion of a clamped float; floor(log2)
+ * is a sum of compile-time comparisons).
+ * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded to it,
+ * so the kernel bounds-checks (x = column j < width, y = row i < height). No local memory.
+ *
+ * Buffers (row-major, row 0 = top of the image):
+ *   depth     float[H*W]      -z of the view-space position; +inf at background
+ *   normal    float[H*W*3]    view-space unit normals, packed float3 (unread when
+ *                             NORMALS_FROM_DEPTH; any buffer then)
+ *   mip       float[...]      depth MIP chain, levels packed (filter.depth_mip); level 0 is
+ *                             `depth`
+ *   taps      float[SAMPLES*3]     (cos, sin) of 2 pi TURNS alpha_k, and alpha_k (constant)
+ *   spins     float[SPIN_COUNT*2]  (cos, sin) of each spin angle (constant)
+ *   mip_info  int[LEVELS*3]        per level: element offset in `mip`, width, height
+ *   ao        float[H*W]      output accessibility in [0, 1]
+ * Scalars: width, height, at = aspect tan(fov_y/2), t = tan(fov_y/2); radius (world units
+ * > 0); disk_scale (pixels x world units); ao_scale; bias (per unit depth, >= 0); epsilon
+ * (world units^2, > 0); seed_hash (hash_u32 of the node's seed).
+ */
+#include "common.h"
+#include "depth_normals.h"
+#include "sampling.h"
+
+#ifndef SAMPLES
+#define SAMPLES 16
+#endif
+#ifndef LEVELS
+#define LEVELS 6
+#endif
+#ifndef LOG_MAX_OFFSET
+#define LOG_MAX_OFFSET 3
+#endif
+#ifndef SPIN_COUNT
+#define SPIN_COUNT 64
+#define SPIN_BITS 6
+#endif
+#ifndef FALLOFF_SMOOTH
+#define FALLOFF_SMOOTH 0
+#endif
+#ifndef NORMALS_FROM_DEPTH
+#define NORMALS_FROM_DEPTH 1
+#endif
+#ifndef CONTRAST
+#define CONTRAST 1
+#endif
+
+__kernel void sao(__global const float* restrict depth,
+                  __global const float* restrict normal,
+                  __global const float* restrict mip,
+                  __constant float* taps,
+                  __constant float* spins,
+                  __constant int* mip_info,
+                  __global float* restrict ao,
+                  int width, int height, float at, float t,
+                  float radius, float disk_scale, float ao_scale,
+                  float bias, float epsilon, uint seed_hash)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= width || i >= height) return;
+    const int idx = i * width + j;
+
+    const float d0 = depth[idx];
+    const int fg = dn_valid(d0);
+    const float d = fg ? d0 : 1.0f;
+    const float rx = dn_ray_x(j, width, at), ry = dn_ray_y(i, height, t);
+    const float cx = rx * d, cy = ry * d;                 /* C; C.z = -d */
+
+#if NORMALS_FROM_DEPTH
+    float nx, ny, nz;
+    depth_normal(depth, i, j, width, height, at, t, d, &nx, &ny, &nz);
+#else
+    float nx = normal[3 * idx], ny = normal[3 * idx + 1], nz = normal[3 * idx + 2];
+    {   /* n = safe_normalize(n, +z) */
+        const float l2 = nx * nx + ny * ny + nz * nz;
+        const int ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
+        const float s = DN_RSQRT(ok ? l2 : 1.0f);
+        nx = ok ? nx * s : 0.0f;
+        ny = ok ? ny * s : 0.0f;
+        nz = ok ? nz * s : 1.0f;
+    }
+#endif
+
+    const uint h = hash_combine(seed_hash, (uint)idx);
+    const int spin = (int)(h >> (32 - SPIN_BITS));
+    const float sc = spins[2 * spin], ss = spins[2 * spin + 1];
+    const float disk = disk_scale / d;                  /* R_px: projected radius, pixels */
+    const float r2 = radius * radius;
+#if FALLOFF_SMOOTH
+    const float inv_r2 = 1.0f / r2;
+#endif
+    const float bd = bias * d;
+
+    float sum = 0.0f;
+#if SAMPLES <= 128
+#pragma unroll
+#endif
+    for (int k = 0; k < SAMPLES; ++k) {
+        const float c0 = taps[3 * k], s0 = taps[3 * k + 1];
+        const float ssr = taps[3 * k + 2] * disk;       /* tap distance, pixels */
+        const float ux = c0 * sc - s0 * ss;             /* cos(theta_k + phi): columns */
+        const float uy = s0 * sc + c0 * ss;             /* sin(theta_k + phi): rows */
+        const float ox0 = ssr * ux, oy0 = ssr * uy;
+        /* trunc toward zero as GLSL's ivec2(); clamped first so the conversion is defined */
+        const float ox = ox0 < 1e6f ? (ox0 > -1e6f ? ox0 : -1e6f) : 1e6f;
+        const float oy = oy0 < 1e6f ? (oy0 > -1e6f ? oy0 : -1e6f) : 1e6f;
+        const int tj0 = j + (int)ox, ti0 = i + (int)oy;
+        const int on = (tj0 >= 0) & (tj0 < width) & (ti0 >= 0) & (ti0 < height);
+        const int tj = on ? tj0 : 0, ti = on ? ti0 : 0;
+        /* level = clamp(floor(log2(ssr)) - LOG_MAX_OFFSET, 0, LEVELS - 1) */
+        int lvl = 0;
+#pragma unroll
+        for (int m = 1; m < LEVELS; ++m)
+            lvl += ssr >= (float)(1 << (m + LOG_MAX_OFFSET));
+        const int off = mip_info[3 * lvl], lw = mip_info[3 * lvl + 1], lh = mip_info[3 * lvl + 2];
+        const int mj0 = tj >> lvl, mi0 = ti >> lvl;
+        const int mj = mj0 < lw - 1 ? mj0 : lw - 1;
+        const int mi = mi0 < lh - 1 ? mi0 : lh - 1;
+        const float z0 = mip[off + mi * lw + mj];       /* masked load: index always inside */
+        const int valid = on & dn_valid(z0);
+        const float z = valid ? z0 : d;
+        /* Q at the tap pixel's centre */
+        const float qx = dn_ray_x(tj, width, at) * z, qy = dn_ray_y(ti, height, t) * z;
+        const float vx = qx - cx, vy = qy - cy, vz = d - z;     /* v = Q - C, Q.z = -z */
+        const float vv = vx * vx + vy * vy + vz * vz;
+        const float vn0 = vx * nx + vy * ny + vz * nz - bd;
+        const float vn = vn0 > 0.0f ? vn0 : 0.0f;
+#if FALLOFF_SMOOTH
+        const float g0 = 1.0f - vv * inv_r2;
+        const float g = g0 > 0.0f ? g0 : 0.0f;
+        const float w = g * g * g;
+#else
+        const float w = vv < r2 ? 1.0f : 0.0f;
+#endif
+        const float term = w * vn / (vv + epsilon);
+        sum += valid ? term : 0.0f;
+    }
+    const float a0 = 1.0f - ao_scale * sum;
+    const float a1 = a0 > 0.0f ? (a0 < 1.0f ? a0 : 1.0f) : 0.0f;
+    float a = a1;
+#pragma unroll
+    for (int p = 1; p < CONTRAST; ++p) a *= a1;
+    ao[idx] = fg ? a : 1.0f;
+}
