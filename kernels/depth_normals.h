@@ -27,20 +27,24 @@
 #define DN_RSQRT(x) rsqrt(x)
 #endif
 
+/* Every helper is forced inline: PoCL's inliner otherwise keeps `depth_normal` out of line
+ * (it is just over its cost threshold), and a call stops the work-group vectoriser. */
+#define DN_INLINE inline __attribute__((always_inline))
+
 /* Unnormalised view-ray components through the centre of column j / row i. */
-inline float dn_ray_x(int j, int width, float at) {
+DN_INLINE float dn_ray_x(int j, int width, float at) {
     return (2.0f * ((float)j + 0.5f) / (float)width - 1.0f) * at;
 }
-inline float dn_ray_y(int i, int height, float t) {
+DN_INLINE float dn_ray_y(int i, int height, float t) {
     return (1.0f - 2.0f * ((float)i + 0.5f) / (float)height) * t;
 }
 
 /* A depth that belongs to geometry: finite and > 0 (not background). */
-inline int dn_valid(float d) { return (d < INFINITY) & (d > 0.0f); }
+DN_INLINE int dn_valid(float d) { return (d < INFINITY) & (d > 0.0f); }
 
 /* Face normal at pixel (i, j) of `depth` (its depth d, which must be valid), written to
  * (nx, ny, nz); see the header comment. */
-inline void depth_normal(__global const float* restrict depth, int i, int j,
+DN_INLINE void depth_normal(__global const float* restrict depth, int i, int j,
                          int width, int height, float at, float t, float d,
                          float* nx, float* ny, float* nz)
 {

@@ -42,8 +42,9 @@
  *   mip       float[...]      depth MIP chain, levels packed (filter.depth_mip); level 0 is
  *                             `depth`
  *   taps      float[SAMPLES*3]     (cos, sin) of 2 pi TURNS alpha_k, and alpha_k (constant)
- *   spins     float[SPIN_COUNT*2]  (cos, sin) of each spin angle (constant)
- *   mip_info  int[LEVELS*3]        per level: element offset in `mip`, width, height
+ *   spins     float[SPIN_COUNT*2]  cos of each spin angle, then sin of each (constant)
+ *   mip_offsets int[LEVELS]        element offset of each level in `mip`; level k is
+ *                                  max(1, W >> k) x max(1, H >> k)
  *   ao        float[H*W]      output accessibility in [0, 1]
  * Scalars: width, height, at = aspect tan(fov_y/2), t = tan(fov_y/2); radius (world units
  * > 0); disk_scale (pixels x world units); ao_scale; bias (per unit depth, >= 0); epsilon
@@ -81,7 +82,7 @@ __kernel void sao(__global const float* restrict depth,
                   __global const float* restrict mip,
                   __constant float* taps,
                   __constant float* spins,
-                  __constant int* mip_info,
+                  __constant int* mip_offsets,
                   __global float* restrict ao,
                   int width, int height, float at, float t,
                   float radius, float disk_scale, float ao_scale,
@@ -115,7 +116,9 @@ __kernel void sao(__global const float* restrict depth,
 
     const uint h = hash_combine(seed_hash, (uint)idx);
     const int spin = (int)(h >> (32 - SPIN_BITS));
-    const float sc = spins[2 * spin], ss = spins[2 * spin + 1];
+    /* cos and sin in two halves of the table: adjacent per-pixel gathers get merged into
+     * a 2-wide load that PoCL's loop vectoriser cannot widen */
+    const float sc = spins[spin], ss = spins[SPIN_COUNT + spin];
     const float disk = disk_scale / d;                  /* R_px: projected radius, pixels */
     const float r2 = radius * radius;
 #if FALLOFF_SMOOTH
@@ -144,7 +147,9 @@ __kernel void sao(__global const float* restrict depth,
 #pragma unroll
         for (int m = 1; m < LEVELS; ++m)
             lvl += ssr >= (float)(1 << (m + LOG_MAX_OFFSET));
-        const int off = mip_info[3 * lvl], lw = mip_info[3 * lvl + 1], lh = mip_info[3 * lvl + 2];
+        const int off = mip_offsets[lvl];
+        const int lw0 = width >> lvl, lh0 = height >> lvl;
+        const int lw = lw0 > 0 ? lw0 : 1, lh = lh0 > 0 ? lh0 : 1;     /* mip_shapes */
         const int mj0 = tj >> lvl, mi0 = ti >> lvl;
         const int mj = mj0 < lw - 1 ? mj0 : lw - 1;
         const int mi = mi0 < lh - 1 ? mi0 : lh - 1;

@@ -22,7 +22,8 @@ def sao_reference(depth: np.ndarray, view, taps: np.ndarray, spins: np.ndarray,
 
     Args:
         depth: (H, W), +inf at background. view: anything with width, height, fov_y.
-        taps: (N, 3) (cos, sin, alpha); spins: (S, 2) (cos, sin); spin_index: (H, W) ints.
+        taps: (N, 3) (cos, sin, alpha); spins: (2, S) (cos row, sin row); spin_index:
+            (H, W) ints.
         radius: world units; disk_scale: R_px = disk_scale / d; ao_scale: 2 sigma / N;
             bias: beta per unit depth; epsilon: world units^2 (the kernel's scalars).
         normal: (H, W, 3) or None (reconstructed from depth, depth_normals.h's way).
@@ -43,8 +44,8 @@ def sao_reference(depth: np.ndarray, view, taps: np.ndarray, spins: np.ndarray,
         n = normals_from_depth(np.where(bg, np.inf, d0), view)
     else:
         n = safe_normalize(np.asarray(normal, np.float64), [0.0, 0.0, 1.0])
-    sc = np.asarray(spins, np.float64)[spin_index, 0]
-    ss = np.asarray(spins, np.float64)[spin_index, 1]
+    sc = np.asarray(spins, np.float64)[0, spin_index]
+    ss = np.asarray(spins, np.float64)[1, spin_index]
     disk = disk_scale / d
     r2 = radius * radius
     ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")

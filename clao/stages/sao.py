@@ -60,9 +60,10 @@ def tap_table(samples: int, turns: int) -> np.ndarray:
 
 
 def spin_table() -> np.ndarray:
-    """(cos, sin) of the SPIN_COUNT spin angles 2 pi (m + 1/2) / SPIN_COUNT, float32 (S, 2)."""
+    """cos (row 0) and sin (row 1) of the SPIN_COUNT spin angles 2 pi (m + 1/2) / SPIN_COUNT,
+    float32 (2, S) (two rows, not pairs: see sao.cl)."""
     phi = 2.0 * math.pi * (np.arange(SPIN_COUNT) + 0.5) / SPIN_COUNT
-    return np.stack([np.cos(phi), np.sin(phi)], -1).astype(np.float32)
+    return np.stack([np.cos(phi), np.sin(phi)]).astype(np.float32)
 
 
 def spin_indices(height: int, width: int, seed: int) -> np.ndarray:
@@ -124,7 +125,7 @@ def sao_constants(params: SAOParams, view: View) -> dict:
 
 
 def sao_tables(params: SAOParams) -> tuple[np.ndarray, np.ndarray]:
-    """(taps (N, 3), spins (S, 2)), float32: exactly the tables a node with `params` uploads."""
+    """(taps (N, 3), spins (2, S)), float32: exactly the tables a node with `params` uploads."""
     return tap_table(params.tap_count, params.turns), spin_table()
 
 
@@ -155,13 +156,11 @@ class SAO(Stage):
             raise ValueError(f"input 'mip' is a chain over {chain.shape}, expected "
                              f"{height}x{width}")
         levels = min(params.max_mip_level + 1, chain.levels)
-        info = np.array([[o, w, h] for o, (h, w) in
-                         zip(chain.level_offsets[:levels], chain.level_shapes[:levels])],
-                        dtype=np.int32)
+        offsets = np.array(chain.level_offsets[:levels], dtype=np.int32)
         taps, spins = sao_tables(params)
         tbuf = Image.from_host(taps).device_buffer(ctx)
         sbuf = Image.from_host(spins).device_buffer(ctx)
-        ibuf, event = ctx.device.upload(info)
+        ibuf, event = ctx.device.upload(offsets)
         ctx.record_transfer(event)
         out = ctx.alloc((height, width))
         kern = ctx.device.kernel(KERNEL_FILE, "sao", {
