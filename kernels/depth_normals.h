@@ -6,7 +6,8 @@
  *     P = ((2(j+.5)/W - 1) at d, (1 - 2(i+.5)/H) t d, -d).
  * Normal: n = normalize(dP/drow x dP/dcol), turned to face the camera (n.P < 0). Along each
  * axis the derivative is the one-sided difference towards the neighbour whose depth is
- * nearer the centre's (the right / lower one on a tie), so a depth edge on one side does
+ * nearer the centre's (the right / lower one on a tie, up to rounding of the test), so a
+ * depth edge on one side does
  * not bend the normal: exact on planes, O(pixel) on curved surfaces. A neighbour outside
  * the image or on background is not used; where an axis has neither neighbour, or the
  * cross product vanishes, the normal is -r/|r| (facing the camera). Background pixels get
@@ -43,54 +44,57 @@ DN_INLINE float dn_ray_y(int i, int height, float t) {
 DN_INLINE int dn_valid(float d) { return (d < INFINITY) & (d > 0.0f); }
 
 /* Face normal at pixel (i, j) of `depth` (its depth d, which must be valid), written to
- * (nx, ny, nz); see the header comment. */
+ * (nx, ny, nz); see the header comment.
+ *
+ * With kx = 2(j+.5)/W - 1, ky = 1 - 2(i+.5)/H, the chosen column neighbour's depth d1,
+ * Dx = s (d1 - d) (s = +1 for the right neighbour, -1 for the left), and likewise d2, Dy for
+ * the row neighbour (s = +1 below), the cross product dP/drow x dP/dcol is, up to the
+ * positive factor 2 / (W H),
+ *     n ~ (t W Dx d2,  -at H Dy d1,  at t (W Dx kx d2 - H Dy ky d1 + 2 d1 d2)),
+ * computed in that closed form: fewer operations, and no pair of look-alike x / y chains
+ * for LLVM's SLP pass to pack into short vectors (which stop PoCL's work-group vectoriser).
+ * The side nearer in depth is the right one where |d_r - d| <= |d_l - d|, tested as
+ * (d_r - d_l)(d_r + d_l - 2d) <= 0 (one product, not two absolute values). */
 DN_INLINE void depth_normal(__global const float* restrict depth, int i, int j,
-                         int width, int height, float at, float t, float d,
-                         float* nx, float* ny, float* nz)
+                            int width, int height, float at, float t, float d,
+                            float* nx, float* ny, float* nz)
 {
     const int c = i * width + j;
-    const float rx = dn_ray_x(j, width, at), ry = dn_ray_y(i, height, t);
-    const float px = rx * d, py = ry * d, pz = -d;
+    const float fw = (float)width, fh = (float)height;
+    const float kx = 2.0f * ((float)j + 0.5f) / fw - 1.0f;
+    const float ky = 1.0f - 2.0f * ((float)i + 0.5f) / fh;
 
-    /* columns j - 1 and j + 1 (masked loads) */
-    const int hl = j > 0, hr = j < width - 1;
-    const float dl0 = depth[hl ? c - 1 : c], dr0 = depth[hr ? c + 1 : c];
-    const int vl = hl & dn_valid(dl0), vr = hr & dn_valid(dr0);
-    const float el = dl0 - d, er = dr0 - d;
-    const float al = el < 0.0f ? -el : el, ar = er < 0.0f ? -er : er;
-    const int use_r = vr & (!vl | (ar <= al));
-    const int has_x = vl | vr;
-    const int jn = use_r ? j + 1 : j - 1;
-    const float dn_x = use_r ? dr0 : dl0;
-    const float qxx = dn_ray_x(jn, width, at) * dn_x, qxy = ry * dn_x, qxz = -dn_x;
-    /* dP/dcol, one-sided: Q - P to the right, P - Q to the left */
-    const float sx = use_r ? 1.0f : -1.0f;
-    const float ax = sx * (qxx - px), ay = sx * (qxy - py), az = sx * (qxz - pz);
+    /* column neighbours (masked loads at clamped indices) */
+    const float dl0 = depth[j > 0 ? c - 1 : c];
+    const float dr0 = depth[j < width - 1 ? c + 1 : c];
+    const int vl = j > 0 ? dn_valid(dl0) : 0;
+    const int vr = j < width - 1 ? dn_valid(dr0) : 0;
+    const int nearer_r = (dr0 - dl0) * ((dr0 + dl0) - 2.0f * d) <= 0.0f;
+    const int use_r = vr ? (vl ? nearer_r : 1) : 0;
+    const float d1 = use_r ? dr0 : dl0;
+    const float dx = use_r ? d1 - d : d - d1;
 
-    /* rows i - 1 and i + 1 */
-    const int hu = i > 0, hd = i < height - 1;
-    const float du0 = depth[hu ? c - width : c], dd0 = depth[hd ? c + width : c];
-    const int vu = hu & dn_valid(du0), vd = hd & dn_valid(dd0);
-    const float eu = du0 - d, ed = dd0 - d;
-    const float au = eu < 0.0f ? -eu : eu, ad = ed < 0.0f ? -ed : ed;
-    const int use_d = vd & (!vu | (ad <= au));
-    const int has_y = vu | vd;
-    const int in_ = use_d ? i + 1 : i - 1;
-    const float dn_y = use_d ? dd0 : du0;
-    const float qyx = rx * dn_y, qyy = dn_ray_y(in_, height, t) * dn_y, qyz = -dn_y;
-    const float sy = use_d ? 1.0f : -1.0f;
-    const float bx = sy * (qyx - px), by = sy * (qyy - py), bz = sy * (qyz - pz);
+    /* row neighbours */
+    const float du0 = depth[i > 0 ? c - width : c];
+    const float dd0 = depth[i < height - 1 ? c + width : c];
+    const int vu = i > 0 ? dn_valid(du0) : 0;
+    const int vd = i < height - 1 ? dn_valid(dd0) : 0;
+    const float ed = dd0 - d, eu = du0 - d;
+    const int nearer_d = ed * ed <= eu * eu;
+    const int use_d = vd ? (vu ? nearer_d : 1) : 0;
+    const float d2 = use_d ? dd0 : du0;
+    const float dy = use_d ? d2 - d : d - d2;
 
-    /* n = dP/drow x dP/dcol faces the camera for a surface seen from the front */
-    float cx = by * az - bz * ay;
-    float cy = bz * ax - bx * az;
-    float cz = bx * ay - by * ax;
-    const float flip = (cx * px + cy * py + cz * pz) > 0.0f ? -1.0f : 1.0f;
+    const float cx = t * fw * dx * d2;
+    const float cy = -(at * fh) * dy * d1;
+    const float cz = at * t * (fw * dx * kx * d2 - fh * dy * ky * d1 + 2.0f * d1 * d2);
     const float l2 = cx * cx + cy * cy + cz * cz;
-    const int ok = has_x & has_y & (l2 > 1e-30f) & (l2 < INFINITY);
+    const int ok = (vl | vr) ? ((vu | vd) ? (l2 > 1e-30f) & (l2 < INFINITY) : 0) : 0;
+    /* the view ray r = (kx at, ky t, -1); a normal facing the camera has n.r < 0 */
+    const float rx = kx * at, ry = ky * t;
+    const float flip = (cx * rx + cy * ry - cz) > 0.0f ? -1.0f : 1.0f;
     const float s = flip * DN_RSQRT(ok ? l2 : 1.0f);
-    const float r2 = rx * rx + ry * ry + 1.0f;
-    const float sr = DN_RSQRT(r2);
+    const float sr = DN_RSQRT(rx * rx + ry * ry + 1.0f);
     *nx = ok ? cx * s : -rx * sr;
     *ny = ok ? cy * s : -ry * sr;
     *nz = ok ? cz * s : sr;

@@ -8,7 +8,8 @@
  * depth by depth_normals.h when NORMALS_FROM_DEPTH), SAMPLES taps lie on a spiral:
  *     alpha_k = (k + 1/2) / SAMPLES,  theta_k = 2 pi TURNS alpha_k + phi(i, j),
  *     tap pixel = (i, j) + trunc(alpha_k R_px (sin theta_k, cos theta_k))  (row, column),
- * with R_px = disk_scale / d the radius projected at C (disk_scale = radius H / (2 t)) and
+ * with R_px = min(disk_scale / d, 1e6) the radius projected at C (disk_scale = radius H /
+ * (2 t)) and
  * phi the pixel's spin: one of SPIN_COUNT evenly spaced angles, picked by a hash of
  * (seed, pixel) (sampling.h). The tap's depth z is read from the depth MIP chain at level
  *     m = clamp(floor(log2(alpha_k R_px)) - LOG_MAX_OFFSET, 0, LEVELS - 1)
@@ -31,7 +32,10 @@
  * (off-image, background and level choices are computed and selected; loads are masked at
  * clamped indices); no OpenCL builtin is called on x86 CPU compilers (1/sqrt via
  * depth_normals.h's DN_RSQRT; trunc is the int conversion of a clamped float; floor(log2)
- * is a sum of compile-time comparisons).
+ * is read from the float's exponent bits). PoCL runs LLVM's SLP vectoriser on each work-item
+ * first, and a short vector it makes stops the work-group vectoriser; so nothing invites it:
+ * the tap table is (cos, alpha, sin) triples (neither consecutive taps' values nor a tap's
+ * cos and sin are adjacent), the per-pixel tables are rows, and no integer sums over taps.
  * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded to it,
  * so the kernel bounds-checks (x = column j < width, y = row i < height). No local memory.
  *
@@ -41,10 +45,10 @@
  *                             NORMALS_FROM_DEPTH; any buffer then)
  *   mip       float[...]      depth MIP chain, levels packed (filter.depth_mip); level 0 is
  *                             `depth`
- *   taps      float[SAMPLES*3]     (cos, sin) of 2 pi TURNS alpha_k, and alpha_k (constant)
+ *   taps      float[SAMPLES*3]     per tap: cos 2 pi TURNS alpha_k, alpha_k, sin of the angle
  *   spins     float[SPIN_COUNT*2]  cos of each spin angle, then sin of each (constant)
- *   mip_offsets int[LEVELS]        element offset of each level in `mip`; level k is
- *                                  max(1, W >> k) x max(1, H >> k)
+ *   mip_info  int[3*LEVELS]        rows: element offset of each level in `mip`; its
+ *                                  width; its height (level k: max(1, W >> k) x ...)
  *   ao        float[H*W]      output accessibility in [0, 1]
  * Scalars: width, height, at = aspect tan(fov_y/2), t = tan(fov_y/2); radius (world units
  * > 0); disk_scale (pixels x world units); ao_scale; bias (per unit depth, >= 0); epsilon
@@ -82,7 +86,7 @@ __kernel void sao(__global const float* restrict depth,
                   __global const float* restrict mip,
                   __constant float* taps,
                   __constant float* spins,
-                  __constant int* mip_offsets,
+                  __constant int* mip_info,
                   __global float* restrict ao,
                   int width, int height, float at, float t,
                   float radius, float disk_scale, float ao_scale,
@@ -119,7 +123,10 @@ __kernel void sao(__global const float* restrict depth,
     /* cos and sin in two halves of the table: adjacent per-pixel gathers get merged into
      * a 2-wide load that PoCL's loop vectoriser cannot widen */
     const float sc = spins[spin], ss = spins[SPIN_COUNT + spin];
-    const float disk = disk_scale / d;                  /* R_px: projected radius, pixels */
+    /* R_px, the radius projected at C, pixels; capped so that every tap offset converts
+     * to int (a nested clamp inside the tap loop would stop PoCL's vectoriser) */
+    const float disk0 = disk_scale / d;
+    const float disk = disk0 < 1e6f ? disk0 : 1e6f;
     const float r2 = radius * radius;
 #if FALLOFF_SMOOTH
     const float inv_r2 = 1.0f / r2;
@@ -131,29 +138,33 @@ __kernel void sao(__global const float* restrict depth,
 #pragma unroll
 #endif
     for (int k = 0; k < SAMPLES; ++k) {
-        const float c0 = taps[3 * k], s0 = taps[3 * k + 1];
-        const float ssr = taps[3 * k + 2] * disk;       /* tap distance, pixels */
+        /* (cos, alpha, sin) triples: see the header on the layout */
+        const float c0 = taps[3 * k], s0 = taps[3 * k + 2];
+        const float ssr = taps[3 * k + 1] * disk;       /* tap distance, pixels */
         const float ux = c0 * sc - s0 * ss;             /* cos(theta_k + phi): columns */
         const float uy = s0 * sc + c0 * ss;             /* sin(theta_k + phi): rows */
-        const float ox0 = ssr * ux, oy0 = ssr * uy;
-        /* trunc toward zero as GLSL's ivec2(); clamped first so the conversion is defined */
-        const float ox = ox0 < 1e6f ? (ox0 > -1e6f ? ox0 : -1e6f) : 1e6f;
-        const float oy = oy0 < 1e6f ? (oy0 > -1e6f ? oy0 : -1e6f) : 1e6f;
-        const int tj0 = j + (int)ox, ti0 = i + (int)oy;
-        const int on = (tj0 >= 0) & (tj0 < width) & (ti0 >= 0) & (ti0 < height);
+        const float ox = ssr * ux, oy = ssr * uy;       /* |.| <= 1e6: converts to int */
+        const int tj0 = j + (int)ox, ti0 = i + (int)oy; /* trunc toward 0, as GLSL ivec2() */
+        /* inside the image; a select, not an & of four compares (an & chain is a
+         * reduction that LLVM's SLP pass vectorises across taps) */
+        const int on = (uint)tj0 < (uint)width ? (uint)ti0 < (uint)height : 0;
         const int tj = on ? tj0 : 0, ti = on ? ti0 : 0;
-        /* level = clamp(floor(log2(ssr)) - LOG_MAX_OFFSET, 0, LEVELS - 1) */
-        int lvl = 0;
-#pragma unroll
-        for (int m = 1; m < LEVELS; ++m)
-            lvl += ssr >= (float)(1 << (m + LOG_MAX_OFFSET));
-        const int off = mip_offsets[lvl];
-        const int lw0 = width >> lvl, lh0 = height >> lvl;
-        const int lw = lw0 > 0 ? lw0 : 1, lh = lh0 > 0 ? lh0 : 1;     /* mip_shapes */
+        /* level = clamp(floor(log2(ssr)) - LOG_MAX_OFFSET, 0, LEVELS - 1): floor(log2) is
+         * the exponent field for ssr >= 1 (below, the clamp gives 0 anyway); a sum of
+         * comparisons would be an integer reduction that LLVM's SLP pass packs into short
+         * vectors, which stop PoCL's work-group vectoriser */
+        const int e0 = ((as_int(ssr) >> 23) & 0xff) - 127 - LOG_MAX_OFFSET;
+        const int e1 = e0 > 0 ? e0 : 0;
+        const int lvl = e1 < LEVELS - 1 ? e1 : LEVELS - 1;
+        const int off = mip_info[lvl];                  /* rows of the table, as taps */
+        const int lw = mip_info[LEVELS + lvl], lh = mip_info[2 * LEVELS + lvl];
         const int mj0 = tj >> lvl, mi0 = ti >> lvl;
         const int mj = mj0 < lw - 1 ? mj0 : lw - 1;
         const int mi = mi0 < lh - 1 ? mi0 : lh - 1;
-        const float z0 = mip[off + mi * lw + mj];       /* masked load: index always inside */
+        /* a load under `if`: an unconditional one at a computed index, repeated for every
+         * tap, is what the SLP pass packs into one gather across the taps */
+        float z0 = INFINITY;
+        if (on) z0 = mip[off + mi * lw + mj];
         const int valid = on & dn_valid(z0);
         const float z = valid ? z0 : d;
         /* Q at the tap pixel's centre */

@@ -22,7 +22,7 @@ def sao_reference(depth: np.ndarray, view, taps: np.ndarray, spins: np.ndarray,
 
     Args:
         depth: (H, W), +inf at background. view: anything with width, height, fov_y.
-        taps: (N, 3) (cos, sin, alpha); spins: (2, S) (cos row, sin row); spin_index:
+        taps: (N, 3) (cos, alpha, sin); spins: (2, S) (cos row, sin row); spin_index:
             (H, W) ints.
         radius: world units; disk_scale: R_px = disk_scale / d; ao_scale: 2 sigma / N;
             bias: beta per unit depth; epsilon: world units^2 (the kernel's scalars).
@@ -46,16 +46,16 @@ def sao_reference(depth: np.ndarray, view, taps: np.ndarray, spins: np.ndarray,
         n = safe_normalize(np.asarray(normal, np.float64), [0.0, 0.0, 1.0])
     sc = np.asarray(spins, np.float64)[0, spin_index]
     ss = np.asarray(spins, np.float64)[1, spin_index]
-    disk = disk_scale / d
+    disk = np.minimum(disk_scale / d, 1e6)
     r2 = radius * radius
     ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
     t = np.tan(np.radians(view.fov_y) / 2.0)
     at = w / h * t
     total = np.zeros((h, w))
-    for c0, s0, alpha in np.asarray(taps, np.float64):
+    for c0, alpha, s0 in np.asarray(taps, np.float64):
         ssr = alpha * disk
-        ox = np.clip(ssr * (c0 * sc - s0 * ss), -1e6, 1e6)
-        oy = np.clip(ssr * (s0 * sc + c0 * ss), -1e6, 1e6)
+        ox = ssr * (c0 * sc - s0 * ss)
+        oy = ssr * (s0 * sc + c0 * ss)
         tj0 = jj + np.trunc(ox).astype(np.int64)
         ti0 = ii + np.trunc(oy).astype(np.int64)
         on = (tj0 >= 0) & (tj0 < w) & (ti0 >= 0) & (ti0 < h)

@@ -52,11 +52,11 @@ SPIN_COUNT = 1 << SPIN_BITS      # per-pixel spin angles: the hash's top SPIN_BI
 
 
 def tap_table(samples: int, turns: int) -> np.ndarray:
-    """(cos 2 pi turns alpha_k, sin 2 pi turns alpha_k, alpha_k), alpha_k = (k + 1/2) / N,
-    float32 (N, 3): the unrotated spiral taps on the unit disk."""
+    """(cos 2 pi turns alpha_k, alpha_k, sin 2 pi turns alpha_k), alpha_k = (k + 1/2) / N,
+    float32 (N, 3): the unrotated spiral taps on the unit disk (this order: see sao.cl)."""
     alpha = (np.arange(int(samples)) + 0.5) / int(samples)
     theta = 2.0 * math.pi * int(turns) * alpha
-    return np.stack([np.cos(theta), np.sin(theta), alpha], -1).astype(np.float32)
+    return np.stack([np.cos(theta), alpha, np.sin(theta)], -1).astype(np.float32)
 
 
 def spin_table() -> np.ndarray:
@@ -156,11 +156,13 @@ class SAO(Stage):
             raise ValueError(f"input 'mip' is a chain over {chain.shape}, expected "
                              f"{height}x{width}")
         levels = min(params.max_mip_level + 1, chain.levels)
-        offsets = np.array(chain.level_offsets[:levels], dtype=np.int32)
+        shapes = chain.level_shapes[:levels]           # rows: offsets, widths, heights
+        info = np.array([chain.level_offsets[:levels], [w for _, w in shapes],
+                         [h for h, _ in shapes]], dtype=np.int32)
         taps, spins = sao_tables(params)
         tbuf = Image.from_host(taps).device_buffer(ctx)
         sbuf = Image.from_host(spins).device_buffer(ctx)
-        ibuf, event = ctx.device.upload(offsets)
+        ibuf, event = ctx.device.upload(info)
         ctx.record_transfer(event)
         out = ctx.alloc((height, width))
         kern = ctx.device.kernel(KERNEL_FILE, "sao", {
