@@ -133,6 +133,9 @@ __kernel void sao(__global const float* restrict depth,
 #endif
     const float bd = bias * d;
 
+    /* r(column c) = c gx + hx, r(row i) = hy - i gy: dn_ray_x/y as multiply-adds */
+    const float gx = 2.0f * at / (float)width, hx = at / (float)width - at;
+    const float gy = 2.0f * t / (float)height, hy = t - t / (float)height;
     float sum = 0.0f;
 #if SAMPLES <= 128
 #pragma unroll
@@ -168,7 +171,8 @@ __kernel void sao(__global const float* restrict depth,
         const int valid = on & dn_valid(z0);
         const float z = valid ? z0 : d;
         /* Q at the tap pixel's centre */
-        const float qx = dn_ray_x(tj, width, at) * z, qy = dn_ray_y(ti, height, t) * z;
+        /* r(tap) by multiply-adds: dn_ray_x/y's divisions, per tap, cost more than the rest */
+        const float qx = ((float)tj * gx + hx) * z, qy = (hy - (float)ti * gy) * z;
         const float vx = qx - cx, vy = qy - cy, vz = d - z;     /* v = Q - C, Q.z = -z */
         const float vv = vx * vx + vy * vy + vz * vz;
         const float vn0 = vx * nx + vy * ny + vz * nz - bd;
