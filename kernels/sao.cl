@@ -9,8 +9,7 @@
  *     alpha_k = (k + 1/2) / SAMPLES,  theta_k = 2 pi TURNS alpha_k + phi(i, j),
  *     tap pixel = (i, j) + trunc(alpha_k R_px (sin theta_k, cos theta_k))  (row, column),
  * with R_px = min(disk_scale / d, 1e6) the radius projected at C (disk_scale = radius H /
- * (2 t)) and
- * phi the pixel's spin: one of SPIN_COUNT evenly spaced angles, picked by a hash of
+ * (2 t)) and phi the pixel's spin: one of SPIN_COUNT evenly spaced angles, picked by a hash of
  * (seed, pixel) (sampling.h). The tap's depth z is read from the depth MIP chain at level
  *     m = clamp(floor(log2(alpha_k R_px)) - LOG_MAX_OFFSET, 0, LEVELS - 1)
  * (texel (row >> m, column >> m), clamped to the level), and Q = z r(tap pixel) is its
@@ -29,13 +28,17 @@
  *
  * Written for PoCL's CPU work-group vectoriser as well as GPUs (as ssao.cl): the tap loop
  * has a compile-time trip count and is unrolled; each work-item runs straight-line code
- * (off-image, background and level choices are computed and selected; loads are masked at
- * clamped indices); no OpenCL builtin is called on x86 CPU compilers (1/sqrt via
- * depth_normals.h's DN_RSQRT; trunc is the int conversion of a clamped float; floor(log2)
- * is read from the float's exponent bits). PoCL runs LLVM's SLP vectoriser on each work-item
- * first, and a short vector it makes stops the work-group vectoriser; so nothing invites it:
- * the tap table is (cos, alpha, sin) triples (neither consecutive taps' values nor a tap's
- * cos and sin are adjacent), the per-pixel tables are rows, and no integer sums over taps.
+ * (off-image, background and level choices are selected; the one conditional is the tap's
+ * depth load); no OpenCL builtin is called on x86 CPU compilers (1/sqrt via depth_normals.h's
+ * DN_RSQRT; trunc is the int conversion of a float bounded by the 1e6 cap; floor(log2) is
+ * read from the float's exponent bits). PoCL first runs LLVM's SLP vectoriser on each
+ * work-item's code, and any short vector it makes there stops the work-group vectoriser
+ * (checked by tests/test_sao.py on PoCL). So nothing here invites it: the tap table is
+ * (cos, alpha, sin) triples (neither consecutive taps' values nor a tap's cos and sin are
+ * adjacent), per-pixel tables are rows, no & chain of compares or integer sum repeats per
+ * tap (those are reductions SLP packs across the taps), no nested clamps, and the tap's
+ * depth load sits under `if (on)` (an unconditional load at a computed index, one per tap,
+ * is packed into a single gather across taps).
  * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded to it,
  * so the kernel bounds-checks (x = column j < width, y = row i < height). No local memory.
  *

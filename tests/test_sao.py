@@ -406,3 +406,48 @@ class TestPackagedGraph:
                            overrides={"sao.radius": 1.5})
         assert res2.outputs["ao_raw"][mask].mean() < res.outputs["ao_raw"][mask].mean()
         assert math.isclose(res2.report["stages"][2]["params"]["radius"], 1.5)
+
+
+# --------------------------------------------------------------------------------------
+VECTORISE_SCRIPT = r"""
+import sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from conftest import synthetic_gbuffer
+from test_sao import kernel_normals
+from clao.device import get_device
+from clao.stages.depth_mip import depth_mip
+from clao.stages.sao import sao, sao_blur
+dev = get_device(sys.argv[2])
+gb, view = synthetic_gbuffer(40, 24)
+sao(gb["depth"], view, device=dev)
+sao(gb["depth"], view, normal=gb["normal"], device=dev, preset="high", falloff="smooth",
+    contrast=2)
+sao_blur(gb["depth"], gb["depth"], axis="y", device=dev)
+depth_mip(gb["depth"], device=dev)
+kernel_normals(gb["depth"], view, dev)
+"""
+
+
+def test_pocl_vectorises_every_kernel(device):
+    """PoCL's work-group vectoriser takes every loop of sao.cl (medium from depth; high
+    with normals, smooth falloff, contrast 2), sao_blur.cl, depth_mip.cl and
+    depth_normals.cl: a kernel it
+    cannot vectorise runs several times slower on the CPU. Read from PoCL's own remarks
+    (POCL_VECTORIZER_REMARKS), with its kernel cache off so that everything is compiled."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    if "portable computing language" not in device.info()["platform"].lower():
+        pytest.skip("PoCL's vectoriser remarks only")
+    pi, di = next((pi, di) for pi, di, _, d in __import__("clao.device").device.all_devices()
+                  if d.int_ptr == device.cl_device.int_ptr)
+    env = dict(os.environ, POCL_KERNEL_CACHE="0", POCL_VECTORIZER_REMARKS="1")
+    out = subprocess.run([sys.executable, "-c", VECTORISE_SCRIPT, str(Path(__file__).parent),
+                          f"{pi}:{di}"], env=env, capture_output=True, text=True, timeout=600)
+    log = out.stdout + out.stderr
+    assert out.returncode == 0, log[-3000:]
+    assert "vectorized loop" in log, "PoCL printed no vectoriser remarks"
+    assert "loop not vectorized" not in log, \
+        "PoCL did not vectorise a kernel: " + log[log.index("loop not vectorized") - 300:][:600]
