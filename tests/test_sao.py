@@ -188,6 +188,24 @@ class TestAgainstTwin:
         assert_close_to_twin(out["ao"], ref, "demo scene")
         assert (ref < 0.9).mean() > 0.01            # the comparison covers occluded pixels
 
+    @pytest.mark.parametrize("mesh, camera, radius", [
+        ("cornell_box.obj", {"position": [0.0, 1.0, 3.9], "look_at": [0.0, 1.0, 0.0],
+                             "fov_y": 39}, 0.5),
+        ("spot.obj", {"position": [1.6, 0.6, 2.2], "look_at": [0.0, 0.0, 0.0],
+                      "fov_y": 45}, 0.2)])
+    def test_real_meshes(self, device, shared_scenes, mesh, camera, radius):
+        scene = scene_from_dict({"camera": camera, "objects": [
+            {"mesh": str(shared_scenes / mesh)},
+            {"primitive": "plane", "size": [20, 20],          # the cow stands on it
+             "transform": {"translate": [0, -0.737 if mesh == "spot.obj" else 0, 0]}}]})
+        out = render_sao(scene, device, size=(80, 60), seed=6, radius=radius)
+        view = View(80, 60, scene.camera.fov_y)
+        d = out["gbuffer.depth"]
+        assert np.isfinite(d).mean() > 0.2
+        ref = twin(d, view, SAOParams(seed=6, radius=radius))
+        assert_close_to_twin(out["ao"], ref, mesh)
+        assert (ref < 0.95).mean() > 0.005, "the mesh shows no occlusion at this radius"
+
     def test_derived_seed_matches(self, device):
         import zlib
         gb, view = random_depth_gbuffer(seed=3)
