@@ -194,10 +194,11 @@ class TestAgainstTwin:
         ("spot.obj", {"position": [1.6, 0.6, 2.2], "look_at": [0.0, 0.0, 0.0],
                       "fov_y": 45}, 0.2)])
     def test_real_meshes(self, device, shared_scenes, mesh, camera, radius):
-        scene = scene_from_dict({"camera": camera, "objects": [
-            {"mesh": str(shared_scenes / mesh)},
-            {"primitive": "plane", "size": [20, 20],          # the cow stands on it
-             "transform": {"translate": [0, -0.737 if mesh == "spot.obj" else 0, 0]}}]})
+        objects = [{"mesh": str(shared_scenes / mesh)}]
+        if mesh == "spot.obj":                          # a floor the cow stands on
+            objects.append({"primitive": "plane", "size": [20, 20],
+                            "transform": {"translate": [0, -0.737, 0]}})
+        scene = scene_from_dict({"camera": camera, "objects": objects})
         out = render_sao(scene, device, size=(80, 60), seed=6, radius=radius)
         view = View(80, 60, scene.camera.fov_y)
         d = out["gbuffer.depth"]
