@@ -129,7 +129,11 @@ outputs: {ao: sao.ao}
         real = Port.nbytes
         monkeypatch.setattr(Port, "nbytes", lambda self, ww, hh: 50 * real(self, ww, hh)
                             if self.kind == "mip" else real(self, ww, hh))
-        peak, _ = make_plan(graph, ["ao_raw"]).peak_image_bytes(w, h)
+        scene = clao.scene.scene_from_dict(PLANE_SCENE)
+        # what the run's memory check counts: images at their peak (the chain at 50x its
+        # size) plus the stages' scratch and the scene's triangles
+        peak = make_plan(graph, ["ao_raw"]).memory_needed(graph.validated_params(), w, h,
+                                                          scene.triangle_count).device
         monkeypatch.setattr(type(device), "memory_limits", lambda self: (peak - 4, 1 << 40))
         with pytest.raises(DeviceMemoryError, match="device memory"):
             clao.render(clao.scene.scene_from_dict(PLANE_SCENE), graph, device=device,
