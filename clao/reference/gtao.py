@@ -1,0 +1,82 @@
+"""Numpy float64 reference of `kernels/gtao.cl` (GTAO, Jimenez et al. 2016).
+
+Vectorised over pixels, loops over slices and steps exactly as the kernel; feed it the
+kernel's own noise tables (`clao.reference.noise.slice_directions`, `step_jitter`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .common import is_background, safe_normalize
+from .horizon import horizon_search, slice_arc, slice_normal
+from .noise import per_pixel
+from .projection import focal_px, search_extent_px, slice_screen_direction, view_basis, \
+    view_vector
+
+GTAO_MIN_PX = 1.3      # gtao.cl
+
+
+def falloff_coefficients(radius: float, falloff: bool, falloff_range: float = 0.615):
+    """(mul, add) of XeGTAO's distance weight clamp01(|D| mul + add); (0, 1) = hard cut."""
+    if not falloff:
+        return 0.0, 1.0
+    rng = falloff_range * radius
+    start = radius - rng
+    return -1.0 / rng, start / rng + 1.0
+
+
+def multibounce(ao: np.ndarray, albedo: np.ndarray) -> np.ndarray:
+    """Jimenez's cubic fit of multiple bounces from the albedo's luminance."""
+    lum = albedo @ np.array([0.2126, 0.7152, 0.0722])
+    a = 2.0404 * lum - 0.3324
+    b = -4.7951 * lum + 0.6417
+    c = 2.7552 * lum + 0.6903
+    return np.clip(np.maximum(ao, ((ao * a + b) * ao + c) * ao), 0.0, 1.0)
+
+
+def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
+                   falloff=True, falloff_range=0.615, albedo=None, power=2,
+                   min_px=GTAO_MIN_PX, return_slices=False):
+    """Accessibility (H, W) float64 as `gtao.cl` computes it.
+
+    Args:
+        position, normal: (H, W, 3) view space; depth (H, W), +inf at background.
+        view: the camera (`width`, `height`, `fov_y`).
+        dirs: (64, 64, S, 2) slice directions; jitter: (64, 64) tap offsets.
+        radius: world units; steps: taps per side per slice.
+        falloff: XeGTAO's distance falloff, else a hard cut at `radius`.
+        albedo: (H, W, 3) to apply the multi-bounce fit; None for none.
+        return_slices: also return the per-slice |n_p| a_hat, (S, H, W).
+    """
+    p = np.asarray(position, np.float64)
+    d = np.asarray(depth, np.float64)
+    height, width = d.shape
+    n = safe_normalize(np.asarray(normal, np.float64), [0.0, 0.0, 1.0])
+    v = view_vector(p)
+    e1, e2 = view_basis(v)
+    bg = is_background(d)
+    extent = search_extent_px(radius, np.where(bg, 1.0, d), focal_px(view), width + height)
+    x0 = np.arange(width)[None, :] + 0.5 + np.zeros((height, 1))
+    y0 = np.arange(height)[:, None] + 0.5 + np.zeros((1, width))
+    dirs_px = per_pixel(np.asarray(dirs, np.float64), height, width)
+    jit = per_pixel(np.asarray(jitter, np.float64), height, width)
+    mul, add = falloff_coefficients(radius, falloff, falloff_range)
+    nv = (n * v).sum(-1)
+    slices = []
+    for s in range(dirs_px.shape[2]):
+        o = dirs_px[..., s, 0:1] * e1 + dirs_px[..., s, 1:2] * e2
+        u = slice_screen_direction(o, v)
+        npl, cosg, sing = slice_normal(nv, (n * o).sum(-1))
+        args = (extent, jit, steps, power, min_px, p, v, sing, radius, mul, add)
+        c2 = horizon_search(p, d, x0, y0, u[..., 0], u[..., 1], 1.0, *args)
+        c1 = horizon_search(p, d, x0, y0, u[..., 0], u[..., 1], -1.0, *args)
+        h2, h1 = np.arccos(np.clip(c2, -1, 1)), -np.arccos(np.clip(c1, -1, 1))
+        s2, s1 = np.sqrt(np.maximum(1 - c2 * c2, 0)), -np.sqrt(np.maximum(1 - c1 * c1, 0))
+        slices.append(npl * (slice_arc(h1, c1, s1, cosg, sing)
+                             + slice_arc(h2, c2, s2, cosg, sing)))
+    slices = np.array(slices)
+    ao = np.clip(slices.mean(0), 0.0, 1.0)
+    if albedo is not None:
+        ao = multibounce(ao, np.asarray(albedo, np.float64))
+    ao = np.where(bg, 1.0, ao)
+    return (ao, slices) if return_slices else ao

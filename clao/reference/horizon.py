@@ -1,0 +1,66 @@
+"""Numpy float64 twins of `kernels/horizon.h`: the normal in a slice, taps along a slice,
+GTAO's horizon search and the cosine-weighted slice integral. Vectorised over pixels."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def slice_normal(nv: np.ndarray, no: np.ndarray):
+    """(|n_p|, cos g, sin g) from n.V and n.o; cos g clamped to [0, 1]."""
+    l2 = nv * nv + no * no
+    ok = l2 > 1e-30
+    length = np.sqrt(np.where(ok, l2, 0.0))
+    c = np.clip(np.where(ok, nv / np.where(ok, length, 1.0), 1.0), 0.0, 1.0)
+    s = np.sqrt(1.0 - c * c)
+    return length, c, np.where(no < 0, -s, s)
+
+
+def horizon_tap(position: np.ndarray, depth: np.ndarray, x0, y0, ux, uy, off, p):
+    """(D = Q - P (..., 3), |D|^2, valid) for the tap `off` pixels along (ux, uy)."""
+    height, width = depth.shape
+    x = x0 + ux * off
+    y = y0 + uy * off
+    on = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+    tj = np.minimum(np.floor(np.where(on, x, 0.0)), width - 1).astype(np.int64)
+    ti = np.minimum(np.floor(np.where(on, y, 0.0)), height - 1).astype(np.int64)
+    dq = depth[ti, tj]
+    d = position[ti, tj] - p
+    d2 = (d * d).sum(-1)
+    ok = on & (dq < np.inf) & (dq > 0) & (d2 > 1e-30) & (d2 < np.inf)
+    return np.where(ok[..., None], d, 0.0), np.where(ok, d2, 0.0), ok
+
+
+def tap_offset_px(k: int, steps: int, jitter, extent, power: int, min_px: float):
+    s = (k + jitter) / steps
+    return (s * s if power == 2 else s) * extent + min_px
+
+
+def slice_arc(h, c, s, cosg, sing):
+    """F(h) = int_0^h cos(t - g)|sin t| dt (positive for h < 0 too), from c = cos h, s = sin h."""
+    return 0.5 * (cosg * (1.0 - c * c) - s * c * sing + h * sing)
+
+
+def slice_arc_angle(h, g):
+    """The same F(h) from the angles: 1/4 [-cos(2h - g) + cos g + 2 h sin g]."""
+    return 0.25 * (-np.cos(2 * h - g) + np.cos(g) + 2 * h * np.sin(g))
+
+
+def slice_integral(h1, h2, g):
+    """GTAO's a-hat: int_{h1}^{h2} cos(t - g) |sin t| dt for h1 <= 0 <= h2."""
+    return slice_arc_angle(h1, g) + slice_arc_angle(h2, g)
+
+
+def horizon_search(position, depth, x0, y0, ux, uy, side, extent, jitter, steps, power,
+                   min_px, p, v, sing, radius, falloff_mul, falloff_add):
+    """GTAO's largest horizon cosine along one side of a slice (horizon.h)."""
+    lo = -side * sing
+    best = lo.copy()
+    for k in range(steps):
+        off = tap_offset_px(k, steps, jitter, extent, power, min_px)
+        d, d2, ok = horizon_tap(position, depth, x0, y0, side * ux, side * uy, off, p)
+        inv = 1.0 / np.sqrt(np.where(ok, d2, 1.0))
+        hc = (d * v).sum(-1) * inv
+        w0 = np.sqrt(d2) * falloff_mul + falloff_add
+        w = np.where(ok & (d2 <= radius * radius), np.clip(w0, 0.0, 1.0), 0.0)
+        best = np.maximum(best, lo + (hc - lo) * w)
+    return best

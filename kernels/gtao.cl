@@ -1,0 +1,125 @@
+/* gtao.cl — ground-truth ambient occlusion (Jimenez et al. 2016), stage `ao.gtao`.
+ *
+ * Per pixel p (view-space position P, unit normal n, depth d) with V = -P/|P|:
+ * SLICES slices with azimuths psi_s about V (noise.h tables, uniform in azimuth about V in
+ * the basis of projection.h, so off-axis pixels are not biased), o_s = cos psi e1 + sin psi e2.
+ * Along each slice's screen direction, STEPS taps per side (horizon.h, XeGTAO's squared
+ * distribution plus 1.3 px, up to the extent radius f/(d - radius) pixels: the search reaches
+ * occluders nearer the camera than P) give the horizons h1 <= 0 <= h2 from V, starting at
+ * the normal's half-circle edges (so h1 >= g - pi/2, h2 <= g + pi/2). Taps farther than
+ * `radius` from P never occlude; FALLOFF blends nearer ones towards the edge as XeGTAO does
+ * (falloff_mul, falloff_add; 0 and 1 for a hard cut). Then
+ *     a_hat = F(h1) + F(h2),  F(h) = 1/4 [-cos(2h - g) + cos g + 2 h sin g]
+ *     AO = clamp((1/SLICES) sum_s |n_p| a_hat, 0, 1)
+ * MULTIBOUNCE = 1 applies Jimenez's cubic fit with the albedo's luminance a:
+ *     AO' = max(AO, ((AO x + y) AO + z) AO), x = 2.0404a - 0.3324, y = -4.7951a + 0.6417,
+ *     z = 2.7552a + 0.6903.
+ * Background pixels (depth +inf or not > 0) get exactly 1.
+ *
+ * Compile-time defines: SLICES, STEPS (>= 1), FALLOFF (0/1, documents the hard cut),
+ * MULTIBOUNCE (0/1). The loops have compile-time trip counts; no OpenCL builtin is called
+ * on x86 CPU compilers (acos and sqrt via horizon.h / projection.h), so PoCL vectorises
+ * across work-items. Work-group: any 2-D shape (LOCAL_2D = 16x8); the global size is padded,
+ * so the kernel bounds-checks (x = column j < width, y = row i < height). No local memory.
+ *
+ * Buffers (row-major, row 0 = top):
+ *   position float[H*W*3], normal float[H*W*3] (packed float3, view space), depth float[H*W]
+ *   albedo   float[H*W*3] (read only with MULTIBOUNCE; any buffer otherwise)
+ *   dirs     float[64*64*SLICES*2], jitter float[64*64] (noise.h)
+ *   ao       float[H*W] out
+ * Scalars: width, height, at = aspect tan(fov/2), t = tan(fov/2), radius (world units),
+ *   falloff_mul, falloff_add.
+ */
+#include "common.h"
+#include "projection.h"
+#include "noise.h"
+#include "horizon.h"
+
+#ifndef SLICES
+#define SLICES 3
+#endif
+#ifndef STEPS
+#define STEPS 3
+#endif
+#ifndef FALLOFF
+#define FALLOFF 1
+#endif
+#ifndef MULTIBOUNCE
+#define MULTIBOUNCE 0
+#endif
+#define GTAO_MIN_PX 1.3f
+
+__kernel void gtao(__global const float* restrict position,
+                   __global const float* restrict normal,
+                   __global const float* restrict depth,
+                   __global const float* restrict albedo,
+                   __global const float* restrict dirs,
+                   __global const float* restrict jitter,
+                   __global float* restrict ao,
+                   int width, int height, float at, float t, float radius,
+                   float falloff_mul, float falloff_add)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= width || i >= height) return;
+    const int idx = i * width + j;
+    const float d = depth[idx];
+    const int fg = (d < INFINITY) & (d > 0.0f);
+
+    const float px = position[3 * idx], py = position[3 * idx + 1], pz = position[3 * idx + 2];
+    float nx = normal[3 * idx], ny = normal[3 * idx + 1], nz = normal[3 * idx + 2];
+    {   /* n = safe_normalize(n, +z) */
+        const float l2 = nx * nx + ny * ny + nz * nz;
+        const int ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
+        const float s = CLAO_RSQRT(ok ? l2 : 1.0f);
+        nx = ok ? nx * s : 0.0f;
+        ny = ok ? ny * s : 0.0f;
+        nz = ok ? nz * s : 1.0f;
+    }
+    float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
+    view_vector(px, py, pz, &vx, &vy, &vz);
+    view_basis(vx, vy, vz, &e1x, &e1y, &e1z, &e2x, &e2y, &e2z);
+    const float f_px = 0.5f * (float)height / t;
+    const float extent = search_extent_px(radius, fg ? d : 1.0f, f_px,
+                                          (float)(width + height));
+    const float x0 = (float)j + 0.5f, y0 = (float)i + 0.5f;
+    const int ni = noise_index(i, j);
+    const float jit = jitter[ni];
+    const float radius2 = radius * radius;
+    const float nv = nx * vx + ny * vy + nz * vz;
+
+    float vis = 0.0f;
+#if SLICES <= 16
+#pragma unroll
+#endif
+    for (int s = 0; s < SLICES; ++s) {
+        const float cp = dirs[2 * (ni * SLICES + s)], sp = dirs[2 * (ni * SLICES + s) + 1];
+        const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
+        float ux, uy;
+        slice_screen_direction(ox, oy, oz, vx, vy, vz, &ux, &uy);
+        float npl, cosg, sing;
+        slice_normal(nv, nx * ox + ny * oy + nz * oz, &npl, &cosg, &sing);
+        const float c2 = horizon_search(position, depth, width, height, x0, y0, ux, uy, 1.0f,
+                                        extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz,
+                                        vx, vy, vz, sing, radius2, falloff_mul, falloff_add);
+        const float c1 = horizon_search(position, depth, width, height, x0, y0, ux, uy, -1.0f,
+                                        extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz,
+                                        vx, vy, vz, sing, radius2, falloff_mul, falloff_add);
+        const float h2 = clao_acos(c2), h1 = -clao_acos(c1);
+        const float s2 = CLAO_SQRT(CLAO_MAX(1.0f - c2 * c2, 0.0f));
+        const float s1 = -CLAO_SQRT(CLAO_MAX(1.0f - c1 * c1, 0.0f));
+        vis += npl * (slice_arc(h1, c1, s1, cosg, sing) + slice_arc(h2, c2, s2, cosg, sing));
+    }
+    float a = CLAO_CLAMP01(vis / (float)SLICES);
+#if MULTIBOUNCE
+    {
+        const float lum = 0.2126f * albedo[3 * idx] + 0.7152f * albedo[3 * idx + 1]
+                        + 0.0722f * albedo[3 * idx + 2];
+        const float ca = 2.0404f * lum - 0.3324f, cb = -4.7951f * lum + 0.6417f;
+        const float cc = 2.7552f * lum + 0.6903f;
+        const float m = ((a * ca + cb) * a + cc) * a;
+        a = CLAO_CLAMP01(CLAO_MAX(a, m));
+    }
+#endif
+    ao[idx] = fg ? a : 1.0f;
+}
