@@ -99,10 +99,10 @@ __kernel void gtao(__global const float* restrict position,
         slice_screen_direction(ox, oy, oz, vx, vy, vz, &ux, &uy);
         float npl, cosg, sing;
         slice_normal(nv, nx * ox + ny * oy + nz * oz, &npl, &cosg, &sing);
-        const float c2 = horizon_search(position, depth, width, height, x0, y0, ux, uy, 1.0f,
+        const float c2 = horizon_search(position, normal, depth, width, height, at, t, x0, y0, ux, uy, 1.0f,
                                         extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz,
                                         vx, vy, vz, sing, radius2, falloff_mul, falloff_add);
-        const float c1 = horizon_search(position, depth, width, height, x0, y0, ux, uy, -1.0f,
+        const float c1 = horizon_search(position, normal, depth, width, height, at, t, x0, y0, ux, uy, -1.0f,
                                         extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz,
                                         vx, vy, vz, sing, radius2, falloff_mul, falloff_add);
         const float h2 = clao_acos(c2), h1 = -clao_acos(c1);

@@ -7,8 +7,8 @@
  * n_p = |n_p| (cos g V + sin g o); g is clamped to [-pi/2, pi/2] (cos g >= 0), as XeGTAO
  * does, so the normal's half-circle in the slice is theta in [g - pi/2, g + pi/2].
  *
- * A tap is the G-buffer position Q at the pixel `off` pixels from p along the slice's
- * screen direction (nearest pixel; off-screen and background taps are invalid). Its
+ * A tap is the surface point Q seen `off` pixels from p along the slice's screen direction
+ * (see horizon_tap; off-screen and background taps are invalid). Its
  * horizon cosine is cos theta = (D . V) / |D| with D = Q - P; for HBAO the same number is
  * the sine of the elevation above the plane perpendicular to V.
  *
@@ -52,21 +52,36 @@ inline void slice_normal(float nv, float no, float* npl, float* cosg, float* sin
 }
 
 /* The tap `off` pixels from the pixel centre (x0, y0) along (ux, uy): returns 1 where it is
- * on screen and on geometry, with D = Q - P and |D|^2 (0 where invalid). */
+ * on screen and on geometry, with D = Q - P and |D|^2 (0 where invalid). Q is where the
+ * tap's own view ray (through its continuous screen position, so exactly in the slice
+ * plane) meets the tangent plane of the nearest pixel (position Q0, normal m):
+ * Q = lam r, r = ((2x/W - 1) at, (1 - 2y/H) t, -1), lam = (m.Q0)/(m.r). This is exact on
+ * planes, where the pixel's own Q0 (off the slice plane by up to half a pixel) makes a
+ * plane occlude itself. Where the plane is edge-on to the ray (m.r > -1e-6) or lam leaves
+ * [d0/2, 2 d0] (d0 the pixel's depth: a silhouette), Q = Q0. */
 inline int horizon_tap(__global const float* restrict position,
+                       __global const float* restrict normal,
                        __global const float* restrict depth, int width, int height,
-                       float x0, float y0, float ux, float uy, float off,
+                       float at, float t, float x0, float y0, float ux, float uy, float off,
                        float px, float py, float pz,
                        float* dx, float* dy, float* dz, float* dist2) {
     const float x = x0 + ux * off, y = y0 + uy * off;
-    const int on = (x >= 0.0f) & (x < (float)width) & (y >= 0.0f) & (y < (float)height);
+    const float fw = (float)width, fh = (float)height;
+    const int on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
     const int tj0 = (int)(on ? x : 0.0f), ti0 = (int)(on ? y : 0.0f);   /* floor: >= 0 */
     const int tj = tj0 < width - 1 ? tj0 : width - 1;
     const int ti = ti0 < height - 1 ? ti0 : height - 1;
     const int tap = ti * width + tj;
     const float dq = depth[tap];
     const float qx = position[3 * tap], qy = position[3 * tap + 1], qz = position[3 * tap + 2];
-    const float ex = qx - px, ey = qy - py, ez = qz - pz;
+    const float mx = normal[3 * tap], my = normal[3 * tap + 1], mz = normal[3 * tap + 2];
+    const float rx = (2.0f * x / fw - 1.0f) * at, ry = (1.0f - 2.0f * y / fh) * t;
+    const float mr = mx * rx + my * ry - mz;
+    const float lam = (mx * qx + my * qy + mz * qz) / (mr < -1e-6f ? mr : -1.0f);
+    const int plane = (mr < -1e-6f) & (lam >= 0.5f * dq) & (lam <= 2.0f * dq);
+    const float sx = plane ? lam * rx : qx, sy = plane ? lam * ry : qy;
+    const float sz = plane ? -lam : qz;
+    const float ex = sx - px, ey = sy - py, ez = sz - pz;
     const float e2 = ex * ex + ey * ey + ez * ez;
     const int ok = on & (dq < INFINITY) & (dq > 0.0f) & (e2 > 1e-30f) & (e2 < INFINITY);
     *dx = ok ? ex : 0.0f;
@@ -98,7 +113,9 @@ inline float slice_arc(float h, float c, float s, float cosg, float sing) {
  * tap blended towards lo by its distance weight w (XeGTAO: lerp(lo, cos, w)); w is
  * clamp01(|D| falloff_mul + falloff_add) within `radius` of P and 0 beyond. */
 inline float horizon_search(__global const float* restrict position,
+                            __global const float* restrict normal,
                             __global const float* restrict depth, int width, int height,
+                            float at, float t,
                             float x0, float y0, float ux, float uy, float side,
                             float extent, float jitter, int steps, int power, float min_px,
                             float px, float py, float pz, float vx, float vy, float vz,
@@ -108,7 +125,7 @@ inline float horizon_search(__global const float* restrict position,
     for (int k = 0; k < steps; ++k) {
         const float off = tap_offset_px(k, steps, jitter, extent, power, min_px);
         float dx, dy, dz, d2;
-        const int ok = horizon_tap(position, depth, width, height, x0, y0, side * ux,
+        const int ok = horizon_tap(position, normal, depth, width, height, at, t, x0, y0, side * ux,
                                    side * uy, off, px, py, pz, &dx, &dy, &dz, &d2);
         const float inv = CLAO_RSQRT(ok ? d2 : 1.0f);
         const float hc = (dx * vx + dy * vy + dz * vz) * inv;

@@ -15,16 +15,26 @@ def slice_normal(nv: np.ndarray, no: np.ndarray):
     return length, c, np.where(no < 0, -s, s)
 
 
-def horizon_tap(position: np.ndarray, depth: np.ndarray, x0, y0, ux, uy, off, p):
-    """(D = Q - P (..., 3), |D|^2, valid) for the tap `off` pixels along (ux, uy)."""
+def horizon_tap(position, normal, depth, view_args, x0, y0, ux, uy, off, p):
+    """(D = Q - P (..., 3), |D|^2, valid) for the tap `off` pixels along (ux, uy); Q on the
+    tap's own view ray and the nearest pixel's tangent plane (horizon.h)."""
     height, width = depth.shape
+    at, t = view_args
     x = x0 + ux * off
     y = y0 + uy * off
     on = (x >= 0) & (x < width) & (y >= 0) & (y < height)
     tj = np.minimum(np.floor(np.where(on, x, 0.0)), width - 1).astype(np.int64)
     ti = np.minimum(np.floor(np.where(on, y, 0.0)), height - 1).astype(np.int64)
     dq = depth[ti, tj]
-    d = position[ti, tj] - p
+    q0 = position[ti, tj]
+    m = normal[ti, tj]
+    r = np.stack([(2 * x / width - 1) * at, (1 - 2 * y / height) * t, -np.ones_like(x)], -1)
+    mr = (m * r).sum(-1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        lam = (m * q0).sum(-1) / np.where(mr < -1e-6, mr, -1.0)
+        plane = (mr < -1e-6) & (lam >= 0.5 * dq) & (lam <= 2.0 * dq)
+    q = np.where(plane[..., None], lam[..., None] * r, q0)
+    d = q - p
     d2 = (d * d).sum(-1)
     ok = on & (dq < np.inf) & (dq > 0) & (d2 > 1e-30) & (d2 < np.inf)
     return np.where(ok[..., None], d, 0.0), np.where(ok, d2, 0.0), ok
@@ -50,14 +60,15 @@ def slice_integral(h1, h2, g):
     return slice_arc_angle(h1, g) + slice_arc_angle(h2, g)
 
 
-def horizon_search(position, depth, x0, y0, ux, uy, side, extent, jitter, steps, power,
+def horizon_search(position, normal, depth, view_args, x0, y0, ux, uy, side, extent, jitter, steps, power,
                    min_px, p, v, sing, radius, falloff_mul, falloff_add):
     """GTAO's largest horizon cosine along one side of a slice (horizon.h)."""
     lo = -side * sing
     best = lo.copy()
     for k in range(steps):
         off = tap_offset_px(k, steps, jitter, extent, power, min_px)
-        d, d2, ok = horizon_tap(position, depth, x0, y0, side * ux, side * uy, off, p)
+        d, d2, ok = horizon_tap(position, normal, depth, view_args, x0, y0, side * ux, side * uy,
+                                off, p)
         inv = 1.0 / np.sqrt(np.where(ok, d2, 1.0))
         hc = (d * v).sum(-1) * inv
         w0 = np.sqrt(d2) * falloff_mul + falloff_add

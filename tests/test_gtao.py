@@ -1,0 +1,211 @@
+"""`ao.gtao`: presets, the float64 twin, the slice integral, invariants, ordering and
+convergence to `ao.rtao`, on every OpenCL device.
+
+Twin tolerance: kernel (float32) and twin (float64) can disagree about a tap that lands
+within rounding of a pixel edge or of the radius cut; one such flip moves one slice's
+horizon, so AO by at most 2/slices. At most 1% of pixels may differ by more than 1e-4.
+
+Convergence (issue 9): on height fields seen from above (a wall, a slot between walls),
+with fine sampling, the falloff off and every occluder on screen, GTAO's cosine-weighted
+slice integral is exact, so it must match `ao.rtao` (cosine, max_distance = radius).
+Checked over the floor pixels whose search disc is on screen: |mean error| <= 0.01 and
+mean absolute error <= 0.02 (rtao's own noise at 1024 rays: se <= 0.016 a pixel).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import synthetic_gbuffer
+from pydantic import ValidationError
+from scipy.integrate import quad
+from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
+    slot_from_above, wall
+from test_ssao import random_gbuffer
+
+from clao.reference.gtao import gtao_reference, multibounce
+from clao.reference.horizon import slice_arc, slice_arc_angle, slice_integral
+from clao.stages import get_stage
+from clao.stages.base import param_roles, tuning_space
+from clao.stages.gtao import PRESETS, GTAOParams, gtao, noise_tables, taps_per_pixel
+
+
+def run(device, gb, view, **params):
+    return gtao(gb["position"], gb["normal"], gb["depth"], view, device=device,
+                albedo=gb.get("albedo"), **params)
+
+
+def reference(gb, view, seed, radius=0.5, quality="high", slices=None, steps=None,
+              falloff=True, albedo=None, **kw):
+    s, k = GTAOParams(quality=quality, slices=slices, steps=steps).slice_steps()
+    dirs, jitter = noise_tables(s, seed)
+    return gtao_reference(gb["position"], gb["normal"], gb["depth"], view, dirs, jitter,
+                          radius, steps=k, falloff=falloff, albedo=albedo, **kw)
+
+
+def assert_close(ao, ref, slices, note=""):
+    diff = np.abs(ao.astype(np.float64) - ref)
+    assert (diff > 1e-4).mean() <= 0.01, f"{(diff > 1e-4).sum()} pixels differ > 1e-4 {note}"
+    assert diff.max() <= 2.0 / slices + 1e-6, f"max diff {diff.max()} {note}"
+
+
+class TestGTAOParams:
+    def test_registered(self):
+        cls = get_stage("ao.gtao")
+        assert set(cls.inputs) == {"position", "normal", "depth", "albedo"}
+        assert cls.inputs["albedo"].optional and set(cls.outputs) == {"ao"}
+
+    def test_presets(self):
+        assert PRESETS == {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (9, 3)}
+        assert [taps_per_pixel(*PRESETS[q]) for q in PRESETS] == [4, 8, 18, 54]
+        assert GTAOParams(quality="ultra", steps=5).slice_steps() == (9, 5)
+
+    def test_roles(self):
+        assert param_roles(GTAOParams) == {"radius": "ao_radius", "seed": "seed"}
+        space = tuning_space(GTAOParams)
+        assert "radius" not in space and space["quality"]["choices"] == list(PRESETS)
+
+    @pytest.mark.parametrize("bad", [{"radius": 0.0}, {"slices": 0}, {"steps": 0},
+                                     {"quality": "epic"}, {"falloff_range": 0.0},
+                                     {"radius": float("inf")}, {"colour": 1}])
+    def test_rejected(self, bad):
+        with pytest.raises(ValidationError):
+            GTAOParams(**bad)
+
+
+class TestSliceIntegral:
+    def test_against_quadrature(self):
+        rng = np.random.default_rng(1)
+        for _ in range(200):
+            g = rng.uniform(-math.pi / 2, math.pi / 2)
+            h1 = rng.uniform(g - math.pi / 2, 0.0)
+            h2 = rng.uniform(0.0, g + math.pi / 2)
+            exact = quad(lambda t: math.cos(t - g) * abs(math.sin(t)), h1, h2,
+                         points=[0.0])[0]
+            assert slice_integral(h1, h2, g) == pytest.approx(exact, abs=1e-10)
+            for h in (h1, h2):      # the kernel's (cos h, sin h) form of F(h)
+                assert slice_arc(h, math.cos(h), math.sin(h), math.cos(g), math.sin(g)) \
+                    == pytest.approx(slice_arc_angle(h, g), abs=1e-12)
+
+    def test_open_plane_60deg(self):
+        """|n_p| a_hat of one slice is 0.50-1.41 on a plane tilted 60 degrees from the
+        view; only its average over slice angles is 1."""
+        phi = np.linspace(0, np.pi, 2001)[:-1]
+        n = np.array([0.0, math.sin(math.radians(60)), math.cos(math.radians(60))])
+        o = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], -1)
+        nv, no = n[2], o @ n
+        npl = np.hypot(nv, no)
+        g = np.arctan2(no, nv)
+        vals = npl * slice_integral(g - np.pi / 2, g + np.pi / 2, g)
+        assert vals.min() == pytest.approx(0.5, abs=1e-3)
+        assert vals.max() == pytest.approx(math.sqrt(2), abs=2e-2)
+        assert vals.mean() == pytest.approx(1.0, abs=1e-6)
+
+
+class TestGTAOReference:
+    def test_synthetic_and_range(self, device):
+        gb, view = synthetic_gbuffer()
+        ao = run(device, gb, view, seed=7)
+        assert ao.shape == (32, 48) and ao.dtype == np.float32 and np.isfinite(ao).all()
+        assert ao.min() >= 0 and ao.max() <= 1 and (ao[gb["mask"] == 0] == 1).all()
+        assert ao[gb["mask"] == 1].min() < 0.9                 # the sphere's contact
+        assert_close(ao, reference(gb, view, 7), 3)
+
+    @pytest.mark.parametrize("kw", [dict(quality="low"), dict(slices=4, steps=5, falloff=False),
+                                    dict(quality="ultra", radius=1.5)])
+    def test_random_gbuffer(self, device, kw):
+        seed = int(np.random.SeedSequence().entropy % 2**31)
+        gb, view = random_gbuffer(seed=seed)
+        ao = run(device, gb, view, seed=11, **kw)
+        ref = reference(gb, view, 11, **kw)
+        slices = GTAOParams(**{k: v for k, v in kw.items() if k != "falloff"}).slice_steps()[0]
+        assert_close(ao, ref, slices, note=f"(random_gbuffer seed={seed})")
+        assert (ao[gb["mask"] == 0] == 1.0).all()
+
+    def test_multibounce(self, device):
+        gb, view = synthetic_gbuffer()
+        raw = run(device, gb, view, seed=2)
+        ao = run(device, gb, view, seed=2, multibounce=True)
+        assert (ao >= raw - 1e-6).all() and (ao > raw + 1e-3).any()
+        assert_close(ao, reference(gb, view, 2, albedo=gb["albedo"]), 3)
+        ref = multibounce(np.array([0.0, 0.5, 1.0]), np.full((3, 3), 0.5))
+        assert ref[0] == 0.0 and 0.5 < ref[1] < 1.0 and ref[2] == pytest.approx(1, abs=1e-3)
+
+    def test_multibounce_needs_albedo(self, device):
+        gb, view = synthetic_gbuffer()
+        with pytest.raises(ValueError, match="albedo"):
+            gtao(gb["position"], gb["normal"], gb["depth"], view, device=device,
+                 multibounce=True)
+
+
+class TestGTAOInvariants:
+    def test_deterministic_and_seeded(self, device):
+        gb, view = random_gbuffer(seed=3)
+        a, b, c = (run(device, gb, view, seed=s) for s in (5, 5, 6))
+        np.testing.assert_array_equal(a, b)
+        assert not np.array_equal(a, c)
+
+    def test_falloff_only_brightens(self, device):
+        gb, view = synthetic_gbuffer()
+        hard = run(device, gb, view, seed=1, falloff=False)
+        soft = run(device, gb, view, seed=1, falloff=True)
+        assert (soft >= hard - 1e-5).all()
+
+    def test_degenerate_normals_finite(self, device):
+        gb, view = synthetic_gbuffer()
+        fg = np.argwhere(gb["mask"] == 1)
+        gb["normal"][tuple(fg[::3].T)] = 0.0
+        gb["normal"][tuple(fg[1::7].T)] = np.nan
+        ao = run(device, gb, view, seed=1)
+        assert np.isfinite(ao).all() and ao.min() >= 0.0 and ao.max() <= 1.0
+
+    @pytest.mark.parametrize("quality", ["medium", "high"])
+    def test_open_floor_mean(self, device, quality):
+        o = render_nodes(open_floor(), device, {"gtao": ("ao.gtao", {"quality": quality,
+                                                                      "radius": 0.5})},
+                         (64, 40))
+        sel = floor_pixels(o)
+        assert sel.mean() > 0.9
+        assert abs(o["gtao"][sel].mean() - 1.0) <= 0.02
+        assert (o["gtao"][~o["mask"]] == 1.0).all()
+
+
+class TestGTAOOrdering:
+    def test_deeper_slot_darker(self, device):
+        means = []
+        for h in (0.4, 0.8):
+            o = render_nodes(slot(1.0, h, [0.5, 2.5, 1.5], [0.5, 0, 0]), device,
+                             {"gtao": ("ao.gtao", {"radius": 1.0})}, (48, 48))
+            sel = floor_pixels(o) & (o["p"][..., 0] > 0.05) & (o["p"][..., 0] < 0.95)
+            means.append(o["gtao"][sel].mean())
+        assert means[1] < means[0] - 0.02
+
+    def test_nearer_wall_darker(self, device):
+        o = render_nodes(wall(), device, {"gtao": ("ao.gtao", {"radius": 1.0})}, (48, 48))
+        sel = floor_pixels(o)
+        x = o["p"][..., 0]
+        near = o["gtao"][sel & (x > 0.02) & (x < 0.3)].mean()
+        mid = o["gtao"][sel & (x > 0.4) & (x < 0.7)].mean()
+        far = o["gtao"][sel & (x > 1.5)].mean()
+        assert near < mid - 0.02 and mid < far - 0.01
+
+
+class TestGTAOConvergence:
+    FINE = {"slices": 24, "steps": 96, "falloff": "false"}
+
+    @pytest.mark.parametrize("case", ["slot", "wall"])
+    def test_converges_to_rtao(self, device, case):
+        scene, radius, fov = {"slot": (slot_from_above(), 0.75, 50.0),
+                              "wall": (wall(), 0.5, 60.0)}[case]
+        o = render_nodes(scene, device, {
+            "gtao": ("ao.gtao", dict(self.FINE, radius=radius)),
+            "rtao": ("ao.rtao", {"samples": 1024, "max_distance": radius})}, (64, 64))
+        sel = floor_pixels(o) & on_screen(o, radius, fov)
+        assert sel.sum() >= 200
+        err = o["gtao"][sel].astype(np.float64) - o["rtao"][sel]
+        assert o["rtao"][sel].min() < 0.8                   # occluded pixels are tested
+        print(f"{case}: {sel.sum()} px, mean error {err.mean():+.4f}, "
+              f"MAE {np.abs(err).mean():.4f}")
+        assert abs(err.mean()) <= 0.01
+        assert np.abs(err).mean() <= 0.02
