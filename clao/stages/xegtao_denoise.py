@@ -1,0 +1,49 @@
+"""`filter.xegtao_denoise`: one pass of XeGTAO's edge-aware 3x3 denoiser, the one GTAO and
+VBAO ship with (`kernels/xegtao_denoise.cl`). A graph chains passes as nodes; every pass but
+the last sets `final: false` (XeGTAO blurs those harder: beta / 5)."""
+from __future__ import annotations
+
+import numpy as np
+
+from . import register
+from .base import Image, Port, RunContext, Stage, StageParams, param, run_stage
+
+KERNEL_FILE = "xegtao_denoise.cl"
+
+
+class XeGTAODenoiseParams(StageParams):
+    blur_beta: float = param(1.2, tune=(0.2, 5.0), log=True, gt=0, allow_inf_nan=False,
+                             description="weight of the centre pixel (XeGTAO DenoiseBlurBeta)")
+    final: bool = param(True, description="the last pass (beta); earlier passes use beta / 5")
+
+    def beta(self) -> float:
+        return self.blur_beta if self.final else self.blur_beta / 5.0
+
+
+@register
+class XeGTAODenoise(Stage):
+    name = "filter.xegtao_denoise"
+    doc = "XeGTAO's edge-aware 3x3 AO denoise pass"
+    inputs = {"src": Port("scalar", doc="AO to denoise"),
+              "depth": Port("scalar", doc="-z of the view-space position; +inf at background")}
+    outputs = {"out": Port("scalar", doc="denoised AO; background unchanged")}
+    Params = XeGTAODenoiseParams
+
+    def run(self, ctx: RunContext, inputs: dict[str, Image], params: XeGTAODenoiseParams):
+        src, depth = inputs["src"], inputs["depth"]
+        height, width = src.shape[:2]
+        if tuple(depth.shape[:2]) != (height, width):
+            raise ValueError(f"input 'depth' is {depth.shape}, expected {height}x{width}")
+        out = ctx.alloc((height, width))
+        kern = ctx.device.kernel(KERNEL_FILE, "xegtao_denoise")
+        ctx.launch_image(kern, width, height, src.device_buffer(ctx), depth.device_buffer(ctx),
+                         out.buf, np.int32(width), np.int32(height), np.float32(params.beta()))
+        return {"out": out}
+
+
+def xegtao_denoise(src: np.ndarray, depth: np.ndarray, *, blur_beta: float = 1.2,
+                   final: bool = True, device=None) -> np.ndarray:
+    """One XeGTAO denoise pass of `src` (H, W) guided by `depth` (H, W); float32 (H, W)."""
+    out = run_stage(XeGTAODenoise.name, {"src": src, "depth": depth}, None, device,
+                    params=XeGTAODenoiseParams(blur_beta=blur_beta, final=final))
+    return out["out"]

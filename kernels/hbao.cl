@@ -1,0 +1,115 @@
+/* hbao.cl — horizon-based ambient occlusion (Bavoil and Sainz 2008), stage `ao.hbao`.
+ *
+ * Per pixel p (position P, unit normal n, depth d), V = -P/|P|: DIRECTIONS directions with
+ * azimuths psi_k = 2 pi (k + xi)/DIRECTIONS about V (noise.h; uniform in azimuth about V,
+ * projection.h), o_k = cos psi e1 + sin psi e2. Elevations are measured from the plane
+ * perpendicular to V (not eye-space Z, which is only right on the optical axis): a tap's
+ * sin h = (D . V)/|D|, D = Q - P (horizon.h's tap). The horizon starts at the tangent
+ * elevation t = -g (g the normal's angle in the slice, horizon.h) plus angle_bias, and along
+ * the direction's STEPS taps (uniform with jitter, up to R f/(d - R) pixels) it rises:
+ *     where sin h_j > sin h_{j-1}:  occ += W(r_j) (sin h_j - sin h_{j-1})
+ *     W(r) = 1 - r^2/R^2 (FALLOFF = 1) or 1 (FALLOFF = 0); taps with r > R are ignored
+ *     AO = clamp(1 - occ / DIRECTIONS, 0, 1)
+ * With W = 1 and no bias this is the unweighted (solid-angle) occlusion of a height field.
+ * Background pixels get exactly 1.
+ *
+ * Compile-time defines: DIRECTIONS, STEPS (>= 1), FALLOFF (0/1). Loops have compile-time
+ * trip counts; no OpenCL builtin is called on x86 CPU compilers (PoCL vectorises).
+ * Work-group: any 2-D shape (LOCAL_2D = 16x8), bounds-checked. No local memory.
+ *
+ * Buffers (row-major, row 0 = top): position, normal float[H*W*3] (packed float3, view
+ *   space); depth float[H*W]; dirs float[64*64*DIRECTIONS*2], jitter float[64*64] (noise.h);
+ *   ao float[H*W] out.
+ * Scalars: width, height, at, t (projection), radius (world units), cos_bias, sin_bias
+ *   (of angle_bias).
+ */
+#include "common.h"
+#include "projection.h"
+#include "noise.h"
+#include "horizon.h"
+
+#ifndef DIRECTIONS
+#define DIRECTIONS 8
+#endif
+#ifndef STEPS
+#define STEPS 4
+#endif
+#ifndef FALLOFF
+#define FALLOFF 1
+#endif
+#define HBAO_MIN_PX 1.0f
+
+__kernel void hbao(__global const float* restrict position,
+                   __global const float* restrict normal,
+                   __global const float* restrict depth,
+                   __global const float* restrict dirs,
+                   __global const float* restrict jitter,
+                   __global float* restrict ao,
+                   int width, int height, float at, float t, float radius,
+                   float cos_bias, float sin_bias)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= width || i >= height) return;
+    const int idx = i * width + j;
+    const float d = depth[idx];
+    const int fg = (d < INFINITY) & (d > 0.0f);
+
+    const float px = position[3 * idx], py = position[3 * idx + 1], pz = position[3 * idx + 2];
+    float nx = normal[3 * idx], ny = normal[3 * idx + 1], nz = normal[3 * idx + 2];
+    {   /* n = safe_normalize(n, +z) */
+        const float l2 = nx * nx + ny * ny + nz * nz;
+        const int ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
+        const float s = CLAO_RSQRT(ok ? l2 : 1.0f);
+        nx = ok ? nx * s : 0.0f;
+        ny = ok ? ny * s : 0.0f;
+        nz = ok ? nz * s : 1.0f;
+    }
+    float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
+    view_vector(px, py, pz, &vx, &vy, &vz);
+    view_basis(vx, vy, vz, &e1x, &e1y, &e1z, &e2x, &e2y, &e2z);
+    const float f_px = 0.5f * (float)height / t;
+    const float extent = search_extent_px(radius, fg ? d : 1.0f, f_px,
+                                          (float)(width + height));
+    const float x0 = (float)j + 0.5f, y0 = (float)i + 0.5f;
+    const int ni = noise_index(i, j);
+    const float jit = jitter[ni];
+    const float radius2 = radius * radius, inv_r2 = 1.0f / radius2;
+    const float nv = nx * vx + ny * vy + nz * vz;
+
+    float occ = 0.0f;
+#if DIRECTIONS <= 16
+#pragma unroll
+#endif
+    for (int k = 0; k < DIRECTIONS; ++k) {
+        const float cp = dirs[2 * (ni * DIRECTIONS + k)];
+        const float sp = dirs[2 * (ni * DIRECTIONS + k) + 1];
+        const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
+        float ux, uy;
+        slice_screen_direction(ox, oy, oz, vx, vy, vz, &ux, &uy);
+        float npl, cosg, sing;
+        slice_normal(nv, nx * ox + ny * oy + nz * oz, &npl, &cosg, &sing);
+        /* tangent elevation -g plus the bias: sin(b - g), 1 where b - g passes pi/2 */
+        const float sb = sin_bias * cosg - cos_bias * sing;
+        const float cb = cos_bias * cosg + sin_bias * sing;
+        float prev = cb < 0.0f ? 1.0f : sb;
+        for (int s = 0; s < STEPS; ++s) {
+            const float off = tap_offset_px(s, STEPS, jit, extent, 1, HBAO_MIN_PX);
+            float dx, dy, dz, d2;
+            const int ok = horizon_tap(position, normal, depth, width, height, at, t, x0, y0,
+                                       ux, uy, off, px, py, pz, &dx, &dy, &dz, &d2);
+            const float inv = CLAO_RSQRT(ok ? d2 : 1.0f);
+            const float sh = (dx * vx + dy * vy + dz * vz) * inv;
+            const int rises = ok & (d2 <= radius2) & (sh > prev);
+#if FALLOFF
+            const float w = 1.0f - d2 * inv_r2;
+#else
+            const float w = 1.0f;
+#endif
+            occ += rises ? w * (sh - prev) : 0.0f;
+            prev = rises ? sh : prev;
+        }
+    }
+    const float a = 1.0f - occ / (float)DIRECTIONS;
+    ao[idx] = fg ? CLAO_CLAMP01(a) : 1.0f;
+}
