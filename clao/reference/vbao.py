@@ -1,0 +1,86 @@
+"""Numpy float64 reference of `kernels/vbao.cl` (visibility-bitmask AO, cosine sectors)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .common import is_background, safe_normalize
+from .horizon import horizon_tap, slice_arc, slice_normal, tap_offset_px
+from .noise import per_pixel
+from .projection import focal_px, search_extent_px, slice_screen_direction, view_basis, \
+    view_vector
+
+VBAO_MIN_PX = 1.3
+SECTORS = 32
+
+
+def sector_of(c, side, cosg, sing, f_lo, inv_a):
+    """round(32 u(theta)) of the slice angle with cosine c on `side` (vbao.cl)."""
+    cc = np.maximum(np.minimum(c, 1.0), -side * sing)
+    h = side * np.arccos(cc)
+    s = side * np.sqrt(np.maximum(1.0 - cc * cc, 0.0))
+    u = (f_lo + side * slice_arc(h, cc, s, cosg, sing)) * inv_a
+    return np.floor(SECTORS * np.clip(u, 0.0, 1.0) + 0.5).astype(np.int64)
+
+
+def sector_bits(lo, hi):
+    """uint32 masks with bits lo..hi-1 set."""
+    count = hi - lo
+    full = np.uint64(0xFFFFFFFF)
+    bits = ((np.uint64(1) << np.clip(count, 0, 32).astype(np.uint64)) - np.uint64(1)) \
+        << np.clip(lo, 0, 31).astype(np.uint64)
+    bits = np.where(count >= SECTORS, full, np.where(count <= 0, np.uint64(0), bits))
+    return (bits & full).astype(np.uint64)
+
+
+def popcount(x):
+    x = np.asarray(x, np.uint64)
+    return np.array([bin(int(v)).count("1") for v in x.ravel()]).reshape(x.shape)
+
+
+def vbao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
+                   thickness, power=2, min_px=VBAO_MIN_PX):
+    """Accessibility (H, W) float64 as `vbao.cl` computes it (GTAO's noise tables)."""
+    p = np.asarray(position, np.float64)
+    d = np.asarray(depth, np.float64)
+    height, width = d.shape
+    nraw = np.asarray(normal, np.float64)
+    n = safe_normalize(nraw, [0.0, 0.0, 1.0])
+    t = np.tan(np.radians(view.fov_y) / 2.0)
+    va = (width / height * t, t)
+    v = view_vector(p)
+    e1, e2 = view_basis(v)
+    bg = is_background(d)
+    extent = search_extent_px(radius, np.where(bg, 1.0, d), focal_px(view), width + height)
+    x0 = np.arange(width)[None, :] + 0.5 + np.zeros((height, 1))
+    y0 = np.arange(height)[:, None] + 0.5 + np.zeros((1, width))
+    dirs_px = per_pixel(np.asarray(dirs, np.float64), height, width)
+    jit = per_pixel(np.asarray(jitter, np.float64), height, width)
+    nv = (n * v).sum(-1)
+    vis = np.zeros(d.shape)
+    nslices = dirs_px.shape[2]
+    for s in range(nslices):
+        o = dirs_px[..., s, 0:1] * e1 + dirs_px[..., s, 1:2] * e2
+        u = slice_screen_direction(o, v)
+        npl, cosg, sing = slice_normal(nv, (n * o).sum(-1))
+        g = np.where(sing < 0, -1.0, 1.0) * np.arccos(cosg)
+        area = cosg + g * sing
+        f_lo = slice_arc(g - np.pi / 2, sing, -cosg, cosg, sing)
+        inv_a = np.where(area > 1e-12, 1.0 / np.where(area > 1e-12, area, 1.0), 0.0)
+        mask = np.zeros(d.shape, np.uint64)
+        for side in (1.0, -1.0):
+            for k in range(steps):
+                off = tap_offset_px(k, steps, jit, extent, power, min_px)
+                dd, d2, ok = horizon_tap(p, nraw, d, va, x0, y0, side * u[..., 0],
+                                         side * u[..., 1], off, p)
+                cf = (dd * v).sum(-1) / np.sqrt(np.where(ok, d2, 1.0))
+                q = p + dd
+                q2 = (q * q).sum(-1, keepdims=True)
+                b = dd / thickness + q / np.sqrt(np.where(q2 > 1e-30, q2, 1.0))
+                b2 = (b * b).sum(-1)
+                cb = (b * v).sum(-1) / np.sqrt(np.where(b2 > 1e-30, b2, 1.0))
+                sf = sector_of(cf, side, cosg, sing, f_lo, inv_a)
+                sb = sector_of(cb, side, cosg, sing, f_lo, inv_a)
+                bits = sector_bits(np.minimum(sf, sb), np.maximum(sf, sb))
+                mask |= np.where(ok & (d2 <= radius * radius), bits, np.uint64(0))
+        vis += npl * area * (1.0 - popcount(mask) / SECTORS)
+    return np.where(bg, 1.0, np.clip(vis / nslices, 0.0, 1.0))

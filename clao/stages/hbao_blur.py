@@ -1,0 +1,59 @@
+"""`filter.hbao_blur`: one axis of HBAO+'s cross-bilateral blur, the denoiser HBAO ships
+with (`kernels/hbao_blur.cl`). A graph blurs with two nodes, `axis: x` then `axis: y`."""
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+from pydantic import Field
+
+from ..reference.hbao_blur import spatial_weights
+from . import register
+from .base import Image, Port, RunContext, Stage, StageParams, param, run_stage
+
+KERNEL_FILE = "hbao_blur.cl"
+
+
+class HBAOBlurParams(StageParams):
+    axis: Literal["x", "y"] = Field("x", description="x: along rows; y: along columns")
+    radius: int = param(4, tune=[2, 4], ge=0, le=16,
+                        description="half-width in pixels (HBAO+: 2 or 4); 0 = copy")
+    sharpness: float = param(16.0, tune=(1.0, 128.0), log=True, ge=0, allow_inf_nan=False,
+                             description="edge preservation: weight exp2(-(sharpness dz/z)^2)")
+
+
+@register
+class HBAOBlur(Stage):
+    name = "filter.hbao_blur"
+    doc = "one axis of HBAO+'s cross-bilateral blur (pixels)"
+    inputs = {"src": Port("scalar", doc="AO to blur"),
+              "depth": Port("scalar", doc="-z of the view-space position; +inf at background")}
+    outputs = {"out": Port("scalar", doc="blurred AO; background unchanged")}
+    Params = HBAOBlurParams
+
+    def run(self, ctx: RunContext, inputs: dict[str, Image], params: HBAOBlurParams):
+        src, depth = inputs["src"], inputs["depth"]
+        height, width = src.shape[:2]
+        if tuple(depth.shape[:2]) != (height, width):
+            raise ValueError(f"input 'depth' is {depth.shape}, expected {height}x{width}")
+        out = ctx.alloc((height, width))
+        if params.radius == 0:
+            event = ctx.device.cl.enqueue_copy(ctx.device.queue, out.buf,
+                                               src.device_buffer(ctx), byte_count=out.nbytes)
+            ctx.events.append(event)
+            return {"out": out}
+        wbuf = Image.from_host(spatial_weights(params.radius)).device_buffer(ctx)
+        kern = ctx.device.kernel(KERNEL_FILE, f"hbao_blur_{params.axis}",
+                                 {"RADIUS": params.radius})
+        ctx.launch_image(kern, width, height, src.device_buffer(ctx), depth.device_buffer(ctx),
+                         wbuf, out.buf, np.int32(width), np.int32(height),
+                         np.float32(params.sharpness))
+        return {"out": out}
+
+
+def hbao_blur(src: np.ndarray, depth: np.ndarray, *, axis: str = "x", radius: int = 4,
+              sharpness: float = 16.0, device=None) -> np.ndarray:
+    """One HBAO+ blur pass of `src` (H, W) along `axis`, guided by `depth`; float32 (H, W)."""
+    out = run_stage(HBAOBlur.name, {"src": src, "depth": depth}, None, device,
+                    params=HBAOBlurParams(axis=axis, radius=radius, sharpness=sharpness))
+    return out["out"]
