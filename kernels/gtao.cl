@@ -77,16 +77,17 @@ __kernel void gtao(__global const float* restrict position,
         nz = ok ? nz * s : 1.0f;
     }
     float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
-    view_vector(px, py, pz, &vx, &vy, &vz);
-    view_basis(vx, vy, vz, &e1x, &e1y, &e1z, &e2x, &e2y, &e2z);
+    VIEW_VECTOR(px, py, pz, vx, vy, vz)
+    VIEW_BASIS(vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z)
     const float f_px = 0.5f * (float)height / t;
-    const float extent = search_extent_px(radius, fg ? d : 1.0f, f_px,
+    const float extent = SEARCH_EXTENT_PX(radius, fg ? d : 1.0f, f_px,
                                           (float)(width + height));
     const float x0 = (float)j + 0.5f, y0 = (float)i + 0.5f;
-    const int ni = noise_index(i, j);
+    const int ni = NOISE_INDEX(i, j);
     const float jit = jitter[ni];
     const float radius2 = radius * radius;
-    const float nv = nx * vx + ny * vy + nz * vz;
+    /* n.V as -(n.P)/|P| (the same number; spelt from P, PoCL's vectoriser accepts it) */
+    const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float vis = 0.0f;
 #if SLICES <= 16
@@ -96,19 +97,23 @@ __kernel void gtao(__global const float* restrict position,
         const float cp = dirs[2 * (ni * SLICES + s)], sp = dirs[2 * (ni * SLICES + s) + 1];
         const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
         float ux, uy;
-        slice_screen_direction(ox, oy, oz, vx, vy, vz, &ux, &uy);
+        SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)
         float npl, cosg, sing;
-        slice_normal(nv, nx * ox + ny * oy + nz * oz, &npl, &cosg, &sing);
-        const float c2 = horizon_search(position, normal, depth, width, height, at, t, x0, y0, ux, uy, 1.0f,
-                                        extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz,
-                                        vx, vy, vz, sing, radius2, falloff_mul, falloff_add);
-        const float c1 = horizon_search(position, normal, depth, width, height, at, t, x0, y0, ux, uy, -1.0f,
-                                        extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz,
-                                        vx, vy, vz, sing, radius2, falloff_mul, falloff_add);
-        const float h2 = clao_acos(c2), h1 = -clao_acos(c1);
+        SLICE_NORMAL(nv, nx * ox + ny * oy + nz * oz, npl, cosg, sing)
+        float c2, c1;
+        HORIZON_SEARCH(c2, position, normal, depth, width, height, at, t, x0, y0, ux, uy,
+                       1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,
+                       radius2, falloff_mul, falloff_add)
+        HORIZON_SEARCH(c1, position, normal, depth, width, height, at, t, x0, y0, ux, uy,
+                       -1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,
+                       radius2, falloff_mul, falloff_add)
+        float h2, h1;
+        CLAO_ACOS(h2, c2)
+        CLAO_ACOS(h1, c1)
+        h1 = -h1;
         const float s2 = CLAO_SQRT(CLAO_MAX(1.0f - c2 * c2, 0.0f));
         const float s1 = -CLAO_SQRT(CLAO_MAX(1.0f - c1 * c1, 0.0f));
-        vis += npl * (slice_arc(h1, c1, s1, cosg, sing) + slice_arc(h2, c2, s2, cosg, sing));
+        vis += npl * (SLICE_ARC(h1, c1, s1, cosg, sing) + SLICE_ARC(h2, c2, s2, cosg, sing));
     }
     float a = CLAO_CLAMP01(vis / (float)SLICES);
 #if MULTIBOUNCE

@@ -66,16 +66,17 @@ __kernel void hbao(__global const float* restrict position,
         nz = ok ? nz * s : 1.0f;
     }
     float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
-    view_vector(px, py, pz, &vx, &vy, &vz);
-    view_basis(vx, vy, vz, &e1x, &e1y, &e1z, &e2x, &e2y, &e2z);
+    VIEW_VECTOR(px, py, pz, vx, vy, vz)
+    VIEW_BASIS(vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z)
     const float f_px = 0.5f * (float)height / t;
-    const float extent = search_extent_px(radius, fg ? d : 1.0f, f_px,
+    const float extent = SEARCH_EXTENT_PX(radius, fg ? d : 1.0f, f_px,
                                           (float)(width + height));
     const float x0 = (float)j + 0.5f, y0 = (float)i + 0.5f;
-    const int ni = noise_index(i, j);
+    const int ni = NOISE_INDEX(i, j);
     const float jit = jitter[ni];
     const float radius2 = radius * radius, inv_r2 = 1.0f / radius2;
-    const float nv = nx * vx + ny * vy + nz * vz;
+    /* n.V as -(n.P)/|P| (the same number; spelt from P, PoCL's vectoriser accepts it) */
+    const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float occ = 0.0f;
 #if DIRECTIONS <= 16
@@ -86,18 +87,20 @@ __kernel void hbao(__global const float* restrict position,
         const float sp = dirs[2 * (ni * DIRECTIONS + k) + 1];
         const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
         float ux, uy;
-        slice_screen_direction(ox, oy, oz, vx, vy, vz, &ux, &uy);
+        SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)
         float npl, cosg, sing;
-        slice_normal(nv, nx * ox + ny * oy + nz * oz, &npl, &cosg, &sing);
+        SLICE_NORMAL(nv, nx * ox + ny * oy + nz * oz, npl, cosg, sing)
         /* tangent elevation -g plus the bias: sin(b - g), 1 where b - g passes pi/2 */
         const float sb = sin_bias * cosg - cos_bias * sing;
         const float cb = cos_bias * cosg + sin_bias * sing;
         float prev = cb < 0.0f ? 1.0f : sb;
+#pragma unroll
         for (int s = 0; s < STEPS; ++s) {
-            const float off = tap_offset_px(s, STEPS, jit, extent, 1, HBAO_MIN_PX);
+            const float off = TAP_OFFSET_PX(s, STEPS, jit, extent, 1, HBAO_MIN_PX);
             float dx, dy, dz, d2;
-            const int ok = horizon_tap(position, normal, depth, width, height, at, t, x0, y0,
-                                       ux, uy, off, px, py, pz, &dx, &dy, &dz, &d2);
+            int ok;
+            HORIZON_TAP(ok, dx, dy, dz, d2, position, normal, depth, width, height, at, t,
+                        x0, y0, ux, uy, off, px, py, pz)
             const float inv = CLAO_RSQRT(ok ? d2 : 1.0f);
             const float sh = (dx * vx + dy * vy + dz * vz) * inv;
             const int rises = ok & (d2 <= radius2) & (sh > prev);

@@ -21,22 +21,22 @@
 #define RADIUS 4
 #endif
 
-/* 2^x for x <= 0, no builtin call. */
-inline float hb_exp2_neg(float x) {
-    const float c = x < -60.0f ? -60.0f : (x > 0.0f ? 0.0f : x);
-    const int k0 = (int)c;                          /* towards 0: k0 >= c */
-    const int k = ((float)k0 > c) ? k0 - 1 : k0;    /* floor */
-    const float f = (c - (float)k) * 0.693147181f;  /* in [0, ln 2) */
-    float p = 1.0f / 5040.0f;
-    p = p * f + 1.0f / 720.0f;
-    p = p * f + 1.0f / 120.0f;
-    p = p * f + 1.0f / 24.0f;
-    p = p * f + 1.0f / 6.0f;
-    p = p * f + 0.5f;
-    p = p * f + 1.0f;
-    p = p * f + 1.0f;
-    return p * as_float((k + 127) << 23);
-}
+/* out = 2^x for x <= 0, no builtin call; a statement macro (PoCL's vectoriser gives up on
+ * helper functions that return values, see projection.h). */
+#define HB_EXP2_NEG(out, x) {                                                              \
+    const float e2_c = (x) < -60.0f ? -60.0f : ((x) > 0.0f ? 0.0f : (x));                  \
+    const int e2_k0 = (int)e2_c;                     /* towards 0: k0 >= c */              \
+    const int e2_k = ((float)e2_k0 > e2_c) ? e2_k0 - 1 : e2_k0;     /* floor */            \
+    const float e2_f = (e2_c - (float)e2_k) * 0.693147181f;         /* in [0, ln 2) */     \
+    float e2_p = 1.0f / 5040.0f;                                                           \
+    e2_p = e2_p * e2_f + 1.0f / 720.0f;                                                    \
+    e2_p = e2_p * e2_f + 1.0f / 120.0f;                                                    \
+    e2_p = e2_p * e2_f + 1.0f / 24.0f;                                                     \
+    e2_p = e2_p * e2_f + 1.0f / 6.0f;                                                      \
+    e2_p = e2_p * e2_f + 0.5f;                                                             \
+    e2_p = e2_p * e2_f + 1.0f;                                                             \
+    e2_p = e2_p * e2_f + 1.0f;                                                             \
+    out = e2_p * as_float((e2_k + 127) << 23); }
 
 inline void hbao_blur_pass(__global const float* restrict src,
                            __global const float* restrict depth,
@@ -61,7 +61,9 @@ inline void hbao_blur_pass(__global const float* restrict src,
         const float z = depth[tap];
         const int ok = in & (z < INFINITY) & (z > 0.0f);
         const float dz = (ok ? z - zc : 0.0f) * scale;
-        const float w = spatial[k < 0 ? -k : k] * hb_exp2_neg(-dz * dz);
+        float ew;
+        HB_EXP2_NEG(ew, -dz * dz)
+        const float w = spatial[k < 0 ? -k : k] * ew;
         const float v = src[tap];
         sum += ok ? w * v : 0.0f;
         wsum += ok ? w : 0.0f;

@@ -20,121 +20,115 @@
 #define CLAO_PI 3.14159265358979f
 #define CLAO_HALF_PI 1.57079632679490f
 
-/* acos on [-1, 1] (Abramowitz & Stegun 4.4.46, |error| <= 2e-8 rad): polynomial times a
- * square root, no builtin call. Inputs outside [-1, 1] are clamped. */
-inline float clao_acos(float x) {
-    const float c = x > 1.0f ? 1.0f : (x < -1.0f ? -1.0f : x);
-    const float a = c < 0.0f ? -c : c;
-    float p = -0.0012624911f;
-    p = p * a + 0.0066700901f;
-    p = p * a - 0.0170881256f;
-    p = p * a + 0.0308918810f;
-    p = p * a - 0.0501743046f;
-    p = p * a + 0.0889789874f;
-    p = p * a - 0.2145988016f;
-    p = p * a + 1.5707963050f;
-    const float r = CLAO_SQRT(1.0f - a) * p;
-    return c < 0.0f ? CLAO_PI - r : r;
-}
+/* Helpers are statement macros (see projection.h for why); outputs are caller lvalues. */
+
+/* out = acos(x) on [-1, 1] (Abramowitz & Stegun 4.4.46, |error| <= 2e-8 rad): a polynomial
+ * times a square root, no builtin call. Inputs outside [-1, 1] are clamped. */
+#define CLAO_ACOS(out, x) {                                                                \
+    const float ac_c = (x) > 1.0f ? 1.0f : ((x) < -1.0f ? -1.0f : (x));                    \
+    const float ac_a = ac_c < 0.0f ? -ac_c : ac_c;                                         \
+    float ac_p = -0.0012624911f;                                                           \
+    ac_p = ac_p * ac_a + 0.0066700901f;                                                    \
+    ac_p = ac_p * ac_a - 0.0170881256f;                                                    \
+    ac_p = ac_p * ac_a + 0.0308918810f;                                                    \
+    ac_p = ac_p * ac_a - 0.0501743046f;                                                    \
+    ac_p = ac_p * ac_a + 0.0889789874f;                                                    \
+    ac_p = ac_p * ac_a - 0.2145988016f;                                                    \
+    ac_p = ac_p * ac_a + 1.5707963050f;                                                    \
+    const float ac_r = CLAO_SQRT(1.0f - ac_a) * ac_p;                                      \
+    out = ac_c < 0.0f ? CLAO_PI - ac_r : ac_r; }
 
 /* The normal in the slice: |n_p| = sqrt((n.V)^2 + (n.o)^2), cos g = clamp((n.V)/|n_p|, 0, 1),
  * sin g = sign(n.o) sqrt(1 - cos^2 g). A normal along the slice's axis has |n_p| = 0. */
-inline void slice_normal(float nv, float no, float* npl, float* cosg, float* sing) {
-    const float l2 = nv * nv + no * no;
-    const int ok = l2 > 1e-30f;
-    const float len = ok ? CLAO_SQRT(l2) : 0.0f;
-    const float c0 = ok ? nv / len : 1.0f;
-    const float c = CLAO_CLAMP01(c0);
-    const float s = CLAO_SQRT(1.0f - c * c);
-    *npl = len;
-    *cosg = c;
-    *sing = no < 0.0f ? -s : s;
-}
+#define SLICE_NORMAL(nv, no, npl, cosg, sing) {                                            \
+    const float sn_l2 = (nv) * (nv) + (no) * (no);                                         \
+    const int sn_ok = sn_l2 > 1e-30f;                                                      \
+    const float sn_len = sn_ok ? CLAO_SQRT(sn_l2) : 0.0f;                                  \
+    const float sn_c0 = sn_ok ? (nv) / sn_len : 1.0f;                                      \
+    const float sn_c = CLAO_CLAMP01(sn_c0);                                                \
+    const float sn_s = CLAO_SQRT(1.0f - sn_c * sn_c);                                      \
+    npl = sn_len;                                                                          \
+    cosg = sn_c;                                                                           \
+    sing = (no) < 0.0f ? -sn_s : sn_s; }
 
-/* The tap `off` pixels from the pixel centre (x0, y0) along (ux, uy): returns 1 where it is
- * on screen and on geometry, with D = Q - P and |D|^2 (0 where invalid). Q is where the
+/* The tap `off` pixels from the pixel centre (x0, y0) along (ux, uy): ok = 1 where it is
+ * on screen and on geometry, with D = Q - P and d2 = |D|^2 (0 where invalid). Q is where the
  * tap's own view ray (through its continuous screen position, so exactly in the slice
  * plane) meets the tangent plane of the nearest pixel (position Q0, normal m):
  * Q = lam r, r = ((2x/W - 1) at, (1 - 2y/H) t, -1), lam = (m.Q0)/(m.r). This is exact on
  * planes, where the pixel's own Q0 (off the slice plane by up to half a pixel) makes a
  * plane occlude itself. Where the plane is edge-on to the ray (m.r > -1e-6) or lam leaves
  * [d0/2, 2 d0] (d0 the pixel's depth: a silhouette), Q = Q0. */
-inline int horizon_tap(__global const float* restrict position,
-                       __global const float* restrict normal,
-                       __global const float* restrict depth, int width, int height,
-                       float at, float t, float x0, float y0, float ux, float uy, float off,
-                       float px, float py, float pz,
-                       float* dx, float* dy, float* dz, float* dist2) {
-    const float x = x0 + ux * off, y = y0 + uy * off;
-    const float fw = (float)width, fh = (float)height;
-    const int on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-    const int tj0 = (int)(on ? x : 0.0f), ti0 = (int)(on ? y : 0.0f);   /* floor: >= 0 */
-    const int tj = tj0 < width - 1 ? tj0 : width - 1;
-    const int ti = ti0 < height - 1 ? ti0 : height - 1;
-    const int tap = ti * width + tj;
-    const float dq = depth[tap];
-    const float qx = position[3 * tap], qy = position[3 * tap + 1], qz = position[3 * tap + 2];
-    const float mx = normal[3 * tap], my = normal[3 * tap + 1], mz = normal[3 * tap + 2];
-    const float rx = (2.0f * x / fw - 1.0f) * at, ry = (1.0f - 2.0f * y / fh) * t;
-    const float mr = mx * rx + my * ry - mz;
-    const float lam = (mx * qx + my * qy + mz * qz) / (mr < -1e-6f ? mr : -1.0f);
-    const int plane = (mr < -1e-6f) & (lam >= 0.5f * dq) & (lam <= 2.0f * dq);
-    const float sx = plane ? lam * rx : qx, sy = plane ? lam * ry : qy;
-    const float sz = plane ? -lam : qz;
-    const float ex = sx - px, ey = sy - py, ez = sz - pz;
-    const float e2 = ex * ex + ey * ey + ez * ez;
-    const int ok = on & (dq < INFINITY) & (dq > 0.0f) & (e2 > 1e-30f) & (e2 < INFINITY);
-    *dx = ok ? ex : 0.0f;
-    *dy = ok ? ey : 0.0f;
-    *dz = ok ? ez : 0.0f;
-    *dist2 = ok ? e2 : 0.0f;
-    return ok;
-}
+#define HORIZON_TAP(ok, dx, dy, dz, d2, position, normal, depth, width, height, at, t,     \
+                    x0, y0, ux, uy, off, px, py, pz) {                                     \
+    const float ht_x = (x0) + (ux) * (off), ht_y = (y0) + (uy) * (off);                    \
+    const float ht_fw = (float)(width), ht_fh = (float)(height);                           \
+    const int ht_on = (ht_x >= 0.0f) & (ht_x < ht_fw) & (ht_y >= 0.0f) & (ht_y < ht_fh);   \
+    const int ht_j0 = (int)(ht_on ? ht_x : 0.0f), ht_i0 = (int)(ht_on ? ht_y : 0.0f);      \
+    const int ht_j = ht_j0 < (width) - 1 ? ht_j0 : (width) - 1;                            \
+    const int ht_i = ht_i0 < (height) - 1 ? ht_i0 : (height) - 1;                          \
+    const int ht_tap = ht_i * (width) + ht_j;                                              \
+    const float ht_dq = (depth)[ht_tap];                                                   \
+    const float ht_qx = (position)[3 * ht_tap], ht_qy = (position)[3 * ht_tap + 1];        \
+    const float ht_qz = (position)[3 * ht_tap + 2];                                        \
+    const float ht_mx = (normal)[3 * ht_tap], ht_my = (normal)[3 * ht_tap + 1];            \
+    const float ht_mz = (normal)[3 * ht_tap + 2];                                          \
+    const float ht_rx = (2.0f * ht_x / ht_fw - 1.0f) * (at);                               \
+    const float ht_ry = (1.0f - 2.0f * ht_y / ht_fh) * (t);                                \
+    const float ht_mr = ht_mx * ht_rx + ht_my * ht_ry - ht_mz;                             \
+    const float ht_lam = (ht_mx * ht_qx + ht_my * ht_qy + ht_mz * ht_qz)                   \
+                         / (ht_mr < -1e-6f ? ht_mr : -1.0f);                               \
+    const int ht_plane = (ht_mr < -1e-6f) & (ht_lam >= 0.5f * ht_dq)                       \
+                         & (ht_lam <= 2.0f * ht_dq);                                       \
+    const float ht_ex = (ht_plane ? ht_lam * ht_rx : ht_qx) - (px);                        \
+    const float ht_ey = (ht_plane ? ht_lam * ht_ry : ht_qy) - (py);                        \
+    const float ht_ez = (ht_plane ? -ht_lam : ht_qz) - (pz);                               \
+    const float ht_e2 = ht_ex * ht_ex + ht_ey * ht_ey + ht_ez * ht_ez;                     \
+    ok = ht_on & (ht_dq < INFINITY) & (ht_dq > 0.0f) & (ht_e2 > 1e-30f)                    \
+         & (ht_e2 < INFINITY);                                                             \
+    dx = ok ? ht_ex : 0.0f;                                                                \
+    dy = ok ? ht_ey : 0.0f;                                                                \
+    dz = ok ? ht_ez : 0.0f;                                                                \
+    d2 = ok ? ht_e2 : 0.0f; }
 
 /* Distance of tap k of `steps` along a slice side, pixels: XeGTAO's distribution
- * s = (k + jitter) / steps, off = s^power * extent + min_px (power 1 or 2). */
-inline float tap_offset_px(int k, int steps, float jitter, float extent, int power,
-                           float min_px) {
-    const float s = ((float)k + jitter) / (float)steps;
-    return (power == 2 ? s * s : s) * extent + min_px;
-}
+ * s = (k + jitter) / steps, off = s^power * extent + min_px (power 1 or 2). An expression. */
+#define TAP_S(k, steps, jitter) (((float)(k) + (jitter)) / (float)(steps))
+#define TAP_OFFSET_PX(k, steps, jitter, extent, power, min_px)                             \
+    (((power) == 2 ? TAP_S(k, steps, jitter) * TAP_S(k, steps, jitter)                     \
+                   : TAP_S(k, steps, jitter)) * (extent) + (min_px))
 
 /* The cosine-weighted slice integral from 0 to h (either sign),
  *   F(h) = int_0^h cos(t - g) |sin t| dt  (taken positive for h < 0 too)
  *        = 1/4 [-cos(2h - g) + cos g + 2 h sin g],
  * written with c = cos h and s = sin h so that only h itself needs an acos:
- *        = 1/2 [cos g (1 - c^2) - s c sin g + h sin g]. */
-inline float slice_arc(float h, float c, float s, float cosg, float sing) {
-    return 0.5f * (cosg * (1.0f - c * c) - s * c * sing + h * sing);
-}
+ *        = 1/2 [cos g (1 - c^2) - s c sin g + h sin g].  An expression. */
+#define SLICE_ARC(h, c, s, cosg, sing)                                                     \
+    (0.5f * ((cosg) * (1.0f - (c) * (c)) - (s) * (c) * (sing) + (h) * (sing)))
 
-/* GTAO's horizon along one side (side = +1 or -1) of a slice: the largest horizon cosine
- * over `steps` taps, starting from the normal's half-circle edge lo = -side sin g and each
- * tap blended towards lo by its distance weight w (XeGTAO: lerp(lo, cos, w)); w is
- * clamp01(|D| falloff_mul + falloff_add) within `radius` of P and 0 beyond. */
-inline float horizon_search(__global const float* restrict position,
-                            __global const float* restrict normal,
-                            __global const float* restrict depth, int width, int height,
-                            float at, float t,
-                            float x0, float y0, float ux, float uy, float side,
-                            float extent, float jitter, int steps, int power, float min_px,
-                            float px, float py, float pz, float vx, float vy, float vz,
-                            float sing, float radius2, float falloff_mul, float falloff_add) {
-    const float lo = -side * sing;
-    float best = lo;
-    for (int k = 0; k < steps; ++k) {
-        const float off = tap_offset_px(k, steps, jitter, extent, power, min_px);
-        float dx, dy, dz, d2;
-        const int ok = horizon_tap(position, normal, depth, width, height, at, t, x0, y0, side * ux,
-                                   side * uy, off, px, py, pz, &dx, &dy, &dz, &d2);
-        const float inv = CLAO_RSQRT(ok ? d2 : 1.0f);
-        const float hc = (dx * vx + dy * vy + dz * vz) * inv;
-        const float w0 = d2 * inv * falloff_mul + falloff_add;
-        const float w = (ok & (d2 <= radius2)) ? CLAO_CLAMP01(w0) : 0.0f;
-        const float shc = lo + (hc - lo) * w;
-        best = shc > best ? shc : best;
-    }
-    return best;
-}
+/* GTAO's horizon along one side (side = +1 or -1) of a slice: best = the largest horizon
+ * cosine over STEPS taps, starting from the normal's half-circle edge lo = -side sin g and
+ * each tap blended towards lo by its distance weight w (XeGTAO: lerp(lo, cos, w)); w is
+ * clamp01(|D| falloff_mul + falloff_add) within `radius` of P and 0 beyond. The step loop
+ * has the compile-time trip count `steps` and is unrolled. */
+#define HORIZON_SEARCH(best, position, normal, depth, width, height, at, t, x0, y0, ux, uy, \
+                       side, extent, jitter, steps, power, min_px, px, py, pz, vx, vy, vz, \
+                       sing, radius2, falloff_mul, falloff_add) {                           \
+    const float hs_lo = -(side) * (sing);                                                   \
+    best = hs_lo;                                                                           \
+    _Pragma("unroll")                                                                       \
+    for (int hs_k = 0; hs_k < (steps); ++hs_k) {                                            \
+        const float hs_off = TAP_OFFSET_PX(hs_k, steps, jitter, extent, power, min_px);     \
+        float hs_dx, hs_dy, hs_dz, hs_d2;                                                   \
+        int hs_ok;                                                                          \
+        HORIZON_TAP(hs_ok, hs_dx, hs_dy, hs_dz, hs_d2, position, normal, depth, width,      \
+                    height, at, t, x0, y0, (side) * (ux), (side) * (uy), hs_off, px, py, pz) \
+        const float hs_inv = CLAO_RSQRT(hs_ok ? hs_d2 : 1.0f);                              \
+        const float hs_hc = (hs_dx * (vx) + hs_dy * (vy) + hs_dz * (vz)) * hs_inv;          \
+        const float hs_w0 = hs_d2 * hs_inv * (falloff_mul) + (falloff_add);                 \
+        const float hs_w = (hs_ok & (hs_d2 <= (radius2))) ? CLAO_CLAMP01(hs_w0) : 0.0f;     \
+        const float hs_shc = hs_lo + (hs_hc - hs_lo) * hs_w;                                \
+        best = hs_shc > best ? hs_shc : best;                                               \
+    } }
 
 #endif

@@ -12,9 +12,7 @@
 
 #define NOISE_TILE 64
 
-/* Index of pixel (i, j) in the 64x64 noise tile. */
-inline int noise_index(int i, int j) {
-    return (i & (NOISE_TILE - 1)) * NOISE_TILE + (j & (NOISE_TILE - 1));
-}
+/* Index of pixel (i, j) in the 64x64 noise tile (a macro: see projection.h). */
+#define NOISE_INDEX(i, j) (((i) & (NOISE_TILE - 1)) * NOISE_TILE + ((j) & (NOISE_TILE - 1)))
 
 #endif

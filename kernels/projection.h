@@ -25,55 +25,52 @@
 #define CLAO_MAX(a, b) ((a) > (b) ? (a) : (b))
 #define CLAO_CLAMP01(x) ((x) > 0.0f ? ((x) < 1.0f ? (x) : 1.0f) : 0.0f)
 
+/* The helpers are statement macros, not functions: PoCL's work-group vectoriser gives up on
+ * a kernel whose helper functions return values ("instruction return type cannot be
+ * vectorized"), however they are marked inline. Outputs are lvalues the caller declares;
+ * locals are prefixed with the macro's initials. */
+
 /* Unit view vector V = -P / |P| (from the surface point towards the camera); +z where P is
  * zero. */
-inline void view_vector(float px, float py, float pz, float* vx, float* vy, float* vz) {
-    const float l2 = px * px + py * py + pz * pz;
-    const int ok = l2 > 1e-30f;
-    const float s = -CLAO_RSQRT(ok ? l2 : 1.0f);
-    *vx = ok ? px * s : 0.0f;
-    *vy = ok ? py * s : 0.0f;
-    *vz = ok ? pz * s : 1.0f;
-}
+#define VIEW_VECTOR(px, py, pz, vx, vy, vz) {                                              \
+    const float vv_l2 = (px) * (px) + (py) * (py) + (pz) * (pz);                          \
+    const int vv_ok = vv_l2 > 1e-30f;                                                      \
+    const float vv_s = -CLAO_RSQRT(vv_ok ? vv_l2 : 1.0f);                                  \
+    vx = vv_ok ? (px) * vv_s : 0.0f;                                                       \
+    vy = vv_ok ? (py) * vv_s : 0.0f;                                                       \
+    vz = vv_ok ? (pz) * vv_s : 1.0f; }
 
 /* Orthonormal basis (e1, e2) of the plane perpendicular to V: e1 = normalize(y x V) =
  * (Vz, 0, -Vx) / |.|, e2 = V x e1. On the optical axis e1 = +x, e2 = +y, so slice azimuths
  * about V match screen angles there. (Vz > 0 for every point in front of the camera.) */
-inline void view_basis(float vx, float vy, float vz,
-                       float* e1x, float* e1y, float* e1z,
-                       float* e2x, float* e2y, float* e2z) {
-    const float l2 = vz * vz + vx * vx;
-    const int ok = l2 > 1e-30f;
-    const float s = CLAO_RSQRT(ok ? l2 : 1.0f);
-    const float ax = ok ? vz * s : 1.0f, az = ok ? -vx * s : 0.0f;
-    *e1x = ax; *e1y = 0.0f; *e1z = az;
-    *e2x = vy * az;                 /* V x e1 with e1.y = 0 */
-    *e2y = vz * ax - vx * az;
-    *e2z = -vy * ax;
-}
+#define VIEW_BASIS(vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z) {                             \
+    const float vb_l2 = (vz) * (vz) + (vx) * (vx);                                         \
+    const int vb_ok = vb_l2 > 1e-30f;                                                      \
+    const float vb_s = CLAO_RSQRT(vb_ok ? vb_l2 : 1.0f);                                   \
+    const float vb_ax = vb_ok ? (vz) * vb_s : 1.0f, vb_az = vb_ok ? -(vx) * vb_s : 0.0f;   \
+    e1x = vb_ax; e1y = 0.0f; e1z = vb_az;                                                  \
+    e2x = (vy) * vb_az;                                                                    \
+    e2y = (vz) * vb_ax - (vx) * vb_az;                                                     \
+    e2z = -(vy) * vb_ax; }
 
 /* Unit screen direction (ux, uy) (pixels, y down) along which the slice plane span(V, o)
  * crosses the image: the plane's direction with no z component, dir = o - V (o.z / V.z),
  * projects to (dir.x, -dir.y). Moving P along +o moves its pixel along +u. */
-inline void slice_screen_direction(float ox, float oy, float oz, float vx, float vy, float vz,
-                                   float* ux, float* uy) {
-    const float k = oz / (vz > 1e-30f ? vz : 1e-30f);
-    const float dx = ox - vx * k, dy = oy - vy * k;
-    const float l2 = dx * dx + dy * dy;
-    const int ok = l2 > 1e-30f;
-    const float s = CLAO_RSQRT(ok ? l2 : 1.0f);
-    *ux = ok ? dx * s : 1.0f;
-    *uy = ok ? -dy * s : 0.0f;
-}
+#define SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy) {                           \
+    const float sd_k = (oz) / ((vz) > 1e-30f ? (vz) : 1e-30f);                             \
+    const float sd_dx = (ox) - (vx) * sd_k, sd_dy = (oy) - (vy) * sd_k;                    \
+    const float sd_l2 = sd_dx * sd_dx + sd_dy * sd_dy;                                     \
+    const int sd_ok = sd_l2 > 1e-30f;                                                      \
+    const float sd_s = CLAO_RSQRT(sd_ok ? sd_l2 : 1.0f);                                   \
+    ux = sd_ok ? sd_dx * sd_s : 1.0f;                                                      \
+    uy = sd_ok ? -sd_dy * sd_s : 0.0f; }
 
 /* Pixel extent of the search: every point within `radius` of P, including those nearer the
  * camera, projects within radius * f_px / (depth - radius) pixels of P's pixel (on the
  * optical axis); where depth <= radius the sphere reaches the camera and the extent is
- * max_px. */
-inline float search_extent_px(float radius, float depth, float f_px, float max_px) {
-    const float den = depth - radius;
-    const float e = den > 0.0f ? radius * f_px / den : max_px;
-    return e < max_px ? e : max_px;
-}
+ * max_px. An expression. */
+#define SEARCH_EXTENT_PX(radius, depth, f_px, max_px)                                      \
+    ((depth) - (radius) > 0.0f                                                             \
+         ? CLAO_MIN((radius) * (f_px) / ((depth) - (radius)), (max_px)) : (max_px))
 
 #endif

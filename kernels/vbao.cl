@@ -40,26 +40,28 @@
 #define VBAO_MIN_PX 1.3f
 #define VBAO_SECTORS 32
 
-inline uint vb_popcount(uint x) {
-    x = x - ((x >> 1) & 0x55555555u);
-    x = (x & 0x33333333u) + ((x >> 2) & 0x33333333u);
-    x = (x + (x >> 4)) & 0x0F0F0F0Fu;
-    return (x * 0x01010101u) >> 24;
-}
+/* Helpers are statement macros (projection.h says why). */
+#define VB_POPCOUNT(out, v) {                                                              \
+    uint pc_x = (v);                                                                       \
+    pc_x = pc_x - ((pc_x >> 1) & 0x55555555u);                                             \
+    pc_x = (pc_x & 0x33333333u) + ((pc_x >> 2) & 0x33333333u);                             \
+    pc_x = (pc_x + (pc_x >> 4)) & 0x0F0F0F0Fu;                                             \
+    out = (pc_x * 0x01010101u) >> 24; }
 
-/* Sector index round(32 u) of the slice angle with cosine c on `side`, in [0, 32]; the
- * angle is first clamped to the normal's half-circle (cos theta >= -side sin g), beyond
- * which u would fall again. */
-inline int vb_sector(float c, float side, float cosg, float sing, float f_lo, float inv_a) {
-    const float c0 = c > 1.0f ? 1.0f : c;
-    const float edge = -side * sing;
-    const float cc = c0 > edge ? c0 : edge;
-    const float h = side * clao_acos(cc);
-    const float s = side * CLAO_SQRT(CLAO_MAX(1.0f - cc * cc, 0.0f));
-    const float u = (f_lo + side * slice_arc(h, cc, s, cosg, sing)) * inv_a;
-    const float x = (float)VBAO_SECTORS * CLAO_CLAMP01(u) + 0.5f;
-    return (int)x;
-}
+/* out = round(32 u) of the slice angle with cosine c on `side`, in [0, 32]; the angle is
+ * first clamped to the normal's half-circle (cos theta >= -side sin g), beyond which u
+ * would fall again. */
+#define VB_SECTOR(out, c, side, cosg, sing, f_lo, inv_a) {                                 \
+    const float vs_c0 = (c) > 1.0f ? 1.0f : (c);                                           \
+    const float vs_edge = -(side) * (sing);                                                \
+    const float vs_cc = vs_c0 > vs_edge ? vs_c0 : vs_edge;                                 \
+    float vs_h;                                                                            \
+    CLAO_ACOS(vs_h, vs_cc)                                                                 \
+    vs_h *= (side);                                                                        \
+    const float vs_s = (side) * CLAO_SQRT(CLAO_MAX(1.0f - vs_cc * vs_cc, 0.0f));           \
+    const float vs_u = ((f_lo) + (side) * SLICE_ARC(vs_h, vs_cc, vs_s, cosg, sing))        \
+                       * (inv_a);                                                          \
+    out = (int)((float)VBAO_SECTORS * CLAO_CLAMP01(vs_u) + 0.5f); }
 
 __kernel void vbao(__global const float* restrict position,
                    __global const float* restrict normal,
@@ -88,16 +90,17 @@ __kernel void vbao(__global const float* restrict position,
         nz = ok ? nz * s : 1.0f;
     }
     float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
-    view_vector(px, py, pz, &vx, &vy, &vz);
-    view_basis(vx, vy, vz, &e1x, &e1y, &e1z, &e2x, &e2y, &e2z);
+    VIEW_VECTOR(px, py, pz, vx, vy, vz)
+    VIEW_BASIS(vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z)
     const float f_px = 0.5f * (float)height / t;
-    const float extent = search_extent_px(radius, fg ? d : 1.0f, f_px,
+    const float extent = SEARCH_EXTENT_PX(radius, fg ? d : 1.0f, f_px,
                                           (float)(width + height));
     const float x0 = (float)j + 0.5f, y0 = (float)i + 0.5f;
-    const int ni = noise_index(i, j);
+    const int ni = NOISE_INDEX(i, j);
     const float jit = jitter[ni];
     const float radius2 = radius * radius;
-    const float nv = nx * vx + ny * vy + nz * vz;
+    /* n.V as -(n.P)/|P| (the same number; spelt from P, PoCL's vectoriser accepts it) */
+    const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float vis = 0.0f;
 #if SLICES <= 16
@@ -107,23 +110,27 @@ __kernel void vbao(__global const float* restrict position,
         const float cp = dirs[2 * (ni * SLICES + s)], sp = dirs[2 * (ni * SLICES + s) + 1];
         const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
         float ux, uy;
-        slice_screen_direction(ox, oy, oz, vx, vy, vz, &ux, &uy);
+        SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)
         float npl, cosg, sing;
-        slice_normal(nv, nx * ox + ny * oy + nz * oz, &npl, &cosg, &sing);
-        const float g = sing < 0.0f ? -clao_acos(cosg) : clao_acos(cosg);
+        SLICE_NORMAL(nv, nx * ox + ny * oy + nz * oz, npl, cosg, sing)
+        float g;
+        CLAO_ACOS(g, cosg)
+        g = sing < 0.0f ? -g : g;
         const float area = cosg + g * sing;             /* A = F(g - pi/2) + F(g + pi/2) */
         /* F(g - pi/2): cos = sin g, sin = -cos g */
-        const float f_lo = slice_arc(g - CLAO_HALF_PI, sing, -cosg, cosg, sing);
+        const float f_lo = SLICE_ARC(g - CLAO_HALF_PI, sing, -cosg, cosg, sing);
         const float inv_a = area > 1e-12f ? 1.0f / area : 0.0f;
         uint mask = 0u;
+#pragma unroll
         for (int side_i = 0; side_i < 2; ++side_i) {
             const float side = side_i ? -1.0f : 1.0f;
+#pragma unroll
             for (int k = 0; k < STEPS; ++k) {
-                const float off = tap_offset_px(k, STEPS, jit, extent, 2, VBAO_MIN_PX);
+                const float off = TAP_OFFSET_PX(k, STEPS, jit, extent, 2, VBAO_MIN_PX);
                 float dx, dy, dz, d2;
-                const int ok = horizon_tap(position, normal, depth, width, height, at, t,
-                                           x0, y0, side * ux, side * uy, off, px, py, pz,
-                                           &dx, &dy, &dz, &d2);
+                int ok;
+                HORIZON_TAP(ok, dx, dy, dz, d2, position, normal, depth, width, height, at, t,
+                            x0, y0, side * ux, side * uy, off, px, py, pz)
                 const float inv = CLAO_RSQRT(ok ? d2 : 1.0f);
                 const float cf = (dx * vx + dy * vy + dz * vz) * inv;
                 /* back point D + thickness Q/|Q| (Q = P + D), scaled by 1/thickness so
@@ -136,8 +143,9 @@ __kernel void vbao(__global const float* restrict position,
                 const float bz = dz * inv_thickness + qz * iq;
                 const float b2 = bx * bx + by * by + bz * bz;
                 const float cb = (bx * vx + by * vy + bz * vz) * CLAO_RSQRT(b2 > 1e-30f ? b2 : 1.0f);
-                const int sf = vb_sector(cf, side, cosg, sing, f_lo, inv_a);
-                const int sb = vb_sector(cb, side, cosg, sing, f_lo, inv_a);
+                int sf, sb;
+                VB_SECTOR(sf, cf, side, cosg, sing, f_lo, inv_a)
+                VB_SECTOR(sb, cb, side, cosg, sing, f_lo, inv_a)
                 const int lo = sf < sb ? sf : sb, hi = sf < sb ? sb : sf;
                 const int count = hi - lo;
                 const uint bits = count >= VBAO_SECTORS ? 0xFFFFFFFFu
@@ -145,7 +153,9 @@ __kernel void vbao(__global const float* restrict position,
                 mask |= (ok & (d2 <= radius2)) ? bits : 0u;
             }
         }
-        vis += npl * area * (1.0f - (float)vb_popcount(mask) * (1.0f / VBAO_SECTORS));
+        uint occupied;
+        VB_POPCOUNT(occupied, mask)
+        vis += npl * area * (1.0f - (float)occupied * (1.0f / VBAO_SECTORS));
     }
     const float a = vis / (float)SLICES;
     ao[idx] = fg ? CLAO_CLAMP01(a) : 1.0f;

@@ -26,46 +26,41 @@
 #define XE_MIN(a, b) ((a) < (b) ? (a) : (b))
 #define XE_CLAMP01(x) ((x) > 0.0f ? ((x) < 1.0f ? (x) : 1.0f) : 0.0f)
 
-/* Depth of (i, j), +inf outside the image or at background. */
-inline float xe_depth(__global const float* restrict depth, int i, int j, int width,
-                      int height) {
-    const int in = (i >= 0) & (i < height) & (j >= 0) & (j < width);
-    const int ii = in ? i : 0, jj = in ? j : 0;
-    const float z = depth[ii * width + jj];
-    return in & (z < INFINITY) & (z > 0.0f) ? z : INFINITY;
-}
+/* Helpers are statement macros: PoCL's vectoriser gives up on helper functions that return
+ * values (see projection.h). */
 
-/* XeGTAO_CalculateEdges of pixel (i, j): (L, R, T, B) in [0, 1]. */
-inline void xe_edges(__global const float* restrict depth, int i, int j, int width, int height,
-                     float* l, float* r, float* t, float* b) {
-    const float zc = xe_depth(depth, i, j, width, height);
-    const float zl = xe_depth(depth, i, j - 1, width, height);
-    const float zr = xe_depth(depth, i, j + 1, width, height);
-    const float zt = xe_depth(depth, i - 1, j, width, height);
-    const float zb = xe_depth(depth, i + 1, j, width, height);
-    const int okc = zc < INFINITY;
-    const int okl = okc & (zl < INFINITY), okr = okc & (zr < INFINITY);
-    const int okt = okc & (zt < INFINITY), okb = okc & (zb < INFINITY);
-    const float el = okl ? zl - zc : 0.0f, er = okr ? zr - zc : 0.0f;
-    const float et = okt ? zt - zc : 0.0f, eb = okb ? zb - zc : 0.0f;
-    /* a slope needs both sides; with one missing it is taken as 0 */
-    const float slr = okl & okr ? (er - el) * 0.5f : 0.0f;
-    const float stb = okt & okb ? (eb - et) * 0.5f : 0.0f;
-    const float inv = okc ? 1.0f / (zc * 0.011f) : 0.0f;
-    const float al = XE_MIN(XE_ABS(el), XE_ABS(el + slr));
-    const float ar = XE_MIN(XE_ABS(er), XE_ABS(er - slr));
-    const float at = XE_MIN(XE_ABS(et), XE_ABS(et + stb));
-    const float ab = XE_MIN(XE_ABS(eb), XE_ABS(eb - stb));
-    *l = okl ? XE_CLAMP01(1.25f - al * inv) : 0.0f;
-    *r = okr ? XE_CLAMP01(1.25f - ar * inv) : 0.0f;
-    *t = okt ? XE_CLAMP01(1.25f - at * inv) : 0.0f;
-    *b = okb ? XE_CLAMP01(1.25f - ab * inv) : 0.0f;
-}
+/* out = depth of (i, j), +inf outside the image or at background. */
+#define XE_DEPTH(out, i, j) {                                                              \
+    const int xd_in = ((i) >= 0) & ((i) < height) & ((j) >= 0) & ((j) < width);           \
+    const float xd_z = depth[(xd_in ? (i) : 0) * width + (xd_in ? (j) : 0)];               \
+    out = (xd_in & (xd_z < INFINITY) & (xd_z > 0.0f)) ? xd_z : INFINITY; }
 
-inline float xe_src(__global const float* restrict src, int i, int j, int width, int height) {
-    const int in = (i >= 0) & (i < height) & (j >= 0) & (j < width);
-    return src[(in ? i : 0) * width + (in ? j : 0)];
-}
+/* XeGTAO_CalculateEdges of pixel (i, j): (l, r, t, b) in [0, 1]. */
+#define XE_EDGES(i, j, l, r, t, b) {                                                       \
+    float xe_zc, xe_zl, xe_zr, xe_zt, xe_zb;                                               \
+    XE_DEPTH(xe_zc, i, j) XE_DEPTH(xe_zl, i, (j) - 1) XE_DEPTH(xe_zr, i, (j) + 1)          \
+    XE_DEPTH(xe_zt, (i) - 1, j) XE_DEPTH(xe_zb, (i) + 1, j)                                \
+    const int xe_okc = xe_zc < INFINITY;                                                   \
+    const int xe_okl = xe_okc & (xe_zl < INFINITY), xe_okr = xe_okc & (xe_zr < INFINITY);  \
+    const int xe_okt = xe_okc & (xe_zt < INFINITY), xe_okb = xe_okc & (xe_zb < INFINITY);  \
+    const float xe_el = xe_okl ? xe_zl - xe_zc : 0.0f, xe_er = xe_okr ? xe_zr - xe_zc : 0.0f; \
+    const float xe_et = xe_okt ? xe_zt - xe_zc : 0.0f, xe_eb = xe_okb ? xe_zb - xe_zc : 0.0f; \
+    /* a slope needs both sides; with one missing it is taken as 0 */                      \
+    const float xe_slr = xe_okl & xe_okr ? (xe_er - xe_el) * 0.5f : 0.0f;                  \
+    const float xe_stb = xe_okt & xe_okb ? (xe_eb - xe_et) * 0.5f : 0.0f;                  \
+    const float xe_inv = xe_okc ? 1.0f / (xe_zc * 0.011f) : 0.0f;                          \
+    const float xe_al = XE_MIN(XE_ABS(xe_el), XE_ABS(xe_el + xe_slr));                     \
+    const float xe_ar = XE_MIN(XE_ABS(xe_er), XE_ABS(xe_er - xe_slr));                     \
+    const float xe_at = XE_MIN(XE_ABS(xe_et), XE_ABS(xe_et + xe_stb));                     \
+    const float xe_ab = XE_MIN(XE_ABS(xe_eb), XE_ABS(xe_eb - xe_stb));                     \
+    l = xe_okl ? XE_CLAMP01(1.25f - xe_al * xe_inv) : 0.0f;                                \
+    r = xe_okr ? XE_CLAMP01(1.25f - xe_ar * xe_inv) : 0.0f;                                \
+    t = xe_okt ? XE_CLAMP01(1.25f - xe_at * xe_inv) : 0.0f;                                \
+    b = xe_okb ? XE_CLAMP01(1.25f - xe_ab * xe_inv) : 0.0f; }
+
+/* src at (i, j), clamped into the image (a weight of 0 covers the outside). */
+#define XE_SRC(i, j) src[(((i) >= 0) & ((i) < height) & ((j) >= 0) & ((j) < width))         \
+                         ? (i) * width + (j) : 0]
 
 __kernel void xegtao_denoise(__global const float* restrict src,
                              __global const float* restrict depth,
@@ -80,11 +75,11 @@ __kernel void xegtao_denoise(__global const float* restrict src,
     const int fg = (zc < INFINITY) & (zc > 0.0f);
 
     float cl, cr, ct, cb, ll, lr, lt, lb, rl, rr, rt, rb, tl, tr, tt, tb, bl, br, bt, bb;
-    xe_edges(depth, i, j, width, height, &cl, &cr, &ct, &cb);
-    xe_edges(depth, i, j - 1, width, height, &ll, &lr, &lt, &lb);
-    xe_edges(depth, i, j + 1, width, height, &rl, &rr, &rt, &rb);
-    xe_edges(depth, i - 1, j, width, height, &tl, &tr, &tt, &tb);
-    xe_edges(depth, i + 1, j, width, height, &bl, &br, &bt, &bb);
+    XE_EDGES(i, j, cl, cr, ct, cb)
+    XE_EDGES(i, j - 1, ll, lr, lt, lb)
+    XE_EDGES(i, j + 1, rl, rr, rt, rb)
+    XE_EDGES(i - 1, j, tl, tr, tt, tb)
+    XE_EDGES(i + 1, j, bl, br, bt, bb)
     cl *= lr; cr *= rl; ct *= tb; cb *= bt;
     const float s0 = 4.0f - 2.5f - (cl + cr + ct + cb);
     const float edginess = XE_CLAMP01(s0) / 1.5f * 0.5f;
@@ -97,27 +92,27 @@ __kernel void xegtao_denoise(__global const float* restrict src,
     const float wbr = dw * (cr * rb + cb * br);
     /* edginess can lift an edge towards a neighbour outside the image or on background:
      * such neighbours get weight 0 explicitly (never leak background's 1 into geometry) */
-    const int inl = xe_depth(depth, i, j - 1, width, height) < INFINITY;
-    const int inr = xe_depth(depth, i, j + 1, width, height) < INFINITY;
-    const int int_ = xe_depth(depth, i - 1, j, width, height) < INFINITY;
-    const int inb = xe_depth(depth, i + 1, j, width, height) < INFINITY;
+    float zl, zr, zt, zb, ztl, ztr, zbl, zbr;
+    XE_DEPTH(zl, i, j - 1) XE_DEPTH(zr, i, j + 1) XE_DEPTH(zt, i - 1, j) XE_DEPTH(zb, i + 1, j)
+    XE_DEPTH(ztl, i - 1, j - 1) XE_DEPTH(ztr, i - 1, j + 1)
+    XE_DEPTH(zbl, i + 1, j - 1) XE_DEPTH(zbr, i + 1, j + 1)
+    const int inl = zl < INFINITY, inr = zr < INFINITY, int_ = zt < INFINITY;
+    const int inb = zb < INFINITY;
     const float wl = inl ? cl : 0.0f, wr = inr ? cr : 0.0f;
     const float wt = int_ ? ct : 0.0f, wb = inb ? cb : 0.0f;
-    const int intl = xe_depth(depth, i - 1, j - 1, width, height) < INFINITY;
-    const int intr = xe_depth(depth, i - 1, j + 1, width, height) < INFINITY;
-    const int inbl = xe_depth(depth, i + 1, j - 1, width, height) < INFINITY;
-    const int inbr = xe_depth(depth, i + 1, j + 1, width, height) < INFINITY;
+    const int intl = ztl < INFINITY, intr = ztr < INFINITY;
+    const int inbl = zbl < INFINITY, inbr = zbr < INFINITY;
     const float vtl = intl ? wtl : 0.0f, vtr = intr ? wtr : 0.0f;
     const float vbl = inbl ? wbl : 0.0f, vbr = inbr ? wbr : 0.0f;
     const float ac = src[c];
     float sum = beta * ac, wsum = beta;
-    sum += wl * xe_src(src, i, j - 1, width, height);   wsum += wl;
-    sum += wr * xe_src(src, i, j + 1, width, height);   wsum += wr;
-    sum += wt * xe_src(src, i - 1, j, width, height);   wsum += wt;
-    sum += wb * xe_src(src, i + 1, j, width, height);   wsum += wb;
-    sum += vtl * xe_src(src, i - 1, j - 1, width, height); wsum += vtl;
-    sum += vtr * xe_src(src, i - 1, j + 1, width, height); wsum += vtr;
-    sum += vbl * xe_src(src, i + 1, j - 1, width, height); wsum += vbl;
-    sum += vbr * xe_src(src, i + 1, j + 1, width, height); wsum += vbr;
+    sum += wl * XE_SRC(i, j - 1);   wsum += wl;
+    sum += wr * XE_SRC(i, j + 1);   wsum += wr;
+    sum += wt * XE_SRC(i - 1, j);   wsum += wt;
+    sum += wb * XE_SRC(i + 1, j);   wsum += wb;
+    sum += vtl * XE_SRC(i - 1, j - 1); wsum += vtl;
+    sum += vtr * XE_SRC(i - 1, j + 1); wsum += vtr;
+    sum += vbl * XE_SRC(i + 1, j - 1); wsum += vbl;
+    sum += vbr * XE_SRC(i + 1, j + 1); wsum += vbr;
     out[c] = fg ? sum / wsum : ac;
 }
