@@ -209,3 +209,47 @@ class TestGTAOConvergence:
               f"MAE {np.abs(err).mean():.4f}")
         assert abs(err.mean()) <= 0.01
         assert np.abs(err).mean() <= 0.02
+
+
+class TestXeGTAODenoise:
+    @pytest.mark.parametrize("final", [True, False])
+    def test_against_twin(self, device, final):
+        from clao.reference.xegtao_denoise import xegtao_denoise_reference
+        from clao.stages.xegtao_denoise import xegtao_denoise
+        for seed in range(2):
+            gb, _ = random_gbuffer(seed=seed)
+            src = np.random.default_rng(seed).random(gb["depth"].shape).astype(np.float32)
+            out = xegtao_denoise(src, gb["depth"], final=final, device=device)
+            ref = xegtao_denoise_reference(src, gb["depth"], 1.2 if final else 0.24)
+            np.testing.assert_allclose(out, ref, atol=2e-6)
+            bg = ~np.isfinite(gb["depth"])
+            assert (out[bg] == src[bg]).all()
+
+    def test_smooths_and_keeps_uniform(self, device):
+        from clao.reference.xegtao_denoise import xegtao_edges
+        from clao.stages.xegtao_denoise import xegtao_denoise
+        gb, _ = synthetic_gbuffer()
+        fg = gb["mask"] == 1
+        src = np.random.default_rng(0).random(fg.shape).astype(np.float32)
+        out = xegtao_denoise(src, gb["depth"], device=device)
+        assert out[fg].std() < 0.7 * src[fg].std()
+        flat = np.where(fg, 0.6, 1.0).astype(np.float32)
+        np.testing.assert_allclose(xegtao_denoise(flat, gb["depth"], device=device)[fg], 0.6,
+                                   atol=1e-6)
+        e = xegtao_edges(gb["depth"].astype(np.float64))
+        assert e.min() >= 0 and e.max() <= 1 and (e[~fg] == 0).all()
+
+
+class TestGTAOGraph:
+    def test_packaged_graph(self, device):
+        import clao
+        r = clao.render("demo", graph="gtao", device=device, size=(64, 36),
+                        outputs=["ao", "ao_raw", "image"], seed=0)
+        for k in ("ao", "ao_raw"):
+            a = r.outputs[k]
+            assert np.isfinite(a).all() and a.min() >= 0 and a.max() <= 1
+        assert r.outputs["image"].shape == (36, 64, 3)
+        assert [s["node"] for s in r.report["stages"]][:3] == ["gbuffer", "gtao", "denoise"]
+        r2 = clao.render("demo", graph="gtao", device=device, size=(64, 36), outputs=["ao"],
+                         overrides={"gtao.multibounce": True, "gtao.quality": "low"}, seed=0)
+        assert np.isfinite(r2.outputs["ao"]).all()
