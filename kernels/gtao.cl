@@ -25,9 +25,9 @@
  * Buffers (row-major, row 0 = top):
  *   position float[H*W*3], normal float[H*W*3] (packed float3, view space), depth float[H*W]
  *   albedo   float[H*W*3] (read only with MULTIBOUNCE; any buffer otherwise)
- *   dirs     float[64*64*SLICES*2], jitter float[64*64] (noise.h)
+ *   dirs     float[64*64*2] (slice 0 of noise.h's table), jitter float[64*64] (noise.h)
  *   ao       float[H*W] out
- * Scalars: width, height, at = aspect tan(fov/2), t = tan(fov/2), radius (world units),
+ * Scalars: rot_c, rot_s = cos, sin of pi/SLICES (the step between slices); width, height, at = aspect tan(fov/2), t = tan(fov/2), radius (world units),
  *   falloff_mul, falloff_add.
  */
 #include "common.h"
@@ -57,6 +57,7 @@ __kernel void gtao(__global const float* restrict position,
                    __global const float* restrict jitter,
                    __global float* restrict ao,
                    int width, int height, float at, float t, float radius,
+                   float rot_c, float rot_s,
                    float falloff_mul, float falloff_add)
 {
     const int j = get_global_id(0);
@@ -90,11 +91,19 @@ __kernel void gtao(__global const float* restrict position,
     const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float vis = 0.0f;
+    /* slice 0's direction from the noise table, the others by rotating it (rot_c, rot_s):
+     * per-slice table loads let the SLP vectoriser pack slices together, which stops the
+     * work-group vectoriser */
+    float cp = dirs[2 * ni], sp = dirs[2 * ni + 1];
 #if SLICES <= 16
 #pragma unroll
 #endif
     for (int s = 0; s < SLICES; ++s) {
-        const float cp = dirs[2 * (ni * SLICES + s)], sp = dirs[2 * (ni * SLICES + s) + 1];
+        if (s > 0) {
+            const float cn = CLAO_SEQ(cp * rot_c - sp * rot_s, vis);   /* chained: see CLAO_SEQ */
+            sp = sp * rot_c + cp * rot_s;
+            cp = cn;
+        }
         const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
         float ux, uy;
         SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)
@@ -104,8 +113,8 @@ __kernel void gtao(__global const float* restrict position,
         HORIZON_SEARCH(c2, position, normal, depth, width, height, at, t, x0, y0, ux, uy,
                        1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,
                        radius2, falloff_mul, falloff_add)
-        HORIZON_SEARCH(c1, position, normal, depth, width, height, at, t, x0, y0, ux, uy,
-                       -1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,
+        HORIZON_SEARCH(c1, position, normal, depth, width, height, at, t, x0, y0,
+                       CLAO_SEQ(ux, c2), uy, -1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,
                        radius2, falloff_mul, falloff_add)
         float h2, h1;
         CLAO_ACOS(h2, c2)
@@ -115,7 +124,9 @@ __kernel void gtao(__global const float* restrict position,
         const float s1 = -CLAO_SQRT(CLAO_MAX(1.0f - c1 * c1, 0.0f));
         vis += npl * (SLICE_ARC(h1, c1, s1, cosg, sing) + SLICE_ARC(h2, c2, s2, cosg, sing));
     }
-    float a = CLAO_CLAMP01(vis / (float)SLICES);
+    const float a0 = vis * (1.0f / (float)SLICES);
+    const float a1 = a0 > 0.0f ? a0 : 0.0f;
+    float a = a1 < 1.0f ? a1 : 1.0f;
 #if MULTIBOUNCE
     {
         const float lum = 0.2126f * albedo[3 * idx] + 0.7152f * albedo[3 * idx + 1]

@@ -18,9 +18,9 @@
  * Work-group: any 2-D shape (LOCAL_2D = 16x8), bounds-checked. No local memory.
  *
  * Buffers (row-major, row 0 = top): position, normal float[H*W*3] (packed float3, view
- *   space); depth float[H*W]; dirs float[64*64*DIRECTIONS*2], jitter float[64*64] (noise.h);
+ *   space); depth float[H*W]; dirs float[64*64*2] (direction 0 of noise.h's table), jitter float[64*64];
  *   ao float[H*W] out.
- * Scalars: width, height, at, t (projection), radius (world units), cos_bias, sin_bias
+ * Scalars: rot_c, rot_s = cos, sin of 2 pi/DIRECTIONS (the step between slices); width, height, at, t (projection), radius (world units), cos_bias, sin_bias
  *   (of angle_bias).
  */
 #include "common.h"
@@ -46,6 +46,7 @@ __kernel void hbao(__global const float* restrict position,
                    __global const float* restrict jitter,
                    __global float* restrict ao,
                    int width, int height, float at, float t, float radius,
+                   float rot_c, float rot_s,
                    float cos_bias, float sin_bias)
 {
     const int j = get_global_id(0);
@@ -79,12 +80,19 @@ __kernel void hbao(__global const float* restrict position,
     const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float occ = 0.0f;
+    /* slice 0's direction from the noise table, the others by rotating it (rot_c, rot_s):
+     * per-slice table loads let the SLP vectoriser pack slices together, which stops the
+     * work-group vectoriser */
+    float cp = dirs[2 * ni], sp = dirs[2 * ni + 1];
 #if DIRECTIONS <= 16
 #pragma unroll
 #endif
     for (int k = 0; k < DIRECTIONS; ++k) {
-        const float cp = dirs[2 * (ni * DIRECTIONS + k)];
-        const float sp = dirs[2 * (ni * DIRECTIONS + k) + 1];
+        if (k > 0) {
+            const float cn = CLAO_SEQ(cp * rot_c - sp * rot_s, occ);   /* chained: see CLAO_SEQ */
+            sp = sp * rot_c + cp * rot_s;
+            cp = cn;
+        }
         const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
         float ux, uy;
         SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)
@@ -96,7 +104,8 @@ __kernel void hbao(__global const float* restrict position,
         float prev = cb < 0.0f ? 1.0f : sb;
 #pragma unroll
         for (int s = 0; s < STEPS; ++s) {
-            const float off = TAP_OFFSET_PX(s, STEPS, jit, extent, 1, HBAO_MIN_PX);
+            const float off = CLAO_SEQ(TAP_OFFSET_PX(s, STEPS, jit, extent, 1, HBAO_MIN_PX),
+                                       prev + occ);
             float dx, dy, dz, d2;
             int ok;
             HORIZON_TAP(ok, dx, dy, dz, d2, position, normal, depth, width, height, at, t,

@@ -51,22 +51,22 @@ inline void hbao_blur_pass(__global const float* restrict src,
     const int fg = (zc < INFINITY) & (zc > 0.0f);
     const float scale = fg ? sharpness / zc : 0.0f;
     const int pos = along_x ? j : i, len = along_x ? width : height;
+    const int stride = along_x ? 1 : width;
     float sum = 0.0f, wsum = 0.0f;
 #pragma unroll
     for (int k = -RADIUS; k <= RADIUS; ++k) {
         const int q = pos + k;
         const int in = (q >= 0) & (q < len);
-        const int qc = in ? q : pos;
-        const int tap = along_x ? i * width + qc : qc * width + j;
-        const float z = depth[tap];
-        const int ok = in & (z < INFINITY) & (z > 0.0f);
+        const int tap = c + k * stride;
+        const float z = in ? depth[tap] : INFINITY;     /* masked loads, as bilateral.cl */
+        const float v = in ? src[tap] : 0.0f;
+        const int ok = (z < INFINITY) & (z > 0.0f);
         const float dz = (ok ? z - zc : 0.0f) * scale;
         float ew;
         HB_EXP2_NEG(ew, -dz * dz)
-        const float w = spatial[k < 0 ? -k : k] * ew;
-        const float v = src[tap];
-        sum += ok ? w * v : 0.0f;
-        wsum += ok ? w : 0.0f;
+        const float w = ok ? spatial[k < 0 ? -k : k] * ew : 0.0f;
+        sum += w * v;
+        wsum += w;
     }
     out[c] = fg ? sum / wsum : src[c];
 }

@@ -118,7 +118,8 @@
     best = hs_lo;                                                                           \
     _Pragma("unroll")                                                                       \
     for (int hs_k = 0; hs_k < (steps); ++hs_k) {                                            \
-        const float hs_off = TAP_OFFSET_PX(hs_k, steps, jitter, extent, power, min_px);     \
+        const float hs_off = CLAO_SEQ(TAP_OFFSET_PX(hs_k, steps, jitter, extent, power,      \
+                                                    min_px), best);                         \
         float hs_dx, hs_dy, hs_dz, hs_d2;                                                   \
         int hs_ok;                                                                          \
         HORIZON_TAP(hs_ok, hs_dx, hs_dy, hs_dz, hs_d2, position, normal, depth, width,      \

@@ -23,6 +23,11 @@
 
 #define CLAO_MIN(a, b) ((a) < (b) ? (a) : (b))
 #define CLAO_MAX(a, b) ((a) > (b) ? (a) : (b))
+/* x, made to depend on dep: x + 0 dep is not folded under strict float rules, so copies of a
+ * computation (the sides and taps of a slice) become a chain. Independent copies get packed
+ * by PoCL's SLP vectoriser into 2-wide vectors, after which its work-group vectoriser (8
+ * work-items at once, the big win) gives up on the kernel. Costs one FMA on GPUs. */
+#define CLAO_SEQ(x, dep) ((x) + 0.0f * (dep))
 #define CLAO_CLAMP01(x) ((x) > 0.0f ? ((x) < 1.0f ? (x) : 1.0f) : 0.0f)
 
 /* The helpers are statement macros, not functions: PoCL's work-group vectoriser gives up on
@@ -68,9 +73,10 @@
 /* Pixel extent of the search: every point within `radius` of P, including those nearer the
  * camera, projects within radius * f_px / (depth - radius) pixels of P's pixel (on the
  * optical axis); where depth <= radius the sphere reaches the camera and the extent is
- * max_px. An expression. */
+ * max_px. An expression, written without a branch (a division in one arm of a ?: stays a
+ * branch, which stops PoCL's vectoriser). */
 #define SEARCH_EXTENT_PX(radius, depth, f_px, max_px)                                      \
-    ((depth) - (radius) > 0.0f                                                             \
-         ? CLAO_MIN((radius) * (f_px) / ((depth) - (radius)), (max_px)) : (max_px))
+    CLAO_MIN((radius) * (f_px)                                                             \
+             / CLAO_MAX((depth) - (radius), (radius) * (f_px) / (max_px)), (max_px))
 
 #endif

@@ -22,8 +22,8 @@
  * counts. Work-group: any 2-D shape (LOCAL_2D), bounds-checked. No local memory.
  *
  * Buffers (row-major, row 0 = top): position, normal float[H*W*3]; depth float[H*W];
- *   dirs float[64*64*SLICES*2], jitter float[64*64] (noise.h); ao float[H*W] out.
- * Scalars: width, height, at, t, radius (world units), inv_thickness = 1/thickness
+ *   dirs float[64*64*2] (slice 0 of noise.h's table), jitter float[64*64]; ao float[H*W] out.
+ * Scalars: rot_c, rot_s = cos, sin of pi/SLICES (the step between slices); width, height, at, t, radius (world units), inv_thickness = 1/thickness
  * (0 for an infinite thickness).
  */
 #include "common.h"
@@ -70,6 +70,7 @@ __kernel void vbao(__global const float* restrict position,
                    __global const float* restrict jitter,
                    __global float* restrict ao,
                    int width, int height, float at, float t, float radius,
+                   float rot_c, float rot_s,
                    float inv_thickness)
 {
     const int j = get_global_id(0);
@@ -103,11 +104,19 @@ __kernel void vbao(__global const float* restrict position,
     const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float vis = 0.0f;
+    /* slice 0's direction from the noise table, the others by rotating it (rot_c, rot_s):
+     * per-slice table loads let the SLP vectoriser pack slices together, which stops the
+     * work-group vectoriser */
+    float cp = dirs[2 * ni], sp = dirs[2 * ni + 1];
 #if SLICES <= 16
 #pragma unroll
 #endif
     for (int s = 0; s < SLICES; ++s) {
-        const float cp = dirs[2 * (ni * SLICES + s)], sp = dirs[2 * (ni * SLICES + s) + 1];
+        if (s > 0) {
+            const float cn = CLAO_SEQ(cp * rot_c - sp * rot_s, vis);   /* chained: see CLAO_SEQ */
+            sp = sp * rot_c + cp * rot_s;
+            cp = cn;
+        }
         const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
         float ux, uy;
         SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)
@@ -126,7 +135,8 @@ __kernel void vbao(__global const float* restrict position,
             const float side = side_i ? -1.0f : 1.0f;
 #pragma unroll
             for (int k = 0; k < STEPS; ++k) {
-                const float off = TAP_OFFSET_PX(k, STEPS, jit, extent, 2, VBAO_MIN_PX);
+                const float off = CLAO_SEQ(TAP_OFFSET_PX(k, STEPS, jit, extent, 2, VBAO_MIN_PX),
+                                           (float)(mask & 1u) + vis);
                 float dx, dy, dz, d2;
                 int ok;
                 HORIZON_TAP(ok, dx, dy, dz, d2, position, normal, depth, width, height, at, t,
@@ -138,14 +148,14 @@ __kernel void vbao(__global const float* restrict position,
                 const float qx = px + dx, qy = py + dy, qz = pz + dz;
                 const float q2 = qx * qx + qy * qy + qz * qz;
                 const float iq = CLAO_RSQRT(q2 > 1e-30f ? q2 : 1.0f);
-                const float bx = dx * inv_thickness + qx * iq;
+                const float bx = CLAO_SEQ(dx * inv_thickness + qx * iq, cf);
                 const float by = dy * inv_thickness + qy * iq;
                 const float bz = dz * inv_thickness + qz * iq;
                 const float b2 = bx * bx + by * by + bz * bz;
                 const float cb = (bx * vx + by * vy + bz * vz) * CLAO_RSQRT(b2 > 1e-30f ? b2 : 1.0f);
                 int sf, sb;
                 VB_SECTOR(sf, cf, side, cosg, sing, f_lo, inv_a)
-                VB_SECTOR(sb, cb, side, cosg, sing, f_lo, inv_a)
+                VB_SECTOR(sb, CLAO_SEQ(cb, (float)sf), side, cosg, sing, f_lo, inv_a)
                 const int lo = sf < sb ? sf : sb, hi = sf < sb ? sb : sf;
                 const int count = hi - lo;
                 const uint bits = count >= VBAO_SECTORS ? 0xFFFFFFFFu

@@ -12,6 +12,7 @@ is integrated in closed form (see `kernels/gtao.cl`). Quality presets are XeGTAO
 """
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -80,7 +81,8 @@ class GTAO(Stage):
             raise ValueError("gtao: multibounce needs the albedo input (albedo: gbuffer.albedo)")
         slices, steps = params.slice_steps()
         dirs, jitter = noise_tables(slices, ctx.seed_for(params))
-        dbuf = Image.from_host(dirs).device_buffer(ctx)
+        # the kernel reads slice 0 and rotates it by the step between slices
+        dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
         jbuf = Image.from_host(jitter).device_buffer(ctx)
         out = ctx.alloc((height, width))
         kern = ctx.device.kernel(KERNEL_FILE, "gtao", {
@@ -93,9 +95,15 @@ class GTAO(Stage):
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          (albedo or inputs["normal"]).device_buffer(ctx), dbuf, jbuf, out.buf,
-                         np.int32(width), np.int32(height), at, t, np.float32(params.radius),
+                         np.int32(width), np.int32(height), at, t, np.float32(params.radius), *rotation(slices, math.pi),
                          np.float32(mul), np.float32(add))
         return {"ao": out}
+
+
+def rotation(count: int, span: float) -> tuple[np.float32, np.float32]:
+    """(cos, sin) of the angle between consecutive slices, span / count, as kernel args."""
+    a = span / int(count)
+    return np.float32(math.cos(a)), np.float32(math.sin(a))
 
 
 def check_shapes(inputs: dict[str, Image], height: int, width: int) -> None:

@@ -18,7 +18,7 @@ from ..reference.noise import slice_directions, step_jitter
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, StageParams,
                    View, param, run_stage)
-from .gtao import check_shapes
+from .gtao import check_shapes, rotation
 
 KERNEL_FILE = "hbao.cl"
 PRESETS = {"low": (4, 2), "medium": (4, 4), "high": (8, 4), "ultra": (8, 8)}
@@ -72,7 +72,8 @@ class HBAO(Stage):
         check_shapes(inputs, height, width)
         ndir, steps = params.directions_steps()
         dirs, jitter = noise_tables(ndir, ctx.seed_for(params))
-        dbuf = Image.from_host(dirs).device_buffer(ctx)
+        # the kernel reads slice 0 and rotates it by the step between slices
+        dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
         jbuf = Image.from_host(jitter).device_buffer(ctx)
         out = ctx.alloc((height, width))
         kern = ctx.device.kernel(KERNEL_FILE, "hbao", {
@@ -82,7 +83,7 @@ class HBAO(Stage):
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          dbuf, jbuf, out.buf, np.int32(width), np.int32(height), at, t,
-                         np.float32(params.radius), np.float32(math.cos(params.angle_bias)),
+                         np.float32(params.radius), *rotation(ndir, 2.0 * math.pi), np.float32(math.cos(params.angle_bias)),
                          np.float32(math.sin(params.angle_bias)))
         return {"ao": out}
 

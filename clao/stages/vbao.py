@@ -10,6 +10,7 @@ becomes GTAO (hard cut) and, on height fields, `ao.rtao`. Presets are GTAO's
 """
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import numpy as np
@@ -17,7 +18,7 @@ import numpy as np
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
                    StageParams, View, param, run_stage)
-from .gtao import PRESETS, check_shapes, noise_tables, taps_per_pixel  # noqa: F401
+from .gtao import PRESETS, check_shapes, noise_tables, rotation, taps_per_pixel  # noqa: F401
 
 KERNEL_FILE = "vbao.cl"
 DEFAULT_THICKNESS = 0.25
@@ -60,7 +61,8 @@ class VBAO(Stage):
         check_shapes(inputs, height, width)
         slices, steps = params.slice_steps()
         dirs, jitter = noise_tables(slices, ctx.seed_for(params))
-        dbuf = Image.from_host(dirs).device_buffer(ctx)
+        # the kernel reads slice 0 and rotates it by the step between slices
+        dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
         jbuf = Image.from_host(jitter).device_buffer(ctx)
         out = ctx.alloc((height, width))
         kern = ctx.device.kernel(KERNEL_FILE, "vbao", {"SLICES": slices, "STEPS": steps})
@@ -69,7 +71,7 @@ class VBAO(Stage):
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          dbuf, jbuf, out.buf, np.int32(width), np.int32(height), at, t,
-                         np.float32(params.radius), np.float32(1.0 / params.thickness))
+                         np.float32(params.radius), *rotation(slices, math.pi), np.float32(1.0 / params.thickness))
         return {"ao": out}
 
 
