@@ -1,8 +1,9 @@
 /* gtao.cl — ground-truth ambient occlusion (Jimenez et al. 2016), stage `ao.gtao`.
  *
  * Per pixel p (view-space position P, unit normal n, depth d) with V = -P/|P|:
- * SLICES slices with azimuths psi_s about V (noise.h tables, uniform in azimuth about V in
- * the basis of projection.h, so off-axis pixels are not biased), o_s = cos psi e1 + sin psi e2.
+ * SLICES slices with azimuths psi_s = pi (s + xi)/SLICES about V (slice 0 from noise.h's
+ * table, the others rotated by pi/SLICES; uniform in azimuth about V in the basis of
+ * projection.h, so off-axis pixels are not biased), o_s = cos psi e1 + sin psi e2.
  * Along each slice's screen direction, STEPS taps per side (horizon.h, XeGTAO's squared
  * distribution plus 1.3 px, up to the extent radius f/(d - radius) pixels: the search reaches
  * occluders nearer the camera than P) give the horizons h1 <= 0 <= h2 from V, starting at
@@ -27,7 +28,8 @@
  *   albedo   float[H*W*3] (read only with MULTIBOUNCE; any buffer otherwise)
  *   dirs     float[64*64*2] (slice 0 of noise.h's table), jitter float[64*64] (noise.h)
  *   ao       float[H*W] out
- * Scalars: rot_c, rot_s = cos, sin of pi/SLICES (the step between slices); width, height, at = aspect tan(fov/2), t = tan(fov/2), radius (world units),
+ * Scalars: width, height, at = aspect tan(fov/2), t = tan(fov/2), radius (world units),
+ *   rot_c, rot_s = cos, sin of pi/SLICES (the step between slices),
  *   falloff_mul, falloff_add.
  */
 #include "common.h"
@@ -88,7 +90,8 @@ __kernel void gtao(__global const float* restrict position,
     const float jit = jitter[ni];
     const float radius2 = radius * radius;
     /* n.V as -(n.P)/|P| (the same number; spelt from P, PoCL's vectoriser accepts it) */
-    const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
+    const float nv = -(nx * px + ny * py + nz * pz)
+                     * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float vis = 0.0f;
     /* slice 0's direction from the noise table, the others by rotating it (rot_c, rot_s):
@@ -114,7 +117,8 @@ __kernel void gtao(__global const float* restrict position,
                        1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,
                        radius2, falloff_mul, falloff_add)
         HORIZON_SEARCH(c1, position, normal, depth, width, height, at, t, x0, y0,
-                       CLAO_SEQ(ux, c2), uy, -1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,
+                       CLAO_SEQ(ux, c2), uy, -1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX,
+                       px, py, pz, vx, vy, vz, sing,
                        radius2, falloff_mul, falloff_add)
         float h2, h1;
         CLAO_ACOS(h2, c2)

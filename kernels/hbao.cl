@@ -18,9 +18,11 @@
  * Work-group: any 2-D shape (LOCAL_2D = 16x8), bounds-checked. No local memory.
  *
  * Buffers (row-major, row 0 = top): position, normal float[H*W*3] (packed float3, view
- *   space); depth float[H*W]; dirs float[64*64*2] (direction 0 of noise.h's table), jitter float[64*64];
+ *   space); depth float[H*W]; dirs float[64*64*2] (direction 0 of noise.h's table),
+ *   jitter float[64*64];
  *   ao float[H*W] out.
- * Scalars: rot_c, rot_s = cos, sin of 2 pi/DIRECTIONS (the step between slices); width, height, at, t (projection), radius (world units), cos_bias, sin_bias
+ * Scalars: width, height, at, t (projection), radius (world units), rot_c, rot_s = cos, sin
+ *   of 2 pi/DIRECTIONS (the step between directions), cos_bias, sin_bias
  *   (of angle_bias).
  */
 #include "common.h"
@@ -77,7 +79,8 @@ __kernel void hbao(__global const float* restrict position,
     const float jit = jitter[ni];
     const float radius2 = radius * radius, inv_r2 = 1.0f / radius2;
     /* n.V as -(n.P)/|P| (the same number; spelt from P, PoCL's vectoriser accepts it) */
-    const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
+    const float nv = -(nx * px + ny * py + nz * pz)
+                     * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float occ = 0.0f;
     /* slice 0's direction from the noise table, the others by rotating it (rot_c, rot_s):

@@ -23,7 +23,8 @@
  *
  * Buffers (row-major, row 0 = top): position, normal float[H*W*3]; depth float[H*W];
  *   dirs float[64*64*2] (slice 0 of noise.h's table), jitter float[64*64]; ao float[H*W] out.
- * Scalars: rot_c, rot_s = cos, sin of pi/SLICES (the step between slices); width, height, at, t, radius (world units), inv_thickness = 1/thickness
+ * Scalars: width, height, at, t, radius (world units), rot_c, rot_s = cos, sin of pi/SLICES
+ *   (the step between slices), inv_thickness = 1/thickness
  * (0 for an infinite thickness).
  */
 #include "common.h"
@@ -101,7 +102,8 @@ __kernel void vbao(__global const float* restrict position,
     const float jit = jitter[ni];
     const float radius2 = radius * radius;
     /* n.V as -(n.P)/|P| (the same number; spelt from P, PoCL's vectoriser accepts it) */
-    const float nv = -(nx * px + ny * py + nz * pz) * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
+    const float nv = -(nx * px + ny * py + nz * pz)
+                     * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
     float vis = 0.0f;
     /* slice 0's direction from the noise table, the others by rotating it (rot_c, rot_s):
@@ -152,7 +154,8 @@ __kernel void vbao(__global const float* restrict position,
                 const float by = dy * inv_thickness + qy * iq;
                 const float bz = dz * inv_thickness + qz * iq;
                 const float b2 = bx * bx + by * by + bz * bz;
-                const float cb = (bx * vx + by * vy + bz * vz) * CLAO_RSQRT(b2 > 1e-30f ? b2 : 1.0f);
+                const float cb = (bx * vx + by * vy + bz * vz)
+                                 * CLAO_RSQRT(b2 > 1e-30f ? b2 : 1.0f);
                 int sf, sb;
                 VB_SECTOR(sf, cf, side, cosg, sing, f_lo, inv_a)
                 VB_SECTOR(sb, CLAO_SEQ(cb, (float)sf), side, cosg, sing, f_lo, inv_a)

@@ -60,7 +60,8 @@ def slice_integral(h1, h2, g):
     return slice_arc_angle(h1, g) + slice_arc_angle(h2, g)
 
 
-def horizon_search(position, normal, depth, view_args, x0, y0, ux, uy, side, extent, jitter, steps, power,
+def horizon_search(position, normal, depth, view_args, x0, y0, ux, uy, side, extent, jitter,
+                   steps, power,
                    min_px, p, v, sing, radius, falloff_mul, falloff_add):
     """GTAO's largest horizon cosine along one side of a slice (horizon.h)."""
     lo = -side * sing

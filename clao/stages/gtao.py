@@ -95,7 +95,8 @@ class GTAO(Stage):
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          (albedo or inputs["normal"]).device_buffer(ctx), dbuf, jbuf, out.buf,
-                         np.int32(width), np.int32(height), at, t, np.float32(params.radius), *rotation(slices, math.pi),
+                         np.int32(width), np.int32(height), at, t, np.float32(params.radius),
+                         *rotation(slices, math.pi),
                          np.float32(mul), np.float32(add))
         return {"ao": out}
 

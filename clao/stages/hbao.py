@@ -83,7 +83,8 @@ class HBAO(Stage):
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          dbuf, jbuf, out.buf, np.int32(width), np.int32(height), at, t,
-                         np.float32(params.radius), *rotation(ndir, 2.0 * math.pi), np.float32(math.cos(params.angle_bias)),
+                         np.float32(params.radius), *rotation(ndir, 2.0 * math.pi),
+                         np.float32(math.cos(params.angle_bias)),
                          np.float32(math.sin(params.angle_bias)))
         return {"ao": out}
 

@@ -71,7 +71,8 @@ class VBAO(Stage):
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          dbuf, jbuf, out.buf, np.int32(width), np.int32(height), at, t,
-                         np.float32(params.radius), *rotation(slices, math.pi), np.float32(1.0 / params.thickness))
+                         np.float32(params.radius), *rotation(slices, math.pi),
+                         np.float32(1.0 / params.thickness))
         return {"ao": out}
 
 
