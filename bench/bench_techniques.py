@@ -29,6 +29,7 @@ from clao.stages import get_stage  # noqa: E402
 def taps(label):
     from clao.stages import gtao, hbao
     name, _, q = label.partition("-")
+    q = q.removesuffix("-cut")
     if name == "ssao":
         return 32
     if name == "hbao":

@@ -28,6 +28,9 @@ def chains(ssao_bias: float = 0.025):
     for q in ("low", "medium", "high", "ultra"):
         out.append((f"gtao-{q}", "ao.gtao", {"quality": q},
                     [("filter.xegtao_denoise", {})]))
+    for q in ("low", "medium", "high"):          # the hard cut that rtao's max_distance is
+        out.append((f"gtao-{q}-cut", "ao.gtao", {"quality": q, "falloff": False},
+                    [("filter.xegtao_denoise", {})]))
     for q in ("low", "medium", "high", "ultra"):
         out.append((f"vbao-{q}", "ao.vbao", {"quality": q},
                     [("filter.xegtao_denoise", {})]))
