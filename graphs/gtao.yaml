@@ -1,6 +1,8 @@
 # GTAO (Jimenez et al. 2016, XeGTAO presets) → XeGTAO's edge-aware 3x3 denoise → Blinn-Phong
 # with and without AO. `--set gtao.quality=ultra`, `--set gtao.radius=1.5` (world units,
-# the same distance as rtao.max_distance).
+# the same distance as rtao.max_distance). The falloff is off here: a hard cut at radius is
+# what rtao's max_distance measures (bench/bench_accuracy.py: on the dragon the cut halves
+# GTAO-high's error); `--set gtao.falloff=true` is XeGTAO's default.
 name: gtao
 description: GTAO (XeGTAO high, 3x3 slices x steps), XeGTAO denoise, Blinn-Phong shading
 nodes:
@@ -9,7 +11,7 @@ nodes:
     stage: ao.gtao
     inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth,
              albedo: gbuffer.albedo}
-    params: {quality: high, radius: 0.5, falloff: true, multibounce: false}
+    params: {quality: high, radius: 0.5, falloff: false, multibounce: false}
   denoise:
     stage: filter.xegtao_denoise
     inputs: {src: gtao.ao, depth: gbuffer.depth}
