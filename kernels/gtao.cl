@@ -113,10 +113,10 @@ __kernel void gtao(__global const float* restrict position,
         float npl, cosg, sing;
         SLICE_NORMAL(nv, nx * ox + ny * oy + nz * oz, npl, cosg, sing)
         float c2, c1;
-        HORIZON_SEARCH(c2, position, normal, depth, width, height, at, t, x0, y0, ux, uy,
+        HORIZON_SEARCH(c2, normal, depth, width, height, at, t, x0, y0, ux, uy,
                        1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,
                        radius2, falloff_mul, falloff_add)
-        HORIZON_SEARCH(c1, position, normal, depth, width, height, at, t, x0, y0,
+        HORIZON_SEARCH(c1, normal, depth, width, height, at, t, x0, y0,
                        CLAO_SEQ(ux, c2), uy, -1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX,
                        px, py, pz, vx, vy, vz, sing,
                        radius2, falloff_mul, falloff_add)

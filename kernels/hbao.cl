@@ -111,7 +111,7 @@ __kernel void hbao(__global const float* restrict position,
                                        prev + occ);
             float dx, dy, dz, d2;
             int ok;
-            HORIZON_TAP(ok, dx, dy, dz, d2, position, normal, depth, width, height, at, t,
+            HORIZON_TAP(ok, dx, dy, dz, d2, normal, depth, width, height, at, t,
                         x0, y0, ux, uy, off, px, py, pz)
             const float inv = CLAO_RSQRT(ok ? d2 : 1.0f);
             const float sh = (dx * vx + dy * vy + dz * vz) * inv;

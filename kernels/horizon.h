@@ -54,12 +54,14 @@
 /* The tap `off` pixels from the pixel centre (x0, y0) along (ux, uy): ok = 1 where it is
  * on screen and on geometry, with D = Q - P and d2 = |D|^2 (0 where invalid). Q is where the
  * tap's own view ray (through its continuous screen position, so exactly in the slice
- * plane) meets the tangent plane of the nearest pixel (position Q0, normal m):
- * Q = lam r, r = ((2x/W - 1) at, (1 - 2y/H) t, -1), lam = (m.Q0)/(m.r). This is exact on
+ * plane) meets the tangent plane of the nearest pixel (depth d0, normal m; its point
+ * Q0 = d0 r0 on its centre's ray r0, as every G-buffer here stores it):
+ * Q = lam r, r = ((2x/W - 1) at, (1 - 2y/H) t, -1), lam = d0 (m.r0)/(m.r). This is exact on
  * planes, where the pixel's own Q0 (off the slice plane by up to half a pixel) makes a
  * plane occlude itself. Where the plane is edge-on to the ray (m.r > -1e-6) or lam leaves
- * [d0/2, 2 d0] (d0 the pixel's depth: a silhouette), Q = Q0. */
-#define HORIZON_TAP(ok, dx, dy, dz, d2, position, normal, depth, width, height, at, t,     \
+ * [d0/2, 2 d0] (a silhouette), Q = Q0. Four loads a tap (depth, normal): the tap's position
+ * is rebuilt from its depth, which matters on CPUs, where each load is a gather. */
+#define HORIZON_TAP(ok, dx, dy, dz, d2, normal, depth, width, height, at, t,               \
                     x0, y0, ux, uy, off, px, py, pz) {                                     \
     const float ht_x = (x0) + (ux) * (off), ht_y = (y0) + (uy) * (off);                    \
     const float ht_fw = (float)(width), ht_fh = (float)(height);                           \
@@ -69,23 +71,27 @@
     const int ht_i = ht_i0 < (height) - 1 ? ht_i0 : (height) - 1;                          \
     const int ht_tap = ht_i * (width) + ht_j;                                              \
     const float ht_dq = (depth)[ht_tap];                                                   \
-    const float ht_qx = (position)[3 * ht_tap], ht_qy = (position)[3 * ht_tap + 1];        \
-    const float ht_qz = (position)[3 * ht_tap + 2];                                        \
     const float ht_mx = (normal)[3 * ht_tap], ht_my = (normal)[3 * ht_tap + 1];            \
     const float ht_mz = (normal)[3 * ht_tap + 2];                                          \
-    const float ht_rx = (2.0f * ht_x / ht_fw - 1.0f) * (at);                               \
-    const float ht_ry = (1.0f - 2.0f * ht_y / ht_fh) * (t);                                \
+    const int ht_ok0 = (ht_dq < INFINITY) & (ht_dq > 0.0f);                                \
+    const float ht_d0 = ht_ok0 ? ht_dq : 1.0f;                                             \
+    /* x * (2/W) rather than 2x/W: the reciprocal is the same for every work-item, so the  \
+     * divisions leave the loop (a division a tap costs as much as the rest on CPUs) */     \
+    const float ht_sw = 2.0f / ht_fw, ht_sh = 2.0f / ht_fh;                                 \
+    const float ht_cx = (((float)ht_j + 0.5f) * ht_sw - 1.0f) * (at);                       \
+    const float ht_cy = (1.0f - ((float)ht_i + 0.5f) * ht_sh) * (t);                        \
+    const float ht_rx = (ht_x * ht_sw - 1.0f) * (at);                                       \
+    const float ht_ry = (1.0f - ht_y * ht_sh) * (t);                                        \
     const float ht_mr = ht_mx * ht_rx + ht_my * ht_ry - ht_mz;                             \
-    const float ht_lam = (ht_mx * ht_qx + ht_my * ht_qy + ht_mz * ht_qz)                   \
+    const float ht_lam = ht_d0 * (ht_mx * ht_cx + ht_my * ht_cy - ht_mz)                   \
                          / (ht_mr < -1e-6f ? ht_mr : -1.0f);                               \
-    const int ht_plane = (ht_mr < -1e-6f) & (ht_lam >= 0.5f * ht_dq)                       \
-                         & (ht_lam <= 2.0f * ht_dq);                                       \
-    const float ht_ex = (ht_plane ? ht_lam * ht_rx : ht_qx) - (px);                        \
-    const float ht_ey = (ht_plane ? ht_lam * ht_ry : ht_qy) - (py);                        \
-    const float ht_ez = (ht_plane ? -ht_lam : ht_qz) - (pz);                               \
+    const int ht_plane = (ht_mr < -1e-6f) & (ht_lam >= 0.5f * ht_d0)                       \
+                         & (ht_lam <= 2.0f * ht_d0);                                       \
+    const float ht_ex = (ht_plane ? ht_lam * ht_rx : ht_d0 * ht_cx) - (px);                \
+    const float ht_ey = (ht_plane ? ht_lam * ht_ry : ht_d0 * ht_cy) - (py);                \
+    const float ht_ez = (ht_plane ? -ht_lam : -ht_d0) - (pz);                              \
     const float ht_e2 = ht_ex * ht_ex + ht_ey * ht_ey + ht_ez * ht_ez;                     \
-    ok = ht_on & (ht_dq < INFINITY) & (ht_dq > 0.0f) & (ht_e2 > 1e-30f)                    \
-         & (ht_e2 < INFINITY);                                                             \
+    ok = ht_on & ht_ok0 & (ht_e2 > 1e-30f) & (ht_e2 < INFINITY);                           \
     dx = ok ? ht_ex : 0.0f;                                                                \
     dy = ok ? ht_ey : 0.0f;                                                                \
     dz = ok ? ht_ez : 0.0f;                                                                \
@@ -93,7 +99,7 @@
 
 /* Distance of tap k of `steps` along a slice side, pixels: XeGTAO's distribution
  * s = (k + jitter) / steps, off = s^power * extent + min_px (power 1 or 2). An expression. */
-#define TAP_S(k, steps, jitter) (((float)(k) + (jitter)) / (float)(steps))
+#define TAP_S(k, steps, jitter) (((float)(k) + (jitter)) * (1.0f / (float)(steps)))
 #define TAP_OFFSET_PX(k, steps, jitter, extent, power, min_px)                             \
     (((power) == 2 ? TAP_S(k, steps, jitter) * TAP_S(k, steps, jitter)                     \
                    : TAP_S(k, steps, jitter)) * (extent) + (min_px))
@@ -111,7 +117,7 @@
  * each tap blended towards lo by its distance weight w (XeGTAO: lerp(lo, cos, w)); w is
  * clamp01(|D| falloff_mul + falloff_add) within `radius` of P and 0 beyond. The step loop
  * has the compile-time trip count `steps` and is unrolled. */
-#define HORIZON_SEARCH(best, position, normal, depth, width, height, at, t, x0, y0, ux, uy, \
+#define HORIZON_SEARCH(best, normal, depth, width, height, at, t, x0, y0, ux, uy, \
                        side, extent, jitter, steps, power, min_px, px, py, pz, vx, vy, vz, \
                        sing, radius2, falloff_mul, falloff_add) {                           \
     const float hs_lo = -(side) * (sing);                                                   \
@@ -122,7 +128,7 @@
                                                     min_px), best);                         \
         float hs_dx, hs_dy, hs_dz, hs_d2;                                                   \
         int hs_ok;                                                                          \
-        HORIZON_TAP(hs_ok, hs_dx, hs_dy, hs_dz, hs_d2, position, normal, depth, width,      \
+        HORIZON_TAP(hs_ok, hs_dx, hs_dy, hs_dz, hs_d2, normal, depth, width,                \
                     height, at, t, x0, y0, (side) * (ux), (side) * (uy), hs_off, px, py, pz) \
         const float hs_inv = CLAO_RSQRT(hs_ok ? hs_d2 : 1.0f);                              \
         const float hs_hc = (hs_dx * (vx) + hs_dy * (vy) + hs_dz * (vz)) * hs_inv;          \

@@ -141,7 +141,7 @@ __kernel void vbao(__global const float* restrict position,
                                            (float)(mask & 1u) + vis);
                 float dx, dy, dz, d2;
                 int ok;
-                HORIZON_TAP(ok, dx, dy, dz, d2, position, normal, depth, width, height, at, t,
+                HORIZON_TAP(ok, dx, dy, dz, d2, normal, depth, width, height, at, t,
                             x0, y0, side * ux, side * uy, off, px, py, pz)
                 const float inv = CLAO_RSQRT(ok ? d2 : 1.0f);
                 const float cf = (dx * vx + dy * vy + dz * vz) * inv;

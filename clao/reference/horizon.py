@@ -17,7 +17,9 @@ def slice_normal(nv: np.ndarray, no: np.ndarray):
 
 def horizon_tap(position, normal, depth, view_args, x0, y0, ux, uy, off, p):
     """(D = Q - P (..., 3), |D|^2, valid) for the tap `off` pixels along (ux, uy); Q on the
-    tap's own view ray and the nearest pixel's tangent plane (horizon.h)."""
+    tap's own view ray and the nearest pixel's tangent plane, that pixel's point rebuilt
+    from its depth on its centre's ray (horizon.h). `position` is unused (kept for the
+    signature: the kernel reads only depth and normal at taps)."""
     height, width = depth.shape
     at, t = view_args
     x = x0 + ux * off
@@ -26,17 +28,20 @@ def horizon_tap(position, normal, depth, view_args, x0, y0, ux, uy, off, p):
     tj = np.minimum(np.floor(np.where(on, x, 0.0)), width - 1).astype(np.int64)
     ti = np.minimum(np.floor(np.where(on, y, 0.0)), height - 1).astype(np.int64)
     dq = depth[ti, tj]
-    q0 = position[ti, tj]
+    ok0 = (dq < np.inf) & (dq > 0)
+    d0 = np.where(ok0, dq, 1.0)
     m = normal[ti, tj]
+    rc = np.stack([(2 * (tj + 0.5) / width - 1) * at, (1 - 2 * (ti + 0.5) / height) * t,
+                   -np.ones_like(x)], -1)
     r = np.stack([(2 * x / width - 1) * at, (1 - 2 * y / height) * t, -np.ones_like(x)], -1)
     mr = (m * r).sum(-1)
     with np.errstate(invalid="ignore", over="ignore"):
-        lam = (m * q0).sum(-1) / np.where(mr < -1e-6, mr, -1.0)
-        plane = (mr < -1e-6) & (lam >= 0.5 * dq) & (lam <= 2.0 * dq)
-    q = np.where(plane[..., None], lam[..., None] * r, q0)
+        lam = d0 * (m * rc).sum(-1) / np.where(mr < -1e-6, mr, -1.0)
+        plane = (mr < -1e-6) & (lam >= 0.5 * d0) & (lam <= 2.0 * d0)
+    q = np.where(plane[..., None], lam[..., None] * r, d0[..., None] * rc)
     d = q - p
     d2 = (d * d).sum(-1)
-    ok = on & (dq < np.inf) & (dq > 0) & (d2 > 1e-30) & (d2 < np.inf)
+    ok = on & ok0 & (d2 > 1e-30) & (d2 < np.inf)
     return np.where(ok[..., None], d, 0.0), np.where(ok, d2, 0.0), ok
 
 
