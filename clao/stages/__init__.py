@@ -11,8 +11,8 @@ _REGISTRY: dict[str, type[Stage]] = {}
 _LOADED = False
 
 BUILTIN_MODULES = ("gbuffer_embree", "gbuffer_load", "gbuffer_raycast", "ssao", "hbao",
-                   "gtao", "vbao", "sao", "rtao", "rtao_embree", "bilateral", "xegtao_denoise", "hbao_blur", "depth_mip",
-                   "blinn_phong")
+                   "gtao", "vbao", "sao", "rtao", "rtao_embree", "bilateral", "xegtao_denoise",
+                   "hbao_blur", "depth_mip", "blinn_phong")
 
 
 def register(cls: type[Stage]) -> type[Stage]:
