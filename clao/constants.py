@@ -8,11 +8,12 @@ from __future__ import annotations
 
 CLAO_EPS = 1e-20        # |v|^2 at or below this: a vector too short to normalise
 SSAO_GS_EPS = 1e-6      # ssao: Gram-Schmidt while |r - n(r.n)|^2 > SSAO_GS_EPS |r|^2
-SSAO_PIXELS_PER_ITEM = 8   # ssao: pixels of one row per work-item (float8 lanes)
-BP_PIXELS_PER_ITEM = 8     # blinn_phong: likewise
+# ssao / blinn_phong: pixels of one row per work-item, chosen per device (clao/lanes.py)
+# and passed as -DSSAO_PIXELS_PER_ITEM / -DBP_PIXELS_PER_ITEM; the kernels #error otherwise
+SIMD_PIXELS_PER_ITEM = 8            # float8 lanes: CPUs
+PIXELS_PER_ITEM_CHOICES = (1, SIMD_PIXELS_PER_ITEM)
 
-SHARED = {"CLAO_EPS": CLAO_EPS, "SSAO_GS_EPS": SSAO_GS_EPS,
-          "SSAO_PIXELS_PER_ITEM": SSAO_PIXELS_PER_ITEM, "BP_PIXELS_PER_ITEM": BP_PIXELS_PER_ITEM}
+SHARED = {"CLAO_EPS": CLAO_EPS, "SSAO_GS_EPS": SSAO_GS_EPS}
 
 
 def kernel_defines(*names: str) -> dict[str, float | int]:

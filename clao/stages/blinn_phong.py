@@ -13,13 +13,16 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
+from typing import Literal
+
 from pydantic import Field, field_validator
 
 from ..errors import InputShapeError
 from .. import constants
 from ..device import LOCAL_2D, global_2d
+from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, run_stage
+from .base import Image, Port, RunContext, Stage, StageParams, param, run_stage
 
 KERNEL_FILE = "blinn_phong.cl"
 LIGHT_FLOATS = 8
@@ -85,6 +88,7 @@ class BlinnPhongParams(StageParams):
     ao_ambient_only: bool = Field(False, description="AO darkens the ambient term only")
     background: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3,
                                     max_length=3, description="background linear RGB")
+    pixels_per_item: Literal["auto", 1, 8] = param("auto", description=PIXELS_PER_ITEM_DOC)
 
     @field_validator("background")
     @classmethod
@@ -120,11 +124,15 @@ class BlinnPhong(Stage):
         ao_buf = ao.device_buffer(ctx) if ao is not None else ctx.device.empty(4)
         out = ctx.alloc((height, width, 3))
         # N_LIGHTS is compile-time (one program per light count): the light loop unrolls.
-        # One work-item shades BP_PIXELS_PER_ITEM pixels of a row (kernels/blinn_phong.cl).
-        grid = global_2d(-(-width // constants.BP_PIXELS_PER_ITEM), height)
+        # One work-item shades BP_PIXELS_PER_ITEM pixels of a row (kernels/blinn_phong.cl),
+        # 8 or 1 by the device's properties (clao/lanes.py).
+        choice = choose_pixels_per_item(ctx.device, params.pixels_per_item)
+        ctx.note(choice.report())
+        grid = global_2d(-(-width // choice.pixels_per_item), height)
         kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong",
                                  {"N_LIGHTS": len(table),
-                                  **constants.kernel_defines("CLAO_EPS", "BP_PIXELS_PER_ITEM")})
+                                  "BP_PIXELS_PER_ITEM": choice.pixels_per_item,
+                                  **constants.kernel_defines("CLAO_EPS")})
         bg = [np.float32(c) for c in params.background]
         ctx.launch(kern, grid, LOCAL_2D,
                          inputs["position"].device_buffer(ctx),
@@ -142,7 +150,8 @@ def blinn_phong(position: np.ndarray, normal: np.ndarray, albedo: np.ndarray,
                 mask: np.ndarray, ao: np.ndarray | None = None, *, lights=None,
                 view_matrix=None, ambient: float = 0.3, shininess: float = 16.0,
                 ao_power: float = 2.0, ao_ambient_only: bool = False,
-                background=(0.0, 0.0, 0.0), device=None) -> np.ndarray:
+                background=(0.0, 0.0, 0.0), pixels_per_item="auto",
+                device=None) -> np.ndarray:
     """Blinn-Phong shading of a G-buffer, darkened by AO.
 
     Args:
@@ -154,13 +163,15 @@ def blinn_phong(position: np.ndarray, normal: np.ndarray, albedo: np.ndarray,
         lights: light objects (see `pack_lights`) in world space; None: `DEFAULT_LIGHT`.
         view_matrix: 4x4 world -> view for `lights`; None: lights are in view space.
         ambient, shininess, ao_power, ao_ambient_only, background: the stage's parameters.
+        pixels_per_item: "auto" (from the device's properties, `clao.lanes`), 1 or 8.
         device: a `Device`, a device spec string, or None for the default device.
 
     Returns:
         Linear RGB (unclamped), float32 (H, W, 3); background pixels get `background`.
     """
     params = BlinnPhongParams(ambient=ambient, shininess=shininess, ao_power=ao_power,
-                              ao_ambient_only=ao_ambient_only, background=list(background))
+                              ao_ambient_only=ao_ambient_only, background=list(background),
+                              pixels_per_item=pixels_per_item)
     scene = None
     if lights is not None:
         scene = SimpleNamespace(lights=list(lights), camera=SimpleNamespace(

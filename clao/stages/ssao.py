@@ -14,6 +14,7 @@ import numpy as np
 from ..errors import InputShapeError
 from .. import constants
 from ..device import LOCAL_2D, global_2d
+from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
                    StageParams, View, param, run_stage)
@@ -52,11 +53,11 @@ def make_noise(size: int, rng: np.random.Generator) -> np.ndarray:
     return noise.astype(np.float32)
 
 
-def launch_grid(width: int, height: int) -> tuple[int, int]:
-    """`ssao.cl`'s global size: one work-item per SSAO_PIXELS_PER_ITEM pixels of a row,
-    padded up to the work-group LOCAL_2D."""
-    per_item = constants.SSAO_PIXELS_PER_ITEM
-    return global_2d(-(-int(width) // per_item), height)
+def launch_grid(width: int, height: int,
+                pixels_per_item: int = constants.SIMD_PIXELS_PER_ITEM) -> tuple[int, int]:
+    """`ssao.cl`'s global size: one work-item per `pixels_per_item` pixels of a row
+    (SSAO_PIXELS_PER_ITEM), padded up to the work-group LOCAL_2D."""
+    return global_2d(-(-int(width) // int(pixels_per_item)), height)
 
 
 def sample_arrays(samples: int, noise_size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -86,6 +87,7 @@ class SSAOParams(StageParams):
         "depth along the sample's ray (no self-occlusion at grazing angles)")
     seed: int | None = param(None, role=ROLE_SEED, ge=0,
                              description="own seed; default derives from the run's")
+    pixels_per_item: Literal["auto", 1, 8] = param("auto", description=PIXELS_PER_ITEM_DOC)
 
 
 @register
@@ -113,12 +115,15 @@ class SSAO(Stage):
         kbuf = Image.from_host(kernel_pts).device_buffer(ctx)
         nbuf = Image.from_host(noise).device_buffer(ctx)
         out = ctx.alloc((height, width))
+        choice = choose_pixels_per_item(ctx.device, params.pixels_per_item)
+        ctx.note(choice.report())
         kern = ctx.device.kernel(KERNEL_FILE, "ssao",
                                  {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size,
                                   "DEPTH_TEST_PLANE": int(params.depth_test == "plane"),
+                                  "SSAO_PIXELS_PER_ITEM": choice.pixels_per_item,
                                   **constants.kernel_defines()})
         _, _, at, t = view.kernel_args()
-        ctx.launch(kern, launch_grid(width, height), LOCAL_2D,
+        ctx.launch(kern, launch_grid(width, height, choice.pixels_per_item), LOCAL_2D,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          depth.device_buffer(ctx), kbuf, nbuf, out.buf,
@@ -135,7 +140,8 @@ def _check_shapes(inputs: dict[str, Image], height: int, width: int) -> None:
 
 def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,
          samples: int = 32, radius: float = 0.5, bias: float = 0.025, noise_size: int = 4,
-         seed: int | None = None, device=None) -> np.ndarray:
+         seed: int | None = None, depth_test: str = "nearest", pixels_per_item="auto",
+         device=None) -> np.ndarray:
     """Screen-space ambient occlusion of a G-buffer (Crytek/Chapman hemisphere SSAO).
 
     Args:
@@ -149,13 +155,15 @@ def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
         noise_size: edge of the tiled noise texture, pixels.
         seed: seed of the sample kernel and noise (`sample_arrays`); None derives one from
             run seed 0 and node name "ssao".
+        depth_test: "nearest" (the seed's) or "plane" (the tap's tangent-plane depth).
+        pixels_per_item: "auto" (from the device's properties, `clao.lanes`), 1 or 8.
         device: a `Device`, a device spec string, or None for the default device.
 
     Returns:
         Accessibility in [0, 1] (1 = unoccluded; exactly 1 at background), float32 (H, W).
     """
     params = SSAOParams(samples=samples, radius=radius, bias=bias, noise_size=noise_size,
-                        seed=seed)
+                        seed=seed, depth_test=depth_test, pixels_per_item=pixels_per_item)
     out = run_stage(SSAO.name, {"position": position, "normal": normal, "depth": depth},
                     view, device, params=params, node="ssao")
     return out["ao"]

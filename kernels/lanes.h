@@ -1,0 +1,65 @@
+/* lanes.h — one kernel source for 1 or 8 pixels per work-item (OpenCL C 1.2).
+ *
+ * A kernel defines CLAO_LANES (1 or 8) before including this header and writes its maths
+ * once on `vfloat` / `vint`: float8 / int8 with CLAO_LANES = 8 (eight neighbouring pixels
+ * of a row as the lanes of one work-item: explicit SIMD for CPUs, see kernels/ssao.cl),
+ * float / int with CLAO_LANES = 1 (one pixel per work-item: what a SIMT GPU wants).
+ * The host picks the value per device from its reported properties (clao/lanes.py).
+ *
+ * The code written on these types must hold for both: comparisons give -1/0 masks on
+ * vectors but 1/0 on scalars, so masks are only combined with & | and used in ?: selects,
+ * never in arithmetic. `(vfloat)(c)` splats a constant. No OpenCL builtin is called on x86
+ * CPU compilers (CLAO_CPU_MATH, common.h): conversions are clang's __builtin_convertvector,
+ * 1/sqrt is __builtin_sqrtf and a division per lane (exactly CLAO_RSQRT).
+ *
+ *   VLANE_IDS              lane numbers 0 .. CLAO_LANES-1 (a vint)
+ *   VLOAD(a, idx)          a[idx] per lane: scalar loads, never a gather instruction
+ *   VTO_INT / VTO_FLOAT    conversions (to int: toward zero)
+ *   VAS_INT / VAS_FLOAT    bit reinterpretations
+ *   VRSQRT                 1/sqrt per lane
+ */
+#ifndef CLAO_LANES_H
+#define CLAO_LANES_H
+#include "common.h"
+
+#ifndef CLAO_LANES
+#error "define CLAO_LANES (1 or 8) before including lanes.h"
+#endif
+
+#if CLAO_LANES == 8
+typedef float8 vfloat;
+typedef int8 vint;
+#define VLANE_IDS ((int8)(0, 1, 2, 3, 4, 5, 6, 7))
+#define VLOAD(a, idx) ((float8)((a)[(idx).s0], (a)[(idx).s1], (a)[(idx).s2], (a)[(idx).s3], \
+                                (a)[(idx).s4], (a)[(idx).s5], (a)[(idx).s6], (a)[(idx).s7]))
+#define VAS_INT(x) as_int8(x)
+#define VAS_FLOAT(x) as_float8(x)
+#if CLAO_CPU_MATH
+#define VTO_INT(x) __builtin_convertvector((x), int8)
+#define VTO_FLOAT(x) __builtin_convertvector((x), float8)
+#define VRSQRT(x) (1.0f / (float8)(__builtin_sqrtf((x).s0), __builtin_sqrtf((x).s1),        \
+                                   __builtin_sqrtf((x).s2), __builtin_sqrtf((x).s3),        \
+                                   __builtin_sqrtf((x).s4), __builtin_sqrtf((x).s5),        \
+                                   __builtin_sqrtf((x).s6), __builtin_sqrtf((x).s7)))
+#else
+#define VTO_INT(x) convert_int8(x)
+#define VTO_FLOAT(x) convert_float8(x)
+#define VRSQRT(x) rsqrt(x)
+#endif
+
+#elif CLAO_LANES == 1
+typedef float vfloat;
+typedef int vint;
+#define VLANE_IDS 0
+#define VLOAD(a, idx) ((a)[idx])
+#define VAS_INT(x) as_int(x)
+#define VAS_FLOAT(x) as_float(x)
+#define VTO_INT(x) ((int)(x))
+#define VTO_FLOAT(x) ((float)(x))
+#define VRSQRT(x) CLAO_RSQRT(x)
+
+#else
+#error "CLAO_LANES must be 1 or 8"
+#endif
+
+#endif
