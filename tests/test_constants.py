@@ -36,7 +36,7 @@ def test_twins_use_the_constants():
 def test_kernel_defines_reach_the_build(device):
     """The stages pass the constants as -D: a kernel sees the value from constants.py."""
     src = ("__kernel void k(__global float* out) { out[0] = CLAO_EPS * 1e20f; "
-           "out[1] = SSAO_GS_EPS; out[2] = (float)SSAO_PIXELS_PER_ITEM; }")
+           "out[1] = SSAO_GS_EPS; out[2] = 1.0f; }")
     cl = device.cl
     opts = [f"-D{k}={v!r}{'f' if isinstance(v, float) else ''}"
             for k, v in constants.kernel_defines().items()]
@@ -45,9 +45,21 @@ def test_kernel_defines_reach_the_build(device):
     prog.k(device.queue, (1,), None, buf)
     out = np.empty(3, np.float32)
     cl.enqueue_copy(device.queue, out, buf)
-    np.testing.assert_allclose(out, [1.0, constants.SSAO_GS_EPS, constants.SSAO_PIXELS_PER_ITEM],
-                               rtol=1e-6)
+    np.testing.assert_allclose(out, [1.0, constants.SSAO_GS_EPS, 1.0], rtol=1e-6)
 
 
 def test_kernel_defines_subset():
     assert constants.kernel_defines("CLAO_EPS") == {"CLAO_EPS": constants.CLAO_EPS}
+
+
+@pytest.mark.parametrize("file,define", [("ssao.cl", "SSAO_PIXELS_PER_ITEM"),
+                                         ("blinn_phong.cl", "BP_PIXELS_PER_ITEM")])
+def test_pixels_per_item_choices_build_and_others_fail(device, file, define):
+    """The kernels build for exactly the choices of constants.PIXELS_PER_ITEM_CHOICES (the
+    per-device strategy, clao/lanes.py) and #error on any other value."""
+    from clao.errors import KernelBuildError
+    name = file.removesuffix(".cl")
+    for n in constants.PIXELS_PER_ITEM_CHOICES:
+        device.kernel(file, name, {define: n, **constants.kernel_defines()})
+    with pytest.raises(KernelBuildError):
+        device.kernel(file, name, {define: 4, **constants.kernel_defines()})

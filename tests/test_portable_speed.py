@@ -3,14 +3,18 @@ compute the same thing as the kernels they measure.
 
 - The bilateral kernel compiles in two launch forms (`clao.launch.image_grid`): the exact
   image without a bounds test, and a padded grid with one. Both are forced here on every
-  device and must agree bit for bit. SSAO and Blinn-Phong shade 8 pixels of a row per
-  work-item; widths that are and are not multiples of 8 cover full and partial blocks.
+  device and must agree bit for bit. SSAO and Blinn-Phong shade 1 or 8 pixels of a row
+  per work-item (clao/lanes.py picks per device); both are forced here, and widths that
+  are and are not multiples of 8 cover full and partial blocks.
+- The GPU maths (-DCLAO_NO_CPU_MATH=1: rsqrt, log2, exp2, convert_int) run on PoCL too,
+  with both strategies; 1 pixel per item is what a GPU runs.
 - The naive kernels of `bench/naive/` (the yardsticks of `bench/bench_seed.py`) agree with
   the tuned kernels.
 """
 from __future__ import annotations
 
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,6 +22,7 @@ from conftest import synthetic_gbuffer
 
 import clao.stages.bilateral as bilateral_stage
 import clao.stages.ssao as ssao_stage
+from clao.constants import PIXELS_PER_ITEM_CHOICES
 from clao.device import LOCAL_2D, global_2d
 from clao.launch import image_grid
 from clao.reference.blinn_phong import blinn_phong_reference
@@ -82,13 +87,18 @@ def test_padded_grid_matches_reference(device, force_padded):
     assert (diff > 1e-4).mean() < 0.01 and diff.max() <= 2.0 / 32 + 1e-6
 
 
+@pytest.fixture(params=PIXELS_PER_ITEM_CHOICES, ids=lambda n: f"ppi{n}")
+def ppi(request):
+    return request.param
+
+
 @pytest.mark.parametrize("samples,width", [(1, 37), (7, 48), (33, 41), (32, 1)])
-def test_ssao_sizes_and_sample_counts(device, samples, width):
+def test_ssao_sizes_and_sample_counts(device, ppi, samples, width):
     """Partial 8-pixel blocks at the right edge (widths 37, 41, 1) and odd sample counts."""
     gb, view = synthetic_gbuffer(width, 23)
     kernel, noise = sample_arrays(samples, 4, 11)
     ao = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device,
-              samples=samples, seed=11, bias=0.0)
+              samples=samples, seed=11, bias=0.0, pixels_per_item=ppi)
     ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], view, kernel, noise,
                          0.5, 0.0)
     diff = np.abs(ao - ref)
@@ -99,17 +109,19 @@ def test_ssao_launch_grid():
     assert ssao_stage.launch_grid(48, 32) == (16, 32)          # 6 items, padded to 16
     assert ssao_stage.launch_grid(1280, 720) == (160, 720)
     assert ssao_stage.launch_grid(37, 23) == (16, 24)
+    assert ssao_stage.launch_grid(1280, 720, 1) == (1280, 720)
+    assert ssao_stage.launch_grid(37, 23, 1) == (48, 24)
 
 
 @pytest.mark.parametrize("n_lights,width", [(0, 37), (1, 41), (1, 48), (3, 1), (2, 9)])
-def test_blinn_phong_blocks_and_light_counts(device, n_lights, width):
+def test_blinn_phong_blocks_and_light_counts(device, ppi, n_lights, width):
     gb, _ = synthetic_gbuffer(width, 23)
     rng = np.random.default_rng(n_lights)
     ao = rng.random(gb["depth"].shape).astype(np.float32)
     lights = [DEFAULT_LIGHT] * n_lights
     table = pack_lights(lights)
     out = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
-                      lights=lights, device=device)
+                      lights=lights, device=device, pixels_per_item=ppi)
     ref = blinn_phong_reference(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
                                 table)
     np.testing.assert_allclose(out, ref, rtol=1e-5, atol=1e-6)
@@ -211,23 +223,29 @@ def gpu_math(monkeypatch):
 
 
 @pytest.mark.parametrize("depth_test", ["nearest", "plane"])
-def test_gpu_math_path_ssao(device, gpu_math, depth_test):
+def test_gpu_math_path_ssao(device, gpu_math, ppi, depth_test):
     gb, view = synthetic_gbuffer(45, 23)
     kernel, noise = sample_arrays(16, 4, 8)
     inputs = {k: gb[k] for k in ("position", "normal", "depth")}
     ao = run_stage("ao.ssao", inputs, view, device, node="ssao",
-                   params=SSAOParams(samples=16, seed=8, depth_test=depth_test))["ao"]
+                   params=SSAOParams(samples=16, seed=8, depth_test=depth_test,
+                                     pixels_per_item=ppi))["ao"]
     ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], view, kernel, noise,
                          0.5, 0.025, depth_test=depth_test)
     diff = np.abs(ao - ref)
     assert (diff > 1e-4).mean() < 0.02 and diff.max() <= 2.0 / 16 + 1e-6
 
 
-def test_gpu_math_path_blinn_phong(device, gpu_math):
+@pytest.mark.parametrize("n_lights", [0, 1, 3])
+def test_gpu_math_path_blinn_phong(device, gpu_math, ppi, n_lights):
     gb, _ = synthetic_gbuffer(45, 23)
     ao = np.random.default_rng(6).random(gb["depth"].shape).astype(np.float32)
+    points = [SimpleNamespace(type="point", position=[0.5 * k, 1.0, -1.0],
+                              color=[1.0, 0.5, 0.2], intensity=2.0, falloff="inverse_square")
+              for k in range(2)]
+    lights = [DEFAULT_LIGHT, *points][:n_lights]
     out = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
-                      lights=[DEFAULT_LIGHT], device=device)
+                      lights=lights, device=device, pixels_per_item=ppi)
     ref = blinn_phong_reference(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
-                                pack_lights([DEFAULT_LIGHT]))
+                                pack_lights(lights))
     np.testing.assert_allclose(out, ref, rtol=1e-4, atol=1e-5)

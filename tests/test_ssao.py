@@ -4,6 +4,9 @@ Reference tolerance: the float32 kernel and the float64 reference can disagree a
 sample that lands within rounding of a pixel edge or of the bias threshold; each such flip
 moves AO by at most 1/N. So at most 1% of pixels may differ by more than 1e-4, and none by
 more than 2/N.
+
+Every kernel test runs for both strategies, 1 and 8 pixels per work-item (fixture `ppi`),
+and the GPU maths path (-DCLAO_NO_CPU_MATH=1) with 1 pixel per item is what a GPU runs.
 """
 from __future__ import annotations
 
@@ -14,6 +17,9 @@ import pytest
 from conftest import synthetic_gbuffer
 from pydantic import ValidationError
 
+import clao
+from clao.constants import PIXELS_PER_ITEM_CHOICES
+from clao.lanes import auto_pixels_per_item
 from clao.reference.ssao import ssao_reference
 from clao.stages import View, get_stage
 from clao.stages.ssao import SSAOParams, make_kernel, make_noise, sample_arrays, ssao
@@ -42,8 +48,15 @@ def random_gbuffer(width=37, height=23, seed=0, fov_y=60.0, background=0.1):
     return {k: v.astype(np.float32) for k, v in gb.items()}, view
 
 
-def run_ssao(device, gb, view, **params):
-    return ssao(gb["position"], gb["normal"], gb["depth"], view, device=device, **params)
+@pytest.fixture(params=PIXELS_PER_ITEM_CHOICES, ids=lambda n: f"ppi{n}")
+def ppi(request):
+    """Pixels per work-item, forced through the stage's `pixels_per_item` parameter."""
+    return request.param
+
+
+def run_ssao(device, ppi, gb, view, **params):
+    return ssao(gb["position"], gb["normal"], gb["depth"], view, device=device,
+                pixels_per_item=ppi, **params)
 
 
 def reference(gb, view, samples=32, noise_size=4, seed=0, radius=0.5, bias=0.025):
@@ -65,18 +78,18 @@ class TestSSAOSmoke:
         assert set(cls.outputs) == {"ao"}
         assert cls.outputs["ao"].kind == "scalar"
 
-    def test_shape_range_background(self, device):
+    def test_shape_range_background(self, device, ppi):
         gb, view = synthetic_gbuffer()
-        ao = run_ssao(device, gb, view, seed=1)
+        ao = run_ssao(device, ppi, gb, view, seed=1)
         assert ao.shape == (32, 48) and ao.dtype == np.float32
         assert np.isfinite(ao).all()
         assert ao.min() >= 0.0 and ao.max() <= 1.0
         assert (ao[gb["mask"] == 0] == 1.0).all()
         assert ao[gb["mask"] == 1].min() < 0.95          # the sphere's contact crease
 
-    def test_one_sample(self, device):
+    def test_one_sample(self, device, ppi):
         gb, view = synthetic_gbuffer()
-        ao = run_ssao(device, gb, view, samples=1, seed=2)
+        ao = run_ssao(device, ppi, gb, view, samples=1, seed=2)
         assert np.isfinite(ao).all() and ao.min() >= 0.0 and ao.max() <= 1.0
         assert_close_to_reference(ao, reference(gb, view, samples=1, seed=2), 1)
 
@@ -90,41 +103,46 @@ class TestSSAOSmoke:
     def test_defaults(self):
         p = SSAOParams()
         assert (p.samples, p.radius, p.bias, p.noise_size, p.seed) == (32, 0.5, 0.025, 4, None)
+        assert p.pixels_per_item == "auto"
+        assert SSAOParams(pixels_per_item=1).pixels_per_item == 1
+        for bad in (2, 4, 16, "eight"):
+            with pytest.raises(ValidationError):
+                SSAOParams(pixels_per_item=bad)
 
 
 class TestSSAOReference:
-    def test_synthetic(self, device):
+    def test_synthetic(self, device, ppi):
         gb, view = synthetic_gbuffer()
-        ao = run_ssao(device, gb, view, seed=7)
+        ao = run_ssao(device, ppi, gb, view, seed=7)
         assert_close_to_reference(ao, reference(gb, view, seed=7), 32)
 
-    def test_random_gbuffer(self, device):
+    def test_random_gbuffer(self, device, ppi):
         seed = int(np.random.SeedSequence().entropy % 2**31)     # fresh G-buffer each run
         gb, view = random_gbuffer(seed=seed)
-        ao = run_ssao(device, gb, view, seed=11, radius=1.0, bias=0.01, samples=8,
+        ao = run_ssao(device, ppi, gb, view, seed=11, radius=1.0, bias=0.01, samples=8,
                       noise_size=3)
         ref = reference(gb, view, samples=8, noise_size=3, seed=11, radius=1.0, bias=0.01)
         assert_close_to_reference(ao, ref, 8, note=f"(random_gbuffer seed={seed})")
         assert (ao[gb["mask"] == 0] == 1.0).all()
 
-    def test_derived_seed(self, device):
+    def test_derived_seed(self, device, ppi):
         """Without its own seed a node uses crc32("base:node") (RunContext.seed_for)."""
         gb, view = synthetic_gbuffer()
-        ao = run_ssao(device, gb, view)
+        ao = run_ssao(device, ppi, gb, view)
         seed = zlib.crc32(b"0:ssao") & 0x7FFFFFFF
         assert_close_to_reference(ao, reference(gb, view, seed=seed), 32)
 
 
 class TestSSAOInvariants:
-    def test_deterministic_and_seeded(self, device):
+    def test_deterministic_and_seeded(self, device, ppi):
         gb, view = random_gbuffer(seed=3)
-        a = run_ssao(device, gb, view, seed=5)
-        b = run_ssao(device, gb, view, seed=5)
-        c = run_ssao(device, gb, view, seed=6)
+        a = run_ssao(device, ppi, gb, view, seed=5)
+        b = run_ssao(device, ppi, gb, view, seed=5)
+        c = run_ssao(device, ppi, gb, view, seed=6)
         np.testing.assert_array_equal(a, b)
         assert not np.array_equal(a, c)
 
-    def test_fronto_parallel_plane_is_unoccluded(self, device):
+    def test_fronto_parallel_plane_is_unoccluded(self, device, ppi):
         """Samples of a plane facing the camera all lie in front of it: AO exactly 1."""
         gb, view = random_gbuffer(seed=4, background=0.0)
         h, w = gb["depth"].shape
@@ -135,17 +153,17 @@ class TestSSAOInvariants:
         gb["depth"] = np.full((h, w), 2.0, np.float32)
         gb["position"] = (ray * 2.0).astype(np.float32)
         gb["normal"] = np.broadcast_to(np.float32([0, 0, 1]), (h, w, 3)).copy()
-        ao = run_ssao(device, gb, view, seed=1)
+        ao = run_ssao(device, ppi, gb, view, seed=1)
         assert (ao == 1.0).all()
 
-    def test_all_background(self, device):
+    def test_all_background(self, device, ppi):
         view = View(37, 23, 60.0)
         gb = {"position": np.zeros((23, 37, 3), np.float32),
                   "normal": np.zeros((23, 37, 3), np.float32),
                   "depth": np.full((23, 37), np.inf, np.float32)}
-        assert (run_ssao(device, gb, view, seed=1) == 1.0).all()
+        assert (run_ssao(device, ppi, gb, view, seed=1) == 1.0).all()
 
-    def test_normals_parallel_to_noise(self, device):
+    def test_normals_parallel_to_noise(self, device, ppi):
         """Gram-Schmidt degenerates where the normal is parallel to the pixel's noise
         vector; the Frisvad fallback keeps the result finite and as in the reference."""
         gb, view = random_gbuffer(seed=5, background=0.0)
@@ -155,17 +173,17 @@ class TestSSAOInvariants:
         n = r / np.linalg.norm(r, axis=-1, keepdims=True)
         n[::2] *= -1                                     # both signs of the parallel case
         gb["normal"] = n.astype(np.float32)
-        ao = run_ssao(device, gb, view, seed=9)
+        ao = run_ssao(device, ppi, gb, view, seed=9)
         assert np.isfinite(ao).all() and ao.min() >= 0.0 and ao.max() <= 1.0
         assert_close_to_reference(ao, reference(gb, view, seed=9), 32)
 
-    def test_degenerate_normals_finite(self, device):
+    def test_degenerate_normals_finite(self, device, ppi):
         """Zero and non-finite normals at geometry pixels (bad input) stay finite."""
         gb, view = synthetic_gbuffer()
         fg = np.argwhere(gb["mask"] == 1)
         gb["normal"][tuple(fg[::3].T)] = 0.0
         gb["normal"][tuple(fg[1::7].T)] = np.nan
-        ao = run_ssao(device, gb, view, seed=1)
+        ao = run_ssao(device, ppi, gb, view, seed=1)
         assert np.isfinite(ao).all() and ao.min() >= 0.0 and ao.max() <= 1.0
 
     def test_sample_arrays(self):
@@ -180,3 +198,92 @@ class TestSSAOInvariants:
         a, b = sample_arrays(16, 4, 3), sample_arrays(16, 4, 3)
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
+
+
+# ---- the per-device strategy: pixels per work-item ------------------------------------------
+
+@pytest.fixture
+def gpu_math(monkeypatch):
+    """Compile the non-x86 maths (rsqrt, convert_int: what NVIDIA's compiler gets)."""
+    from clao import constants
+    plain = constants.kernel_defines
+
+    def with_gpu_math(*names):
+        return {**plain(*names), "CLAO_NO_CPU_MATH": 1}
+    monkeypatch.setattr(constants, "kernel_defines", with_gpu_math)
+
+
+class TestPixelsPerItem:
+    def test_auto_reads_properties_not_names(self):
+        """The choice follows the reported native float vector width, whatever the name
+        (the BVH layout's threshold, WIDE_MIN_VECTOR_WIDTH)."""
+        from clao.accel.upload import WIDE_MIN_VECTOR_WIDTH
+
+        class Dev:
+            def __init__(self, width, name):
+                self.native_vector_width_float, self.name = width, name
+        for width, name, want in [(1, "pthread-Intel(R) Xeon", 1), (16, "NVIDIA H100", 8),
+                                  (WIDE_MIN_VECTOR_WIDTH, "x", 8),
+                                  (WIDE_MIN_VECTOR_WIDTH - 1, "CPU", 1), (0, "cpu", 1)]:
+            choice = auto_pixels_per_item(Dev(width, name))
+            assert choice.pixels_per_item == want, (width, name)
+            assert f"vector width {width or 1}" in choice.reason
+
+    def test_choice_is_reported(self, device):
+        """report.json's stage entries say which strategy ran and why, forced or auto."""
+        picked = auto_pixels_per_item(device.cl_device).pixels_per_item
+        for forced in (None, 1, 8):
+            over = {} if forced is None else {"ssao.pixels_per_item": forced,
+                                              "shade.pixels_per_item": forced}
+            res = clao.render("demo", device=device, size=(40, 24), outputs=["image"],
+                              overrides=over)
+            notes = {s["node"]: s.get("strategy") for s in res.report["stages"]}
+            for node in ("ssao", "shade"):
+                assert notes[node]["pixels_per_item"] == (forced or picked), (node, forced)
+                reason = notes[node]["pixels_per_item_reason"]
+                assert ("forced" in reason) if forced else ("vector width" in reason)
+
+    @pytest.mark.parametrize("depth_test", ["nearest", "plane"])
+    def test_strategies_agree(self, device, depth_test):
+        """Both strategies compute the same AO (bit for bit on x86 CPUs, where the maths
+        is exact sqrt and division in both)."""
+        gb, view = random_gbuffer(45, 17, seed=8)
+        a, b = (run_ssao(device, n, gb, view, seed=4, depth_test=depth_test)
+                for n in PIXELS_PER_ITEM_CHOICES)
+        assert_close_to_reference(a, b.astype(np.float64), 32)
+        if device.type == "CPU":
+            np.testing.assert_array_equal(a, b)
+
+    @pytest.mark.parametrize("depth_test", ["nearest", "plane"])
+    def test_gpu_path_one_pixel_per_item(self, device, gpu_math, depth_test):
+        """What a GPU runs: the non-x86 maths with one pixel per work-item, against the
+        float64 twin, on a width that is no multiple of the work-group."""
+        gb, view = random_gbuffer(45, 23, seed=12)
+        ao = run_ssao(device, 1, gb, view, seed=6, samples=16, radius=1.0, bias=0.01,
+                      depth_test=depth_test)
+        kernel, noise = sample_arrays(16, 4, 6)
+        ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], view, kernel, noise,
+                             1.0, 0.01, depth_test=depth_test)
+        assert_close_to_reference(ao, ref, 16)
+        assert (ao[gb["mask"] == 0] == 1.0).all()
+
+    @pytest.mark.parametrize("case", ["grazing_0.01deg", "depth_jump_1000x", "tiny_1e-4",
+                                      "size_997x13"])
+    def test_hard_cases_gpu_path_one_pixel_per_item(self, device, gpu_math, tmp_path, case):
+        """The hard G-buffers (tests/hardcases.py) through the GPU path, 1 pixel per item,
+        against the float64 twin with test_hard_cases.py's tolerances (8 pixels per item
+        on x86 is what test_hard_cases.py runs on PoCL)."""
+        from hardcases import build
+        scene, L = build(case, tmp_path)
+        gb = {k.split(".")[1]: v for k, v in clao.render(
+            scene, device=device, outputs=["gbuffer.position", "gbuffer.normal",
+                                           "gbuffer.depth"]).outputs.items()}
+        for depth_test in ("nearest", "plane"):
+            ao = run_ssao(device, 1, gb, scene.view, samples=16, radius=0.5 * L,
+                          bias=0.025 * L, seed=7, depth_test=depth_test)
+            kernel, noise = sample_arrays(16, 4, 7)
+            ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], scene.view,
+                                 kernel, noise, 0.5 * L, 0.025 * L, depth_test=depth_test)
+            diff = np.abs(ao - ref)
+            assert np.mean(diff > 1e-4) < 0.02, (case, depth_test)
+            assert diff.max() <= 3.0 / 16 + 1e-6, (case, depth_test)
