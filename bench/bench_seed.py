@@ -13,8 +13,16 @@ compiles each kernel at its first launch); the naive kernels are timed the same 
 same G-buffer. numpy is timed on that G-buffer too (median of --ref-runs). Uploads are
 reported apart (transfer ms).
 
+SSAO and Blinn-Phong pick their pixels per work-item per device (1 or 8, clao/lanes.py);
+the choice and its reason are printed per stage. `--pixels-per-item auto,1,8` times several
+strategies side by side in one run (renders interleaved, run by run), e.g. on a GPU:
+
+    python bench/bench_seed.py --devices gpu --size 1920x1080 --no-naive --no-reference \
+                               --pixels-per-item 1,8
+
     python bench/bench_seed.py [--scene demo|sponza|PATH] [--size 1280x720] [--runs 10]
-                               [--devices cpu,gpu] [--json out.json]
+                               [--devices cpu,gpu] [--pixels-per-item auto|1|8[,...]]
+                               [--json out.json]
 """
 from __future__ import annotations
 
@@ -48,6 +56,7 @@ from clao.stages.blinn_phong import scene_lights  # noqa: E402
 from clao.stages.ssao import sample_arrays  # noqa: E402
 
 NODES = ("ssao", "blur_x", "blur_y", "shade")
+STRATEGY_NODES = ("ssao", "shade")          # the stages with a pixels_per_item parameter
 NAIVE_DIR = HERE / "naive"
 GBUFFER = ["gbuffer.position", "gbuffer.normal", "gbuffer.depth", "gbuffer.albedo",
            "gbuffer.mask"]
@@ -140,20 +149,42 @@ def time_reference(gb, params, kernel, noise, lights, view, runs):
     return {n: statistics.median(v) * 1e3 for n, v in times.items()}
 
 
-def time_device(scene, dev, runs):
-    clao.render(scene, device=dev, outputs=["image"])          # warm-up: builds, compiles
-    per = {n: [] for n in NODES}
-    transfer, gbuffer = [], []
+def strategy_overrides(pixels_per_item: str) -> dict:
+    """Graph overrides forcing `pixels_per_item` ("auto", "1" or "8") on SSAO and shading."""
+    if pixels_per_item == "auto":
+        return {}
+    return {f"{n}.pixels_per_item": int(pixels_per_item) for n in STRATEGY_NODES}
+
+
+def time_device(scene, dev, runs, strategies=("auto",)):
+    """Per strategy: (median device ms per stage, transfer ms, G-buffer host ms, the
+    strategy each stage reported). The strategies' renders alternate run by run, so that
+    a noisy machine slows them alike."""
+    for st in strategies:                                       # warm-up: builds, compiles
+        clao.render(scene, device=dev, outputs=["image"], overrides=strategy_overrides(st))
+    per = {st: {n: [] for n in NODES} for st in strategies}
+    transfer = {st: [] for st in strategies}
+    gbuffer = {st: [] for st in strategies}
+    notes = {}
     for _ in range(runs):
-        rep = clao.render(scene, device=dev, outputs=["image"]).report
-        for s in rep["stages"]:
-            if s["node"] in per:
-                per[s["node"]].append(s["device_ms"])
-            elif s["node"] == "gbuffer":
-                gbuffer.append(s["host_ms"])
-        transfer.append(rep["transfer_ms"])
-    out = {n: statistics.median(v) for n, v in per.items()}
-    return out, statistics.median(transfer), statistics.median(gbuffer)
+        for st in strategies:
+            rep = clao.render(scene, device=dev, outputs=["image"],
+                              overrides=strategy_overrides(st)).report
+            for s in rep["stages"]:
+                if s["node"] in per[st]:
+                    per[st][s["node"]].append(s["device_ms"])
+                elif s["node"] == "gbuffer":
+                    gbuffer[st].append(s["host_ms"])
+            notes[st] = {s["node"]: s["strategy"] for s in rep["stages"] if s.get("strategy")}
+            transfer[st].append(rep["transfer_ms"])
+    return {st: ({n: statistics.median(v) for n, v in per[st].items()},
+                 statistics.median(transfer[st]), statistics.median(gbuffer[st]), notes[st])
+            for st in strategies}
+
+
+def describe_strategy(notes: dict) -> str:
+    return "; ".join(f"{node} {n['pixels_per_item']} px/item ({n['pixels_per_item_reason']})"
+                     for node, n in notes.items() if "pixels_per_item" in n)
 
 
 def time_naive(dev, gb, params, kernel, noise, lights, view, runs):
@@ -224,8 +255,16 @@ def main():
     ap.add_argument("--no-reference", action="store_true", help="skip the numpy yardstick")
     ap.add_argument("--no-naive", action="store_true", help="skip the naive-kernel yardstick")
     ap.add_argument("--devices", default="", help="comma-separated device specs (default all)")
+    ap.add_argument("--pixels-per-item", default="auto",
+                    help="comma-separated strategies of ao.ssao and shade.blinn_phong, timed "
+                    "side by side: auto (from the device's properties), 1, 8; e.g. 1,8")
     ap.add_argument("--json", type=Path, help="also write the numbers here")
     a = ap.parse_args()
+    strategies = [x.strip() for x in a.pixels_per_item.split(",") if x.strip()]
+    bad = [x for x in strategies if x not in ("auto", "1", "8")]
+    if bad or not strategies:
+        ap.error(f"--pixels-per-item: {','.join(bad) or 'empty'}: use auto, 1 or 8 "
+                 "(comma-separated)")
     w, h = (int(x) for x in a.size.split("x"))
     scene = dataclasses.replace(load(a.scene), width=w, height=h)
     view = scene.view
@@ -246,7 +285,8 @@ def main():
         pi, di = next((pi, di) for pi, di, _, d in all_devices()
                       if d.int_ptr == dev.cl_device.int_ptr)
         facts = device_facts(dev, pi, di)
-        per, transfer, gb_ms = time_device(scene, dev, a.runs)
+        timed = time_device(scene, dev, a.runs, strategies)
+        per, transfer, gb_ms, notes = timed[strategies[0]]
         naive, naive_ao = (None, None) if a.no_naive else time_naive(
             dev, gb, params, kernel, noise, lights, view, a.runs)
         total = sum(per.values())
@@ -254,6 +294,7 @@ def main():
         if "llvm_cpu" in facts:
             print(f"  CPU model: {facts['cpu_model']}; LLVM CPU: {facts['llvm_cpu']}; "
                   f"PoCL {facts['pocl_version']}; {facts['compute_units']} compute units")
+        print(f"  pixels per item ({strategies[0]}): {describe_strategy(notes)}")
         print(f"  {'stage':8s} {'kernel ms':>10s} {'naive ms':>10s} {'vs naive':>9s} "
               f"{'numpy ms':>10s} {'vs numpy':>9s}")
         rows = list(NODES) + ["total"]
@@ -271,6 +312,18 @@ def main():
             print(f"  {n:8s} " + " ".join(cells))
         print(f"  uploads/downloads (transfer ms, apart): {transfer:.3f}; G-buffer stage "
               f"(host) {gb_ms:.1f} ms")
+        if len(strategies) > 1:
+            print(f"  side by side, pixels per item ({', '.join(strategies)}); "
+                  f"ratios to {strategies[0]}:")
+            for st in strategies[1:]:
+                print(f"    {st}: {describe_strategy(timed[st][3])}")
+            print(f"  {'stage':8s} " + " ".join(f"{st + ' ms':>10s}" for st in strategies)
+                  + " " + " ".join(f"{st + '/' + strategies[0]:>9s}" for st in strategies[1:]))
+            for n in list(NODES) + ["total"]:
+                ms = [sum(timed[st][0].values()) if n == "total" else timed[st][0][n]
+                      for st in strategies]
+                print(f"  {n:8s} " + " ".join(f"{m:10.3f}" for m in ms) + " "
+                      + " ".join(f"{m / ms[0]:8.2f}x" for m in ms[1:]))
         if naive_ao is not None:
             from clao.stages.ssao import ssao
             fast = ssao(gb["position"], gb["normal"], gb["depth"], view, device=dev,
@@ -280,7 +333,11 @@ def main():
             print(f"  naive SSAO agrees with ao.ssao: {100 * (diff <= 1e-4).mean():.2f} % of "
                   f"pixels within 1e-4, max |diff| {diff.max():.4f}")
         record["devices"].append({**facts, "kernel_ms": per, "naive_ms": naive,
-                                  "transfer_ms": transfer, "gbuffer_host_ms": gb_ms})
+                                  "transfer_ms": transfer, "gbuffer_host_ms": gb_ms,
+                                  "strategy": notes,
+                                  "pixels_per_item": {st: {"kernel_ms": timed[st][0],
+                                                           "strategy": timed[st][3]}
+                                                      for st in strategies}})
     if a.json:
         a.json.write_text(json.dumps(record, indent=2))
 
