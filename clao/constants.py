@@ -12,6 +12,8 @@ SSAO_GS_EPS = 1e-6      # ssao: Gram-Schmidt while |r - n(r.n)|^2 > SSAO_GS_EPS 
 # and passed as -DSSAO_PIXELS_PER_ITEM / -DBP_PIXELS_PER_ITEM; the kernels #error otherwise
 SIMD_PIXELS_PER_ITEM = 8            # float8 lanes: CPUs
 PIXELS_PER_ITEM_CHOICES = (1, SIMD_PIXELS_PER_ITEM)
+# the CPU strategy's width under the kernels' own names (the kernels' fallback value)
+SSAO_PIXELS_PER_ITEM = BP_PIXELS_PER_ITEM = SIMD_PIXELS_PER_ITEM
 
 SHARED = {"CLAO_EPS": CLAO_EPS, "SSAO_GS_EPS": SSAO_GS_EPS}
 

@@ -63,3 +63,10 @@ def test_pixels_per_item_choices_build_and_others_fail(device, file, define):
         device.kernel(file, name, {define: n, **constants.kernel_defines()})
     with pytest.raises(KernelBuildError):
         device.kernel(file, name, {define: 4, **constants.kernel_defines()})
+
+
+@pytest.mark.parametrize("file,define", [("ssao.cl", "SSAO_PIXELS_PER_ITEM"),
+                                         ("blinn_phong.cl", "BP_PIXELS_PER_ITEM")])
+def test_pixels_per_item_fallback_is_the_cpu_strategy(file, define):
+    found = _fallbacks((kernels_dir() / file).read_text())
+    assert found[define] == constants.SIMD_PIXELS_PER_ITEM == getattr(constants, define)

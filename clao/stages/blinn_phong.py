@@ -131,8 +131,8 @@ class BlinnPhong(Stage):
         grid = global_2d(-(-width // choice.pixels_per_item), height)
         kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong",
                                  {"N_LIGHTS": len(table),
-                                  "BP_PIXELS_PER_ITEM": choice.pixels_per_item,
-                                  **constants.kernel_defines("CLAO_EPS")})
+                                  **constants.kernel_defines("CLAO_EPS"),
+                                  "BP_PIXELS_PER_ITEM": choice.pixels_per_item})
         bg = [np.float32(c) for c in params.background]
         ctx.launch(kern, grid, LOCAL_2D,
                          inputs["position"].device_buffer(ctx),

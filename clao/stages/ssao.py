@@ -120,8 +120,8 @@ class SSAO(Stage):
         kern = ctx.device.kernel(KERNEL_FILE, "ssao",
                                  {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size,
                                   "DEPTH_TEST_PLANE": int(params.depth_test == "plane"),
-                                  "SSAO_PIXELS_PER_ITEM": choice.pixels_per_item,
-                                  **constants.kernel_defines()})
+                                  **constants.kernel_defines(),
+                                  "SSAO_PIXELS_PER_ITEM": choice.pixels_per_item})
         _, _, at, t = view.kernel_args()
         ctx.launch(kern, launch_grid(width, height, choice.pixels_per_item), LOCAL_2D,
                          inputs["position"].device_buffer(ctx),
