@@ -249,3 +249,32 @@ def test_gpu_math_path_blinn_phong(device, gpu_math, ppi, n_lights):
     ref = blinn_phong_reference(gb["position"], gb["normal"], gb["albedo"], gb["mask"], ao,
                                 pack_lights(lights))
     np.testing.assert_allclose(out, ref, rtol=1e-4, atol=1e-5)
+
+
+def test_bench_seed_times_strategies_side_by_side(tmp_path):
+    """bench/bench_seed.py prints each stage's pixels-per-item choice and, with
+    --pixels-per-item 8,1, both strategies' stage times in one table; a bad value is a
+    usage error (exit 2)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    script = root / "bench" / "bench_seed.py"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(root), *filter(None, [os.environ.get("PYTHONPATH")])]))
+    out = tmp_path / "b.json"
+    run = subprocess.run([sys.executable, str(script), "--devices", "cpu", "--size", "24x16",
+                          "--runs", "1", "--no-naive", "--no-reference",
+                          "--pixels-per-item", "8,1", "--json", str(out)],
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert run.returncode == 0, run.stderr
+    assert "side by side, pixels per item (8, 1)" in run.stdout
+    assert "ssao 1 px/item (forced" in run.stdout and "shade 8 px/item (forced" in run.stdout
+    dev = json.loads(out.read_text())["devices"][0]
+    for st in ("8", "1"):
+        assert dev["pixels_per_item"][st]["strategy"]["ssao"]["pixels_per_item"] == int(st)
+        assert dev["pixels_per_item"][st]["kernel_ms"]["shade"] > 0
+    bad = subprocess.run([sys.executable, str(script), "--pixels-per-item", "4"],
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert bad.returncode == 2 and "--pixels-per-item" in bad.stderr
