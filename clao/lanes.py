@@ -23,6 +23,15 @@ PIXELS_PER_ITEM_DOC = ("pixels of one row per work-item: auto picks 8 (float8 la
                        f"{WIDE_MIN_VECTOR_WIDTH} (CPUs), else 1 (GPUs); 1 or 8 forces it")
 
 
+def exact_pixels_per_item(value):
+    """A pydantic before-validator: "auto" or an int, not a bool or float that equals one
+    (YAML `true` would otherwise pass as 1)."""
+    if isinstance(value, bool) or not isinstance(value, (int, str)):
+        raise ValueError(f"pixels_per_item must be auto, "
+                         f"{' or '.join(map(str, PIXELS_PER_ITEM_CHOICES))}, not {value!r}")
+    return value
+
+
 @dataclass(frozen=True)
 class PixelsChoice:
     pixels_per_item: int

@@ -105,7 +105,7 @@ class TestSSAOSmoke:
         assert (p.samples, p.radius, p.bias, p.noise_size, p.seed) == (32, 0.5, 0.025, 4, None)
         assert p.pixels_per_item == "auto"
         assert SSAOParams(pixels_per_item=1).pixels_per_item == 1
-        for bad in (2, 4, 16, "eight"):
+        for bad in (2, 4, 16, "eight", "8", True, 8.0):
             with pytest.raises(ValidationError):
                 SSAOParams(pixels_per_item=bad)
 

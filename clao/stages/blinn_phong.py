@@ -20,7 +20,7 @@ from pydantic import Field, field_validator
 from ..errors import InputShapeError
 from .. import constants
 from ..device import LOCAL_2D, global_2d
-from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item
+from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
 from . import register
 from .base import Image, Port, RunContext, Stage, StageParams, param, run_stage
 
@@ -89,6 +89,8 @@ class BlinnPhongParams(StageParams):
     background: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3,
                                     max_length=3, description="background linear RGB")
     pixels_per_item: Literal["auto", 1, 8] = param("auto", description=PIXELS_PER_ITEM_DOC)
+    _exact_pixels_per_item = field_validator("pixels_per_item", mode="before")(
+        exact_pixels_per_item)
 
     @field_validator("background")
     @classmethod

@@ -10,11 +10,12 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
+from pydantic import field_validator
 
 from ..errors import InputShapeError
 from .. import constants
 from ..device import LOCAL_2D, global_2d
-from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item
+from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
                    StageParams, View, param, run_stage)
@@ -88,6 +89,8 @@ class SSAOParams(StageParams):
     seed: int | None = param(None, role=ROLE_SEED, ge=0,
                              description="own seed; default derives from the run's")
     pixels_per_item: Literal["auto", 1, 8] = param("auto", description=PIXELS_PER_ITEM_DOC)
+    _exact_pixels_per_item = field_validator("pixels_per_item", mode="before")(
+        exact_pixels_per_item)
 
 
 @register
