@@ -382,7 +382,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "scene's cameras (or a seeded orbit) are split into tuning and held-out "
                    "views")
     t.add_argument("--budget-ms", required=True, metavar="X",
-                   help="device time allowed for every node after the G-buffer, ms")
+                   help="device time allowed for every node after the G-buffer, ms; "
+                   "`default`: the default settings' own measured time")
     t.add_argument("--device", default=None, help="cpu, gpu, P:D or part of a device name")
     t.add_argument("--trials", type=int, default=30, help="optuna trials (default 30)")
     t.add_argument("--out", default="out", help="folder for best.yaml, trials.csv, "

@@ -130,3 +130,11 @@ def test_held_out_views_come_from_an_orbit_for_one_camera_scenes():
     # same seed, same orbit
     again = orbit_cameras(scene, 4, seed=0)
     assert all(np.allclose(a.position, b.position) for a, b in zip(cams, again))
+
+
+def test_budget_default_is_the_default_settings_time(tmp_path):
+    graph = _poor_ssao_graph(tmp_path)
+    assert _tune(graph, tmp_path / "t", "--budget-ms", "default", "--trials", "2") == 0
+    summary = json.loads((tmp_path / "t" / "tune.json").read_text())
+    assert summary["budget_from_default"] is True
+    assert summary["budget_ms"] == pytest.approx(summary["default"]["time_ms"])

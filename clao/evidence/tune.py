@@ -302,11 +302,13 @@ def best_graph_yaml(graph, best: dict[str, Any]) -> str:
 
 
 def check_budget(budget_ms: Any) -> float:
+    """The budget in ms: a positive, finite number (`tune` also takes "default")."""
     try:
         b = float(budget_ms)
     except (TypeError, ValueError):
         raise UserError(f"--budget-ms {budget_ms!r} is not a number",
-                        fix="give the device-time budget in milliseconds, e.g. --budget-ms 2")
+                        fix="give the device-time budget in milliseconds, e.g. --budget-ms 2, "
+                            "or `default` for the default settings' own time")
     if not math.isfinite(b) or b <= 0:
         raise UserError(f"--budget-ms {budget_ms!r} must be a positive, finite number of "
                         "milliseconds", fix="e.g. --budget-ms 0.5")
@@ -327,7 +329,9 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     from ..graph.spec import load_graph
     from ..scene import load_scene
 
-    budget = check_budget(budget_ms)
+    # "default": the budget is the default settings' own device time, measured first
+    budget_is_default = isinstance(budget_ms, str) and budget_ms.strip().lower() == "default"
+    budget = math.inf if budget_is_default else check_budget(budget_ms)
     if int(trials) < 1:
         raise UserError(f"--trials {trials} must be at least 1", fix="e.g. --trials 30")
     if metric not in ("mae", "rmse"):
@@ -369,11 +373,14 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
 
     t_start = time.perf_counter()
     default = score({}, tune_views)
+    if budget_is_default:
+        budget = default.time_ms
     echo(f"default settings: {metric.upper()} {default.error:.4f} at {default.time_ms:.3f} ms "
          f"(budget {budget:g} ms)")
 
     storage = JournalStorage(JournalFileBackend(str(out / "tune.journal")))
-    name = _study_name(g, scene_names, size, budget, metric)
+    name = _study_name(g, scene_names, size, "default" if budget_is_default else budget,
+                       metric)
 
     # the budget is a constraint (feasible where time − budget ≤ 0), not a penalty
     sampler = optuna.samplers.TPESampler(seed=seed,
@@ -420,7 +427,8 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
              "trying the next best")
     summary: dict[str, Any] = {
         "graph": g.name, "graph_file": g.file, "scenes": scene_names,
-        "size": list(size), "budget_ms": budget, "metric": metric, "device": ev.device.name,
+        "size": list(size), "budget_ms": budget, "budget_from_default": budget_is_default,
+        "metric": metric, "device": ev.device.name,
         "driver": ev.device.info()["driver"], "trials": len(study.trials),
         "space": [dataclasses.asdict(d) for d in dims],
         "tune_views": [[n, k] for n, k, _ in tune_views],
