@@ -68,7 +68,10 @@ inline void hbao_blur_pass(__global const float* restrict src,
         sum += w * v;
         wsum += w;
     }
-    out[c] = fg ? sum / wsum : src[c];
+    /* a convex combination of AO values, but rounded (and FMA-contracted on GPUs) it can
+     * land an ulp above 1: clamp, as the [0, 1] contract of AO demands */
+    const float blurred = sum / (fg ? wsum : 1.0f);
+    out[c] = fg ? CLAO_CLAMP01(blurred) : src[c];
 }
 
 __kernel void hbao_blur_x(__global const float* restrict src, __global const float* restrict depth,

@@ -114,5 +114,7 @@ __kernel void xegtao_denoise(__global const float* restrict src,
     sum += vtr * XE_SRC(i - 1, j + 1); wsum += vtr;
     sum += vbl * XE_SRC(i + 1, j - 1); wsum += vbl;
     sum += vbr * XE_SRC(i + 1, j + 1); wsum += vbr;
-    out[c] = fg ? sum / wsum : ac;
+    /* rounding (FMA contraction on GPUs) can put the weighted mean an ulp outside [0, 1] */
+    const float blurred = sum / (fg ? wsum : 1.0f);
+    out[c] = fg ? CLAO_CLAMP01(blurred) : ac;
 }

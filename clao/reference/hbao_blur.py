@@ -35,4 +35,5 @@ def hbao_blur_reference(src, depth, axis: str, radius: int, sharpness: float) ->
         wt = sw[abs(k)] * np.exp2(-np.minimum(dz * dz, 60.0))
         sum_ += np.where(ok, wt * a[:, qc], 0.0)
         wsum += np.where(ok, wt, 0.0)
-    return np.where(fg, sum_ / np.where(fg, wsum, 1.0), a)
+    # the kernel clamps its rounded result into [0, 1]; exact arithmetic never leaves it
+    return np.where(fg, np.clip(sum_ / np.where(fg, wsum, 1.0), 0.0, 1.0), a)

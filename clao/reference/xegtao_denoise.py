@@ -56,4 +56,5 @@ def xegtao_denoise_reference(src: np.ndarray, depth: np.ndarray, beta: float) ->
         w = np.where(valid, w, 0.0)
         sum_ = sum_ + w * np.where(valid, _shift(a, di, dj, 0.0), 0.0)
         wsum = wsum + w
-    return np.where(fg, sum_ / wsum, a)
+    # the kernel clamps its rounded result into [0, 1]; exact arithmetic never leaves it
+    return np.where(fg, np.clip(sum_ / wsum, 0.0, 1.0), a)
