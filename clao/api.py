@@ -40,6 +40,7 @@ class PreparedRun:
     height: int
     started: float               # perf_counter() when preparing began (for wall_ms)
     load_ms: float
+    camera: int = 0              # the index into the scene's `cameras:` list
 
 
 def parse_size(size) -> tuple[int, int] | None:
@@ -60,9 +61,10 @@ def parse_size(size) -> tuple[int, int] | None:
 
 def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao",
                 *, size=None, overrides: dict[str, Any] | None = None,
-                outputs: list[str] | None = None) -> PreparedRun:
+                outputs: list[str] | None = None, camera: int = 0) -> PreparedRun:
     """Load and check every file and value of a run, touching no device: the graph, its
-    parameters (and the files they name), the scene, the size and the outputs."""
+    parameters (and the files they name), the scene, its camera `camera` (an index into
+    the scene's `cameras:` list), the size and the outputs."""
     t0 = time.perf_counter()
     graph_spec = graph if isinstance(graph, GraphSpec) else load_graph(graph)
     params = graph_spec.validated_params(overrides)
@@ -73,6 +75,11 @@ def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpe
     else:
         scene_obj = load_scene(scene)
         load_ms = scene_obj.load_ms
+    if isinstance(camera, bool) or not isinstance(camera, (int, np.integer)):
+        raise UserError(f"camera {camera!r}: expected an index into the scene's cameras",
+                        fix="give an integer, for example --camera 1")
+    if camera or len(scene_obj.cameras) > 1:
+        scene_obj = scene_obj.with_camera(int(camera))
     if wh:
         scene_obj = dataclasses.replace(scene_obj, width=wh[0], height=wh[1])
     plan = make_plan(graph_spec, outputs, scene_obj.effects)
@@ -83,18 +90,21 @@ def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpe
         if produced:
             width, height = produced
     return PreparedRun(scene_obj, graph_spec, params, plan, width, height,
-                       t0 - (load_ms * 1e-3 if isinstance(scene, Scene) else 0.0), load_ms)
+                       t0 - (load_ms * 1e-3 if isinstance(scene, Scene) else 0.0), load_ms,
+                       int(camera))
 
 
 def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao", *,
            device=None, size=None, overrides: dict[str, Any] | None = None,
            outputs: list[str] | None = None, seed: int = 0, out_dir: str | Path | None = None,
-           progress: bool = False) -> Result:
-    """Render `scene` through `graph`; return the requested outputs (float32 arrays, as in
+           progress: bool = False, camera: int = 0) -> Result:
+    """Render `scene` through `graph` seen through camera `camera` of the scene's
+    `cameras:` list (default 0); return the requested outputs (float32 arrays, as in
     NAME.npy), the report (as report.json) and the `View` the outputs were made with.
     With `out_dir`, also write the files. `progress` shows bars for long work on stderr."""
     with clao_progress.enabled_for(progress):
-        prepared = prepare_run(scene, graph, size=size, overrides=overrides, outputs=outputs)
+        prepared = prepare_run(scene, graph, size=size, overrides=overrides, outputs=outputs,
+                               camera=camera)
         return render_prepared(prepared, device=device, seed=seed, out_dir=out_dir)
 
 
@@ -118,6 +128,7 @@ def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
         "device": {k: dev.info()[k] for k in ("platform", "name", "type", "driver")},
         "scene": scene_obj.name, "graph": graph_spec.name,
         "size": [out_view.width, out_view.height], "seed": int(seed),
+        "camera": prepared.camera,
         "stages": result.stages,
         "culled": [{"node": n, "reason": r} for n, r in plan.culled.items()],
         "not_written": [{"output": k, "reason": r} for k, r in plan.dropped_outputs.items()],

@@ -59,7 +59,7 @@ def cmd_render(args) -> int:
     # every file and value is checked before a device is chosen or touched
     overrides = _overrides(args.set)
     prepared = prepare_run(args.scene, args.graph, size=args.size, overrides=overrides,
-                           outputs=args.output or None)
+                           outputs=args.output or None, camera=args.camera)
     check_reference_request(args)
     check_out_dir(args.out)
     dev = get_device(args.device)
@@ -310,6 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="out")
     r.add_argument("--device", default=None)
     r.add_argument("--size", default=None)
+    r.add_argument("--camera", type=int, default=0, metavar="K",
+                   help="which view of the scene's `cameras:` list to render (default 0)")
     r.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
     r.add_argument("--output", action="append", default=[], metavar="NAME")
     r.add_argument("--seed", type=int, default=0)
