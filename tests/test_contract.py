@@ -52,3 +52,31 @@ def test_render_camera_out_of_range_is_a_user_error(tmp_path, capsys):
     assert code == 2
     assert err.count("\n") == 1 and "two.yaml" in err and "0..1" in err
     assert not out.exists()
+
+
+def test_readme_documents_every_command_and_technique():
+    """README names every subcommand, every flag SPEC requires of them, each packaged
+    technique's graph, AO stage, denoiser and every parameter of those stages."""
+    from pathlib import Path
+
+    from clao.stages import get_stage
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for command in ("clao render", "clao devices", "clao graph show", "clao validate",
+                    "clao bench", "clao sweep", "clao report", "clao tune"):
+        assert command in readme, command
+    for flag in ("--camera", "--devices", "--device all", "--trials", "--scheduler",
+                 "--resume", "--workers", "CLAO_SHARED_SCENES"):
+        assert flag in readme, flag
+    stages = {"ssao": ["ao.ssao", "filter.bilateral"],
+              "hbao": ["ao.hbao", "filter.hbao_blur"],
+              "gtao": ["ao.gtao", "filter.xegtao_denoise"],
+              "vbao": ["ao.vbao", "filter.xegtao_denoise"],
+              "sao": ["ao.sao", "filter.depth_mip", "filter.sao_blur"],
+              "rtao": ["ao.rtao"]}
+    for graph, names in stages.items():
+        assert f"`{graph}`" in readme, graph
+        for name in names:
+            assert f"`{name}`" in readme, name
+            for param in get_stage(name).Params.model_fields:
+                assert f"`{param}`" in readme, f"{name}.{param}"
