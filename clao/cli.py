@@ -291,6 +291,7 @@ def cmd_report(args) -> int:
 
 def cmd_tune(args) -> int:
     from .evidence.tune import tune
+    check_out_dir(args.out)
     tune(args.graph, args.scenes or ["demo"], budget_ms=args.budget_ms, device=args.device,
          trials=args.trials, out_dir=args.out, size=args.size, runs=args.runs,
          reference_samples=args.reference_samples, metric=args.metric, seed=args.seed,

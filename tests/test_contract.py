@@ -80,3 +80,12 @@ def test_readme_documents_every_command_and_technique():
             assert f"`{name}`" in readme, name
             for param in get_stage(name).Params.model_fields:
                 assert f"`{param}`" in readme, f"{name}.{param}"
+
+
+def test_tune_unknown_device_leaves_no_out_folder(tmp_path, capsys):
+    out = tmp_path / "tuned"
+    code = main(["tune", "ssao", "--budget-ms", "1", "--device", "nosuchdevice", "--trials",
+                 "1", "--size", "16x8", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and "nosuchdevice" in err
+    assert not out.exists()

@@ -347,11 +347,11 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
         t, h = split_views(views)
         tune_views += [(name, i * 2, v) for i, v in enumerate(t)]
         held_views += [(name, i * 2 + 1, v) for i, v in enumerate(h)]
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-
+    # the device is chosen (and a bad --device refused) before --out is created
     ev = Evaluator(g, device, size, runs=runs, reference_samples=reference_samples,
                    metric=metric, seed=seed, progress=progress)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
 
     def score(overrides, views, **kw) -> Evaluation:
         # views from several scenes: one evaluation per scene (its own view numbering)
