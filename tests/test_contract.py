@@ -89,3 +89,55 @@ def test_tune_unknown_device_leaves_no_out_folder(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and "nosuchdevice" in err
     assert not out.exists()
+
+
+# import names whose distribution is spelt otherwise
+_DISTRIBUTION = {"yaml": "pyyaml", "skimage": "scikit-image", "PIL": "pillow",
+                 "distributed": "dask", "pocl_binary_distribution": "pocl-binary-distribution"}
+
+
+def test_every_third_party_import_is_a_declared_dependency():
+    """What clao imports at run time is in pyproject's dependencies (and so in README's
+    list, which test_readme_lists_every_dependency checks)."""
+    import ast
+    import re
+    import sys
+    from pathlib import Path
+
+    import pytest
+    tomllib = pytest.importorskip("tomllib")          # Python 3.11+
+
+    root = Path(__file__).resolve().parents[1]
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    declared = {re.split(r"[\[<>=!~ ]", d, maxsplit=1)[0].lower()
+                for d in project["dependencies"]}
+    imported = set()
+    for path in (root / "clao").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split(".")[0])
+    third_party = {m for m in imported if m not in sys.stdlib_module_names and m != "clao"}
+    missing = {m for m in third_party if _DISTRIBUTION.get(m, m).lower() not in declared}
+    assert not missing, f"imported but not in pyproject dependencies: {sorted(missing)}"
+
+
+def test_readme_lists_every_dependency():
+    """Each of pyproject's dependencies (extras too) has a row in README's table."""
+    import re
+    from pathlib import Path
+
+    import pytest
+    tomllib = pytest.importorskip("tomllib")          # Python 3.11+
+
+    root = Path(__file__).resolve().parents[1]
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    section = (root / "README.md").read_text().split("## Dependencies", 1)[1]
+    first_cells = " ".join(re.findall(r"^\| ([^|]+) \|", section, flags=re.M)).lower()
+    words = set(re.split(r"[\s,\[\]()]+", first_cells))
+    names = [re.split(r"[\[<>=!~ ]", d, maxsplit=1)[0].lower()
+             for d in project["dependencies"]
+             + [d for extra in project["optional-dependencies"].values() for d in extra]]
+    missing = [n for n in names if n not in words]
+    assert not missing, f"pyproject dependencies without a row in README: {missing}"
