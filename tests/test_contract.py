@@ -91,6 +91,15 @@ def test_tune_unknown_device_leaves_no_out_folder(tmp_path, capsys):
     assert not out.exists()
 
 
+def _toml():
+    try:
+        import tomllib
+    except ImportError:                         # Python 3.10
+        import pytest
+        tomllib = pytest.importorskip("tomli")
+    return tomllib
+
+
 # import names whose distribution is spelt otherwise
 _DISTRIBUTION = {"yaml": "pyyaml", "skimage": "scikit-image", "PIL": "pillow",
                  "distributed": "dask", "pocl_binary_distribution": "pocl-binary-distribution"}
@@ -104,8 +113,7 @@ def test_every_third_party_import_is_a_declared_dependency():
     import sys
     from pathlib import Path
 
-    import pytest
-    tomllib = pytest.importorskip("tomllib")          # Python 3.11+
+    tomllib = _toml()
 
     root = Path(__file__).resolve().parents[1]
     project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
@@ -128,8 +136,7 @@ def test_readme_lists_every_dependency():
     import re
     from pathlib import Path
 
-    import pytest
-    tomllib = pytest.importorskip("tomllib")          # Python 3.11+
+    tomllib = _toml()
 
     root = Path(__file__).resolve().parents[1]
     project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
@@ -141,3 +148,23 @@ def test_readme_lists_every_dependency():
              + [d for extra in project["optional-dependencies"].values() for d in extra]]
     missing = [n for n in names if n not in words]
     assert not missing, f"pyproject dependencies without a row in README: {missing}"
+
+
+def test_tests_run_on_the_oldest_python_pyproject_allows():
+    """requires-python is >= 3.10, which has no tomllib: every test that reads TOML falls
+    back to tomli, so `python -m pytest -q` (README's second set-up command) collects."""
+    import ast
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parent
+    unguarded = []
+    for path in here.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        guarded = {id(n) for t in ast.walk(tree) if isinstance(t, ast.Try)
+                   and any("ImportError" in ast.dump(h) for h in t.handlers)
+                   for stmt in t.body for n in ast.walk(stmt)}
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import) and any(a.name == "tomllib" for a in node.names) \
+                    and id(node) not in guarded:
+                unguarded.append(f"{path.name}:{node.lineno}")
+    assert not unguarded, f"`import tomllib` without a Python 3.10 fallback: {unguarded}"

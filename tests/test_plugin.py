@@ -20,7 +20,10 @@ EXAMPLE = ROOT / "examples" / "clao-ao-example"
 
 def _clao_sources() -> list[str]:
     """What building clao reads: pyproject, readme, and every folder it maps to a package."""
-    import tomllib
+    try:
+        import tomllib
+    except ImportError:                         # Python 3.10
+        tomllib = pytest.importorskip("tomli")
     config = tomllib.loads((ROOT / "pyproject.toml").read_text())
     folders = {"clao", *config["tool"]["setuptools"].get("package-dir", {}).values()}
     readme = config["project"].get("readme")

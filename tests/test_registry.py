@@ -8,7 +8,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import tomllib
 import uuid
 from importlib.metadata import EntryPoint
 from pathlib import Path
@@ -62,6 +61,10 @@ STAGE = """\
 
 class TestBuiltins:
     def test_clao_declares_one_entry_point_for_its_own_stages(self):
+        try:
+            import tomllib
+        except ImportError:                     # Python 3.10
+            tomllib = pytest.importorskip("tomli")
         project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
         assert project["entry-points"][GROUP] == {"clao": registry.BUILTIN_ENTRY_POINT}
 
