@@ -217,6 +217,12 @@ def _validate_one(f: str) -> None:
         print(f"{f}: valid mesh ({len(s.objects[0].faces)} triangles; `clao render {f}` frames "
               "it on a ground plane)")
         return
+    from .evidence.sweep import is_sweep_file, load_sweep_file, plan_sweep
+    if is_sweep_file(f):
+        plan = plan_sweep(load_sweep_file(f))      # scenes, graphs, grid: no device touched
+        print(f"{f}: valid sweep file ({len(plan.jobs)} combinations, "
+              f"{len(plan.references)} references)")
+        return
     data = load_file(f)
     scene_keys = {"camera", "image", "objects", "lights", "effects"}
     is_graph = isinstance(data, dict) and bool({"nodes", "outputs"} & set(data)) \
@@ -341,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="show tracebacks")
     gs.set_defaults(fn=cmd_graph_show)
 
-    v = sub.add_parser("validate", help="check scene and graph files")
+    v = sub.add_parser("validate", help="check scene, graph and sweep files")
     v.add_argument("files", nargs="+")
     v.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")

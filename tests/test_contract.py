@@ -168,3 +168,17 @@ def test_tests_run_on_the_oldest_python_pyproject_allows():
                     and id(node) not in guarded:
                 unguarded.append(f"{path.name}:{node.lineno}")
     assert not unguarded, f"`import tomllib` without a Python 3.10 fallback: {unguarded}"
+
+
+def test_validate_accepts_a_sweep_file_and_names_its_mistakes(tmp_path, capsys):
+    good = tmp_path / "sweep.yaml"
+    good.write_text("scenes: [demo]\ngraphs: [ssao]\ngrid: {ssao.samples: [8, 16]}\n"
+                    "sizes: [32x20]\nruns: 1\nreference_samples: 8\n")
+    assert main(["validate", str(good)]) == 0, capsys.readouterr().err
+    out = capsys.readouterr().out
+    assert "valid sweep file" in out and "2 combinations" in out
+    bad = tmp_path / "bad_sweep.yaml"
+    bad.write_text("scenes: [demo]\ngraphs: [ssao]\ngrid:\n  ssao.nosuch: [1, 2]\n")
+    assert main(["validate", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "bad_sweep.yaml:4" in err and "nosuch" in err
