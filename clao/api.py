@@ -78,8 +78,10 @@ def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpe
     if isinstance(camera, bool) or not isinstance(camera, (int, np.integer)):
         raise UserError(f"camera {camera!r}: expected an index into the scene's cameras",
                         fix="give an integer, for example --camera 1")
-    if camera or len(scene_obj.cameras) > 1:
+    if camera:        # 0 keeps the scene's current view (a `Scene` may come seen through K)
         scene_obj = scene_obj.with_camera(int(camera))
+    camera = next((k for k, c in enumerate(scene_obj.cameras) if c is scene_obj.camera),
+                  int(camera))
     if wh:
         scene_obj = dataclasses.replace(scene_obj, width=wh[0], height=wh[1])
     plan = make_plan(graph_spec, outputs, scene_obj.effects)

@@ -182,3 +182,20 @@ def test_validate_accepts_a_sweep_file_and_names_its_mistakes(tmp_path, capsys):
     assert main(["validate", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad_sweep.yaml:4" in err and "nosuch" in err
+
+
+def test_a_scene_seen_through_camera_k_keeps_it(tmp_path):
+    """Sweep, tune and the reference pass `scene.with_camera(k)` to `clao.render`: the
+    default camera=0 must not reset the view to the first camera."""
+    import clao
+    from clao.scene import load_scene
+    scene = load_scene(_two_camera_scene(tmp_path))
+    kw = dict(graph="rtao", device="cpu", overrides={"rtao.samples": 1},
+              outputs=["gbuffer.depth"])
+    seen = clao.render(scene.with_camera(1), **kw)
+    asked = clao.render(scene, camera=1, **kw)
+    first = clao.render(scene, **kw)
+    assert seen.report["camera"] == asked.report["camera"] == 1
+    assert first.report["camera"] == 0
+    assert np.array_equal(seen.outputs["gbuffer.depth"], asked.outputs["gbuffer.depth"])
+    assert not np.array_equal(seen.outputs["gbuffer.depth"], first.outputs["gbuffer.depth"])
