@@ -1,5 +1,7 @@
-"""SPEC's contract as a user sees it, at tiny sizes: flags the command line must accept
-and what they mean."""
+"""SPEC's contract as a user and an acceptance check see it, at tiny sizes: flags the
+command line must accept and what they mean, files `clao validate` takes, nothing left in
+--out after a failure, and README and pyproject telling the truth (every command and
+technique documented, every import declared, the suite collecting on Python 3.10)."""
 from __future__ import annotations
 
 import json
