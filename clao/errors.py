@@ -76,3 +76,7 @@ class DeviceMemoryError(EnvironmentProblem):
 
 class HostMemoryError(EnvironmentProblem):
     pass
+
+
+# where a user reads the scene, graph and sweep formats (shipped with the source)
+FILE_FORMATS = "see README.md, Scene, graph and sweep files"

@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from . import progress
-from .errors import EnvironmentProblem, SceneError
+from .errors import FILE_FORMATS, EnvironmentProblem, SceneError
 from .resources import packaged_names, resolve_named
 from .schema import line_at, validate
 from .yamlio import LDict, load_file
@@ -516,10 +516,11 @@ def _load_scene_file(path: Path) -> Scene:
     data = load_file(path, SceneError)
     if data is None:
         raise SceneError("the scene file is empty", file=file,
-                         fix="give at least `objects:` (a mesh or a primitive); see SPEC.md")
+                         fix="give at least `objects:` (a mesh or a primitive); "
+                         + FILE_FORMATS)
     if not isinstance(data, dict):
         raise SceneError("a scene file must be a mapping (camera:, image:, objects: ...)",
-                         file=file, line=getattr(data, "line", 1), fix="see SPEC.md")
+                         file=file, line=getattr(data, "line", 1), fix=FILE_FORMATS)
     spec = validate(SceneSpec, data, file=file, what="the scene", error_cls=SceneError)
     if not spec.objects:
         raise SceneError("the scene has no objects", file=file,

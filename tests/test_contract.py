@@ -201,3 +201,33 @@ def test_a_scene_seen_through_camera_k_keeps_it(tmp_path):
     assert first.report["camera"] == 0
     assert np.array_equal(seen.outputs["gbuffer.depth"], asked.outputs["gbuffer.depth"])
     assert not np.array_equal(seen.outputs["gbuffer.depth"], first.outputs["gbuffer.depth"])
+
+
+def test_errors_point_at_documentation_the_user_has(tmp_path, capsys):
+    """SPEC.md is the team's, not shipped: a fix that says where to read the file formats
+    names README's section, and that section exists."""
+    from pathlib import Path
+
+    from clao.errors import FILE_FORMATS
+    root = Path(__file__).resolve().parents[1]
+    assert not [p for p in (root / "clao").rglob("*.py") if 'see SPEC.md' in p.read_text()]
+    heading = FILE_FORMATS.split("README.md, ", 1)[1]
+    assert f"\n## {heading}\n" in (root / "README.md").read_text()
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    assert main(["validate", str(empty)]) == 2
+    assert "README.md" in capsys.readouterr().err
+
+
+def test_readme_scene_and_graph_examples_are_valid(tmp_path, capsys):
+    from pathlib import Path
+
+    import trimesh
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    blocks = readme.split("## Scene, graph and sweep files", 1)[1].split("```yaml\n")
+    scene_text, graph_text = (b.split("```", 1)[0] for b in blocks[1:3])
+    trimesh.creation.box().export(tmp_path / "box.obj")
+    (tmp_path / "scene.yaml").write_text(scene_text.replace("models/bunny.obj", "box.obj"))
+    (tmp_path / "graph.yaml").write_text(graph_text)
+    assert main(["validate", str(tmp_path / "scene.yaml"), str(tmp_path / "graph.yaml")]) == 0, \
+        capsys.readouterr().err

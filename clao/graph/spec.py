@@ -10,7 +10,7 @@ from typing import Any
 
 import networkx as nx
 
-from ..errors import GraphError
+from ..errors import FILE_FORMATS, GraphError
 from ..resources import packaged_names, resolve_named
 from ..schema import validate
 from ..stages import get_stage, has_stage, stage_names
@@ -164,7 +164,7 @@ def graph_from_text(text: str, file: str = "<text>") -> GraphSpec:
 def parse_graph(data: Any, file: str) -> GraphSpec:
     if not isinstance(data, dict):
         raise GraphError("a graph file must be a mapping with nodes: and outputs:", file=file,
-                         line=getattr(data, "line", 1), fix="see SPEC.md, Graph YAML")
+                         line=getattr(data, "line", 1), fix=FILE_FORMATS)
     check_keys(data, GRAPH_KEYS, file=file, what="the graph", error_cls=GraphError)
     nodes_raw = data.get("nodes")
     if not isinstance(nodes_raw, dict) or not nodes_raw:
