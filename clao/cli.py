@@ -309,19 +309,33 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="clao", description="Ambient occlusion on OpenCL, as a graph of stages.")
     p.add_argument("--debug", action="store_true",
                    help="show tracebacks, library warnings and kernel compiler output")
+    from . import __version__
+    p.add_argument("--version", action="version", version=f"clao {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser("render", help="render a scene through a graph")
-    r.add_argument("scene", nargs="?", default="demo")
-    r.add_argument("--graph", default="ssao")
-    r.add_argument("--out", default="out")
-    r.add_argument("--device", default=None)
-    r.add_argument("--size", default=None)
+    r.add_argument("scene", nargs="?", default="demo", metavar="SCENE",
+                   help="a scene YAML, a packaged scene's name (default demo) or a bare mesh "
+                   "file (framed on a ground plane; the scene used is written as scene.yaml)")
+    r.add_argument("--graph", default="ssao", metavar="GRAPH",
+                   help="a graph YAML or a packaged graph: ssao (default), rtao, hbao, gtao, "
+                   "sao, vbao")
+    r.add_argument("--out", default="out", metavar="DIR",
+                   help="folder for NAME.npy, NAME.png and report.json (default ./out)")
+    r.add_argument("--device", default=None, metavar="SPEC",
+                   help="cpu, gpu, P:D or part of a device name (default $CLAO_DEVICE, else "
+                   "the first GPU, else the CPU)")
+    r.add_argument("--size", default=None, metavar="WxH",
+                   help="image size, overriding the scene's (for example 640x360)")
     r.add_argument("--camera", type=int, default=0, metavar="K",
                    help="which view of the scene's `cameras:` list to render (default 0)")
-    r.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE")
-    r.add_argument("--output", action="append", default=[], metavar="NAME")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override a node's parameter; the value parses as YAML (repeatable)")
+    r.add_argument("--output", action="append", default=[], metavar="NAME",
+                   help="write only this graph output or NODE.PORT; what no requested output "
+                   "needs is culled (repeatable)")
+    r.add_argument("--seed", type=int, default=0, metavar="N",
+                   help="the run's base seed (default 0)")
     r.add_argument("--no-progress", action="store_true",
                    help="no progress bars (they show only when stderr is a terminal)")
     r.add_argument("--reference", type=int, nargs="?", const=1024, default=None, metavar="N",
@@ -339,16 +353,20 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("graph", help="inspect graphs")
     gsub = g.add_subparsers(dest="graph_command", required=True, parser_class=_Parser)
     gs = gsub.add_parser("show", help="print the resolved plan")
-    gs.add_argument("graph")
-    gs.add_argument("--scene", default=None)
-    gs.add_argument("--output", action="append", default=[])
-    gs.add_argument("--dot", default=None)
+    gs.add_argument("graph", metavar="GRAPH", help="a graph YAML or a packaged graph's name")
+    gs.add_argument("--scene", default=None, metavar="SCENE",
+                    help="apply this scene's effects (ao: false culls the AO nodes)")
+    gs.add_argument("--output", action="append", default=[], metavar="NAME",
+                    help="plan only for this output or NODE.PORT (repeatable)")
+    gs.add_argument("--dot", default=None, metavar="FILE",
+                    help="also write the plan as Graphviz dot")
     gs.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     gs.set_defaults(fn=cmd_graph_show)
 
     v = sub.add_parser("validate", help="check scene, graph and sweep files")
-    v.add_argument("files", nargs="+")
+    v.add_argument("files", nargs="+", metavar="FILE",
+                   help="scene, graph or sweep YAML files, or mesh files")
     v.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     v.set_defaults(fn=cmd_validate)

@@ -231,3 +231,26 @@ def test_readme_scene_and_graph_examples_are_valid(tmp_path, capsys):
     (tmp_path / "graph.yaml").write_text(graph_text)
     assert main(["validate", str(tmp_path / "scene.yaml"), str(tmp_path / "graph.yaml")]) == 0, \
         capsys.readouterr().err
+
+
+def test_every_flag_has_help_and_version_prints(capsys):
+    import argparse
+
+    import pytest
+
+    import clao
+    from clao.cli import build_parser
+
+    def parsers(p):
+        yield p
+        for action in p._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for child in action.choices.values():
+                    yield from parsers(child)
+
+    undocumented = [f"{p.prog} {a.dest}" for p in parsers(build_parser()) for a in p._actions
+                    if a.help is None and not isinstance(a, argparse._SubParsersAction)]
+    assert not undocumented, undocumented
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and clao.__version__ in capsys.readouterr().out
