@@ -28,9 +28,13 @@ from .scene import load_scene
 
 def bench_devices(spec: str | None):
     """`all` (or nothing): every OpenCL device present; else comma-separated specs."""
-    if spec in (None, "", "all"):
+    if spec is None or str(spec).strip().lower() in ("", "all"):
         return [get_device(f"{pi}:{di}") for pi, di, _, _ in all_devices()]
-    return [get_device(s.strip()) for s in str(spec).split(",") if s.strip()]
+    specs = [s.strip() for s in str(spec).split(",") if s.strip()]
+    if not specs:                          # "--devices ," would time nothing
+        raise UserError(f"--devices {spec!r} names no device",
+                        fix="give all, or comma-separated cpu, gpu, P:D or parts of names")
+    return [get_device(s) for s in specs]
 
 
 def check_runs(runs: int) -> int:

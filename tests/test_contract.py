@@ -254,3 +254,12 @@ def test_every_flag_has_help_and_version_prints(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])
     assert exit_.value.code == 0 and clao.__version__ in capsys.readouterr().out
+
+
+def test_bench_devices_that_name_nothing_are_refused(tmp_path, capsys):
+    out = tmp_path / "bench"
+    assert main(["bench", "--devices", ",", "--size", "8x8", "--runs", "1",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--devices" in err
+    assert not out.exists()
