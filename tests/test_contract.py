@@ -76,6 +76,8 @@ def test_readme_documents_every_command_and_technique():
               "vbao": ["ao.vbao", "filter.xegtao_denoise"],
               "sao": ["ao.sao", "filter.depth_mip", "filter.sao_blur"],
               "rtao": ["ao.rtao"]}
+    for name in ("gbuffer.embree", "gbuffer.raycast", "gbuffer.load", "shade.blinn_phong"):
+        assert f"`{name}`" in readme, name
     for graph, names in stages.items():
         assert f"`{graph}`" in readme, graph
         for name in names:
