@@ -133,6 +133,22 @@ def search_space(graph) -> list[Dimension]:
     return list(by_key.values())
 
 
+def default_point(graph, dims: list[Dimension]) -> dict[str, Any]:
+    """The graph's own values of the searched parameters, where each lies in the space."""
+    params = graph.validated_params()
+    point = {}
+    for d in dims:
+        node, _, name = d.key.partition(".")
+        value = getattr(params[node], name)
+        if d.kind == "categorical":
+            if value in d.choices:
+                point[d.key] = value
+        elif isinstance(value, (int, float)) and not isinstance(value, bool) and \
+                d.low <= value <= d.high:
+            point[d.key] = int(value) if d.kind == "int" else float(value)
+    return point if len(point) == len(dims) else {}
+
+
 def suggest(trial, dims: list[Dimension]) -> dict[str, Any]:
     out = {}
     for d in dims:
@@ -391,6 +407,12 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     done = [t for t in study.trials if t.state in (optuna.trial.TrialState.COMPLETE,
                                                    optuna.trial.TrialState.PRUNED)]
     remaining = max(0, int(trials) - len(done))
+    if not study.trials:
+        # the default settings are trial 0 (where the space holds them): the search then
+        # never reports a winner worse than what the user already has within the budget
+        start = default_point(g, dims)
+        if start:
+            study.enqueue_trial(start, skip_if_exists=True)
 
     def objective(trial):
         overrides = suggest(trial, dims)
