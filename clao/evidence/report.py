@@ -632,9 +632,9 @@ def _tune_page(folder: Path) -> tuple[str, str]:
     parts += ["<h2>Result</h2>",
               _table(["settings", f"{metric}, tuning views", f"{metric}, held-out views",
                       "device ms (re-measured)", "parameters"], rows)]
-    if best is None:
-        parts.append(f"<p>{_esc(summary.get('note', 'no setting fits the budget'))}</p>")
-    else:
+    if summary.get("note") or best is None:
+        parts.append(f"<p><b>{_esc(summary.get('note', 'no setting fits the budget'))}</b></p>")
+    if best is not None:
         parts.append('<p>The ready graph: <a href="best.yaml">best.yaml</a>; every trial: '
                      '<a href="trials.csv">trials.csv</a>.</p>')
     trials_path = folder / "trials.csv"

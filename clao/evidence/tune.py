@@ -474,10 +474,21 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
             "time_ms_in_search": winner.user_attrs.get("time_ms"),
             "error_held_out": held_best.error, "time_ms_held_out": held_best.time_ms,
         }
+        if default.error <= remeasured.error:
+            # nothing the search found beats what the user has: say so, never hand back a
+            # worse graph (the default may itself miss a budget set to its own noisy time)
+            summary["best"]["beats_default"] = False
+            summary["note"] = ("no setting found beats the default settings on the tuning "
+                               f"views ({default.error:.4f} against the best trial's "
+                               f"{remeasured.error:.4f}); best.yaml is the default graph")
+            best = default_point(g, dims) or {}
+            echo(f"clao tune: {summary['note']}")
+        else:
+            summary["best"]["beats_default"] = True
+            echo(f"best (trial {winner.number}): {metric.upper()} {remeasured.error:.4f} on "
+                 f"the tuning views, {held_best.error:.4f} held out (default "
+                 f"{held_default.error:.4f}), {remeasured.time_ms:.3f} ms re-measured")
         _atomic_write(out / "best.yaml", best_graph_yaml(g, best))
-        echo(f"best (trial {winner.number}): {metric.upper()} {remeasured.error:.4f} on the "
-             f"tuning views, {held_best.error:.4f} held out (default {held_default.error:.4f}),"
-             f" {remeasured.time_ms:.3f} ms re-measured")
     summary["reference_ms"] = ev.reference_ms
     summary["wall_ms"] = (time.perf_counter() - t_start) * 1e3
     _atomic_write(out / "trials.csv", trials_csv(study, dims, budget))
