@@ -65,33 +65,7 @@ __kernel void gtao(__global const float* restrict position,
     const int j = get_global_id(0);
     const int i = get_global_id(1);
     if (j >= width || i >= height) return;
-    const int idx = i * width + j;
-    const float d = depth[idx];
-    const int fg = (d < INFINITY) & (d > 0.0f);
-
-    const float px = position[3 * idx], py = position[3 * idx + 1], pz = position[3 * idx + 2];
-    float nx = normal[3 * idx], ny = normal[3 * idx + 1], nz = normal[3 * idx + 2];
-    {   /* n = safe_normalize(n, +z) */
-        const float l2 = nx * nx + ny * ny + nz * nz;
-        const int ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
-        const float s = CLAO_RSQRT(ok ? l2 : 1.0f);
-        nx = ok ? nx * s : 0.0f;
-        ny = ok ? ny * s : 0.0f;
-        nz = ok ? nz * s : 1.0f;
-    }
-    float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
-    VIEW_VECTOR(px, py, pz, vx, vy, vz)
-    VIEW_BASIS(vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z)
-    const float f_px = 0.5f * (float)height / t;
-    const float extent = SEARCH_EXTENT_PX(radius, fg ? d : 1.0f, f_px,
-                                          (float)(width + height));
-    const float x0 = (float)j + 0.5f, y0 = (float)i + 0.5f;
-    const int ni = NOISE_INDEX(i, j);
-    const float jit = jitter[ni];
-    const float radius2 = radius * radius;
-    /* n.V as -(n.P)/|P| (the same number; spelt from P, PoCL's vectoriser accepts it) */
-    const float nv = -(nx * px + ny * py + nz * pz)
-                     * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
+    SLICE_PIXEL_SETUP(position, normal, depth, jitter, width, height, t, radius)
 
     float vis = 0.0f;
     /* slice 0's direction from the noise table, the others by rotating it (rot_c, rot_s):

@@ -138,4 +138,39 @@
         best = hs_shc > best ? hs_shc : best;                                               \
     } }
 
+/* The per-pixel set-up every slice method starts from, as one statement macro (a helper
+ * function returning values stops PoCL's vectoriser). It declares, for pixel (i, j):
+ * idx, d (depth), fg (foreground), px..pz (view-space position), nx..nz (unit normal, +z
+ * where degenerate), vx..vz (unit view vector), e1, e2 (a basis perpendicular to it),
+ * f_px (focal length in pixels), extent (the R f / (z - R) search extent in pixels), x0, y0
+ * (pixel centre), ni (noise index), jit (its jitter), radius2, and nv = n.V, spelt from P
+ * as -(n.P)/|P|, which PoCL's vectoriser accepts. Twin: clao/reference/horizon.py. */
+#define SLICE_PIXEL_SETUP(position, normal, depth, jitter, width, height, t, radius)          \
+    const int idx = i * (width) + j;                                                           \
+    const float d = (depth)[idx];                                                              \
+    const int fg = (d < INFINITY) & (d > 0.0f);                                                \
+    const float px = (position)[3 * idx], py = (position)[3 * idx + 1],                        \
+                pz = (position)[3 * idx + 2];                                                  \
+    float nx = (normal)[3 * idx], ny = (normal)[3 * idx + 1], nz = (normal)[3 * idx + 2];     \
+    {   /* n = safe_normalize(n, +z) */                                                        \
+        const float l2_ = nx * nx + ny * ny + nz * nz;                                         \
+        const int ok_ = (l2_ > CLAO_EPS) & (l2_ < INFINITY);                                   \
+        const float s_ = CLAO_RSQRT(ok_ ? l2_ : 1.0f);                                         \
+        nx = ok_ ? nx * s_ : 0.0f;                                                             \
+        ny = ok_ ? ny * s_ : 0.0f;                                                             \
+        nz = ok_ ? nz * s_ : 1.0f;                                                             \
+    }                                                                                          \
+    float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;                                            \
+    VIEW_VECTOR(px, py, pz, vx, vy, vz)                                                        \
+    VIEW_BASIS(vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z)                                       \
+    const float f_px = 0.5f * (float)(height) / (t);                                           \
+    const float extent = SEARCH_EXTENT_PX(radius, fg ? d : 1.0f, f_px,                         \
+                                          (float)((width) + (height)));                        \
+    const float x0 = (float)j + 0.5f, y0 = (float)i + 0.5f;                                    \
+    const int ni = NOISE_INDEX(i, j);                                                          \
+    const float jit = (jitter)[ni];                                                            \
+    const float radius2 = (radius) * (radius);                                                 \
+    const float nv = -(nx * px + ny * py + nz * pz)                                            \
+                     * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
+
 #endif
