@@ -536,8 +536,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
 
     def on_row(row: dict):
         write_row_images(out, row, references.get(row.get("reference_key")))
-        log.commit(row)
-        rows.append(row)
+        with deferred_interrupt():      # a row is in the log and in `rows`, or in neither
+            log.commit(row)
+            rows.append(row)
         bar.update(1)
 
     try:
