@@ -112,6 +112,17 @@
 #define SLICE_ARC(h, c, s, cosg, sing)                                                     \
     (0.5f * ((cosg) * (1.0f - (c) * (c)) - (s) * (c) * (sing) + (h) * (sing)))
 
+/* The cosine-weighted mean direction of a slice's visible arc, unnormalised (the bent normal
+ * of Jimenez 2016 / XeGTAO), in the slice's (V, o) coordinates: from 0 to h (either sign),
+ *   BENT_V(h) = int_0^h cos t cos(t - g) |sin t| dt = 1/3 [cos g (1 - c^3) + sin g s^3]
+ *   BENT_O(h) = int_0^h sin t cos(t - g) |sin t| dt = 1/3 [cos g s^3 + sin g (2 - 3c + c^3)]
+ * with c = cos h, s = sin h (the same antiderivative serves h < 0, where |sin t| = -sin t).
+ * Expressions. */
+#define SLICE_BENT_V(c, s, cosg, sing)                                                     \
+    ((1.0f / 3.0f) * ((cosg) * (1.0f - (c) * (c) * (c)) + (sing) * (s) * (s) * (s)))
+#define SLICE_BENT_O(c, s, cosg, sing)                                                     \
+    ((1.0f / 3.0f) * ((cosg) * (s) * (s) * (s) + (sing) * (2.0f - 3.0f * (c) + (c) * (c) * (c))))
+
 /* GTAO's horizon along one side (side = +1 or -1) of a slice: best = the largest horizon
  * cosine over STEPS taps, starting from the normal's half-circle edge lo = -side sin g and
  * each tap blended towards lo by its distance weight w (XeGTAO: lerp(lo, cos, w)); w is

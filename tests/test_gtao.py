@@ -5,6 +5,10 @@ Twin tolerance: kernel (float32) and twin (float64) can disagree about a tap tha
 within rounding of a pixel edge or of the radius cut; one such flip moves one slice's
 horizon, so AO by at most 2/slices. At most 1% of pixels may differ by more than 1e-4.
 
+Bent normal twin tolerance: the same flips move one slice's term of the sum; at most 1% of
+foreground pixels may differ by more than 1e-4 in any component (elsewhere float32 rounding,
+~1e-6).
+
 Convergence (issue 9): on height fields seen from above (a wall, a slot between walls),
 with fine sampling, the falloff off and every occluder on screen, GTAO's cosine-weighted
 slice integral is exact, so it must match `ao.rtao` (cosine, max_distance = radius).
@@ -25,7 +29,7 @@ from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, 
 from test_ssao import random_gbuffer
 
 from clao.reference.gtao import gtao_reference, multibounce
-from clao.reference.horizon import slice_arc, slice_arc_angle, slice_integral
+from clao.reference.horizon import slice_arc, slice_arc_angle, slice_bent, slice_integral
 from clao.stages import get_stage
 from clao.stages.base import param_roles, tuning_space
 from clao.stages.gtao import PRESETS, GTAOParams, gtao, noise_tables, taps_per_pixel
@@ -54,7 +58,9 @@ class TestGTAOParams:
     def test_registered(self):
         cls = get_stage("ao.gtao")
         assert set(cls.inputs) == {"position", "normal", "depth", "albedo"}
-        assert cls.inputs["albedo"].optional and set(cls.outputs) == {"ao"}
+        assert cls.inputs["albedo"].optional and set(cls.outputs) == {"ao", "bent_normal"}
+        assert cls.outputs["bent_normal"].optional
+        assert cls.outputs["bent_normal"].png_encoding == "normal"
 
     def test_presets(self):
         assert PRESETS == {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (9, 3)}
@@ -87,6 +93,17 @@ class TestSliceIntegral:
             for h in (h1, h2):      # the kernel's (cos h, sin h) form of F(h)
                 assert slice_arc(h, math.cos(h), math.sin(h), math.cos(g), math.sin(g)) \
                     == pytest.approx(slice_arc_angle(h, g), abs=1e-12)
+
+    def test_bent_against_quadrature(self):
+        rng = np.random.default_rng(2)
+        for _ in range(100):
+            g = rng.uniform(-math.pi / 2, math.pi / 2)
+            h = rng.uniform(g - math.pi / 2, g + math.pi / 2)
+            bv, bo = slice_bent(math.cos(h), math.sin(h), math.cos(g), math.sin(g))
+            lo, hi = min(h, 0.0), max(h, 0.0)
+            for got, f in ((bv, math.cos), (bo, math.sin)):   # over [h, 0] for h < 0
+                exact = quad(lambda t: f(t) * math.cos(t - g) * abs(math.sin(t)), lo, hi)[0]
+                assert got == pytest.approx(exact, abs=1e-10)
 
     def test_open_plane_60deg(self):
         """|n_p| a_hat of one slice is 0.50-1.41 on a plane tilted 60 degrees from the
@@ -137,6 +154,84 @@ class TestGTAOReference:
         with pytest.raises(ValueError, match="albedo"):
             gtao(gb["position"], gb["normal"], gb["depth"], view, device=device,
                  multibounce=True)
+
+
+def assert_bent_close(bent, ref, fg, note=""):
+    diff = np.abs(bent.astype(np.float64) - ref).max(-1)
+    assert (diff[fg] > 1e-4).mean() <= 0.01, f"{(diff[fg] > 1e-4).sum()} px > 1e-4 {note}"
+    assert (bent[~fg] == 0).all()
+    np.testing.assert_allclose(np.linalg.norm(bent[fg], axis=-1), 1.0, atol=1e-5)
+
+
+class TestBentNormal:
+    def test_synthetic_against_twin(self, device):
+        gb, view = synthetic_gbuffer()
+        plain = run(device, gb, view, seed=7)
+        ao, bent = run(device, gb, view, seed=7, bent_normal=True)
+        np.testing.assert_array_equal(ao, plain)          # ao unchanged by the option
+        assert bent.shape == (32, 48, 3) and bent.dtype == np.float32
+        _, ref = reference(gb, view, 7, return_bent_normal=True)
+        fg = gb["mask"] == 1
+        assert_bent_close(bent, ref, fg)
+        # occluded pixels bend away from their normal
+        n = gb["normal"][fg] / np.linalg.norm(gb["normal"][fg], axis=-1, keepdims=True)
+        assert ((bent[fg] * n).sum(-1) < 0.99).any()
+
+    @pytest.mark.parametrize("kw", [dict(quality="low"), dict(slices=4, steps=5, falloff=False),
+                                    dict(quality="ultra", radius=1.5)])
+    def test_random_against_twin(self, device, kw):
+        seed = int(np.random.SeedSequence().entropy % 2**31)
+        gb, view = random_gbuffer(seed=seed)
+        ao, bent = run(device, gb, view, seed=11, bent_normal=True, **kw)
+        ref_ao, ref = reference(gb, view, 11, return_bent_normal=True, **kw)
+        slices = GTAOParams(**{k: v for k, v in kw.items() if k != "falloff"}).slice_steps()[0]
+        assert_close(ao, ref_ao, slices, note=f"(random_gbuffer seed={seed})")
+        assert_bent_close(bent, ref, np.isfinite(gb["depth"]) & (gb["depth"] > 0),
+                          note=f"(random_gbuffer seed={seed})")
+
+    def test_open_plane_is_normal(self, device):
+        o = render_bent(open_floor(), device, {"slices": 24, "steps": 4, "radius": 0.5},
+                        (64, 40))
+        sel = floor_pixels(o)
+        assert sel.mean() > 0.9
+        err = np.linalg.norm(o["bent"][sel] - o["normal"][sel], axis=-1)
+        assert err.max() <= 1e-3, f"max |bent - n| {err.max()}"
+        assert (o["bent"][~o["mask"]] == 0).all()
+
+    def test_tilts_away_from_wall(self, device):
+        o = render_bent(wall(), device, {"slices": 12, "steps": 8, "radius": 1.0}, (48, 48))
+        sel = floor_pixels(o)
+        x = o["p"][..., 0]
+        inv = np.linalg.inv(o["view_matrix"])
+        bent_world = o["bent"].astype(np.float64) @ inv[:3, :3].T
+        near = sel & (x > 0.02) & (x < 0.3)
+        far = sel & (x > 1.5)
+        assert near.sum() >= 10 and far.sum() >= 10
+        # the wall is at x = 0 on the floor's -x side: near it the bent normal leans to +x
+        assert bent_world[near, 0].mean() > 0.1
+        assert bent_world[near, 0].mean() > bent_world[far, 0].mean() + 0.05
+        assert (bent_world[near, 1] > 0.5).all()               # still above the floor
+
+
+def render_bent(scene, device, params, size):
+    """G-buffer -> ao.gtao with bent_normal on; outputs plus world `p`, `mask`."""
+    import clao
+    from clao.graph.spec import graph_from_text
+    text = ("name: t\nnodes:\n  gbuffer: {stage: gbuffer.embree}\n  gtao:\n"
+            "    stage: ao.gtao\n    inputs: {position: gbuffer.position, normal: "
+            "gbuffer.normal, depth: gbuffer.depth}\n    params: {bent_normal: true, "
+            + ", ".join(f"{k}: {v}" for k, v in params.items()) + "}\n"
+            "outputs: {bent: gtao.bent_normal, position: gbuffer.position, "
+            "normal: gbuffer.normal, mask: gbuffer.mask}\n")
+    res = clao.render(scene, graph_from_text(text, "<bent normal test graph>"),
+                      device=device, size=size, seed=0)
+    o = dict(res.outputs)
+    o["view_matrix"] = scene.camera.view_matrix
+    inv = np.linalg.inv(scene.camera.view_matrix)
+    o["p"] = o["position"].astype(np.float64) @ inv[:3, :3].T + inv[:3, 3]
+    o["n"] = o["normal"].astype(np.float64) @ inv[:3, :3].T
+    o["mask"] = o["mask"] > 0.5
+    return o
 
 
 class TestGTAOInvariants:
@@ -250,6 +345,35 @@ class TestGTAOGraph:
             assert np.isfinite(a).all() and a.min() >= 0 and a.max() <= 1
         assert r.outputs["image"].shape == (36, 64, 3)
         assert [s["node"] for s in r.report["stages"]][:3] == ["gbuffer", "gtao", "denoise"]
+        assert "bent_normal" not in r.outputs
         r2 = clao.render("demo", graph="gtao", device=device, size=(64, 36), outputs=["ao"],
                          overrides={"gtao.multibounce": True, "gtao.quality": "low"}, seed=0)
         assert np.isfinite(r2.outputs["ao"]).all()
+
+
+def test_cli_writes_bent_normal(tmp_path):
+    import subprocess
+    import sys
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "clao", "render", "--graph", "gtao", "--set",
+           "gtao.bent_normal=true", "--output", "gtao.bent_normal", "--size", "64x36",
+           "--out", str(out), "--no-progress"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    bent = np.load(out / "gtao.bent_normal.npy")
+    assert bent.shape == (36, 64, 3) and (out / "gtao.bent_normal.png").is_file()
+    length = np.linalg.norm(bent, axis=-1)
+    fg = length > 0
+    assert fg.any() and np.allclose(length[fg], 1.0, atol=1e-5)
+    from PIL import Image
+    png = np.asarray(Image.open(out / "gtao.bent_normal.png").convert("RGB"))
+    assert png.shape == (36, 64, 3)
+    # normal encoding: (n + 1) / 2 per channel
+    px = tuple(np.argwhere(fg)[0])
+    np.testing.assert_allclose(png[px] / 255.0, (bent[px] + 1) / 2, atol=0.02)
+    # without the parameter: one clear line, exit 2, nothing written
+    off = subprocess.run(cmd[:6] + cmd[8:12] + ["--out", str(tmp_path / "o2"),
+                                                "--no-progress"],
+                         capture_output=True, text=True, timeout=300)
+    assert off.returncode == 2 and "bent_normal" in off.stderr
+    assert "Traceback" not in off.stderr and not (tmp_path / "o2").exists()

@@ -74,6 +74,12 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                 img.release()
     outputs, ports = {}, {}
     for name, (node, port) in plan.outputs.items():
+        if (node, port) not in values:     # an optional output its parameters left off
+            doc = plan.graph.nodes[node].stage_cls.outputs[port].doc
+            raise GraphError(f"node {node!r} did not produce its optional output {port!r} "
+                             f"({doc})", file=plan.graph.file,
+                             line=plan.graph.nodes[node].line,
+                             fix=f"turn it on in {node}'s params, or drop --output {name}")
         outputs[name] = values[(node, port)].value(ctx)   # a list of levels for a MIP chain
         ports[name] = plan.graph.nodes[node].stage_cls.outputs[port]
     device.queue.finish()

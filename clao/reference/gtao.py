@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .common import is_background, safe_normalize
-from .horizon import horizon_search, slice_arc, slice_normal
+from .horizon import horizon_search, slice_arc, slice_bent, slice_normal
 from .noise import per_pixel
 from .projection import focal_px, search_extent_px, slice_screen_direction, view_basis, \
     view_vector
@@ -36,7 +36,7 @@ def multibounce(ao: np.ndarray, albedo: np.ndarray) -> np.ndarray:
 
 def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
                    falloff=True, falloff_range=0.615, albedo=None, power=2,
-                   min_px=GTAO_MIN_PX, return_slices=False):
+                   min_px=GTAO_MIN_PX, return_slices=False, return_bent_normal=False):
     """Accessibility (H, W) float64 as `gtao.cl` computes it.
 
     Args:
@@ -47,6 +47,9 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
         falloff: XeGTAO's distance falloff, else a hard cut at `radius`.
         albedo: (H, W, 3) to apply the multi-bounce fit; None for none.
         return_slices: also return the per-slice |n_p| a_hat, (S, H, W).
+        return_bent_normal: also return the bent normal (H, W, 3): the sum over slices of
+            |n_p| int_{h1}^{h2} (cos t V + sin t o) cos(t - g)|sin t| dt, normalised; n where
+            the sum is ~0, 0 at background. Returned after ao (and before the slices).
     """
     p = np.asarray(position, np.float64)
     d = np.asarray(depth, np.float64)
@@ -66,6 +69,7 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
     mul, add = falloff_coefficients(radius, falloff, falloff_range)
     nv = (n * v).sum(-1)
     slices = []
+    bent = np.zeros_like(p)
     for s in range(dirs_px.shape[2]):
         o = dirs_px[..., s, 0:1] * e1 + dirs_px[..., s, 1:2] * e2
         u = slice_screen_direction(o, v)
@@ -77,9 +81,20 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
         s2, s1 = np.sqrt(np.maximum(1 - c2 * c2, 0)), -np.sqrt(np.maximum(1 - c1 * c1, 0))
         slices.append(npl * (slice_arc(h1, c1, s1, cosg, sing)
                              + slice_arc(h2, c2, s2, cosg, sing)))
+        bv1, bo1 = slice_bent(c1, s1, cosg, sing)
+        bv2, bo2 = slice_bent(c2, s2, cosg, sing)
+        bent += npl[..., None] * ((bv1 + bv2)[..., None] * v + (bo1 + bo2)[..., None] * o)
     slices = np.array(slices)
     ao = np.clip(slices.mean(0), 0.0, 1.0)
     if albedo is not None:
         ao = multibounce(ao, np.asarray(albedo, np.float64))
     ao = np.where(bg, 1.0, ao)
-    return (ao, slices) if return_slices else ao
+    result = (ao,)
+    if return_bent_normal:
+        length2 = (bent * bent).sum(-1, keepdims=True)
+        ok = length2 > 1e-20
+        bent = np.where(ok, bent / np.sqrt(np.where(ok, length2, 1.0)), n)
+        result += (np.where(bg[..., None], 0.0, bent),)
+    if return_slices:
+        result += (slices,)
+    return result if len(result) > 1 else ao

@@ -60,6 +60,13 @@ def slice_arc_angle(h, g):
     return 0.25 * (-np.cos(2 * h - g) + np.cos(g) + 2 * h * np.sin(g))
 
 
+def slice_bent(c, s, cosg, sing):
+    """(V, o) components of int_0^h (cos t, sin t) cos(t - g) |sin t| dt, c = cos h, s = sin h
+    (horizon.h's SLICE_BENT_V / SLICE_BENT_O)."""
+    return ((cosg * (1.0 - c ** 3) + sing * s ** 3) / 3.0,
+            (cosg * s ** 3 + sing * (2.0 - 3.0 * c + c ** 3)) / 3.0)
+
+
 def slice_integral(h1, h2, g):
     """GTAO's a-hat: int_{h1}^{h2} cos(t - g) |sin t| dt for h1 <= 0 <= h2."""
     return slice_arc_angle(h1, g) + slice_arc_angle(h2, g)

@@ -7,7 +7,10 @@ is integrated in closed form (see `kernels/gtao.cl`). Quality presets are XeGTAO
 
     low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 9x3 (54)
 
-`slices` / `steps` override the preset. The noise tables come from
+`slices` / `steps` override the preset. `bent_normal: true` also computes the optional
+output `bent_normal` (compiled in with -DBENT_NORMAL=1 only then: the plan does not tell a
+stage which of its outputs are requested, so the parameter chooses; off, the kernel and
+`ao` are exactly as without it). The noise tables come from
 `clao.reference.noise` with the node's seed; `noise_tables` returns exactly what is uploaded.
 """
 from __future__ import annotations
@@ -46,6 +49,8 @@ class GTAOParams(StageParams):
                                  description="fraction of radius over which the falloff fades")
     multibounce: bool = param(False, description="Jimenez's multi-bounce fit from albedo "
                               "(needs the albedo input)")
+    bent_normal: bool = param(False, description="also output bent_normal (XeGTAO's bent "
+                              "normals); off costs nothing")
     seed: int | None = param(None, role=ROLE_SEED, ge=0,
                              description="own noise seed; default derives from the run's")
 
@@ -71,7 +76,10 @@ class GTAO(Stage):
         "depth": Port("scalar", doc="-z of position; +inf at background"),
         "albedo": Port("vec3", optional=True, doc="linear albedo, for multibounce"),
     }
-    outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background")}
+    outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background"),
+               "bent_normal": Port("vec3", optional=True, encoding="normal",
+                                   doc="view-space unit bent normal; 0 at background; "
+                                   "only with bent_normal: true")}
     Params = GTAOParams
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: GTAOParams):
@@ -87,9 +95,10 @@ class GTAO(Stage):
         dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
         jbuf = Image.from_host(jitter).device_buffer(ctx)
         out = ctx.alloc((height, width))
+        bent = ctx.alloc((height, width, 3)) if params.bent_normal else None
         kern = ctx.device.kernel(KERNEL_FILE, "gtao", {
             "SLICES": slices, "STEPS": steps, "FALLOFF": int(params.falloff),
-            "MULTIBOUNCE": int(params.multibounce)})
+            "MULTIBOUNCE": int(params.multibounce), "BENT_NORMAL": int(params.bent_normal)})
         mul, add = falloff_coefficients(params.radius, params.falloff, params.falloff_range)
         albedo = inputs.get("albedo") if params.multibounce else None
         _, _, at, t = view.kernel_args()
@@ -97,10 +106,11 @@ class GTAO(Stage):
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          (albedo or inputs["normal"]).device_buffer(ctx), dbuf, jbuf, out.buf,
+                         (bent or out).buf,
                          np.int32(width), np.int32(height), at, t, np.float32(params.radius),
                          *rotation(slices, math.pi),
                          np.float32(mul), np.float32(add))
-        return {"ao": out}
+        return {"ao": out, "bent_normal": bent} if bent is not None else {"ao": out}
 
 
 def rotation(count: int, span: float) -> tuple[np.float32, np.float32]:
@@ -127,9 +137,12 @@ def gtao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
         **params: `GTAOParams` fields (quality, slices, steps, radius, falloff, seed, ...).
 
     Returns:
-        Accessibility in [0, 1], float32 (H, W); exactly 1 at background.
+        Accessibility in [0, 1], float32 (H, W); exactly 1 at background. With
+        `bent_normal=True`, (ao, bent normal (H, W, 3)).
     """
     out = run_stage(GTAO.name, {"position": position, "normal": normal, "depth": depth,
                                 "albedo": albedo}, view, device,
                     params=GTAOParams(**params), node="gtao")
+    if params.get("bent_normal"):
+        return out["ao"], out["bent_normal"]
     return out["ao"]
