@@ -2,7 +2,7 @@
 640x360 (packaged `gtao` graph, quality high), bent_normal off vs on, run alternately in one
 process; prints medians after warm-up and the ratio on/off.
 
-    python bench/bent_normal_cost.py [--device SPEC] [--size 640x360] [--reps 15]
+    python bench/bench_bent_normal.py [--device SPEC] [--size 640x360] [--reps 15]
 """
 from __future__ import annotations
 
