@@ -91,16 +91,7 @@ __kernel void gtao(__global const float* restrict position,
 #pragma unroll
 #endif
     for (int s = 0; s < SLICES; ++s) {
-        if (s > 0) {
-            const float cn = CLAO_SEQ(cp * rot_c - sp * rot_s, vis);   /* chained: see CLAO_SEQ */
-            sp = sp * rot_c + cp * rot_s;
-            cp = cn;
-        }
-        const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
-        float ux, uy;
-        SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)
-        float npl, cosg, sing;
-        SLICE_NORMAL(nv, nx * ox + ny * oy + nz * oz, npl, cosg, sing)
+        SLICE_FRAME(s, vis)
         float c2, c1;
         HORIZON_SEARCH(c2, normal, depth, width, height, at, t, x0, y0, ux, uy,
                        1.0f, extent, jit, STEPS, 2, GTAO_MIN_PX, px, py, pz, vx, vy, vz, sing,

@@ -66,16 +66,7 @@ __kernel void hbao(__global const float* restrict position,
 #pragma unroll
 #endif
     for (int k = 0; k < DIRECTIONS; ++k) {
-        if (k > 0) {
-            const float cn = CLAO_SEQ(cp * rot_c - sp * rot_s, occ);   /* chained: see CLAO_SEQ */
-            sp = sp * rot_c + cp * rot_s;
-            cp = cn;
-        }
-        const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;
-        float ux, uy;
-        SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)
-        float npl, cosg, sing;
-        SLICE_NORMAL(nv, nx * ox + ny * oy + nz * oz, npl, cosg, sing)
+        SLICE_FRAME(k, occ)
         /* tangent elevation -g plus the bias: sin(b - g), 1 where b - g passes pi/2 */
         const float sb = sin_bias * cosg - cos_bias * sing;
         const float cb = cos_bias * cosg + sin_bias * sing;

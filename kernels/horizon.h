@@ -184,4 +184,23 @@
     const float nv = -(nx * px + ny * py + nz * pz)                                            \
                      * CLAO_RSQRT(px * px + py * py + pz * pz + 1e-30f);
 
+/* Slice k's frame, inside a slice loop that starts from (cp, sp) = slice 0's direction
+ * read from the noise table: for k > 0 it rotates (cp, sp) by (rot_c, rot_s), chained to
+ * the loop's accumulator `acc` by CLAO_SEQ (per-slice table loads, or independent
+ * rotations, let the SLP vectoriser pack slices together, which stops the work-group
+ * vectoriser). It then declares the slice direction ox..oz (view space), its screen
+ * direction ux, uy, and the normal projected into the slice (npl, cosg, sing). Uses the
+ * names SLICE_PIXEL_SETUP declares. Twin: the slice loops of clao/reference/{gtao,hbao,vbao}.py. */
+#define SLICE_FRAME(k, acc)                                                                     \
+    if ((k) > 0) {                                                                             \
+        const float cn_ = CLAO_SEQ(cp * rot_c - sp * rot_s, acc);                              \
+        sp = sp * rot_c + cp * rot_s;                                                          \
+        cp = cn_;                                                                              \
+    }                                                                                          \
+    const float ox = cp * e1x + sp * e2x, oy = cp * e1y + sp * e2y, oz = cp * e1z + sp * e2z;  \
+    float ux, uy;                                                                              \
+    SLICE_SCREEN_DIRECTION(ox, oy, oz, vx, vy, vz, ux, uy)                                     \
+    float npl, cosg, sing;                                                                     \
+    SLICE_NORMAL(nv, nx * ox + ny * oy + nz * oz, npl, cosg, sing)
+
 #endif

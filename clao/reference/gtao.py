@@ -7,11 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import is_background, safe_normalize
-from .horizon import horizon_search, slice_arc, slice_bent, slice_normal
-from .noise import per_pixel
-from .projection import focal_px, search_extent_px, slice_screen_direction, view_basis, \
-    view_vector
+from .horizon import horizon_search, slice_arc, slice_bent, slice_normal, slice_pixel_setup
+from .projection import slice_screen_direction
 
 GTAO_MIN_PX = 1.3      # gtao.cl
 
@@ -51,23 +48,9 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
             |n_p| int_{h1}^{h2} (cos t V + sin t o) cos(t - g)|sin t| dt, normalised; n where
             the sum is ~0, 0 at background. Returned after ao (and before the slices).
     """
-    p = np.asarray(position, np.float64)
-    d = np.asarray(depth, np.float64)
-    height, width = d.shape
-    nraw = np.asarray(normal, np.float64)
-    n = safe_normalize(nraw, [0.0, 0.0, 1.0])
-    t = np.tan(np.radians(view.fov_y) / 2.0)
-    va = (width / height * t, t)
-    v = view_vector(p)
-    e1, e2 = view_basis(v)
-    bg = is_background(d)
-    extent = search_extent_px(radius, np.where(bg, 1.0, d), focal_px(view), width + height)
-    x0 = np.arange(width)[None, :] + 0.5 + np.zeros((height, 1))
-    y0 = np.arange(height)[:, None] + 0.5 + np.zeros((1, width))
-    dirs_px = per_pixel(np.asarray(dirs, np.float64), height, width)
-    jit = per_pixel(np.asarray(jitter, np.float64), height, width)
+    (p, nraw, d, n, va, v, e1, e2, bg, extent, x0, y0, dirs_px, jit,
+     nv) = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
     mul, add = falloff_coefficients(radius, falloff, falloff_range)
-    nv = (n * v).sum(-1)
     slices = []
     bent = np.zeros_like(p)
     for s in range(dirs_px.shape[2]):

@@ -3,11 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .common import is_background, safe_normalize
-from .horizon import horizon_tap, slice_normal, tap_offset_px
-from .noise import per_pixel
-from .projection import focal_px, search_extent_px, slice_screen_direction, view_basis, \
-    view_vector
+from .horizon import horizon_tap, slice_normal, slice_pixel_setup, tap_offset_px
+from .projection import slice_screen_direction
 
 HBAO_MIN_PX = 1.0      # hbao.cl
 
@@ -18,22 +15,8 @@ def hbao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
 
     dirs: (64, 64, N_d, 2) direction tables (full circle); jitter: (64, 64).
     """
-    p = np.asarray(position, np.float64)
-    d = np.asarray(depth, np.float64)
-    height, width = d.shape
-    nraw = np.asarray(normal, np.float64)
-    n = safe_normalize(nraw, [0.0, 0.0, 1.0])
-    t = np.tan(np.radians(view.fov_y) / 2.0)
-    va = (width / height * t, t)
-    v = view_vector(p)
-    e1, e2 = view_basis(v)
-    bg = is_background(d)
-    extent = search_extent_px(radius, np.where(bg, 1.0, d), focal_px(view), width + height)
-    x0 = np.arange(width)[None, :] + 0.5 + np.zeros((height, 1))
-    y0 = np.arange(height)[:, None] + 0.5 + np.zeros((1, width))
-    dirs_px = per_pixel(np.asarray(dirs, np.float64), height, width)
-    jit = per_pixel(np.asarray(jitter, np.float64), height, width)
-    nv = (n * v).sum(-1)
+    (p, nraw, d, n, va, v, e1, e2, bg, extent, x0, y0, dirs_px, jit,
+     nv) = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
     cb0, sb0 = np.cos(angle_bias), np.sin(angle_bias)
     occ = np.zeros(d.shape)
     ndir = dirs_px.shape[2]

@@ -2,7 +2,13 @@
 GTAO's horizon search and the cosine-weighted slice integral. Vectorised over pixels."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
+
+from .common import is_background, safe_normalize
+from .noise import per_pixel
+from .projection import focal_px, search_extent_px, view_basis, view_vector
 
 
 def slice_normal(nv: np.ndarray, no: np.ndarray):
@@ -88,3 +94,42 @@ def horizon_search(position, normal, depth, view_args, x0, y0, ux, uy, side, ext
         w = np.where(ok & (d2 <= radius * radius), np.clip(w0, 0.0, 1.0), 0.0)
         best = np.maximum(best, lo + (hc - lo) * w)
     return best
+
+
+class SlicePixels(NamedTuple):
+    """What every slice method sets up per pixel before its slices (SLICE_PIXEL_SETUP)."""
+    p: np.ndarray            # (H, W, 3) view-space position
+    nraw: np.ndarray         # (H, W, 3) the normals as given (the taps read these)
+    d: np.ndarray            # (H, W) depth
+    n: np.ndarray            # (H, W, 3) unit normal, +z where degenerate
+    va: tuple                # (aspect * tan, tan): the projection's arguments
+    v: np.ndarray            # (H, W, 3) unit view vector
+    e1: np.ndarray           # (H, W, 3) a basis perpendicular to v
+    e2: np.ndarray
+    bg: np.ndarray           # (H, W) background
+    extent: np.ndarray       # (H, W) the R f / (z - R) search extent, pixels
+    x0: np.ndarray           # (H, W) pixel centres
+    y0: np.ndarray
+    dirs_px: np.ndarray      # (H, W, S, 2) the pixel's slice directions
+    jit: np.ndarray          # (H, W) its tap jitter
+    nv: np.ndarray           # (H, W) n . v
+
+
+def slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius) -> SlicePixels:
+    """The float64 twin of horizon.h's SLICE_PIXEL_SETUP, over the whole image."""
+    p = np.asarray(position, np.float64)
+    d = np.asarray(depth, np.float64)
+    height, width = d.shape
+    nraw = np.asarray(normal, np.float64)
+    n = safe_normalize(nraw, [0.0, 0.0, 1.0])
+    t = np.tan(np.radians(view.fov_y) / 2.0)
+    v = view_vector(p)
+    e1, e2 = view_basis(v)
+    bg = is_background(d)
+    extent = search_extent_px(radius, np.where(bg, 1.0, d), focal_px(view), width + height)
+    x0 = np.arange(width)[None, :] + 0.5 + np.zeros((height, 1))
+    y0 = np.arange(height)[:, None] + 0.5 + np.zeros((1, width))
+    return SlicePixels(p, nraw, d, n, (width / height * t, t), v, e1, e2, bg, extent, x0, y0,
+                       per_pixel(np.asarray(dirs, np.float64), height, width),
+                       per_pixel(np.asarray(jitter, np.float64), height, width),
+                       (n * v).sum(-1))
