@@ -132,6 +132,7 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     ref, cached = get_reference(req, scene=seen, device=fastest_device_spec(),
                                 progress=sys.stderr.isatty())
     metrics = write_error_images(args.out, result.outputs["ao"], ref, label=graph.name)
+    _write_reference_arrays(Path(args.out), ref.ao)      # for `clao report`'s flip view
     how = "cached" if cached else f"computed in {ref.meta['ms'] / 1e3:.1f} s"
     psnr = metrics["psnr"]
     print(f"against the reference ({ref.meta['stage']}, {ref.meta['samples']} spp, "
@@ -139,7 +140,18 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
           f"(noise floor {metrics['noise_floor']:.4f}), SSIM {metrics['ssim']:.4f}, "
           f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, bias {metrics['bias']:+.4f}")
     out = Path(args.out)
-    print(f"wrote {out / 'ao_error.png'} and {out / 'compare.png'}")
+    print(f"wrote {out / 'ao_error.png'}, {out / 'compare.png'} and "
+          f"{out / 'reference.npy'}/.png")
+
+
+def _write_reference_arrays(out: Path, ao) -> None:
+    import imageio.v3 as iio
+    import numpy as np
+
+    from .output import _atomic_write, _save_npy, to_png_pixels
+    _atomic_write(out / "reference.npy", lambda t: _save_npy(t, np.asarray(ao, np.float32)))
+    pixels = to_png_pixels(ao, "unit")[0]
+    _atomic_write(out / "reference.png", lambda t: iio.imwrite(t, pixels, extension=".png"))
 
 
 def check_out_dir(out: str) -> None:

@@ -238,35 +238,6 @@ def _flip(folder: Path, first: str, second: str, label_first: str, label_second:
             f'<a href="{_esc(second)}">{_esc(second)}</a>)</figcaption></figure>')
 
 
-def signed_error_png(technique: np.ndarray, reference: np.ndarray, mask: np.ndarray | None,
-                     path: Path, limit: float | None = None) -> float:
-    """Write a signed-error map (technique − reference, blue too dark, red too bright) with
-    its colour bar to `path`; returns the colour scale's half-range."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    err = np.asarray(technique, np.float64) - np.asarray(reference, np.float64)
-    valid = np.isfinite(err) if mask is None else (np.asarray(mask) > 0.5) & np.isfinite(err)
-    if limit is None:
-        limit = float(np.percentile(np.abs(err[valid]), 99)) if valid.any() else 1.0
-        limit = max(limit, 1e-3)
-    shown = np.where(valid, err, np.nan)
-    h, w = err.shape
-    fig_w = 7.0
-    fig, ax = plt.subplots(figsize=(fig_w, max(2.5, 0.8 + 0.85 * fig_w * h / w)), dpi=100)
-    cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="#808080")
-    im = ax.imshow(shown, cmap=cmap, vmin=-limit, vmax=limit, interpolation="nearest")
-    ax.set_axis_off()
-    ax.set_title("AO − reference: red too bright, blue too dark, grey background",
-                 fontsize=10)
-    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="signed error (accessibility)")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return limit
-
-
 # ---------------------------------------------------------------------------------------------
 # render folders
 
@@ -360,16 +331,19 @@ def _reference_section(folder: Path, rep: dict, shown: set[str]) -> str:
                 from ..output import to_png_pixels
                 import imageio.v3 as iio
                 iio.imwrite(folder / ref_png, to_png_pixels(ref, "unit")[0])
-            if not have_error_png:
-                signed_error_png(ao, ref, mask, folder / "ao_error.png")
+            from .metrics import compare
+            from .reference import Reference
+            mask = np.isfinite(ref).astype(np.float32) if mask is None else mask
+            if not have_error_png:     # a user's own reference.npy: the sweep's error images
+                from .images import write_error_images
+                write_error_images(folder, ao, Reference(ref, np.zeros_like(ref), mask),
+                                   label=str(rep.get("graph", "technique")))
                 have_error_png = True
-            valid = np.isfinite(ao) & np.isfinite(ref) & (
-                True if mask is None else (mask > 0.5))
-            if np.any(valid):
-                d = ao[valid].astype(np.float64) - ref[valid]
-                out.append(f"<p>Over {int(valid.sum())} pixels: MAE {np.abs(d).mean():.4g}, "
-                           f"RMSE {math.sqrt((d * d).mean()):.4g}, bias (mean AO − reference) "
-                           f"{d.mean():+.4g}; positive means too bright.</p>")
+            m = compare(ao, ref, mask)
+            if m["pixels"]:
+                out.append(f"<p>Over {m['pixels']} pixels: MAE {m['mae']:.4g}, RMSE "
+                           f"{m['rmse']:.4g}, SSIM {m['ssim']:.4g}, bias (mean AO − "
+                           f"reference) {m['bias']:+.4g}; positive means too bright.</p>")
             out.append('<div class="row">' + _flip(folder, "ao.png", ref_png, "technique (ao)",
                                                     "reference", "flip-ref") + "</div>")
             shown |= {ref_png}
@@ -507,7 +481,6 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
 
 
 def _sweep_page(folder: Path) -> tuple[str, str]:
-    import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
     rows = _sweep_rows(folder)
