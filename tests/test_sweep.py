@@ -208,8 +208,11 @@ def test_ctrl_c_writes_what_is_done(tmp_path, cache):
     out = tmp_path / "interrupted"
     args = [sys.executable, "-m", "clao", "sweep", "demo", "--graph", "ssao",
             "--grid", "ssao.samples=19,21,23,25,27,29", *FAST, "--out", str(out)]
+    # a shell's background job starts with SIGINT ignored, and Python then installs no
+    # Ctrl-C handler: give the child the default disposition, as a terminal would
     proc = subprocess.Popen(args, env=_slow_env(cache), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     log = out / "rows.jsonl"
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:
