@@ -14,27 +14,61 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .api import parse_size, render
-from .device import all_devices, get_device
-from .errors import UserError
+from .device import get_device
+from .errors import EnvironmentProblem, UnusableDeviceError, UserError
 from .graph.spec import load_graph
 from .scene import load_scene
 
 
-def bench_devices(spec: str | None):
-    """`all` (or nothing): every OpenCL device present; else comma-separated specs."""
+def warn(message: str) -> None:
+    print(f"clao: warning: {message}", file=sys.stderr)
+
+
+def bench_devices(spec: str | None, note=warn):
+    """`all` (or nothing): every OpenCL device present that can build; else comma-separated
+    specs. A device that cannot build is left out with a one-line `note` (unless it is the
+    only one named, which is an error), so one broken driver does not sink the rest."""
+    from .device import unusable_devices, usable_devices
     if spec is None or str(spec).strip().lower() in ("", "all"):
-        return [get_device(f"{pi}:{di}") for pi, di, _, _ in all_devices()]
+        for label, verdict in unusable_devices():
+            note(f"skipping device {label}: {verdict.reason} (fix: {verdict.fix})")
+        found = usable_devices()
+        if not found:
+            get_device(None)           # raises: no device, or none that can build
+        return _distinct([get_device(f"{pi}:{di}") for pi, di, _, _ in found])
     specs = [s.strip() for s in str(spec).split(",") if s.strip()]
     if not specs:                          # "--devices ," would time nothing
         raise UserError(f"--devices {spec!r} names no device",
                         fix="give all, or comma-separated cpu, gpu, P:D or parts of names")
-    return [get_device(s) for s in specs]
+    devices = []
+    for s in specs:
+        try:
+            devices.append(get_device(s))
+        except UnusableDeviceError as exc:
+            if len(specs) == 1:
+                raise
+            note(f"skipping device {s}: {exc}")
+    if not devices:
+        raise UnusableDeviceError(f"none of the devices {spec!r} can build kernels",
+                                  fix="see `clao devices`")
+    return _distinct(devices)
+
+
+def _distinct(devices):
+    """Each OpenCL device once, however many specs name it (`cpu,0:0`)."""
+    seen, out = set(), []
+    for d in devices:
+        if d.cl_device.int_ptr not in seen:
+            seen.add(d.cl_device.int_ptr)
+            out.append(d)
+    return out
 
 
 def check_runs(runs: int) -> int:
@@ -60,7 +94,6 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
               overrides=None, echo=print, plot: bool = True) -> list[dict]:
     """Time every device × scene × size × graph; write bench.json (+ scaling.png); return
     the rows."""
-    from .evidence.provenance import row_provenance
     check_runs(runs)
     overrides = dict(overrides or {})
     graph_specs = [load_graph(g) for g in graphs]
@@ -75,55 +108,77 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
     base_scenes = [load_scene(s) for s in scenes]
     devs = bench_devices(devices)
     rows = []
+    failed = []
     for dev in devs:
-        info = dev.info()
-        for base_scene in base_scenes:
-            for wh in wh_list:
-                scene = dataclasses.replace(base_scene, width=wh[0], height=wh[1]) if wh \
-                    else base_scene
-                pixels = scene.width * scene.height
-                geometry_pixels = None
-                for graph in graph_specs:
-                    mine = {k: v for k, v in overrides.items() if k.split(".")[0] in graph.nodes}
-                    params = graph.validated_params(mine)
-                    first = render(scene, graph, device=dev, overrides=mine)   # warm-up
-                    samples: dict[str, list] = {}
-                    stages: dict[str, tuple] = {}
-                    for _ in range(runs):
-                        rep = render(scene, graph, device=dev, overrides=mine).report
-                        for s in rep["stages"]:
-                            ms = s["device_ms"] if s["device_ms"] is not None else s["host_ms"]
-                            samples.setdefault(s["node"], []).append(ms)
-                            stages[s["node"]] = (s["stage"], s["device_ms"] is None)
-                    for node, vals in samples.items():
-                        stage, host = stages[node]
-                        cls = graph.nodes[node].stage_cls
-                        median = float(np.median(vals))
-                        rpp = rays_per_pixel(cls, params[node])
-                        rays = None
-                        if rpp is not None:
-                            if cls.family() == "gbuffer":
-                                rays = rpp * pixels
-                            else:
-                                if geometry_pixels is None:
-                                    geometry_pixels = _geometry_pixels(scene, graph, dev)
-                                rays = rpp * geometry_pixels
-                        secs = median / 1e3
-                        rows.append({
-                            "device": info["name"], "platform": info["platform"],
-                            "driver": info["driver"], "device_type": info["type"],
-                            "opencl_version": info["version"],
-                            "graph": graph.name, "scene": scene.name, "size": rep["size"],
-                            "pixels": pixels, "node": node, "stage": stage,
-                            "clock": "host" if host else "device",
-                            "median_ms": median, "min_ms": float(np.min(vals)),
-                            "max_ms": float(np.max(vals)), "runs": len(vals),
-                            "pixels_per_s": pixels / secs if secs > 0 else None,
-                            "rays": rays,
-                            "rays_per_s": rays / secs if rays is not None and secs > 0
-                            else None,
-                            "params": {k: v for k, v in rep_params(first.report, node).items()},
-                            **row_provenance()})
+        try:
+            rows.extend(_bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs))
+        except EnvironmentProblem as exc:   # its driver rejects a kernel: time the others
+            if len(devs) == 1:
+                raise
+            failed.append(exc)
+            warn(f"skipping device {dev.describe()}: {exc}")
+    if len(failed) == len(devs):
+        raise failed[0]
+    _write_rows(rows, out_dir, echo, plot)
+    return rows
+
+
+def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> list[dict]:
+    """The rows of one device: every scene × size × graph."""
+    from .evidence.provenance import row_provenance
+    rows = []
+    info = dev.info()
+    for base_scene in base_scenes:
+        for wh in wh_list:
+            scene = dataclasses.replace(base_scene, width=wh[0], height=wh[1]) if wh \
+                else base_scene
+            pixels = scene.width * scene.height
+            geometry_pixels = None
+            for graph in graph_specs:
+                mine = {k: v for k, v in overrides.items() if k.split(".")[0] in graph.nodes}
+                params = graph.validated_params(mine)
+                first = render(scene, graph, device=dev, overrides=mine)   # warm-up
+                samples: dict[str, list] = {}
+                stages: dict[str, tuple] = {}
+                for _ in range(runs):
+                    rep = render(scene, graph, device=dev, overrides=mine).report
+                    for s in rep["stages"]:
+                        ms = s["device_ms"] if s["device_ms"] is not None else s["host_ms"]
+                        samples.setdefault(s["node"], []).append(ms)
+                        stages[s["node"]] = (s["stage"], s["device_ms"] is None)
+                for node, vals in samples.items():
+                    stage, host = stages[node]
+                    cls = graph.nodes[node].stage_cls
+                    median = float(np.median(vals))
+                    rpp = rays_per_pixel(cls, params[node])
+                    rays = None
+                    if rpp is not None:
+                        if cls.family() == "gbuffer":
+                            rays = rpp * pixels
+                        else:
+                            if geometry_pixels is None:
+                                geometry_pixels = _geometry_pixels(scene, graph, dev)
+                            rays = rpp * geometry_pixels
+                    secs = median / 1e3
+                    rows.append({
+                        "device": info["name"], "platform": info["platform"],
+                        "driver": info["driver"], "device_type": info["type"],
+                        "opencl_version": info["version"],
+                        "graph": graph.name, "scene": scene.name, "size": rep["size"],
+                        "pixels": pixels, "node": node, "stage": stage,
+                        "clock": "host" if host else "device",
+                        "median_ms": median, "min_ms": float(np.min(vals)),
+                        "max_ms": float(np.max(vals)), "runs": len(vals),
+                        "pixels_per_s": pixels / secs if secs > 0 else None,
+                        "rays": rays,
+                        "rays_per_s": rays / secs if rays is not None and secs > 0
+                        else None,
+                        "params": {k: v for k, v in rep_params(first.report, node).items()},
+                        **row_provenance()})
+    return rows
+
+
+def _write_rows(rows, out_dir, echo, plot) -> None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=out, prefix=".bench.", suffix=".tmp")
@@ -136,7 +191,6 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
         from .evidence.plots import scaling_plot
         scaling_plot(rows, out / "scaling.png")
         echo(f"wrote {out / 'scaling.png'}")
-    return rows
 
 
 def rep_params(report: dict, node: str) -> dict:

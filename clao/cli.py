@@ -169,7 +169,7 @@ def check_out_dir(out: str) -> None:
 
 
 def cmd_devices(args) -> int:
-    from .device import _type_name, all_devices, INSTALL_HINT
+    from .device import _type_name, all_devices, device_verdict, INSTALL_HINT
     found = all_devices()
     if not found:
         raise EnvironmentProblem("no OpenCL platform or device found", fix=INSTALL_HINT)
@@ -181,6 +181,9 @@ def cmd_devices(args) -> int:
         print(f"  {pi}:{di}  {dev.name.strip()}  [{_type_name(dev)}]  "
               f"{dev.max_compute_units} CUs, {dev.global_mem_size / 2**30:.1f} GiB, "
               f"driver {dev.driver_version.strip()}")
+        verdict = device_verdict(platform, dev)
+        if not verdict.usable:
+            print(f"       {verdict.line()}")
     return 0
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import re
 import sys
+import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,11 +20,13 @@ from typing import Any
 import numpy as np
 
 from .errors import (DeviceMemoryError, DeviceSelectionError, HostMemoryError, InternalError,
-                     KernelBuildError, NoOpenCLError)
+                     KernelBuildError, NoOpenCLError, PluginKernelError,
+                     UnusableDeviceError)
 from .resources import kernels_dir, stage_kernel_dirs
+from .runtimes import stderr_to
 
-INSTALL_HINT = ("install an OpenCL driver: `pip install pocl-binary-distribution` (CPU, PoCL) "
-                "or `pip install clao[pocl]`, or your GPU vendor's OpenCL ICD")
+INSTALL_HINT = ("install an OpenCL driver: `pip install clao[cpu]` (PoCL and Intel's CPU "
+                "runtime), or your GPU vendor's OpenCL ICD")
 
 # Fixed launch shape for image kernels: PoCL compiles a kernel per work-group size, so every
 # 2-D image kernel uses the same one; 16x8 = 128 work-items also suits NVIDIA's warps.
@@ -31,6 +34,8 @@ LOCAL_2D = (16, 8)
 
 
 def _cl():
+    from .runtimes import register_pip_runtimes
+    register_pip_runtimes()        # before the ICD loader's first call, which reads it once
     try:
         import pyopencl as cl
     except ImportError as exc:  # pragma: no cover - pyopencl is a hard dependency
@@ -62,6 +67,29 @@ def all_devices() -> list[tuple[int, int, Any, Any]]:
         for di, dev in enumerate(devices):
             found.append((pi, di, platform, dev))
     return found
+
+
+def device_verdict(platform, dev):
+    """Whether `dev` can build and run clao's kernels (`runtimes.Verdict`): probed once
+    per driver and CPU, then cached."""
+    from .runtimes import verdict
+    return verdict(platform, dev)
+
+
+def usable_devices() -> list[tuple[int, int, Any, Any]]:
+    """`all_devices()` less those whose compiler cannot build (see `device_verdict`)."""
+    return [d for d in all_devices() if device_verdict(d[2], d[3]).usable]
+
+
+def unusable_devices() -> list[tuple[str, Any]]:
+    """[(`P:D name`, verdict)] of the devices present that cannot build, for the one-line
+    notes of commands that go over several devices."""
+    out = []
+    for pi, di, platform, dev in all_devices():
+        v = device_verdict(platform, dev)
+        if not v.usable:
+            out.append((f"{pi}:{di} {dev.name.strip()} ({platform.name.strip()})", v))
+    return out
 
 
 def _type_name(dev) -> str:
@@ -104,31 +132,68 @@ def select_device(spec: str | None = None) -> "Device":
 _DEVICES: dict[int, "Device"] = {}
 
 
+def _cpu_rank(platform) -> int:
+    """Among CPU runtimes that work, PoCL first (clao's numbers are measured on it), then
+    the others (Intel's runtime, the fallback where PoCL's LLVM does not know the CPU)."""
+    return 0 if "Portable Computing Language" in platform.name else 1
+
+
 def _pick(found, spec):
     names = [f"{pi}:{di} {dev.name.strip()} ({_type_name(dev)})" for pi, di, _, dev in found]
+
+    def usable(entry):
+        return device_verdict(entry[2], entry[3]).usable
+
+    def of_kind(kind):
+        got = [e for e in found if _type_name(e[3]) == kind]
+        if kind == "CPU":
+            got.sort(key=lambda e: _cpu_rank(e[2]))    # stable: platform order otherwise
+        return got
+
+    def unusable_error(entry, what):
+        v = device_verdict(entry[2], entry[3])
+        return UnusableDeviceError(f"{what} ({entry[3].name.strip()} on "
+                                   f"{entry[2].name.strip()}) cannot be used: {v.reason}",
+                                   fix=v.fix)
+
     if spec is None:
         for kind in ("GPU", "CPU"):
-            for _, _, _, dev in found:
-                if _type_name(dev) == kind:
-                    return dev
-        return found[0][3]
+            for entry in of_kind(kind):
+                if usable(entry):
+                    return entry[3]
+        for entry in found:
+            if usable(entry):
+                return entry[3]
+        raise unusable_error(found[0], f"no OpenCL device can build kernels; device "
+                                       f"{found[0][0]}:{found[0][1]}")
     s = str(spec).strip()
     if s.lower() in ("cpu", "gpu"):
-        for _, _, _, dev in found:
-            if _type_name(dev) == s.upper():
-                return dev
-        raise DeviceSelectionError(f"no {s.upper()} OpenCL device", fix="run `clao devices`; "
+        kind = s.upper()
+        candidates = of_kind(kind)
+        for entry in candidates:
+            if usable(entry):
+                return entry[3]
+        if candidates:
+            raise unusable_error(candidates[0], f"no {kind} OpenCL device can build "
+                                                f"kernels; {candidates[0][0]}:{candidates[0][1]}")
+        raise DeviceSelectionError(f"no {kind} OpenCL device", fix="run `clao devices`; "
                                    f"present: {'; '.join(names)}")
     if ":" in s and all(part.isdigit() for part in s.split(":", 1)):
         p, d = (int(x) for x in s.split(":", 1))
-        for pi, di, _, dev in found:
-            if (pi, di) == (p, d):
-                return dev
+        for entry in found:
+            if (entry[0], entry[1]) == (p, d):
+                if not usable(entry):
+                    raise unusable_error(entry, f"device {s}")
+                return entry[3]
         raise DeviceSelectionError(f"no OpenCL device {s}", fix="run `clao devices`; present: "
                                    + "; ".join(names))
-    for _, _, platform, dev in found:
-        if s.lower() in dev.name.lower() or s.lower() in platform.name.lower():
-            return dev
+    matches = [e for e in found
+               if s.lower() in e[3].name.lower() or s.lower() in e[2].name.lower()]
+    for entry in matches:
+        if usable(entry):
+            return entry[3]
+    if matches:
+        raise unusable_error(matches[0], f"device {s!r}")
     raise DeviceSelectionError(f"no OpenCL device matches {s!r}",
                                fix="use cpu, gpu, P:D or part of a name; present: "
                                + "; ".join(names))
@@ -181,7 +246,8 @@ class Device:
             return prog
         path = next((d / file for d in search if (d / file).is_file()), search[0] / file)
         try:
-            source = resolve_includes(path, search=search)
+            # named from its first line, so that every diagnostic carries a file name
+            source = f'#line 1 "{path.name}"\n' + resolve_includes(path, search=search)
         except OSError as exc:
             raise KernelBuildError(
                 f"kernel source missing ({exc}); looked in {', '.join(map(str, search))}",
@@ -192,19 +258,24 @@ class Device:
             options.append(f"-D{name}={_define_value(value)}")
         # with --debug, a fresh cache so that the compiler runs and its warnings are shown
         cache_dir = _debug_cache_dir() if _SHOW_BUILD_LOGS else None
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # compiler chatter; a failed build raises below
+        # Compiler chatter stays off stderr: PyOpenCL's CompilerWarnings, and what some
+        # drivers (Intel's CPU runtime) print to file descriptor 2 themselves
+        with tempfile.TemporaryFile() as chatter, stderr_to(chatter), \
+                warnings.catch_warnings():
+            warnings.simplefilter("ignore")
             try:
                 prog = self.cl.Program(self.context, source).build(options=options,
                                                                    cache_dir=cache_dir)
+                failure = None
             except self.cl.RuntimeError as exc:
-                log = str(exc)
-                raise KernelBuildError(
-                    f"OpenCL kernel failed to build on {self.name}:\n{log}", file=str(path),
-                    fix="this device's OpenCL C compiler rejected the kernel; try another "
-                        "--device or update its driver") from None
+                failure = str(exc)
+            chatter.seek(0)
+            said = chatter.read().decode(errors="replace").strip()
+        if failure is not None:
+            raise build_error(f"{failure}\n{said}", path, search, self.name) from None
         if _SHOW_BUILD_LOGS:
             log = prog.get_build_info(self.cl_device, self.cl.program_build_info.LOG).strip()
+            log = "\n".join(t for t in (log, said) if t)
             if log:
                 print(f"clao: kernel build log for {file} on {self.name}:\n{log}",
                       file=sys.stderr)
@@ -328,6 +399,47 @@ def available_host_memory() -> tuple[int | None, str]:
     if not found:
         return None, ""
     return min(found)
+
+
+# `file:line[:column]: error: message`, as clang-based OpenCL compilers (PoCL, Intel,
+# NVIDIA) write their diagnostics
+# (PoCL puts `error:` first)
+_DIAGNOSTIC = re.compile(r'^\s*(?P<pre>(?:fatal )?error:\s*)?"?(?P<file>[^\s:"]+)"?:(?P<line>\d+):'
+                         r'(?:\d+:)?\s*(?P<post>(?:fatal )?error:\s*)?(?P<message>.+?)\s*$',
+                         re.MULTILINE)
+
+
+def build_error(log: str, path: Path, search: tuple, device_name: str):
+    """The error for a kernel that did not build: its first diagnostic as `file:line:
+    message` in one line. A kernel of clao's own that a driver rejects is the environment
+    (exit 3: use another device or driver); another package's kernel is its author's
+    mistake (exit 2: fix the kernel)."""
+    if _SHOW_BUILD_LOGS:
+        print(f"clao: kernel build log for {path.name} on {device_name}:\n{log}",
+              file=sys.stderr)
+    found = [(m["file"], m["line"], m["message"]) for m in _DIAGNOSTIC.finditer(log)
+             if m["pre"] or m["post"]]
+    own = path.parent.resolve() == kernels_dir().resolve()
+    if found:
+        name, line, message = found[0]
+        where = next((str(d / name) for d in (path.parent, *search) if (d / name).is_file()),
+                     str(path) if name.startswith("<") else name)
+        more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
+        what = f"kernel does not compile on {device_name}: {message}{more}"
+        file, line_no = where, int(line)
+    else:
+        from .runtimes import first_error
+        what = f"kernel does not build on {device_name}: {first_error(log)}"
+        file, line_no = str(path), None
+    if own:
+        return KernelBuildError(
+            what, file=file, line=line_no,
+            fix="this device's OpenCL compiler rejects clao's kernel: choose another device "
+                "with --device (see `clao devices`) or update its driver; --debug shows the "
+                "whole build log")
+    return PluginKernelError(what, file=file, line=line_no,
+                             fix="fix the kernel of this stage's package; --debug shows the "
+                                 "whole build log")
 
 
 _INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"[^\n]*$', re.MULTILINE)

@@ -70,6 +70,14 @@ class KernelBuildError(EnvironmentProblem):
     pass
 
 
+class UnusableDeviceError(EnvironmentProblem):
+    """A device that is present but whose compiler cannot build (its probe failed)."""
+
+
+class PluginKernelError(UserError):
+    """A kernel of another package's stage that does not compile: its author's mistake."""
+
+
 class DeviceMemoryError(EnvironmentProblem):
     pass
 

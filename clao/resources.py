@@ -79,3 +79,14 @@ def resolve_named(kind: str, name_or_path: str | Path) -> Path | None:
     if packaged.is_file():
         return packaged
     return None
+
+
+def user_cache_dir() -> Path:
+    """`$CLAO_CACHE`, else the user cache folder of the platform (platformdirs): cached
+    references and device probe verdicts."""
+    import os
+    env = os.environ.get("CLAO_CACHE")
+    if env:
+        return Path(env).expanduser()
+    import platformdirs
+    return Path(platformdirs.user_cache_dir("clao", appauthor=False))

@@ -1,6 +1,7 @@
 """Shared fixtures. `device` yields each OpenCL device named in $CLAO_TEST_DEVICES
-(comma-separated specs; default: every device present), so kernel tests run on PoCL in CI
-and on a GPU where there is one."""
+(comma-separated specs; default: every device present), so kernel tests run on every CPU
+runtime in CI and on a GPU where there is one. A device whose compiler cannot build (its
+probe failed, `clao devices` says why) is skipped with that reason."""
 from __future__ import annotations
 
 import os
@@ -9,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from clao.device import all_devices, select_device
+from clao.device import all_devices, device_verdict, select_device
 
 SHARED_SCENES = Path(os.environ.get("CLAO_SHARED_SCENES") or
                      Path(__file__).resolve().parents[1].parent / "shared" / "scenes")
@@ -22,10 +23,23 @@ def _device_specs():
     return [f"{pi}:{di}" for pi, di, _, _ in all_devices()]
 
 
+def _unusable_reason(spec: str) -> str | None:
+    """Why the device `P:D` cannot be used, or None (other specs are resolved as given)."""
+    for pi, di, platform, dev in all_devices():
+        if spec == f"{pi}:{di}":
+            v = device_verdict(platform, dev)
+            return None if v.usable else f"{dev.name.strip()} on {platform.name.strip()}: " \
+                                         f"{v.reason} (fix: {v.fix})"
+    return None
+
+
 @pytest.fixture(params=_device_specs() or ["none"], scope="session")
 def device(request):
     if request.param == "none":
         pytest.skip("no OpenCL device present")
+    reason = _unusable_reason(request.param)
+    if reason:
+        pytest.skip(f"device {request.param} cannot build kernels: {reason}")
     return select_device(request.param)
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ClaoError, EnvironmentProblem, InternalError
 from .metrics import as_json, compare, corrected_rmse, floor_too_high, noise_floor
 from .reference import Reference, ReferenceRequest, ao_radius, gbuffer_node
 
@@ -111,7 +112,35 @@ def _stage_ms(stage: dict) -> float:
 def run_job(job: Job, reference: Reference) -> dict:
     """Render `job` once to warm up, then `job.runs` times; return its row: per-node and
     total median ms (every node after the G-buffer), metrics against `reference` over its
-    mask, noise floor and corrected RMSE, device and worker."""
+    mask, noise floor and corrected RMSE, device and worker. OpenCL's own errors come back
+    as clao's: they cross from a Dask worker to the client, and PyOpenCL's do not pickle."""
+    try:
+        return _run_job(job, reference)
+    except ClaoError:
+        raise
+    except Exception as exc:
+        portable = portable_opencl_error(exc, job.device)
+        if portable is None:
+            raise
+        raise portable from None
+
+
+def portable_opencl_error(exc: Exception, device) -> "ClaoError | None":
+    """A picklable clao error for a PyOpenCL exception (None for any other): LogicError is
+    a bug (exit 1), the rest the environment (exit 3)."""
+    if not type(exc).__module__.startswith("pyopencl"):
+        return None
+    import pyopencl as cl
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    where = f"device {device}" if device else "the worker's device"
+    if isinstance(exc, cl.LogicError):
+        return InternalError(f"OpenCL refused a call on {where}: {text}",
+                             fix="this is a bug in clao: please report it with --debug output")
+    return EnvironmentProblem(f"OpenCL failed on {where}: {text}",
+                              fix="try another --device or update its driver")
+
+
+def _run_job(job: Job, reference: Reference) -> dict:
     from ..api import render
     from ..device import get_device
 

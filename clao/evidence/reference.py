@@ -248,9 +248,10 @@ def reference_stage(device) -> str:
 
 
 def fastest_device_spec() -> str | None:
-    """A GPU when one is present (the reference's device), else None (the default)."""
-    from ..device import _type_name, all_devices
-    for pi, di, _, dev in all_devices():
+    """A GPU that can build, when one is present (the reference's device), else None (the
+    default)."""
+    from ..device import _type_name, usable_devices
+    for pi, di, _, dev in usable_devices():
         if _type_name(dev) == "GPU":
             return f"{pi}:{di}"
     return None

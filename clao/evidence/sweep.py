@@ -481,16 +481,40 @@ def _progress(total: int, desc: str, enabled: bool | None):
                 disable=not on, leave=False)
 
 
-def resolve_devices(specs: list[str | None]) -> list[str | None]:
-    """`all` → every device's `P:D`; other specs are checked (exit 2 when absent)."""
-    from ..device import all_devices, get_device
+def resolve_devices(specs: list[str | None], note=None) -> list[str | None]:
+    """`all` → the `P:D` of every device that can build, with a one-line `note` for each
+    that cannot; other specs are checked (exit 2 when absent, exit 3 when the only one named
+    cannot build, else a note). Specs that name one device twice (`cpu,0:0`) give it once."""
+    from ..device import get_device, unusable_devices, usable_devices
+    from ..errors import UnusableDeviceError
+    note = note or (lambda m: print(f"clao: warning: {m}", file=sys.stderr))
     out: list[str | None] = []
+    seen: set[int] = set()
+    skipped: list[Exception] = []
+
+    def add(spec, dev):
+        if dev.cl_device.int_ptr not in seen:
+            seen.add(dev.cl_device.int_ptr)
+            out.append(spec)
+
     for s in specs:
         if s is not None and str(s).strip().lower() == "all":
-            out.extend(f"{pi}:{di}" for pi, di, _, _ in all_devices())
+            for label, verdict in unusable_devices():
+                note(f"skipping device {label}: {verdict.reason} (fix: {verdict.fix})")
+            for pi, di, _, _ in usable_devices():
+                add(f"{pi}:{di}", get_device(f"{pi}:{di}"))
             continue
-        get_device(s)
-        out.append(s)
+        try:
+            add(s, get_device(s))
+        except UnusableDeviceError as exc:
+            if len(specs) == 1:
+                raise
+            skipped.append(exc)
+            note(f"skipping device {s}: {exc}")
+    if not out:
+        if skipped:
+            raise skipped[0]
+        get_device(None)           # raises: no device, or none that can build
     return out
 
 
