@@ -210,4 +210,13 @@ def _run_job(job: Job, reference: Reference) -> dict:
 def reference_task(req: ReferenceRequest) -> Reference:
     """Compute a reference where this runs (a worker: on its own device)."""
     from .reference import compute_reference
-    return compute_reference(req, device=os.environ.get("CLAO_DEVICE") or None)
+    device = os.environ.get("CLAO_DEVICE") or None
+    try:
+        return compute_reference(req, device=device)
+    except ClaoError:
+        raise
+    except Exception as exc:             # to the client as a picklable clao error
+        portable = portable_opencl_error(exc, device)
+        if portable is None:
+            raise
+        raise portable from None
