@@ -1,7 +1,7 @@
 """Accuracy at equal time: each technique (through its packaged denoiser) against `ao.rtao`
 (cosine-weighted, max_distance = the technique's radius), with device times side by side.
 
-Scenes (issue 9 targets): the Cornell box (radius 0.5), the dragon (3.0) and Sponza (1.5)
+Scenes (those the accuracy targets name): the Cornell box (radius 0.5), the dragon (3.0) and Sponza (1.5)
 from ../shared/scenes (bench/scenes.py; skipped when absent), and `thin`, a floor with thin
 sheets and poles several pixels wide in front of a wall (radius 0.5), where VBAO's default
 thickness should do no worse than GTAO. SSAO-32 runs at its best `bias` for each scene

@@ -1,4 +1,4 @@
-"""How fast a sweep's report opens, and how big it is (issue 11's targets: a 50-row sweep's
+"""How fast a sweep's report opens, and how big it is (the targets: a 50-row sweep's
 report drawn in headless Chromium in under 2 s from navigation start, under 20 MB).
 
     python bench/bench_report.py [--size 320x180] [--runs 5] [--out DIR]

@@ -1,5 +1,6 @@
 #!/bin/sh
-# The device-machine runs of issue 8 items 1, 2 and 5 for the seed kernels, in one call.
+# The device-machine runs for the seed kernels' speed (PoCL against the naive kernels and
+# numpy, then the same tests and bench on NVIDIA's OpenCL), in one call.
 # Run from the checkout root on the GPU machine (16-core Skylake-AVX512 host + NVIDIA GPU),
 # with the cp312 wheels of pyopencl, pytools, platformdirs, siphash24, embreex, trimesh,
 # pydantic, pydantic-core, annotated-types, typing-inspection, typing_extensions and
@@ -16,7 +17,7 @@ lscpu | grep -E "Model name|^CPU\(s\)"
 echo "gather_data_sampling: $(cat /sys/devices/system/cpu/vulnerabilities/gather_data_sampling)"
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
 
-# (a) PoCL on 2 threads of the Skylake host: kernels, naive yardsticks, numpy (item 1, 2)
+# (a) PoCL on 2 threads of the Skylake host: kernels, naive yardsticks, numpy
 export POCL_MAX_PTHREAD_COUNT=2
 taskset -c 0,1 python3 bench/bench_seed.py --devices cpu --scene demo --runs 10 --ref-runs 2
 if [ -n "$BEFORE" ]; then
@@ -25,7 +26,7 @@ if [ -n "$BEFORE" ]; then
 fi
 unset POCL_MAX_PTHREAD_COUNT
 
-# (b) the seed kernels' tests on NVIDIA's OpenCL, and the GPU bench at 1080p (item 5)
+# (b) the seed kernels' tests on NVIDIA's OpenCL, and the GPU bench at 1080p
 CLAO_TEST_DEVICES=gpu python3 -m pytest -q -p no:cacheprovider tests/test_ssao.py \
     tests/test_bilateral.py tests/test_blinn_phong.py tests/test_hard_cases.py \
     tests/test_portable_speed.py tests/test_constants.py

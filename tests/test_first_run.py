@@ -27,7 +27,7 @@ def _run(args, capsys):
     return code, cap.out, cap.err
 
 
-# ---- item 1: dependencies, and a quiet stderr ------------------------------------------
+# ---- dependencies, and a quiet stderr ----------------------------------------------------
 def test_scipy_is_a_dependency():
     """trimesh computes vertex normals through scipy.sparse; without it a Python loop and a
     logged traceback per object."""
@@ -49,7 +49,7 @@ def test_plain_render_writes_nothing_to_stderr(tmp_path):
     assert proc.stderr == ""
 
 
-# ---- item 2: load_ms and wall_ms ----------------------------------------------------------
+# ---- load_ms and wall_ms -----------------------------------------------------------------
 def test_wall_ms_counts_the_scene_load(tmp_path, capsys, monkeypatch):
     import clao.scene
     real = clao.scene._load_scene_file
@@ -75,7 +75,7 @@ def test_api_wall_ms_counts_a_scene_loaded_beforehand():
     assert rep["load_ms"] == 5000.0 and rep["wall_ms"] >= 5000.0
 
 
-# ---- item 3: no stray files or dead code --------------------------------------------------
+# ---- no stray files or dead code ---------------------------------------------------------
 def _tracked_files() -> list[str]:
     try:
         out = subprocess.run(["git", "-C", str(REPO), "ls-files"], capture_output=True,
@@ -103,7 +103,7 @@ def test_dead_names_are_gone():
     assert not hasattr(clao.errors, "ParamError")
 
 
-# ---- item 4: an install path with a space --------------------------------------------------
+# ---- an install path with a space --------------------------------------------------------
 def test_kernels_build_from_a_folder_with_a_space(tmp_path, monkeypatch, device):
     """Headers are written into the source on the host: no `-I` path reaches the compiler,
     so a space in the install folder cannot split it; compiler messages keep the file and
@@ -125,7 +125,7 @@ def test_kernels_build_from_a_folder_with_a_space(tmp_path, monkeypatch, device)
     assert "broken.cl:2" in str(info.value)
 
 
-# ---- item 5: progress ---------------------------------------------------------------------
+# ---- progress ----------------------------------------------------------------------------
 def test_progress_only_on_a_terminal_without_the_flag():
     from clao import progress
 
@@ -175,7 +175,7 @@ def test_render_cli_has_a_no_progress_flag(tmp_path, capsys):
     assert code == 0 and err == ""
 
 
-# ---- item 6: a bare mesh renders -----------------------------------------------------------
+# ---- a bare mesh renders -----------------------------------------------------------------
 @pytest.fixture
 def bunny_like(tmp_path):
     """A small, off-centre, 15 cm mesh file (an ellipsoid), as a user's scan would be."""
@@ -229,7 +229,7 @@ def test_bare_mesh_render_writes_its_scene(bunny_like, tmp_path, capsys):
         assert np.array_equal(np.load(out / f"{name}.npy"), np.load(again / f"{name}.npy"))
 
 
-# ---- item 14: stderr.png --------------------------------------------------------------------
+# ---- stderr.png --------------------------------------------------------------------------
 def test_stderr_png_is_normalised_with_its_range(tmp_path, capsys):
     import imageio.v3 as iio
     code, _, err = _run(["render", "--graph", "rtao", "--size", "24x16", "--set",
@@ -244,7 +244,7 @@ def test_stderr_png_is_normalised_with_its_range(tmp_path, capsys):
     assert png.max() == 255
 
 
-# ---- item 15: Result.view -------------------------------------------------------------------
+# ---- Result.view -------------------------------------------------------------------------
 def test_result_gives_the_view(tmp_path):
     from clao.stages import run_stage
     r = clao.render("demo", size=(40, 24), outputs=["gbuffer.position", "gbuffer.normal",

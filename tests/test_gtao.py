@@ -9,7 +9,7 @@ Bent normal twin tolerance: the same flips move one slice's term of the sum; at 
 foreground pixels may differ by more than 1e-4 in any component (elsewhere float32 rounding,
 ~1e-6).
 
-Convergence (issue 9): on height fields seen from above (a wall, a slot between walls),
+Convergence: on height fields seen from above (a wall, a slot between walls),
 with fine sampling, the falloff off and every occluder on screen, GTAO's cosine-weighted
 slice integral is exact, so it must match `ao.rtao` (cosine, max_distance = radius).
 Checked over the floor pixels whose search disc is on screen: |mean error| <= 0.01 and

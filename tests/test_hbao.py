@@ -4,7 +4,7 @@ convergence to `ao.rtao` with `weighting: uniform`, on every OpenCL device.
 Twin tolerance as for GTAO (test_gtao): at most 1% of pixels differ by more than 1e-4,
 none by more than 2/directions (a tap flipping across a pixel edge or the radius cut).
 
-Convergence (issue 9): HBAO with W = 1, no angle bias and fine sampling measures the
+Convergence: HBAO with W = 1, no angle bias and fine sampling measures the
 occluded solid angle of a height field, so it matches `ao.rtao` `weighting: uniform`
 (max_distance = radius) over the floor pixels whose search disc is on screen:
 |mean error| <= 0.01, mean absolute error <= 0.02.

@@ -1,5 +1,6 @@
-"""The speed measures of issue 8 keep results unchanged, and the benchmark's yardsticks
-compute the same thing as the kernels they measure.
+"""The speed measures (vector lanes, launches without a bounds test, GPU maths) keep
+results unchanged, and the benchmark's yardsticks compute the same thing as the kernels
+they measure.
 
 - The bilateral kernel compiles in two launch forms (`clao.launch.image_grid`): the exact
   image without a bounds test, and a padded grid with one. Both are forced here on every

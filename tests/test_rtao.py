@@ -331,7 +331,7 @@ SLOW_SIZE = (96, 96)
 @pytest.mark.parametrize("case", ["sphere", "wall", "slot", "corner60", "corner90",
                                   "corner120", "ceiling_cosine", "ceiling_uniform"])
 def test_closed_forms_4096(device, stage, case):
-    """The issue's targets at 4096 spp: <= 1% of pixels outside 4 se, |mean error| <= 0.002."""
+    """The closed-form targets at 4096 spp: <= 1% of pixels outside 4 se, |mean error| <= 0.002."""
     n = 4096
     if case == "sphere":
         case_sphere(device, stage, n, SLOW_SIZE, slow=True)

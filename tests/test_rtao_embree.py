@@ -1,5 +1,5 @@
-"""`ao.rtao_embree`'s compiled ray generation against the float64 twins, and SPEC's
-reflection of directions below the geometric plane (issue 7 item 17).
+"""`ao.rtao_embree`'s compiled ray generation against the float64 twins, and the
+reflection of directions below the geometric plane (docs/conventions.md).
 
 * The compiled pass (numba) gives the twin's rays bit for bit: `reference.sampling` points,
   mappings and `reflect_below_geometric` (shared with `ao.rtao`'s tests),

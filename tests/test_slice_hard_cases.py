@@ -1,7 +1,7 @@
 """The hard-case scene suite (tests/hardcases.py) on the slice methods `ao.hbao`, `ao.gtao`
 and `ao.vbao` (raw and through their packaged denoisers): finite, in [0, 1], background
-exactly 1 on every case; an open plane's mean within 0.02 of 1 (issue 9 replaces the exact-1
-check of SSAO by this tolerance for the slice methods); scale invariance with every length
+exactly 1 on every case; an open plane's mean within 0.02 of 1 (their horizon quantisation
+is not exact at every pixel, so this tolerance replaces SSAO's exact-1 check); scale invariance with every length
 parameter scaled."""
 from __future__ import annotations
 

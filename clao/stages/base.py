@@ -328,8 +328,9 @@ class Stage:
     `open_plane_tolerance`: what the hard-case suite (`tests/hardcases.py`) allows on an open
         plane, where nothing occludes: the mean of 1 − AO over the plane's pixels must be at
         most this. 0 (the default: SSAO, the ray-traced references) means every pixel is
-        exactly 1; slice-based methods (HBAO, GTAO, VBAO) declare 0.02, the issue's flat-floor
-        tolerance, because their horizon quantisation is not exact.
+        exactly 1; the slice and obscurance methods (HBAO, GTAO, VBAO, SAO) declare 0.02 (a
+        flat floor's mean AO within 0.02 of 1), because their horizon quantisation (a few
+        directions and steps over the depth buffer) is not exact at every pixel.
     `open_plane_params`: parameter values under which that promise holds at grazing
         incidence (e.g. SSAO's `{"depth_test": "plane"}`); {} means the defaults.
     """

@@ -55,7 +55,8 @@ def noise_tables(directions: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 @register
 class HBAO(Stage):
-    # a slice/obscurance estimate of an open plane is 1 only on average (issue 9 item 8)
+    # finitely many directions and steps over a depth buffer make an open plane's AO 1
+    # only on average, not at every pixel: the hard-case suite allows a mean 1 - AO of 0.02
     open_plane_tolerance = 0.02
     name = "ao.hbao"
     doc = "horizon-based AO (Bavoil and Sainz 2008), obscurance, background 1"
