@@ -195,9 +195,13 @@ class LoadGBuffer(Stage):
     class Params(StageParams):
         path: str = Field(..., min_length=1,
                           description="the .npz; relative to the file that names it")
-        fov_y: Optional[float] = Field(None, gt=0, lt=180)
-        near: float = Field(0.0, ge=0)
-        far: float = Field(float("inf"), gt=0)
+        fov_y: Optional[float] = Field(None, gt=0, lt=180,
+                                       description="vertical field of view, degrees; default "
+                                       "the file's own `fov_y`")
+        near: float = Field(0.0, ge=0, description="pixels nearer than this (depth) become "
+                            "background")
+        far: float = Field(float("inf"), gt=0, description="pixels farther than this (depth) "
+                           "become background")
 
     @classmethod
     def prepare(cls, params, source):

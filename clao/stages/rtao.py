@@ -23,7 +23,7 @@ from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, St
 
 # Ray origins move off the surface by ORIGIN_OFFSET times the largest magnitude that went
 # into the position (see rtao.cl); shared with ao.rtao_embree. 2^-21 is 4-8 float32 ulps of
-# that magnitude: since directions below the facet are reflected above it (SPEC), the offset
+# that magnitude: since directions below the facet are reflected above it (docs/conventions.md), the offset
 # only has to clear the rounding of p across the facet's plane, not the neighbourhood a
 # below-plane ray would reach; far from the origin (1e6) it halves the offset's bias.
 ORIGIN_OFFSET = 2.0 ** -21
@@ -34,9 +34,13 @@ class RTAOParams(StageParams):
     samples: int = Field(256, ge=1, le=1 << 20, description="rays per pixel")
     max_distance: float = param(float("inf"), role=ROLE_AO_RADIUS, gt=0,
                                 description="occluder range, world units")
-    weighting: Literal["cosine", "uniform"] = "cosine"
+    weighting: Literal["cosine", "uniform"] = Field(
+        "cosine", description="cosine: the cosine-weighted accessibility (1/π)∫V(n·ω)dω; "
+        "uniform: the unweighted hemisphere average of V")
     batch: int = Field(0, ge=0, description="samples per launch; 0 chooses")
-    seed: Optional[int] = param(None, role=ROLE_SEED, ge=0)
+    seed: Optional[int] = param(None, role=ROLE_SEED, ge=0,
+                                description="own seed of the sample points; default derives "
+                                "from the run's")
 
 
 BVH_LAYOUT_DOC = ("BVH layout: auto (per device, from its SIMD width; recorded in "
@@ -57,9 +61,12 @@ def batch_size(params: RTAOParams, pixels: int) -> int:
 class RTAO(Stage):
     name = "ao.rtao"
     doc = "ray-traced AO reference on the device (BVH in OpenCL)"
-    inputs = {"position": Port("vec3"), "normal": Port("vec3"), "depth": Port("scalar")}
-    outputs = {"ao": Port("scalar"), "stderr": Port("scalar", doc="standard error of ao",
-                                                    encoding="range")}
+    inputs = {"position": Port("vec3", doc="view-space position, world units"),
+              "normal": Port("vec3", doc="view-space unit shading normal"),
+              "depth": Port("scalar", doc="-z of position; +inf at background")}
+    outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background"),
+               "stderr": Port("scalar", doc="standard error of ao per pixel; 0 at background",
+                              encoding="range")}
     Params = RTAOOpenCLParams
     needs_scene = True
     scratch_bytes_per_pixel = 36      # origin and world normal (float4 each), visible count
