@@ -78,5 +78,9 @@ class HostMemoryError(EnvironmentProblem):
     pass
 
 
-# where a user reads the scene, graph and sweep formats (shipped with the source)
-FILE_FORMATS = "see README.md, Scene, graph and sweep files"
+# Where a user reads each file format: the pages of docs/ in clao's source (a "see FILE,
+# Heading" names a section of that page). FILE_FORMATS is the index of all of them.
+SCENE_FORMAT = "see docs/scene-format.md"
+GRAPH_FORMAT = "see docs/graph-format.md"
+SWEEP_FORMAT = "see docs/cli.md, Sweep files"
+FILE_FORMATS = "see docs/README.md"

@@ -39,7 +39,7 @@ def _range_mask(a: np.ndarray) -> np.ndarray:
 
 
 def to_png_pixels(array: np.ndarray, encoding: str, value_range=None):
-    """8-bit pixels for `array` under SPEC.md's rules; returns (pixels, value range or None).
+    """8-bit pixels for `array` under the PNG encodings of docs/outputs.md; returns (pixels, value range or None).
 
     For "range", `value_range` (lo, hi) fixes the normalisation (a MIP chain's levels share
     one); by default it is the range of the geometry pixels."""

@@ -1,6 +1,6 @@
 """Scene files → `Scene`: trimesh meshes and primitives in world space, camera, lights.
 
-The scene YAML is SPEC.md's. Transforms are M = T·R·S on column vectors with
+The scene YAML is docs/scene-format.md's. Transforms are M = T·R·S on column vectors with
 R = Rz·Ry·Rx (degrees, X first), or a 4x4 `matrix` row by row. Meshes are resolved
 relative to the scene file. Every problem is a `SceneError` naming the file and line.
 """
@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from . import progress
-from .errors import FILE_FORMATS, EnvironmentProblem, SceneError
+from .errors import SCENE_FORMAT, EnvironmentProblem, SceneError
 from .resources import packaged_names, resolve_named
 from .schema import line_at, validate
 from .yamlio import LDict, load_file
@@ -517,10 +517,10 @@ def _load_scene_file(path: Path) -> Scene:
     if data is None:
         raise SceneError("the scene file is empty", file=file,
                          fix="give at least `objects:` (a mesh or a primitive); "
-                         + FILE_FORMATS)
+                         + SCENE_FORMAT)
     if not isinstance(data, dict):
         raise SceneError("a scene file must be a mapping (camera:, image:, objects: ...)",
-                         file=file, line=getattr(data, "line", 1), fix=FILE_FORMATS)
+                         file=file, line=getattr(data, "line", 1), fix=SCENE_FORMAT)
     spec = validate(SceneSpec, data, file=file, what="the scene", error_cls=SceneError)
     if not spec.objects:
         raise SceneError("the scene has no objects", file=file,

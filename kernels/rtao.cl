@@ -7,7 +7,7 @@
  * Directions come from sampling.h: Owen-scrambled Sobol points, decorrelated per pixel.
  * A direction sampled about the shading normal n that falls below the hit triangle's plane
  * (n_g·ω < 0, n_g its face normal turned to the camera side) is reflected into it,
- * ω − 2(n_g·ω)n_g (SPEC; twin: clao.reference.sampling.reflect_below_geometric), so a convex
+ * ω − 2(n_g·ω)n_g (docs/conventions.md; twin: clao.reference.sampling.reflect_below_geometric), so a convex
  * object alone has AO 1 everywhere however coarse its smooth shading.
  *
  `rtao_origins` (once) moves p and n to world space (the G-buffer is view space, the BVH

@@ -1,7 +1,7 @@
-"""SPEC's contract as a user and an acceptance check see it, at tiny sizes: flags the
-command line must accept and what they mean, files `clao validate` takes, nothing left in
---out after a failure, and README and pyproject telling the truth (every command and
-technique documented, every import declared, the suite collecting on Python 3.10)."""
+"""The contract as a user and an acceptance check see it, at tiny sizes: flags the command
+line must accept and what they mean, files `clao validate` takes, nothing left in --out
+after a failure, and README and pyproject telling the truth (every import declared and
+listed, the suite collecting on Python 3.10). docs/ against the code: tests/test_docs.py."""
 from __future__ import annotations
 
 import json
@@ -54,36 +54,6 @@ def test_render_camera_out_of_range_is_a_user_error(tmp_path, capsys):
     assert code == 2
     assert err.count("\n") == 1 and "two.yaml" in err and "0..1" in err
     assert not out.exists()
-
-
-def test_readme_documents_every_command_and_technique():
-    """README names every subcommand, every flag SPEC requires of them, each packaged
-    technique's graph, AO stage, denoiser and every parameter of those stages."""
-    from pathlib import Path
-
-    from clao.stages import get_stage
-
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    for command in ("clao render", "clao devices", "clao graph show", "clao validate",
-                    "clao bench", "clao sweep", "clao report", "clao tune"):
-        assert command in readme, command
-    for flag in ("--camera", "--devices", "--device all", "--trials", "--scheduler",
-                 "--resume", "--workers", "CLAO_SHARED_SCENES"):
-        assert flag in readme, flag
-    stages = {"ssao": ["ao.ssao", "filter.bilateral"],
-              "hbao": ["ao.hbao", "filter.hbao_blur"],
-              "gtao": ["ao.gtao", "filter.xegtao_denoise"],
-              "vbao": ["ao.vbao", "filter.xegtao_denoise"],
-              "sao": ["ao.sao", "filter.depth_mip", "filter.sao_blur"],
-              "rtao": ["ao.rtao"]}
-    for name in ("gbuffer.embree", "gbuffer.raycast", "gbuffer.load", "shade.blinn_phong"):
-        assert f"`{name}`" in readme, name
-    for graph, names in stages.items():
-        assert f"`{graph}`" in readme, graph
-        for name in names:
-            assert f"`{name}`" in readme, name
-            for param in get_stage(name).Params.model_fields:
-                assert f"`{param}`" in readme, f"{name}.{param}"
 
 
 def test_tune_unknown_device_leaves_no_out_folder(tmp_path, capsys):
@@ -203,36 +173,6 @@ def test_a_scene_seen_through_camera_k_keeps_it(tmp_path):
     assert first.report["camera"] == 0
     assert np.array_equal(seen.outputs["gbuffer.depth"], asked.outputs["gbuffer.depth"])
     assert not np.array_equal(seen.outputs["gbuffer.depth"], first.outputs["gbuffer.depth"])
-
-
-def test_errors_point_at_documentation_the_user_has(tmp_path, capsys):
-    """SPEC.md is the team's, not shipped: a fix that says where to read the file formats
-    names README's section, and that section exists."""
-    from pathlib import Path
-
-    from clao.errors import FILE_FORMATS
-    root = Path(__file__).resolve().parents[1]
-    assert not [p for p in (root / "clao").rglob("*.py") if 'see SPEC.md' in p.read_text()]
-    heading = FILE_FORMATS.split("README.md, ", 1)[1]
-    assert f"\n## {heading}\n" in (root / "README.md").read_text()
-    empty = tmp_path / "empty.yaml"
-    empty.write_text("")
-    assert main(["validate", str(empty)]) == 2
-    assert "README.md" in capsys.readouterr().err
-
-
-def test_readme_scene_and_graph_examples_are_valid(tmp_path, capsys):
-    from pathlib import Path
-
-    import trimesh
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    blocks = readme.split("## Scene, graph and sweep files", 1)[1].split("```yaml\n")
-    scene_text, graph_text = (b.split("```", 1)[0] for b in blocks[1:3])
-    trimesh.creation.box().export(tmp_path / "box.obj")
-    (tmp_path / "scene.yaml").write_text(scene_text.replace("models/bunny.obj", "box.obj"))
-    (tmp_path / "graph.yaml").write_text(graph_text)
-    assert main(["validate", str(tmp_path / "scene.yaml"), str(tmp_path / "graph.yaml")]) == 0, \
-        capsys.readouterr().err
 
 
 def test_every_flag_has_help_and_version_prints(capsys):

@@ -30,7 +30,7 @@ GOOD = textwrap.dedent("""\
     """)
 
 
-# the packaged graphs SPEC requires (the others, hbao to vbao, land with their stages)
+# the packaged graphs the contract requires by name (docs/reference.md lists them)
 SPEC_GRAPHS = ("ssao", "rtao", "hbao", "gtao", "sao", "vbao")
 
 
@@ -49,7 +49,7 @@ class TestValidation:
     @pytest.mark.parametrize("name", packaged_names("graphs"))
     def test_packaged_graphs_load(self, name):
         """Every graph in graphs/ loads (a stage it names that is not registered fails,
-        it does not skip) and has a `gbuffer` node with the five ports. SPEC's required
+        it does not skip) and has a `gbuffer` node with the five ports. The required
         graphs also have an `ao` output and an AO node named after the graph, whose AO
         radius (its `ao_radius` parameter) is what `--set <graph>.<radius>` sets."""
         from clao.stages.base import ROLE_AO_RADIUS, params_with_role

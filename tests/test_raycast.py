@@ -57,7 +57,7 @@ def real_scene(shared: Path, name: str):
 
 
 def assert_background(out):
-    """SPEC: at background pixels depth +inf, position, normal and albedo 0, mask 0."""
+    """docs/conventions.md: at background pixels depth +inf, position, normal and albedo 0, mask 0."""
     bg = out["mask"] == 0
     assert np.all(out["mask"][~bg] == 1.0)
     assert np.all(np.isposinf(out["depth"][bg]))
@@ -186,7 +186,7 @@ def test_near_far_clipping(device, layout):
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_empty_region_and_empty_scene(device, layout):
     """A camera looking away from everything, and a scene with no objects at all: every
-    pixel background, exactly as SPEC says."""
+    pixel background, exactly as docs/conventions.md says."""
     away = scene_from_dict({
         "camera": {"position": [0, 1, 0], "look_at": [0, 5, 1], "fov_y": 60},
         "objects": [{"primitive": "plane", "size": [10, 10]},

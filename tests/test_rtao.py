@@ -577,7 +577,7 @@ def test_opencl_vs_embree_real_meshes(device, shared_scenes, name, size):
 
 
 # --------------------------------------------------------------------------------------
-# rays below the facet (SPEC: reflected above the hit triangle's plane), BVH layouts
+# rays below the facet (docs/conventions.md: reflected above the hit triangle's plane), BVH layouts
 @pytest.mark.parametrize("stage", [s for s in STAGES if s.startswith("ao.rtao:")])
 def test_coarse_smooth_sphere_alone_is_unoccluded(device, stage):
     """A subdivision-1 icosphere (80 faces, shading normals up to ~20 degrees off their

@@ -134,7 +134,7 @@ def test_cos_sin_within_2_ulp():
 
 
 # --------------------------------------------------------------------------------------
-# SPEC: directions below the geometric plane are reflected into it
+# docs/conventions.md: directions below the geometric plane are reflected into it
 def lone_sphere(cam, scale):
     return scene_from_dict({
         "camera": {"position": [c * scale for c in cam], "look_at": [0, 0, 0], "fov_y": 40,

@@ -95,7 +95,7 @@ def kernel_sources_hash() -> str:
 
 # ---- the graph's technique: found by roles, never by name --------------------------------
 def gbuffer_node(graph) -> str:
-    """The graph's G-buffer node (SPEC: named `gbuffer`; else its one `gbuffer` family node)."""
+    """The graph's G-buffer node (docs/graph-format.md: named `gbuffer`; else its one `gbuffer` family node)."""
     if "gbuffer" in graph.nodes:
         return "gbuffer"
     roots = [n for n, s in graph.nodes.items() if s.stage_cls.family() == "gbuffer"]

@@ -29,7 +29,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from ..errors import FILE_FORMATS, UserError
+from ..errors import SWEEP_FORMAT, UserError
 from ..stages.base import tuning_space
 from ..yamlio import LDict, LList, did_you_mean, load_file, parse_value
 from .jobs import Job, job_id, load_graph_cached, load_scene_cached
@@ -122,7 +122,7 @@ def load_sweep_file(path: str | Path) -> SweepSpec:
     data = load_file(path)
     if not isinstance(data, dict):
         raise UserError("a sweep file must be a mapping (scenes:, graphs:, grid: ...)",
-                        file=file, line=getattr(data, "line", 1), fix=FILE_FORMATS)
+                        file=file, line=getattr(data, "line", 1), fix=SWEEP_FORMAT)
     check_keys(data, SWEEP_KEYS, file=file, what="the sweep file")
     spec = SweepSpec()
     where = {}

@@ -10,7 +10,7 @@ from typing import Any
 
 import networkx as nx
 
-from ..errors import FILE_FORMATS, GraphError
+from ..errors import GRAPH_FORMAT, GraphError
 from ..resources import packaged_names, resolve_named
 from ..schema import validate
 from ..stages import get_stage, has_stage, stage_names
@@ -127,7 +127,7 @@ def load_graph(name_or_path: str | Path = "ssao") -> GraphSpec:
 
 
 def _parse_tune(data, nodes: dict[str, NodeSpec], file: str):
-    """The optional `tune: {node.param: [low, high] or [v1, v2, ...]}` section (SPEC.md);
+    """The optional `tune: {node.param: [low, high] or [v1, v2, ...]}` section (docs/graph-format.md);
     what it may name is checked further by `clao tune` against the stages' declarations."""
     raw = data.get("tune")
     if raw is None:
@@ -164,7 +164,7 @@ def graph_from_text(text: str, file: str = "<text>") -> GraphSpec:
 def parse_graph(data: Any, file: str) -> GraphSpec:
     if not isinstance(data, dict):
         raise GraphError("a graph file must be a mapping with nodes: and outputs:", file=file,
-                         line=getattr(data, "line", 1), fix=FILE_FORMATS)
+                         line=getattr(data, "line", 1), fix=GRAPH_FORMAT)
     check_keys(data, GRAPH_KEYS, file=file, what="the graph", error_cls=GraphError)
     nodes_raw = data.get("nodes")
     if not isinstance(nodes_raw, dict) or not nodes_raw:

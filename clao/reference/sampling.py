@@ -90,7 +90,7 @@ def hemisphere_uniform(u: np.ndarray) -> np.ndarray:
 
 
 def reflect_below_geometric(omega: np.ndarray, n_g: np.ndarray) -> np.ndarray:
-    """SPEC's convention for directions sampled about the shading normal: one below the
+    """The convention (docs/conventions.md) for directions sampled about the shading normal: one below the
     hit triangle's plane (n_g·ω < 0; n_g its unit face normal turned to the camera side)
     is reflected into it, ω − 2(n_g·ω) n_g; the others are kept. (..., 3) float64."""
     omega = np.asarray(omega, np.float64)

@@ -3,7 +3,7 @@ occlusion queries — a second, independent reference for cross-checks and for m
 without a good OpenCL device.
 
 Same directions (the twin of sampling.h, bit-exact points), the same origin offset, the same
-reflection of directions below the geometric plane (SPEC; twin
+reflection of directions below the geometric plane (docs/conventions.md; twin
 `clao.reference.sampling.reflect_below_geometric`, as rtao.cl), same outputs.
 
 Speed: Embree's query costs ~120 ns a ray, so anything numpy does per ray (a dozen array
