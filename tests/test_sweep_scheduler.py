@@ -1,4 +1,4 @@
-"""The cluster recipe of the README: `dask scheduler`, a `clao-worker` with its own
+"""The cluster recipe of docs/cli.md: `dask scheduler`, a `clao-worker` with its own
 CLAO_DEVICE, then `clao sweep --scheduler ADDRESS`."""
 from __future__ import annotations
 
