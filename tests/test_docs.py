@@ -376,7 +376,8 @@ def test_what_is_listed_as_not_yet_implemented_is_absent():
     assert "reduce" not in get_stage("filter.depth_mip").Params.model_fields
     assert "falloff" not in get_stage("ao.rtao").Params.model_fields
     assert "falloff" not in get_stage("ao.rtao_embree").Params.model_fields
-    assert "quality" not in get_stage("ao.sao").Params.model_fields
+    with pytest.raises(ValueError):
+        get_stage("filter.sao_blur").Params(radius=0)
     assert "layers" not in get_stage("gbuffer.embree").Params.model_fields
     assert "motion" not in get_stage("gbuffer.embree").outputs
     assert not {"ao_radius", "camera_path"} & set(scene.SceneSpec.model_fields)
