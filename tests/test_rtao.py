@@ -331,7 +331,7 @@ SLOW_SIZE = (96, 96)
 @pytest.mark.parametrize("case", ["sphere", "wall", "slot", "corner60", "corner90",
                                   "corner120", "ceiling_cosine", "ceiling_uniform"])
 def test_closed_forms_4096(device, stage, case):
-    """The issue's targets at 4096 spp: <= 1% of pixels outside 4 se, |mean error| <= 0.002."""
+    """The closed-form targets at 4096 spp: <= 1% of pixels outside 4 se, |mean error| <= 0.002."""
     n = 4096
     if case == "sphere":
         case_sphere(device, stage, n, SLOW_SIZE, slow=True)
@@ -577,7 +577,7 @@ def test_opencl_vs_embree_real_meshes(device, shared_scenes, name, size):
 
 
 # --------------------------------------------------------------------------------------
-# rays below the facet (SPEC: reflected above the hit triangle's plane), BVH layouts
+# rays below the facet (docs/conventions.md: reflected above the hit triangle's plane), BVH layouts
 @pytest.mark.parametrize("stage", [s for s in STAGES if s.startswith("ao.rtao:")])
 def test_coarse_smooth_sphere_alone_is_unoccluded(device, stage):
     """A subdivision-1 icosphere (80 faces, shading normals up to ~20 degrees off their
