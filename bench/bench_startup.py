@@ -1,0 +1,85 @@
+"""Start-up time of the `clao` command: wall time of whole processes, warm file cache.
+
+Runs `clao --help`, `clao validate <a packaged graph>` and `clao graph show ssao`, each
+once to warm the file cache and then --runs times (default 5), and prints the median and
+the range with the target beside it. The targets were set on a Zen 5 machine; the CPU
+model is printed, since a slower CPU takes longer for the same imports.
+
+    python bench/bench_startup.py [--runs 5] [--graph graphs/gtao.yaml]
+
+`clao` is the console script beside this Python when there is one, else `python -m clao`.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from clao.evidence.provenance import cpu_model
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# (label, arguments after `clao`, target median in seconds)
+COMMANDS = [
+    ("clao --help", ["--help"], 0.25),
+    ("clao validate {graph}", ["validate", "{graph}"], 0.5),
+    ("clao graph show ssao", ["graph", "show", "ssao"], 0.6),
+]
+
+
+def cpu_family() -> str:
+    """`cpu family` of /proc/cpuinfo (25 is Zen 3/4, 26 Zen 5), where there is one."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("cpu family"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown"
+
+
+def clao_command() -> list[str]:
+    script = Path(sys.executable).with_name("clao")
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "clao"]
+
+
+def wall_times(cmd: list[str], runs: int) -> list[float]:
+    times = []
+    for k in range(runs + 1):                # the first run only warms the file cache
+        t0 = time.perf_counter()
+        res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        elapsed = time.perf_counter() - t0
+        if res.returncode != 0:
+            sys.exit(f"{' '.join(cmd)} failed (exit {res.returncode}): {res.stderr.strip()}")
+        if k:
+            times.append(elapsed)
+    return times
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5, help="timed runs per command (default 5)")
+    ap.add_argument("--graph", default="graphs/gtao.yaml",
+                    help="the graph file `clao validate` checks (default graphs/gtao.yaml)")
+    args = ap.parse_args()
+    if args.runs < 1:
+        ap.error("--runs must be at least 1")
+    clao = clao_command()
+    print(f"CPU: {cpu_model()} (family {cpu_family()}); Python {sys.version.split()[0]}; command: {' '.join(clao)}")
+    print(f"median of {args.runs} runs after one warm-up, wall time")
+    print(f"  {'command':<32} {'median':>8} {'min':>7} {'max':>7}  target")
+    for label, argv, target in COMMANDS:
+        argv = [a.format(graph=args.graph) for a in argv]
+        times = wall_times(clao + argv, args.runs)
+        median = statistics.median(times)
+        verdict = "met" if median < target else "missed"
+        print(f"  {label.format(graph=args.graph):<32} {median:7.3f}s {min(times):6.3f}s "
+              f"{max(times):6.3f}s  < {target:.2f}s ({verdict})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
