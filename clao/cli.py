@@ -2,6 +2,10 @@
 
 Every `ClaoError` is printed as one line (file, YAML line, fix) with its exit status:
 2 for a user's mistake, 3 for the environment. Tracebacks only with --debug.
+
+The parser is built from the standard library alone, so that `clao --help` and a mistyped
+argument answer at once; each command imports what it needs (numpy, networkx, pydantic,
+OpenCL) in its handler.
 """
 from __future__ import annotations
 
@@ -11,7 +15,6 @@ import sys
 from pathlib import Path
 
 from .errors import ClaoError, EnvironmentProblem, UserError
-from .output import output_files
 
 
 class _Parser(argparse.ArgumentParser):
@@ -54,6 +57,7 @@ def cmd_render(args) -> int:
     from . import progress
     from .api import prepare_run, render_prepared
     from .device import get_device
+    from .output import output_files
 
     progress.enable(progress.wanted(args.no_progress))
     # every file and value is checked before a device is chosen or touched
