@@ -10,8 +10,8 @@ import pytest
 from clao.embree import embree_scene
 from clao.scene import load_scene, scene_from_dict
 from clao.stages.base import View
-from clao.stages.gbuffer_embree import (embree_gbuffer, primary_rays, scene_geometry, shade,
-                                        shade_hits, view_directions)
+from clao.jit.gbuffer_embree import primary_rays, shade
+from clao.stages.gbuffer_embree import embree_gbuffer, scene_geometry, shade_hits, view_directions
 
 
 def rays_and_hits(scene, view):

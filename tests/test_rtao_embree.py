@@ -18,13 +18,15 @@ import pytest
 import clao
 from clao.graph.spec import graph_from_text
 from clao.reference import sampling as ref
+from clao.jit import rtao_embree as passes
 from clao.scene import scene_from_dict
 from clao.stages import rtao_embree as rte
 
 
 def twin_rays(origin, n, ng, tmin, pixel, seed, samples, cosine, far):
-    """The float64 twin of `rtao_embree.ao_rays`, pixel-major (ray k: pixel k // samples):
-    origins, directions, ranges, and the sampled directions before the reflection."""
+    """The float64 twin of `clao.jit.rtao_embree.ao_rays`, pixel-major (ray k: pixel
+    k // samples): origins, directions, ranges, and the sampled directions before the
+    reflection."""
     t, b = ref.onb_frisvad(n)
     ps = ref.pixel_seeds(int(pixel.max()) + 1, seed)[pixel]
     u = ref.sobol_owen_2d(np.arange(samples, dtype=np.uint32)[None, :], ps[:, None])
@@ -71,7 +73,7 @@ def test_ao_rays_match_twin(cosine, with_ng, samples):
     with np.errstate(over="ignore"):
         seed_hash = np.uint64(ref.hash_u32(np.uint32(seed)))
     seeds = np.empty((3, count), np.uint64)
-    rte.pixel_scramble_seeds(pixel, seed_hash, seeds)
+    passes.pixel_scramble_seeds(pixel, seed_hash, seeds)
     rays = rte.AORays(pixel, np.ascontiguousarray(origin.T), np.ascontiguousarray(frame.T),
                       np.ascontiguousarray(ng.T), seeds, tmin, samples, np.float32(far), cosine)
     want = [a.reshape(count, samples, -1) for a in (o_ref, d_ref, dist_ref)]
@@ -87,7 +89,7 @@ def test_ao_rays_match_twin(cosine, with_ng, samples):
             rays.generate(p0, p1, s0, s1, *got)
             for g, w in zip(got, want):
                 block = w[p0:p1, s0:s1]
-                if rte._sample_major.py_func(p1 - p0, s1 - s0):
+                if passes._sample_major.py_func(p1 - p0, s1 - s0):
                     block = block.transpose(1, 0, 2)
                 np.testing.assert_array_equal(g, block.reshape(g.shape))
             seen[p0:p1, s0:s1] = True
@@ -101,7 +103,7 @@ def test_superset_parity_is_reversed_sobol_dim1():
     def parity(x):
         out = np.empty_like(x)
         for i in range(x.size):
-            out[i] = rte._superset_parity(x[i])
+            out[i] = passes._superset_parity(x[i])
         return out
 
     rng = np.random.default_rng(3)
@@ -119,7 +121,7 @@ def test_cos_sin_within_2_ulp():
         c = np.empty_like(phi)
         s = np.empty_like(phi)
         for i in range(phi.size):
-            c[i], s[i] = rte._cos_sin(phi[i])
+            c[i], s[i] = passes._cos_sin(phi[i])
         return c, s
 
     u = np.concatenate([np.arange(1 << 16) / 65536.0,
@@ -185,7 +187,7 @@ def test_lone_icosphere_needs_the_reflection(device):
     d = np.empty((rays.count, 3), np.float32)
     dist = np.empty(rays.count, np.float32)
     unreflected.generate(0, len(rays.flat), 0, rays.samples, o, d, dist)     # pixel-major
-    assert not rte._sample_major.py_func(len(rays.flat), rays.samples)
+    assert not passes._sample_major.py_func(len(rays.flat), rays.samples)
     below = (d.reshape(-1, rays.samples, 3) * rays.geo_normal.T[:, None]).sum(-1) < 0
     assert below.mean() > 0.005
     from clao.embree import embree_scene

@@ -47,8 +47,9 @@ WEIGHTING = "cosine"
 
 # What computes a reference: hashed into every key (see `estimator_version`).
 _ESTIMATOR_KERNELS = ("rtao.cl", "bvh.h", "sampling.h", "common.h")
-_ESTIMATOR_MODULES = ("clao.stages.rtao", "clao.stages.rtao_embree", "clao.reference.sampling",
-                      "clao.accel.bvh", "clao.accel.upload", "clao.embree")
+_ESTIMATOR_MODULES = ("clao.stages.rtao", "clao.stages.rtao_embree", "clao.jit.rtao_embree",
+                      "clao.reference.sampling", "clao.accel.bvh", "clao.accel.upload",
+                      "clao.embree")
 
 
 def cache_dir() -> Path:

@@ -12,7 +12,6 @@ import math
 from typing import Literal, Optional
 
 import numpy as np
-import pyopencl.cltypes as cltypes
 from pydantic import Field
 
 from ..accel.upload import (bvh_buffers, face_normal_buffer, launch_traced,
@@ -85,6 +84,8 @@ class RTAO(Stage):
         err = ctx.alloc((h, w))
         ctx.events.append(ctx.device.cl.enqueue_fill_buffer(
             ctx.device.queue, visible.buf, np.float32(0), 0, visible.nbytes))
+        import pyopencl.cltypes as cltypes     # here: listing stages needs no OpenCL
+
         rows = view_to_world_rows(ctx.scene.camera.view_matrix)
         camera = cltypes.make_float4(rows[0]["w"], rows[1]["w"], rows[2]["w"], 0.0)
         launch_traced(ctx, org_k, w, h, pos, nrm, dep, *bvh_bufs, origin.buf, world_n.buf,
