@@ -1,6 +1,6 @@
-"""The stage registry: clao's own stages through its `clao.stages` entry point (and without
-it, when installation metadata is stale), plugins that fail to import or clash, and the
-per-stage kernel search path."""
+"""The stage registry: clao's own stages through the index read from clao/stages/ (checked
+against what importing every module registers), plugins that fail to import or clash, and
+the per-stage kernel search path."""
 from __future__ import annotations
 
 import importlib
@@ -16,11 +16,13 @@ import numpy as np
 import pytest
 
 import clao.stages as registry
-from clao.errors import EnvironmentProblem, KernelBuildError
+from clao.errors import EnvironmentProblem, InternalError, KernelBuildError
 from clao.stages import GROUP, PluginError, Stage
+from clao.stages.index import builtin_index
 
 ROOT = Path(__file__).resolve().parent.parent
-BUILTIN = EntryPoint("clao", registry.BUILTIN_ENTRY_POINT, GROUP)
+# what an older clao's installation metadata declared for its own stages
+STALE = EntryPoint("clao", "clao.stages:load_builtins", GROUP)
 
 
 @pytest.fixture
@@ -37,7 +39,7 @@ def fresh(monkeypatch):
 
     def use(*eps):
         monkeypatch.setattr(registry, "entry_points", lambda group: list(eps))
-    use(BUILTIN)
+    use()
     return use
 
 
@@ -60,29 +62,28 @@ STAGE = """\
 
 
 class TestBuiltins:
-    def test_clao_declares_one_entry_point_for_its_own_stages(self):
-        try:
-            import tomllib
-        except ImportError:                     # Python 3.10
-            tomllib = pytest.importorskip("tomli")
-        project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-        assert project["entry-points"][GROUP] == {"clao": registry.BUILTIN_ENTRY_POINT}
-
-    def test_every_module_of_clao_stages_is_loaded(self):
-        names = registry.stage_names()
-        modules = registry.stage_modules(registry)
-        assert "clao.stages.ssao" in modules and "clao.stages.base" not in modules
-        for module in modules:
-            assert module in sys.modules, module
-            for cls in registry._BY_MODULE.get(module, ()):
-                assert registry.get_stage(cls.name) is cls and cls.name in names
-                assert registry.stage_owner(cls.name) == "clao"
-        for name in ("gbuffer.embree", "gbuffer.load", "ao.ssao", "ao.rtao",
-                     "filter.bilateral", "shade.blinn_phong"):
-            assert name in names
+    def test_index_agrees_with_what_importing_every_module_registers(self):
+        """Every module of clao/stages/ imported: the classes it registers are exactly
+        those the index names, module and class, so the index cannot drift."""
+        folder = Path(registry.__file__).parent
+        for path in folder.rglob("*.py"):
+            parts = path.relative_to(folder).with_suffix("").parts
+            importlib.import_module(".".join(["clao.stages", *parts]).removesuffix(".__init__"))
+        registered = {cls.name: cls for module, classes in registry._BY_MODULE.items()
+                      if module.startswith("clao.stages.") for cls in classes}
+        index = builtin_index()
+        assert set(index) == set(registered)
+        for name, where in index.items():
+            cls = registered[name]
+            assert (where.module, where.qualname) == (cls.__module__, cls.__qualname__)
+            assert registry.get_stage(name) is cls and registry.stage_owner(name) == "clao"
+        assert sorted(c.name for c in registry.load_builtins()) == sorted(index)
+        for name in ("gbuffer.embree", "gbuffer.load", "ao.ssao", "ao.rtao", "ao.sao",
+                     "filter.sao_blur", "filter.bilateral", "shade.blinn_phong"):
+            assert name in registry.stage_names()
 
     def test_a_new_module_needs_no_list(self, tmp_path, monkeypatch, fresh):
-        """`load_package` finds every module of a package, as it does for clao/stages/."""
+        """`load_package` (for a plugin's loader) finds every module of a package."""
         pkg = f"stagepkg_{uuid.uuid4().hex[:8]}"
         (tmp_path / pkg).mkdir()
         (tmp_path / pkg / "__init__.py").write_text("")
@@ -95,32 +96,106 @@ class TestBuiltins:
         found = registry.load_package(pkg)
         assert sorted(c.name for c in found) == [f"ao.{pkg}_alpha", f"ao.{pkg}_beta"]
 
-    def test_stale_metadata_without_clao_entry_point(self, fresh):
+    def test_builtins_need_no_entry_point(self, fresh):
         fresh()                                            # no entry points at all
         assert {"ao.ssao", "ao.rtao", "gbuffer.embree"} <= set(registry.stage_names())
         assert registry.stage_owner("ao.ssao") == "clao"
 
-    def test_stale_clao_entry_point_value(self, fresh):
-        fresh(EntryPoint("clao", "clao.stages:an_old_loader", GROUP))
+    def test_clao_entry_points_of_older_installs_are_ignored(self, fresh):
+        fresh(STALE, EntryPoint("clao", "clao.stages:an_old_loader", GROUP))
         assert "ao.ssao" in registry.stage_names()
+        assert registry.get_stage("ao.ssao").__module__ == "clao.stages.ssao"
+        assert registry.stage_owner("ao.ssao") == "clao"
 
-    def test_no_module_loaded_twice(self, fresh, monkeypatch):
-        """clao's entry point listed twice (two metadata copies) and the fallback: each
-        stage module is imported once and each class registered once."""
-        fresh(BUILTIN, EntryPoint("clao-again", registry.BUILTIN_ENTRY_POINT, GROUP))
-        calls = []
-        real = importlib.import_module
-        monkeypatch.setattr(importlib, "import_module",
-                            lambda name, *a: calls.append(name) or real(name, *a))
-        registry.stage_names()
-        stage_modules = [c for c in calls if c.startswith("clao.stages.")]
-        assert stage_modules and len(stage_modules) == len(set(stage_modules))
+
+INDEXED = """\
+    from typing import ClassVar
+    from clao.stages import Port, Stage, register
+    raise ImportError("the index must not import this module")
+
+    @register
+    class One(Stage):
+        class Params:
+            name = "not.a_stage"          # a nested class's attribute, not the stage's
+        name = "ao.one"
+
+    @register
+    class Two(Stage):
+        name: ClassVar[str] = "filter.two"
+
+    class Helper:
+        name = "ao.not_registered"
+    """
+
+
+class TestIndex:
+    """`builtin_index` on a folder of its own, as it reads clao/stages/."""
+
+    def _folder(self, tmp_path, files: dict) -> Path:
+        folder = tmp_path / "stages"
+        (folder / "sub").mkdir(parents=True)
+        for rel, text in files.items():
+            (folder / rel).write_text(textwrap.dedent(text))
+        return folder
+
+    def test_reads_names_without_importing(self, tmp_path):
+        folder = self._folder(tmp_path, {"a.py": INDEXED, "base.py": "X = 1\n",
+                                         "sub/deep.py": STAGE.format(cls="D", name="ao.d")})
+        index = builtin_index(folder)
+        assert sorted(index) == ["ao.d", "ao.one", "filter.two"]
+        assert (index["ao.one"].module, index["ao.one"].qualname) == ("clao.stages.a", "One")
+        assert index["ao.d"].module == "clao.stages.sub.deep"
+        assert index["filter.two"].line == 12          # the `class` line
+
+    def test_cache_follows_every_file_change(self, tmp_path, monkeypatch):
+        monkeypatch.setattr(sys, "dont_write_bytecode", False)
+        folder = self._folder(tmp_path, {"a.py": STAGE.format(cls="A", name="ao.a")})
+        assert list(builtin_index(folder)) == ["ao.a"]
+        assert (folder / "__pycache__" / "stage_index.json").is_file()
+        (folder / "a.py").write_text(textwrap.dedent(STAGE.format(cls="A", name="ao.a_renamed")))
+        os.utime(folder / "a.py", ns=(1, 1))               # a new mtime whatever the clock
+        (folder / "b.py").write_text(textwrap.dedent(STAGE.format(cls="B", name="ao.b")))
+        assert sorted(builtin_index(folder)) == ["ao.a_renamed", "ao.b"]
+        (folder / "b.py").unlink()
+        assert sorted(builtin_index(folder)) == ["ao.a_renamed"]
+        (folder / "__pycache__" / "stage_index.json").write_text("{not json")
+        assert sorted(builtin_index(folder)) == ["ao.a_renamed"]
+
+    def test_cached_entry_is_used(self, tmp_path, monkeypatch):
+        """A file whose modification time and size match is not parsed again."""
+        monkeypatch.setattr(sys, "dont_write_bytecode", False)
+        folder = self._folder(tmp_path, {"a.py": STAGE.format(cls="A", name="ao.a")})
+        builtin_index(folder)
+        import clao.stages.index as index_module
+        monkeypatch.setattr(index_module, "stages_in_source",
+                            lambda *a: pytest.fail("parsed a file whose cache entry matched"))
+        assert list(builtin_index(folder)) == ["ao.a"]
+
+    def test_name_that_is_not_a_literal(self, tmp_path):
+        folder = self._folder(tmp_path, {"a.py": """\
+            from clao.stages import Stage, register
+            PREFIX = "ao."
+
+            @register
+            class Computed(Stage):
+                name = PREFIX + "computed"
+            """})
+        with pytest.raises(InternalError) as info:
+            builtin_index(folder)
+        text = str(info.value)
+        assert f"{folder / 'a.py'}:5:" in text and "Computed" in text and "literal" in text
+
+    def test_one_name_in_two_modules(self, tmp_path):
+        folder = self._folder(tmp_path, {"a.py": STAGE.format(cls="A", name="ao.same"),
+                                         "b.py": STAGE.format(cls="B", name="ao.same")})
+        with pytest.raises(InternalError, match="'ao.same' is defined twice.*clao.stages.a.A"):
+            builtin_index(folder)
 
 
 class TestPlugins:
     def test_plugin_module_registers(self, tmp_path, monkeypatch, fresh):
         mod = _module(tmp_path, monkeypatch, STAGE.format(cls="Good", name="ao.good_plugin"))
-        fresh(BUILTIN, EntryPoint("good", mod, GROUP))
+        fresh(EntryPoint("good", mod, GROUP))
         assert registry.get_stage("ao.good_plugin").__module__ == mod
         assert registry.stage_owner("ao.good_plugin").startswith("plugin 'good'")
         assert "ao.ssao" in registry.stage_names()
@@ -138,7 +213,7 @@ class TestPlugins:
             def load():
                 return [ByLoader]
             """)
-        fresh(BUILTIN, EntryPoint("a", f"{mod}:ByClass", GROUP),
+        fresh(EntryPoint("a", f"{mod}:ByClass", GROUP),
               EntryPoint("b", f"{mod}:load", GROUP))
         assert {"ao.by_class", "ao.by_loader"} <= set(registry.stage_names())
 
@@ -146,7 +221,7 @@ class TestPlugins:
                                                           fresh):
         mod = _module(tmp_path, monkeypatch, STAGE.format(cls="Half", name="ao.half_loaded")
                       + "\n    import numbax_is_not_installed\n")
-        fresh(BUILTIN, EntryPoint("broken", mod, GROUP))
+        fresh(EntryPoint("broken", mod, GROUP))
         with pytest.raises(PluginError) as info:
             registry.stage_names()
         err = info.value
@@ -162,7 +237,7 @@ class TestPlugins:
 
     def test_duplicate_of_a_builtin_names_both(self, tmp_path, monkeypatch, fresh):
         mod = _module(tmp_path, monkeypatch, STAGE.format(cls="MySSAO", name="ao.ssao"))
-        fresh(BUILTIN, EntryPoint("dup", mod, GROUP))
+        fresh(EntryPoint("dup", mod, GROUP))
         with pytest.raises(PluginError) as info:
             registry.get_stage("ao.ssao")
         text = str(info.value)
@@ -174,7 +249,7 @@ class TestPlugins:
     def test_two_plugins_with_one_name(self, tmp_path, monkeypatch, fresh):
         a = _module(tmp_path, monkeypatch, STAGE.format(cls="One", name="ao.clash"))
         b = _module(tmp_path, monkeypatch, STAGE.format(cls="Two", name="ao.clash"))
-        fresh(BUILTIN, EntryPoint("first", a, GROUP), EntryPoint("second", b, GROUP))
+        fresh(EntryPoint("first", a, GROUP), EntryPoint("second", b, GROUP))
         with pytest.raises(PluginError) as info:
             registry.stage_names()
         text = str(info.value)
@@ -183,7 +258,7 @@ class TestPlugins:
 
     def test_bad_stage_name_names_the_plugin(self, tmp_path, monkeypatch, fresh):
         mod = _module(tmp_path, monkeypatch, STAGE.format(cls="Bad", name="crease"))
-        fresh(BUILTIN, EntryPoint("badname", mod, GROUP))
+        fresh(EntryPoint("badname", mod, GROUP))
         with pytest.raises(PluginError, match="plugin 'badname'.*must be family.name"):
             registry.stage_names()
 
@@ -198,6 +273,34 @@ class TestPlugins:
             @registry.register
             class Again(Stage):
                 name = "ao.late_in_a_notebook"
+
+    def test_plugin_that_imports_a_builtin_module(self, tmp_path):
+        """A plugin that imports one of clao's stage modules while it loads (to subclass
+        a stage) does not take that module's stages for its own."""
+        site = tmp_path / "site"
+        dist = site / "reuser-0.1.dist-info"
+        dist.mkdir(parents=True)
+        (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: reuser\nVersion: 0.1\n")
+        (dist / "entry_points.txt").write_text("[clao.stages]\nreuser = reuser_mod\n")
+        (site / "reuser_mod.py").write_text(textwrap.dedent("""\
+            from clao.stages import register
+            from clao.stages.vbao import VBAO
+
+            @register
+            class Reused(VBAO):
+                name = "ao.vbao_reused"
+            """))
+        code = ("from clao.stages import get_stage, stage_owner\n"
+                "print(stage_owner('ao.vbao'), stage_owner('ao.gtao'), "
+                "get_stage('ao.vbao').__module__)\n"
+                "print(stage_owner('ao.vbao_reused'))\n")
+        res = subprocess.run([sys.executable, "-c", code], cwd=ROOT,
+                             env=dict(os.environ, PYTHONPATH=str(site)),
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        builtin, plugin = res.stdout.splitlines()
+        assert builtin == "clao clao clao.stages.vbao"
+        assert plugin.startswith("plugin 'reuser'") and "reuser 0.1" in plugin
 
     def test_cli_exit_3_one_line(self, tmp_path):
         """A real broken distribution on the path: `clao render` says which, exit 3."""

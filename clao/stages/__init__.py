@@ -1,23 +1,26 @@
 """The stage registry: `get_stage("family.name")`, `stage_names()`, `has_stage(name)`.
 
-Every stage, clao's own included, comes through one mechanism: the `clao.stages`
-entry-point group. clao declares one entry point, `clao = "clao.stages:load_builtins"`,
-whose loader imports every module of `clao/stages/` (found with `pkgutil`, so a new
-built-in module needs no list to edit and no reinstall of an editable checkout). Another
-package declares its own, e.g. in its `pyproject.toml`:
+clao's own stages are the `@register` classes of the modules of `clao/stages/`. Their
+names come from `index.builtin_index`, which reads the modules' source without importing
+them, so listing every name imports no stage module, and `get_stage` imports only the
+module of the stage asked for: a command pays for the stages its graph uses, not for
+numba or Embree. A new module needs no list to edit and no reinstall of an editable
+checkout.
+
+Other packages' stages come through the `clao.stages` entry-point group. A package
+declares one, e.g. in its `pyproject.toml`:
 
     [project.entry-points."clao.stages"]
     crease = "clao_ao_example"
 
 The value may be a module (importing it runs its `@register` decorators), a `Stage`
 subclass, or a callable loader that returns stage classes (or registers them itself).
+An entry point of clao's own (the metadata of an older install) is ignored.
 
-Loading happens once, on first use, and is all or nothing: a plugin that fails to import,
-or that registers a name already taken, raises `PluginError` (exit 3: the installed
-environment is broken, not the user's input) naming the plugin, and the registry stays
-empty rather than half-loaded; later look-ups raise the same error. If clao's own entry
-point is missing from stale installation metadata, the built-ins are loaded directly, and
-no module is ever imported twice (Python's module cache; a class is registered once).
+Plugins load once, on the registry's first use, and all or nothing: a plugin that fails
+to import, or that registers a name already taken (a built-in's included), raises
+`PluginError` (exit 3: the installed environment is broken, not the user's input) naming
+the plugin, and no plugin stage is registered; later look-ups raise the same error.
 """
 from __future__ import annotations
 
@@ -25,25 +28,33 @@ import importlib
 import pkgutil
 import types
 from importlib.metadata import EntryPoint, entry_points
-from ..errors import EnvironmentProblem
+from ..errors import EnvironmentProblem, InternalError
 from .base import FAMILIES, Image, Port, RunContext, Stage, StageParams, View, run_stage
+from .index import BuiltinStage, builtin_index
 
 GROUP = "clao.stages"
-BUILTIN_ENTRY_POINT = "clao.stages:load_builtins"
-_NOT_STAGE_MODULES = {"base"}         # modules of clao/stages/ that define no stage
+_NOT_STAGE_MODULES = {"base"}         # modules of a package that `load_package` skips
 
 
 class PluginError(EnvironmentProblem):
     """A stage plugin failed to load or clashes with another (exit 3)."""
 
 
-_REGISTRY: dict[str, type[Stage]] = {}
+_REGISTRY: dict[str, type[Stage]] = {}           # resolved: imported built-ins, plugins
 _OWNER: dict[str, str] = {}                       # stage name -> who registered it
 _BY_MODULE: dict[str, list[type[Stage]]] = {}     # every @register ever, by defining module
 _DIRECT: list[type[Stage]] = []                   # registered outside any plugin load
 _collecting: list[type[Stage]] | None = None      # a plugin load in progress collects here
 _LOADED = False
 _LOAD_ERROR: PluginError | None = None
+_INDEX: dict[str, BuiltinStage] | None = None
+
+
+def _builtins() -> dict[str, BuiltinStage]:
+    global _INDEX
+    if _INDEX is None:
+        _INDEX = builtin_index()
+    return _INDEX
 
 
 def _check_name(cls: type[Stage]) -> None:
@@ -73,6 +84,16 @@ def _label(cls: type[Stage]) -> str:
 
 
 def _add(registry: dict, owners: dict, cls: type[Stage], owner: str) -> None:
+    """Register a stage class; those the index names are clao's own, found through it
+    (a plugin may import their modules, or pass their classes on)."""
+    builtin = _builtins().get(cls.name)
+    if builtin is not None and builtin.label == _label(cls):
+        return
+    if builtin is not None:
+        raise PluginError(
+            f"stage {cls.name!r} is registered twice: by clao ({builtin.label}) "
+            f"and by {owner} ({_label(cls)})",
+            fix="uninstall the package that registers it, or rename its stage")
     old = registry.get(cls.name)
     if old is cls:
         return
@@ -85,6 +106,25 @@ def _add(registry: dict, owners: dict, cls: type[Stage], owner: str) -> None:
     owners[cls.name] = owner
 
 
+def _import_builtin(name: str) -> type[Stage]:
+    """The class of built-in stage `name`, importing its module (once)."""
+    where = _builtins()[name]
+    try:
+        importlib.import_module(where.module)
+    except ImportError as exc:
+        detail = " ".join(str(exc).split()) or "(no message)"
+        raise EnvironmentProblem(f"stage {name!r} ({where.module}) failed to import: "
+                                 f"{exc.__class__.__name__}: {detail}",
+                                 fix="reinstall clao with its dependencies "
+                                     "(`pip install --force-reinstall clao`)") from exc
+    for cls in _BY_MODULE.get(where.module, ()):
+        if cls.name == name:
+            return cls
+    raise InternalError(f"{where.label} did not register stage {name!r} when imported",
+                        file=where.file, line=where.line,
+                        fix="decorate it with @register and set its `name` only in its body")
+
+
 def stage_modules(package) -> list[str]:
     """Every stage module of a package (its non-private modules and subpackages)."""
     return [f"{package.__name__}.{m.name}" for m in pkgutil.iter_modules(package.__path__)
@@ -92,7 +132,8 @@ def stage_modules(package) -> list[str]:
 
 
 def load_package(package_name: str) -> list[type[Stage]]:
-    """Import every module of a package; the stages they define with `@register`."""
+    """Import every module of a package; the stages they define with `@register`. A
+    plugin's loader may use it for a package of stage modules."""
     package = importlib.import_module(package_name)
     found: list[type[Stage]] = []
     for name in stage_modules(package):
@@ -104,22 +145,23 @@ def load_package(package_name: str) -> list[type[Stage]]:
 
 
 def load_builtins() -> list[type[Stage]]:
-    """clao's own stages: every module of clao/stages/ (the `clao` entry point's loader)."""
-    return load_package(__name__)
+    """Every one of clao's own stages, each module imported (once), sorted by name."""
+    return [_import_builtin(name) for name in sorted(_builtins())]
 
 
 def _entry_points() -> list[EntryPoint]:
-    """The group's entry points, clao's own first, each value once."""
+    """The group's entry points of other packages, each value once."""
     eps, seen = [], set()
-    for ep in sorted(entry_points(group=GROUP),
-                     key=lambda e: (not _is_clao_own(e), _dist_name(e), e.name)):
-        if ep.value not in seen:
+    for ep in sorted(entry_points(group=GROUP), key=lambda e: (_dist_name(e), e.name)):
+        if ep.value not in seen and not _is_clao_own(ep):
             seen.add(ep.value)
             eps.append(ep)
     return eps
 
 
 def _is_clao_own(ep: EntryPoint) -> bool:
+    # clao declares no entry point for its own stages (the index finds them); one in the
+    # metadata is an older install's, whose loader would import every stage module
     return _dist_name(ep) == "clao" or ep.module.split(".")[0] == "clao"
 
 
@@ -161,19 +203,14 @@ def _classes_of(value, module_prefix: str, collected: list) -> list[type[Stage]]
     return unique
 
 
-def _load_plugin(ep: EntryPoint) -> list[type[Stage]] | None:
-    """The plugin's stage classes; None for clao's own entry point when its metadata is
-    stale (the fallback then loads the built-ins)."""
+def _load_plugin(ep: EntryPoint) -> list[type[Stage]]:
+    """The plugin's stage classes."""
     global _collecting
     collected: list[type[Stage]] = []
     _collecting = collected
     try:
         try:
             value = ep.load()
-        except (ImportError, AttributeError) as exc:
-            if _is_clao_own(ep) and ep.value != BUILTIN_ENTRY_POINT:
-                return None             # stale metadata of an older clao: not a plugin
-            raise _plugin_failed(ep, exc) from exc
         except Exception as exc:
             raise _plugin_failed(ep, exc) from exc
         try:
@@ -195,76 +232,65 @@ def _plugin_failed(ep: EntryPoint, exc: BaseException) -> PluginError:
 
 
 def _load() -> None:
-    """Load every plugin once; commit all of them or none."""
-    global _LOADED, _LOAD_ERROR, _collecting
+    """Read the built-in index and load every plugin, once; commit all plugins or none."""
+    global _LOADED, _LOAD_ERROR
     if _LOADED:
         return
     if _LOAD_ERROR is not None:
         raise _LOAD_ERROR
+    _builtins()
     staged: dict[str, type[Stage]] = {}
     owners: dict[str, str] = {}
     try:
-        builtins_loaded = False
         for ep in _entry_points():
-            classes = _load_plugin(ep)
-            if classes is None:
-                continue
-            builtins_loaded = builtins_loaded or ep.value == BUILTIN_ENTRY_POINT
-            owner = "clao" if ep.value == BUILTIN_ENTRY_POINT else _plugin_label(ep)
-            for cls in classes:
-                _add(staged, owners, cls, owner)
-        if not builtins_loaded:          # clao's entry point absent from stale metadata
-            _collecting = []
-            try:
-                classes = _classes_of(load_builtins, __name__, _collecting)
-            finally:
-                _collecting = None
-            for cls in classes:
-                _add(staged, owners, cls, "clao")
+            for cls in _load_plugin(ep):
+                _add(staged, owners, cls, _plugin_label(ep))
         for cls in _DIRECT:
             _add(staged, owners, cls, cls.__module__)
     except PluginError as exc:
         _LOAD_ERROR = exc
         raise
-    _REGISTRY.clear()
     _REGISTRY.update(staged)
-    _OWNER.clear()
     _OWNER.update(owners)
     _LOADED = True
 
 
 def stage_names() -> list[str]:
+    """Every stage's name, clao's and plugins'; imports no built-in stage module."""
     _load()
-    return sorted(_REGISTRY)
+    return sorted(set(_builtins()) | set(_REGISTRY))
 
 
 def get_stage(name: str) -> type[Stage]:
     _load()
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        from ..errors import UnknownStageError
-        from ..yamlio import did_you_mean
-        raise UnknownStageError(f"no stage named {name!r}",
-                                fix=did_you_mean(name, _REGISTRY) or
-                                f"stages: {', '.join(sorted(_REGISTRY))}") from None
+    cls = _REGISTRY.get(name)
+    if cls is not None:
+        return cls
+    if name in _builtins():
+        cls = _REGISTRY[name] = _import_builtin(name)
+        _OWNER[name] = "clao"
+        return cls
+    from ..errors import UnknownStageError
+    from ..yamlio import did_you_mean
+    names = stage_names()
+    raise UnknownStageError(f"no stage named {name!r}",
+                            fix=did_you_mean(name, names) or f"stages: {', '.join(names)}")
 
 
 def has_stage(name: str) -> bool:
     _load()
-    return name in _REGISTRY
+    return name in _builtins() or name in _REGISTRY
 
 
 def stages_of_family(family: str) -> list[type[Stage]]:
-    """Every registered stage of a family (`ao`, `filter`, ...), sorted by name."""
-    _load()
-    return [_REGISTRY[n] for n in sorted(_REGISTRY) if _REGISTRY[n].family() == family]
+    """Every stage of a family (`ao`, `filter`, ...), sorted by name; imports those."""
+    return [get_stage(n) for n in stage_names() if n.split(".", 1)[0] == family]
 
 
 def stage_owner(name: str) -> str:
     """Who registered a stage: `clao`, or the plugin's entry point."""
     _load()
-    return _OWNER[name]
+    return "clao" if name in _builtins() else _OWNER[name]
 
 
 __all__ = ["Image", "Port", "RunContext", "Stage", "StageParams", "View", "register",
