@@ -191,9 +191,11 @@ def cmd_devices(args) -> int:
 def cmd_graph_show(args) -> int:
     from .graph.plan import make_plan
     from .graph.spec import load_graph
-    from .scene import load_scene
     graph = load_graph(args.graph)
-    effects = load_scene(args.scene).effects if args.scene else None
+    effects = None
+    if args.scene:
+        from .scene import load_scene
+        effects = load_scene(args.scene).effects
     plan = make_plan(graph, args.output or None, effects)
     print(plan.describe())
     if args.dot:
@@ -223,16 +225,16 @@ def cmd_validate(args) -> int:
 
 
 def _validate_one(f: str) -> None:
-    from .graph.spec import load_graph
-    from .scene import load_scene
-    from .scene import is_mesh_file
+    # each kind of file imports only what checking it needs (a graph: no scene models)
     from .yamlio import load_file
     path = Path(f)
-    if path.suffix.lower() not in (".yaml", ".yml") and path.is_file() and is_mesh_file(path):
-        s = load_scene(path)
-        print(f"{f}: valid mesh ({len(s.objects[0].faces)} triangles; `clao render {f}` frames "
-              "it on a ground plane)")
-        return
+    if path.suffix.lower() not in (".yaml", ".yml") and path.is_file():
+        from .scene import is_mesh_file, load_scene
+        if is_mesh_file(path):
+            s = load_scene(path)
+            print(f"{f}: valid mesh ({len(s.objects[0].faces)} triangles; `clao render {f}` "
+                  "frames it on a ground plane)")
+            return
     from .evidence.sweep import is_sweep_file, load_sweep_file, plan_sweep
     if is_sweep_file(f):
         plan = plan_sweep(load_sweep_file(f))      # scenes, graphs, grid: no device touched
@@ -244,10 +246,12 @@ def _validate_one(f: str) -> None:
     is_graph = isinstance(data, dict) and bool({"nodes", "outputs"} & set(data)) \
         and not (scene_keys & set(data))
     if is_graph:
+        from .graph.spec import load_graph
         g = load_graph(f)
         print(f"{f}: valid graph {g.name!r} ({len(g.nodes)} nodes, outputs "
               f"{', '.join(g.outputs)})")
     else:
+        from .scene import load_scene
         s = load_scene(f)
         print(f"{f}: valid scene {s.name!r} ({len(s.objects)} objects, "
               f"{s.triangle_count} triangles, {s.width}x{s.height})")

@@ -110,6 +110,7 @@ class TestValidation:
             """)
         e = _err(text)
         assert "cycle" in e.message and e.line in (3, 4)
+        assert "a → b → a" in e.message or "b → a → b" in e.message
 
     def test_kind_mismatch(self):
         e = _err(GOOD.replace("src: ssao.ao", "src: gbuffer.normal"))

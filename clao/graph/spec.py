@@ -6,15 +6,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import networkx as nx
+from typing import TYPE_CHECKING, Any
 
 from ..errors import FILE_FORMATS, GraphError
 from ..resources import packaged_names, resolve_named
 from ..schema import validate
 from ..stages import get_stage, has_stage, stage_names
 from ..yamlio import LDict, check_keys, did_you_mean, load_file, load_text
+
+if TYPE_CHECKING:
+    import networkx
 
 GRAPH_KEYS = ("name", "description", "nodes", "outputs", "tune")
 NODE_KEYS = ("stage", "inputs", "params")
@@ -96,7 +97,8 @@ class GraphSpec:
                          fix=did_you_mean(name, choices) or
                          f"outputs: {', '.join(self.outputs)} or any NODE.PORT")
 
-    def digraph(self) -> nx.DiGraph:
+    def digraph(self) -> networkx.DiGraph:
+        import networkx as nx                 # here: validating a graph needs no networkx
         g = nx.DiGraph()
         for name, spec in self.nodes.items():
             g.add_node(name, stage=spec.stage)
@@ -124,6 +126,18 @@ def load_graph(name_or_path: str | Path = "ssao") -> GraphSpec:
         raise GraphError(f"no graph file or packaged graph named {str(name_or_path)!r}",
                          fix=f"give a path or one of: {', '.join(packaged_names('graphs'))}")
     return parse_graph(load_file(path, GraphError), str(path))
+
+
+def _find_cycle(nodes: dict[str, NodeSpec]) -> list[str] | None:
+    """A cycle of nodes in data-flow order, its first node repeated at the end; or None."""
+    from graphlib import CycleError, TopologicalSorter
+    sorter = TopologicalSorter({name: {src for src, _ in spec.inputs.values()}
+                                for name, spec in nodes.items()})
+    try:
+        sorter.prepare()
+    except CycleError as exc:
+        return list(exc.args[1])
+    return None
 
 
 def _parse_tune(data, nodes: dict[str, NodeSpec], file: str):
@@ -254,15 +268,10 @@ def parse_graph(data: Any, file: str) -> GraphSpec:
     tune, tune_lines = _parse_tune(data, nodes, file)
     spec = GraphSpec(str(data.get("name") or Path(file).stem), str(data.get("description") or ""),
                      file, nodes, outputs, output_lines, tune, tune_lines)
-    g = spec.digraph()
-    try:
-        cycle = nx.find_cycle(g)
-    except nx.NetworkXNoCycle:
-        cycle = None
+    cycle = _find_cycle(nodes)
     if cycle:
-        names = [u for u, _ in cycle] + [cycle[0][0]]
-        raise GraphError(f"the graph has a cycle: {' → '.join(names)}", file=file,
-                         line=nodes[cycle[0][0]].line,
+        raise GraphError(f"the graph has a cycle: {' → '.join(cycle)}", file=file,
+                         line=nodes[cycle[0]].line,
                          fix="a node cannot depend on its own output; remove one edge")
     roots = [n for n in nodes if nodes[n].stage_cls.family() == "gbuffer"]
     if not roots:
