@@ -8,10 +8,14 @@ model is printed, since a slower CPU takes longer for the same imports.
     python bench/bench_startup.py [--runs 5] [--graph graphs/gtao.yaml]
 
 `clao` is the console script beside this Python when there is one, else `python -m clao`.
+The commands may write bytecode (`__pycache__`) whatever $PYTHONDONTWRITEBYTECODE says, as
+an installed clao has it: without it every run compiles clao's modules again, a cost that
+says nothing about clao's own start-up. `--no-bytecode` times that case.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -46,11 +50,11 @@ def clao_command() -> list[str]:
     return [str(script)] if script.is_file() else [sys.executable, "-m", "clao"]
 
 
-def wall_times(cmd: list[str], runs: int) -> list[float]:
+def wall_times(cmd: list[str], runs: int, env: dict) -> list[float]:
     times = []
-    for k in range(runs + 1):                # the first run only warms the file cache
+    for k in range(runs + 1):            # the first run warms the file and bytecode caches
         t0 = time.perf_counter()
-        res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        res = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
         elapsed = time.perf_counter() - t0
         if res.returncode != 0:
             sys.exit(f"{' '.join(cmd)} failed (exit {res.returncode}): {res.stderr.strip()}")
@@ -64,16 +68,23 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=5, help="timed runs per command (default 5)")
     ap.add_argument("--graph", default="graphs/gtao.yaml",
                     help="the graph file `clao validate` checks (default graphs/gtao.yaml)")
+    ap.add_argument("--no-bytecode", action="store_true",
+                    help="run the commands with PYTHONDONTWRITEBYTECODE=1")
     args = ap.parse_args()
     if args.runs < 1:
         ap.error("--runs must be at least 1")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    if args.no_bytecode:
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
     clao = clao_command()
-    print(f"CPU: {cpu_model()} (family {cpu_family()}); Python {sys.version.split()[0]}; command: {' '.join(clao)}")
-    print(f"median of {args.runs} runs after one warm-up, wall time")
+    print(f"CPU: {cpu_model()} (family {cpu_family()}); Python {sys.version.split()[0]}; "
+          f"command: {' '.join(clao)}")
+    print(f"median of {args.runs} runs after one warm-up, wall time, "
+          f"{'no bytecode written' if args.no_bytecode else 'bytecode cached'}")
     print(f"  {'command':<32} {'median':>8} {'min':>7} {'max':>7}  target")
     for label, argv, target in COMMANDS:
         argv = [a.format(graph=args.graph) for a in argv]
-        times = wall_times(clao + argv, args.runs)
+        times = wall_times(clao + argv, args.runs, env)
         median = statistics.median(times)
         verdict = "met" if median < target else "missed"
         print(f"  {label.format(graph=args.graph):<32} {median:7.3f}s {min(times):6.3f}s "
