@@ -97,7 +97,7 @@ def test_installed_not_the_checkout(plugin_venv):
     venv = str(tmp / "venv")
     assert clao_file.startswith(venv) and example_file.startswith(venv), res.stdout
     assert owner.startswith("plugin 'crease'") and "clao-ao-example 0.1.0" in owner
-    assert ssao_owner == "clao"         # clao's own stages through its installed entry point
+    assert ssao_owner == "clao"         # clao's own stages through the installed index
     assert (Path(example_file).parent / "crease.cl").is_file()     # kernel is package data
 
 
