@@ -8,9 +8,9 @@ model is printed, since a slower CPU takes longer for the same imports.
     python bench/bench_startup.py [--runs 5] [--graph graphs/gtao.yaml]
 
 `clao` is the console script beside this Python when there is one, else `python -m clao`.
-The commands may write bytecode (`__pycache__`) whatever $PYTHONDONTWRITEBYTECODE says, as
-an installed clao has it: without it every run compiles clao's modules again, a cost that
-says nothing about clao's own start-up. `--no-bytecode` times that case.
+The commands may write bytecode (`__pycache__`, and the stage index there) whatever
+$PYTHONDONTWRITEBYTECODE says, so that the warm-up leaves what an installed clao has;
+otherwise a fresh checkout would compile clao's modules on every run.
 """
 from __future__ import annotations
 
@@ -68,19 +68,14 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=5, help="timed runs per command (default 5)")
     ap.add_argument("--graph", default="graphs/gtao.yaml",
                     help="the graph file `clao validate` checks (default graphs/gtao.yaml)")
-    ap.add_argument("--no-bytecode", action="store_true",
-                    help="run the commands with PYTHONDONTWRITEBYTECODE=1")
     args = ap.parse_args()
     if args.runs < 1:
         ap.error("--runs must be at least 1")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    if args.no_bytecode:
-        env["PYTHONDONTWRITEBYTECODE"] = "1"
     clao = clao_command()
     print(f"CPU: {cpu_model()} (family {cpu_family()}); Python {sys.version.split()[0]}; "
           f"command: {' '.join(clao)}")
-    print(f"median of {args.runs} runs after one warm-up, wall time, "
-          f"{'no bytecode written' if args.no_bytecode else 'bytecode cached'}")
+    print(f"median of {args.runs} runs after one warm-up, wall time")
     print(f"  {'command':<32} {'median':>8} {'min':>7} {'max':>7}  target")
     for label, argv, target in COMMANDS:
         argv = [a.format(graph=args.graph) for a in argv]
