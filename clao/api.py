@@ -67,7 +67,7 @@ def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpe
     the scene's `cameras:` list), the size and the outputs."""
     t0 = time.perf_counter()
     graph_spec = graph if isinstance(graph, GraphSpec) else load_graph(graph)
-    params = graph_spec.validated_params(overrides)
+    graph_spec.validated_params(overrides)          # checked before a (slow) scene load
     wh = parse_size(size)
     if isinstance(scene, Scene):
         scene_obj = scene
@@ -85,6 +85,7 @@ def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpe
     if wh:
         scene_obj = dataclasses.replace(scene_obj, width=wh[0], height=wh[1])
     plan = make_plan(graph_spec, outputs, scene_obj.effects)
+    params = graph_spec.validated_params(overrides, scene=scene_obj)
     params = prepare_params(plan, params, overrides)
     width, height = scene_obj.width, scene_obj.height
     for step in plan.steps:

@@ -85,7 +85,7 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
                 geometry_pixels = None
                 for graph in graph_specs:
                     mine = {k: v for k, v in overrides.items() if k.split(".")[0] in graph.nodes}
-                    params = graph.validated_params(mine)
+                    params = graph.validated_params(mine, scene=scene)
                     first = render(scene, graph, device=dev, overrides=mine)   # warm-up
                     samples: dict[str, list] = {}
                     stages: dict[str, tuple] = {}

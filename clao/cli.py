@@ -117,7 +117,7 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     if "ao" not in result.outputs:
         raise UserError(f"graph {graph.name!r} produced no `ao` output to compare",
                         fix="use a graph with an `ao` output")
-    params = graph.validated_params(_overrides(args.set))
+    params = graph.validated_params(_overrides(args.set), scene=scene)
     _, _, radius = ao_radius(graph, params)
     gnode = gbuffer_node(graph)
     w, h = result.report["size"]

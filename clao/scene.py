@@ -149,6 +149,8 @@ class SceneSpec(_Strict):
     objects: list[ObjectSpec] = Field(default_factory=list)
     lights: Optional[list[LightSpec]] = None     # absent: a default light from the camera
     effects: EffectsSpec = EffectsSpec()
+    # the radius of every AO node and the references' max_distance (`--set` still wins)
+    ao_radius: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False)
 
 
 # ---------------------------------------------------------------------------------------
@@ -209,6 +211,8 @@ class Scene:
     load_ms: float = 0.0                        # reading files and computing normals
     framed_from: dict | None = None             # a bare mesh's scene, as a scene file's data
     cameras: list[Camera] = field(default_factory=list)     # a `cameras:` list; else [camera]
+    ao_radius: float | None = None              # the scene's `ao_radius`, where it gives one
+    ao_radius_line: int | None = None           # its YAML line, for error messages
 
     def __post_init__(self):
         if not self.cameras:
@@ -530,7 +534,10 @@ def _load_scene_file(path: Path) -> Scene:
     for i, ospec in enumerate(spec.objects):
         line = line_at(data, ("objects", i))
         objects.append(build_object(ospec, i, path.parent, file, line))
-    return _scene_from_spec(spec, path, objects)
+    scene = _scene_from_spec(spec, path, objects)
+    if "ao_radius" in data:
+        scene.ao_radius_line = line_at(data, ("ao_radius",))
+    return scene
 
 
 def is_mesh_file(path: Path) -> bool:
@@ -623,7 +630,7 @@ def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:
     name = spec.name or (path.stem if path else "scene")
     return Scene(name, str(path) if path else None, camera, spec.image.width, spec.image.height,
                  objects, lights, {"ao": spec.effects.ao, "shading": spec.effects.shading},
-                 cameras=cameras)
+                 cameras=cameras, ao_radius=spec.ao_radius)
 
 
 def scene_from_dict(data: dict, base: Path | str = ".", file: str = "<dict>") -> Scene:

@@ -120,7 +120,7 @@ def run_job(job: Job, reference: Reference) -> dict:
     scene = load_scene_cached(job.scene, job.camera)
     graph = load_graph_cached(job.graph)
     overrides = dict(job.overrides)
-    params = graph.validated_params(overrides)
+    params = graph.validated_params(overrides, scene=scene)
     node, radius_param, radius = ao_radius(graph, params)
     gnode = gbuffer_node(graph)
     dev = get_device(job.device)

@@ -371,7 +371,7 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
                     gnode = gbuffer_node(g)
                     for combo in itertools.product(*(grid[k] for k in keys)):
                         overrides = tuple(zip(keys, combo))
-                        params = g.validated_params(dict(overrides))
+                        params = g.validated_params(dict(overrides), scene=seen)
                         _, _, radius = ao_radius(g, params)
                         gparams = tuple(sorted(params[gnode].model_dump().items()))
                         req = ReferenceRequest(source, cam, tuple(wh), g.nodes[gnode].stage,

@@ -252,12 +252,13 @@ class Evaluator:
         from ..api import render
         from .metrics import compare
         from .reference import ao_radius, gbuffer_node
-        params = self.graph.validated_params(overrides)
-        _, _, radius = ao_radius(self.graph, params)
         gnode = gbuffer_node(self.graph)
         runs = runs or self.runs
         per_view = []
         for i, scene in enumerate(views):
+            # each scene's own ao_radius (if it gives one) sets what is estimated
+            _, _, radius = ao_radius(self.graph, self.graph.validated_params(overrides,
+                                                                             scene=scene))
             ref = self.reference(first_view + i, scene, radius)
             kwargs = dict(device=self.device, size=self.size, overrides=overrides,
                           outputs=["ao"], seed=self.seed)

@@ -14,6 +14,7 @@ from ..errors import FILE_FORMATS, GraphError
 from ..resources import packaged_names, resolve_named
 from ..schema import validate
 from ..stages import get_stage, has_stage, stage_names
+from ..stages.base import ROLE_AO_RADIUS, params_with_role
 from ..yamlio import LDict, check_keys, did_you_mean, load_file, load_text
 
 GRAPH_KEYS = ("name", "description", "nodes", "outputs", "tune")
@@ -46,10 +47,21 @@ class GraphSpec:
     tune: dict[str, list] = field(default_factory=dict)     # `clao tune` narrowing
     tune_lines: dict[str, int | None] = field(default_factory=dict)
 
-    def validated_params(self, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Each node's pydantic Params, with `node.param` overrides applied and checked."""
+    def validated_params(self, overrides: dict[str, Any] | None = None,
+                         scene=None) -> dict[str, Any]:
+        """Each node's pydantic Params, checked. The one place where a parameter's value is
+        chosen: `node.param` overrides (`--set`, a sweep or tune grid) > the `ao_radius` of
+        `scene` (a `Scene`, for every parameter of role `ao_radius`) > the graph's YAML >
+        the stage's default."""
         overrides = dict(overrides or {})
         per_node: dict[str, dict] = {n: dict(spec.params) for n, spec in self.nodes.items()}
+        from_scene = set()
+        radius = getattr(scene, "ao_radius", None)
+        if radius is not None:
+            for name, spec in self.nodes.items():
+                for param in params_with_role(spec.stage_cls.Params, ROLE_AO_RADIUS):
+                    per_node[name][param] = radius
+                    from_scene.add(f"{name}.{param}")
         for key, value in overrides.items():
             if "." not in key:
                 raise GraphError(f"--set {key}: expected NODE.PARAM=VALUE", file=self.file,
@@ -77,6 +89,11 @@ class GraphSpec:
                 key = exc.loc[0] if getattr(exc, "loc", ()) else None
                 if f"{name}.{key}" in overrides:
                     exc.file, exc.line = f"--set {name}.{key}", None
+                elif f"{name}.{key}" in from_scene:
+                    exc.file, exc.line = scene.path or scene.name, scene.ao_radius_line
+                    exc.message = (f"ao_radius {radius!r} is not valid for node {name!r} "
+                                   f"({spec.stage}): {exc.message}")
+                    exc.fix = f"change the scene's ao_radius, or --set {name}.{key}=VALUE"
                 else:
                     exc.line = spec.param_lines.get(key, spec.line)
                 raise
