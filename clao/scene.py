@@ -79,13 +79,17 @@ class TransformSpec(_Strict):
         return s
 
 
+DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
+
+
 class MaterialSpec(_Strict):
-    albedo: Vec3 = (0.8, 0.8, 0.8)
+    # linear RGB, or "mesh": the mesh file's own colours (materials, texture, vertex colours)
+    albedo: Union[Vec3, Literal["mesh"]] = DEFAULT_ALBEDO
 
     @field_validator("albedo")
     @classmethod
     def _albedo(cls, a):
-        if any(not (0.0 <= v <= 1.0) for v in a):
+        if a != "mesh" and any(not (0.0 <= v <= 1.0) for v in a):
             raise ValueError("albedo components must lie in [0, 1]")
         return a
 
@@ -195,6 +199,7 @@ class SceneObject:
     vertex_normals: np.ndarray  # (V, 3) world space, unit
     albedo: np.ndarray          # (3,)
     smooth: bool
+    face_albedo: np.ndarray | None = None   # (F, 3) linear RGB from the mesh's own colours
 
 
 @dataclass
@@ -300,8 +305,12 @@ class Scene:
             out.append(not outside)
         return out
 
-    def albedos(self) -> np.ndarray:
-        return np.array([o.albedo for o in self.objects], np.float32).reshape(-1, 3)
+    def triangle_albedos(self) -> np.ndarray:
+        """Linear RGB albedo of each triangle, (F, 3) float32 in object order: the object's
+        face colours where it takes them from its mesh, else its one albedo."""
+        out = [o.face_albedo if o.face_albedo is not None else
+               np.broadcast_to(o.albedo, (len(o.faces), 3)) for o in self.objects]
+        return np.concatenate(out or [np.zeros((0, 3))]).astype(np.float32)
 
 
 # ---------------------------------------------------------------------------------------
@@ -359,7 +368,73 @@ def _primitive(spec: ObjectSpec):
     return m, False
 
 
-def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
+@dataclass
+class LoadedMesh:
+    mesh: object                        # one trimesh.Trimesh, every part of the file joined
+    has_normals: bool                   # the file gives vertex normals
+    face_albedo: np.ndarray | None      # (F, 3) linear RGB, None: the file has no colours
+
+
+def srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] → linear."""
+    c = np.asarray(encoded, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _is_stand_in(material) -> bool:
+    """Whether `material` is trimesh's placeholder for a file with texture coordinates but
+    no material (a 2x2 grey image, the default colour): not the mesh's own colour."""
+    from trimesh.visual.material import SimpleMaterial, empty_material
+    if not isinstance(material, SimpleMaterial) or material.image is None:
+        return False
+    blank = empty_material()
+    return (np.array_equal(np.asarray(material.image), np.asarray(blank.image))
+            and np.array_equal(material.diffuse, blank.diffuse))
+
+
+def part_albedo(part) -> np.ndarray | None:
+    """Linear RGB per face of one trimesh from its own colours, or None if it has none.
+
+    A material's colour (OBJ `Kd`, glTF `baseColorFactor`) is taken as linear, as
+    renderers read it; 8-bit texels and vertex colours are display values, so they are
+    sRGB-decoded. A texture or vertex colours are sampled at the vertices and averaged per
+    face (the G-buffer's albedo is per triangle)."""
+    visual = part.visual
+    faces = np.asarray(part.faces)
+    if visual.kind == "texture":
+        material = visual.material
+        if material is None or _is_stand_in(material):
+            return None
+        texture = getattr(material, "image", None) or getattr(material, "baseColorTexture",
+                                                              None)
+        if texture is not None and visual.uv is not None:
+            corners = srgb_decode(np.asarray(visual.to_color().vertex_colors)[:, :3] / 255.0)
+            return corners[faces].mean(axis=1)
+        rgb = np.asarray(material.main_color, np.float64)[:3] / 255.0
+        return np.broadcast_to(rgb, (len(faces), 3))
+    if visual.kind == "vertex":
+        corners = srgb_decode(np.asarray(visual.vertex_colors)[:, :3] / 255.0)
+        return corners[faces].mean(axis=1)
+    if visual.kind == "face":
+        return srgb_decode(np.asarray(visual.face_colors)[:, :3] / 255.0)
+    return None
+
+
+def _join_parts(parts) -> tuple[object, np.ndarray | None]:
+    """The parts of a loaded file as one mesh (what trimesh's `force="mesh"` gives) and
+    their faces' albedo in the same order (the default grey for parts without colours)."""
+    import trimesh
+    albedos = [part_albedo(p) for p in parts]
+    mesh = parts[0] if len(parts) == 1 else trimesh.util.concatenate(parts)
+    if all(a is None for a in albedos):
+        return mesh, None
+    face_albedo = np.concatenate([a if a is not None else
+                                  np.broadcast_to(DEFAULT_ALBEDO, (len(p.faces), 3))
+                                  for p, a in zip(parts, albedos)]).astype(np.float32)
+    return mesh, np.clip(face_albedo, 0.0, 1.0)
+
+
+def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None) -> LoadedMesh:
     import trimesh
     path = (base / spec.mesh).resolve() if not Path(spec.mesh).is_absolute() else Path(spec.mesh)
     if not path.is_file():
@@ -370,7 +445,10 @@ def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
         check_obj_vertices(path, file, line)
     try:
         with progress.task(f"loading {path.name}"):
-            mesh = trimesh.load(str(path), force="mesh")
+            # as a scene: an OBJ with several materials is a part per material
+            parts = [g for g in trimesh.load_scene(str(path)).dump()
+                     if isinstance(g, trimesh.Trimesh) and len(g.faces)]
+            mesh, face_albedo = _join_parts(parts) if parts else (None, None)
     except ModuleNotFoundError as exc:
         if exc.name in ("charset_normalizer", "chardet"):  # trimesh's encoding guesser
             raise SceneError(f"cannot load mesh {path}: it is not UTF-8 text (reading it "
@@ -385,12 +463,12 @@ def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
             check_obj_faces(path, file, line)
         raise SceneError(f"cannot load mesh {path}: {exc}", file=file, line=line,
                          fix="give a mesh trimesh reads (OBJ, PLY, STL, GLB, OFF, ...)") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+    if mesh is None:
         if is_obj:
             check_obj_faces(path, file, line)
         raise SceneError(f"mesh {path} has no triangles", file=file, line=line,
                          fix="check the file holds faces, not only points or lines")
-    return mesh, _file_has_normals(path)
+    return LoadedMesh(mesh, _file_has_normals(path), face_albedo)
 
 
 def _obj_error(path: Path, line_no: int, what: str, file, line) -> SceneError:
@@ -467,10 +545,23 @@ def check_obj_faces(path: Path, file=None, line=None) -> None:
 
 def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int | None,
                  loaded=None):
+    face_albedo = None
     if spec.mesh is not None:
-        mesh, has_normals = loaded or _load_mesh(spec, base, file, line)
+        loaded = loaded or _load_mesh(spec, base, file, line)
+        mesh, has_normals = loaded.mesh, loaded.has_normals
         name = spec.name or Path(spec.mesh).stem
+        if spec.material.albedo == "mesh":
+            if loaded.face_albedo is None:
+                raise SceneError(f"object {name!r}: albedo: mesh, but {spec.mesh} has no "
+                                 "materials, texture or vertex colours", file=file, line=line,
+                                 fix="give albedo: [r, g, b], or put the mesh's .mtl file "
+                                     "beside it")
+            face_albedo = loaded.face_albedo
     else:
+        if spec.material.albedo == "mesh":
+            raise SceneError(f"a {spec.primitive} primitive has no mesh colours for "
+                             "albedo: mesh", file=file, line=line,
+                             fix="give albedo: [r, g, b]")
         mesh, has_normals = _primitive(spec)
         name = spec.name or f"{spec.primitive}{index}"
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
@@ -494,7 +585,8 @@ def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int 
     normals = normals @ normal_m.T
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
-    return SceneObject(name, vertices, faces, normals, np.array(spec.material.albedo), smooth)
+    albedo = np.array(DEFAULT_ALBEDO if face_albedo is not None else spec.material.albedo)
+    return SceneObject(name, vertices, faces, normals, albedo, smooth, face_albedo)
 
 
 SCENE_SUFFIXES = (".yaml", ".yml")
@@ -593,13 +685,13 @@ def framed_mesh_scene(path: Path) -> Scene:
     path = path.resolve()
     image = ImageSpec()
     spec_mesh = ObjectSpec(mesh=str(path))
-    mesh, has_normals = _load_mesh(spec_mesh, path.parent, str(path), None)
-    data = framing_for(np.asarray(mesh.vertices, np.float64), image.width, image.height)
+    loaded = _load_mesh(spec_mesh, path.parent, str(path), None)
+    data = framing_for(np.asarray(loaded.mesh.vertices, np.float64), image.width, image.height)
     data = {"name": path.stem, "description": f"{path.name}, framed automatically", **data}
     data["objects"].insert(0, {"mesh": str(path)})
     spec = validate(SceneSpec, data, file=str(path), what="the scene", error_cls=SceneError)
     objects = [build_object(spec.objects[0], 0, path.parent, str(path), None,
-                            loaded=(mesh, has_normals)),
+                            loaded=loaded),
                build_object(spec.objects[1], 1, path.parent, str(path), None)]
     scene = _scene_from_spec(spec, path, objects)
     scene.framed_from = data

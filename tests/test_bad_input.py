@@ -413,7 +413,7 @@ def test_mesh_format_needing_a_missing_package_is_the_environment(tmp_path, caps
     def needs_lxml(*a, **k):
         raise ModuleNotFoundError("No module named 'lxml'", name="lxml")
 
-    monkeypatch.setattr(trimesh, "load", needs_lxml)
+    monkeypatch.setattr(trimesh, "load_scene", needs_lxml)     # what clao's loader calls
     (tmp_path / "m.dae").write_text("<COLLADA/>")
     (tmp_path / "s.yaml").write_text("objects:\n  - mesh: m.dae\n")
     code, _, err = _run(["render", str(tmp_path / "s.yaml"), "--out", str(tmp_path / "o")],

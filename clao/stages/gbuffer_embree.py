@@ -54,8 +54,7 @@ class SceneGeometry:
         self.normal_du = np.ascontiguousarray(cn[:, 1] - cn[:, 0], np.float32)
         self.normal_dv = np.ascontiguousarray(cn[:, 2] - cn[:, 0], np.float32)
         self.face_normals_view = ng.astype(np.float32)
-        self.triangle_albedo = scene.albedos()[scene.triangle_object()] if len(tris) else \
-            np.zeros((0, 3), np.float32)
+        self.triangle_albedo = np.ascontiguousarray(scene.triangle_albedos(), np.float32)
 
 
 def scene_geometry(scene) -> SceneGeometry:
