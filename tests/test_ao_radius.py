@@ -83,6 +83,30 @@ class TestPrecedence:
         scene = load_scene(_scene(tmp_path, "ao_radius: 0.25\n"))
         assert graph.validated_params(scene=scene)["ssao"].radius == 0.25
 
+    def test_lengths_keep_their_proportion_to_the_radius(self, tmp_path):
+        """SSAO's bias 0.025 at radius 0.5 would hide every occluder at radius 0.0125 (a
+        15 cm scan): the scene's radius scales the graph's world-space lengths with it."""
+        scene = load_scene(_scene(tmp_path, "ao_radius: 0.05\n"))
+        p = load_graph("ssao").validated_params(scene=scene)
+        assert p["ssao"].radius == 0.05 and p["ssao"].bias == pytest.approx(0.0025)
+        p = load_graph("sao").validated_params(scene=scene)
+        own = load_graph("sao").validated_params()
+        k = 0.05 / own["sao"].radius
+        for node in ("blur_x", "blur_y"):
+            assert p[node].depth_tolerance == pytest.approx(own[node].depth_tolerance * k)
+        # `--set` still wins, and what is not a world-space length is untouched
+        p = load_graph("ssao").validated_params({"ssao.bias": 0.01}, scene=scene)
+        assert p["ssao"].bias == 0.01
+        assert p["blur_x"].depth_threshold == load_graph("ssao").validated_params()[
+            "blur_x"].depth_threshold
+
+    def test_no_scaling_without_an_ao_output(self, tmp_path):
+        graph = graph_from_text(THREE_AO.replace("outputs: {ao: gtao.ao,", "outputs: {"),
+                                "three.yaml")
+        scene = load_scene(_scene(tmp_path, "ao_radius: 0.05\n"))
+        p = graph.validated_params(scene=scene)
+        assert p["ssao"].radius == 0.05 and p["ssao"].bias == 0.025
+
     def test_a_stage_that_rejects_it_names_the_scene_line(self, tmp_path, monkeypatch):
         """A stage (another package's) whose radius has an upper bound: the error is the
         scene's, at its ao_radius line."""

@@ -4,6 +4,7 @@ Nothing here touches a device: an invalid graph fails before any work starts.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from ..errors import FILE_FORMATS, GraphError
 from ..resources import packaged_names, resolve_named
 from ..schema import validate
 from ..stages import get_stage, has_stage, stage_names
-from ..stages.base import ROLE_AO_RADIUS, params_with_role
+from ..stages.base import ROLE_AO_RADIUS, ROLE_LENGTH, param_roles
 from ..yamlio import LDict, check_keys, did_you_mean, load_file, load_text
 
 GRAPH_KEYS = ("name", "description", "nodes", "outputs", "tune")
@@ -51,16 +52,28 @@ class GraphSpec:
                          scene=None) -> dict[str, Any]:
         """Each node's pydantic Params, checked. The one place where a parameter's value is
         chosen: `node.param` overrides (`--set`, a sweep or tune grid) > the `ao_radius` of
-        `scene` (a `Scene`, for every parameter of role `ao_radius`) > the graph's YAML >
-        the stage's default."""
+        `scene` (a `Scene`) > the graph's YAML > the stage's default.
+
+        The scene's `ao_radius` is every parameter of role `ao_radius`; the parameters of
+        role `length` (a bias, a thickness, a depth tolerance) keep their proportion to the
+        graph's own AO radius, so that a technique tuned at one scale works at another."""
         overrides = dict(overrides or {})
         per_node: dict[str, dict] = {n: dict(spec.params) for n, spec in self.nodes.items()}
         from_scene = set()
         radius = getattr(scene, "ao_radius", None)
         if radius is not None:
+            scale = self._scale_for(radius)
             for name, spec in self.nodes.items():
-                for param in params_with_role(spec.stage_cls.Params, ROLE_AO_RADIUS):
-                    per_node[name][param] = radius
+                fields = spec.stage_cls.Params.model_fields
+                for param, role in param_roles(spec.stage_cls.Params).items():
+                    value = per_node[name].get(param, fields[param].default)
+                    if role == ROLE_AO_RADIUS:
+                        per_node[name][param] = radius
+                    elif role == ROLE_LENGTH and scale != 1.0 and \
+                            isinstance(value, (int, float)) and not isinstance(value, bool):
+                        per_node[name][param] = value * scale
+                    else:
+                        continue
                     from_scene.add(f"{name}.{param}")
         for key, value in overrides.items():
             if "." not in key:
@@ -91,13 +104,23 @@ class GraphSpec:
                     exc.file, exc.line = f"--set {name}.{key}", None
                 elif f"{name}.{key}" in from_scene:
                     exc.file, exc.line = scene.path or scene.name, scene.ao_radius_line
-                    exc.message = (f"ao_radius {radius!r} is not valid for node {name!r} "
-                                   f"({spec.stage}): {exc.message}")
+                    exc.message = (f"ao_radius {radius!r} (which sets {name}.{key}) is not "
+                                   f"valid for node {name!r} ({spec.stage}): {exc.message}")
                     exc.fix = f"change the scene's ao_radius, or --set {name}.{key}=VALUE"
                 else:
                     exc.line = spec.param_lines.get(key, spec.line)
                 raise
         return out
+
+    def _scale_for(self, radius: float) -> float:
+        """The factor by which a scene's `ao_radius` scales the graph's other world-space
+        lengths: against the AO radius the graph gives its `ao` output (1 without one)."""
+        from ..evidence.reference import ao_radius
+        try:
+            _, _, own = ao_radius(self, self.validated_params())
+        except GraphError:
+            return 1.0
+        return radius / own if 0.0 < own < math.inf else 1.0
 
     def resolve_output(self, name: str) -> tuple[str, str]:
         """A graph output name or a `node.port`, as (node, port)."""
