@@ -638,61 +638,171 @@ def is_mesh_file(path: Path) -> bool:
     return path.suffix.lower().lstrip(".") in trimesh.available_formats()
 
 
-# A bare mesh's framing: seen from the front-right and above (azimuth 35°, elevation 25°,
-# a three-quarter view), the bounding sphere filling FILL of the narrower field of view.
+# A bare mesh's framing. An object is seen from the front-right and above (azimuth 35°,
+# elevation 25°, a three-quarter view), its bounding sphere filling FILL of the narrower
+# field of view, on a ground plane. An interior (a mesh that encloses the vertical line
+# through its bounding box's centre) is seen from inside, with no ground plane.
 FRAME_AZIMUTH_DEG = 35.0
 FRAME_ELEVATION_DEG = 25.0
 FRAME_FOV_Y = 40.0
 FRAME_FILL = 0.8
+# the AO radius of a bare mesh: a few per cent of its bounding-box diagonal, so that AO
+# shows in creases and contacts at any scale without swallowing the shape
+AO_RADIUS_FRACTION = 0.05
+# Interior test: rays in ENCLOSURE_RAYS directions from a point; the point is enclosed when
+# at least ENCLOSED_SHARE of them first hit a surface facing it. A closed room scores 1, a
+# room missing one wall (the Cornell box) 5/6, Sponza, open to the sky, 0.93; from inside a
+# solid object every first hit is a back face (0), and from open air beside an object's
+# parts at most about half the directions meet a face looking back.
+ENCLOSURE_RAYS = 1024
+ENCLOSED_SHARE = 0.75
+# Eye heights tried, as fractions of the vertical extent: a bit below the middle first,
+# then further out; the first enclosed one is where the camera stands (never in a solid).
+EYE_HEIGHTS = (0.4, 0.5, 0.3, 0.6, 0.2, 0.7)
+INTERIOR_FOV_Y = 75.0
+# the camera backs away from the eye, against the view, by this share of the free distance
+# behind it (through an open side, to the bounding box), to see more of the room
+INTERIOR_BACK_OFF = 0.8
 
 
-def framing_for(vertices: np.ndarray, width: int, height: int) -> dict:
-    """The scene dict (without the mesh) that frames `vertices` (world space): camera
-    fitted to their bounding sphere, a ground plane under them, one light."""
-    lo, hi = vertices.min(0), vertices.max(0)
+def _sphere_directions(n: int) -> np.ndarray:
+    """n unit vectors spread evenly over the sphere (a Fibonacci lattice), float32."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = math.pi * (1.0 + math.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), z, r * np.sin(phi)], axis=1).astype(np.float32)
+
+
+class _FirstHits:
+    """First hits of rays against a mesh's triangles (Embree), for framing it."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        from embreex import mesh_construction, rtcore_scene
+        tris = np.ascontiguousarray(vertices[faces], np.float32)
+        self.normals = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        self.scene = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(self.scene, tris)
+
+    def cast(self, origin, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance, facing) per direction: distance inf on a miss; facing True where the
+        surface hit faces the origin."""
+        d = np.ascontiguousarray(directions, np.float32)
+        o = np.ascontiguousarray(np.broadcast_to(np.float32(origin), d.shape))
+        hits = self.scene.run(o, d, query="INTERSECT", output=1)
+        prim = hits["primID"]
+        hit = prim >= 0
+        t = np.where(hit, hits["tfar"], np.inf)
+        facing = np.zeros(len(d), bool)
+        facing[hit] = np.einsum("ij,ij->i", self.normals[prim[hit]], d[hit]) < 0
+        return t, facing
+
+    def enclosure(self, point) -> float:
+        """The share of directions from `point` whose first hit faces it."""
+        return float(self.cast(point, _sphere_directions(ENCLOSURE_RAYS))[1].mean())
+
+
+def _round(v):
+    return [float(f"{x:.6g}") for x in v]
+
+
+def interior_eye(hits: _FirstHits, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+    """The first of the eye points above the bounding box's centre (at EYE_HEIGHTS) that
+    the mesh encloses, or None: the mesh is an object, not an interior."""
     centre = (lo + hi) / 2.0
-    radius = float(max(np.linalg.norm(vertices - centre, axis=1).max(), 1e-6))
-    half = math.radians(FRAME_FOV_Y) / 2.0
-    half_narrow = min(half, math.atan(math.tan(half) * width / height))
-    distance = radius / (math.sin(half_narrow) * FRAME_FILL)
-    az, el = math.radians(FRAME_AZIMUTH_DEG), math.radians(FRAME_ELEVATION_DEG)
-    direction = np.array([math.sin(az) * math.cos(el), math.sin(el),
-                          math.cos(az) * math.cos(el)])
-    position = centre + distance * direction
+    for f in EYE_HEIGHTS:
+        eye = np.array([centre[0], lo[1] + f * (hi[1] - lo[1]), centre[2]])
+        if hits.enclosure(eye) >= ENCLOSED_SHARE:
+            return eye
+    return None
 
-    def r(v):
-        return [float(f"{x:.6g}") for x in v]
 
-    ground = float(f"{100.0 * radius:.3g}")      # reaches near the horizon
+def interior_camera(hits: _FirstHits, eye: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """(position, view direction) inside: looking horizontally along the longest horizontal
+    extent, or, where the room has an open side, in through it (the Cornell box's missing
+    front wall); backed away from `eye` against the view by INTERIOR_BACK_OFF of the free
+    distance behind it, and never out of the bounding box."""
+    axes = sorted((0, 2), key=lambda a: -(hi[a] - lo[a]))          # longest first
+    dirs = np.array([s * np.eye(3)[a] for a in axes for s in (-1.0, 1.0)], np.float32)
+    free, _ = hits.cast(eye, dirs)
+    view = dirs[0]                      # along the longest extent, towards -axis
+    for k in range(4):                  # an open side behind, a wall ahead: look in
+        if np.isinf(free[k ^ 1]) and np.isfinite(free[k]):
+            view = dirs[k]
+            break
+    back = -view
+    a = int(np.flatnonzero(back)[0])
+    to_box = (hi[a] - eye[a]) if back[a] > 0 else (eye[a] - lo[a])
+    free_behind = float(hits.cast(eye, back[None])[0][0])
+    behind = min(INTERIOR_BACK_OFF * free_behind, float(to_box))
+    return eye - behind * view.astype(np.float64), view.astype(np.float64)
+
+
+def framing_for(vertices: np.ndarray, faces: np.ndarray, width: int, height: int) -> dict:
+    """The scene dict (without the mesh) that frames the mesh (world space): an interior
+    seen from inside, an object from outside on a ground plane; lights; an AO radius
+    AO_RADIUS_FRACTION of its bounding-box diagonal."""
+    lo, hi = vertices.min(0), vertices.max(0)
+    diagonal = float(max(np.linalg.norm(hi - lo), 1e-6))
+    hits = _FirstHits(vertices, faces)
+    eye = interior_eye(hits, lo, hi)
+    objects = []
+    if eye is not None:
+        position, view = interior_camera(hits, eye, lo, hi)
+        camera = {"position": _round(position), "look_at": _round(position + view),
+                  "up": [0, 1, 0], "fov_y": INTERIOR_FOV_Y,
+                  "near": float(f"{diagonal * 1e-4:.3g}"),
+                  "far": float(f"{diagonal * 2:.3g}")}
+    else:
+        centre = (lo + hi) / 2.0
+        radius = float(max(np.linalg.norm(vertices - centre, axis=1).max(), 1e-6))
+        half = math.radians(FRAME_FOV_Y) / 2.0
+        half_narrow = min(half, math.atan(math.tan(half) * width / height))
+        distance = radius / (math.sin(half_narrow) * FRAME_FILL)
+        az, el = math.radians(FRAME_AZIMUTH_DEG), math.radians(FRAME_ELEVATION_DEG)
+        direction = np.array([math.sin(az) * math.cos(el), math.sin(el),
+                              math.cos(az) * math.cos(el)])
+        position = centre + distance * direction
+        ground = float(f"{100.0 * radius:.3g}")      # reaches near the horizon
+        camera = {"position": _round(position), "look_at": _round(centre), "up": [0, 1, 0],
+                  "fov_y": FRAME_FOV_Y, "near": float(f"{distance * 1e-3:.6g}"),
+                  "far": float(f"{(distance + ground) * 2:.6g}")}
+        objects.append({"primitive": "plane", "name": "ground", "size": [ground, ground],
+                        "transform": {"translate": _round([centre[0], lo[1], centre[2]])},
+                        "material": {"albedo": [0.6, 0.6, 0.6]}})
     return {
-        "camera": {"position": r(position), "look_at": r(centre), "up": [0, 1, 0],
-                   "fov_y": FRAME_FOV_Y, "near": float(f"{distance * 1e-3:.6g}"),
-                   "far": float(f"{(distance + ground) * 2:.6g}")},
+        "camera": camera,
         "image": {"width": width, "height": height},
-        "objects": [{"primitive": "plane", "name": "ground", "size": [ground, ground],
-                     "transform": {"translate": r([centre[0], lo[1], centre[2]])},
-                     "material": {"albedo": [0.6, 0.6, 0.6]}}],
+        "objects": objects,
         # the demo's balance: a key light from above and to one side, a weak camera fill
         "lights": [{"type": "directional", "direction": [-0.4, -1.0, -0.3], "intensity": 0.55},
-                   {"type": "point", "position": r(position), "intensity": 0.2}],
+                   {"type": "point", "position": camera["position"], "intensity": 0.2}],
         "effects": {"ao": True, "shading": True},
+        "ao_radius": float(f"{AO_RADIUS_FRACTION * diagonal:.3g}"),
     }
 
 
 def framed_mesh_scene(path: Path) -> Scene:
-    """A scene for a bare mesh file: the mesh on a ground plane, framed by `framing_for`,
-    lit by a default light. `framed_scene_yaml` gives the scene file that says the same."""
+    """A scene for a bare mesh file, framed by `framing_for` and lit by a default light,
+    its albedo the mesh's own colours where it has them. `framed_scene_yaml` gives the
+    scene file that says the same."""
     path = path.resolve()
     image = ImageSpec()
     spec_mesh = ObjectSpec(mesh=str(path))
     loaded = _load_mesh(spec_mesh, path.parent, str(path), None)
-    data = framing_for(np.asarray(loaded.mesh.vertices, np.float64), image.width, image.height)
-    data = {"name": path.stem, "description": f"{path.name}, framed automatically", **data}
-    data["objects"].insert(0, {"mesh": str(path)})
+    data = framing_for(np.asarray(loaded.mesh.vertices, np.float64),
+                       np.asarray(loaded.mesh.faces), image.width, image.height)
+    interior = not data["objects"]
+    data = {"name": path.stem, "description": f"{path.name}, framed automatically"
+            + (" (an interior, seen from inside)" if interior else ""), **data}
+    mesh_object = {"mesh": str(path)}
+    if loaded.face_albedo is not None:
+        mesh_object["material"] = {"albedo": "mesh"}
+    data["objects"].insert(0, mesh_object)
     spec = validate(SceneSpec, data, file=str(path), what="the scene", error_cls=SceneError)
-    objects = [build_object(spec.objects[0], 0, path.parent, str(path), None,
-                            loaded=loaded),
-               build_object(spec.objects[1], 1, path.parent, str(path), None)]
+    objects = [build_object(spec.objects[0], 0, path.parent, str(path), None, loaded=loaded)]
+    objects += [build_object(o, i, path.parent, str(path), None)
+                for i, o in enumerate(spec.objects[1:], start=1)]
     scene = _scene_from_spec(spec, path, objects)
     scene.framed_from = data
     return scene
@@ -706,7 +816,10 @@ def framed_scene_yaml(scene: Scene) -> str | None:
     data = dict(scene.framed_from, image={"width": scene.width, "height": scene.height})
     return (f"# made by clao for the bare mesh {Path(scene.path).name}; edit it and render it "
             "with `clao render scene.yaml`\n"
+            f"# ao_radius: {AO_RADIUS_FRACTION:.0%} of the mesh's bounding-box diagonal\n"
             + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+
+
 def _camera(c: CameraSpec) -> Camera:
     return Camera(np.array(c.position, float), np.array(c.look_at, float),
                   np.array(c.up, float), c.fov_y, c.near, c.far)
