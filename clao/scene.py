@@ -776,7 +776,7 @@ def framing_for(vertices: np.ndarray, faces: np.ndarray, width: int, height: int
         "objects": objects,
         # the demo's balance: a key light from above and to one side, a weak camera fill
         "lights": [{"type": "directional", "direction": [-0.4, -1.0, -0.3], "intensity": 0.55},
-                   {"type": "point", "position": camera["position"], "intensity": 0.2}],
+                   {"type": "point", "position": list(camera["position"]), "intensity": 0.2}],
         "effects": {"ao": True, "shading": True},
         "ao_radius": float(f"{AO_RADIUS_FRACTION * diagonal:.3g}"),
     }

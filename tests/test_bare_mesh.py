@@ -212,3 +212,4 @@ def test_written_scene_says_how_its_radius_was_chosen(tmp_path):
     assert r.outputs["ao"].shape == (8, 16)
     text = (tmp_path / "o" / "scene.yaml").read_text()
     assert "ao_radius: 5% of the mesh's bounding-box diagonal" in text
+    assert "&id" not in text                  # plain YAML, no anchors for a user to untangle
