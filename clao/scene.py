@@ -405,8 +405,9 @@ def part_albedo(part) -> np.ndarray | None:
         material = visual.material
         if material is None or _is_stand_in(material):
             return None
-        texture = getattr(material, "image", None) or getattr(material, "baseColorTexture",
-                                                              None)
+        texture = getattr(material, "image", None)              # OBJ's map_Kd
+        if texture is None:
+            texture = getattr(material, "baseColorTexture", None)   # glTF's
         if texture is not None and visual.uv is not None:
             corners = srgb_decode(np.asarray(visual.to_color().vertex_colors)[:, :3] / 255.0)
             return corners[faces].mean(axis=1)

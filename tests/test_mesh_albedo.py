@@ -104,6 +104,17 @@ class TestMaterials:
         left, right = _halves(*_albedo_image(load_scene(path)))
         np.testing.assert_allclose([left, right], 0.3, atol=1e-6)
 
+    def test_gltf_base_colour_is_linear(self, tmp_path):
+        import trimesh
+        from trimesh.visual import TextureVisuals
+        from trimesh.visual.material import PBRMaterial
+        m = trimesh.creation.box()
+        m.visual = TextureVisuals(material=PBRMaterial(baseColorFactor=[0.2, 0.4, 0.6, 1.0]))
+        m.export(tmp_path / "box.glb")
+        obj = load_scene(_scene_yaml(tmp_path, tmp_path / "box.glb")).objects[0]
+        np.testing.assert_allclose(obj.face_albedo, np.broadcast_to([0.2, 0.4, 0.6],
+                                                                    (12, 3)), atol=1 / 255)
+
     def test_texture_is_srgb_decoded(self, tmp_path):
         import imageio.v3 as iio
         texels = np.array([[[200, 40, 20], [30, 180, 90]]], np.uint8)     # left | right
