@@ -136,7 +136,7 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> li
             geometry_pixels = None
             for graph in graph_specs:
                 mine = {k: v for k, v in overrides.items() if k.split(".")[0] in graph.nodes}
-                params = graph.validated_params(mine)
+                params = graph.validated_params(mine, scene=scene)
                 first = render(scene, graph, device=dev, overrides=mine)   # warm-up
                 samples: dict[str, list] = {}
                 stages: dict[str, tuple] = {}

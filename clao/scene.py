@@ -79,13 +79,17 @@ class TransformSpec(_Strict):
         return s
 
 
+DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
+
+
 class MaterialSpec(_Strict):
-    albedo: Vec3 = (0.8, 0.8, 0.8)
+    # linear RGB, or "mesh": the mesh file's own colours (materials, texture, vertex colours)
+    albedo: Union[Vec3, Literal["mesh"]] = DEFAULT_ALBEDO
 
     @field_validator("albedo")
     @classmethod
     def _albedo(cls, a):
-        if any(not (0.0 <= v <= 1.0) for v in a):
+        if a != "mesh" and any(not (0.0 <= v <= 1.0) for v in a):
             raise ValueError("albedo components must lie in [0, 1]")
         return a
 
@@ -149,6 +153,8 @@ class SceneSpec(_Strict):
     objects: list[ObjectSpec] = Field(default_factory=list)
     lights: Optional[list[LightSpec]] = None     # absent: a default light from the camera
     effects: EffectsSpec = EffectsSpec()
+    # the radius of every AO node and the references' max_distance (`--set` still wins)
+    ao_radius: Optional[float] = Field(None, gt=0.0, allow_inf_nan=False)
 
 
 # ---------------------------------------------------------------------------------------
@@ -193,6 +199,7 @@ class SceneObject:
     vertex_normals: np.ndarray  # (V, 3) world space, unit
     albedo: np.ndarray          # (3,)
     smooth: bool
+    face_albedo: np.ndarray | None = None   # (F, 3) linear RGB from the mesh's own colours
 
 
 @dataclass
@@ -209,6 +216,8 @@ class Scene:
     load_ms: float = 0.0                        # reading files and computing normals
     framed_from: dict | None = None             # a bare mesh's scene, as a scene file's data
     cameras: list[Camera] = field(default_factory=list)     # a `cameras:` list; else [camera]
+    ao_radius: float | None = None              # the scene's `ao_radius`, where it gives one
+    ao_radius_line: int | None = None           # its YAML line, for error messages
 
     def __post_init__(self):
         if not self.cameras:
@@ -296,8 +305,12 @@ class Scene:
             out.append(not outside)
         return out
 
-    def albedos(self) -> np.ndarray:
-        return np.array([o.albedo for o in self.objects], np.float32).reshape(-1, 3)
+    def triangle_albedos(self) -> np.ndarray:
+        """Linear RGB albedo of each triangle, (F, 3) float32 in object order: the object's
+        face colours where it takes them from its mesh, else its one albedo."""
+        out = [o.face_albedo if o.face_albedo is not None else
+               np.broadcast_to(o.albedo, (len(o.faces), 3)) for o in self.objects]
+        return np.concatenate(out or [np.zeros((0, 3))]).astype(np.float32)
 
 
 # ---------------------------------------------------------------------------------------
@@ -355,7 +368,74 @@ def _primitive(spec: ObjectSpec):
     return m, False
 
 
-def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
+@dataclass
+class LoadedMesh:
+    mesh: object                        # one trimesh.Trimesh, every part of the file joined
+    has_normals: bool                   # the file gives vertex normals
+    face_albedo: np.ndarray | None      # (F, 3) linear RGB, None: the file has no colours
+
+
+def srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] → linear."""
+    c = np.asarray(encoded, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _is_stand_in(material) -> bool:
+    """Whether `material` is trimesh's placeholder for a file with texture coordinates but
+    no material (a 2x2 grey image, the default colour): not the mesh's own colour."""
+    from trimesh.visual.material import SimpleMaterial, empty_material
+    if not isinstance(material, SimpleMaterial) or material.image is None:
+        return False
+    blank = empty_material()
+    return (np.array_equal(np.asarray(material.image), np.asarray(blank.image))
+            and np.array_equal(material.diffuse, blank.diffuse))
+
+
+def part_albedo(part) -> np.ndarray | None:
+    """Linear RGB per face of one trimesh from its own colours, or None if it has none.
+
+    A material's colour (OBJ `Kd`, glTF `baseColorFactor`) is taken as linear, as
+    renderers read it; 8-bit texels and vertex colours are display values, so they are
+    sRGB-decoded. A texture or vertex colours are sampled at the vertices and averaged per
+    face (the G-buffer's albedo is per triangle)."""
+    visual = part.visual
+    faces = np.asarray(part.faces)
+    if visual.kind == "texture":
+        material = visual.material
+        if material is None or _is_stand_in(material):
+            return None
+        texture = getattr(material, "image", None)              # OBJ's map_Kd
+        if texture is None:
+            texture = getattr(material, "baseColorTexture", None)   # glTF's
+        if texture is not None and visual.uv is not None:
+            corners = srgb_decode(np.asarray(visual.to_color().vertex_colors)[:, :3] / 255.0)
+            return corners[faces].mean(axis=1)
+        rgb = np.asarray(material.main_color, np.float64)[:3] / 255.0
+        return np.broadcast_to(rgb, (len(faces), 3))
+    if visual.kind == "vertex":
+        corners = srgb_decode(np.asarray(visual.vertex_colors)[:, :3] / 255.0)
+        return corners[faces].mean(axis=1)
+    if visual.kind == "face":
+        return srgb_decode(np.asarray(visual.face_colors)[:, :3] / 255.0)
+    return None
+
+
+def _join_parts(parts) -> tuple[object, np.ndarray | None]:
+    """The parts of a loaded file as one mesh (what trimesh's `force="mesh"` gives) and
+    their faces' albedo in the same order (the default grey for parts without colours)."""
+    import trimesh
+    albedos = [part_albedo(p) for p in parts]
+    mesh = parts[0] if len(parts) == 1 else trimesh.util.concatenate(parts)
+    if all(a is None for a in albedos):
+        return mesh, None
+    face_albedo = np.concatenate([a if a is not None else
+                                  np.broadcast_to(DEFAULT_ALBEDO, (len(p.faces), 3))
+                                  for p, a in zip(parts, albedos)]).astype(np.float32)
+    return mesh, np.clip(face_albedo, 0.0, 1.0)
+
+
+def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None) -> LoadedMesh:
     import trimesh
     path = (base / spec.mesh).resolve() if not Path(spec.mesh).is_absolute() else Path(spec.mesh)
     if not path.is_file():
@@ -366,7 +446,10 @@ def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
         check_obj_vertices(path, file, line)
     try:
         with progress.task(f"loading {path.name}"):
-            mesh = trimesh.load(str(path), force="mesh")
+            # as a scene: an OBJ with several materials is a part per material
+            parts = [g for g in trimesh.load_scene(str(path)).dump()
+                     if isinstance(g, trimesh.Trimesh) and len(g.faces)]
+            mesh, face_albedo = _join_parts(parts) if parts else (None, None)
     except ModuleNotFoundError as exc:
         if exc.name in ("charset_normalizer", "chardet"):  # trimesh's encoding guesser
             raise SceneError(f"cannot load mesh {path}: it is not UTF-8 text (reading it "
@@ -381,12 +464,12 @@ def _load_mesh(spec: ObjectSpec, base: Path, file: str, line: int | None):
             check_obj_faces(path, file, line)
         raise SceneError(f"cannot load mesh {path}: {exc}", file=file, line=line,
                          fix="give a mesh trimesh reads (OBJ, PLY, STL, GLB, OFF, ...)") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+    if mesh is None:
         if is_obj:
             check_obj_faces(path, file, line)
         raise SceneError(f"mesh {path} has no triangles", file=file, line=line,
                          fix="check the file holds faces, not only points or lines")
-    return mesh, _file_has_normals(path)
+    return LoadedMesh(mesh, _file_has_normals(path), face_albedo)
 
 
 def _obj_error(path: Path, line_no: int, what: str, file, line) -> SceneError:
@@ -463,10 +546,23 @@ def check_obj_faces(path: Path, file=None, line=None) -> None:
 
 def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int | None,
                  loaded=None):
+    face_albedo = None
     if spec.mesh is not None:
-        mesh, has_normals = loaded or _load_mesh(spec, base, file, line)
+        loaded = loaded or _load_mesh(spec, base, file, line)
+        mesh, has_normals = loaded.mesh, loaded.has_normals
         name = spec.name or Path(spec.mesh).stem
+        if spec.material.albedo == "mesh":
+            if loaded.face_albedo is None:
+                raise SceneError(f"object {name!r}: albedo: mesh, but {spec.mesh} has no "
+                                 "materials, texture or vertex colours", file=file, line=line,
+                                 fix="give albedo: [r, g, b], or put the mesh's .mtl file "
+                                     "beside it")
+            face_albedo = loaded.face_albedo
     else:
+        if spec.material.albedo == "mesh":
+            raise SceneError(f"a {spec.primitive} primitive has no mesh colours for "
+                             "albedo: mesh", file=file, line=line,
+                             fix="give albedo: [r, g, b]")
         mesh, has_normals = _primitive(spec)
         name = spec.name or f"{spec.primitive}{index}"
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
@@ -490,7 +586,8 @@ def build_object(spec: ObjectSpec, index: int, base: Path, file: str, line: int 
     normals = normals @ normal_m.T
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
-    return SceneObject(name, vertices, faces, normals, np.array(spec.material.albedo), smooth)
+    albedo = np.array(DEFAULT_ALBEDO if face_albedo is not None else spec.material.albedo)
+    return SceneObject(name, vertices, faces, normals, albedo, smooth, face_albedo)
 
 
 SCENE_SUFFIXES = (".yaml", ".yml")
@@ -530,7 +627,10 @@ def _load_scene_file(path: Path) -> Scene:
     for i, ospec in enumerate(spec.objects):
         line = line_at(data, ("objects", i))
         objects.append(build_object(ospec, i, path.parent, file, line))
-    return _scene_from_spec(spec, path, objects)
+    scene = _scene_from_spec(spec, path, objects)
+    if "ao_radius" in data:
+        scene.ao_radius_line = line_at(data, ("ao_radius",))
+    return scene
 
 
 def is_mesh_file(path: Path) -> bool:
@@ -539,61 +639,171 @@ def is_mesh_file(path: Path) -> bool:
     return path.suffix.lower().lstrip(".") in trimesh.available_formats()
 
 
-# A bare mesh's framing: seen from the front-right and above (azimuth 35°, elevation 25°,
-# a three-quarter view), the bounding sphere filling FILL of the narrower field of view.
+# A bare mesh's framing. An object is seen from the front-right and above (azimuth 35°,
+# elevation 25°, a three-quarter view), its bounding sphere filling FILL of the narrower
+# field of view, on a ground plane. An interior (a mesh that encloses the vertical line
+# through its bounding box's centre) is seen from inside, with no ground plane.
 FRAME_AZIMUTH_DEG = 35.0
 FRAME_ELEVATION_DEG = 25.0
 FRAME_FOV_Y = 40.0
 FRAME_FILL = 0.8
+# the AO radius of a bare mesh: a few per cent of its bounding-box diagonal, so that AO
+# shows in creases and contacts at any scale without swallowing the shape
+AO_RADIUS_FRACTION = 0.05
+# Interior test: rays in ENCLOSURE_RAYS directions from a point; the point is enclosed when
+# at least ENCLOSED_SHARE of them first hit a surface facing it. A closed room scores 1, a
+# room missing one wall (the Cornell box) 5/6, Sponza, open to the sky, 0.93; from inside a
+# solid object every first hit is a back face (0), and from open air beside an object's
+# parts at most about half the directions meet a face looking back.
+ENCLOSURE_RAYS = 1024
+ENCLOSED_SHARE = 0.75
+# Eye heights tried, as fractions of the vertical extent: a bit below the middle first,
+# then further out; the first enclosed one is where the camera stands (never in a solid).
+EYE_HEIGHTS = (0.4, 0.5, 0.3, 0.6, 0.2, 0.7)
+INTERIOR_FOV_Y = 75.0
+# the camera backs away from the eye, against the view, by this share of the free distance
+# behind it (through an open side, to the bounding box), to see more of the room
+INTERIOR_BACK_OFF = 0.8
 
 
-def framing_for(vertices: np.ndarray, width: int, height: int) -> dict:
-    """The scene dict (without the mesh) that frames `vertices` (world space): camera
-    fitted to their bounding sphere, a ground plane under them, one light."""
-    lo, hi = vertices.min(0), vertices.max(0)
+def _sphere_directions(n: int) -> np.ndarray:
+    """n unit vectors spread evenly over the sphere (a Fibonacci lattice), float32."""
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    r = np.sqrt(1.0 - z * z)
+    phi = math.pi * (1.0 + math.sqrt(5.0)) * i
+    return np.stack([r * np.cos(phi), z, r * np.sin(phi)], axis=1).astype(np.float32)
+
+
+class _FirstHits:
+    """First hits of rays against a mesh's triangles (Embree), for framing it."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        from embreex import mesh_construction, rtcore_scene
+        tris = np.ascontiguousarray(vertices[faces], np.float32)
+        self.normals = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        self.scene = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(self.scene, tris)
+
+    def cast(self, origin, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(distance, facing) per direction: distance inf on a miss; facing True where the
+        surface hit faces the origin."""
+        d = np.ascontiguousarray(directions, np.float32)
+        o = np.ascontiguousarray(np.broadcast_to(np.float32(origin), d.shape))
+        hits = self.scene.run(o, d, query="INTERSECT", output=1)
+        prim = hits["primID"]
+        hit = prim >= 0
+        t = np.where(hit, hits["tfar"], np.inf)
+        facing = np.zeros(len(d), bool)
+        facing[hit] = np.einsum("ij,ij->i", self.normals[prim[hit]], d[hit]) < 0
+        return t, facing
+
+    def enclosure(self, point) -> float:
+        """The share of directions from `point` whose first hit faces it."""
+        return float(self.cast(point, _sphere_directions(ENCLOSURE_RAYS))[1].mean())
+
+
+def _round(v):
+    return [float(f"{x:.6g}") for x in v]
+
+
+def interior_eye(hits: _FirstHits, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+    """The first of the eye points above the bounding box's centre (at EYE_HEIGHTS) that
+    the mesh encloses, or None: the mesh is an object, not an interior."""
     centre = (lo + hi) / 2.0
-    radius = float(max(np.linalg.norm(vertices - centre, axis=1).max(), 1e-6))
-    half = math.radians(FRAME_FOV_Y) / 2.0
-    half_narrow = min(half, math.atan(math.tan(half) * width / height))
-    distance = radius / (math.sin(half_narrow) * FRAME_FILL)
-    az, el = math.radians(FRAME_AZIMUTH_DEG), math.radians(FRAME_ELEVATION_DEG)
-    direction = np.array([math.sin(az) * math.cos(el), math.sin(el),
-                          math.cos(az) * math.cos(el)])
-    position = centre + distance * direction
+    for f in EYE_HEIGHTS:
+        eye = np.array([centre[0], lo[1] + f * (hi[1] - lo[1]), centre[2]])
+        if hits.enclosure(eye) >= ENCLOSED_SHARE:
+            return eye
+    return None
 
-    def r(v):
-        return [float(f"{x:.6g}") for x in v]
 
-    ground = float(f"{100.0 * radius:.3g}")      # reaches near the horizon
+def interior_camera(hits: _FirstHits, eye: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+    """(position, view direction) inside: looking horizontally along the longest horizontal
+    extent, or, where the room has an open side, in through it (the Cornell box's missing
+    front wall); backed away from `eye` against the view by INTERIOR_BACK_OFF of the free
+    distance behind it, and never out of the bounding box."""
+    axes = sorted((0, 2), key=lambda a: -(hi[a] - lo[a]))          # longest first
+    dirs = np.array([s * np.eye(3)[a] for a in axes for s in (-1.0, 1.0)], np.float32)
+    free, _ = hits.cast(eye, dirs)
+    view = dirs[0]                      # along the longest extent, towards -axis
+    for k in range(4):                  # an open side behind, a wall ahead: look in
+        if np.isinf(free[k ^ 1]) and np.isfinite(free[k]):
+            view = dirs[k]
+            break
+    back = -view
+    a = int(np.flatnonzero(back)[0])
+    to_box = (hi[a] - eye[a]) if back[a] > 0 else (eye[a] - lo[a])
+    free_behind = float(hits.cast(eye, back[None])[0][0])
+    behind = min(INTERIOR_BACK_OFF * free_behind, float(to_box))
+    return eye - behind * view.astype(np.float64), view.astype(np.float64)
+
+
+def framing_for(vertices: np.ndarray, faces: np.ndarray, width: int, height: int) -> dict:
+    """The scene dict (without the mesh) that frames the mesh (world space): an interior
+    seen from inside, an object from outside on a ground plane; lights; an AO radius
+    AO_RADIUS_FRACTION of its bounding-box diagonal."""
+    lo, hi = vertices.min(0), vertices.max(0)
+    diagonal = float(max(np.linalg.norm(hi - lo), 1e-6))
+    hits = _FirstHits(vertices, faces)
+    eye = interior_eye(hits, lo, hi)
+    objects = []
+    if eye is not None:
+        position, view = interior_camera(hits, eye, lo, hi)
+        camera = {"position": _round(position), "look_at": _round(position + view),
+                  "up": [0, 1, 0], "fov_y": INTERIOR_FOV_Y,
+                  "near": float(f"{diagonal * 1e-4:.3g}"),
+                  "far": float(f"{diagonal * 2:.3g}")}
+    else:
+        centre = (lo + hi) / 2.0
+        radius = float(max(np.linalg.norm(vertices - centre, axis=1).max(), 1e-6))
+        half = math.radians(FRAME_FOV_Y) / 2.0
+        half_narrow = min(half, math.atan(math.tan(half) * width / height))
+        distance = radius / (math.sin(half_narrow) * FRAME_FILL)
+        az, el = math.radians(FRAME_AZIMUTH_DEG), math.radians(FRAME_ELEVATION_DEG)
+        direction = np.array([math.sin(az) * math.cos(el), math.sin(el),
+                              math.cos(az) * math.cos(el)])
+        position = centre + distance * direction
+        ground = float(f"{100.0 * radius:.3g}")      # reaches near the horizon
+        camera = {"position": _round(position), "look_at": _round(centre), "up": [0, 1, 0],
+                  "fov_y": FRAME_FOV_Y, "near": float(f"{distance * 1e-3:.6g}"),
+                  "far": float(f"{(distance + ground) * 2:.6g}")}
+        objects.append({"primitive": "plane", "name": "ground", "size": [ground, ground],
+                        "transform": {"translate": _round([centre[0], lo[1], centre[2]])},
+                        "material": {"albedo": [0.6, 0.6, 0.6]}})
     return {
-        "camera": {"position": r(position), "look_at": r(centre), "up": [0, 1, 0],
-                   "fov_y": FRAME_FOV_Y, "near": float(f"{distance * 1e-3:.6g}"),
-                   "far": float(f"{(distance + ground) * 2:.6g}")},
+        "camera": camera,
         "image": {"width": width, "height": height},
-        "objects": [{"primitive": "plane", "name": "ground", "size": [ground, ground],
-                     "transform": {"translate": r([centre[0], lo[1], centre[2]])},
-                     "material": {"albedo": [0.6, 0.6, 0.6]}}],
+        "objects": objects,
         # the demo's balance: a key light from above and to one side, a weak camera fill
         "lights": [{"type": "directional", "direction": [-0.4, -1.0, -0.3], "intensity": 0.55},
-                   {"type": "point", "position": r(position), "intensity": 0.2}],
+                   {"type": "point", "position": list(camera["position"]), "intensity": 0.2}],
         "effects": {"ao": True, "shading": True},
+        "ao_radius": float(f"{AO_RADIUS_FRACTION * diagonal:.3g}"),
     }
 
 
 def framed_mesh_scene(path: Path) -> Scene:
-    """A scene for a bare mesh file: the mesh on a ground plane, framed by `framing_for`,
-    lit by a default light. `framed_scene_yaml` gives the scene file that says the same."""
+    """A scene for a bare mesh file, framed by `framing_for` and lit by a default light,
+    its albedo the mesh's own colours where it has them. `framed_scene_yaml` gives the
+    scene file that says the same."""
     path = path.resolve()
     image = ImageSpec()
     spec_mesh = ObjectSpec(mesh=str(path))
-    mesh, has_normals = _load_mesh(spec_mesh, path.parent, str(path), None)
-    data = framing_for(np.asarray(mesh.vertices, np.float64), image.width, image.height)
-    data = {"name": path.stem, "description": f"{path.name}, framed automatically", **data}
-    data["objects"].insert(0, {"mesh": str(path)})
+    loaded = _load_mesh(spec_mesh, path.parent, str(path), None)
+    data = framing_for(np.asarray(loaded.mesh.vertices, np.float64),
+                       np.asarray(loaded.mesh.faces), image.width, image.height)
+    interior = not data["objects"]
+    data = {"name": path.stem, "description": f"{path.name}, framed automatically"
+            + (" (an interior, seen from inside)" if interior else ""), **data}
+    mesh_object = {"mesh": str(path)}
+    if loaded.face_albedo is not None:
+        mesh_object["material"] = {"albedo": "mesh"}
+    data["objects"].insert(0, mesh_object)
     spec = validate(SceneSpec, data, file=str(path), what="the scene", error_cls=SceneError)
-    objects = [build_object(spec.objects[0], 0, path.parent, str(path), None,
-                            loaded=(mesh, has_normals)),
-               build_object(spec.objects[1], 1, path.parent, str(path), None)]
+    objects = [build_object(spec.objects[0], 0, path.parent, str(path), None, loaded=loaded)]
+    objects += [build_object(o, i, path.parent, str(path), None)
+                for i, o in enumerate(spec.objects[1:], start=1)]
     scene = _scene_from_spec(spec, path, objects)
     scene.framed_from = data
     return scene
@@ -607,7 +817,10 @@ def framed_scene_yaml(scene: Scene) -> str | None:
     data = dict(scene.framed_from, image={"width": scene.width, "height": scene.height})
     return (f"# made by clao for the bare mesh {Path(scene.path).name}; edit it and render it "
             "with `clao render scene.yaml`\n"
+            f"# ao_radius: {AO_RADIUS_FRACTION:.0%} of the mesh's bounding-box diagonal\n"
             + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+
+
 def _camera(c: CameraSpec) -> Camera:
     return Camera(np.array(c.position, float), np.array(c.look_at, float),
                   np.array(c.up, float), c.fov_y, c.near, c.far)
@@ -623,7 +836,7 @@ def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:
     name = spec.name or (path.stem if path else "scene")
     return Scene(name, str(path) if path else None, camera, spec.image.width, spec.image.height,
                  objects, lights, {"ao": spec.effects.ao, "shading": spec.effects.shading},
-                 cameras=cameras)
+                 cameras=cameras, ao_radius=spec.ao_radius)
 
 
 def scene_from_dict(data: dict, base: Path | str = ".", file: str = "<dict>") -> Scene:
