@@ -380,7 +380,7 @@ def test_what_is_listed_as_not_yet_implemented_is_absent():
         get_stage("filter.sao_blur").Params(radius=0)
     assert "layers" not in get_stage("gbuffer.embree").Params.model_fields
     assert "motion" not in get_stage("gbuffer.embree").outputs
-    assert not {"ao_radius", "camera_path"} & set(scene.SceneSpec.model_fields)
+    assert "camera_path" not in scene.SceneSpec.model_fields
     assert not {"projection", "jitter", "matrix"} & set(scene.CameraSpec.model_fields)
     assert "--metric" in _flags(parsers["clao tune"])       # tune's, mae and rmse only
 
