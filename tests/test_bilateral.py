@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from seeds import get_seed, seed_note
 from pydantic import ValidationError
 
 from clao.reference.bilateral import bilateral_reference
@@ -71,14 +72,14 @@ class TestBilateralReference:
 
     @pytest.mark.parametrize("axis", ["x", "y"])
     def test_random(self, device, axis):
-        seed = int(np.random.SeedSequence().entropy % 2**31)     # fresh images each run
+        seed = get_seed()
         rng = np.random.default_rng(seed)
         depth = random_depth(seed=seed)
         src = rng.random(depth.shape).astype(np.float32)
         thr = float(rng.uniform(0.0, 0.2))
         out = run(device, src, depth, axis=axis, radius=5, sigma=2.5, depth_threshold=thr)
         np.testing.assert_allclose(out, reference(src, depth, axis, 5, 2.5, thr), rtol=0,
-                                   atol=1e-5, err_msg=f"seed {seed}")
+                                   atol=1e-5, err_msg=seed_note(seed))
 
     def test_radius_larger_than_image(self, device):
         depth = random_depth(seed=1, background=0.0)

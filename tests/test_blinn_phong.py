@@ -12,6 +12,7 @@ from types import SimpleNamespace as NS
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from seeds import get_seed, seed_note
 from pydantic import ValidationError
 
 from clao.constants import PIXELS_PER_ITEM_CHOICES
@@ -121,7 +122,7 @@ class TestBlinnPhongReference:
         assert_rel(out, reference(gb, pack_lights(LIGHTS, vm), **kw))
 
     def test_random_normals(self, device, ppi):
-        seed = int(np.random.SeedSequence().entropy % 2**31)     # fresh each run
+        seed = get_seed()
         rng = np.random.default_rng(seed)
         gb = gbuffer_with_ao(37, 23, seed=seed)
         n = rng.normal(size=gb["normal"].shape)
@@ -129,7 +130,7 @@ class TestBlinnPhongReference:
         shininess = float(rng.uniform(1.0, 64.0))
         out = shade(device, ppi, gb, lights=LIGHTS, shininess=shininess)
         np.testing.assert_allclose(out, reference(gb, pack_lights(LIGHTS), shininess=shininess),
-                                   rtol=1e-5, atol=1e-6, err_msg=f"seed {seed}")
+                                   rtol=1e-5, atol=1e-6, err_msg=seed_note(seed))
 
     def test_scene_through_context(self, device, ppi):
         """The stage reads ctx.scene.lights and ctx.scene.camera.view_matrix."""

@@ -22,6 +22,7 @@ import math
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from seeds import get_seed, seed_note
 from pydantic import ValidationError
 from scipy.integrate import quad
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
@@ -132,12 +133,12 @@ class TestGTAOReference:
     @pytest.mark.parametrize("kw", [dict(quality="low"), dict(slices=4, steps=5, falloff=False),
                                     dict(quality="ultra", radius=1.5)])
     def test_random_gbuffer(self, device, kw):
-        seed = int(np.random.SeedSequence().entropy % 2**31)
+        seed = get_seed()
         gb, view = random_gbuffer(seed=seed)
         ao = run(device, gb, view, seed=11, **kw)
         ref = reference(gb, view, 11, **kw)
         slices = GTAOParams(**{k: v for k, v in kw.items() if k != "falloff"}).slice_steps()[0]
-        assert_close(ao, ref, slices, note=f"(random_gbuffer seed={seed})")
+        assert_close(ao, ref, slices, note=seed_note(seed))
         assert (ao[gb["mask"] == 0] == 1.0).all()
 
     def test_multibounce(self, device):
@@ -180,14 +181,14 @@ class TestBentNormal:
     @pytest.mark.parametrize("kw", [dict(quality="low"), dict(slices=4, steps=5, falloff=False),
                                     dict(quality="ultra", radius=1.5)])
     def test_random_against_twin(self, device, kw):
-        seed = int(np.random.SeedSequence().entropy % 2**31)
+        seed = get_seed()
         gb, view = random_gbuffer(seed=seed)
         ao, bent = run(device, gb, view, seed=11, bent_normal=True, **kw)
         ref_ao, ref = reference(gb, view, 11, return_bent_normal=True, **kw)
         slices = GTAOParams(**{k: v for k, v in kw.items() if k != "falloff"}).slice_steps()[0]
-        assert_close(ao, ref_ao, slices, note=f"(random_gbuffer seed={seed})")
+        assert_close(ao, ref_ao, slices, note=seed_note(seed))
         assert_bent_close(bent, ref, np.isfinite(gb["depth"]) & (gb["depth"] > 0),
-                          note=f"(random_gbuffer seed={seed})")
+                          note=seed_note(seed))
 
     def test_open_plane_is_normal(self, device):
         o = render_bent(open_floor(), device, {"slices": 24, "steps": 4, "radius": 0.5},

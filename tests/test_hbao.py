@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from seeds import get_seed, seed_note
 from pydantic import ValidationError
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
     slot_from_above, wall
@@ -77,11 +78,11 @@ class TestHBAOReference:
                                     dict(directions=5, steps=7, falloff=False, angle_bias=0.0),
                                     dict(quality="ultra", radius=1.5, angle_bias=0.3)])
     def test_random_gbuffer(self, device, kw):
-        seed = int(np.random.SeedSequence().entropy % 2**31)
+        seed = get_seed()
         gb, view = random_gbuffer(seed=seed)
         ao = run(device, gb, view, seed=11, **kw)
         assert_close(ao, reference(gb, view, 11, **kw),
-                     HBAOParams(**kw).directions_steps()[0], note=f"(seed={seed})")
+                     HBAOParams(**kw).directions_steps()[0], note=seed_note(seed))
         assert (ao[gb["mask"] == 0] == 1.0).all()
 
 

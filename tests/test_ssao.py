@@ -15,6 +15,7 @@ import zlib
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from seeds import get_seed, seed_note
 from pydantic import ValidationError
 
 import clao
@@ -117,12 +118,12 @@ class TestSSAOReference:
         assert_close_to_reference(ao, reference(gb, view, seed=7), 32)
 
     def test_random_gbuffer(self, device, ppi):
-        seed = int(np.random.SeedSequence().entropy % 2**31)     # fresh G-buffer each run
+        seed = get_seed()
         gb, view = random_gbuffer(seed=seed)
         ao = run_ssao(device, ppi, gb, view, seed=11, radius=1.0, bias=0.01, samples=8,
                       noise_size=3)
         ref = reference(gb, view, samples=8, noise_size=3, seed=11, radius=1.0, bias=0.01)
-        assert_close_to_reference(ao, ref, 8, note=f"(random_gbuffer seed={seed})")
+        assert_close_to_reference(ao, ref, 8, note=seed_note(seed))
         assert (ao[gb["mask"] == 0] == 1.0).all()
 
     def test_derived_seed(self, device, ppi):

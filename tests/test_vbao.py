@@ -17,6 +17,7 @@ import math
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from seeds import get_seed, seed_note
 from pydantic import ValidationError
 from scipy.integrate import quad
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
@@ -100,12 +101,12 @@ class TestVBAOReference:
     @pytest.mark.parametrize("kw", [dict(quality="low"), dict(slices=4, steps=5, thickness=1.0),
                                     dict(quality="ultra", radius=1.5, thickness=math.inf)])
     def test_random_gbuffer(self, device, kw):
-        seed = int(np.random.SeedSequence().entropy % 2**31)
+        seed = get_seed()
         gb, view = random_gbuffer(seed=seed)
         ao = run(device, gb, view, seed=11, **kw)
         ref = reference(gb, view, 11, **kw)
         slices = VBAOParams(**{k: v for k, v in kw.items() if k != "thickness"}).slice_steps()[0]
-        assert_close(ao, ref, slices, note=f"(seed={seed})")
+        assert_close(ao, ref, slices, note=seed_note(seed))
 
 
 class TestVBAOInvariants:
