@@ -59,6 +59,20 @@ def parse_size(size) -> tuple[int, int] | None:
     return w, h
 
 
+def check_seed(seed, what: str = "seed", *, file: str | None = None, line: int | None = None,
+               maximum: int | None = None) -> int:
+    """A run's seed as an int: a whole number ≥ 0 (and at most `maximum` where one is
+    given), else a `UserError` naming `what` (`--seed`, `seed`)."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise UserError(f"{what} {seed!r}: expected a whole number ≥ 0", file=file, line=line,
+                        fix=f"give a seed such as {what} 0")
+    if seed < 0 or (maximum is not None and seed > maximum):
+        raise UserError(f"{what} {seed} is out of range", file=file, line=line,
+                        fix=f"give a seed from 0 to {maximum}" if maximum is not None
+                        else "give a seed ≥ 0")
+    return int(seed)
+
+
 def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao",
                 *, size=None, overrides: dict[str, Any] | None = None,
                 outputs: list[str] | None = None, camera: int = 0) -> PreparedRun:
@@ -104,6 +118,7 @@ def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "
     `cameras:` list (default 0); return the requested outputs (float32 arrays, as in
     NAME.npy), the report (as report.json) and the `View` the outputs were made with.
     With `out_dir`, also write the files. `progress` shows bars for long work on stderr."""
+    check_seed(seed)                # before any file is read or device chosen
     with clao_progress.enabled_for(progress):
         prepared = prepare_run(scene, graph, size=size, overrides=overrides, outputs=outputs,
                                camera=camera)
@@ -113,6 +128,7 @@ def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "
 def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
                     out_dir: str | Path | None = None) -> Result:
     """Run a `prepare_run` result on a device (the second half of `render`)."""
+    seed = check_seed(seed)
     scene_obj, graph_spec, plan = prepared.scene, prepared.graph, prepared.plan
     dev = get_device(device)
     view = scene_obj.view

@@ -52,10 +52,11 @@ def stage_table(stages: list[dict], culled: list[dict]) -> str:
 
 def cmd_render(args) -> int:
     from . import progress
-    from .api import prepare_run, render_prepared
+    from .api import check_seed, prepare_run, render_prepared
     from .device import get_device
 
     progress.enable(progress.wanted(args.no_progress))
+    check_seed(args.seed, "--seed")
     # every file and value is checked before a device is chosen or touched
     overrides = _overrides(args.set)
     prepared = prepare_run(args.scene, args.graph, size=args.size, overrides=overrides,

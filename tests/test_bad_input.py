@@ -429,3 +429,41 @@ def test_obj_checks_accept_what_trimesh_reads(tmp_path):
             "vn 0 0 1\r\nf 1 2 3")
     (tmp_path / "ok.obj").write_bytes(text.encode())
     check_obj_vertices(tmp_path / "ok.obj")
+
+
+# ---- the run's seed ----------------------------------------------------------------------
+def _no_device(monkeypatch):
+    def no_device(*a, **k):
+        raise AssertionError("a device was chosen before the seed was checked")
+    monkeypatch.setattr("clao.api.get_device", no_device)
+    monkeypatch.setattr("clao.device.get_device", no_device)
+    monkeypatch.setattr("clao.device.select_device", no_device)
+
+
+@pytest.mark.parametrize("args", [
+    ["render", "--size", "8x8", "--seed", "-1"],
+    ["sweep", "--size", "8x8", "--seed", "-1"],
+    ["tune", "ssao", "--budget-ms", "1", "--seed", "-1"],
+])
+def test_negative_run_seed_is_refused_before_any_device(args, tmp_path, capsys, monkeypatch):
+    _no_device(monkeypatch)
+    code, _, err = _run(args + ["--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "--seed" in err and "-1 is out of range" in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_sweep_file_seed_names_its_line(tmp_path, capsys, monkeypatch):
+    _no_device(monkeypatch)
+    f = tmp_path / "s.yaml"
+    f.write_text("scenes: [demo]\nsizes: [8x8]\nseed: -3\n")
+    code, _, err = _run(["sweep", str(f), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "s.yaml:3" in err and "seed -3" in err, err
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "3", True])
+def test_python_api_seed_is_checked(seed, monkeypatch):
+    import clao
+    from clao.errors import UserError
+    _no_device(monkeypatch)
+    with pytest.raises(UserError, match="seed"):
+        clao.render("demo", "ssao", size="8x8", seed=seed)

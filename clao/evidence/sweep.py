@@ -213,8 +213,9 @@ def check_spec(spec: SweepSpec) -> None:
         file, line = spec.source("workers")
         raise UserError(f"workers must be 0 (in this process) or more, got {spec.workers}",
                         file=file, line=line, fix="give --workers 1 or more")
-    if spec.seed < 0:
-        raise UserError(f"seed must be ≥ 0, got {spec.seed}", fix="give a seed ≥ 0")
+    from ..api import check_seed
+    file, line = spec.source("seed")
+    check_seed(spec.seed, "seed", file=file, line=line)
     for name, lst in (("scenes", spec.scenes), ("sizes", spec.sizes),
                       ("devices", spec.devices)):
         if not lst:

@@ -341,10 +341,12 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
-    from ..api import parse_size
+    from ..api import check_seed, parse_size
     from ..graph.spec import load_graph
     from ..scene import load_scene
 
+    # optuna's sampler takes a 32-bit seed
+    seed = check_seed(seed, "--seed", maximum=2**32 - 1)
     # "default": the budget is the default settings' own device time, measured first
     budget_is_default = isinstance(budget_ms, str) and budget_ms.strip().lower() == "default"
     budget = math.inf if budget_is_default else check_budget(budget_ms)
