@@ -252,3 +252,16 @@ def test_scene_without_ao_is_refused(tmp_path, capsys):
     f.write_text("objects:\n  - {primitive: plane}\neffects: {ao: false}\n")
     assert main(["sweep", str(f), "--graph", "ssao", *FAST, "--out", str(tmp_path / "o")]) == 2
     assert "no AO to compare" in capsys.readouterr().err
+
+
+def test_one_device_named_twice_gets_one_set_of_workers(device, capsys):
+    """`--device cpu,0:0` (or `all` with a name) is one device: it is swept once."""
+    from clao.device import all_devices
+    from clao.evidence.sweep import resolve_devices
+    pd = next(f"{pi}:{di}" for pi, di, _, d in all_devices()
+              if d.int_ptr == device.cl_device.int_ptr)
+    every = resolve_devices(["all"])
+    assert resolve_devices([pd, pd]) == [pd]
+    got = resolve_devices([pd, "all", device.type.lower()])
+    assert got[0] == pd and len(got) == len(every) == len(set(got))
+    assert "same device" in capsys.readouterr().err

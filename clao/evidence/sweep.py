@@ -483,16 +483,25 @@ def _progress(total: int, desc: str, enabled: bool | None):
 
 
 def resolve_devices(specs: list[str | None]) -> list[str | None]:
-    """`all` → every device's `P:D`; other specs are checked (exit 2 when absent)."""
+    """`all` → every device's `P:D`; other specs are checked (exit 2 when absent). Specs
+    that name the same OpenCL device (`cpu` and `0:0`, say) keep the first: one device
+    gets one set of workers."""
+    from ..api import warn
     from ..device import all_devices, get_device
-    out: list[str | None] = []
+    expanded: list[str | None] = []
     for s in specs:
         if s is not None and str(s).strip().lower() == "all":
-            out.extend(f"{pi}:{di}" for pi, di, _, _ in all_devices())
-            continue
-        get_device(s)
-        out.append(s)
-    return out
+            expanded.extend(f"{pi}:{di}" for pi, di, _, _ in all_devices())
+        else:
+            expanded.append(s)
+    chosen: dict[int, str | None] = {}       # OpenCL device → the first spec naming it
+    for s in expanded:
+        dev = get_device(s)
+        first = chosen.setdefault(dev.cl_device.int_ptr, s)
+        if first != s:
+            warn(f"devices {first or '(default)'} and {s or '(default)'} are the same "
+                 f"device, {dev.name}: one set of workers runs on it")
+    return list(chosen.values())
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = False,
