@@ -47,6 +47,11 @@ class InputShapeError(UserError, ValueError):
     """Arrays given to a stage that do not have the shapes its ports declare."""
 
 
+class MissingInputError(GraphError):
+    """An input a stage needs, for its ports or for its parameters (`multibounce` needs
+    `albedo`), that is not connected in the graph or not given to the stage."""
+
+
 class UnknownStageError(UserError, KeyError):
     """A stage name that is not registered (a KeyError too, for code that looks names up)."""
 

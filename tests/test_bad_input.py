@@ -467,3 +467,100 @@ def test_python_api_seed_is_checked(seed, monkeypatch):
     _no_device(monkeypatch)
     with pytest.raises(UserError, match="seed"):
         clao.render("demo", "ssao", size="8x8", seed=seed)
+
+
+# ---- inputs a stage's parameters need, and input shapes ---------------------------------
+GTAO_NO_ALBEDO = """\
+nodes:
+  gbuffer: {stage: gbuffer.embree}
+  gtao:
+    stage: ao.gtao
+    inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
+    params: {multibounce: MB}
+outputs: {ao: gtao.ao}
+"""
+
+
+def _no_device_at_all(monkeypatch):
+    def no_device(*a, **k):
+        raise AssertionError("a device was chosen before the graph was checked")
+    monkeypatch.setattr("clao.api.get_device", no_device)
+    monkeypatch.setattr("clao.device.get_device", no_device)
+    monkeypatch.setattr("clao.device.select_device", no_device)
+
+
+@pytest.mark.parametrize("how", ["validate", "render", "--set"])
+def test_multibounce_without_albedo_exit_2_before_any_device(how, tmp_path, capsys,
+                                                             monkeypatch):
+    _no_device_at_all(monkeypatch)
+    g = tmp_path / "g.yaml"
+    g.write_text(GTAO_NO_ALBEDO.replace("MB", "false" if how == "--set" else "true"))
+    out = tmp_path / "o"
+    args = {"validate": ["validate", str(g)],
+            "render": ["render", "--graph", str(g), "--size", "8x8", "--out", str(out)],
+            "--set": ["render", "--graph", str(g), "--set", "gtao.multibounce=true",
+                      "--size", "8x8", "--out", str(out)]}[how]
+    code, _, err = _run(args, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "'gtao'" in err and "multibounce" in err and "'albedo'" in err
+    where = "--set gtao.multibounce" if how == "--set" else "g.yaml:6"
+    assert where in err and "internal error" not in err
+    assert not out.exists()
+
+
+def _inputs_of(cls, height=6, width=8, odd=None):
+    """Images for every input port of `cls`, H x W, except `odd` one column narrower."""
+    from clao.stages.base import Image
+    images = {}
+    for port, p in cls.inputs.items():
+        w = width - 1 if port == odd else width
+        if p.kind == "mip":
+            images[port] = Image.from_levels([np.ones((height, w), np.float32)])
+        else:
+            shape = (height, w, 3) if p.kind == "vec3" else (height, w)
+            images[port] = Image.from_host(np.ones(shape, np.float32))
+    return images
+
+
+def _stages_with_inputs(least=1):
+    from clao.stages import get_stage, stage_names
+    return [n for n in stage_names() if len(get_stage(n).inputs) >= least]
+
+
+@pytest.mark.parametrize("name", _stages_with_inputs(2))
+def test_every_stage_refuses_inputs_of_different_sizes(name):
+    """One shared check before every run, whoever calls it: InputShapeError (exit 2) naming
+    the port, before any device work (the context has no device at all)."""
+    from clao.errors import InputShapeError
+    from clao.stages import View, get_stage
+    from clao.stages.base import RunContext
+    cls = get_stage(name)
+    odd = list(cls.inputs)[-1]
+    ctx = RunContext(device=None, view=View(8, 6, 60.0), node="n")
+    with pytest.raises(InputShapeError, match=f"'{odd}'") as info:
+        cls().run(ctx, _inputs_of(cls, odd=odd), cls.Params())
+    assert info.value.exit_code == 2 and "node 'n'" in str(info.value)
+
+
+@pytest.mark.parametrize("name", _stages_with_inputs(1))
+def test_every_stage_refuses_an_input_of_the_wrong_kind(name):
+    from clao.errors import InputShapeError
+    from clao.stages import View, get_stage
+    from clao.stages.base import Image, RunContext
+    cls = get_stage(name)
+    images = _inputs_of(cls)
+    port = list(cls.inputs)[0]
+    wrong = (6, 8) if cls.inputs[port].kind == "vec3" else (6, 8, 3)
+    images[port] = Image.from_host(np.ones(wrong, np.float32))
+    with pytest.raises(InputShapeError, match=f"'{port}'"):
+        cls().run(RunContext(device=None, view=View(8, 6, 60.0)), images, cls.Params())
+
+
+def test_run_stage_mip_levels_that_do_not_halve(device):
+    from clao.errors import InputShapeError
+    from clao.stages import View, run_stage
+    depth = np.ones((8, 8), np.float32)
+    with pytest.raises(InputShapeError, match="do not halve"):
+        run_stage("ao.sao", {"depth": depth, "mip": [depth, np.ones((3, 3), np.float32)]},
+                  View(8, 8, 60.0), device)
+

@@ -190,3 +190,64 @@ class TestPlan:
     def test_dot(self):
         dot = make_plan(graph_from_text(GOOD, "g.yaml"), outputs=["raw"]).to_dot()
         assert dot.startswith("digraph") and "culled" in dot and '"ssao" -> "blur"' in dot
+
+
+# A stage's parameters may need one of its optional inputs (`ao.gtao`'s multibounce needs
+# albedo): `Stage.required_inputs`, checked when the graph is validated and planned.
+MULTIBOUNCE = textwrap.dedent("""\
+    nodes:
+      gbuffer: {stage: gbuffer.embree}
+      gtao:
+        stage: ao.gtao
+        inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth}
+        params:
+          radius: 0.5
+          multibounce: true
+    outputs: {ao: gtao.ao}
+    """)
+
+
+class TestParamsThatNeedInputs:
+    def test_only_optional_ports_are_named(self):
+        from clao.stages import get_stage
+        gtao = get_stage("ao.gtao")
+        needed = gtao.required_inputs(gtao.Params(multibounce=True))
+        assert needed == {"albedo": "multibounce"} and gtao.inputs["albedo"].optional
+        assert gtao.required_inputs(gtao.Params()) == {}
+
+    def test_validation_names_node_param_input_and_line(self):
+        from clao.errors import MissingInputError
+        e = _err(MULTIBOUNCE)
+        assert isinstance(e, MissingInputError) and e.exit_code == 2
+        assert e.line == 8 and e.file == "g.yaml"
+        assert "'gtao'" in e.message and "multibounce" in e.message and "'albedo'" in e.message
+        assert "albedo: gbuffer.albedo" in e.fix and "multibounce off" in e.fix
+
+    def test_a_set_override_is_named(self):
+        g = graph_from_text(MULTIBOUNCE.replace("multibounce: true", "multibounce: false"),
+                            "g.yaml")
+        with pytest.raises(GraphError, match="needs input 'albedo'") as info:
+            g.validated_params({"gtao.multibounce": True})
+        assert info.value.file == "--set gtao.multibounce" and info.value.line is None
+
+    def test_connected_albedo_passes(self):
+        g = graph_from_text(MULTIBOUNCE.replace("depth: gbuffer.depth}",
+                                                "depth: gbuffer.depth, albedo: gbuffer.albedo}"),
+                            "g.yaml")
+        assert g.validated_params()["gtao"].multibounce
+
+    def test_a_culled_producer_is_caught_by_the_plan(self):
+        """albedo from a shading node that the scene's `shading: false` culls."""
+        from clao.graph.plan import prepare_params
+        text = MULTIBOUNCE.replace("depth: gbuffer.depth}",
+                                   "depth: gbuffer.depth, albedo: tint.color}").replace(
+            "outputs:", "  tint:\n    stage: shade.blinn_phong\n"
+            "    inputs: {position: gbuffer.position, normal: gbuffer.normal,\n"
+            "             albedo: gbuffer.albedo, mask: gbuffer.mask}\noutputs:")
+        g = graph_from_text(text, "g.yaml")
+        params = g.validated_params()
+        prepare_params(make_plan(g), params)              # shading on: tint runs
+        plan = make_plan(g, effects={"shading": False})
+        with pytest.raises(GraphError, match="producer 'tint' is culled") as info:
+            prepare_params(plan, params)
+        assert info.value.line == 8 and "effects.shading: false" in info.value.message

@@ -151,10 +151,18 @@ class TestGTAOReference:
         assert ref[0] == 0.0 and 0.5 < ref[1] < 1.0 and ref[2] == pytest.approx(1, abs=1e-3)
 
     def test_multibounce_needs_albedo(self, device):
+        """A user error naming the input and the parameter, from the Python API and from a
+        direct call of the stage, before any device work."""
+        from clao.errors import MissingInputError
+        from clao.stages.base import Image, RunContext
+        from clao.stages.gtao import GTAO
         gb, view = synthetic_gbuffer()
-        with pytest.raises(ValueError, match="albedo"):
+        with pytest.raises(MissingInputError, match="'albedo' for multibounce"):
             gtao(gb["position"], gb["normal"], gb["depth"], view, device=device,
                  multibounce=True)
+        images = {k: Image.from_host(gb[k]) for k in ("position", "normal", "depth")}
+        with pytest.raises(MissingInputError, match="'albedo' for multibounce"):
+            GTAO().run(RunContext(device=None, view=view), images, GTAOParams(multibounce=True))
 
 
 def assert_bent_close(bent, ref, fg, note=""):

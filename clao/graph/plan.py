@@ -14,7 +14,7 @@ from pathlib import Path
 
 import networkx as nx
 
-from .spec import GraphSpec
+from .spec import GraphSpec, check_needed_inputs
 
 EFFECT_FAMILIES = {"ao": "ao", "shading": "shade"}
 
@@ -245,6 +245,9 @@ def prepare_params(plan: Plan, params: dict, overrides: dict | None = None) -> d
     out = dict(params)
     for step in plan.steps:
         spec = graph.nodes[step.node]
+        # an optional input whose producer is culled is dropped: unless a parameter needs it
+        check_needed_inputs(graph, step.node, params[step.node], step.inputs, overrides,
+                            plan.culled)
         from_set = frozenset(k.split(".", 1)[1] for k in (overrides or {})
                              if k.split(".", 1)[0] == step.node)
         source = ParamSource(graph.file, step.node, spec.line, dict(spec.param_lines),

@@ -75,12 +75,18 @@ class GraphSpec:
                                      error_cls=GraphError)
             except GraphError as exc:
                 key = exc.loc[0] if getattr(exc, "loc", ()) else None
-                if f"{name}.{key}" in overrides:
-                    exc.file, exc.line = f"--set {name}.{key}", None
-                else:
-                    exc.line = spec.param_lines.get(key, spec.line)
+                exc.file, exc.line = self.param_source(name, key, overrides)
                 raise
+            check_needed_inputs(self, name, out[name], spec.inputs, overrides)
         return out
+
+    def param_source(self, node: str, param: str, overrides) -> tuple[str, int | None]:
+        """(file, line) where a node's parameter was set: `--set NODE.PARAM`, its YAML line,
+        or the node's line when it keeps its default."""
+        if f"{node}.{param}" in (overrides or {}):
+            return f"--set {node}.{param}", None
+        spec = self.nodes[node]
+        return self.file, spec.param_lines.get(param, spec.line)
 
     def resolve_output(self, name: str) -> tuple[str, str]:
         """A graph output name or a `node.port`, as (node, port)."""
@@ -107,6 +113,36 @@ class GraphSpec:
                 else:
                     g.add_edge(src, name, ports=[(src_port, port)])
         return g
+
+
+def check_needed_inputs(graph: GraphSpec, node: str, params, connected,
+                        overrides=None, culled: dict[str, str] | None = None) -> None:
+    """Every optional input that the node's parameters need is among `connected` (its
+    ports, or those a plan keeps; `culled` says why a producer is gone), else a
+    `MissingInputError` naming the node, the parameter, the input and where it was set."""
+    from ..errors import MissingInputError
+    from ..stages.checks import drop_hint
+    spec = graph.nodes[node]
+    for port, param in spec.stage_cls.required_inputs(params).items():
+        if port in connected:
+            continue
+        file, line = graph.param_source(node, param, overrides)
+        value = getattr(params, param)
+        shown = str(value).lower() if isinstance(value, bool) else repr(value)
+        src = spec.inputs.get(port, (None, None))[0]
+        if culled is not None and src in culled:
+            raise MissingInputError(
+                f"node {node!r} ({spec.stage}): {param}: {shown} needs input {port!r}, but "
+                f"its producer {src!r} is culled ({culled[src]})", file=file, line=line,
+                fix=f"{drop_hint(params, param)}, or connect {port} to a node that runs")
+        kind = spec.stage_cls.inputs[port].kind
+        producers = [f"{n}.{p}" for n, s in graph.nodes.items() if n != node
+                     for p, out in s.stage_cls.outputs.items() if p == port and out.kind == kind]
+        raise MissingInputError(
+            f"node {node!r} ({spec.stage}): {param}: {shown} needs input {port!r}, which is "
+            "not connected", file=file, line=line,
+            fix=f"add inputs: {{{port}: {producers[0] if producers else 'NODE.PORT'}}} to "
+                f"node {node!r}, or {drop_hint(params, param)}")
 
 
 def _ref(text: Any, file: str, line: int | None, what: str) -> tuple[str, str]:

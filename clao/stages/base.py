@@ -213,13 +213,16 @@ class Image:
     def from_levels(cls, levels) -> "Image":
         """A MIP chain from its levels (level 0 first), each (rows, columns); the sizes must
         follow `mip_shapes` of level 0."""
+        from ..errors import InputShapeError
         arrays = [np.asarray(a, dtype=np.float32) for a in levels]
         if not arrays:
-            raise ValueError("a MIP chain needs at least one level")
+            raise InputShapeError("a MIP chain needs at least one level",
+                                  fix="give level 0 first, then each halved level")
         want = mip_shapes(*arrays[0].shape[:2], len(arrays))
         got = [a.shape for a in arrays]
         if len(want) != len(got) or any(tuple(g) != w for g, w in zip(got, want)):
-            raise ValueError(f"MIP levels {got} do not halve as {want}")
+            raise InputShapeError(f"MIP levels {got} do not halve as {want}",
+                                  fix="make each level max(1, H >> k) x max(1, W >> k)")
         packed = np.concatenate([a.ravel() for a in arrays])
         return cls(arrays[0].shape, host=packed, levels=len(arrays))
 
@@ -348,12 +351,15 @@ class Stage:
         super().__init_subclass__(**kwargs)
         run = cls.__dict__.get("run")
         if run is not None and not getattr(run, "_clao_kernel_scoped", False):
-            # every run sees its own stage's kernel folders, however it is called (graph
-            # runner, run_stage, a stage running another), and no stage sees another's
+            # however a stage is called (graph runner, run_stage, a stage running another),
+            # its inputs are checked first (`check_stage_inputs`: one error for every
+            # stage), and it sees its own kernel folders and no other stage's
             @functools.wraps(run)
-            def scoped_run(self, *args, **kw):
+            def scoped_run(self, ctx, inputs, params, *args, **kw):
+                from .checks import check_stage_inputs
+                check_stage_inputs(type(self), inputs, params, node=ctx.node)
                 with using_kernel_dirs(type(self).kernel_dirs()):
-                    return run(self, *args, **kw)
+                    return run(self, ctx, inputs, params, *args, **kw)
             scoped_run._clao_kernel_scoped = True
             cls.run = scoped_run
 
@@ -389,6 +395,13 @@ class Stage:
         return params
 
     @classmethod
+    def required_inputs(cls, params) -> dict[str, str]:
+        """The optional inputs that these parameters make necessary, each with the
+        parameter that needs it: `{port: param}` (`ao.gtao` with `multibounce: true` needs
+        `albedo`). Checked when a graph is validated and planned, and before every run."""
+        return {}
+
+    @classmethod
     def produced_size(cls, params) -> tuple[int, int] | None:
         """(W, H) of the images this stage makes when it does not follow the scene's camera
         (a G-buffer read from a file); None otherwise. Called after `prepare`."""
@@ -414,11 +427,11 @@ def run_stage(stage_name: str, inputs: dict[str, np.ndarray], view: View | None,
 
     from .checks import check_stage_inputs
     cls = get_stage(stage_name)
-    check_stage_inputs(cls, inputs, view)
+    model = params if params is not None else cls.Params(**param_values)
+    check_stage_inputs(cls, inputs, model, view=view)
     dev = get_device(device)
     ctx = RunContext(device=dev, view=view, scene=scene, base_seed=base_seed,
                      node=node or stage_name.split(".")[-1])
-    model = params if params is not None else cls.Params(**param_values)
     images = {k: Image.from_value(v) for k, v in inputs.items() if v is not None}
     t0 = time.perf_counter()
     out = cls().run(ctx, images, model)

@@ -12,7 +12,6 @@ from typing import Literal
 import numpy as np
 from pydantic import Field
 
-from ..errors import InputShapeError
 from .. import constants
 from ..device import LOCAL_2D
 from ..launch import image_grid
@@ -55,8 +54,6 @@ class Bilateral(Stage):
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BilateralParams):
         src, depth = inputs["src"], inputs["depth"]
         height, width = src.shape[:2]
-        if tuple(depth.shape[:2]) != (height, width):
-            raise InputShapeError(f"input 'depth' is {depth.shape}, expected {height}x{width}")
         out = ctx.alloc((height, width))
         if params.radius == 0:                      # pass-through: a device-side copy
             event = ctx.device.cl.enqueue_copy(ctx.device.queue, out.buf,

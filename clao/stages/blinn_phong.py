@@ -17,7 +17,6 @@ from typing import Literal
 
 from pydantic import Field, field_validator
 
-from ..errors import InputShapeError
 from .. import constants
 from ..device import LOCAL_2D, global_2d
 from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
@@ -117,9 +116,6 @@ class BlinnPhong(Stage):
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BlinnPhongParams):
         mask = inputs["mask"]
         height, width = mask.shape[:2]
-        for name, img in inputs.items():
-            if img is not None and tuple(img.shape[:2]) != (height, width):
-                raise InputShapeError(f"input {name!r} is {img.shape}, expected {height}x{width}")
         table = scene_lights(ctx.scene)
         lbuf = Image.from_host(table).device_buffer(ctx)
         ao = inputs.get("ao")

@@ -1,46 +1,79 @@
-"""Checks on what a caller gives a stage directly (`run_stage`): the arrays' names and
-shapes against the stage's ports, as user errors that say which port and what shape."""
+"""The one check of what a stage is given, before it runs (`run_stage`, the graph runner and
+any direct call of `Stage.run`): the inputs' names, those its ports and its parameters
+need, and their shapes against the ports, as user errors that say which port and shape."""
 from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .base import Stage, View
+if TYPE_CHECKING:
+    from .base import Stage, View
+
+KIND_SHAPES = {"scalar": "H x W", "vec3": "H x W x 3", "mip": "a MIP chain over H x W"}
 
 
-def check_stage_inputs(cls: type[Stage], inputs: dict[str, np.ndarray],
-                       view: View | None) -> None:
-    """The arrays given to a stage match its ports: known names, every required port,
-    H x W for scalars and H x W x 3 for vectors, one H x W for all (the view's if given)."""
-    from ..errors import InputShapeError, UserError
+def needed_inputs(cls: type[Stage], params) -> dict[str, str | None]:
+    """Every input the stage needs with these parameters: {port: None for a required port,
+    else the parameter that needs the optional one}."""
+    need: dict[str, str | None] = {p: None for p, s in cls.inputs.items() if not s.optional}
+    if params is not None:
+        need.update(cls.required_inputs(params))
+    return need
+
+
+def drop_hint(params, param: str) -> str:
+    """How to stop a parameter needing its input: turn a switch off, or change the value."""
+    return f"turn {param} off" if isinstance(getattr(params, param, None), bool) \
+        else f"change {param}"
+
+
+def _shape(value) -> tuple[tuple[int, ...], bool]:
+    """(shape, is a MIP chain) of an `Image`, an array, or a list of MIP levels."""
+    if hasattr(value, "is_mip"):
+        return tuple(value.shape), bool(value.is_mip)
+    if isinstance(value, (list, tuple)):
+        return (np.shape(value[0]) if len(value) else ()), True
+    return np.shape(value), False
+
+
+def check_stage_inputs(cls: type[Stage], inputs: dict[str, Any], params,
+                       view: View | None = None, node: str = "") -> None:
+    """The values given to a stage fit it: known port names; every required port and every
+    optional one its parameters need; H x W for scalars, H x W x 3 for vectors, a chain
+    over H x W for MIP ports; one H x W for all (the view's, if given)."""
+    from ..errors import InputShapeError, MissingInputError, UserError
     from ..yamlio import did_you_mean
+    who = f"stage {cls.name}" + (f" (node {node!r})" if node else "")
     for port in inputs:
         if port not in cls.inputs:
-            raise UserError(f"stage {cls.name} has no input {port!r}",
+            raise UserError(f"{who} has no input {port!r}",
                             fix=did_you_mean(port, cls.inputs) or
                             f"inputs: {', '.join(cls.inputs) or 'none'}")
-    missing = [p for p, spec in cls.inputs.items()
-               if not spec.optional and inputs.get(p) is None]
-    if missing:
-        raise UserError(f"stage {cls.name} needs input {', '.join(map(repr, missing))}",
-                        fix=f"pass every required input: "
-                            f"{', '.join(p for p, s in cls.inputs.items() if not s.optional)}")
+    for port, param in needed_inputs(cls, params).items():
+        if inputs.get(port) is None:
+            raise MissingInputError(
+                f"{who} needs input {port!r}" + (f" for {param}" if param else ""),
+                fix=f"pass {port}, or {drop_hint(params, param)}" if param else
+                f"pass every required input: {', '.join(needed_inputs(cls, None))}")
     size = (view.height, view.width) if view is not None else None
-    for port, array in inputs.items():
-        if array is None:
+    size_of = "the view" if view is not None else None
+    for port, value in inputs.items():
+        if value is None:
             continue
         kind = cls.inputs[port].kind
-        if kind not in ("scalar", "vec3"):
-            continue                      # a stage's own kind of port: its own checks
-        shape = np.shape(array)
-        want = "H x W x 3" if kind == "vec3" else "H x W"
-        ok = len(shape) == 3 and shape[2] == 3 if kind == "vec3" else len(shape) == 2
+        shape, is_mip = _shape(value)
+        ok = (is_mip == (kind == "mip") and len(shape) == (3 if kind == "vec3" else 2)
+              and (kind != "vec3" or shape[2] == 3))
         if not ok:
-            raise InputShapeError(f"stage {cls.name}: input {port!r} has shape {shape}, "
-                                  f"expected {want}", fix=f"give {port} as a {want} array")
+            got = f"a MIP chain over {shape}" if is_mip else f"shape {shape}"
+            raise InputShapeError(f"{who}: input {port!r} is {got}, expected "
+                                  f"{KIND_SHAPES[kind]}",
+                                  fix=f"give {port} as {KIND_SHAPES[kind]}")
         if size is None:
-            size = tuple(shape[:2])
+            size, size_of = tuple(shape[:2]), f"input {port!r}"
         elif tuple(shape[:2]) != size:
             raise InputShapeError(
-                f"stage {cls.name}: input {port!r} is {shape[1]}x{shape[0]} (W x H), the "
-                f"{'view' if view is not None else 'other inputs'} {size[1]}x{size[0]}",
+                f"{who}: input {port!r} is {shape[1]}x{shape[0]} (W x H), but {size_of} is "
+                f"{size[1]}x{size[0]}",
                 fix="give every input, and the view, the same width and height")

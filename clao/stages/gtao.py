@@ -82,13 +82,14 @@ class GTAO(Stage):
                                    "only with bent_normal: true")}
     Params = GTAOParams
 
+    @classmethod
+    def required_inputs(cls, params: GTAOParams) -> dict[str, str]:
+        return {"albedo": "multibounce"} if params.multibounce else {}
+
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: GTAOParams):
         view = ctx.require_view()
         depth = inputs["depth"]
         height, width = depth.shape[:2]
-        check_shapes(inputs, height, width)
-        if params.multibounce and inputs.get("albedo") is None:
-            raise ValueError("gtao: multibounce needs the albedo input (albedo: gbuffer.albedo)")
         slices, steps = params.slice_steps()
         dirs, jitter = noise_tables(slices, ctx.seed_for(params))
         # the kernel reads slice 0 and rotates it by the step between slices
@@ -117,12 +118,6 @@ def rotation(count: int, span: float) -> tuple[np.float32, np.float32]:
     """(cos, sin) of the angle between consecutive slices, span / count, as kernel args."""
     a = span / int(count)
     return np.float32(math.cos(a)), np.float32(math.sin(a))
-
-
-def check_shapes(inputs: dict[str, Image], height: int, width: int) -> None:
-    for name, img in inputs.items():
-        if img is not None and tuple(img.shape[:2]) != (height, width):
-            raise ValueError(f"input {name!r} is {img.shape}, expected {height}x{width}")
 
 
 def gtao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,

@@ -18,7 +18,7 @@ from ..reference.noise import slice_directions, step_jitter
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, StageParams,
                    View, param, run_stage)
-from .gtao import check_shapes, rotation
+from .gtao import rotation
 
 KERNEL_FILE = "hbao.cl"
 PRESETS = {"low": (4, 2), "medium": (4, 4), "high": (8, 4), "ultra": (8, 8)}
@@ -71,7 +71,6 @@ class HBAO(Stage):
         view = ctx.require_view()
         depth = inputs["depth"]
         height, width = depth.shape[:2]
-        check_shapes(inputs, height, width)
         ndir, steps = params.directions_steps()
         dirs, jitter = noise_tables(ndir, ctx.seed_for(params))
         # the kernel reads slice 0 and rotates it by the step between slices

@@ -34,8 +34,6 @@ class HBAOBlur(Stage):
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: HBAOBlurParams):
         src, depth = inputs["src"], inputs["depth"]
         height, width = src.shape[:2]
-        if tuple(depth.shape[:2]) != (height, width):
-            raise ValueError(f"input 'depth' is {depth.shape}, expected {height}x{width}")
         out = ctx.alloc((height, width))
         if params.radius == 0:
             event = ctx.device.cl.enqueue_copy(ctx.device.queue, out.buf,

@@ -150,13 +150,8 @@ class SAO(Stage):
         depth = inputs["depth"]
         height, width = depth.shape[:2]
         normal, chain = inputs.get("normal"), inputs.get("mip")
-        if normal is not None and tuple(normal.shape[:2]) != (height, width):
-            raise ValueError(f"input 'normal' is {normal.shape}, expected {height}x{width}")
         if chain is None:
             chain = build_depth_mip(ctx, depth, params.max_mip_level + 1)
-        elif tuple(chain.shape[:2]) != (height, width) or not chain.is_mip:
-            raise ValueError(f"input 'mip' is a chain over {chain.shape}, expected "
-                             f"{height}x{width}")
         levels = min(params.max_mip_level + 1, chain.levels)
         shapes = chain.level_shapes[:levels]           # rows: offsets, widths, heights
         info = np.array([chain.level_offsets[:levels], [w for _, w in shapes],
@@ -260,8 +255,6 @@ class SAOBlur(Stage):
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SAOBlurParams):
         src, depth = inputs["src"], inputs["depth"]
         height, width = src.shape[:2]
-        if tuple(depth.shape[:2]) != (height, width):
-            raise ValueError(f"input 'depth' is {depth.shape}, expected {height}x{width}")
         out = ctx.alloc((height, width))
         wbuf = Image.from_host(blur_weights(params.radius, params.sigma)).device_buffer(ctx)
         kern = ctx.device.kernel(BLUR_KERNEL_FILE, f"sao_blur_{params.axis}",

@@ -12,7 +12,6 @@ from typing import Literal
 import numpy as np
 from pydantic import field_validator
 
-from ..errors import InputShapeError
 from .. import constants
 from ..device import LOCAL_2D, global_2d
 from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
@@ -112,7 +111,6 @@ class SSAO(Stage):
         view = ctx.require_view()
         depth = inputs["depth"]
         height, width = depth.shape[:2]
-        _check_shapes(inputs, height, width)
         kernel_pts, noise = sample_arrays(params.samples, params.noise_size,
                                           ctx.seed_for(params))
         kbuf = Image.from_host(kernel_pts).device_buffer(ctx)
@@ -133,12 +131,6 @@ class SSAO(Stage):
                          np.int32(width), np.int32(height), at, t,
                          np.float32(params.radius), np.float32(params.bias))
         return {"ao": out}
-
-
-def _check_shapes(inputs: dict[str, Image], height: int, width: int) -> None:
-    for name, img in inputs.items():
-        if img is not None and tuple(img.shape[:2]) != (height, width):
-            raise InputShapeError(f"input {name!r} is {img.shape}, expected {height}x{width}")
 
 
 def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,

@@ -18,7 +18,7 @@ import numpy as np
 from . import register
 from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
                    StageParams, View, param, run_stage)
-from .gtao import PRESETS, check_shapes, noise_tables, rotation, taps_per_pixel  # noqa: F401
+from .gtao import PRESETS, noise_tables, rotation, taps_per_pixel  # noqa: F401
 
 KERNEL_FILE = "vbao.cl"
 DEFAULT_THICKNESS = 0.25
@@ -60,7 +60,6 @@ class VBAO(Stage):
         view = ctx.require_view()
         depth = inputs["depth"]
         height, width = depth.shape[:2]
-        check_shapes(inputs, height, width)
         slices, steps = params.slice_steps()
         dirs, jitter = noise_tables(slices, ctx.seed_for(params))
         # the kernel reads slice 0 and rotates it by the step between slices

@@ -32,8 +32,6 @@ class XeGTAODenoise(Stage):
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: XeGTAODenoiseParams):
         src, depth = inputs["src"], inputs["depth"]
         height, width = src.shape[:2]
-        if tuple(depth.shape[:2]) != (height, width):
-            raise ValueError(f"input 'depth' is {depth.shape}, expected {height}x{width}")
         out = ctx.alloc((height, width))
         kern = ctx.device.kernel(KERNEL_FILE, "xegtao_denoise")
         ctx.launch_image(kern, width, height, src.device_buffer(ctx), depth.device_buffer(ctx),
