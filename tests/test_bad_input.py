@@ -564,3 +564,21 @@ def test_run_stage_mip_levels_that_do_not_halve(device):
         run_stage("ao.sao", {"depth": depth, "mip": [depth, np.ones((3, 3), np.float32)]},
                   View(8, 8, 60.0), device)
 
+
+@pytest.mark.parametrize("arrays,channel", [
+    ({"position": (4, 6, 3), "normal": (4, 5, 3)}, "normal"),
+    ({"depth": (4, 6), "mask": (3, 6)}, "mask"),
+    ({"depth": (4, 6), "albedo": (4, 6)}, "albedo"),
+    ({"position": (4, 6)}, "position"),
+])
+def test_gbuffer_load_channels_of_other_shapes_before_any_device(arrays, channel, tmp_path,
+                                                                 capsys, monkeypatch):
+    _no_device_at_all(monkeypatch)
+    np.savez(tmp_path / "gb.npz", fov_y=60.0,
+             **{k: np.full(shape, 2.0, np.float32) for k, shape in arrays.items()})
+    g = _load_graph(tmp_path, "gb.npz")
+    code, _, err = _run(["render", "--graph", str(g), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert str(tmp_path / "gb.npz") in err and "g.yaml:2" in err
+    assert f"{channel} has shape" in err
+    assert not (tmp_path / "o").exists()

@@ -77,24 +77,62 @@ def check_npz_file(path: Path, file: str | None = None, line: int | None = None)
         raise UserError(f"{where}: is not an .npz archive", file=file, line=line, fix=NPZ_FIX)
 
 
-def npz_image_size(path: Path) -> tuple[int, int] | None:
-    """(W, H) of the G-buffer in an .npz, from its array headers, without loading it."""
+def npz_shapes(path: Path) -> dict[str, tuple[int, ...]] | None:
+    """{channel: shape} of the G-buffer arrays in an .npz, from their headers, without
+    loading them; None when the archive cannot be read (`load_npz` says why)."""
     import zipfile
+    shapes = {}
     try:
         with zipfile.ZipFile(path) as zf:
-            names = zf.namelist()
-            for key, dims in (("position", 3), ("depth", 2)):
+            names = set(zf.namelist())
+            for key in GBUFFER_PORTS:
                 if f"{key}.npy" in names:
                     with zf.open(f"{key}.npy") as fh:
                         major, _ = np.lib.format.read_magic(fh)
                         read_header = (np.lib.format.read_array_header_1_0 if major == 1
                                        else np.lib.format.read_array_header_2_0)
-                        shape, _, _ = read_header(fh)
-                    if len(shape) == dims and min(shape[:2]) >= 1:
-                        return int(shape[1]), int(shape[0])
-                    return None
+                        shapes[key] = tuple(int(n) for n in read_header(fh)[0])
     except (OSError, ValueError, zipfile.BadZipFile):
-        return None             # load_npz gives the error, with what is wrong
+        return None
+    return shapes
+
+
+def check_channel_shapes(shapes: dict[str, tuple[int, ...]], file: str,
+                         line: int | None = None, where: str = "") -> None:
+    """`position` is H x W x 3 (or, without it, `depth` H x W), and `normal`, `albedo` and
+    `mask` have their ports' shapes over the same H x W; else a `UserError` naming the
+    file (and `where`, the .npz when `file` is the graph that names it) and the channel."""
+    lead = f"{where}: " if where else ""
+    base = "position" if "position" in shapes else "depth"
+    if base not in shapes:
+        return                      # load_npz: "neither position nor depth"
+
+    def want(name, size):
+        return (*size, 3) if GBUFFER_PORTS[name].kind == "vec3" else tuple(size)
+
+    shape = shapes[base]
+    dims = len(want(base, (0, 0)))
+    if len(shape) != dims or (dims == 3 and shape[2] != 3):
+        raise UserError(f"{lead}{base} has shape {shape}, expected "
+                        f"{'HxWx3' if dims == 3 else 'HxW'}", file=file, line=line,
+                        fix="store view-space positions as HxWx3" if dims == 3 else
+                        "store depth (-z, world units) as HxW")
+    for name in ("normal", "albedo", "mask"):
+        if name in shapes and shapes[name] != want(name, shape[:2]):
+            raise UserError(f"{lead}{name} has shape {shapes[name]}, expected "
+                            f"{want(name, shape[:2])} (the H x W of {base})", file=file,
+                            line=line, fix=f"store {name} with the same H x W as {base}")
+
+
+def npz_image_size(path: Path) -> tuple[int, int] | None:
+    """(W, H) of the G-buffer in an .npz, from its array headers, without loading it."""
+    shapes = npz_shapes(path) or {}
+    for key, dims in (("position", 3), ("depth", 2)):
+        if key in shapes:
+            shape = shapes[key]
+            if len(shape) == dims and min(shape[:2]) >= 1:
+                return shape[1], shape[0]
+            return None
     return None
 
 
@@ -119,18 +157,14 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
         fov_y = float(np.asarray(data["fov_y"]).reshape(-1)[0])
     if not (0 < fov_y < 180):
         raise UserError(f"fov_y {fov_y} is out of range", file=str(path), fix="0 < fov_y < 180")
+    arrays = {k: data[k] for k in GBUFFER_PORTS if k in keys}      # each read once
+    check_channel_shapes({k: a.shape for k, a in arrays.items()}, str(path))
     if "position" in keys:
-        position = np.asarray(data["position"], np.float64)
-        if position.ndim != 3 or position.shape[2] != 3:
-            raise UserError(f"position has shape {position.shape}, expected HxWx3",
-                            file=str(path), fix="store view-space positions as HxWx3")
+        position = np.asarray(arrays["position"], np.float64)
         h, w = position.shape[:2]
         nan_pixels = ~np.isfinite(position).all(-1)
     else:
-        depth_in = np.asarray(data["depth"], np.float64)
-        if depth_in.ndim != 2:
-            raise UserError(f"depth has shape {depth_in.shape}, expected HxW", file=str(path),
-                            fix="store depth (-z, world units) as HxW")
+        depth_in = np.asarray(arrays["depth"], np.float64)
         h, w = depth_in.shape
         view = View(w, h, fov_y)
         rows, cols = np.mgrid[0:h, 0:w]
@@ -142,20 +176,16 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
     if h < 1 or w < 1:
         raise UserError("the G-buffer is empty", file=str(path), fix="save a non-empty image")
 
-    def _check(name, want):
-        arr = np.asarray(data[name], np.float64)
-        if arr.shape != want:
-            raise UserError(f"{name} has shape {arr.shape}, expected {want}", file=str(path),
-                            fix=f"store {name} with the same H x W as the depth")
-        return arr
+    def _load(name):
+        return np.asarray(arrays[name], np.float64)
 
     with np.errstate(invalid="ignore"):
         depth = -position[..., 2]
         valid = np.isfinite(position).all(-1) & (depth > 0) & (depth >= near) & (depth <= far)
     if "mask" in keys:
-        valid &= _check("mask", (h, w)) > 0.5
+        valid &= _load("mask") > 0.5
     if "normal" in keys:
-        normal = _check("normal", (h, w, 3))
+        normal = _load("normal")
         nan_pixels |= ~np.isfinite(normal).all(-1)      # before the division hides them
         length = np.linalg.norm(normal, axis=-1)
         with np.errstate(invalid="ignore"):
@@ -167,7 +197,7 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
     else:
         normal = _reconstruct_normals(position, valid)
         valid &= np.linalg.norm(normal, axis=-1) > 0
-    albedo = _check("albedo", (h, w, 3)) if "albedo" in keys else np.full((h, w, 3), 0.8)
+    albedo = _load("albedo") if "albedo" in keys else np.full((h, w, 3), 0.8)
     albedo = np.clip(np.nan_to_num(albedo), 0.0, 1.0)
     if not valid.any():
         raise UserError(f"the G-buffer has no valid pixel: all {h * w} are background, "
@@ -206,6 +236,9 @@ class LoadGBuffer(Stage):
         if not path.is_absolute():
             path = (base / path).resolve()
         check_npz_file(path, file, line)
+        shapes = npz_shapes(path)
+        if shapes is not None:          # else load_npz says what is wrong with the file
+            check_channel_shapes(shapes, file, line, where=f"gbuffer.load path {path}")
         return params.model_copy(update={"path": str(path)})
 
     @classmethod
