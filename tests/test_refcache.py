@@ -1,12 +1,17 @@
 """The reference cache: keyed by everything the AO depends on and nothing else."""
 from __future__ import annotations
 
+import importlib.util
 import math
+import re
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from clao.evidence.reference import (ReferenceCache, ReferenceRequest, cache_dir,
+from clao.evidence.reference import (REFERENCE_STAGES, ReferenceCache, ReferenceRequest,
+                                     cache_dir, estimator_sources, estimator_version,
                                      get_reference, reference_key)
 from clao.scene import load_scene
 
@@ -139,3 +144,87 @@ def test_get_reference_computes_once_then_hits(tmp_path, monkeypatch):
     third, cached = get_reference(req)
     assert not cached
     np.testing.assert_array_equal(third.ao, first.ao)
+
+
+# ---- the estimator's sources ------------------------------------------------------------
+INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"', re.MULTILINE)
+
+
+def _reachable_headers(folder: Path, name: str, seen=None) -> set[str]:
+    """Every file `#include "…"` reaches from `name`, followed here independently."""
+    seen = set() if seen is None else seen
+    for header in INCLUDE.findall((folder / name).read_text()):
+        if header not in seen:
+            seen.add(header)
+            _reachable_headers(folder, header, seen)
+    return seen
+
+
+@pytest.fixture
+def fresh_version():
+    """Keys computed afresh, not from the process's cached estimator version."""
+    estimator_version.cache_clear()
+    yield
+    estimator_version.cache_clear()
+
+
+@pytest.fixture
+def scene_key(tmp_path):
+    folder = tmp_path / "scene"
+    folder.mkdir()
+    (folder / "tet.obj").write_text(OBJ)
+    (folder / "scene.yaml").write_text(SCENE)
+    scene = load_scene(folder / "scene.yaml")
+    req = ReferenceRequest(str(folder / "scene.yaml"), 0, (24, 16), "gbuffer.embree", (),
+                           0.5, 64)
+
+    def key():
+        estimator_version.cache_clear()
+        return reference_key(scene, req)
+    return key
+
+
+def test_every_header_rtao_includes_is_in_the_key(tmp_path, monkeypatch, scene_key,
+                                                  fresh_version):
+    """rtao.cl includes trace.h, which includes bvh4.h (the 4-wide traversal) and bvh.h:
+    editing any file that a reference kernel's build reads misses the cache."""
+    from clao.resources import kernels_dir
+    copy = tmp_path / "kernels"
+    shutil.copytree(kernels_dir(), copy)
+    monkeypatch.setattr("clao.resources.kernels_dir", lambda: copy)
+    monkeypatch.setattr("clao.device.kernels_dir", lambda: copy)
+    headers = _reachable_headers(copy, "rtao.cl")
+    assert {"trace.h", "bvh4.h", "bvh.h", "sampling.h"} <= headers
+    for name in sorted(headers | {"rtao.cl"}):
+        before = scene_key()
+        original = (copy / name).read_text()
+        (copy / name).write_text(original + "\n/* edited */\n")
+        assert scene_key() != before, f"editing {name} kept the reference key"
+        (copy / name).write_text(original)
+        assert scene_key() == before
+
+
+def test_every_module_that_builds_the_reference_is_in_the_key(monkeypatch, scene_key,
+                                                             fresh_version):
+    """The stage modules, the G-buffer stage that makes their inputs and every clao module
+    they import (clao.accel.wide's 4-wide BVH, which rtao uses on PoCL, among them)."""
+    import clao.evidence.reference as reference
+    modules, kernels = estimator_sources(REFERENCE_STAGES + ("gbuffer.embree",))
+    assert {"clao.stages.rtao", "clao.stages.rtao_embree", "clao.stages.gbuffer_embree",
+            "clao.accel.wide", "clao.accel.bvh", "clao.accel.upload",
+            "clao.reference.sampling", "clao.embree"} <= set(modules)
+    assert "rtao.cl" in kernels
+    real = reference._read
+    for name in sorted(modules):
+        path = Path(importlib.util.find_spec(name).origin)
+        before = scene_key()
+        monkeypatch.setattr(reference, "_read", lambda p, path=path: real(p) + (
+            b"\n# edited\n" if Path(p) == path else b""))
+        assert scene_key() != before, f"editing {name} kept the reference key"
+        monkeypatch.setattr(reference, "_read", real)
+
+
+def test_the_gbuffer_stage_is_part_of_the_estimator(fresh_version):
+    assert "raycast.cl" in estimator_sources(("gbuffer.raycast",))[1]
+    assert estimator_version("gbuffer.embree") != estimator_version("gbuffer.raycast")
+    assert estimator_version("gbuffer.embree") == estimator_version("gbuffer.embree")

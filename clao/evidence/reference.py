@@ -10,8 +10,11 @@ nothing else:
 - the G-buffer stage and its parameters;
 - the reference's parameters (samples, `max_distance` = the technique's AO radius,
   weighting) and seed;
-- the estimator's version: a hash of the sources that compute it (kernels, stage modules,
-  sampling), so that a change to the estimator never serves a stale answer.
+- the estimator's version: a hash of the sources that compute it, so that a change to the
+  estimator never serves a stale answer: the modules of the reference stages and of the
+  G-buffer stage that makes their inputs, every clao module those import (the BVH
+  builders of `clao.accel` among them), and each kernel those modules name with every
+  header it includes, found from the code itself (`estimator_sources`).
 
 Which stage computed it (`ao.rtao` on a GPU, `ao.rtao_embree` on the host when only a CPU
 is present) is not in the key: both are the same estimator over the same sample points.
@@ -22,13 +25,16 @@ workers compute references and hand them back.
 """
 from __future__ import annotations
 
+import ast
 import dataclasses
 import hashlib
 import importlib
+import importlib.util
 import io
 import json
 import math
 import os
+import re
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -45,10 +51,9 @@ REFERENCE_SAMPLES = 1024
 REFERENCE_SEED = 0
 WEIGHTING = "cosine"
 
-# What computes a reference: hashed into every key (see `estimator_version`).
-_ESTIMATOR_KERNELS = ("rtao.cl", "bvh.h", "sampling.h", "common.h")
-_ESTIMATOR_MODULES = ("clao.stages.rtao", "clao.stages.rtao_embree", "clao.reference.sampling",
-                      "clao.accel.bvh", "clao.accel.upload", "clao.embree")
+# The stages that compute a reference: both are the same estimator (see the docstring).
+REFERENCE_STAGES = ("ao.rtao", "ao.rtao_embree")
+_KERNEL_NAME = re.compile(r"[\w.-]+\.cl")     # a string constant naming a kernel file
 
 
 def cache_dir() -> Path:
@@ -64,26 +69,93 @@ def _hash_files(paths) -> str:
     h = hashlib.sha256()
     for p in paths:
         h.update(Path(p).name.encode())
-        try:
-            h.update(Path(p).read_bytes())
-        except OSError:
-            h.update(b"<missing>")
+        h.update(_read(p))
     return h.hexdigest()
 
 
-@lru_cache(maxsize=None)
-def _module_source_hash(module: str) -> str:
-    mod = importlib.import_module(module)
-    return _hash_files([mod.__file__])
+def _read(path) -> bytes:
+    """A source file's bytes, as hashed into the key."""
+    try:
+        return Path(path).read_bytes()
+    except OSError:
+        return b"<missing>"
 
 
-@lru_cache(maxsize=1)
-def estimator_version() -> str:
-    """A hash of the reference estimator's sources (kernels and Python modules)."""
+def _module_file(name: str) -> str | None:
+    """The source file of module `name`, or None if `name` is not a module (`from . import
+    register` names a function of the package)."""
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, AttributeError, ValueError):
+        return None
+    return spec.origin if spec is not None and spec.has_location else None
+
+
+def _imports(name: str, source: bytes) -> set[str]:
+    """Every name module `name` imports, at its top or inside functions, made absolute;
+    `from . import x` gives both the package and `package.x`."""
+    is_package = Path(_module_file(name) or "").name == "__init__.py"
+    package = name if is_package else name.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = (importlib.util.resolve_name("." * node.level + (node.module or ""), package)
+                    if node.level else node.module)
+            found.add(base)
+            found.update(f"{base}.{a.name}" for a in node.names)
+    return found
+
+
+def estimator_sources(stages) -> tuple[dict[str, bytes], dict[str, str]]:
+    """What computes the answer of stages `stages` (names): ({module: source} for their
+    modules and every module of clao, or of their own packages, that those import, however
+    deep; {kernel file: its source with every `#include` written in, as the device builds
+    it} for each `.cl` file those modules name). Found from the code itself, so a new
+    header or module is never left out: one too many only costs a recomputation."""
+    from ..device import resolve_includes
     from ..resources import kernels_dir
-    h = hashlib.sha256(_hash_files(kernels_dir() / k for k in _ESTIMATOR_KERNELS).encode())
-    for m in _ESTIMATOR_MODULES:
-        h.update(_module_source_hash(m).encode())
+    from ..stages import get_stage
+    classes = [get_stage(n) for n in stages]
+    roots = [c.__module__ for c in classes]
+    packages = {"clao"} | {r.split(".")[0] for r in roots}
+    modules: dict[str, bytes] = {}
+    todo = list(roots)
+    while todo:
+        name = todo.pop()
+        if name in modules:
+            continue
+        modules[name] = _read(_module_file(name))
+        todo.extend(n for n in _imports(name, modules[name])
+                    if n.split(".")[0] in packages and _module_file(n))
+    search = tuple(d for c in classes for d in c.kernel_dirs())
+    names = sorted({node.value for source in modules.values()
+                    for node in ast.walk(ast.parse(source))
+                    if isinstance(node, ast.Constant) and isinstance(node.value, str)
+                    and _KERNEL_NAME.fullmatch(node.value)})
+    kernels: dict[str, str] = {}
+    for k in names:
+        path = next((d / k for d in (*search, kernels_dir()) if (d / k).is_file()), None)
+        try:
+            kernels[k] = resolve_includes(path, search=search) if path else "<missing>"
+        except OSError:                   # a missing header: the build will say which
+            kernels[k] = "<missing header>"
+    return modules, kernels
+
+
+@lru_cache(maxsize=None)
+def estimator_version(gbuffer_stage: str | None = None) -> str:
+    """A hash of what computes a reference: the reference stages and the G-buffer stage
+    that makes their inputs (`estimator_sources`)."""
+    stages = REFERENCE_STAGES + ((gbuffer_stage,) if gbuffer_stage else ())
+    modules, kernels = estimator_sources(stages)
+    h = hashlib.sha256()
+    for name, source in sorted(modules.items()):
+        h.update(f"module {name} {len(source)}\n".encode() + source)
+    for name, text in sorted(kernels.items()):
+        data = text.encode()
+        h.update(f"kernel {name} {len(data)}\n".encode() + data)
     return h.hexdigest()[:16]
 
 
@@ -182,7 +254,7 @@ def reference_key(scene, req: ReferenceRequest) -> str:
                                for k, v in req.gbuffer_params}},
         "reference": {"samples": int(req.samples), "max_distance": _num(req.max_distance),
                       "weighting": req.weighting, "seed": int(req.seed)},
-        "estimator": estimator_version(),
+        "estimator": estimator_version(req.gbuffer_stage),
     }
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
@@ -293,7 +365,7 @@ def compute_reference(req: ReferenceRequest, *, device=None, scene=None,
             "weighting": req.weighting, "seed": int(req.seed), "size": list(req.size),
             "scene": req.scene, "camera": int(req.camera), "ms": ms,
             "noise_floor": noise_floor(out["stderr"], out["mask"]),
-            "estimator": estimator_version()}
+            "estimator": estimator_version(req.gbuffer_stage)}
     return Reference(out["ao"], out["stderr"], out["mask"], meta)
 
 

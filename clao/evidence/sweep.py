@@ -33,13 +33,12 @@ from ..errors import FILE_FORMATS, UserError
 from ..stages.base import tuning_space
 from ..yamlio import LDict, LList, did_you_mean, load_file, parse_value
 from .jobs import Job, job_id, load_graph_cached, load_scene_cached
-from .reference import (REFERENCE_SAMPLES, Reference, ReferenceCache, ReferenceRequest, ao_node,
-                        ao_radius, gbuffer_node)
+from .reference import (REFERENCE_SAMPLES, REFERENCE_STAGES, Reference, ReferenceCache,
+                        ReferenceRequest, ao_node, ao_radius, gbuffer_node)
 
 SWEEP_KEYS = ("scenes", "graphs", "grid", "sizes", "devices", "runs", "reference_samples",
               "seed", "workers")
 AUTO_SETTINGS = 4                  # values an `auto` grid entry (and the default grid) takes
-REFERENCE_STAGES = ("ao.rtao", "ao.rtao_embree")   # the reference's own stages, not swept
 LOG_NAME = "rows.jsonl"
 OUTPUT_FILES = ("sweep.csv", "sweep.json", "sweep.md", "pareto.png")
 
