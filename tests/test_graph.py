@@ -208,7 +208,7 @@ MULTIBOUNCE = textwrap.dedent("""\
 
 
 class TestParamsThatNeedInputs:
-    def test_only_optional_ports_are_named(self):
+    def test_gtao_multibounce_declares_albedo(self):
         from clao.stages import get_stage
         gtao = get_stage("ao.gtao")
         needed = gtao.required_inputs(gtao.Params(multibounce=True))
