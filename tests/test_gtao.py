@@ -22,6 +22,7 @@ import math
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from seeds import get_seed, seed_note
 from pydantic import ValidationError
 from scipy.integrate import quad
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
@@ -132,12 +133,12 @@ class TestGTAOReference:
     @pytest.mark.parametrize("kw", [dict(quality="low"), dict(slices=4, steps=5, falloff=False),
                                     dict(quality="ultra", radius=1.5)])
     def test_random_gbuffer(self, device, kw):
-        seed = int(np.random.SeedSequence().entropy % 2**31)
+        seed = get_seed()
         gb, view = random_gbuffer(seed=seed)
         ao = run(device, gb, view, seed=11, **kw)
         ref = reference(gb, view, 11, **kw)
         slices = GTAOParams(**{k: v for k, v in kw.items() if k != "falloff"}).slice_steps()[0]
-        assert_close(ao, ref, slices, note=f"(random_gbuffer seed={seed})")
+        assert_close(ao, ref, slices, note=seed_note(seed))
         assert (ao[gb["mask"] == 0] == 1.0).all()
 
     def test_multibounce(self, device):
@@ -150,10 +151,18 @@ class TestGTAOReference:
         assert ref[0] == 0.0 and 0.5 < ref[1] < 1.0 and ref[2] == pytest.approx(1, abs=1e-3)
 
     def test_multibounce_needs_albedo(self, device):
+        """A user error naming the input and the parameter, from the Python API and from a
+        direct call of the stage, before any device work."""
+        from clao.errors import MissingInputError
+        from clao.stages.base import Image, RunContext
+        from clao.stages.gtao import GTAO
         gb, view = synthetic_gbuffer()
-        with pytest.raises(ValueError, match="albedo"):
+        with pytest.raises(MissingInputError, match="'albedo' for multibounce"):
             gtao(gb["position"], gb["normal"], gb["depth"], view, device=device,
                  multibounce=True)
+        images = {k: Image.from_host(gb[k]) for k in ("position", "normal", "depth")}
+        with pytest.raises(MissingInputError, match="'albedo' for multibounce"):
+            GTAO().run(RunContext(device=None, view=view), images, GTAOParams(multibounce=True))
 
 
 def assert_bent_close(bent, ref, fg, note=""):
@@ -180,14 +189,14 @@ class TestBentNormal:
     @pytest.mark.parametrize("kw", [dict(quality="low"), dict(slices=4, steps=5, falloff=False),
                                     dict(quality="ultra", radius=1.5)])
     def test_random_against_twin(self, device, kw):
-        seed = int(np.random.SeedSequence().entropy % 2**31)
+        seed = get_seed()
         gb, view = random_gbuffer(seed=seed)
         ao, bent = run(device, gb, view, seed=11, bent_normal=True, **kw)
         ref_ao, ref = reference(gb, view, 11, return_bent_normal=True, **kw)
         slices = GTAOParams(**{k: v for k, v in kw.items() if k != "falloff"}).slice_steps()[0]
-        assert_close(ao, ref_ao, slices, note=f"(random_gbuffer seed={seed})")
+        assert_close(ao, ref_ao, slices, note=seed_note(seed))
         assert_bent_close(bent, ref, np.isfinite(gb["depth"]) & (gb["depth"] > 0),
-                          note=f"(random_gbuffer seed={seed})")
+                          note=seed_note(seed))
 
     def test_open_plane_is_normal(self, device):
         o = render_bent(open_floor(), device, {"slices": 24, "steps": 4, "radius": 0.5},

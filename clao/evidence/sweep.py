@@ -33,13 +33,12 @@ from ..errors import SWEEP_FORMAT, UserError
 from ..stages.base import tuning_space
 from ..yamlio import LDict, LList, did_you_mean, load_file, parse_value
 from .jobs import Job, job_id, load_graph_cached, load_scene_cached
-from .reference import (REFERENCE_SAMPLES, Reference, ReferenceCache, ReferenceRequest, ao_node,
-                        ao_radius, gbuffer_node)
+from .reference import (REFERENCE_SAMPLES, REFERENCE_STAGES, Reference, ReferenceCache,
+                        ReferenceRequest, ao_node, ao_radius, gbuffer_node)
 
 SWEEP_KEYS = ("scenes", "graphs", "grid", "sizes", "devices", "runs", "reference_samples",
               "seed", "workers")
 AUTO_SETTINGS = 4                  # values an `auto` grid entry (and the default grid) takes
-REFERENCE_STAGES = ("ao.rtao", "ao.rtao_embree")   # the reference's own stages, not swept
 LOG_NAME = "rows.jsonl"
 OUTPUT_FILES = ("sweep.csv", "sweep.json", "sweep.md", "pareto.png")
 
@@ -213,8 +212,9 @@ def check_spec(spec: SweepSpec) -> None:
         file, line = spec.source("workers")
         raise UserError(f"workers must be 0 (in this process) or more, got {spec.workers}",
                         file=file, line=line, fix="give --workers 1 or more")
-    if spec.seed < 0:
-        raise UserError(f"seed must be ≥ 0, got {spec.seed}", fix="give a seed ≥ 0")
+    from ..api import check_seed
+    file, line = spec.source("seed")
+    check_seed(spec.seed, "seed", file=file, line=line)
     for name, lst in (("scenes", spec.scenes), ("sizes", spec.sizes),
                       ("devices", spec.devices)):
         if not lst:
@@ -488,14 +488,14 @@ def resolve_devices(specs: list[str | None], note=None) -> list[str | None]:
     from ..device import get_device, unusable_devices, usable_devices
     from ..errors import UnusableDeviceError
     note = note or (lambda m: print(f"clao: warning: {m}", file=sys.stderr))
-    out: list[str | None] = []
-    seen: set[int] = set()
+    chosen: dict[int, str | None] = {}       # OpenCL device → the first spec naming it
     skipped: list[Exception] = []
 
     def add(spec, dev):
-        if dev.cl_device.int_ptr not in seen:
-            seen.add(dev.cl_device.int_ptr)
-            out.append(spec)
+        first = chosen.setdefault(dev.cl_device.int_ptr, spec)
+        if first != spec:
+            note(f"devices {first or '(default)'} and {spec or '(default)'} are the same "
+                 f"device, {dev.name}: one set of workers runs on it")
 
     for s in specs:
         if s is not None and str(s).strip().lower() == "all":
@@ -511,11 +511,11 @@ def resolve_devices(specs: list[str | None], note=None) -> list[str | None]:
                 raise
             skipped.append(exc)
             note(f"skipping device {s}: {exc}")
-    if not out:
+    if not chosen:
         if skipped:
             raise skipped[0]
         get_device(None)           # raises: no device, or none that can build
-    return out
+    return list(chosen.values())
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = False,
