@@ -2,6 +2,7 @@
 
 `UserError` (exit 2) is a mistake in what the user gave: a file, a value, a name.
 `EnvironmentProblem` (exit 3) is the machine: no OpenCL, a kernel that will not build, memory.
+`BudgetNotMet` (exit 4) is `clao tune` finding nothing within its budget.
 """
 from __future__ import annotations
 
@@ -84,6 +85,16 @@ class DeviceMemoryError(EnvironmentProblem):
 
 class HostMemoryError(EnvironmentProblem):
     pass
+
+
+class BudgetNotMet(ClaoError):
+    """`clao tune`: no setting met the time budget when re-measured. Raised after the trial
+    record is written; `summary` is what tune.json holds."""
+    exit_code = 4
+
+    def __init__(self, message: str, *, fix: str | None = None, summary: dict | None = None):
+        super().__init__(message, fix=fix)
+        self.summary = summary
 
 
 # where a user reads the scene, graph and sweep formats (shipped with the source)

@@ -16,8 +16,37 @@ import warnings
 
 import numpy as np
 
+from ..errors import UserError
+
 METRICS = ("mae", "rmse", "psnr", "ssim", "bias")
 PSNR_IDENTICAL_NOTE = "identical to the reference over the mask: PSNR is infinite (null)"
+
+# The measures a `--metric` may rank by, and which way is better; a new one is one row.
+# bias is signed (0 is best either side), so it ranks nothing.
+HIGHER_IS_BETTER = {"mae": False, "rmse": False, "psnr": True, "ssim": True}
+
+
+def check_metric(name: str, option: str = "--metric") -> str:
+    """`name` as a ranking metric (lower case), or a UserError naming the choices."""
+    key = str(name).strip().lower()
+    if key not in HIGHER_IS_BETTER:
+        choices = ", ".join(HIGHER_IS_BETTER)
+        raise UserError(f"{option} {name!r} is not a metric clao ranks by",
+                        fix=f"use one of {choices}")
+    return key
+
+
+def rank_key(name: str, value: float) -> float:
+    """A sort key that puts the best value of metric `name` first (ascending) and NaN last."""
+    v = float(value) if value is not None else math.nan
+    if math.isnan(v):
+        return math.inf
+    return -v if HIGHER_IS_BETTER[name] else v
+
+
+def is_better(name: str, a: float, b: float) -> bool:
+    """True when `a` is strictly better than `b` under metric `name`."""
+    return rank_key(name, a) < rank_key(name, b)
 
 
 def _mask(mask: np.ndarray | None, shape) -> np.ndarray:
