@@ -1,7 +1,8 @@
 """The `clao` command line: a thin layer over `clao.render` and friends.
 
 Every `ClaoError` is printed as one line (file, YAML line, fix) with its exit status:
-2 for a user's mistake, 3 for the environment. Tracebacks only with --debug.
+2 for a user's mistake, 3 for the environment, 4 for a `tune` that found nothing within its
+budget. Tracebacks only with --debug.
 """
 from __future__ import annotations
 
@@ -430,13 +431,15 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--trials", type=int, default=30, help="optuna trials (default 30)")
     t.add_argument("--out", default="out", help="folder for best.yaml, trials.csv, "
                    "tune.json and the resumable optuna journal")
-    t.add_argument("--size", default="320x180", help="image size WxH (default 320x180)")
+    t.add_argument("--size", default=None, metavar="WxH",
+                   help="image size of every scene (default: each scene's own)")
     t.add_argument("--runs", type=int, default=3, help="timed runs per view after a "
                    "warm-up; the median counts (default 3)")
     t.add_argument("--reference-samples", type=int, default=256,
                    help="rays per pixel of the cached reference (default 256)")
-    t.add_argument("--metric", default="mae", choices=["mae", "rmse"],
-                   help="error to minimise against the reference (default mae)")
+    t.add_argument("--metric", default="mae", metavar="NAME",
+                   help="error against the reference to rank by: mae (default), rmse, psnr "
+                   "or ssim (higher is better for psnr and ssim)")
     t.add_argument("--seed", type=int, default=0, help="seed of the search and the renders")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,

@@ -61,7 +61,11 @@ def test_tune_beats_a_poor_default_on_held_out_views(tmp_path):
         node, _, name = key.partition(".")
         assert getattr(p[node], name) == pytest.approx(value)
     rows = list(csv.DictReader((tmp_path / "t" / "trials.csv").open()))
-    assert len(rows) == 6 and {"trial", "state", "error", "time_ms"} <= set(rows[0])
+    assert {"trial", "state", "mae", "time_ms", "remeasured_ms", "met_budget",
+            "best"} <= set(rows[0])
+    # six trials, and the default settings (bias 0.45 lies outside the space) as their own row
+    assert len([r for r in rows if r["state"] != "default"]) == 6
+    assert [r["trial"] for r in rows if r["state"] == "default"] == ["default"]
 
 
 def test_tune_resumes_from_its_journal(tmp_path):
@@ -71,10 +75,11 @@ def test_tune_resumes_from_its_journal(tmp_path):
     assert _tune(graph, out, "--budget-ms", "20", "--trials", "2") == 0
     assert _tune(graph, out, "--budget-ms", "20", "--trials", "3") == 0
     rows = list(csv.DictReader((out / "trials.csv").open()))
-    assert [int(r["trial"]) for r in rows] == [0, 1, 2]       # 2 resumed + 1 new, not 2 + 3
+    trials = [r for r in rows if r["state"] != "default"]    # the default is no trial here
+    assert [int(r["trial"]) for r in trials] == [0, 1, 2]     # 2 resumed + 1 new, not 2 + 3
     # the graph's tune: section narrowed the search
-    assert all(4 <= int(r["ssao.samples"]) <= 8 for r in rows)
-    assert all(0 <= int(r["blur_x.radius"]) <= 2 for r in rows)
+    assert all(4 <= int(r["ssao.samples"]) <= 8 for r in trials)
+    assert all(0 <= int(r["blur_x.radius"]) <= 2 for r in trials)
 
 
 def test_graph_tune_section_is_checked(tmp_path, capsys):

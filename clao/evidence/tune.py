@@ -1,21 +1,30 @@
 """`clao tune`: the most accurate settings of a graph whose device time fits a budget.
 
-The search is optuna's (TPE with a constraint, and pruning of trials that blow the budget on
-their first camera); nothing here searches by itself. What is searched comes from the stages'
-own models (`tuning_space`: declared ranges and choices; never the AO radius, which defines
-what is estimated, nor a seed), narrowed by the graph's optional `tune:` section.
+The search is optuna's (TPE with a constraint, and pruning of trials that blow the budget by
+`PRUNE_FACTOR` on a view); nothing here searches by itself. What is searched comes from the
+stages' own models (`tuning_space`: declared ranges and choices; never the AO radius, which
+defines what is estimated, nor a seed), narrowed by the graph's optional `tune:` section.
 
-Each trial renders the graph's `ao` on the tuning cameras and compares it with the cached
-ray-traced reference of the same view and radius (`clao.evidence.reference`): the objective
-is the mean error over those cameras, the constraint the slowest camera's median device time
-(every node after the G-buffer). Cameras come from the scene's `cameras:` list, or, for a
-scene with one camera, from a seeded orbit around its look-at point; some are held out and
-only scored at the end, beside the default settings' error on the same cameras. The winner's
-time is measured again after the search (timings vary by about ±30 %), and a winner that no
-longer fits gives way to the next best that does.
+Each trial renders the graph's `ao` on the tuning views and compares it with the cached
+ray-traced reference of the same view, size and radius (`clao.evidence.reference`): the
+objective is the mean `--metric` over those views (minimised, or maximised for PSNR and
+SSIM), the constraint the slowest view's median time (every node after the G-buffer,
+`budget_time_ms`). Views come from each scene's `cameras:` list, or, for a scene with one
+camera, from a seeded orbit around its look-at point; every other view is held out and only
+scored at the end. Each scene is rendered at its own image size unless `--size` is given.
 
-Writes `DIR/best.yaml`, `DIR/trials.csv`, `DIR/tune.json`; optuna's journal `DIR/tune.journal`
-lets an interrupted run resume.
+The search's times are medians of a few runs and vary by about ±30 % on a busy machine, so
+they only nominate. After the search, settings are taken best error first among those whose
+search time was within `budget × (1 + REMEASURE_MARGIN)`, and each is measured afresh
+(after a warm-up, the median of at least `REMEASURE_RUNS` runs on every view, tuning and
+held out, each at its own size); the first whose slowest view meets the budget is the best.
+The default settings compete like any trial (they are trial 0 where the space holds them)
+and are always re-measured, so the result can say whether they met the budget. When nothing
+meets it there is no best: `BudgetNotMet` (exit 4) names the fastest re-measured time.
+
+One result object (`tune.json`) is built first; `trials.csv`, `best.yaml`, the printed lines
+and `clao report` are derived from it. optuna's journal `DIR/tune.journal` lets an
+interrupted run resume.
 """
 from __future__ import annotations
 
@@ -35,12 +44,16 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import GraphError, UserError
+from ..errors import BudgetNotMet, GraphError, UserError
 from ..stages.base import ROLE_AO_RADIUS, ROLE_SEED, param_roles, tuning_space
 
 ORBIT_CAMERAS = 4          # a one-camera scene is tuned on 2 orbit views, held out on 2
-PRUNE_FACTOR = 1.25        # a trial over budget by this much on its first camera is pruned
-REMEASURE_RUNS = 7
+PRUNE_FACTOR = 1.25        # a trial over budget by this much on any view is pruned
+# "met the budget": the median of at least this many fresh runs per view, after a warm-up
+REMEASURE_RUNS = 10
+# search times are medians of few runs (±30 % on a busy machine): a setting up to this much
+# over the budget in the search may still meet it when re-measured, so it is tried
+REMEASURE_MARGIN = 0.25
 
 
 # ---------------------------------------------------------------------------------------------
@@ -203,24 +216,44 @@ def split_views(views: list) -> tuple[list, list]:
 # ---------------------------------------------------------------------------------------------
 # one evaluation
 
+@dataclass(frozen=True)
+class View:
+    """One view a graph is tuned or judged on: a scene through one camera, at its size."""
+    scene_name: str                 # the scene as the user named it
+    index: int                      # camera k of its `cameras:` list, or orbit view k
+    scene: Any = field(compare=False, repr=False)
+    size: tuple = (0, 0)            # (width, height)
+    held_out: bool = False
+
+
+def budget_time_ms(report: dict, gbuffer: str) -> float:
+    """What a budget counts in one render's report: every node after the G-buffer, at its
+    device time (its host time where it has none)."""
+    return float(sum((s["device_ms"] if s["device_ms"] is not None else s["host_ms"])
+                     for s in report["stages"] if s["node"] != gbuffer))
+
+
 @dataclass
 class Evaluation:
     error: float                    # mean over views of the per-view error
-    time_ms: float                  # the slowest view's median device time
-    per_view: list = field(default_factory=list)     # [(error, time_ms)]
+    time_ms: float                  # the slowest view's median time
+    per_view: list = field(default_factory=list)     # one dict per view, see `evaluate`
     pruned: bool = False
+
+    def error_on(self, held_out: bool) -> float:
+        errors = [v["error"] for v in self.per_view if v["held_out"] == held_out]
+        return float(np.mean(errors)) if errors else math.nan
 
 
 class Evaluator:
     """Renders a graph with given overrides on views and scores it against references."""
 
-    def __init__(self, graph, device, size, *, runs: int, reference_samples: int,
+    def __init__(self, graph, device, *, runs: int, reference_samples: int,
                  metric: str = "mae", seed: int = 0, cache=None, progress: bool = False):
         from ..device import get_device
         from .reference import ReferenceCache
         self.graph = graph
         self.device = get_device(device)
-        self.size = size
         self.runs = max(1, int(runs))
         self.reference_samples = int(reference_samples)
         self.metric = metric
@@ -230,14 +263,14 @@ class Evaluator:
         self.reference_ms = 0.0
         self._refs: dict = {}
 
-    def reference(self, view_index: int, scene, radius: float):
+    def reference(self, view: View, radius: float):
         from .reference import ReferenceRequest, gbuffer_node, get_reference
-        key = (view_index, radius)
+        key = (view.scene_name, view.index, tuple(view.size), radius)
         if key not in self._refs:
-            gnode = gbuffer_node(self.graph)
-            gspec = self.graph.nodes[gnode]
-            req = ReferenceRequest(scene=str(scene.path or scene.name), camera=view_index,
-                                   size=tuple(self.size), gbuffer_stage=gspec.stage,
+            gspec = self.graph.nodes[gbuffer_node(self.graph)]
+            scene = view.scene
+            req = ReferenceRequest(scene=str(scene.path or scene.name), camera=view.index,
+                                   size=tuple(view.size), gbuffer_stage=gspec.stage,
                                    gbuffer_params=tuple(sorted(gspec.params.items())),
                                    max_distance=radius, samples=self.reference_samples)
             req = req.with_key(scene)
@@ -247,41 +280,49 @@ class Evaluator:
             self._refs[key] = ref
         return self._refs[key]
 
-    def evaluate(self, overrides: dict, views: list, *, runs: int | None = None,
-                 budget_ms: float | None = None, first_view: int = 0) -> Evaluation:
+    def evaluate(self, overrides: dict, views: list[View], *, runs: int | None = None,
+                 budget_ms: float | None = None) -> Evaluation:
+        """Each view: one warm-up render, then `runs` timed ones; its median time and its
+        error against the reference. With `budget_ms`, stops (pruned) at the first view over
+        `PRUNE_FACTOR` times it."""
         from ..api import render
         from .metrics import compare
         from .reference import ao_radius, gbuffer_node
         params = self.graph.validated_params(overrides)
         _, _, radius = ao_radius(self.graph, params)
         gnode = gbuffer_node(self.graph)
-        runs = runs or self.runs
+        runs = max(1, int(runs or self.runs))
         per_view = []
-        for i, scene in enumerate(views):
-            ref = self.reference(first_view + i, scene, radius)
-            kwargs = dict(device=self.device, size=self.size, overrides=overrides,
+        for view in views:
+            ref = self.reference(view, radius)
+            kwargs = dict(device=self.device, size=tuple(view.size), overrides=overrides,
                           outputs=["ao"], seed=self.seed)
-            result = render(scene, self.graph, **kwargs)       # warm-up: kernel builds
+            result = render(view.scene, self.graph, **kwargs)     # warm-up: kernel builds
             times = []
             for _ in range(runs):
-                result = render(scene, self.graph, **kwargs)
-                times.append(sum(
-                    (s["device_ms"] if s["device_ms"] is not None else s["host_ms"])
-                    for s in result.report["stages"] if s["node"] != gnode))
+                result = render(view.scene, self.graph, **kwargs)
+                times.append(budget_time_ms(result.report, gnode))
             m = compare(result.outputs["ao"], ref.ao, ref.mask)
-            per_view.append((float(m[self.metric]), float(np.median(times))))
-            if budget_ms is not None and i == 0 and per_view[0][1] > PRUNE_FACTOR * budget_ms:
-                return Evaluation(per_view[0][0], per_view[0][1], per_view, pruned=True)
-        return Evaluation(float(np.mean([e for e, _ in per_view])),
-                          float(max(t for _, t in per_view)), per_view)
+            per_view.append({"scene": view.scene_name, "view": view.index,
+                             "size": list(view.size), "held_out": view.held_out,
+                             "error": float(m[self.metric]),
+                             "time_ms": float(np.median(times)), "runs": runs})
+            if budget_ms is not None and per_view[-1]["time_ms"] > PRUNE_FACTOR * budget_ms:
+                return Evaluation(per_view[-1]["error"], per_view[-1]["time_ms"], per_view,
+                                  pruned=True)
+        return Evaluation(float(np.mean([v["error"] for v in per_view])),
+                          float(max(v["time_ms"] for v in per_view)), per_view)
 
 
 # ---------------------------------------------------------------------------------------------
 # the run
 
-def _study_name(graph, scenes: list[str], size, budget_ms: float, metric: str) -> str:
-    text = json.dumps({"graph": graph.file, "nodes": sorted(graph.nodes), "scenes": scenes,
-                       "size": list(size), "budget": budget_ms, "metric": metric})
+def _study_name(graph, dims: list[Dimension], scenes: list[str], sizes: dict, budget_ms,
+                metric: str) -> str:
+    # a changed space, size or metric is another study: its trials would not compare
+    text = json.dumps({"graph": graph.file, "nodes": sorted(graph.nodes),
+                       "space": [dataclasses.asdict(d) for d in dims], "scenes": scenes,
+                       "sizes": sizes, "budget": budget_ms, "metric": metric}, default=str)
     return "clao-tune-" + hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
@@ -297,8 +338,9 @@ def _atomic_write(path: Path, text: str) -> None:
         raise
 
 
-def best_graph_yaml(graph, best: dict[str, Any]) -> str:
-    """The graph's YAML with the best parameters written into its nodes."""
+def best_graph_yaml(graph, best: dict[str, Any], label: str = "") -> str:
+    """The graph's YAML with the best parameters written into its nodes; `label` says which
+    setting they are (for the description)."""
     import yaml
     from ..resources import resolve_named
     path = resolve_named("graphs", graph.file) or Path(graph.file)
@@ -312,8 +354,8 @@ def best_graph_yaml(graph, best: dict[str, Any]) -> str:
         if data["nodes"][node]["params"] is None:
             data["nodes"][node]["params"] = {}
         data["nodes"][node]["params"][param] = value.item() if hasattr(value, "item") else value
-    data["description"] = (str(data.get("description") or "") +
-                           " (parameters tuned by clao tune)").strip()
+    what = f"clao tune's best: {label}" if label else "parameters tuned by clao tune"
+    data["description"] = (str(data.get("description") or "") + f" ({what})").strip()
     return yaml.safe_dump(data, sort_keys=False)
 
 
@@ -330,13 +372,72 @@ def check_budget(budget_ms: Any) -> float:
                         "milliseconds", fix="e.g. --budget-ms 0.5")
     return b
 
+@dataclass
+class Candidate:
+    """A setting the search measured: a complete optuna trial, or the default settings where
+    the search space does not hold them (then `trial` is "default")."""
+    trial: int | str
+    params: dict                    # the overrides that make it (the default: {} or its point)
+    error: float                    # the search's mean error on the tuning views
+    time_ms: float                  # the search's median time on its slowest tuning view
+    is_default: bool = False
+
+    @property
+    def label(self) -> str:
+        if self.trial == "default":
+            return "the default settings"
+        return f"trial {self.trial}" + (" (the default settings)" if self.is_default else "")
+
+
+def _params_key(params: dict) -> str:
+    return json.dumps(params, sort_keys=True, default=_json_default)
+
+
+def _round_up(x: float) -> str:
+    """`x` rounded up to two significant digits, as text: a budget that holds `x`."""
+    if not (math.isfinite(x) and x > 0):
+        return f"{x:g}"
+    exp = math.floor(math.log10(x)) - 1
+    value = math.ceil(x / 10.0 ** exp) * 10.0 ** exp
+    return f"{value:.{max(0, -exp)}f}"
+
+
+def choose_best(candidates: list[Candidate], pruned: list[Candidate], default: Candidate,
+                remeasure, *, budget: float, metric: str, echo=print):
+    """(the best setting that met the budget or None, {trial: its re-measure} for every
+    setting measured again). `remeasure(params)` is a fresh measurement on every view.
+
+    The default settings are measured first, whatever their rank, so the result says whether
+    they met the budget. Then, best error first (ties: faster first), each setting whose
+    search time was within `budget × (1 + REMEASURE_MARGIN)` (or that is measured already) is
+    measured; the first to meet the budget is the best. When none does, the fastest in the
+    search (pruned trials included) is measured too: the best if it meets the budget, else
+    the time the user is told to budget for."""
+    from .metrics import rank_key
+    considered: dict[Any, Evaluation] = {default.trial: remeasure(default.params)}
+    measured = {_params_key(default.params)}
+    limit = budget * (1 + REMEASURE_MARGIN)
+    for c in sorted(candidates, key=lambda c: (rank_key(metric, c.error), c.time_ms)):
+        if c.time_ms > limit and _params_key(c.params) not in measured:
+            continue
+        again = considered[c.trial] = remeasure(c.params)
+        measured.add(_params_key(c.params))
+        if again.time_ms <= budget:
+            return c, considered
+        echo(f"{c.label}: re-measured {again.time_ms:.3f} ms, over the budget")
+    fastest = min(candidates + pruned, key=lambda c: c.time_ms)
+    again = considered[fastest.trial] = remeasure(fastest.params)
+    return (fastest if again.time_ms <= budget else None), considered
+
 
 def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
          device: str | None = None, trials: int = 30, out_dir: str | Path = "out",
-         size=(320, 180), runs: int = 3, reference_samples: int = 256, metric: str = "mae",
+         size=None, runs: int = 3, reference_samples: int = 256, metric: str = "mae",
          seed: int = 0, progress: bool = False, echo=print) -> dict:
-    """Search `graph`'s parameters for the lowest error within `budget_ms`; returns the
-    summary written to `tune.json`."""
+    """Search `graph`'s parameters for the best `metric` within `budget_ms` (on every view,
+    each scene at `size` or else its own image size); returns the summary written to
+    `tune.json`. Raises `BudgetNotMet` (exit 4), after writing trials.csv and tune.json,
+    when no setting meets the budget when re-measured."""
     import optuna
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
@@ -344,84 +445,84 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     from ..api import parse_size
     from ..graph.spec import load_graph
     from ..scene import load_scene
+    from .metrics import HIGHER_IS_BETTER, check_metric
 
     # "default": the budget is the default settings' own device time, measured first
     budget_is_default = isinstance(budget_ms, str) and budget_ms.strip().lower() == "default"
     budget = math.inf if budget_is_default else check_budget(budget_ms)
     if int(trials) < 1:
         raise UserError(f"--trials {trials} must be at least 1", fix="e.g. --trials 30")
-    if metric not in ("mae", "rmse"):
-        raise UserError(f"--metric {metric!r}: one of mae, rmse", fix="e.g. --metric mae")
+    if int(runs) < 1:
+        raise UserError(f"--runs {runs} must be at least 1", fix="e.g. --runs 3")
+    metric = check_metric(metric)
     g = load_graph(graph)
     dims = search_space(g)
     if not dims:
         raise GraphError(f"graph {g.name!r} has nothing to tune: none of its stages declares "
                          "a tuning range outside its AO radius and seeds", file=g.file,
                          fix="tune a graph whose stages declare tune ranges (e.g. ssao)")
-    size = parse_size(size) if not isinstance(size, tuple) else size
+    size = parse_size(size)                  # None: each scene at its own image size
     scene_names = list(scenes or ["demo"])
-    tune_views, held_views, labels = [], [], []
-    loaded = [load_scene(s) for s in scene_names]
-    for name, scene in zip(scene_names, loaded):
-        views = scene_views(scene)
-        t, h = split_views(views)
-        tune_views += [(name, i * 2, v) for i, v in enumerate(t)]
-        held_views += [(name, i * 2 + 1, v) for i, v in enumerate(h)]
+    views: list[View] = []
+    sizes: dict[str, list[int]] = {}
+    for name in scene_names:
+        scene = load_scene(name)
+        wh = tuple(size) if size else (int(scene.width), int(scene.height))
+        sizes[name] = list(wh)
+        tuned, held = split_views(scene_views(scene))
+        views += [View(name, 2 * i, v, wh, False) for i, v in enumerate(tuned)]
+        views += [View(name, 2 * i + 1, v, wh, True) for i, v in enumerate(held)]
+    tune_views = [v for v in views if not v.held_out]
     # the device is chosen (and a bad --device refused) before --out is created
-    ev = Evaluator(g, device, size, runs=runs, reference_samples=reference_samples,
+    ev = Evaluator(g, device, runs=runs, reference_samples=reference_samples,
                    metric=metric, seed=seed, progress=progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    name_of = metric.upper()
+    remeasure_runs = max(REMEASURE_RUNS, int(runs))
+    remeasured: dict[str, Evaluation] = {}
 
-    def score(overrides, views, **kw) -> Evaluation:
-        # views from several scenes: one evaluation per scene (its own view numbering)
-        parts = []
-        for name in scene_names:
-            vs = [(k, v) for n, k, v in views if n == name]
-            for k, v in vs:
-                parts.append(ev.evaluate(overrides, [v], first_view=k + 1000 *
-                                         scene_names.index(name), **kw))
-                if kw.get("budget_ms") is not None and parts[-1].pruned:
-                    return parts[-1]
-        return Evaluation(float(np.mean([p.error for p in parts])),
-                          float(max(p.time_ms for p in parts)),
-                          [pv for p in parts for pv in p.per_view])
+    def remeasure(params: dict) -> Evaluation:
+        # a fresh median on every view, tuning and held out, each at its own size
+        key = _params_key(params)
+        if key not in remeasured:
+            remeasured[key] = ev.evaluate(params, views, runs=remeasure_runs)
+        return remeasured[key]
 
     t_start = time.perf_counter()
-    default = score({}, tune_views)
+    start = default_point(g, dims)          # the default settings as a point, or {}
     if budget_is_default:
-        budget = default.time_ms
-    echo(f"default settings: {metric.upper()} {default.error:.4f} at {default.time_ms:.3f} ms "
-         f"(budget {budget:g} ms)")
+        # the budget is the default settings' own re-measured time: they meet it by definition
+        budget = remeasure(start).time_ms
+    default = ev.evaluate(start, tune_views)
+    echo(f"default settings: {name_of} {default.error:.4f} at {default.time_ms:.3f} ms in the "
+         f"search (budget {budget:g} ms; {_sizes_text(sizes)})")
 
     storage = JournalStorage(JournalFileBackend(str(out / "tune.journal")))
-    name = _study_name(g, scene_names, size, "default" if budget_is_default else budget,
-                       metric)
-
+    study_name = _study_name(g, dims, scene_names, sizes,
+                             "default" if budget_is_default else budget, metric)
     # the budget is a constraint (feasible where time − budget ≤ 0), not a penalty
     sampler = optuna.samplers.TPESampler(seed=seed,
                                          n_startup_trials=min(8, max(2, trials // 3)))
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(study_name=name, storage=storage, direction="minimize",
-                                sampler=sampler, load_if_exists=True)
+    study = optuna.create_study(
+        study_name=study_name, storage=storage, sampler=sampler, load_if_exists=True,
+        direction="maximize" if HIGHER_IS_BETTER[metric] else "minimize")
     done = [t for t in study.trials if t.state in (optuna.trial.TrialState.COMPLETE,
                                                    optuna.trial.TrialState.PRUNED)]
     remaining = max(0, int(trials) - len(done))
-    if not study.trials:
-        # the default settings are trial 0 (where the space holds them): the search then
-        # never reports a winner worse than what the user already has within the budget
-        start = default_point(g, dims)
-        if start:
-            study.enqueue_trial(start, skip_if_exists=True)
+    if not study.trials and start:
+        # the default settings are trial 0 where the space holds them
+        study.enqueue_trial(start, skip_if_exists=True)
 
     def objective(trial):
         overrides = suggest(trial, dims)
-        result = score(overrides, tune_views, budget_ms=budget)
+        result = ev.evaluate(overrides, tune_views, budget_ms=budget)
         trial.set_user_attr("time_ms", result.time_ms)
         trial.set_user_attr("per_view", result.per_view)
         trial.set_constraint("time_over_budget_ms", result.time_ms - budget)
         if result.pruned:
-            raise optuna.TrialPruned(f"{result.time_ms:.3f} ms on the first view, over "
+            raise optuna.TrialPruned(f"{result.time_ms:.3f} ms on a view, over "
                                      f"{PRUNE_FACTOR}× the budget")
         return result.error
 
@@ -435,66 +536,195 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
         if bar:
             bar.close()
 
-    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
-    feasible = sorted((t for t in complete if t.user_attrs.get("time_ms", math.inf) <= budget),
-                      key=lambda t: t.value)
-    winner, remeasured = None, None
-    for t in feasible[:5]:                   # re-measure: the winner must still fit
-        overrides = {d.key: t.params[d.key] for d in dims}
-        again = score(overrides, tune_views, runs=max(REMEASURE_RUNS, runs))
-        if again.time_ms <= budget:
-            winner, remeasured = t, again
-            break
-        echo(f"trial {t.number}: re-measured {again.time_ms:.3f} ms, over the budget; "
-             "trying the next best")
-    summary: dict[str, Any] = {
-        "graph": g.name, "graph_file": g.file, "scenes": scene_names,
-        "size": list(size), "budget_ms": budget, "budget_from_default": budget_is_default,
-        "metric": metric, "device": ev.device.name,
-        "driver": ev.device.info()["driver"], "trials": len(study.trials),
-        "space": [dataclasses.asdict(d) for d in dims],
-        "tune_views": [[n, k] for n, k, _ in tune_views],
-        "held_out_views": [[n, k] for n, k, _ in held_views],
-        "default": {"error_tuned_views": default.error, "time_ms": default.time_ms},
-        "reference_samples": reference_samples,
-    }
-    held_default = score({}, held_views)
-    summary["default"]["error_held_out"] = held_default.error
-    if winner is None:
-        summary["best"] = None
-        summary["note"] = ("no trial stayed within the budget after re-measuring; "
-                           "raise --budget-ms or --trials")
-        echo(f"clao tune: {summary['note']}")
-    else:
-        best = {d.key: winner.params[d.key] for d in dims}
-        held_best = score(best, held_views)
-        summary["best"] = {
-            "trial": winner.number, "params": best,
-            "error_tuned_views": remeasured.error, "time_ms": remeasured.time_ms,
-            "time_ms_in_search": winner.user_attrs.get("time_ms"),
-            "error_held_out": held_best.error, "time_ms_held_out": held_best.time_ms,
-        }
-        if default.error <= remeasured.error:
-            # nothing the search found beats what the user has: say so, never hand back a
-            # worse graph (the default may itself miss a budget set to its own noisy time)
-            summary["best"]["beats_default"] = False
-            summary["note"] = ("no setting found beats the default settings on the tuning "
-                               f"views ({default.error:.4f} against the best trial's "
-                               f"{remeasured.error:.4f}); best.yaml is the default graph")
-            best = default_point(g, dims) or {}
-            echo(f"clao tune: {summary['note']}")
-        else:
-            summary["best"]["beats_default"] = True
-            echo(f"best (trial {winner.number}): {metric.upper()} {remeasured.error:.4f} on "
-                 f"the tuning views, {held_best.error:.4f} held out (default "
-                 f"{held_default.error:.4f}), {remeasured.time_ms:.3f} ms re-measured")
-        _atomic_write(out / "best.yaml", best_graph_yaml(g, best))
+    # -- the choice: best error first, each re-measured, the first that meets the budget -----
+    candidates, pruned = [], []
+    default_trial = None
+    for t in study.trials:
+        if t.state not in (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED) \
+                or not all(d.key in t.params for d in dims):
+            continue
+        params = {d.key: t.params[d.key] for d in dims}
+        is_default = bool(start) and params == start and default_trial is None
+        if is_default:
+            default_trial = t.number
+        if t.state == optuna.trial.TrialState.COMPLETE:
+            candidates.append(Candidate(t.number, params, float(t.value),
+                                        float(t.user_attrs.get("time_ms", math.inf)),
+                                        is_default=is_default))
+        elif not is_default:
+            # its error is unknown (it stopped at a view over the budget), so it ranks last
+            # and is only measured again as the fastest, when nothing else meets the budget
+            pruned.append(Candidate(t.number, params, math.nan,
+                                    float(t.user_attrs.get("time_ms", math.inf))))
+    default_c = next((c for c in candidates if c.is_default), None)
+    if default_c is None:
+        # not a complete trial: the first measurement of the default settings stands for it
+        default_c = Candidate("default" if default_trial is None else default_trial, start,
+                              default.error, default.time_ms, True)
+        candidates.append(default_c)
+    best, considered = choose_best(candidates, pruned, default_c, remeasure, budget=budget,
+                                   metric=metric, echo=echo)
+
+    summary = _summary(
+        g, dims, ev, study, candidates + pruned, considered, best, default_c, budget=budget,
+        budget_is_default=budget_is_default, metric=metric, scene_names=scene_names,
+        size=size, sizes=sizes, views=views, remeasure_runs=remeasure_runs,
+        reference_samples=reference_samples)
     summary["reference_ms"] = ev.reference_ms
     summary["wall_ms"] = (time.perf_counter() - t_start) * 1e3
-    _atomic_write(out / "trials.csv", trials_csv(study, dims, budget))
-    _atomic_write(out / "tune.json", json.dumps(summary, indent=2, default=_json_default))
-    echo(f"wrote {out / 'best.yaml'}, {out / 'trials.csv'} and {out / 'tune.json'}")
+
+    # -- every file from the one summary; nothing is written until all of it is ready ---------
+    texts = {}
+    if summary["best"] is not None:
+        b = summary["best"]
+        texts["best.yaml"] = best_graph_yaml(g, best.params, b["label"])
+    texts["trials.csv"] = trials_csv(summary)
+    texts["tune.json"] = json.dumps(_finite(summary), indent=2, default=_json_default)
+    stale = out / "best.yaml"
+    removed = summary["best"] is None and stale.exists()
+    if removed:
+        stale.unlink()             # an earlier run's best.yaml would contradict tune.json
+    for name in summary["files"]:
+        _atomic_write(out / name, texts[name])
+
+    if summary["best"] is not None:
+        b = summary["best"]
+        echo(f"best: {b['label']}, {name_of} {b['error_tuned_views']:.4f} on the tuning views, "
+             f"{b['error_held_out']:.4f} held out (default settings "
+             f"{summary['default']['error_tuned_views']:.4f}, "
+             f"{summary['default']['error_held_out']:.4f}); {b['time_ms']:.3f} ms re-measured "
+             f"on its slowest view (median of {remeasure_runs} runs), budget {budget:g} ms")
+    if summary.get("note") and summary["best"] is not None:     # else stderr says it
+        echo(f"clao tune: {summary['note']}")
+    paths = [str(out / n) for n in summary["files"]]
+    line = f"wrote {', '.join(paths[:-1])} and {paths[-1]}"
+    if summary["best"] is None:
+        line += " (no best.yaml: nothing met the budget" + (
+            "; the earlier run's best.yaml was removed)" if removed else ")")
+    echo(line)
+    if summary["best"] is None:
+        f = summary["fastest"]
+        raise BudgetNotMet(
+            f"no setting met the budget of {budget:g} ms when re-measured (median of "
+            f"{remeasure_runs} runs on every view): the fastest, {f['label']}, takes "
+            f"{f['time_ms']:.3f} ms", summary=summary,
+            fix=f"raise --budget-ms to at least {_round_up(f['time_ms'])}")
     return summary
+
+
+def _sizes_text(sizes: dict) -> str:
+    return ", ".join(f"{n} at {w}x{h}" for n, (w, h) in sizes.items())
+
+
+def _graph_values(graph, dims: list[Dimension]) -> dict:
+    """The graph's own values of the searched parameters (in the space or not)."""
+    params = graph.validated_params()
+    out = {}
+    for d in dims:
+        node, _, name = d.key.partition(".")
+        out[d.key] = getattr(params[node], name)
+    return out
+
+
+def _setting(c: Candidate, again: Evaluation, budget: float, values: dict) -> dict:
+    """One setting as the result records it: what the search measured and the re-measure."""
+    return {"trial": c.trial, "label": c.label, "is_default": c.is_default,
+            "params": values,
+            "error_tuned_views": again.error_on(False), "error_held_out": again.error_on(True),
+            "time_ms": again.time_ms, "met_budget": bool(again.time_ms <= budget),
+            "error_in_search": c.error, "time_ms_in_search": c.time_ms,
+            "per_view": again.per_view}
+
+
+def _summary(g, dims, ev, study, candidates, considered, best, default_c, *, budget,
+             budget_is_default, metric, scene_names, size, sizes, views, remeasure_runs,
+             reference_samples) -> dict:
+    """The one result of a tune: tune.json as written; trials.csv, best.yaml, the printed
+    lines and the report are read from it."""
+    from .metrics import HIGHER_IS_BETTER, is_better
+    default_values = _graph_values(g, dims)
+
+    def values(c: Candidate) -> dict:
+        return default_values if c.trial == "default" else dict(c.params)
+
+    summary: dict[str, Any] = {
+        "graph": g.name, "graph_file": g.file, "scenes": scene_names,
+        "size": f"{size[0]}x{size[1]}" if size else None,
+        "size_from": "--size" if size else "scene", "sizes": sizes,
+        "budget_ms": budget, "budget_from_default": budget_is_default,
+        "metric": metric, "higher_is_better": HIGHER_IS_BETTER[metric],
+        "device": ev.device.name, "driver": ev.device.info()["driver"],
+        "trials": len(study.trials),
+        "space": [dataclasses.asdict(d) for d in dims],
+        "tune_views": [[v.scene_name, v.index] for v in views if not v.held_out],
+        "held_out_views": [[v.scene_name, v.index] for v in views if v.held_out],
+        "reference_samples": reference_samples,
+        "remeasure": {"runs": remeasure_runs, "margin": REMEASURE_MARGIN,
+                      "rule": "best error first among settings whose search time was within "
+                              "budget × (1 + margin); the first whose fresh median on every "
+                              "view meets the budget is the best"},
+        "default": _setting(default_c, considered[default_c.trial], budget,
+                            values(default_c)),
+    }
+    d = summary["default"]
+    if best is None:
+        fid, fe = min(considered.items(), key=lambda kv: kv[1].time_ms)
+        fc = next(c for c in candidates if c.trial == fid)
+        summary["best"] = None
+        summary["fastest"] = {"trial": fid, "label": fc.label, "time_ms": fe.time_ms}
+        summary["note"] = (f"no setting met the budget when re-measured; the fastest, "
+                           f"{fc.label}, takes {fe.time_ms:.3f} ms")
+        summary["files"] = ["trials.csv", "tune.json"]
+    else:
+        b = summary["best"] = _setting(best, considered[best.trial], budget, values(best))
+        b["beats_default"] = bool(not best.is_default and is_better(metric, best.error,
+                                                                    default_c.error))
+        missed = [c for c in candidates if c.trial in considered and c.trial != best.trial
+                  and not considered[c.trial].time_ms <= budget]
+        if best.is_default:
+            summary["note"] = ("the default settings are the best setting that met the "
+                               "budget; best.yaml is the default graph")
+        elif not d["met_budget"]:
+            summary["note"] = (f"the default settings miss the budget: {d['time_ms']:.3f} ms "
+                               "re-measured")
+        if missed:
+            summary["missed_budget_when_remeasured"] = [c.trial for c in missed]
+        summary["files"] = ["best.yaml", "trials.csv", "tune.json"]
+    # every trial (and the default settings where they are no trial), one record each
+    records = []
+    best_id = None if best is None else best.trial
+    for t in study.trials:
+        time_ms = t.user_attrs.get("time_ms")
+        again = considered.get(t.number)
+        records.append({
+            "trial": t.number, "state": t.state.name.lower(),
+            "params": {k: t.params.get(k) for k in (dd.key for dd in dims)},
+            "error": t.value, "time_ms": time_ms,
+            "within_budget": None if time_ms is None else bool(time_ms <= budget),
+            "remeasured_ms": None if again is None else again.time_ms,
+            "met_budget": None if again is None else bool(again.time_ms <= budget),
+            "best": t.number == best_id, "is_default": t.number == default_c.trial})
+    if default_c.trial == "default":
+        again = considered["default"]
+        records.append({
+            "trial": "default", "state": "default", "params": default_values,
+            "error": default_c.error, "time_ms": default_c.time_ms,
+            "within_budget": bool(default_c.time_ms <= budget),
+            "remeasured_ms": again.time_ms, "met_budget": bool(again.time_ms <= budget),
+            "best": best_id == "default", "is_default": True})
+    summary["trial_records"] = records
+    return summary
+
+
+def _finite(v):
+    """`v` with every NaN or infinite float as None, so tune.json is standard JSON."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    return v
 
 
 def _json_default(v):
@@ -503,14 +733,26 @@ def _json_default(v):
     return str(v)
 
 
-def trials_csv(study, dims: list[Dimension], budget: float) -> str:
+def trials_csv(summary: dict) -> str:
+    """trials.csv: the summary's trial records, one row each; the error column is named by
+    the metric, and `remeasured_ms`/`met_budget` are blank for settings not re-measured."""
+    keys = [d["key"] for d in summary["space"]]
+
+    def cell(v):
+        if v is None:
+            return ""
+        if isinstance(v, bool):
+            return int(v)
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        return v
+
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["trial", "state", *[d.key for d in dims], "error", "time_ms", "within_budget"])
-    for t in study.trials:
-        time_ms = t.user_attrs.get("time_ms")
-        w.writerow([t.number, t.state.name.lower(), *[t.params.get(d.key) for d in dims],
-                    "" if t.value is None else f"{t.value:.6g}",
-                    "" if time_ms is None else f"{time_ms:.6g}",
-                    "" if time_ms is None else int(time_ms <= budget)])
+    w.writerow(["trial", "state", *keys, summary["metric"], "time_ms", "within_budget",
+                "remeasured_ms", "met_budget", "best"])
+    for r in summary["trial_records"]:
+        w.writerow([r["trial"], r["state"], *[cell(r["params"].get(k)) for k in keys],
+                    cell(r["error"]), cell(r["time_ms"]), cell(r["within_budget"]),
+                    cell(r["remeasured_ms"]), cell(r["met_budget"]), cell(r["best"])])
     return buf.getvalue()
