@@ -231,8 +231,9 @@ def test_tune_report_in_browser(tmp_path, monkeypatch):
         driver.save_screenshot(str(_screenshot_dir(tmp_path) / "report_tune.png"))
         plot = driver.find_element("id", "trials")
         assert non_blank_fraction(element_pixels(plot)) > 0.02
+        # the first trace holds the settings that met the budget when re-measured
         text = _hover_text(driver, "trials", 0, 0)
-        first = next(t for t in trials if t["error"] and t["within_budget"] == "1")
+        first = next(t for t in trials if t["mae"] and t["met_budget"] == "1")
         assert f"trial {first['trial']}" in text and "ssao.samples = " in text
         assert re.search(rf"ssao\.samples = {first['ssao.samples']}(?!\d)", text), text
     finally:

@@ -581,68 +581,90 @@ def _budget_reading(rows: list[dict], err_key: str) -> str:
 # tune folders
 
 def _tune_page(folder: Path) -> tuple[str, str]:
-    import csv
-
+    """The tune page, read from tune.json alone (trials.csv and best.yaml are written from
+    the same record, so the page cannot disagree with them)."""
     import plotly.graph_objects as go
 
     summary = _read_json(folder / "tune.json")
     metric = str(summary.get("metric", "mae")).upper()
+    direction = "higher is better" if summary.get("higher_is_better") else "lower is better"
     budget = summary.get("budget_ms")
+    remeasure = summary.get("remeasure", {})
+    sizes = summary.get("sizes") or {}
+    size_text = ", ".join(f"{n} {_fmt(list(wh))}" for n, wh in sizes.items()) or \
+        _fmt(summary.get("size"))
     title = f"clao tune — {summary.get('graph', '?')}"
     parts = [f"<h1>{_esc(title)}</h1>",
-             f'<p class="meta">scenes {_esc(", ".join(summary.get("scenes", [])))}, '
-             f'{_esc(_fmt(summary.get("size")))}, budget <b>{_fmt(budget)} ms</b> of device '
-             f'time on {_esc(summary.get("device", "?"))} (driver '
+             f'<p class="meta">scenes at {_esc(size_text)}; budget <b>{_fmt(budget)} ms</b> '
+             f'of device time on {_esc(summary.get("device", "?"))} (driver '
              f'{_esc(summary.get("driver", "?"))}); {summary.get("trials", 0)} trials; '
-             f'error is {metric} against the ray-traced reference '
-             f'({summary.get("reference_samples", "?")} spp).</p>']
-    best, default = summary.get("best"), summary.get("default", {})
-    rows = [["default settings", default.get("error_tuned_views"),
-             default.get("error_held_out"), default.get("time_ms"), {}]]
+             f'error is {metric} ({direction}) against the ray-traced reference '
+             f'({summary.get("reference_samples", "?")} spp). Times are re-measured after '
+             f'the search: the median of {_fmt(remeasure.get("runs"))} runs on every view, '
+             f'the slowest view counting.</p>']
+    best, default = summary.get("best"), summary.get("default") or {}
+
+    def row(label, s):
+        return [label, s.get("error_tuned_views"), s.get("error_held_out"), s.get("time_ms"),
+                "yes" if s.get("met_budget") else "no", s.get("params", {})]
+
+    trial = default.get("trial")
+    rows = [row("default settings" + (f" (trial {trial})" if isinstance(trial, int) else ""),
+                default)]
     if best:
-        rows.append([f"best (trial {best.get('trial')})", best.get("error_tuned_views"),
-                     best.get("error_held_out"), best.get("time_ms"), best.get("params", {})])
+        rows.append(row(f"best: {best.get('label')}", best))
     parts += ["<h2>Result</h2>",
               _table(["settings", f"{metric}, tuning views", f"{metric}, held-out views",
-                      "device ms (re-measured)", "parameters"], rows)]
-    if summary.get("note") or best is None:
-        parts.append(f"<p><b>{_esc(summary.get('note', 'no setting fits the budget'))}</b></p>")
+                      "device ms (re-measured)", "met the budget", "parameters"], rows)]
+    if best is None:
+        fastest = summary.get("fastest") or {}
+        parts.append(f"<p><b>No setting met the budget; there is no best.yaml.</b> The "
+                     f"fastest, {_esc(fastest.get('label', '?'))}, takes "
+                     f"{_fmt(fastest.get('time_ms'))} ms re-measured.</p>")
+    elif summary.get("note"):
+        parts.append(f"<p><b>{_esc(summary['note'])}</b></p>")
     if best is not None:
         parts.append('<p>The ready graph: <a href="best.yaml">best.yaml</a>; every trial: '
                      '<a href="trials.csv">trials.csv</a>.</p>')
-    trials_path = folder / "trials.csv"
-    trials = list(csv.DictReader(trials_path.open())) if trials_path.is_file() else []
-    done = [t for t in trials if t.get("error") and t.get("time_ms")]
+    records = summary.get("trial_records") or []
+    keys = [d["key"] for d in summary.get("space", [])]
+    done = [r for r in records if r.get("error") is not None and r.get("time_ms") is not None]
     if done:
         fig = go.Figure()
-        keys = [k for k in trials[0] if k not in ("trial", "state", "error", "time_ms",
-                                                   "within_budget")]
-        for ok, label, colour in (("1", "within budget", "#2ca02c"),
-                                  ("0", "over budget", "#d62728")):
-            ts = [t for t in done if t.get("within_budget") == ok]
-            if ts:
+        groups = (("met the budget (re-measured)", "#2ca02c",
+                   lambda r: r.get("met_budget") is True),
+                  ("missed it when re-measured", "#ff7f0e",
+                   lambda r: r.get("met_budget") is False),
+                  ("within budget in the search", "#1f77b4",
+                   lambda r: r.get("met_budget") is None and r.get("within_budget")),
+                  ("over budget in the search", "#d62728",
+                   lambda r: r.get("met_budget") is None and not r.get("within_budget")))
+        for label, colour, pick in groups:
+            rs = [r for r in done if pick(r)]
+            if rs:
                 fig.add_scatter(
-                    x=[float(t["time_ms"]) for t in ts], y=[float(t["error"]) for t in ts],
-                    mode="markers", name=label, marker=dict(color=colour, size=9),
-                    text=["trial " + t["trial"] + "<br>" + "<br>".join(
-                        f"{k} = {t[k]}" for k in keys) for t in ts],
-                    hovertemplate="%{text}<br>%{x:.4g} ms, " + metric + " %{y:.4g}<extra></extra>")
+                    x=[r["remeasured_ms"] if r.get("remeasured_ms") is not None
+                       else r["time_ms"] for r in rs],
+                    y=[r["error"] for r in rs], mode="markers", name=label,
+                    marker=dict(color=colour, size=[14 if r.get("best") else 9 for r in rs],
+                                symbol=["star" if r.get("best") else "circle" for r in rs]),
+                    text=[f"trial {r['trial']}" + (" (best)" if r.get("best") else "") +
+                          "<br>" + "<br>".join(f"{k} = {r['params'].get(k)}" for k in keys)
+                          for r in rs],
+                    hovertemplate="%{text}<br>%{x:.4g} ms, " + metric +
+                                  " %{y:.4g}<extra></extra>")
         if budget:
             fig.add_vline(x=float(budget), line_dash="dash", annotation_text="budget")
-        fig.update_layout(title="Trials: error against device time",
-                          xaxis_title="device time, ms", yaxis_title=f"{metric}", height=480)
+        fig.update_layout(title="Trials: error against device time (re-measured where it was)",
+                          xaxis_title="device time, ms",
+                          yaxis_title=f"{metric} ({direction})", height=480)
         parts += ["<h2>Trial history</h2>", _figure_html(fig, "trials")]
-        parts.append(_table(list(trials[0]), ([_num_or_text(t[k]) for k in trials[0]]
-                                              for t in trials), sortable=True,
-                            table_id="trials-table"))
+    if records:
+        head = ["trial", "state", *keys, metric.lower(), "time_ms", "within_budget",
+                "remeasured_ms", "met_budget", "best"]
+        parts.append(_table(head, ([r["trial"], r["state"], *[r["params"].get(k) for k in keys],
+                                    r["error"], r["time_ms"], r["within_budget"],
+                                    r["remeasured_ms"], r["met_budget"], r["best"]]
+                                   for r in records), sortable=True, table_id="trials-table"))
     return title, "".join(parts)
 
-
-def _num_or_text(v: str):
-    try:
-        return int(v)
-    except (TypeError, ValueError):
-        try:
-            return float(v)
-        except (TypeError, ValueError):
-            return v
