@@ -382,7 +382,7 @@ def test_what_is_listed_as_not_yet_implemented_is_absent():
     assert "motion" not in get_stage("gbuffer.embree").outputs
     assert "camera_path" not in scene.SceneSpec.model_fields
     assert not {"projection", "jitter", "matrix"} & set(scene.CameraSpec.model_fields)
-    assert "--metric" in _flags(parsers["clao tune"])       # tune's, mae and rmse only
+    assert "--metric" in _flags(parsers["clao tune"])       # tune has it, without flip
 
 
 def _docs_pages() -> list[Path]:
