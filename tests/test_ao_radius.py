@@ -205,19 +205,20 @@ class TestRuns:
 
         seen = []
 
-        def reference(self, view_index, scene, radius):
+        def reference(self, view, radius):
             seen.append(radius)
             raise Seen
 
         monkeypatch.setattr(tune.Evaluator, "reference", reference)
-        ev = tune.Evaluator(load_graph("gtao"), None, (32, 20), runs=1, reference_samples=4)
+        ev = tune.Evaluator(load_graph("gtao"), None, runs=1, reference_samples=4)
         for text, want in (("ao_radius: 0.3\n", 0.3), ("", 0.5)):
             scene = load_scene(_scene(tmp_path, text, name=f"s{len(seen)}.yaml"))
+            view = tune.View(scene.name, 0, scene, (32, 20))
             with pytest.raises(Seen):
-                ev.evaluate({}, [scene])
+                ev.evaluate({}, [view])
             assert seen[-1] == want
         with pytest.raises(Seen):
-            ev.evaluate({"gtao.radius": 0.8}, [scene])
+            ev.evaluate({"gtao.radius": 0.8}, [view])
         assert seen[-1] == 0.8
 
 

@@ -163,7 +163,7 @@ def test_best_yaml_meets_the_budget_when_re_measured(setting, tunes):
 
 
 def test_a_default_over_the_budget_is_never_best(tunes):
-    """The issue's case: a default over the budget was written as best.yaml because no
+    """The Cornell box case a user reported: a default over the budget was written as best.yaml because no
     faster trial beat its error."""
     for r in tunes:
         summary = json.loads((r["out"] / "tune.json").read_text())
