@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from clao.evidence.provenance import cpu_model
+from clao.runtimes import cpu_identity
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -32,17 +32,6 @@ COMMANDS = [
     ("clao validate {graph}", ["validate", "{graph}"], 0.5),
     ("clao graph show ssao", ["graph", "show", "ssao"], 0.6),
 ]
-
-
-def cpu_family() -> str:
-    """`cpu family` of /proc/cpuinfo (25 is Zen 3/4, 26 Zen 5), where there is one."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("cpu family"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 def clao_command() -> list[str]:
@@ -73,7 +62,7 @@ def main() -> int:
         ap.error("--runs must be at least 1")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     clao = clao_command()
-    print(f"CPU: {cpu_model()} (family {cpu_family()}); Python {sys.version.split()[0]}; "
+    print(f"CPU: {cpu_identity()} (vendor / family / model / name); Python {sys.version.split()[0]}; "
           f"command: {' '.join(clao)}")
     print(f"median of {args.runs} runs after one warm-up, wall time")
     print(f"  {'command':<32} {'median':>8} {'min':>7} {'max':>7}  target")
