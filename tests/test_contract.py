@@ -106,7 +106,8 @@ def _toml():
 
 # import names whose distribution is spelt otherwise
 _DISTRIBUTION = {"yaml": "pyyaml", "skimage": "scikit-image", "PIL": "pillow",
-                 "distributed": "dask", "pocl_binary_distribution": "pocl-binary-distribution"}
+                 "distributed": "dask", "pocl_binary_distribution": "pocl-binary-distribution",
+                 "flip_evaluator": "flip-evaluator"}
 
 
 def test_every_third_party_import_is_a_declared_dependency():

@@ -8,15 +8,81 @@ window that fits images smaller than the default 7x7. bias = mean(technique − 
 positive means the technique is too bright (under-occludes).
 
 PSNR of identical images is infinite; `as_json` stores it as null with a note.
+
+FLIP is NVIDIA's reference implementation (`flip-evaluator`, LDR, its default 67 pixels per
+degree): the error map of the whole image, averaged over the mask pixels. AO is a grey
+image shown as is (the PNG's linear grey, read by a display as sRGB); shaded colour is
+linear RGB, clamped to [0, 1].
+
+`METRIC_TABLE` is the one list of error measures a sweep, a report or a tune can rank by:
+its row column, whether higher is better, and the label plots and tables name it by.
 """
 from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 
 METRICS = ("mae", "rmse", "psnr", "ssim", "bias")
+
+
+@dataclass(frozen=True)
+class Metric:
+    name: str                 # what --metric takes
+    column: str               # the sweep row's key
+    higher_is_better: bool
+    label: str                # what plots, tables and summaries call it
+
+    def better(self, a: float, b: float) -> bool:
+        """Whether `a` is strictly better than `b`."""
+        return a > b if self.higher_is_better else a < b
+
+    def oriented(self, value: float) -> float:
+        """`value` turned so that lower is better (to sort and compare by)."""
+        return -value if self.higher_is_better else value
+
+    @property
+    def direction(self) -> str:
+        return "higher is better" if self.higher_is_better else "lower is better"
+
+    def value(self, row: dict) -> float | None:
+        """The row's value of this metric, None where it has none. PSNR of a row identical
+        to the reference is stored as null: it is infinite, the best there is."""
+        v = row.get(self.column)
+        if v is None:
+            if self.name == "psnr" and row.get("rmse") == 0 and row.get("mask_pixels"):
+                return math.inf
+            return None
+        try:
+            v = float(v)              # JSON keeps inf as "inf"
+        except (TypeError, ValueError):
+            return None
+        return None if math.isnan(v) else v
+
+
+METRIC_TABLE = {m.name: m for m in (
+    Metric("mae", "mae", False, "MAE"),
+    Metric("rmse", "rmse", False, "RMSE"),
+    Metric("psnr", "psnr", True, "PSNR (dB)"),
+    Metric("ssim", "ssim", True, "SSIM"),
+    Metric("flip", "flip", False, "FLIP"),
+)}
+DEFAULT_METRIC = "mae"
+
+
+def get_metric(name: str | None, source: str = "--metric") -> Metric:
+    """The table's entry for `name` (None: the default); an unknown name is a user's
+    mistake (exit 2) naming the choices."""
+    from ..errors import UserError
+    from ..yamlio import did_you_mean
+    key = DEFAULT_METRIC if name is None else str(name).strip().lower()
+    if key not in METRIC_TABLE:
+        raise UserError(f"{source} {name!r} is not a metric clao ranks by", fix=(
+            did_you_mean(key, METRIC_TABLE) + " " if did_you_mean(key, METRIC_TABLE) else "")
+            + f"give one of {', '.join(METRIC_TABLE)}")
+    return METRIC_TABLE[key]
 PSNR_IDENTICAL_NOTE = "identical to the reference over the mask: PSNR is infinite (null)"
 
 
@@ -66,9 +132,39 @@ def psnr(technique: np.ndarray, reference: np.ndarray, mask=None) -> float:
         return float(peak_signal_noise_ratio(r, t, data_range=1.0))
 
 
-def compare(technique: np.ndarray, reference: np.ndarray, mask=None) -> dict:
+def flip_map(technique: np.ndarray, reference: np.ndarray, linear: bool = False) -> np.ndarray:
+    """FLIP's per-pixel error (H x W, in [0, 1]) of an LDR image against its reference, at
+    FLIP's default 67 pixels per degree. Grey (H x W) images are replicated to RGB.
+    `linear`: the values are linear RGB (shaded colour), else display values (AO as its PNG
+    shows it)."""
+    import flip_evaluator
+
+    def rgb(img):
+        a = np.clip(np.nan_to_num(np.asarray(img, np.float32), nan=0.0), 0.0, 1.0)
+        return np.ascontiguousarray(np.repeat(a[..., None], 3, -1) if a.ndim == 2 else a)
+
+    t, r = rgb(technique), rgb(reference)
+    if t.shape != r.shape:
+        raise ValueError(f"technique {t.shape} and reference {r.shape} must be the same size")
+    emap, _, _ = flip_evaluator.evaluate(r, t, "LDR", inputsRGB=not linear, applyMagma=False,
+                                         computeMeanError=False)
+    return np.asarray(emap, np.float32).reshape(r.shape[:2])
+
+
+def masked_flip(technique, reference, mask=None, linear: bool = False) -> tuple[float, np.ndarray]:
+    """(mean FLIP over the mask pixels, the whole image's FLIP map): FLIP sees the whole
+    image, as a viewer does, so a silhouette's neighbourhood counts; the mean is over the
+    pixels that hold geometry."""
+    emap = flip_map(technique, reference, linear=linear)
+    m = _mask(mask, emap.shape)
+    return (float(emap[m].mean()) if m.any() else float("nan")), emap
+
+
+def compare(technique: np.ndarray, reference: np.ndarray, mask=None,
+            with_flip: bool = False) -> dict:
     """{"mae", "rmse", "psnr", "ssim", "bias", "pixels"} of `technique` against `reference`
-    over `mask` (> 0.5 counts; None: every pixel). Images are H x W."""
+    over `mask` (> 0.5 counts; None: every pixel), and "flip" with `with_flip` (it costs
+    about a second at 640x360 on a CPU). Images are H x W."""
     t = np.asarray(technique, np.float64)
     r = np.asarray(reference, np.float64)
     if t.shape != r.shape or t.ndim != 2:
@@ -78,13 +174,17 @@ def compare(technique: np.ndarray, reference: np.ndarray, mask=None) -> dict:
     n = int(m.sum())
     if n == 0:
         nan = float("nan")
-        return {"mae": nan, "rmse": nan, "psnr": nan, "ssim": nan, "bias": nan, "pixels": 0}
-    return {"mae": float(np.abs(diff).mean()),
-            "rmse": float(np.sqrt(np.mean(diff * diff))),
-            "psnr": psnr(t, r, m),
-            "ssim": masked_ssim(t, r, m),
-            "bias": float(diff.mean()),
-            "pixels": n}
+        out = {"mae": nan, "rmse": nan, "psnr": nan, "ssim": nan, "bias": nan, "pixels": 0}
+        return {**out, "flip": nan} if with_flip else out
+    out = {"mae": float(np.abs(diff).mean()),
+           "rmse": float(np.sqrt(np.mean(diff * diff))),
+           "psnr": psnr(t, r, m),
+           "ssim": masked_ssim(t, r, m),
+           "bias": float(diff.mean()),
+           "pixels": n}
+    if with_flip:
+        out["flip"] = masked_flip(t, r, m)[0]
+    return out
 
 
 def noise_floor(stderr: np.ndarray, mask=None) -> float:
