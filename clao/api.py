@@ -155,16 +155,19 @@ def warn(message: str) -> None:
 
 
 def sweep(scenes=("demo",), graphs=None, *, grid: dict | None = None, sizes=(None,),
-          device=None, workers: int = 0, runs: int = 3, reference_samples: int = 1024,
+          device=None, workers: int = 0, runs: int = 5, reference_samples: int = 1024,
           seed: int = 0, resume: bool = False, out_dir: str | Path = "out",
-          scheduler: str | None = None, progress: bool = False) -> list[dict]:
+          scheduler: str | None = None, progress: bool = False, metric: str = "mae",
+          budgets: list[float] | None = None) -> list[dict]:
     """Sweep `grid` ({"node.param": [values]}) over scenes × cameras × sizes × graphs, each
     combination against the cached ray-traced reference; write `out_dir`'s sweep.csv,
     sweep.json, sweep.md and pareto.png, and return the rows (dicts, as in sweep.json).
 
     `device` is a spec, a list of specs, or "all". `workers=0` (the default here) runs in
     this process; `workers=N` starts a local Dask cluster of N workers per device;
-    `scheduler` uses an existing cluster. `clao.load_sweep(folder)` reads rows back.
+    `scheduler` uses an existing cluster. `metric` (mae, rmse, psnr, ssim, flip) is what
+    sweep.md and pareto.png rank by, `budgets` (ms) what sweep.md recommends a setting for.
+    `clao.load_sweep(folder)` reads rows back.
     """
     from .evidence.sweep import SweepSpec, run_sweep
     devices = device if isinstance(device, (list, tuple)) else [device]
@@ -175,7 +178,8 @@ def sweep(scenes=("demo",), graphs=None, *, grid: dict | None = None, sizes=(Non
                      grid={k: (v if v == "auto" else list(v)) for k, v in (grid or {}).items()},
                      sizes=[parse_size(s) for s in sizes], devices=list(devices),
                      runs=runs, reference_samples=reference_samples, seed=seed,
-                     workers=workers)
+                     workers=workers, metric=metric,
+                     budgets=None if budgets is None else [float(b) for b in budgets])
     return run_sweep(spec, out_dir, resume=resume, scheduler=scheduler, progress=progress,
                      echo=lambda *a, **k: None)
 

@@ -12,6 +12,9 @@ from pathlib import Path
 
 from .errors import ClaoError, EnvironmentProblem, UserError
 from .output import output_files
+from .evidence.metrics import METRIC_TABLE
+
+METRIC_NAMES = tuple(METRIC_TABLE)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -290,6 +293,12 @@ def sweep_spec_from_args(args):
         if value is not None:
             setattr(spec, name, value)
             spec.where.pop(name, None)
+    if args.metric is not None:
+        from .evidence.metrics import get_metric
+        spec.metric = get_metric(args.metric).name
+    if args.budgets is not None:
+        from .evidence.front import parse_budgets
+        spec.budgets = parse_budgets(args.budgets)
     return spec
 
 
@@ -305,7 +314,11 @@ def cmd_sweep(args) -> int:
 
 def cmd_report(args) -> int:
     from .evidence.report import build_report
-    path = build_report(args.dir)
+    budgets = None
+    if args.budgets is not None:
+        from .evidence.front import parse_budgets
+        budgets = parse_budgets(args.budgets)
+    path = build_report(args.dir, metric=args.metric, budgets=budgets)
     print(f"wrote {path}")
     return 0
 
@@ -413,6 +426,12 @@ def build_parser() -> argparse.ArgumentParser:
                                        "folder (self-contained, viewable offline)")
     rp.add_argument("dir", help="the --out folder of `clao render`, `clao bench` or "
                                 "`clao sweep`")
+    rp.add_argument("--metric", default=None, metavar="NAME",
+                    help="what a sweep's plots, front and budget list rank by: "
+                    f"{', '.join(METRIC_NAMES)} (default: the sweep's own, else mae)")
+    rp.add_argument("--budgets", default=None, metavar="MS,MS,...",
+                    help="time budgets to recommend a setting for (default: the sweep's, "
+                    "else 1, 2, 4, 8, … ms up to the slowest row)")
     rp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                     help="show tracebacks")
     rp.set_defaults(fn=cmd_report)
@@ -467,8 +486,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="worker processes per device (default 1; 0 runs everything in this "
                     "process, without Dask)")
     sw.add_argument("--runs", type=int, default=None, metavar="N",
-                    help="timed runs per combination after one warm-up; the median is kept "
-                    "(default 3)")
+                    help="timed runs per combination after one warm-up (at least 5, the "
+                    "default; up to 30 while the median's 95 %% interval is wider than 10 %%); "
+                    "the median and its interval are kept")
+    sw.add_argument("--metric", default=None, metavar="|".join(METRIC_NAMES),
+                    help="the error every plot, front and summary ranks by (default mae; "
+                    "for psnr and ssim higher is better)")
+    sw.add_argument("--budgets", default=None, metavar="MS,MS,...",
+                    help="time budgets sweep.md recommends a setting for (default 1, 2, 4, "
+                    "8, … ms up to the slowest row)")
     sw.add_argument("--reference-samples", type=int, default=None, metavar="N",
                     dest="reference_samples",
                     help="rays per pixel of the ray-traced reference (default 1024)")

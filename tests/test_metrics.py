@@ -88,3 +88,41 @@ def test_empty_mask_and_shape_errors():
     assert m["pixels"] == 0 and math.isnan(m["rmse"])
     with pytest.raises(ValueError):
         compare(T, np.zeros((3, 2)))
+
+
+# ---- FLIP (NVIDIA's flip-evaluator) ------------------------------------------------------
+def test_flip_of_identical_images_is_zero_and_grows_with_the_difference():
+    from clao.evidence.metrics import flip_map, masked_flip
+    rng = np.random.default_rng(5)
+    r = rng.uniform(0.2, 0.9, size=(18, 32))
+    assert masked_flip(r, r)[0] == 0.0
+    small = masked_flip(np.clip(r + 0.05, 0, 1), r)[0]
+    large = masked_flip(np.clip(r + 0.3, 0, 1), r)[0]
+    assert 0 < small < large <= 1
+    assert flip_map(r, r).shape == r.shape
+    # a grey image is FLIP's LDR RGB image with three equal channels
+    rgb = np.repeat(r[..., None], 3, -1)
+    t = np.clip(r * 0.8, 0, 1)
+    assert np.allclose(flip_map(t, r), flip_map(np.repeat(t[..., None], 3, -1), rgb))
+
+
+def test_flip_is_computed_whole_and_averaged_over_the_mask():
+    from clao.evidence.metrics import masked_flip
+    r = np.full((20, 40), 0.7)
+    t = r.copy()
+    t[:, 30:] = 0.1                           # differs only in the right quarter
+    mask = np.zeros_like(r)
+    mask[:, :10] = 1                          # far from the change
+    value, emap = masked_flip(t, r, mask)
+    assert value == pytest.approx(emap[:, :10].mean()) and value < 0.05
+    assert masked_flip(t, r)[0] > 0.1
+    assert compare(t, r, mask, with_flip=True)["flip"] == pytest.approx(value)
+    assert "flip" not in compare(t, r, mask)
+
+
+def test_flip_of_linear_colour_differs_from_display_values():
+    from clao.evidence.metrics import masked_flip
+    r = np.full((16, 16, 3), 0.2)
+    t = np.full((16, 16, 3), 0.25)
+    # linear 0.2 → 0.25 is a smaller step on screen than display 0.2 → 0.25
+    assert masked_flip(t, r, linear=True)[0] < masked_flip(t, r)[0]

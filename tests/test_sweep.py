@@ -17,6 +17,7 @@ import clao
 from clao.cli import main
 from clao.evidence.metrics import compare
 from clao.evidence.reference import ReferenceCache
+from clao.evidence.sweep import REMEASURED_KEYS
 
 SIZE = "32x18"
 FAST = ["--size", SIZE, "--reference-samples", "16", "--runs", "1", "--workers", "0",
@@ -68,8 +69,17 @@ def test_tiny_sweep_end_to_end(tmp_path, capsys):
     with open(out / "sweep.csv") as fh:
         table = list(csv.DictReader(fh))
     assert len(table) == 4 and "ssao.samples" in table[0] and "ms:ssao" in table[0]
+    for r in rows:            # timing with its interval, FLIP, and the images the page shows
+        assert r["runs"] >= 5 and len(r["times_ms"]) == r["runs"]
+        assert r["time_ms_lo"] <= r["time_ms"] <= r["time_ms_hi"]
+        assert r["time_noisy"] == ((r["time_ms_hi"] - r["time_ms_lo"]) / r["time_ms"] > 0.1)
+        assert 0 < r["flip"] < 1 and 0 < r["flip_image"] < 1
+        for kind in ("ao", "error", "flip", "reference"):
+            assert (out / r["images"][kind]).is_file(), kind
+    assert {"time_ms_lo", "time_ms_hi", "time_noisy", "flip", "flip_image"} <= set(table[0])
+    assert doc["spec"]["metric"] == "mae" and doc["analysis"]["metric"] == "mae"
     md = (out / "sweep.md").read_text()
-    assert "Pareto" in md and "| ssao |" in md
+    assert "Pareto front by MAE" in md and "| ssao |" in md and "by **MAE**" in md
     png = (out / "pareto.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert clao.load_sweep(out) == rows
@@ -163,6 +173,10 @@ def test_bad_sweep_file_names_the_line(tmp_path, capsys):
     assert "did you mean 'grid'" in capsys.readouterr().err
 
 
+def _without_timing(row: dict) -> dict:
+    return {k: v for k, v in row.items() if k not in REMEASURED_KEYS}
+
+
 def _slow_env(cache):
     """PoCL's kernel cache off: every combination (a new SAMPLES define) compiles its
     kernel again, so a sweep lasts long enough to be interrupted mid-run."""
@@ -198,8 +212,9 @@ def test_resume_after_a_killed_sweep(tmp_path, cache):
     rows = clao.load_sweep(out)
     assert sorted(r["params"]["ssao.samples"] for r in rows) == [3, 5, 7, 9, 11, 13, 15, 17]
     kept = {r["id"]: r for r in rows}
-    for r in before:                                  # the killed run's rows, untouched
-        assert kept[r["id"]] == r and r["worker_pid"] == proc.pid
+    for r in before:          # the killed run's rows, untouched but for the front's re-timing
+        assert _without_timing(kept[r["id"]]) == _without_timing(r)
+        assert r["worker_pid"] == proc.pid
     assert len({r["worker_pid"] for r in rows}) == 2
 
 
@@ -252,3 +267,130 @@ def test_scene_without_ao_is_refused(tmp_path, capsys):
     f.write_text("objects:\n  - {primitive: plane}\neffects: {ao: false}\n")
     assert main(["sweep", str(f), "--graph", "ssao", *FAST, "--out", str(tmp_path / "o")]) == 2
     assert "no AO to compare" in capsys.readouterr().err
+
+
+def _png_front(path: Path) -> dict:
+    from PIL import Image
+    from clao.evidence.plots import FRONT_KEY
+    with Image.open(path) as img:
+        return json.loads(img.text[FRONT_KEY])
+
+
+def test_metric_and_budgets_drive_every_output(tmp_path, capsys):
+    """--metric psnr (higher is better) and --budgets: sweep.md, pareto.png, sweep.json and
+    the printed summary all name PSNR and share one front; a budget no setting meets is said
+    to be met by none, with the fastest setting named."""
+    from clao.evidence.front import analyse
+    out = tmp_path / "psnr"
+    rc = main(["sweep", "demo", "--graph", "ssao", "--grid", "ssao.samples=4,16", *FAST,
+               "--metric", "psnr", "--budgets", "0.0001,50", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    doc = json.loads((out / "sweep.json").read_text())
+    a = analyse(doc["rows"], "psnr", [0.0001, 50])
+    assert doc["analysis"] == json.loads(json.dumps(a.to_json()))
+    (panel,) = a.panels
+    best = max(panel.entries, key=lambda e: e.value)
+    assert panel.front[-1].key == best.key or best.key in panel.front[-1].tied_with
+    png = _png_front(out / "pareto.png")
+    assert png["metric"] == "psnr"
+    assert [f["key"] for f in png["panels"][0]["front"]] == [e.key for e in panel.front]
+    md = (out / "sweep.md").read_text()
+    assert "by **PSNR (dB)** (higher is better)" in md and "Pareto front by PSNR" in md
+    fastest = min(panel.entries, key=lambda e: e.time_ms)
+    assert f"| 0.0001 ms | no setting fits (fastest: {fastest.key}" in md
+    assert "best by PSNR (dB) (higher is better)" in printed and "50 ms: " in printed
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--metric", "rsme"], ["--metric 'rsme'", "rmse"]),
+    (["--budgets", "4,fast"], ["--budgets", "'fast'"]),
+    (["--budgets", "-2"], ["--budgets"]),
+])
+def test_bad_metric_or_budgets_exit_2(tmp_path, capsys, args, words):
+    out = tmp_path / "bad"
+    assert main(["sweep", "demo", "--graph", "ssao", *FAST, *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err and "fix:" in err
+    for w in words:
+        assert w in err
+    assert not out.exists()
+
+
+def test_sweep_file_metric_and_budgets_name_their_line(tmp_path, capsys):
+    f = tmp_path / "s.yaml"
+    f.write_text("scenes: [demo]\ngraphs: [ssao]\nmetric: flp\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert f"{f}:3:" in err and "flip" in err
+    f.write_text("scenes: [demo]\ngraphs: [ssao]\nbudgets: [2, 0]\n")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert f"{f}:3:" in capsys.readouterr().err
+    from clao.evidence.sweep import load_sweep_file
+    f.write_text("scenes: [demo]\ngraphs: [ssao]\nmetric: SSIM\nbudgets: [8, 2]\n")
+    spec = load_sweep_file(f)
+    assert spec.metric == "ssim" and spec.budgets == [2.0, 8.0]
+
+
+def test_shuffled_order_interleaved_remeasure_and_progress(tmp_path, monkeypatch):
+    """Combinations run in the seed's shuffled order; the reference moves the progress bar
+    before any combination does; the front's candidates are timed again at the end,
+    interleaved (no candidate's runs all in a row), and only they."""
+    import random
+
+    from clao.evidence import jobs, sweep
+    from clao.evidence.sweep import front_candidates, plan_sweep, SweepSpec
+
+    events = []
+
+    class Bar:
+        def __init__(self, total, desc, enabled):
+            self.total = total
+            events.append(("total", total))
+
+        def update(self, n=1):
+            events.append(("update", n, len(log_rows())))
+
+        def refresh(self):
+            events.append(("total", self.total))
+
+        def close(self):
+            pass
+
+    out = tmp_path / "order"
+    log_rows = lambda: sweep.read_log(out) if out.exists() else []      # noqa: E731
+    monkeypatch.setattr(sweep, "_progress", lambda total, desc, enabled: Bar(total, desc,
+                                                                               enabled))
+    measured = []
+    real = jobs._measure
+
+    def spy(scene, graph, kwargs, gnode):
+        measured.append(tuple(sorted(kwargs["overrides"].items())))
+        return real(scene, graph, kwargs, gnode)
+    monkeypatch.setattr(jobs, "_measure", spy)
+    spec = SweepSpec(scenes=["demo"], graphs=["ssao"], grid={"ssao.samples": [2, 4, 6, 8, 12]},
+                     sizes=[(32, 18)], runs=1, reference_samples=8, workers=0, seed=3)
+    rows = sweep.run_sweep(spec, out, progress=False, echo=lambda *a: None)
+    plan = plan_sweep(spec)
+    expect = [j.id for j in plan.jobs]
+    random.Random(3).shuffle(expect)
+    ran = [r["id"] for r in sorted(rows, key=lambda r: r["started_at"])]
+    assert ran == expect and ran != [j.id for j in plan.jobs]
+    # the bar: one reference and five combinations, the reference counted first
+    assert events[0] == ("total", 6)
+    assert events[1] == ("update", 1, 0)
+    # re-measured: exactly the front's candidates, after every combination's own runs
+    wanted = front_candidates(rows)
+    assert wanted and {r["id"] for r in rows if r.get("remeasured")} == wanted
+    for r in rows:
+        if r.get("remeasured"):
+            assert r["time_ms_first"] > 0 and r["runs"] >= 5
+    # the re-measurement's rounds: the first five hold every candidate once each
+    tail = measured[-sum(r["runs"] for r in rows if r.get("remeasured")):]
+    settings = {tuple(sorted((k, v) for k, v in r["params"].items())) for r in rows
+                if r.get("remeasured")}
+    n = len(settings)
+    for k in range(5):
+        assert set(tail[k * n:(k + 1) * n]) == settings and len(tail[k * n:(k + 1) * n]) == n
+    saved = json.loads((out / "remeasured.json").read_text())
+    assert set(saved["timings"]) == wanted

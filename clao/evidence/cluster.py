@@ -65,9 +65,10 @@ def local_cluster(devices: list[str | None], per_device: int):
 
 def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | None],
                    per_device: int, scheduler: str | None, on_reference: Callable,
-                   on_row: Callable) -> dict:
+                   on_row: Callable, finish: Callable | None = None) -> dict:
     """Submit references and jobs; call `on_reference(ref)` and `on_row(row)` in the client
-    as each completes. Returns what to record about the run (workers, start-up ms)."""
+    as each completes, then `finish(client)` (the front's re-measurement) before the
+    cluster closes. Returns what to record about the run (workers, start-up ms)."""
     from dataclasses import replace
 
     from distributed import Client, as_completed
@@ -137,13 +138,36 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
                 on_reference(value)
             else:
                 on_row(value)
+        compute_wall_ms = (time.perf_counter() - t_submit) * 1e3
+        if finish is not None:
+            finish(client)
         return {"worker_names": workers, "cluster_startup_ms": startup_ms,
-                "compute_wall_ms": (time.perf_counter() - t_submit) * 1e3,
+                "compute_wall_ms": compute_wall_ms,
                 "slots": len(workers)}
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def remeasure_on_cluster(client, groups: dict, runs: int, seed: int):
+    """Each device's re-measurement (`jobs.remeasure_task`) as one task on one worker of
+    that device, so that its jobs interleave on one queue; yields (device name,
+    {id: timing}). A device no worker has keeps its first timing."""
+    from .jobs import device_name, remeasure_task
+    names = client.run(device_name)                  # worker address → its device's name
+    futures = {}
+    for name, jobs in sorted(groups.items()):
+        workers = sorted(addr for addr, n in names.items() if n == name)
+        if not workers:
+            print(f"clao: warning: no worker has device {name!r} ({len(jobs)} rows); their "
+                  "first timing stands", file=sys.stderr)
+            continue
+        futures[name] = client.submit(remeasure_task, jobs, runs, seed, workers=workers[:1],
+                                      allow_other_workers=False, pure=False,
+                                      key=f"remeasure-{len(futures)}")
+    for name, fut in futures.items():
+        yield name, fut.result()
 
 
 def worker_main(argv: list[str] | None = None) -> int:

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import ClaoError, EnvironmentProblem, InternalError
 from .metrics import as_json, compare, corrected_rmse, floor_too_high, noise_floor
+from .intervals import seed_of
 from .reference import Reference, ReferenceRequest, ao_radius, gbuffer_node
 
 _SCENES: dict = {}
@@ -74,7 +75,7 @@ class Job:
     size: tuple[int, int]
     graph: str
     overrides: tuple = ()                 # sorted (NODE.PARAM, value) pairs
-    runs: int = 3
+    runs: int = 5
     seed: int = 0
     device: str | None = None
     reference: ReferenceRequest | None = None
@@ -110,9 +111,11 @@ def _stage_ms(stage: dict) -> float:
 
 
 def run_job(job: Job, reference: Reference) -> dict:
-    """Render `job` once to warm up, then `job.runs` times; return its row: per-node and
-    total median ms (every node after the G-buffer), metrics against `reference` over its
-    mask, noise floor and corrected RMSE, device and worker. OpenCL's own errors come back
+    """Render `job` once to warm up, then time it (`intervals.timed_runs`: at least
+    `job.runs` and 5 runs, more while the median's interval is wide); return its row: per-node
+    and total median ms (every node after the G-buffer) with the total's 95 % interval,
+    metrics against `reference` over its mask (FLIP of the AO and of the shaded image
+    included), noise floor and corrected RMSE, device and worker. OpenCL's own errors come back
     as clao's: they cross from a Dask worker to the client, and PyOpenCL's do not pickle."""
     try:
         return _run_job(job, reference)
@@ -140,9 +143,87 @@ def portable_opencl_error(exc: Exception, device) -> "ClaoError | None":
                               fix="try another --device or update its driver")
 
 
+def _measure(scene, graph, kwargs, gnode: str):
+    """One timed render: (ms of every node after the G-buffer, {node: ms}, G-buffer ms)."""
+    from ..api import render
+    result = render(scene, graph, **kwargs)
+    total, nodes, gbuffer_ms = 0.0, {}, None
+    for s in result.report["stages"]:
+        ms = _stage_ms(s)
+        nodes[s["node"]] = ms
+        if s["node"] == gnode:
+            gbuffer_ms = ms
+        else:
+            total += ms
+    return total, nodes, gbuffer_ms
+
+
+def _timing(job: Job, scene, graph, dev, runs: int, max_runs: int | None = None) -> dict:
+    """Warm up once, then `timed_runs`: the row's timing columns, G-buffer ms apart."""
+    from ..api import render
+    from .intervals import MAX_RUNS, timed_runs
+    gnode = gbuffer_node(graph)
+    kwargs = dict(device=dev, size=job.size, overrides=dict(job.overrides), outputs=["ao"],
+                  seed=job.seed)
+    render(scene, graph, **kwargs)                     # warm-up: kernel builds, BVH, caches
+    gbuffer = []
+
+    def measure():
+        total, nodes, g = _measure(scene, graph, kwargs, gnode)
+        if g is not None:
+            gbuffer.append(g)
+        return total, {n: ms for n, ms in nodes.items() if n != gnode}
+
+    fields = timed_runs(measure, seed=seed_of(job.id), runs=runs,
+                        max_runs=MAX_RUNS if max_runs is None else max_runs)
+    fields["gbuffer_ms"] = float(np.median(gbuffer)) if gbuffer else None
+    return fields
+
+
+def image_node(graph) -> tuple[str, str] | None:
+    """(node, port) of the graph's `image` output where its node takes an `ao` input (the
+    composite a viewer sees), else None."""
+    if "image" not in graph.outputs:
+        return None
+    node, port = graph.outputs["image"]
+    spec = graph.nodes[node]
+    return (node, port) if "ao" in spec.inputs else None
+
+
+def shaded_flip(result, job: Job, scene, graph, dev, reference: Reference):
+    """FLIP of the graph's shaded `image` (in `result`, rendered with `shading_outputs`)
+    against the same node shading the reference AO instead (same kernel, same G-buffer),
+    over the mask; None without such an output."""
+    from ..stages.base import run_stage
+    from .metrics import masked_flip
+    where = image_node(graph)
+    if where is None or "image" not in result.outputs:
+        return None
+    node, port = where
+    spec = graph.nodes[node]
+    params = graph.validated_params(dict(job.overrides))[node]
+    inputs = {p: result.outputs[f"{src}.{sport}"] for p, (src, sport) in spec.inputs.items()
+              if p != "ao"}
+    inputs["ao"] = np.asarray(reference.ao, np.float32)
+    shaded = run_stage(spec.stage, inputs, result.view, dev, scene=scene, params=params,
+                       node=node)[port]
+    value, _ = masked_flip(result.outputs["image"], shaded, reference.mask, linear=True)
+    return value
+
+
+def shading_outputs(graph) -> list[str]:
+    """What to render besides `ao` for `shaded_flip`: `image` and its node's other inputs."""
+    where = image_node(graph)
+    if where is None:
+        return []
+    spec = graph.nodes[where[0]]
+    return ["image"] + [f"{src}.{sport}" for p, (src, sport) in spec.inputs.items() if p != "ao"]
+
+
 def _run_job(job: Job, reference: Reference) -> dict:
     from ..api import render
     from ..device import get_device
+    from .metrics import masked_flip
 
     t0 = time.perf_counter()
     started_at = time.time()
@@ -151,26 +232,15 @@ def _run_job(job: Job, reference: Reference) -> dict:
     overrides = dict(job.overrides)
     params = graph.validated_params(overrides)
     node, radius_param, radius = ao_radius(graph, params)
-    gnode = gbuffer_node(graph)
     dev = get_device(job.device)
-    kwargs = dict(device=dev, size=job.size, overrides=overrides, outputs=["ao"],
-                  seed=job.seed)
-    result = render(scene, graph, **kwargs)           # warm-up: kernel builds, BVH, caches
-    per_node: dict[str, list[float]] = {}
-    totals, gbuffer_ms = [], []
-    for _ in range(max(1, job.runs)):
-        result = render(scene, graph, **kwargs)
-        total = 0.0
-        for s in result.report["stages"]:
-            ms = _stage_ms(s)
-            per_node.setdefault(s["node"], []).append(ms)
-            if s["node"] == gnode:
-                gbuffer_ms.append(ms)
-            else:
-                total += ms
-        totals.append(total)
+    timing = _timing(job, scene, graph, dev, job.runs)
+    # the same seed renders the same AO: one more render, untimed, gives the AO and what
+    # the shaded image's FLIP needs
+    result = render(scene, graph, device=dev, size=job.size, overrides=overrides,
+                    outputs=["ao", *shading_outputs(graph)], seed=job.seed)
     ao = result.outputs["ao"]
     metrics = compare(ao, reference.ao, reference.mask)
+    flip, flip_ao_map = masked_flip(ao, reference.ao, reference.mask)
     floor = noise_floor(reference.stderr, reference.mask)
     info = dev.info()
     row = {
@@ -181,18 +251,17 @@ def _run_job(job: Job, reference: Reference) -> dict:
         "params": {k: overrides[k] for k in job.grid_keys if k in overrides},
         "seed": job.seed,
         "device": info["name"], "platform": info["platform"], "driver": info["driver"],
-        "device_type": info["type"], **worker_identity(),
-        "runs": max(1, job.runs),
-        "time_ms": float(np.median(totals)),
-        "gbuffer_ms": float(np.median(gbuffer_ms)) if gbuffer_ms else None,
-        "stage_ms": {n: float(np.median(v)) for n, v in per_node.items() if n != gnode},
+        "device_type": info["type"], "device_spec": job.device, **worker_identity(),
+        **timing,
         "mae": metrics["mae"], "rmse": metrics["rmse"],
         "rmse_corrected": corrected_rmse(metrics["rmse"], floor), "noise_floor": floor,
         "floor_warning": floor_too_high(metrics["rmse"], floor),
         "psnr": as_json(metrics["psnr"]),
         "psnr_note": "" if as_json(metrics["psnr"]) is not None or metrics["pixels"] == 0
         else "identical to the reference: PSNR infinite, stored as null",
-        "ssim": metrics["ssim"], "bias": metrics["bias"], "mask_pixels": metrics["pixels"],
+        "ssim": metrics["ssim"], "bias": metrics["bias"], "flip": as_json(flip),
+        "flip_image": as_json(shaded_flip(result, job, scene, graph, dev, reference)),
+        "mask_pixels": metrics["pixels"],
         "reference_key": reference.key, "reference_samples": reference.meta.get("samples"),
         "reference_stage": reference.meta.get("stage"),
         "wall_ms": (time.perf_counter() - t0) * 1e3,
@@ -201,10 +270,78 @@ def _run_job(job: Job, reference: Reference) -> dict:
     from .provenance import row_provenance
     row.update(row_provenance())
     row.update(job.labels)
-    # the AO image travels back with the row (a worker writes no files); the client writes
-    # it beside the sweep and drops it from the row (`sweep.write_row_images`)
+    # the AO image and its FLIP map travel back with the row (a worker writes no files);
+    # the client writes them beside the sweep and drops them from the row
+    # (`sweep.write_row_images`)
     row["_ao"] = np.asarray(ao, np.float32)
+    row["_flip"] = np.asarray(flip_ao_map, np.float32)
     return row
+
+
+def remeasure(jobs: list[Job], runs: int, seed: int = 0, device=None) -> dict:
+    """Time `jobs` again, interleaved: every job warmed up, then rounds in which each job
+    (in a fresh shuffled order per round) renders once, so that a drift of the machine's
+    speed falls on all alike. `max(runs, MIN_RUNS)` rounds of every job, then more rounds of
+    the jobs whose interval is still wide, up to MAX_RUNS. Returns {job id: timing
+    columns}."""
+    import random
+
+    from ..device import get_device
+    from .intervals import MAX_RUNS, MIN_RUNS, is_wide, median_interval, timing_fields
+    if not jobs:
+        return {}
+    dev = get_device(device if device is not None else jobs[0].device)
+    prepared = []
+    for job in jobs:
+        scene = load_scene_cached(job.scene, job.camera)
+        graph = load_graph_cached(job.graph)
+        kwargs = dict(device=dev, size=job.size, overrides=dict(job.overrides),
+                      outputs=["ao"], seed=job.seed)
+        _measure(scene, graph, kwargs, gbuffer_node(graph))     # warm-up
+        prepared.append((job, scene, graph, kwargs, gbuffer_node(graph)))
+    totals = {j.id: [] for j in jobs}
+    nodes = {j.id: {} for j in jobs}
+    rng = random.Random(seed)
+    first = max(int(runs), MIN_RUNS)
+    cap = max(MAX_RUNS, first)
+    rounds = 0
+
+    def wide(job):
+        return is_wide(*median_interval(totals[job.id], seed_of(job.id)))
+
+    while rounds < cap:
+        # every job in the first rounds; after them only those still unsure
+        order = [p for p in prepared if rounds < first or wide(p[0])]
+        if not order:
+            break
+        rng.shuffle(order)
+        for job, scene, graph, kwargs, gnode in order:
+            total, per_node, _ = _measure(scene, graph, kwargs, gnode)
+            totals[job.id].append(total)
+            for n, ms in per_node.items():
+                if n != gnode:
+                    nodes[job.id].setdefault(n, []).append(ms)
+        rounds += 1
+    return {i: timing_fields(totals[i], nodes[i], seed_of(i)) for i in totals}
+
+
+def remeasure_task(jobs: list[Job], runs: int, seed: int = 0) -> dict:
+    """`remeasure` where this runs (a Dask worker: its own device), errors made portable."""
+    try:
+        return remeasure(jobs, runs, seed, device=os.environ.get("CLAO_DEVICE") or None)
+    except ClaoError:
+        raise
+    except Exception as exc:
+        portable = portable_opencl_error(exc, os.environ.get("CLAO_DEVICE"))
+        if portable is None:
+            raise
+        raise portable from None
+
+
+def device_name() -> str:
+    """This process's default device's name (a Dask worker's: `$CLAO_DEVICE`'s)."""
+    from ..device import get_device
+    return get_device(os.environ.get("CLAO_DEVICE") or None).info()["name"]
 
 
 def reference_task(req: ReferenceRequest) -> Reference:

@@ -32,15 +32,19 @@ import numpy as np
 from ..errors import FILE_FORMATS, UserError
 from ..stages.base import tuning_space
 from ..yamlio import LDict, LList, did_you_mean, load_file, parse_value
+from .front import analyse, describe, parse_budgets, setting_label
+from .intervals import MIN_RUNS
 from .jobs import Job, job_id, load_graph_cached, load_scene_cached
+from .metrics import DEFAULT_METRIC, METRIC_TABLE, get_metric
 from .reference import (REFERENCE_SAMPLES, Reference, ReferenceCache, ReferenceRequest, ao_node,
                         ao_radius, gbuffer_node)
 
 SWEEP_KEYS = ("scenes", "graphs", "grid", "sizes", "devices", "runs", "reference_samples",
-              "seed", "workers")
+              "seed", "workers", "metric", "budgets")
 AUTO_SETTINGS = 4                  # values an `auto` grid entry (and the default grid) takes
 REFERENCE_STAGES = ("ao.rtao", "ao.rtao_embree")   # the reference's own stages, not swept
 LOG_NAME = "rows.jsonl"
+REMEASURED_NAME = "remeasured.json"      # the front's interleaved re-measurement, for --resume
 OUTPUT_FILES = ("sweep.csv", "sweep.json", "sweep.md", "pareto.png")
 
 
@@ -55,10 +59,12 @@ class SweepSpec:
     grid: dict[str, Any] = field(default_factory=dict)
     sizes: list[tuple[int, int] | None] = field(default_factory=lambda: [None])
     devices: list[str | None] = field(default_factory=lambda: [None])
-    runs: int = 3
+    runs: int = MIN_RUNS
     reference_samples: int = REFERENCE_SAMPLES
     seed: int = 0
     workers: int = 1
+    metric: str = DEFAULT_METRIC
+    budgets: list[float] | None = None       # None: 1, 2, 4, … ms up to the slowest row
     where: dict[str, tuple[str, int | None]] = field(default_factory=dict)
 
     def source(self, key: str) -> tuple[str, int | None]:
@@ -166,6 +172,20 @@ def load_sweep_file(path: str | Path) -> SweepSpec:
                                 line=line(key), fix=f"write {key}: N")
             setattr(spec, key, value)
             where[key] = (file, line(key))
+    if "metric" in data:
+        try:
+            spec.metric = get_metric(data["metric"], source="metric:").name
+        except UserError as exc:
+            raise UserError(exc.message, file=file, line=line("metric"), fix=exc.fix) from None
+        where["metric"] = (file, line("metric"))
+    if "budgets" in data:
+        value = data["budgets"]
+        text = ",".join(str(v) for v in value) if isinstance(value, list) else str(value)
+        try:
+            spec.budgets = parse_budgets(text, source="budgets:")
+        except UserError as exc:
+            raise UserError(exc.message, file=file, line=line("budgets"), fix=exc.fix) from None
+        where["budgets"] = (file, line("budgets"))
     grid = data.get("grid") or {}
     if not isinstance(grid, dict):
         raise UserError("grid: expected a mapping NODE.PARAM: [values]", file=file,
@@ -215,6 +235,9 @@ def check_spec(spec: SweepSpec) -> None:
                         file=file, line=line, fix="give --workers 1 or more")
     if spec.seed < 0:
         raise UserError(f"seed must be ≥ 0, got {spec.seed}", fix="give a seed ≥ 0")
+    get_metric(spec.metric)
+    if spec.budgets is not None:
+        spec.budgets = parse_budgets(",".join(map(str, spec.budgets)))
     for name, lst in (("scenes", spec.scenes), ("sizes", spec.sizes),
                       ("devices", spec.devices)):
         if not lst:
@@ -403,10 +426,13 @@ IMAGES_DIR = "images"
 
 
 def write_row_images(out_dir: Path, row: dict, reference: Reference | None) -> None:
-    """Write a row's AO (`images/<id>_ao.png`, grey) and its signed error against the
+    """Write a row's AO (`images/<id>_ao.png`, grey), its signed error against the
     reference (`images/<id>_error.png`: red too bright, blue too dark, grey background, on a
-    symmetric scale given in the row), and name them in `row["images"]`; the report links
-    each point of its Pareto plot to them. Takes the AO array out of the row."""
+    symmetric scale given in the row), its FLIP map (`images/<id>_flip.png`, FLIP's magma,
+    0 black to 1 white-yellow) and, once per reference, the reference AO
+    (`images/reference_<key>.png`); name them in `row["images"]`. The report links each
+    point of its Pareto plot to them and shows the winners' in its image grid. Takes the
+    arrays out of the row."""
     import imageio.v3 as iio
     import matplotlib
 
@@ -414,14 +440,18 @@ def write_row_images(out_dir: Path, row: dict, reference: Reference | None) -> N
     from .images import error_limit
 
     ao = row.pop("_ao", None)
+    flip = row.pop("_flip", None)
     if ao is None:
         return
     folder = Path(out_dir) / IMAGES_DIR
     folder.mkdir(parents=True, exist_ok=True)
-    images = {"ao": f"{IMAGES_DIR}/{row['id']}_ao.png"}
-    pixels = to_png_pixels(ao, "unit")[0]
-    _atomic_write(Path(out_dir) / images["ao"], lambda p: iio.imwrite(p, pixels,
-                                                                       extension=".png"))
+
+    def png(name: str, pixels) -> str:
+        rel = f"{IMAGES_DIR}/{name}"
+        _atomic_write(Path(out_dir) / rel, lambda p: iio.imwrite(p, pixels, extension=".png"))
+        return rel
+
+    images = {"ao": png(f"{row['id']}_ao.png", to_png_pixels(ao, "unit")[0])}
     if reference is not None and reference.ao.shape == ao.shape:
         err = ao.astype(np.float64) - reference.ao
         mask = np.asarray(reference.mask) > 0.5
@@ -429,10 +459,16 @@ def write_row_images(out_dir: Path, row: dict, reference: Reference | None) -> N
         rgba = matplotlib.colormaps["RdBu_r"]((np.clip(err / lim, -1, 1) + 1) / 2)
         rgb = (rgba[..., :3] * 255 + 0.5).astype(np.uint8)
         rgb[~mask] = 128
-        images["error"] = f"{IMAGES_DIR}/{row['id']}_error.png"
-        _atomic_write(Path(out_dir) / images["error"],
-                      lambda p: iio.imwrite(p, rgb, extension=".png"))
+        images["error"] = png(f"{row['id']}_error.png", rgb)
         row["error_image_limit"] = float(lim)
+        ref_name = f"reference_{reference.key[:20]}.png"
+        if not (folder / ref_name).is_file():
+            png(ref_name, to_png_pixels(reference.ao, "unit")[0])
+        images["reference"] = f"{IMAGES_DIR}/{ref_name}"
+    if flip is not None:
+        rgba = matplotlib.colormaps["magma"](np.clip(np.asarray(flip, np.float64), 0, 1))
+        images["flip"] = png(f"{row['id']}_flip.png",
+                             (rgba[..., :3] * 255 + 0.5).astype(np.uint8))
     row["images"] = images
 
 
@@ -525,7 +561,13 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
     """Run `spec`, writing `out_dir`; return the rows (those of earlier runs included when
     resuming). `spec.workers == 0` runs every job in this process, without Dask; else a
     local Dask cluster of `spec.workers` single-threaded workers per device, or the
-    cluster at `scheduler` (or `$CLAO_DASK_SCHEDULER`)."""
+    cluster at `scheduler` (or `$CLAO_DASK_SCHEDULER`).
+
+    Combinations run in a shuffled order (seeded by `spec.seed`), and at the end the rows
+    that can make a front (`front_candidates`) are timed again, interleaved
+    (`jobs.remeasure`), so that a drift of the machine's speed over the sweep ranks
+    nothing."""
+    import random
     out = Path(out_dir)
     t_start = time.perf_counter()
     plan = plan_sweep(spec)
@@ -535,6 +577,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
     order = {j.id: i for i, j in enumerate(plan.jobs)}
     done = {r["id"]: r for r in read_log(out)} if resume else {}
     todo = [j for j in plan.jobs if j.id not in done]
+    random.Random(spec.seed).shuffle(todo)
     needed = {j.reference.key for j in todo}
     references: dict[str, Reference] = {}
     ref_records: dict[str, dict] = {}
@@ -548,15 +591,19 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
          f"{len(needed)} references ({len(missing)} to compute, "
          f"{len(needed) - len(missing)} cached)")
     log = RowLog(out, fresh=not resume)
+    if not resume:
+        (out / REMEASURED_NAME).unlink(missing_ok=True)
     rows = [done[j.id] for j in plan.jobs if j.id in done]
     meta = {"devices": devices, "scheduler": scheduler, "workers": spec.workers}
-    bar = _progress(len(todo), "sweep", progress)
+    # references are work too: the bar moves while they are computed, not only after
+    bar = _progress(len(missing) + len(todo), "sweep", progress)
     interrupted = False
 
     def on_reference(ref: Reference):
         cache.put(ref)
         references[ref.key] = ref
         ref_records[ref.key] = {**ref.meta, "cached": False}
+        bar.update(1)
 
     def on_row(row: dict):
         write_row_images(out, row, references.get(row.get("reference_key")))
@@ -565,16 +612,30 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
             rows.append(row)
         bar.update(1)
 
+    jobs_by_id = {j.id: j for j in plan.jobs}
+
+    def finish(run_groups):
+        """Re-measure the front's candidates (or reuse a finished re-measurement of these
+        very rows) and apply the new timings to `rows`."""
+        timings = remeasure_front(out, rows, jobs_by_id, spec, run_groups, bar)
+        meta["remeasured"] = len(timings)
+        apply_remeasured(rows, timings)
+
     try:
-        if not todo:
-            pass
+        if not todo and saved_remeasurement(out, rows) is not None:
+            finish(lambda groups: iter(()))         # nothing to run, on no device
         elif spec.workers == 0 and not scheduler:
-            run_inline(todo, missing, references, devices, on_reference, on_row, progress,
-                       reference_device)
+            if todo:
+                run_inline(todo, missing, references, devices, on_reference, on_row,
+                           progress, reference_device)
+            finish(lambda groups: inline_groups(groups, devices, spec))
         else:
-            from .cluster import run_on_cluster
-            meta.update(run_on_cluster(todo, missing, references, devices, spec.workers,
-                                       scheduler, on_reference, on_row))
+            from .cluster import remeasure_on_cluster, run_on_cluster
+            meta.update(run_on_cluster(
+                todo, missing, references, devices, spec.workers, scheduler, on_reference,
+                on_row, finish=lambda client: finish(
+                    lambda groups: remeasure_on_cluster(client, groups, spec.runs,
+                                                        spec.seed))))
     except KeyboardInterrupt:
         interrupted = True
         raise
@@ -588,13 +649,142 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
                     task_wall_ms=float(sum(r["wall_ms"] for r in new_rows)))
         if rows:
             with deferred_interrupt():
-                write_outputs(out, rows, spec, plan, list(ref_records.values()), meta)
+                analysis = write_outputs(out, rows, spec, plan, list(ref_records.values()),
+                                         meta)
     echo(f"wrote {', '.join(str(out / f) for f in OUTPUT_FILES)}")
-    noisy = sum(bool(r.get("floor_warning")) for r in rows)
-    if noisy:
-        print(f"clao: warning: in {noisy} of {len(rows)} rows the reference's noise floor "
+    if rows:
+        echo(budget_summary(analysis))
+    floor = sum(bool(r.get("floor_warning")) for r in rows)
+    if floor:
+        print(f"clao: warning: in {floor} of {len(rows)} rows the reference's noise floor "
               "exceeds half the row's RMSE; raise --reference-samples", file=sys.stderr)
+    noisy = sum(bool(r.get("time_noisy")) for r in rows)
+    if noisy:
+        print(f"clao: warning: the timing of {noisy} of {len(rows)} rows stayed noisy "
+              "(95 % interval wider than 10 % of the median after up to 30 runs); they are "
+              "drawn with their interval and tied with the settings it overlaps, not ranked; "
+              "a quieter machine narrows them", file=sys.stderr)
     return rows
+
+
+def budget_summary(analysis) -> str:
+    """The budget list as text: per panel and budget, the best overall setting (or the
+    tie)."""
+    m = analysis.metric
+    lines = [f"best by {m.label} ({m.direction}) within each budget:"]
+    for panel in analysis.panels:
+        lines.append(f"  {panel.device}, {panel.size}:")
+        for p in panel.picks_for("all"):
+            lines.append(f"    {p.budget:g} ms: {pick_text(p, m)}")
+    return "\n".join(lines)
+
+
+def pick_text(p, metric) -> str:
+    """One budget's pick in words: the setting, a tie, or what fits no budget."""
+    from .front import format_value
+    if p.best is None:
+        return ("no setting fits" + (f" (fastest: {p.fastest.key} at {p.fastest.time_ms:.3g} ms)"
+                                     if p.fastest else ""))
+    def one(e):
+        edge = " (its time straddles the budget)" if e.time_lo <= p.budget < e.time_hi else ""
+        return (f"{e.key} ({e.time_ms:.3g} ms, {metric.label} "
+                f"{format_value(e.value, metric)}){edge}")
+    if p.is_tie:
+        return "tied: " + "; ".join(one(e) for e in p.contenders)
+    return one(p.best)
+
+
+def front_candidates(rows: list[dict]) -> set[str]:
+    """Ids of the rows that can decide a ranking: those of every entry on a front, overall
+    or of its own technique, under any metric."""
+    from .front import entries, mark_front
+    ids: set[str] = set()
+    for metric in METRIC_TABLE.values():
+        every = entries(rows, metric)
+        for key in sorted({(e.device, e.size) for e in every}):
+            mine = [e for e in every if (e.device, e.size) == key]
+            groups = [mine] + [[e for e in mine if e.technique == t]
+                               for t in sorted({e.technique for e in mine})]
+            for group in groups:
+                for e in mark_front(group, metric):
+                    ids.update(r["id"] for r in e.rows)
+    return ids
+
+
+def remeasure_front(out: Path, rows: list[dict], jobs_by_id: dict, spec: SweepSpec,
+                    run_groups, bar) -> dict:
+    """{row id: timing columns} of the interleaved re-measurement: reused from
+    `remeasured.json` when it was made for exactly these rows, else run (`run_groups`
+    takes {device name: [jobs]}) and stored there."""
+    from ..output import _atomic_write
+    saved = saved_remeasurement(out, rows)
+    if saved is not None:
+        return saved
+    ids = sorted(r["id"] for r in rows)
+    path = out / REMEASURED_NAME
+    wanted = front_candidates(rows)
+    groups: dict[str, list[Job]] = {}
+    for r in rows:
+        if r["id"] in wanted and r["id"] in jobs_by_id:
+            groups.setdefault(r["device"], []).append(jobs_by_id[r["id"]])
+    if not groups:
+        return {}
+    bar.total = (bar.total or 0) + sum(len(g) for g in groups.values())
+    bar.refresh()
+    timings = {}
+    for name, result in run_groups(groups):
+        timings.update(result)
+        bar.update(len(groups[name]))
+    text = json.dumps(jsonable({"rows": ids, "timings": timings}))
+    _atomic_write(path, lambda t: Path(t).write_text(text))
+    return timings
+
+
+def saved_remeasurement(out: Path, rows: list[dict]) -> dict | None:
+    """The stored re-measurement when it was made for exactly these rows, else None."""
+    path = Path(out) / REMEASURED_NAME
+    if not path.is_file():
+        return None
+    try:
+        saved = json.loads(path.read_text())
+        if saved.get("rows") == sorted(r["id"] for r in rows):
+            return dict(saved["timings"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass
+    return None
+
+
+REMEASURED_KEYS = ("time_ms", "time_ms_lo", "time_ms_hi", "time_noisy", "runs", "times_ms",
+                   "stage_ms", "time_ms_first", "remeasured")
+
+
+def apply_remeasured(rows: list[dict], timings: dict) -> None:
+    """Each re-measured row takes its new timing; its first pass stays in `time_ms_first`."""
+    for r in rows:
+        t = timings.get(r["id"])
+        if t is None:
+            continue
+        first = r.get("time_ms_first", r["time_ms"]) if r.get("remeasured") else r["time_ms"]
+        r.update(t)
+        r["time_ms_first"] = first
+        r["remeasured"] = True
+
+
+def inline_groups(groups: dict, devices: list, spec: SweepSpec):
+    """Run each device's re-measurement in this process, on the sweep's device of that
+    name; yields (device name, {id: timing}). A device no longer present keeps its first
+    pass."""
+    from ..device import get_device
+    from .jobs import remeasure
+    by_name = {}
+    for d in devices or [None]:
+        by_name.setdefault(get_device(d).info()["name"], d)
+    for name, jobs in sorted(groups.items()):
+        if name not in by_name:
+            print(f"clao: warning: device {name!r} of {len(jobs)} rows is not in this sweep; "
+                  "their first timing stands", file=sys.stderr)
+            continue
+        yield name, remeasure(jobs, spec.runs, spec.seed, device=by_name[name])
 
 
 class deferred_interrupt:
@@ -624,17 +814,12 @@ class deferred_interrupt:
 
 def run_inline(jobs, missing, references, devices, on_reference, on_row, progress,
                reference_device=None) -> None:
-    """Every reference, then every job, in this process; devices taken in turn."""
+    """Every reference, then every job, in this process; devices taken in turn. The sweep's
+    bar counts the references (`on_reference`); a reference's own rays show below it."""
     from .jobs import run_job
     from .reference import compute_reference
-    rbar = _progress(len(missing), "references", progress)
-    try:
-        for req in missing.values():
-            on_reference(compute_reference(req, device=reference_device,
-                                           progress=bool(progress)))
-            rbar.update(1)
-    finally:
-        rbar.close()
+    for req in missing.values():
+        on_reference(compute_reference(req, device=reference_device, progress=bool(progress)))
     for i, job in enumerate(jobs):
         from dataclasses import replace
         dev = devices[i % len(devices)] if devices else None
@@ -643,11 +828,12 @@ def run_inline(jobs, missing, references, devices, on_reference, on_row, progres
 
 # ---- outputs ----------------------------------------------------------------------------
 CSV_COLUMNS = ("scene", "camera", "size", "graph", "technique", "ao_stage", "radius",
-               "time_ms", "gbuffer_ms", "mae", "rmse", "rmse_corrected", "noise_floor",
-               "floor_warning", "psnr", "ssim", "bias", "device", "driver", "platform",
-               "worker", "worker_pid", "host", "runs", "seed", "wall_ms", "reference_samples",
-               "reference_stage", "reference_key", "clao_version", "git_commit",
-               "kernel_sources_hash", "cpu_model", "id")
+               "time_ms", "time_ms_lo", "time_ms_hi", "time_noisy", "remeasured",
+               "time_ms_first", "gbuffer_ms", "mae", "rmse", "rmse_corrected", "noise_floor",
+               "floor_warning", "psnr", "ssim", "bias", "flip", "flip_image", "device",
+               "driver", "platform", "worker", "worker_pid", "host", "runs", "seed", "wall_ms",
+               "reference_samples", "reference_stage", "reference_key", "clao_version",
+               "git_commit", "kernel_sources_hash", "cpu_model", "id")
 
 
 def rows_to_csv(rows: list[dict], grid_keys: Iterable[str]) -> str:
@@ -667,45 +853,54 @@ def rows_to_csv(rows: list[dict], grid_keys: Iterable[str]) -> str:
     return buf.getvalue()
 
 
-def setting_label(row: dict) -> str:
-    params = row.get("params") or {}
-    return ", ".join(f"{k.split('.', 1)[1]}={v}" for k, v in sorted(params.items())) or "defaults"
-
-
-def summarise(rows: list[dict]) -> list[dict]:
-    """One entry per (device, size, technique, setting): means over scenes and cameras,
-    with `pareto` marking those no other entry of the same device and size beats in both
-    time and RMSE."""
-    groups: dict[tuple, list[dict]] = {}
-    for r in rows:
-        key = (r["device"], r["size"], r["technique"], setting_label(r))
-        groups.setdefault(key, []).append(r)
-    out = []
-    for (device, size, tech, setting), rs in groups.items():
-        def mean(k):
-            vals = [x[k] for x in rs if x.get(k) is not None]
-            return float(np.mean(vals)) if vals else None
-        out.append({"device": device, "size": size, "technique": tech, "setting": setting,
-                    "rows": len(rs), "time_ms": mean("time_ms"), "rmse": mean("rmse"),
-                    "rmse_corrected": mean("rmse_corrected"), "mae": mean("mae"),
-                    "ssim": mean("ssim"), "bias": mean("bias"), "psnr": mean("psnr"),
-                    "noise_floor": mean("noise_floor")})
-    for e in out:
-        peers = [o for o in out if o["device"] == e["device"] and o["size"] == e["size"]]
-        e["pareto"] = not any(o is not e and o["time_ms"] <= e["time_ms"] and
-                              o["rmse"] <= e["rmse"] and
-                              (o["time_ms"] < e["time_ms"] or o["rmse"] < e["rmse"])
-                              for o in peers)
-    out.sort(key=lambda e: (e["device"], e["size"], e["time_ms"]))
-    return out
-
-
 def _f(v, fmt="{:.4f}"):
     return "—" if v is None else fmt.format(v)
 
 
+def _interval(lo, v, hi, metric=None) -> str:
+    from .front import format_value
+    if v is None:
+        return "—"
+    if metric is None:
+        return f"{v:.3g} [{lo:.3g}–{hi:.3g}]"
+    if lo == hi:
+        return format_value(v, metric)
+    return f"{format_value(v, metric)} [{format_value(lo, metric)}–{format_value(hi, metric)}]"
+
+
+def analysis_markdown(analysis) -> list[str]:
+    """The budget list, the front and every setting, under the analysis's one metric."""
+    m = analysis.metric
+    lines = [f"Every ranking below is by **{m.label}** ({m.direction}). Times are the median "
+             "device ms after the G-buffer with its 95 % interval; errors are means over "
+             "scenes and cameras, with a 95 % interval over them where there are several. "
+             "Settings whose time and error intervals both overlap are **tied**: noise, not "
+             "a ranking, separates them.", ""]
+    for panel in analysis.panels:
+        techs = panel.techniques
+        lines += [f"## Best setting under each time budget — {panel.device}, {panel.size}", "",
+                  "| budget | best overall | " + " | ".join(techs) + " |",
+                  "|---:|---|" + "---|" * len(techs)]
+        for b in analysis.budgets:
+            cells = [pick_text(panel.pick_at(b, "all"), m)]
+            for t in techs:
+                cells.append(pick_text(panel.pick_at(b, t), m))
+            lines.append(f"| {b:g} ms | " + " | ".join(c.replace("|", "/") for c in cells) + " |")
+        lines += ["", f"## Pareto front by {m.label} — {panel.device}, {panel.size}", "",
+                  f"| # | technique | setting | ms [95 %] | {m.label} | tied with | timing |",
+                  "|--:|---|---|---:|---:|---|---|"]
+        for e in panel.front:
+            lines.append(f"| {e.number} | {e.technique} | {e.setting} | "
+                         f"{_interval(e.time_lo, e.time_ms, e.time_hi)} | "
+                         f"{_interval(e.value_lo, e.value, e.value_hi, m)} | "
+                         f"{', '.join(e.tied_with) or '—'} | {'noisy' if e.noisy else 'ok'} |")
+        lines.append("")
+    return lines
+
+
 def rows_to_markdown(rows: list[dict], references: list[dict], meta: dict,
-                     prov: dict) -> str:
+                     prov: dict, analysis) -> str:
+    m = analysis.metric
     lines = ["# clao sweep", ""]
     devs = "; ".join(f"{d['name']} ({d['platform']}, driver {d['driver']})"
                      for d in prov.get("devices", [])) or "see rows"
@@ -717,31 +912,35 @@ def rows_to_markdown(rows: list[dict], references: list[dict], meta: dict,
               f"references computed now {ref_ms / 1e3:.1f} s "
               f"({sum(not r.get('cached') for r in references)} computed, "
               f"{sum(bool(r.get('cached')) for r in references)} from the cache). Time is the "
-              "median device ms of every node after the G-buffer; errors are of output `ao` "
-              "against the cosine-weighted ray-traced reference over mask pixels. "
+              "median device ms of every node after the G-buffer (at least 5 runs, up to 30 "
+              "while its 95 % interval is wider than 10 %; the front's candidates timed again, "
+              "interleaved, at the end); errors are of output `ao` against the cosine-weighted "
+              "ray-traced reference over mask pixels; FLIP is NVIDIA's, on the AO and "
+              "(flip img) on the shaded image against the reference AO's shading. "
               "rmse* = √(RMSE² − floor²), the reference's noise floor taken out.", ""]
     warn = [r for r in rows if r.get("floor_warning")]
     if warn:
         lines += [f"**Warning:** in {len(warn)} rows the reference's noise floor exceeds half "
                   "the row's RMSE; raise --reference-samples for those.", ""]
-    lines += ["## Pareto summary (means over scenes and cameras)", "",
-              "| device | size | technique | setting | ms | RMSE | rmse* | SSIM | bias | front |",
-              "|---|---|---|---|---:|---:|---:|---:|---:|:-:|"]
-    for e in summarise(rows):
-        lines.append(f"| {e['device']} | {e['size']} | {e['technique']} | {e['setting']} | "
-                     f"{_f(e['time_ms'], '{:.3f}')} | {_f(e['rmse'])} | "
-                     f"{_f(e['rmse_corrected'])} | {_f(e['ssim'])} | {_f(e['bias'], '{:+.4f}')}"
-                     f" | {'★' if e['pareto'] else ''} |")
-    lines += ["", "## Rows", "",
-              "| scene | cam | size | technique | setting | ms | MAE | RMSE | floor | rmse* | "
-              "PSNR | SSIM | bias | worker |",
-              "|---|--:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    noisy = [r for r in rows if r.get("time_noisy")]
+    if noisy:
+        lines += [f"**Noisy timing:** {len(noisy)} rows kept a 95 % interval wider than 10 % "
+                  "of their median after 30 runs; they tie with what their interval overlaps.",
+                  ""]
+    lines += analysis_markdown(analysis)
+    lines += ["## Rows", "",
+              "| scene | cam | size | technique | setting | ms [95 %] | MAE | RMSE | floor | "
+              "rmse* | PSNR | SSIM | FLIP | flip img | bias | worker |",
+              "|---|--:|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
+        ms = _interval(r.get("time_ms_lo", r["time_ms"]), r["time_ms"],
+                       r.get("time_ms_hi", r["time_ms"]))
         lines.append(f"| {r['scene']} | {r['camera']} | {r['size']} | {r['technique']} | "
-                     f"{setting_label(r)} | {_f(r['time_ms'], '{:.3f}')} | {_f(r['mae'])} | "
-                     f"{_f(r['rmse'])} | {_f(r['noise_floor'])} | {_f(r['rmse_corrected'])} | "
-                     f"{_f(r['psnr'], '{:.2f}')} | {_f(r['ssim'])} | {_f(r['bias'], '{:+.4f}')}"
-                     f" | {r['worker']} |")
+                     f"{setting_label(r)} | {ms}{' noisy' if r.get('time_noisy') else ''} | "
+                     f"{_f(r['mae'])} | {_f(r['rmse'])} | {_f(r['noise_floor'])} | "
+                     f"{_f(r['rmse_corrected'])} | {_f(r['psnr'], '{:.2f}')} | {_f(r['ssim'])} | "
+                     f"{_f(r.get('flip'))} | {_f(r.get('flip_image'))} | "
+                     f"{_f(r['bias'], '{:+.4f}')} | {r['worker']} |")
     if any(r.get("psnr") is None for r in rows):
         lines += ["", "PSNR — : identical to the reference over the mask (infinite PSNR)."]
     lines += ["", "## References", "", "| scene | cam | size | radius | samples | stage | "
@@ -761,8 +960,9 @@ def _atomic_text(path: Path, text: str) -> None:
 
 
 def write_outputs(out_dir: Path, rows: list[dict], spec: SweepSpec, plan: SweepPlan,
-                  references: list[dict], meta: dict) -> None:
-    """sweep.csv, sweep.json, sweep.md and pareto.png from the committed rows (atomic)."""
+                  references: list[dict], meta: dict):
+    """sweep.csv, sweep.json, sweep.md and pareto.png from the committed rows (atomic), all
+    from one `front.analyse` of them under the sweep's metric; returns that analysis."""
     from ..device import get_device
     from .plots import pareto_plot
     devices = []
@@ -778,6 +978,7 @@ def write_outputs(out_dir: Path, rows: list[dict], spec: SweepSpec, plan: SweepP
                            for n, p, d, t in sorted({(r["device"], r["platform"], r["driver"],
                                                       r["device_type"]) for r in rows})]
     refs = sorted(references, key=lambda r: (str(r.get("scene")), r.get("camera", 0)))
+    analysis = analyse(rows, spec.metric, spec.budgets)
     n_new = meta.get("new_rows", 0)
     overhead = None
     if n_new and "compute_wall_ms" in meta:
@@ -790,23 +991,33 @@ def write_outputs(out_dir: Path, rows: list[dict], spec: SweepSpec, plan: SweepP
            "spec": {"scenes": spec.scenes, "graphs": spec.graphs, "grid": spec.grid,
                     "sizes": [None if s is None else list(s) for s in spec.sizes],
                     "devices": spec.devices, "runs": spec.runs, "seed": spec.seed,
-                    "reference_samples": spec.reference_samples, "workers": spec.workers},
+                    "reference_samples": spec.reference_samples, "workers": spec.workers,
+                    "metric": spec.metric, "budgets": spec.budgets},
            "run": {**meta, "overhead_ms_per_task": overhead,
                    "reference_ms": float(sum(r.get("ms", 0) for r in references
                                              if not r.get("cached")))},
            "notes": ["time_ms: median over `runs` after a warm-up of the device ms (host ms "
-                     "for host stages) of every node after the G-buffer",
+                     "for host stages) of every node after the G-buffer; time_ms_lo, "
+                     "time_ms_hi: a 95 % bootstrap interval of that median; time_noisy: the "
+                     "interval stayed wider than 10 % of the median after 30 runs; "
+                     "remeasured: timed again, interleaved with the other front candidates, "
+                     "at the end (time_ms_first: the first pass)",
+                     "flip: NVIDIA FLIP (LDR, 67 pixels per degree) of the AO, averaged over "
+                     "mask pixels; flip_image: of the shaded image against the same shading "
+                     "of the reference AO",
+                     "analysis: the front and budget picks under spec.metric (front.py)",
                      "psnr: null where the technique equals the reference over the mask "
                      "(infinite PSNR)",
                      "bias = mean(technique - reference): positive is too bright",
                      "rmse_corrected = sqrt(rmse^2 - noise_floor^2); noise_floor = RMS of the "
                      "reference's per-pixel standard error over the mask"],
-           "references": refs, "rows": rows}
+           "references": refs, "analysis": analysis.to_json(), "rows": rows}
     out_dir.mkdir(parents=True, exist_ok=True)
     _atomic_text(out_dir / "sweep.csv", rows_to_csv(rows, plan.grid_keys))
     _atomic_text(out_dir / "sweep.json", json.dumps(jsonable(doc), indent=1) + "\n")
-    _atomic_text(out_dir / "sweep.md", rows_to_markdown(rows, refs, meta, prov))
-    pareto_plot(rows, out_dir / "pareto.png")
+    _atomic_text(out_dir / "sweep.md", rows_to_markdown(rows, refs, meta, prov, analysis))
+    pareto_plot(analysis, out_dir / "pareto.png", scenes=sorted({r["scene"] for r in rows}))
+    return analysis
 
 
 def load_sweep(folder: str | Path) -> list[dict]:
