@@ -2,8 +2,9 @@
 
 For every device (all present, or those named) × scene × size × graph: one warm-up render
 (PoCL compiles each kernel at its first launch; BVHs and Embree scenes are built), then
-`runs` timed renders. Each row is device × graph × scene × size × node, with the median,
-min and max of the node's device ms (host ms for host stages, `clock: host`), throughput
+`runs` timed renders. Each row is device × graph × scene × size × node, with the median
+and its 95 % bootstrap interval (`median_ms_lo`, `median_ms_hi`; `noisy` where it is wider
+than 10 % of the median), min and max of the node's device ms (host ms for host stages, `clock: host`), throughput
 in pixels/s, and for ray-traced stages rays/s (primary rays: one per pixel; AO rays: the
 stage's `samples` per geometry pixel). Every row carries the device's name, platform and
 driver version. Writes `bench.json` (the rows), prints a table, and draws `scaling.png`
@@ -125,6 +126,7 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
 
 def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> list[dict]:
     """The rows of one device: every scene × size × graph."""
+    from .evidence.intervals import is_wide, median_interval, seed_of
     from .evidence.provenance import row_provenance
     rows = []
     info = dev.info()
@@ -149,7 +151,8 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> li
                 for node, vals in samples.items():
                     stage, host = stages[node]
                     cls = graph.nodes[node].stage_cls
-                    median = float(np.median(vals))
+                    median, lo, hi = median_interval(vals, seed_of(
+                        f"{info['name']}|{graph.name}|{scene.name}|{rep['size']}|{node}"))
                     rpp = rays_per_pixel(cls, params[node])
                     rays = None
                     if rpp is not None:
@@ -167,7 +170,9 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> li
                         "graph": graph.name, "scene": scene.name, "size": rep["size"],
                         "pixels": pixels, "node": node, "stage": stage,
                         "clock": "host" if host else "device",
-                        "median_ms": median, "min_ms": float(np.min(vals)),
+                        "median_ms": median, "median_ms_lo": lo, "median_ms_hi": hi,
+                        "noisy": is_wide(median, lo, hi),
+                        "min_ms": float(np.min(vals)),
                         "max_ms": float(np.max(vals)), "runs": len(vals),
                         "pixels_per_s": pixels / secs if secs > 0 else None,
                         "rays": rays,
@@ -224,7 +229,8 @@ def format_rows(rows: list[dict]) -> str:
         key = (r["device"], r["platform"], r["driver"])
         if key not in devices:
             devices.append(key)
-    head = ("graph", "scene", "size", "node", "median ms", "min", "max", "pixels/s", "rays/s")
+    head = ("graph", "scene", "size", "node", "median ms", "95 % interval", "min", "max",
+            "pixels/s", "rays/s")
     for device, platform, driver in devices:
         table = [head]
         for r in rows:
@@ -232,7 +238,10 @@ def format_rows(rows: list[dict]) -> str:
                 continue
             clock = " (host)" if r["clock"] == "host" else ""
             table.append((r["graph"], r["scene"], "x".join(map(str, r["size"])),
-                          r["node"] + clock, f"{r['median_ms']:.3f}", f"{r['min_ms']:.3f}",
+                          r["node"] + clock, f"{r['median_ms']:.3f}",
+                          (f"{r['median_ms_lo']:.3f}–{r['median_ms_hi']:.3f}"
+                           + (" noisy" if r.get("noisy") else "")) if "median_ms_lo" in r
+                          else "-", f"{r['min_ms']:.3f}",
                           f"{r['max_ms']:.3f}", _rate(r.get("pixels_per_s"), "px/s"),
                           _rate(r.get("rays_per_s"), "rays/s")))
         widths = [max(len(str(row[i])) for row in table) for i in range(len(head))]

@@ -328,11 +328,14 @@ class Axis:
     clipped_high: float | None = None
 
     def place(self, v: float) -> tuple[float, str]:
-        """Where a value is drawn and whether it is off the scale ("low", "high" or "")."""
+        """Where a value is drawn and whether it is off the scale ("low", "high" or ""):
+        off-scale values sit just inside the edge."""
         if self.clipped_high is not None and v > self.clipped_high:
-            return self.hi, "high"
+            return (self.hi / 10 ** (0.03 * math.log10(self.hi / self.lo)) if self.log
+                    else self.hi - 0.03 * (self.hi - self.lo)), "high"
         if self.clipped_low is not None and v < self.clipped_low:
-            return self.lo, "low"
+            return (self.lo * 10 ** (0.03 * math.log10(self.hi / self.lo)) if self.log
+                    else self.lo + 0.03 * (self.hi - self.lo)), "low"
         return v, ""
 
     @property
@@ -350,8 +353,9 @@ def tick_label(v: float) -> str:
 
 
 def log_ticks(lo: float, hi: float) -> list[float]:
-    """1-2-5 ticks across [lo, hi] (1-2-…-9 when that gives fewer than three)."""
-    for subs in ((1, 2, 5), (1, 2, 3, 4, 5, 6, 7, 8, 9)):
+    """1-2-5 ticks across [lo, hi] (1-2-3-5, then 1-2-…-9 where that gives fewer than
+    three)."""
+    for subs in ((1, 2, 5), (1, 2, 3, 5), (1, 2, 3, 4, 5, 6, 7, 8, 9)):
         ticks = []
         for k in range(int(math.floor(math.log10(lo))) - 1, int(math.ceil(math.log10(hi))) + 1):
             for s in subs:
@@ -374,48 +378,46 @@ def _linear_ticks(lo: float, hi: float) -> list[float]:
     return [float(f"{start + i * step:.10g}") for i in range(int((hi - start) / step + 1e-9) + 1)]
 
 
-OUTLIER_IQR = 3.0        # beyond 3 inter-quartile ranges from the quartiles: off the scale
+OUTLIER_Z = 5.0          # robust z (median and MAD) beyond which a value is off the scale
 LOG_SPAN = 10.0          # a positive axis spanning more than this ratio goes log
 
 
 def value_axis(points: list[tuple[float, float, float]], metric: Metric) -> Axis:
-    """The error axis for (lo, value, hi) points: log where a positive lower-is-better
-    metric spans more than `LOG_SPAN`, and outliers (far beyond the quartiles, in the
-    axis's own scale) drawn at the edge instead of stretching it."""
+    """The error axis for (lo, value, hi) points. Outliers, far from the rest by a robust
+    measure (median and median absolute deviation, in log terms for a positive metric, so
+    that a quarter of the points being bad cannot hide them), are drawn at the edge with
+    their value instead of stretching the axis; the rest go on a log axis where a positive
+    lower-is-better metric spans more than `LOG_SPAN`, else a linear one."""
     pts = [(lo, v, hi) for lo, v, hi in points if v is not None and math.isfinite(v)]
     if not pts:
         return Axis(False, 0.0, 1.0, [0.0, 0.5, 1.0])
     vals = np.array([v for _, v, _ in pts])
     positive = bool(np.all(vals > 0)) and not metric.higher_is_better
-    log = positive and vals.max() / vals.min() > LOG_SPAN
-    f = np.log10 if log else (lambda x: np.asarray(x, np.float64))
-    s = f(vals)
-    clipped_low = clipped_high = None
+    s = np.log10(vals) if positive else vals
     keep = np.ones(len(vals), bool)
     if len(vals) >= 5:
-        q1, q3 = np.percentile(s, [25, 75])
-        iqr = q3 - q1
-        if iqr > 0:
-            hi_fence, lo_fence = q3 + OUTLIER_IQR * iqr, q1 - OUTLIER_IQR * iqr
-            if np.any(s > hi_fence):
-                clipped_high = float(10 ** hi_fence if log else hi_fence)
-            if np.any(s < lo_fence):
-                clipped_low = float(10 ** lo_fence if log else lo_fence)
-            keep = (s <= hi_fence) & (s >= lo_fence)
+        med = np.median(s)
+        mad = 1.4826 * np.median(np.abs(s - med))
+        if mad > 0:
+            keep = np.abs(s - med) <= OUTLIER_Z * mad
     kept = [p for p, k in zip(pts, keep) if k]
+    kv = vals[keep]
+    clipped_high = float(kv.max()) if np.any(vals > kv.max()) else None
+    clipped_low = float(kv.min()) if np.any(vals < kv.min()) else None
     lo = min(min(p[0] if p[0] is not None else p[1], p[1]) for p in kept)
     hi = max(max(p[2] if p[2] is not None else p[1], p[1]) for p in kept)
-    if clipped_low is not None:
-        lo = min(lo, clipped_low)
-    if clipped_high is not None:
-        hi = max(hi, clipped_high)
+    log = positive and kv.max() / kv.min() > LOG_SPAN
     if log:
-        lo = max(lo, vals.min() * 0.5, 1e-12)
+        lo = max(lo, kv.min() * 0.5, 1e-12)
         pad = (math.log10(hi) - math.log10(lo)) * 0.08 or 0.1
-        lo, hi = 10 ** (math.log10(lo) - pad), 10 ** (math.log10(hi) + pad)
+        lo, hi = 10 ** (math.log10(lo) - pad), 10 ** (math.log10(hi) + pad * (
+            2.5 if clipped_high is not None else 1))
         return Axis(True, lo, hi, log_ticks(lo, hi), clipped_low, clipped_high)
-    pad = (hi - lo) * 0.08 or abs(hi) * 0.05 or 0.05
-    lo, hi = lo - pad, hi + pad
+    span = hi - lo
+    pad = span * 0.08 or abs(hi) * 0.05 or 0.05
+    # room at the edge for the off-scale markers
+    lo = lo - pad * (2.5 if clipped_low is not None else 1)
+    hi = hi + pad * (2.5 if clipped_high is not None else 1)
     if not metric.higher_is_better and float(vals.min()) >= 0:
         lo = max(lo, 0.0)
     return Axis(False, lo, hi, _linear_ticks(lo, hi), clipped_low, clipped_high)

@@ -42,15 +42,22 @@ def folder_kind(folder: Path) -> str:
                         "`clao sweep` or `clao tune` run")
 
 
-def build_report(folder: str | Path) -> Path:
-    """Write `folder/report.html` and return its path."""
+def build_report(folder: str | Path, metric: str | None = None,
+                 budgets: list[float] | None = None) -> Path:
+    """Write `folder/report.html` and return its path. `metric` and `budgets` (a sweep's
+    page ranks by them) default to the sweep's own."""
     folder = Path(folder)
     if not folder.is_dir():
         raise UserError(f"{folder} is not a folder", fix="pass the --out folder of a run")
     kind = folder_kind(folder)
     builder = {"render": _render_page, "bench": _bench_page, "sweep": _sweep_page,
                "tune": _tune_page}[kind]
-    title, body = builder(folder)
+    if kind == "sweep":
+        from .metrics import get_metric
+        get_metric(metric)                      # a bad name fails before anything is drawn
+        title, body = _sweep_page(folder, metric, budgets)
+    else:
+        title, body = builder(folder)
     page = _page(title, body)
     target = folder / REPORT_NAME
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".report.", suffix=".tmp")
@@ -86,11 +93,24 @@ table.sortable th{cursor:pointer} table.sortable th:after{content:" \\2195";colo
 .thumb{max-width:100%;image-rendering:auto;border:1px solid #ccc}
 .cmp{position:relative;display:inline-block;line-height:0} .cmp .top{position:absolute;top:0;left:0;
 overflow:hidden;height:100%;border-right:2px solid #e33} .cmp .top img{max-width:none}
-.tablewrap{overflow-x:auto;max-width:100%}
+.tablewrap{overflow:auto;max-width:100%;max-height:75vh;border:1px solid #e4e4e4;margin:8px 0}
+.tablewrap table{margin:0} thead th{position:sticky;top:0;z-index:2}
+table.sticky .k0,table.sticky .k1{position:sticky;background:#fff;z-index:1;box-sizing:border-box}
+table.sticky .k0{left:0;width:96px;min-width:96px;max-width:96px}
+table.sticky .k1{left:96px;width:170px;min-width:170px;max-width:170px;border-right:2px solid #ccc}
+table.sticky th.k0,table.sticky th.k1{background:#f4f4f4;z-index:3}
+table.budgets td{min-width:180px} table.sticky td{white-space:nowrap}
+table.sticky td.k0,table.sticky td.k1{white-space:normal} tr.median th,tr.median td{background:#fff8e0}
+.tie{color:#a0522d;font-weight:600} .none{color:#888} .warn{color:#a33;font-weight:600}
+.gridrow{display:flex;flex-wrap:wrap;gap:10px} .gridcol{display:flex;flex-direction:column;gap:4px}
+.noimg{display:flex;align-items:center;justify-content:center;color:#aaa;border:1px dashed #ccc;
+aspect-ratio:16/9}
 code{background:#f4f4f4;padding:0 3px} .note{color:#555;font-size:12px}
 """
 
 _PAGE_JS = """
+function claoGrid(b){document.querySelectorAll('#image-grid .grid-budget')
+  .forEach(d => {d.hidden = d.dataset.budget !== b;});}
 function claoSlide(id, v){document.getElementById(id).style.width = v + '%';}
 function claoFlip(id){const a=document.getElementById(id);const s=a.dataset;
   const next = s.showing==='a' ? 'b' : 'a'; a.src = s[next]; s.showing = next;
@@ -136,19 +156,26 @@ def _fmt(value: Any, digits: int = 4) -> str:
 
 
 def _table(head: list[str], rows: Iterable[list[Any]], sortable: bool = False,
-           table_id: str = "") -> str:
-    cls = ' class="sortable"' if sortable else ""
+           table_id: str = "", sticky: int = 0) -> str:
+    """A table in its own scrolling box; with `sticky` its first columns (at most 2) stay
+    in view while it scrolls sideways, and its header while it scrolls down."""
+    classes = [c for c, on in (("sortable", sortable), ("sticky", sticky)) if on]
+    cls = f' class="{" ".join(classes)}"' if classes else ""
     tid = f' id="{table_id}"' if table_id else ""
     onclick = ' onclick="claoSort(this)"' if sortable else ""
+
+    def key_cls(i):
+        return f' class="k{i}"' if i < sticky else ""
     out = [f'<div class="tablewrap"><table{cls}{tid}><thead><tr>']
-    out += [f"<th{onclick}>{_esc(h)}</th>" for h in head]
+    out += [f"<th{key_cls(i)}{onclick}>{_esc(h)}</th>" for i, h in enumerate(head)]
     out.append("</tr></thead><tbody>")
     for row in rows:
         cells = []
-        for v in row:
+        for i, v in enumerate(row):
             sort_key = f' data-v="{_esc(v)}"' if isinstance(v, (int, float)) and v is not None \
                 and not isinstance(v, bool) else ""
-            cells.append(f"<td{sort_key}>{v if isinstance(v, _Raw) else _esc(_fmt(v))}</td>")
+            cells.append(f"<td{key_cls(i)}{sort_key}>"
+                         f"{v if isinstance(v, _Raw) else _esc(_fmt(v))}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
     out.append("</tbody></table></div>")
     return "".join(out)
@@ -197,11 +224,21 @@ def _img(path: Path, alt: str, extra: str = "") -> str:
             f'style="image-rendering:{"pixelated" if w > THUMB_WIDTH - 1 else "auto"}" {extra}>')
 
 
-def _figure(folder: Path, name: str, caption: str) -> str:
+def _figure(folder: Path, name: str, caption: str, width: int | None = None) -> str:
+    """An inlined thumbnail linking to the file; `width`: a plot's, shown at its own size
+    up to `width` px rather than as a small thumbnail."""
     path = folder / name
     if not path.is_file():
         return ""
-    return (f'<figure><a href="{_esc(name)}">{_img(path, caption)}</a><figcaption>{_esc(caption)} '
+    if width is None:
+        img = _img(path, caption)
+    else:
+        from PIL import Image as PILImage
+        with PILImage.open(path) as im:
+            w = min(width, im.width)
+        img = (f'<img class="thumb" alt="{_esc(caption)}" src="{_thumbnail(path, w)}" '
+               f'width="{w}">')
+    return (f'<figure><a href="{_esc(name)}">{img}</a><figcaption>{_esc(caption)} '
             f'(<a href="{_esc(name)}">{_esc(name)}</a>)</figcaption></figure>')
 
 
@@ -387,48 +424,70 @@ def _bench_page(folder: Path) -> tuple[str, str]:
                r.get("scene", ""), r.get("node", "?"))
         series.setdefault(key, []).append(r)
     fig = go.Figure()
+    scenes = {k[3] for k in series}
     for (device, driver, graph, scene, node), rs in sorted(series.items()):
         rs = sorted(rs, key=lambda r: _pixels(r["size"]))
+        med = [r.get("median_ms") for r in rs]
+        lo = [r.get("median_ms_lo", m) for r, m in zip(rs, med)]
+        hi = [r.get("median_ms_hi", m) for r, m in zip(rs, med)]
+        # graph and device both: a legend of "shade · <CPU>" twice says nothing
         fig.add_scatter(
-            x=[_pixels(r["size"]) for r in rs], y=[r.get("median_ms") for r in rs],
+            x=[_pixels(r["size"]) for r in rs], y=med,
+            error_y=dict(type="data", symmetric=False,
+                         array=[h - m if h is not None and m is not None else 0
+                                for h, m in zip(hi, med)],
+                         arrayminus=[m - l if l is not None and m is not None else 0
+                                     for l, m in zip(lo, med)], thickness=1, width=3),
             mode="lines+markers",
-            name=f"{node}{' (host)' if rs[0].get('clock') == 'host' else ''} · {device} "
-                 f"{driver}".strip(),
+            name=f"{graph} · {node}{' (host)' if rs[0].get('clock') == 'host' else ''}"
+                 f"{f' · {scene}' if len(scenes) > 1 else ''} · {device} {driver}".strip(),
             text=[f"{graph}/{scene} {_fmt(r['size'])}" for r in rs],
             hovertemplate="%{text}<br>%{x} px<br>%{y:.4g} ms<extra>%{fullData.name}</extra>")
-    fig.update_layout(title="Median time against pixel count, per device and stage",
+    fig.update_layout(title="Median time against pixel count, per graph, stage and device "
+                            "(bars: 95 % interval of the median)",
                       xaxis=dict(type="log", title="pixels (W×H)"),
-                      yaxis=dict(type="log", title="median time per run, ms"), height=520)
+                      yaxis=dict(type="log", title="median time per run, ms"), height=560,
+                      legend=dict(orientation="h", y=-0.2))
     parts += ["<h2>Scaling</h2>", _figure_html(fig, "scaling")]
     if (folder / "scaling.png").is_file():
         parts.append(_figure(folder, "scaling.png", "scaling.png as written by clao bench"))
-    head = ["device", "driver", "graph", "scene", "size", "node", "stage", "clock",
-            "median ms", "min ms", "max ms", "runs"]
+    head = ["graph", "node", "device", "driver", "scene", "size", "stage", "clock",
+            "median ms", "95 % interval", "min ms", "max ms", "runs"]
     extra = sorted({k for r in rows for k in r} - {
         "device", "driver", "graph", "scene", "size", "node", "stage", "clock", "median_ms",
-        "min_ms", "max_ms", "runs", "platform"})
+        "median_ms_lo", "median_ms_hi", "noisy", "min_ms", "max_ms", "runs", "platform"})
     parts.append("<h2>All rows</h2>")
+
+    def interval(r):
+        if r.get("median_ms_lo") is None:
+            return "–"
+        return _Raw(f"{r['median_ms_lo']:.4g}–{r['median_ms_hi']:.4g}"
+                    + (' <span class="warn">noisy</span>' if r.get("noisy") else ""))
     parts.append(_table(head + extra, (
-        [r.get("device"), r.get("driver"), r.get("graph"), r.get("scene"), r.get("size"),
-         r.get("node"), r.get("stage"), r.get("clock"), r.get("median_ms"), r.get("min_ms"),
-         r.get("max_ms"), r.get("runs")] + [r.get(k) for k in extra] for r in rows),
-        sortable=True, table_id="bench-table"))
+        [r.get("graph"), r.get("node"), r.get("device"), r.get("driver"), r.get("scene"),
+         r.get("size"), r.get("stage"), r.get("clock"), r.get("median_ms"), interval(r),
+         r.get("min_ms"), r.get("max_ms"), r.get("runs")] + [r.get(k) for k in extra]
+        for r in rows), sortable=True, table_id="bench-table", sticky=2))
     return title, "".join(parts)
 
 
 # ---------------------------------------------------------------------------------------------
 # sweep folders
 
-ERROR_KEYS = ("mae", "rmse", "rmse_corrected", "psnr", "ssim", "bias")
+ERROR_KEYS = ("mae", "rmse", "rmse_corrected", "psnr", "ssim", "flip", "flip_image", "bias")
 
 
-def _sweep_rows(folder: Path) -> list[dict]:
+def _sweep_doc(folder: Path) -> dict:
     data = _read_json(folder / "sweep.json")
     rows = data.get("rows", data) if isinstance(data, dict) else data
     if not isinstance(rows, list):
         raise UserError(f"{folder / 'sweep.json'} holds no rows", file=str(folder / "sweep.json"),
                         fix="re-run `clao sweep`")
-    return rows
+    return data if isinstance(data, dict) else {"rows": rows}
+
+
+def _sweep_rows(folder: Path) -> list[dict]:
+    return _sweep_doc(folder)["rows"]
 
 
 def _row_value(row: dict, *names: str) -> Any:
@@ -468,6 +527,11 @@ def _row_images(folder: Path, row: dict) -> list[str]:
     return out
 
 
+def _row_image(folder: Path, row: dict, kind: str) -> Path | None:
+    rel = (row.get("images") or {}).get(kind)
+    return folder / rel if rel and (folder / rel).is_file() else None
+
+
 def pareto_front(points: list[tuple[float, float]]) -> list[int]:
     """Indices of the points no other point beats in both time and error (lower is better),
     in order of increasing time."""
@@ -480,101 +544,413 @@ def pareto_front(points: list[tuple[float, float]]) -> list[int]:
     return front
 
 
-def _sweep_page(folder: Path) -> tuple[str, str]:
-    from plotly.subplots import make_subplots
+def _pareto_png(folder: Path, analysis, rows: list[dict]) -> str:
+    """The PNG of this analysis's front: the sweep's own pareto.png when it draws the same
+    front (its text chunk says what it draws), else one drawn now as pareto_<metric>.png."""
+    from PIL import Image as PILImage
 
-    rows = _sweep_rows(folder)
+    from .plots import FRONT_KEY, front_metadata, pareto_plot
+    want = front_metadata(analysis)
+    own = folder / "pareto.png"
+    if own.is_file():
+        with PILImage.open(own) as img:
+            if getattr(img, "text", {}).get(FRONT_KEY) == want:
+                return "pareto.png"
+    name = f"pareto_{analysis.metric.name}.png"
+    pareto_plot(analysis, folder / name, scenes=sorted({str(r.get("scene")) for r in rows}))
+    return name
+
+
+def _sweep_page(folder: Path, metric: str | None = None,
+                budgets: list[float] | None = None) -> tuple[str, str]:
+    from .front import analyse
+    from .metrics import get_metric
+
+    doc = _sweep_doc(folder)
+    rows = [r for r in doc["rows"] if isinstance(r, dict)]
+    spec = doc.get("spec") or {}
+    m = get_metric(metric if metric is not None else spec.get("metric"))
+    budgets = budgets if budgets is not None else spec.get("budgets")
+    analysis = analyse([r for r in rows if _row_time(r) is not None and "device" in r
+                        and "size" in r and "technique" in r], m, budgets)
     title = "clao sweep"
-    err_key = next((k for k in ("mae", "rmse") if any(r.get(k) is not None for r in rows)),
-                   "mae")
-    usable = [r for r in rows if _row_time(r) is not None and isinstance(r.get(err_key),
-                                                                         (int, float))]
-    devices = sorted({str(r.get("device", "?")) for r in usable}) or ["?"]
+    scenes = sorted({str(r.get("scene")) for r in rows})
     parts = [f"<h1>{title}</h1>",
-             f'<p class="meta">{len(rows)} rows; error is {err_key.upper()} of <code>ao</code> '
-             f"against the ray-traced reference over mask pixels; time is the device time of "
-             f"every node after the G-buffer (median over runs). Hover a point for its "
-             f"parameters, click it to open its images.</p>"]
-    fig = make_subplots(rows=1, cols=len(devices), subplot_titles=devices, shared_yaxes=True)
-    techniques = sorted({_row_technique(r) for r in usable})
-    palette = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
-               "#17becf", "#bcbd22", "#7f7f7f"]
-    for col, device in enumerate(devices, start=1):
-        on_dev = [r for r in usable if str(r.get("device", "?")) == device]
-        for ti, tech in enumerate(techniques):
-            rs = [r for r in on_dev if _row_technique(r) == tech]
-            if not rs:
-                continue
-            hover = [_hover_text(r, err_key) for r in rs]
-            links = [(_row_images(folder, r) or [""])[0] for r in rs]
-            fig.add_scatter(x=[_row_time(r) for r in rs], y=[r[err_key] for r in rs],
-                            mode="markers", name=tech, legendgroup=tech,
-                            showlegend=col == 1, marker=dict(size=9, color=palette[ti % 10]),
-                            text=hover, customdata=links,
-                            hovertemplate="%{text}<extra></extra>", row=1, col=col)
-        pts = [(_row_time(r), float(r[err_key])) for r in on_dev]
-        front = pareto_front(pts)
-        if front:
-            fig.add_scatter(x=[pts[i][0] for i in front], y=[pts[i][1] for i in front],
-                            mode="lines", name="Pareto front", legendgroup="front",
-                            showlegend=col == 1, line=dict(color="black", dash="dash",
-                                                           shape="hv"),
-                            hoverinfo="skip", row=1, col=col)
-        fig.update_xaxes(title_text="device time, ms", type="log", row=1, col=col)
-    fig.update_yaxes(title_text=f"{err_key.upper()} against reference", row=1, col=1)
-    fig.update_layout(title="Error against device time", height=560)
+             f'<p class="meta">{len(rows)} rows; scenes {_esc(", ".join(scenes))}. Every plot, '
+             f"front and budget below ranks by <b>{_esc(m.label)}</b> ({m.direction}) of "
+             f"<code>ao</code> against the ray-traced reference over mask pixels (means over "
+             f"scenes and cameras); time is the device time of every node after the G-buffer "
+             f"(median over runs, with its 95 % interval). Settings whose time and error "
+             f"intervals both overlap are <b>tied</b>: noise, not a ranking, separates them."
+             f"</p>"]
+    noisy = sum(bool(r.get("time_noisy")) for r in rows)
+    if noisy:
+        parts.append(f'<p class="warn">The timing of {noisy} of {len(rows)} rows stayed '
+                     "noisy (95 % interval wider than 10 % of the median after 30 runs): they "
+                     "are drawn with their interval and tie with what it overlaps.</p>")
+    if not analysis.panels:
+        parts.append("<p>No row has both a time and an error.</p>")
+        return title, "".join(parts)
+    parts += ["<h2>What each time budget buys</h2>", _budget_table(analysis)]
+    parts += ["<h2>The winners, side by side</h2>", _image_grid(folder, analysis, rows)]
     click = ("document.getElementById('{plot_id}').on('plotly_click', function(d){"
-             "var u = d.points[0].customdata; if (u) { window.open(u, '_blank'); }});")
-    parts += ["<h2>Pareto plot</h2>", _figure_html(fig, "pareto", post_script=click)]
-    if (folder / "pareto.png").is_file():
-        parts.append(_figure(folder, "pareto.png", "pareto.png as written by clao sweep"))
-    parts += ["<h2>Best setting under each time budget</h2>", _budget_reading(usable, err_key)]
-    param_keys = sorted({k for r in rows for k in _row_params(r)})
-    head = ["technique", "graph", "scene", "size", "device"] + param_keys + [
-        "device ms"] + [k for k in ERROR_KEYS if any(k in r for r in rows)] + ["images"]
-    table_rows = []
-    for r in rows:
-        p = _row_params(r)
-        imgs = _row_images(folder, r)
-        table_rows.append(
-            [_row_technique(r), r.get("graph"), _row_value(r, "scene", "scene_name"),
-             r.get("size"), r.get("device")] + [p.get(k) for k in param_keys]
-            + [_row_time(r)] + [r.get(k) for k in ERROR_KEYS if any(k in x for x in rows)]
-            + [_Raw(" ".join(f'<a href="{_esc(i)}">{_esc(Path(i).name)}</a>' for i in imgs))])
-    parts += ["<h2>All rows</h2>", _table(head, table_rows, sortable=True,
-                                          table_id="sweep-table")]
+             "var u = d.points[0].customdata; if (u && u[0]) { window.open(u[0], '_blank'); }});")
+    corner = "upper left" if m.higher_is_better else "lower left"
+    parts += [f"<h2>{_esc(m.label)} against device time</h2>",
+              f'<p class="note">{corner.capitalize()} is best. Bars: 95 % intervals of time '
+              "and error. Ringed: the front, numbered as in pareto.png (a ring with a dot: on "
+              "the front only because it is tied with a setting that beats it by noise). "
+              "Triangles at the edge: off the scale, with their value. Dotted lines: the "
+              "budgets. Hover for the parameters; click a point to open its images.</p>",
+              _figure_html(_pareto_figure(folder, analysis), "pareto", post_script=click)]
+    png = _pareto_png(folder, analysis, rows)
+    parts.append(_figure(folder, png, f"{png}: the same front, as clao sweep draws it",
+                         width=1240))
+    parts += ["<h2>The front</h2>", _front_table(analysis)]
+    parts += ["<h2>All rows</h2>", _rows_table(folder, rows, m)]
     return title, "".join(parts)
 
 
-def _hover_text(row: dict, err_key: str) -> str:
-    bits = [f"<b>{html.escape(_row_technique(row))}</b> ({html.escape(str(row.get('graph')))})",
-            f"scene {html.escape(str(_row_value(row, 'scene', 'scene_name')))}, "
-            f"{html.escape(_fmt(row.get('size')))}"]
-    bits += [f"{html.escape(k)} = {html.escape(_fmt(v))}" for k, v in _row_params(row).items()]
-    bits.append(f"{err_key.upper()} {_fmt(row.get(err_key))}, {_fmt(_row_time(row))} ms")
+def _pick_html(p, m, budget_note: bool = True) -> str:
+    from .front import format_value
+    if p is None:
+        return "–"
+    if p.best is None:
+        fast = (f" (fastest: {_esc(p.fastest.key)} at {p.fastest.time_ms:.3g} ms)"
+                if p.fastest else "")
+        return f'<span class="none">no setting fits {p.budget:g} ms{fast}</span>'
+
+    def one(e):
+        edge = (' <span class="note">(its time straddles the budget)</span>'
+                if budget_note and e.time_lo <= p.budget < e.time_hi else "")
+        noisy = ' <span class="note">noisy</span>' if e.noisy else ""
+        return (f"<b>{_esc(e.key)}</b> — {e.time_ms:.3g} ms, {_esc(m.label)} "
+                f"{_esc(format_value(e.value, m))}{noisy}{edge}")
+    if p.is_tie:
+        return '<span class="tie">tied:</span> ' + "<br>".join(one(e) for e in p.contenders)
+    return one(p.best)
+
+
+def _budget_table(analysis) -> str:
+    m = analysis.metric
+    median = analysis.median_budget()
+    out = []
+    for panel in analysis.panels:
+        techs = panel.techniques
+        head = "".join(f"<th>best {_esc(t)}</th>" for t in techs)
+        body = []
+        for b in analysis.budgets:
+            cls = ' class="median"' if b == median else ""
+            cells = "".join(f"<td>{_pick_html(panel.pick_at(b, t), m)}</td>" for t in techs)
+            body.append(f'<tr{cls} data-budget="{b:g}"><th>{b:g} ms</th>'
+                        f'<td class="overall">{_pick_html(panel.pick_at(b, "all"), m)}</td>'
+                        f"{cells}</tr>")
+        out.append(f"<p><b>{_esc(panel.device)}</b>, {_esc(panel.size)}</p>"
+                   f'<div class="tablewrap"><table class="budgets"><thead><tr><th>budget</th>'
+                   f"<th>best overall</th>{head}</tr></thead><tbody>{''.join(body)}</tbody>"
+                   "</table></div>")
+    given = "given with --budgets" if analysis.budgets_given else \
+        "1, 2, 4, … ms up to the slowest setting; --budgets sets others"
+    out.append(f'<p class="note">Budgets: {given}. A pick fits when its median time does; it '
+               "is tied with every setting it cannot be told apart from, and with any whose "
+               "time interval straddles the budget and that would beat it.</p>")
+    return "".join(out)
+
+
+def _grid_panel(analysis):
+    """The panel the image grid shows: the first device at the sweep's largest size."""
+    from .front import _pixels
+    first_device = analysis.panels[0].device
+    mine = [p for p in analysis.panels if p.device == first_device]
+    return max(mine, key=lambda p: _pixels(p.size))
+
+
+def _image_grid(folder: Path, analysis, rows: list[dict]) -> str:
+    """Reference | each technique's pick at a budget (the median one; the reader picks
+    another), as AO, signed error and FLIP maps, for the first scene and camera."""
+    from .front import format_value
+    m = analysis.metric
+    panel = _grid_panel(analysis)
+    in_panel = [r for r in rows if str(r.get("device")) == panel.device
+                and str(r.get("size")) == panel.size]
+    if not in_panel:
+        return ""
+    view = (in_panel[0].get("scene_file") or in_panel[0].get("scene"), in_panel[0].get("camera"))
+
+    def row_of(entry):
+        return next((r for r in entry.rows if (r.get("scene_file") or r.get("scene"),
+                                               r.get("camera")) == view), None)
+    images: dict[str, tuple[str, str]] = {}       # key → (file, data URI), each file once
+
+    def key_of(path: Path | None) -> str:
+        if path is None:
+            return ""
+        for have, (file, _) in images.items():
+            if file == str(path):
+                return have
+        k = f"i{len(images)}"
+        images[k] = (str(path), _thumbnail(path))
+        return k
+
+    techs = panel.techniques
+    budgets = [b for b in analysis.budgets if any(
+        panel.pick_at(b, t) and panel.pick_at(b, t).best for t in techs)]
+    if not budgets:
+        return "<p>No setting fits any budget.</p>"
+    median = analysis.median_budget()
+    chosen = median if median in budgets else budgets[len(budgets) // 2]
+    ref_row = in_panel[0]
+    ref_img = key_of(_row_image(folder, ref_row, "reference"))
+    width = max(120, min(240, 1180 // (len(techs) + 1) - 12))
+    sections = []
+    for b in budgets:
+        cols = [("reference (ray traced)", ref_img, "", "", "", "")]
+        for t in techs:
+            p = panel.pick_at(b, t)
+            if p is None or p.best is None:
+                cols.append((f"{t}: nothing fits {b:g} ms", "", "", "", "", t))
+                continue
+            e = p.best
+            r = row_of(e)
+            tie = (f"; tied with {', '.join(x.key for x in p.contenders[1:])}" if p.is_tie
+                   else "")
+            scale = (f"; error scale ±{r['error_image_limit']:.2g}"
+                     if r and r.get("error_image_limit") else "")
+            cap = (f"{e.key}: {e.time_ms:.3g} ms, {m.label} {format_value(e.value, m)}"
+                   f"{tie}{scale}")
+            cols.append((cap, key_of(_row_image(folder, r, "ao")) if r else "",
+                         key_of(_row_image(folder, r, "error")) if r else "",
+                         key_of(_row_image(folder, r, "flip")) if r else "",
+                         _row_link(folder, r), t))
+        cells = []
+        for label, ao, err, flip, link, tech in cols:
+            def img(k, alt):
+                if not k:
+                    return (f'<div class="noimg" style="width:{width}px">'
+                            f'{"" if tech else "the reference itself"}</div>')
+                return (f'<img class="thumb grid-img" data-key="{k}" alt="{_esc(alt)}" '
+                        f'width="{width}" style="image-rendering:pixelated">')
+            name = tech or "reference"
+            cells.append(f'<figure class="gridcol" data-technique="{_esc(name)}">'
+                         f'{img(ao, f"{name} AO")}{img(err, f"{name} signed error")}'
+                         f'{img(flip, f"{name} FLIP")}<figcaption style="width:{width}px">'
+                         f"{_esc(label)}{link}</figcaption></figure>")
+        hidden = "" if b == chosen else " hidden"
+        sections.append(f'<div class="grid-budget" data-budget="{b:g}"{hidden}>'
+                        f'<div class="gridrow">{"".join(cells)}</div></div>')
+    options = "".join(f'<option value="{b:g}"{" selected" if b == chosen else ""}>{b:g} ms'
+                      f'{" (median)" if b == median else ""}</option>' for b in budgets)
+    data = json.dumps({k: uri for k, (_, uri) in images.items()})
+    scene = Path(str(view[0])).stem
+    return (f'<p>{_esc(scene)}, camera {_esc(view[1])}, {_esc(panel.size)} on '
+            f'{_esc(panel.device)}: each technique\'s best setting within '
+            f'<select id="grid-budget" onchange="claoGrid(this.value)">{options}</select>. '
+            f"Rows: AO; signed error against the reference (red too bright, blue too dark, "
+            f"grey background); FLIP error map (black none, yellow most).</p>"
+            f'<div id="image-grid">{"".join(sections)}</div>'
+            f"<script>const CLAO_IMAGES = {data};"
+            "document.querySelectorAll('img.grid-img').forEach(i => "
+            "{i.src = CLAO_IMAGES[i.dataset.key];});</script>")
+
+
+def _image_links(folder: Path, row: dict | None) -> str:
+    """Links to a row's full-size images, each named by what it shows."""
+    if row is None:
+        return ""
+    imgs = row.get("images") if isinstance(row.get("images"), dict) else {}
+    return " ".join(f'<a href="{_esc(rel)}">{_esc(kind)}</a>' for kind, rel in imgs.items()
+                    if (folder / str(rel)).is_file())
+
+
+def _row_link(folder: Path, row: dict | None) -> str:
+    links = _image_links(folder, row)
+    return f" ({links})" if links else ""
+
+
+def _plotly_axis(axis) -> dict:
+    if axis.log:
+        return dict(type="log", range=[math.log10(axis.lo), math.log10(axis.hi)],
+                    tickvals=axis.ticks, ticktext=axis.labels)
+    return dict(type="linear", range=[axis.lo, axis.hi], tickvals=axis.ticks,
+                ticktext=axis.labels)
+
+
+PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+           "#7f7f7f", "#bcbd22", "#17becf"]       # matplotlib's tab10, as pareto.png
+SYMBOLS = ["circle", "square", "diamond", "triangle-up", "triangle-down", "cross", "star",
+           "x", "hexagon", "triangle-left", "triangle-right"]
+
+
+def _pareto_figure(folder: Path, analysis):
+    """The interactive twin of pareto.png, from the same analysis: per panel every setting
+    with both intervals, the front's staircase, its settings ringed and numbered, outliers
+    at the edge with their value, the budgets as dotted lines."""
+    from plotly.subplots import make_subplots
+
+    from .front import format_value, time_axis, value_axis
+    m = analysis.metric
+    panels = analysis.panels
+    cols = min(2, len(panels))
+    nrows = (len(panels) + cols - 1) // cols
+    fig = make_subplots(rows=nrows, cols=cols, subplot_titles=[
+        f"{p.device} — {p.size}" for p in panels], horizontal_spacing=0.08,
+        vertical_spacing=0.12)
+    techniques = analysis.techniques
+    for i, panel in enumerate(panels):
+        r, c = i // cols + 1, i % cols + 1
+        pts = [e for e in panel.entries if e.value is not None]
+        tax = time_axis([(e.time_lo, e.time_ms, e.time_hi) for e in pts])
+        vax = value_axis([(e.value_lo, e.value, e.value_hi) for e in pts], m)
+        for ti, tech in enumerate(techniques):
+            mine = sorted((e for e in pts if e.technique == tech), key=lambda e: e.time_ms)
+            if not mine:
+                continue
+            placed = [(e, *vax.place(e.value)) for e in mine]
+            colour = PALETTE[ti % 10]
+            # the technique's markers on the scale, the off-scale ones apart (a legend shows
+            # a trace's first marker), and a line through all of them
+            for part, shown in ((False, True), (True, False)):
+                sel = [(e, y, off) for e, y, off in placed if bool(off) == part]
+                if not sel:
+                    continue
+                fig.add_scatter(
+                    x=[e.time_ms for e, _, _ in sel], y=[y for _, y, _ in sel],
+                    mode="markers", name=tech, legendgroup=tech,
+                    showlegend=i == 0 and (shown or len(sel) == len(placed)),
+                    marker=dict(size=13 if part else 9, color=colour,
+                                symbol=[("triangle-up" if off == "high" else "triangle-down")
+                                        if part else SYMBOLS[ti % len(SYMBOLS)]
+                                        for _, _, off in sel]),
+                    error_x=dict(type="data", symmetric=False,
+                                 array=[e.time_hi - e.time_ms for e, _, _ in sel],
+                                 arrayminus=[e.time_ms - e.time_lo for e, _, _ in sel],
+                                 thickness=1, width=2),
+                    error_y=dict(type="data", symmetric=False,
+                                 array=[0 if part else e.value_hi - e.value for e, _, _ in sel],
+                                 arrayminus=[0 if part else e.value - e.value_lo
+                                             for e, _, _ in sel], thickness=1, width=2),
+                    text=[_point_hover(e, m, off) for e, _, off in sel],
+                    customdata=[[(_row_images(folder, e.rows[0]) or [""])[0], e.key,
+                                 e.number or ""] for e, _, _ in sel],
+                    meta={"role": "settings", "panel": f"{panel.device} — {panel.size}",
+                          "technique": tech, "off_scale": part},
+                    hovertemplate="%{text}<extra></extra>", row=r, col=c)
+            fig.add_scatter(x=[e.time_ms for e, _, _ in placed], y=[y for _, y, _ in placed],
+                            mode="lines", line=dict(color=colour, dash="dot", width=1),
+                            legendgroup=tech, showlegend=False, hoverinfo="skip",
+                            meta={"role": "line"}, row=r, col=c)
+            for e, y, off in placed:
+                if off:
+                    fig.add_annotation(x=math.log10(e.time_ms) if tax.log else e.time_ms, y=(
+                        math.log10(y) if vax.log else y), text=f"{format_value(e.value, m)} "
+                        "(off scale)", showarrow=False, xanchor="left", xshift=8,
+                        font=dict(size=10, color=colour), row=r, col=c)
+        strict = sorted((e for e in panel.front if e.strict), key=lambda e: e.time_ms)
+        if strict:
+            ys = [vax.place(e.value)[0] for e in strict]
+            fig.add_scatter(x=[e.time_ms for e in strict] + [tax.hi], y=ys + ys[-1:],
+                            mode="lines", name="Pareto front", legendgroup="front",
+                            showlegend=i == 0, line=dict(color="black", shape="hv", width=1.5),
+                            hoverinfo="skip", row=r, col=c)
+        front = panel.front
+        fig.add_scatter(
+            x=[e.time_ms for e in front], y=[vax.place(e.value)[0] for e in front],
+            mode="markers+text", name="front (numbered)", legendgroup="front",
+            showlegend=i == 0, text=[str(e.number) for e in front],
+            textposition="top right", textfont=dict(size=12, color="black"),
+            marker=dict(size=20, color="black", line=dict(width=1.5),
+                        symbol=["circle-open" if e.strict else "circle-open-dot"
+                                for e in front]),
+            customdata=[[(_row_images(folder, e.rows[0]) or [""])[0], e.key, e.number]
+                        for e in front],
+            hovertext=[_point_hover(e, m, "") for e in front],
+            hovertemplate="%{hovertext}<extra>front</extra>",
+            meta={"role": "front", "panel": f"{panel.device} — {panel.size}",
+                  "keys": [e.key for e in front],
+                  "tied_with": [e.tied_with for e in front]}, row=r, col=c)
+        for b in analysis.budgets:
+            if tax.lo < b < tax.hi:
+                fig.add_vline(x=b, line=dict(color="#999", dash="dot", width=1), row=r, col=c)
+                # an annotation of its own: add_vline's places log-axis labels wrongly
+                xref = fig.get_subplot(r, c).xaxis.plotly_name.replace("axis", "")
+                yref = fig.get_subplot(r, c).yaxis.plotly_name.replace("axis", "")
+                fig.add_annotation(x=math.log10(b) if tax.log else b, y=1, xref=xref,
+                                   yref=f"{yref} domain", text=f"{b:g} ms", showarrow=False,
+                                   xanchor="left", yanchor="top", xshift=2,
+                                   font=dict(size=10, color="#777"))
+        fig.update_xaxes(title_text="device time after the G-buffer, ms (95 % interval)",
+                         **_plotly_axis(tax), row=r, col=c)
+        fig.update_yaxes(title_text=f"{m.label} ({m.direction})", **_plotly_axis(vax),
+                         row=r, col=c)
+    corner = "upper left" if m.higher_is_better else "lower left"
+    fig.update_layout(height=560 * nrows, legend=dict(orientation="h", y=-0.18),
+                      margin=dict(t=60))
+    return fig
+
+
+def _point_hover(e, m, off: str) -> str:
+    from .front import format_value
+    bits = [f"<b>{html.escape(e.technique)}</b> · {html.escape(e.setting)}",
+            f"{html.escape(e.device)}, {html.escape(e.size)}, {len(e.rows)} view(s)",
+            f"time {e.time_ms:.4g} ms [{e.time_lo:.4g}–{e.time_hi:.4g}]"
+            + (" — noisy" if e.noisy else ""),
+            f"{html.escape(m.label)} {format_value(e.value, m)}"
+            + (f" [{format_value(e.value_lo, m)}–{format_value(e.value_hi, m)}]"
+               if e.value_lo != e.value_hi else "") + (" — off the scale" if off else "")]
+    bits += [f"{html.escape(k)} = {html.escape(_fmt(v))}" for k, v in e.params.items()]
+    if e.number:
+        bits.append(f"front #{e.number}" + (f", tied with {html.escape(', '.join(e.tied_with))}"
+                                            if e.tied_with else ""))
     return "<br>".join(bits)
 
 
-def _budget_reading(rows: list[dict], err_key: str) -> str:
-    """For budgets at the row times' quantiles: the lowest-error row that fits, per device."""
-    if not rows:
-        return "<p>No row has both a time and an error.</p>"
-    lines = []
-    for device in sorted({str(r.get("device", "?")) for r in rows}):
-        on_dev = [r for r in rows if str(r.get("device", "?")) == device]
-        times = sorted({_row_time(r) for r in on_dev})
-        budgets = sorted({times[min(len(times) - 1, int(q * (len(times) - 1) + 0.5))]
-                          for q in (0.0, 0.25, 0.5, 0.75, 1.0)})
-        items = []
-        for b in budgets:
-            fits = [r for r in on_dev if _row_time(r) <= b]
-            best = min(fits, key=lambda r: r[err_key])
-            params = _fmt(_row_params(best)) or "defaults"
-            items.append(f"<li>within <b>{_fmt(b)} ms</b>: {_esc(_row_technique(best))} "
-                         f"({_esc(params)}), {err_key.upper()} {_fmt(best[err_key])} at "
-                         f"{_fmt(_row_time(best))} ms</li>")
-        lines.append(f"<p>On <b>{_esc(device)}</b>:</p><ul>{''.join(items)}</ul>")
-    return "".join(lines)
+def _front_table(analysis) -> str:
+    from .front import format_value
+    m = analysis.metric
+    out = []
+    for panel in analysis.panels:
+        body = []
+        for e in panel.front:
+            v = format_value(e.value, m)
+            if e.value_lo != e.value_hi:
+                v += f" [{format_value(e.value_lo, m)}–{format_value(e.value_hi, m)}]"
+            body.append([e.number, e.technique, e.setting,
+                         _Raw(f"{e.time_ms:.3g} [{e.time_lo:.3g}–{e.time_hi:.3g}]"), _Raw(_esc(v)),
+                         ", ".join(e.tied_with) or "—", "noisy" if e.noisy else "ok"])
+        out.append(f"<p><b>{_esc(panel.device)}</b>, {_esc(panel.size)}</p>")
+        out.append(_table(["#", "technique", "setting", "ms [95 %]", m.label, "tied with",
+                           "timing"], body, table_id=f"front-{len(out)}"))
+    return "".join(out)
+
+
+def _rows_table(folder: Path, rows: list[dict], m) -> str:
+    """Every row. Columns every row shares go into the caption; technique and setting stay
+    in view while the table scrolls in its own box."""
+    from .front import setting_label
+    shared = {}
+    for key, label in (("device", "device"), ("size", "size"), ("scene", "scene"),
+                       ("camera", "camera")):
+        values = {str(r.get(key)) for r in rows}
+        if len(values) == 1:
+            shared[key] = next(iter(values))
+    varying = [k for k in ("scene", "camera", "size", "device") if k not in shared]
+    errors = [k for k in ERROR_KEYS if any(r.get(k) is not None for r in rows)]
+    errors.sort(key=lambda k: k != m.column)            # the ranking metric first
+    head = ["technique", "setting"] + varying + ["ms", "ms 95 %", "runs", "timing"] + \
+        errors + ["images"]
+    body = []
+    for r in rows:
+        lo, hi = r.get("time_ms_lo"), r.get("time_ms_hi")
+        timing = ("noisy" if r.get("time_noisy") else "ok") + (
+            ", re-measured" if r.get("remeasured") else "")
+        body.append([_row_technique(r), setting_label(r)] + [r.get(k) for k in varying]
+                    + [_row_time(r), _Raw(f"{lo:.3g}–{hi:.3g}") if lo is not None and
+                       hi is not None else "–", r.get("runs"), timing]
+                    + [r.get(k) for k in errors]
+                    + [_Raw(_image_links(folder, r))])
+    caption = "; ".join(f"{k} {_esc(v)}" for k, v in shared.items())
+    return (f'<p class="note">All rows: {caption}.</p>' if caption else "") + _table(
+        head, body, sortable=True, table_id="sweep-table", sticky=2)
 
 
 # ---------------------------------------------------------------------------------------------
