@@ -30,6 +30,11 @@ def test_bench_series(tmp_path, capsys):
     for r in rows:
         assert r["device"] and r["driver"] and r["platform"]
         assert r["runs"] == 2 and r["min_ms"] <= r["median_ms"] <= r["max_ms"]
+        # the median's 95 % bootstrap interval, and whether it is wider than 10 % of it
+        assert r["min_ms"] <= r["median_ms_lo"] <= r["median_ms"] <= r["median_ms_hi"] \
+            <= r["max_ms"]
+        assert r["noisy"] == (r["median_ms"] > 0 and
+                              (r["median_ms_hi"] - r["median_ms_lo"]) / r["median_ms"] > 0.1)
         assert r["pixels"] == r["size"][0] * r["size"][1]
         if r["median_ms"] > 0:
             assert r["pixels_per_s"] == pytest.approx(r["pixels"] / (r["median_ms"] / 1e3))
@@ -39,6 +44,7 @@ def test_bench_series(tmp_path, capsys):
     assert all(r["rays"] == r["pixels"] for r in prim)          # one primary ray per pixel
     rt = [r for r in rows if r["node"] == "rtao"]
     assert rt and all(0 < r["rays"] <= 4 * r["pixels"] and r["rays"] % 4 == 0 for r in rt)
+    assert "95 % interval" in text
     # the table names the whole device and its driver version
     for r in rows:
         assert f"device: {r['device']} — {r['platform']}, driver {r['driver']}" in text

@@ -379,18 +379,64 @@ def test_shuffled_order_interleaved_remeasure_and_progress(tmp_path, monkeypatch
     # the bar: one reference and five combinations, the reference counted first
     assert events[0] == ("total", 6)
     assert events[1] == ("update", 1, 0)
-    # re-measured: exactly the front's candidates, after every combination's own runs
-    wanted = front_candidates(rows)
-    assert wanted and {r["id"] for r in rows if r.get("remeasured")} == wanted
+    # re-measured: the front's candidates as the first pass had them, and any the new times
+    # brought onto a front (unless the passes ran out), after every combination's own runs
+    first = [dict(r, **r["first_pass"]) if r.get("remeasured") else r for r in rows]
+    again = {r["id"] for r in rows if r.get("remeasured")}
+    saved = json.loads((out / "remeasured.json").read_text())
+    assert front_candidates(first) <= again and set(saved["timings"]) == again
+    if saved["passes"] < sweep.REMEASURE_PASSES:
+        assert front_candidates(rows) <= again
     for r in rows:
         if r.get("remeasured"):
-            assert r["time_ms_first"] > 0 and r["runs"] >= 5
+            assert r["time_ms_first"] == r["first_pass"]["time_ms"] > 0 and r["runs"] >= 5
     # the re-measurement's rounds: the first five hold every candidate once each
     tail = measured[-sum(r["runs"] for r in rows if r.get("remeasured")):]
     settings = {tuple(sorted((k, v) for k, v in r["params"].items())) for r in rows
                 if r.get("remeasured")}
+
     n = len(settings)
     for k in range(5):
         assert set(tail[k * n:(k + 1) * n]) == settings and len(tail[k * n:(k + 1) * n]) == n
-    saved = json.loads((out / "remeasured.json").read_text())
-    assert set(saved["timings"]) == wanted
+
+
+def test_remeasure_times_again_what_the_new_times_bring_onto_the_front(tmp_path):
+    """A candidate timed again comes out slower, so a setting the first pass left off the
+    front is now on it: a second pass times all of them together."""
+    from clao.evidence import sweep
+
+    def row(i, ms, mae):
+        return {"id": i, "device": "dev", "size": "8x8", "technique": "t",
+                "params": {"t.k": i}, "scene": "s", "camera": 0, "time_ms": ms,
+                "time_ms_lo": ms * 0.99, "time_ms_hi": ms * 1.01, "time_noisy": False,
+                "runs": 5, "mae": mae}
+    rows = [row("a", 1.0, 0.10), row("b", 2.0, 0.05), row("c", 3.0, 0.06)]
+    slower_b = {"b": 4.0}
+    calls = []
+
+    def run_groups(groups):
+        ids = sorted(j for jobs in groups.values() for j in jobs)
+        calls.append(ids)
+        yield "dev", {i: {"time_ms": slower_b.get(i, r["time_ms"]),
+                          "time_ms_lo": slower_b.get(i, r["time_ms"]) * 0.99,
+                          "time_ms_hi": slower_b.get(i, r["time_ms"]) * 1.01,
+                          "time_noisy": False, "runs": 5}
+                      for i, r in ((r["id"], r) for r in rows) if i in ids}
+
+    class Bar:
+        total = 0
+
+        def refresh(self):
+            pass
+
+        def update(self, n=1):
+            pass
+    spec = sweep.SweepSpec()
+    timings = sweep.remeasure_front(tmp_path, rows, {r["id"]: r["id"] for r in rows}, spec,
+                                    run_groups, Bar())
+    assert calls == [["a", "b"], ["a", "b", "c"]]
+    assert set(timings) == {"a", "b", "c"} and timings["b"]["time_ms"] == 4.0
+    saved = json.loads((tmp_path / "remeasured.json").read_text())
+    assert saved["passes"] == 2 and saved["rows"] == ["a", "b", "c"]
+    # the same rows again: the stored re-measurement, nothing run
+    assert sweep.remeasure_front(tmp_path, rows, {}, spec, None, Bar()) == timings

@@ -961,8 +961,10 @@ def _tune_page(folder: Path) -> tuple[str, str]:
 
     import plotly.graph_objects as go
 
+    from .metrics import METRIC_TABLE
     summary = _read_json(folder / "tune.json")
-    metric = str(summary.get("metric", "mae")).upper()
+    name = str(summary.get("metric", "mae")).lower()
+    metric = METRIC_TABLE[name].label if name in METRIC_TABLE else name.upper()
     budget = summary.get("budget_ms")
     title = f"clao tune — {summary.get('graph', '?')}"
     parts = [f"<h1>{_esc(title)}</h1>",

@@ -32,7 +32,7 @@ import numpy as np
 from ..errors import FILE_FORMATS, UserError
 from ..stages.base import tuning_space
 from ..yamlio import LDict, LList, did_you_mean, load_file, parse_value
-from .front import analyse, describe, parse_budgets, setting_label
+from .front import analyse, parse_budgets, setting_label
 from .intervals import MIN_RUNS
 from .jobs import Job, job_id, load_graph_cached, load_scene_cached
 from .metrics import DEFAULT_METRIC, METRIC_TABLE, get_metric
@@ -711,32 +711,46 @@ def front_candidates(rows: list[dict]) -> set[str]:
     return ids
 
 
+REMEASURE_PASSES = 3     # re-timing can move the front; new candidates get timed with the rest
+
+
 def remeasure_front(out: Path, rows: list[dict], jobs_by_id: dict, spec: SweepSpec,
                     run_groups, bar) -> dict:
     """{row id: timing columns} of the interleaved re-measurement: reused from
     `remeasured.json` when it was made for exactly these rows, else run (`run_groups`
-    takes {device name: [jobs]}) and stored there."""
+    takes {device name: [jobs]}) and stored there. Where the new times bring rows onto a
+    front that were not timed again, all the candidates are timed again together, up to
+    `REMEASURE_PASSES` passes."""
     from ..output import _atomic_write
     saved = saved_remeasurement(out, rows)
     if saved is not None:
         return saved
     ids = sorted(r["id"] for r in rows)
-    path = out / REMEASURED_NAME
-    wanted = front_candidates(rows)
-    groups: dict[str, list[Job]] = {}
-    for r in rows:
-        if r["id"] in wanted and r["id"] in jobs_by_id:
-            groups.setdefault(r["device"], []).append(jobs_by_id[r["id"]])
-    if not groups:
-        return {}
-    bar.total = (bar.total or 0) + sum(len(g) for g in groups.values())
-    bar.refresh()
-    timings = {}
-    for name, result in run_groups(groups):
-        timings.update(result)
-        bar.update(len(groups[name]))
-    text = json.dumps(jsonable({"rows": ids, "timings": timings}))
-    _atomic_write(path, lambda t: Path(t).write_text(text))
+    by_id = {r["id"]: r for r in rows}
+    wanted = {i for i in front_candidates(rows) if i in jobs_by_id}
+    timings: dict = {}
+    passes = 0
+    while wanted - set(timings) and passes < REMEASURE_PASSES:
+        wanted |= set(timings)
+        groups: dict[str, list[Job]] = {}
+        for i in sorted(wanted):
+            groups.setdefault(by_id[i]["device"], []).append(jobs_by_id[i])
+        bar.total = (bar.total or 0) + len(wanted)
+        bar.refresh()
+        found = {}
+        for name, result in run_groups(groups):
+            found.update(result)
+            bar.update(len(groups[name]))
+        if not found:
+            break
+        timings = found
+        passes += 1
+        trial = [dict(r) for r in rows]
+        apply_remeasured(trial, timings)
+        wanted = {i for i in front_candidates(trial) if i in jobs_by_id}
+    if timings:
+        text = json.dumps(jsonable({"rows": ids, "timings": timings, "passes": passes}))
+        _atomic_write(out / REMEASURED_NAME, lambda t: Path(t).write_text(text))
     return timings
 
 
@@ -755,18 +769,22 @@ def saved_remeasurement(out: Path, rows: list[dict]) -> dict | None:
 
 
 REMEASURED_KEYS = ("time_ms", "time_ms_lo", "time_ms_hi", "time_noisy", "runs", "times_ms",
-                   "stage_ms", "time_ms_first", "remeasured")
+                   "stage_ms", "time_ms_first", "first_pass", "remeasured")
+FIRST_PASS_KEYS = ("time_ms", "time_ms_lo", "time_ms_hi", "time_noisy", "runs")
 
 
 def apply_remeasured(rows: list[dict], timings: dict) -> None:
-    """Each re-measured row takes its new timing; its first pass stays in `time_ms_first`."""
+    """Each re-measured row takes its new timing; its first pass stays in `first_pass`
+    (and `time_ms_first`)."""
     for r in rows:
         t = timings.get(r["id"])
         if t is None:
             continue
-        first = r.get("time_ms_first", r["time_ms"]) if r.get("remeasured") else r["time_ms"]
+        first = r["first_pass"] if r.get("remeasured") else \
+            {k: r.get(k) for k in FIRST_PASS_KEYS}
         r.update(t)
-        r["time_ms_first"] = first
+        r["first_pass"] = first
+        r["time_ms_first"] = first["time_ms"]
         r["remeasured"] = True
 
 
