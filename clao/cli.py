@@ -106,7 +106,8 @@ def check_reference_request(args) -> None:
 
 def render_against_reference(args, result, scene=None, graph=None) -> None:
     """`clao render --reference [N]`: the cached ray-traced reference of the same scene,
-    camera, size and AO radius; writes ao_error.png and compare.png and prints metrics.
+    camera, size and AO radius; writes ao_error.png, ao_flip_error.png and compare.png and
+    prints metrics.
     `scene` and `graph` are the render's (loaded again from `args` when not given)."""
     import dataclasses
 
@@ -141,7 +142,8 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     print(f"against the reference ({ref.meta['stage']}, {ref.meta['samples']} spp, "
           f"radius {radius:g}, {how}): MAE {metrics['mae']:.4f}, RMSE {metrics['rmse']:.4f} "
           f"(noise floor {metrics['noise_floor']:.4f}), SSIM {metrics['ssim']:.4f}, "
-          f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, bias {metrics['bias']:+.4f}")
+          f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, FLIP {metrics['flip']:.4f}, "
+          f"bias {metrics['bias']:+.4f}")
     out = Path(args.out)
     print(f"wrote {out / 'ao_error.png'}, {out / 'compare.png'} and "
           f"{out / 'reference.npy'}/.png")

@@ -71,15 +71,16 @@ def test_render_against_reference(tmp_path, monkeypatch, capsys):
     out = tmp_path / "r"
     assert main(["render", "--size", "32x18", "--reference", "16", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "RMSE" in text and "computed" in text
-    for name in ("ao_error.png", "compare.png", "reference.png"):
+    assert "RMSE" in text and "FLIP" in text and "computed" in text
+    for name in ("ao_error.png", "ao_flip_error.png", "compare.png", "reference.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
     # the reference itself is kept beside the outputs: `clao report` flips ao against it
     import numpy as np
     ref = np.load(out / "reference.npy")
     assert ref.shape == np.load(out / "ao.npy").shape and np.isfinite(ref).all()
     from clao.evidence.report import build_report
-    assert 'id="flip-ref"' in build_report(out).read_text()
+    page = build_report(out).read_text()
+    assert 'id="flip-ref"' in page and 'href="ao_flip_error.png"' in page
     assert main(["render", "--size", "32x18", "--reference", "16", "--out", str(out)]) == 0
     assert "cached" in capsys.readouterr().out
     assert main(["render", "--output", "image", "--reference", "--out", str(out)]) == 2

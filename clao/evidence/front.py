@@ -401,11 +401,20 @@ def value_axis(points: list[tuple[float, float, float]], metric: Metric) -> Axis
         if mad > 0:
             keep = np.abs(s - med) <= OUTLIER_Z * mad
     kept = [p for p, k in zip(pts, keep) if k]
-    kv = vals[keep]
-    clipped_high = float(kv.max()) if np.any(vals > kv.max()) else None
-    clipped_low = float(kv.min()) if np.any(vals < kv.min()) else None
     lo = min(min(p[0] if p[0] is not None else p[1], p[1]) for p in kept)
     hi = max(max(p[2] if p[2] is not None else p[1], p[1]) for p in kept)
+    # an outlier just beyond the others' range (their intervals included) costs little
+    # room: take it in rather than mark it
+    f = (lambda x: math.log10(max(x, 1e-12))) if positive else (lambda x: x)
+    for v in sorted(v for v in vals if v > hi):
+        if f(v) - f(hi) <= 0.25 * (f(hi) - f(lo)):
+            hi = float(v)
+    for v in sorted((v for v in vals if v < lo), reverse=True):
+        if f(lo) - f(v) <= 0.25 * (f(hi) - f(lo)):
+            lo = float(v)
+    clipped_high = hi if np.any(vals > hi) else None
+    clipped_low = lo if np.any(vals < lo) else None
+    kv = vals[(vals >= lo) & (vals <= hi)]
     log = positive and kv.max() / kv.min() > LOG_SPAN
     if log:
         lo = max(lo, kv.min() * 0.5, 1e-12)

@@ -1,5 +1,6 @@
 """Error images of one render against its reference: `ao_error.png`, the signed error
-(technique − reference; red: too bright, blue: too dark) with a colour bar, and
+(technique − reference; red: too bright, blue: too dark) with a colour bar,
+`ao_flip_error.png`, NVIDIA FLIP's perceptual error map (0 to 1) with a colour bar, and
 `compare.png`, reference | technique | error side by side, labelled, with the metrics."""
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
     import matplotlib.pyplot as plt
 
     from ..output import _atomic_write
-    from .metrics import corrected_rmse, noise_floor
+    from .metrics import corrected_rmse, masked_flip, noise_floor
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -52,6 +53,7 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
     metrics = compare(t, r, mask)
     floor = noise_floor(reference.stderr, mask)
     metrics.update(noise_floor=floor, rmse_corrected=corrected_rmse(metrics["rmse"], floor))
+    metrics["flip"], flip = masked_flip(t, r, mask)
     h, w = t.shape
     aspect = w / h
 
@@ -61,6 +63,16 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
                  f"({reference.meta.get('samples')} spp); grey = background", fontsize=10)
     fig.tight_layout()
     _atomic_write(out / "ao_error.png", lambda p: fig.savefig(p, format="png", dpi=110))
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(min(12, 5 * aspect + 1.8), 5.4))
+    shown = ax.imshow(flip, cmap="magma", vmin=0, vmax=1, interpolation="nearest")
+    fig.colorbar(shown, ax=ax, fraction=0.046, pad=0.03).set_label("FLIP error (0 none, 1 most)")
+    ax.set_axis_off()
+    ax.set_title(f"{label}: NVIDIA FLIP against the reference, mean over geometry "
+                 f"{metrics['flip']:.4f}", fontsize=10)
+    fig.tight_layout()
+    _atomic_write(out / "ao_flip_error.png", lambda p: fig.savefig(p, format="png", dpi=110))
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(min(20, 3 * (4 * aspect) + 2.5), 4.6))
@@ -76,7 +88,8 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
     psnr = metrics["psnr"]
     axes[2].set_title(f"error: MAE {metrics['mae']:.4f}, RMSE {metrics['rmse']:.4f}, "
                       f"bias {metrics['bias']:+.4f}\nSSIM {metrics['ssim']:.3f}, PSNR "
-                      f"{'∞' if not np.isfinite(psnr) else f'{psnr:.1f} dB'}", fontsize=9)
+                      f"{'∞' if not np.isfinite(psnr) else f'{psnr:.1f} dB'}, FLIP "
+                      f"{metrics['flip']:.3f}", fontsize=9)
     _atomic_write(out / "compare.png", lambda p: fig.savefig(p, format="png", dpi=110,
                                                              bbox_inches="tight"))
     plt.close(fig)

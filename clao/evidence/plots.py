@@ -49,6 +49,12 @@ def _apply_axis(ax, axis, which: str) -> None:
         sub.set_minor_locator(NullLocator())
 
 
+def offscale_order(entries, axis) -> dict:
+    """Each off-scale entry's rank by time (its label's stagger), keyed by entry key."""
+    off = sorted((e for e in entries if axis.place(e.value)[1]), key=lambda e: e.time_ms)
+    return {e.key: k for k, e in enumerate(off)}
+
+
 def pareto_plot(analysis, path: str | Path, scenes: list[str] | None = None) -> None:
     """Error (the analysis's metric) against device time after the G-buffer, one panel per
     (device, size): every setting with its time and error intervals, one colour and marker
@@ -80,6 +86,7 @@ def pareto_plot(analysis, path: str | Path, scenes: list[str] | None = None) -> 
         pts = [e for e in panel.entries if e.value is not None]
         tax = time_axis([(e.time_lo, e.time_ms, e.time_hi) for e in pts])
         vax = value_axis([(e.value_lo, e.value, e.value_hi) for e in pts], m)
+        offscale_rank = offscale_order(pts, vax)
         for i, tech in enumerate(techniques):
             mine = sorted((e for e in pts if e.technique == tech), key=lambda e: e.time_ms)
             if not mine:
@@ -102,10 +109,12 @@ def pareto_plot(analysis, path: str | Path, scenes: list[str] | None = None) -> 
                     ax.plot([e.time_ms], [y], marker="^" if off == "high" else "v",
                             color=colour, markersize=10, linestyle="none",
                             label=None if inside else tech)
+                    # stagger the labels of off-scale points so that neighbours stay legible
+                    k = offscale_rank[e.key]
+                    dy = -(10 + 9 * (k % 3)) if off == "high" else 4 + 9 * (k % 3)
                     ax.annotate(f"{format_value(e.value, m)} (off scale)", (e.time_ms, y),
-                                textcoords="offset points", xytext=(6, -10 if off == "high"
-                                                                    else 4),
-                                fontsize=7, color=colour)
+                                textcoords="offset points", xytext=(6, dy), fontsize=7,
+                                color=colour)
         strict = sorted((e for e in panel.front if e.strict), key=lambda e: e.time_ms)
         if strict:
             # the staircase holds its last level to the right edge: slower buys no better
@@ -139,9 +148,12 @@ def pareto_plot(analysis, path: str | Path, scenes: list[str] | None = None) -> 
                     if e.tied_with else "") for e in panel.front]
         kax.text(0.0, 1.0, "front:\n" + "\n".join(lines) if lines else "no front",
                  va="top", ha="left", fontsize=8, family="monospace", transform=kax.transAxes)
+    import textwrap
     corner = "upper left" if m.higher_is_better else "lower left"
-    fig.suptitle(f"{m.label} against device time — {', '.join(scenes or [])} "
-                 f"({m.direction}: {corner} is best)", fontsize=11)
+    lines = [f"{m.label} against device time ({m.direction}: {corner} is best)"]
+    if scenes:
+        lines += textwrap.wrap("scenes: " + ", ".join(scenes), width=int(100 * cols))
+    fig.suptitle("\n".join(lines), fontsize=11)
     _save(fig, path, metadata={FRONT_KEY: front_metadata(analysis)})
     plt.close(fig)
 

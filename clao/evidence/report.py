@@ -386,8 +386,9 @@ def _reference_section(folder: Path, rep: dict, shown: set[str]) -> str:
             shown |= {ref_png}
     row = "".join(_figure(folder, n, c) for n, c in (
         ("ao_error.png", "signed error, with colour bar"),
+        ("ao_flip_error.png", "NVIDIA FLIP error map (perceptual, 0 to 1)"),
         ("compare.png", "reference, technique and error side by side")))
-    shown |= {"ao_error.png", "compare.png"}
+    shown |= {"ao_error.png", "ao_flip_error.png", "compare.png"}
     out.append(f'<div class="row">{row}</div>')
     return "".join(out)
 
@@ -788,6 +789,7 @@ def _pareto_figure(folder: Path, analysis):
     from plotly.subplots import make_subplots
 
     from .front import format_value, time_axis, value_axis
+    from .plots import offscale_order
     m = analysis.metric
     panels = analysis.panels
     cols = min(2, len(panels))
@@ -801,6 +803,7 @@ def _pareto_figure(folder: Path, analysis):
         pts = [e for e in panel.entries if e.value is not None]
         tax = time_axis([(e.time_lo, e.time_ms, e.time_hi) for e in pts])
         vax = value_axis([(e.value_lo, e.value, e.value_hi) for e in pts], m)
+        rank = offscale_order(pts, vax)
         for ti, tech in enumerate(techniques):
             mine = sorted((e for e in pts if e.technique == tech), key=lambda e: e.time_ms)
             if not mine:
@@ -841,9 +844,11 @@ def _pareto_figure(folder: Path, analysis):
                             meta={"role": "line"}, row=r, col=c)
             for e, y, off in placed:
                 if off:
+                    k = rank[e.key]       # staggered, as in pareto.png
                     fig.add_annotation(x=math.log10(e.time_ms) if tax.log else e.time_ms, y=(
                         math.log10(y) if vax.log else y), text=f"{format_value(e.value, m)} "
                         "(off scale)", showarrow=False, xanchor="left", xshift=8,
+                        yshift=-(12 * (k % 3)) if off == "high" else 12 * (k % 3),
                         font=dict(size=10, color=colour), row=r, col=c)
         strict = sorted((e for e in panel.front if e.strict), key=lambda e: e.time_ms)
         if strict:
