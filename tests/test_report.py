@@ -406,6 +406,18 @@ def test_a_budget_no_trial_meets(decision_dir, tmp_path, capsys):
     assert "--budgets" in err and err.count("\n") == 1
     assert main(["report", str(decision_dir), "--metric", "psnr2"]) == 2
     assert "psnr" in capsys.readouterr().err
+    # a sweep from before FLIP has no flip column to rank by: said so, nothing written
+    old = decision_dir.parent / "old_sweep"
+    shutil.copytree(decision_dir, old)
+    doc = json.loads((old / "sweep.json").read_text())
+    for r in doc["rows"]:
+        r.pop("flip")
+    (old / "sweep.json").write_text(json.dumps(doc))
+    (old / "report.html").unlink()
+    assert main(["report", str(old), "--metric", "flip"]) == 2
+    err = capsys.readouterr().err
+    assert "no row has 'flip'" in err and err.count("\n") == 1
+    assert not (old / "report.html").exists()
 
 
 def _inject_timing(monkeypatch, ms_of):
@@ -455,6 +467,7 @@ def test_noisy_setting_is_shown_tied_not_ranked(tmp_path, monkeypatch, noisy):
     try:
         _open(driver, page)
         assert console_errors(driver) == []
+        driver.save_screenshot(str(_screenshot_dir(tmp_path) / f"report_noisy_{noisy}.png"))
         cell = driver.find_element(
             "css selector", 'table.budgets tr[data-budget="1"] td.overall').text
         (front,) = _plot_traces(driver, "front")

@@ -572,6 +572,10 @@ def _sweep_page(folder: Path, metric: str | None = None,
     spec = doc.get("spec") or {}
     m = get_metric(metric if metric is not None else spec.get("metric"))
     budgets = budgets if budgets is not None else spec.get("budgets")
+    if rows and not any(m.value(r) is not None for r in rows):
+        raise UserError(f"{folder / 'sweep.json'}: no row has {m.name!r} (a sweep older than "
+                        "that column?)", file=str(folder / "sweep.json"),
+                        fix=f"re-run the sweep, or give another --metric")
     analysis = analyse([r for r in rows if _row_time(r) is not None and "device" in r
                         and "size" in r and "technique" in r], m, budgets)
     title = "clao sweep"
