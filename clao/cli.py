@@ -16,6 +16,11 @@ import sys
 from pathlib import Path
 
 from .errors import ClaoError, EnvironmentProblem, UserError
+from .evidence.metric_table import METRIC_TABLE
+
+# the metrics --metric takes, known without numpy: the parser is built from the standard
+# library alone
+METRIC_NAMES = tuple(METRIC_TABLE)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -109,7 +114,8 @@ def check_reference_request(args) -> None:
 
 def render_against_reference(args, result, scene=None, graph=None) -> None:
     """`clao render --reference [N]`: the cached ray-traced reference of the same scene,
-    camera, size and AO radius; writes ao_error.png and compare.png and prints metrics.
+    camera, size and AO radius; writes ao_error.png, ao_flip_error.png and compare.png and
+    prints metrics.
     `scene` and `graph` are the render's (loaded again from `args` when not given)."""
     import dataclasses
 
@@ -144,7 +150,8 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     print(f"against the reference ({ref.meta['stage']}, {ref.meta['samples']} spp, "
           f"radius {radius:g}, {how}): MAE {metrics['mae']:.4f}, RMSE {metrics['rmse']:.4f} "
           f"(noise floor {metrics['noise_floor']:.4f}), SSIM {metrics['ssim']:.4f}, "
-          f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, bias {metrics['bias']:+.4f}")
+          f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, FLIP {metrics['flip']:.4f}, "
+          f"bias {metrics['bias']:+.4f}")
     out = Path(args.out)
     print(f"wrote {out / 'ao_error.png'}, {out / 'compare.png'} and "
           f"{out / 'reference.npy'}/.png")
@@ -300,6 +307,12 @@ def sweep_spec_from_args(args):
         if value is not None:
             setattr(spec, name, value)
             spec.where.pop(name, None)
+    if args.metric is not None:
+        from .evidence.metrics import get_metric
+        spec.metric = get_metric(args.metric).name
+    if args.budgets is not None:
+        from .evidence.front import parse_budgets
+        spec.budgets = parse_budgets(args.budgets)
     return spec
 
 
@@ -315,7 +328,11 @@ def cmd_sweep(args) -> int:
 
 def cmd_report(args) -> int:
     from .evidence.report import build_report
-    path = build_report(args.dir)
+    budgets = None
+    if args.budgets is not None:
+        from .evidence.front import parse_budgets
+        budgets = parse_budgets(args.budgets)
+    path = build_report(args.dir, metric=args.metric, budgets=budgets)
     print(f"wrote {path}")
     return 0
 
@@ -423,6 +440,12 @@ def build_parser() -> argparse.ArgumentParser:
                                        "folder (self-contained, viewable offline)")
     rp.add_argument("dir", help="the --out folder of `clao render`, `clao bench` or "
                                 "`clao sweep`")
+    rp.add_argument("--metric", default=None, metavar="NAME",
+                    help="what a sweep's plots, front and budget list rank by: "
+                    f"{', '.join(METRIC_NAMES)} (default: the sweep's own, else mae)")
+    rp.add_argument("--budgets", default=None, metavar="MS,MS,...",
+                    help="time budgets to recommend a setting for (default: the sweep's, "
+                    "else 1, 2, 4, 8, … ms up to the slowest row)")
     rp.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                     help="show tracebacks")
     rp.set_defaults(fn=cmd_report)
@@ -446,9 +469,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "warm-up; the median counts (default 3)")
     t.add_argument("--reference-samples", type=int, default=256,
                    help="rays per pixel of the cached reference (default 256)")
-    t.add_argument("--metric", default="mae", metavar="NAME",
-                   help="error against the reference to rank by: mae (default), rmse, psnr "
-                   "or ssim (higher is better for psnr and ssim)")
+    t.add_argument("--metric", default="mae", metavar="|".join(METRIC_NAMES),
+                   help="error against the reference to rank by: "
+                   f"{', '.join(METRIC_NAMES)} (default mae; higher is better for psnr and "
+                   "ssim)")
     t.add_argument("--seed", type=int, default=0, help="seed of the search and the renders")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
@@ -479,8 +503,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="worker processes per device (default 1; 0 runs everything in this "
                     "process, without Dask)")
     sw.add_argument("--runs", type=int, default=None, metavar="N",
-                    help="timed runs per combination after one warm-up; the median is kept "
-                    "(default 3)")
+                    help="timed runs per combination after one warm-up (at least 5, the "
+                    "default; up to 30 while the median's 95 %% interval is wider than 10 %%); "
+                    "the median and its interval are kept")
+    sw.add_argument("--metric", default=None, metavar="|".join(METRIC_NAMES),
+                    help="the error every plot, front and summary ranks by (default mae; "
+                    "for psnr and ssim higher is better)")
+    sw.add_argument("--budgets", default=None, metavar="MS,MS,...",
+                    help="time budgets sweep.md recommends a setting for (default 1, 2, 4, "
+                    "8, … ms up to the slowest row)")
     sw.add_argument("--reference-samples", type=int, default=None, metavar="N",
                     dest="reference_samples",
                     help="rays per pixel of the ray-traced reference (default 1024)")

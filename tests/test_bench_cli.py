@@ -30,6 +30,11 @@ def test_bench_series(tmp_path, capsys):
     for r in rows:
         assert r["device"] and r["driver"] and r["platform"]
         assert r["runs"] == 2 and r["min_ms"] <= r["median_ms"] <= r["max_ms"]
+        # the median's 95 % bootstrap interval, and whether it is wider than 10 % of it
+        assert r["min_ms"] <= r["median_ms_lo"] <= r["median_ms"] <= r["median_ms_hi"] \
+            <= r["max_ms"]
+        assert r["noisy"] == (r["median_ms"] > 0 and
+                              (r["median_ms_hi"] - r["median_ms_lo"]) / r["median_ms"] > 0.1)
         assert r["pixels"] == r["size"][0] * r["size"][1]
         if r["median_ms"] > 0:
             assert r["pixels_per_s"] == pytest.approx(r["pixels"] / (r["median_ms"] / 1e3))
@@ -39,6 +44,7 @@ def test_bench_series(tmp_path, capsys):
     assert all(r["rays"] == r["pixels"] for r in prim)          # one primary ray per pixel
     rt = [r for r in rows if r["node"] == "rtao"]
     assert rt and all(0 < r["rays"] <= 4 * r["pixels"] and r["rays"] % 4 == 0 for r in rt)
+    assert "95 % interval" in text
     # the table names the whole device and its driver version
     for r in rows:
         assert f"device: {r['device']} — {r['platform']}, driver {r['driver']}" in text
@@ -65,15 +71,16 @@ def test_render_against_reference(tmp_path, monkeypatch, capsys):
     out = tmp_path / "r"
     assert main(["render", "--size", "32x18", "--reference", "16", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "RMSE" in text and "computed" in text
-    for name in ("ao_error.png", "compare.png", "reference.png"):
+    assert "RMSE" in text and "FLIP" in text and "computed" in text
+    for name in ("ao_error.png", "ao_flip_error.png", "compare.png", "reference.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
     # the reference itself is kept beside the outputs: `clao report` flips ao against it
     import numpy as np
     ref = np.load(out / "reference.npy")
     assert ref.shape == np.load(out / "ao.npy").shape and np.isfinite(ref).all()
     from clao.evidence.report import build_report
-    assert 'id="flip-ref"' in build_report(out).read_text()
+    page = build_report(out).read_text()
+    assert 'id="flip-ref"' in page and 'href="ao_flip_error.png"' in page
     assert main(["render", "--size", "32x18", "--reference", "16", "--out", str(out)]) == 0
     assert "cached" in capsys.readouterr().out
     assert main(["render", "--output", "image", "--reference", "--out", str(out)]) == 2

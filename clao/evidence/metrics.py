@@ -8,6 +8,14 @@ window that fits images smaller than the default 7x7. bias = mean(technique − 
 positive means the technique is too bright (under-occludes).
 
 PSNR of identical images is infinite; `as_json` stores it as null with a note.
+
+FLIP is NVIDIA's reference implementation (`flip-evaluator`, LDR, its default 67 pixels per
+degree): the error map of the whole image, averaged over the mask pixels. AO is a grey
+image shown as is (the PNG's linear grey, read by a display as sRGB); shaded colour is
+linear RGB, clamped to [0, 1].
+
+`METRIC_TABLE` is the one list of error measures a sweep, a report or a tune can rank by:
+its row column, whether higher is better, and the label plots and tables name it by.
 """
 from __future__ import annotations
 
@@ -19,21 +27,16 @@ import numpy as np
 from ..errors import UserError
 
 METRICS = ("mae", "rmse", "psnr", "ssim", "bias")
+
+
+from .metric_table import DEFAULT_METRIC, METRIC_TABLE, Metric, get_metric  # noqa: F401
+
 PSNR_IDENTICAL_NOTE = "identical to the reference over the mask: PSNR is infinite (null)"
 
-# The measures a `--metric` may rank by, and which way is better; a new one is one row.
-# bias is signed (0 is best either side), so it ranks nothing.
-HIGHER_IS_BETTER = {"mae": False, "rmse": False, "psnr": True, "ssim": True}
-
-
 def check_metric(name: str, option: str = "--metric") -> str:
-    """`name` as a ranking metric (lower case), or a UserError naming the choices."""
-    key = str(name).strip().lower()
-    if key not in HIGHER_IS_BETTER:
-        choices = ", ".join(HIGHER_IS_BETTER)
-        raise UserError(f"{option} {name!r} is not a metric clao ranks by",
-                        fix=f"use one of {choices}")
-    return key
+    """`name` as a ranking metric of `METRIC_TABLE` (lower case), or a UserError naming the
+    choices."""
+    return get_metric(name, option).name
 
 
 def rank_key(name: str, value: float) -> float:
@@ -41,7 +44,7 @@ def rank_key(name: str, value: float) -> float:
     v = float(value) if value is not None else math.nan
     if math.isnan(v):
         return math.inf
-    return -v if HIGHER_IS_BETTER[name] else v
+    return METRIC_TABLE[name].oriented(v)
 
 
 def is_better(name: str, a: float, b: float) -> bool:
@@ -95,9 +98,39 @@ def psnr(technique: np.ndarray, reference: np.ndarray, mask=None) -> float:
         return float(peak_signal_noise_ratio(r, t, data_range=1.0))
 
 
-def compare(technique: np.ndarray, reference: np.ndarray, mask=None) -> dict:
+def flip_map(technique: np.ndarray, reference: np.ndarray, linear: bool = False) -> np.ndarray:
+    """FLIP's per-pixel error (H x W, in [0, 1]) of an LDR image against its reference, at
+    FLIP's default 67 pixels per degree. Grey (H x W) images are replicated to RGB.
+    `linear`: the values are linear RGB (shaded colour), else display values (AO as its PNG
+    shows it)."""
+    import flip_evaluator
+
+    def rgb(img):
+        a = np.clip(np.nan_to_num(np.asarray(img, np.float32), nan=0.0), 0.0, 1.0)
+        return np.ascontiguousarray(np.repeat(a[..., None], 3, -1) if a.ndim == 2 else a)
+
+    t, r = rgb(technique), rgb(reference)
+    if t.shape != r.shape:
+        raise ValueError(f"technique {t.shape} and reference {r.shape} must be the same size")
+    emap, _, _ = flip_evaluator.evaluate(r, t, "LDR", inputsRGB=not linear, applyMagma=False,
+                                         computeMeanError=False)
+    return np.asarray(emap, np.float32).reshape(r.shape[:2])
+
+
+def masked_flip(technique, reference, mask=None, linear: bool = False) -> tuple[float, np.ndarray]:
+    """(mean FLIP over the mask pixels, the whole image's FLIP map): FLIP sees the whole
+    image, as a viewer does, so a silhouette's neighbourhood counts; the mean is over the
+    pixels that hold geometry."""
+    emap = flip_map(technique, reference, linear=linear)
+    m = _mask(mask, emap.shape)
+    return (float(emap[m].mean()) if m.any() else float("nan")), emap
+
+
+def compare(technique: np.ndarray, reference: np.ndarray, mask=None,
+            with_flip: bool = False) -> dict:
     """{"mae", "rmse", "psnr", "ssim", "bias", "pixels"} of `technique` against `reference`
-    over `mask` (> 0.5 counts; None: every pixel). Images are H x W."""
+    over `mask` (> 0.5 counts; None: every pixel), and "flip" with `with_flip` (it costs
+    about a second at 640x360 on a CPU). Images are H x W."""
     t = np.asarray(technique, np.float64)
     r = np.asarray(reference, np.float64)
     if t.shape != r.shape or t.ndim != 2:
@@ -107,13 +140,17 @@ def compare(technique: np.ndarray, reference: np.ndarray, mask=None) -> dict:
     n = int(m.sum())
     if n == 0:
         nan = float("nan")
-        return {"mae": nan, "rmse": nan, "psnr": nan, "ssim": nan, "bias": nan, "pixels": 0}
-    return {"mae": float(np.abs(diff).mean()),
-            "rmse": float(np.sqrt(np.mean(diff * diff))),
-            "psnr": psnr(t, r, m),
-            "ssim": masked_ssim(t, r, m),
-            "bias": float(diff.mean()),
-            "pixels": n}
+        out = {"mae": nan, "rmse": nan, "psnr": nan, "ssim": nan, "bias": nan, "pixels": 0}
+        return {**out, "flip": nan} if with_flip else out
+    out = {"mae": float(np.abs(diff).mean()),
+           "rmse": float(np.sqrt(np.mean(diff * diff))),
+           "psnr": psnr(t, r, m),
+           "ssim": masked_ssim(t, r, m),
+           "bias": float(diff.mean()),
+           "pixels": n}
+    if with_flip:
+        out["flip"] = masked_flip(t, r, m)[0]
+    return out
 
 
 def noise_floor(stderr: np.ndarray, mask=None) -> float:

@@ -303,7 +303,7 @@ class Evaluator:
             for _ in range(runs):
                 result = render(view.scene, self.graph, **kwargs)
                 times.append(budget_time_ms(result.report, gnode))
-            m = compare(result.outputs["ao"], ref.ao, ref.mask)
+            m = compare(result.outputs["ao"], ref.ao, ref.mask, with_flip=self.metric == "flip")
             per_view.append({"scene": view.scene_name, "view": view.index,
                              "size": list(view.size), "held_out": view.held_out,
                              "error": float(m[self.metric]),
@@ -446,7 +446,7 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     from ..api import check_seed, parse_size
     from ..graph.spec import load_graph
     from ..scene import load_scene
-    from .metrics import HIGHER_IS_BETTER, check_metric
+    from .metrics import METRIC_TABLE, check_metric
 
     # optuna's sampler takes a 32-bit seed
     seed = check_seed(seed, "--seed", maximum=2**32 - 1)
@@ -510,7 +510,7 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(
         study_name=study_name, storage=storage, sampler=sampler, load_if_exists=True,
-        direction="maximize" if HIGHER_IS_BETTER[metric] else "minimize")
+        direction="maximize" if METRIC_TABLE[metric].higher_is_better else "minimize")
     done = [t for t in study.trials if t.state in (optuna.trial.TrialState.COMPLETE,
                                                    optuna.trial.TrialState.PRUNED)]
     remaining = max(0, int(trials) - len(done))
@@ -644,7 +644,7 @@ def _summary(g, dims, ev, study, candidates, considered, best, default_c, *, bud
              reference_samples) -> dict:
     """The one result of a tune: tune.json as written; trials.csv, best.yaml, the printed
     lines and the report are read from it."""
-    from .metrics import HIGHER_IS_BETTER, is_better
+    from .metrics import METRIC_TABLE, is_better
     default_values = _graph_values(g, dims)
 
     def values(c: Candidate) -> dict:
@@ -655,7 +655,7 @@ def _summary(g, dims, ev, study, candidates, considered, best, default_c, *, bud
         "size": f"{size[0]}x{size[1]}" if size else None,
         "size_from": "--size" if size else "scene", "sizes": sizes,
         "budget_ms": budget, "budget_from_default": budget_is_default,
-        "metric": metric, "higher_is_better": HIGHER_IS_BETTER[metric],
+        "metric": metric, "higher_is_better": METRIC_TABLE[metric].higher_is_better,
         "device": ev.device.name, "driver": ev.device.info()["driver"],
         "trials": len(study.trials),
         "space": [dataclasses.asdict(d) for d in dims],
