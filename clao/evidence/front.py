@@ -448,6 +448,32 @@ def time_axis(points: list[tuple[float, float, float]]) -> Axis:
     return Axis(False, lo, hi, _linear_ticks(lo, hi))
 
 
+@dataclass
+class PanelView:
+    """What both plots (pareto.png and the report's) draw of one panel: the settings that
+    have a value, the two axes, the stagger rank of each off-scale setting's label (by
+    time), and each technique's settings in time order with their place on the value
+    axis, `[(technique index, technique, [(entry, y, off-scale side or None)])]`."""
+    points: list
+    time_axis: Axis
+    value_axis: Axis
+    offscale_rank: dict
+    series: list
+
+
+def panel_view(panel: Panel, metric: Metric, techniques: list[str]) -> PanelView:
+    pts = [e for e in panel.entries if e.value is not None]
+    vax = value_axis([(e.value_lo, e.value, e.value_hi) for e in pts], metric)
+    off = sorted((e for e in pts if vax.place(e.value)[1]), key=lambda e: e.time_ms)
+    series = []
+    for i, tech in enumerate(techniques):
+        mine = sorted((e for e in pts if e.technique == tech), key=lambda e: e.time_ms)
+        if mine:
+            series.append((i, tech, [(e, *vax.place(e.value)) for e in mine]))
+    return PanelView(pts, time_axis([(e.time_lo, e.time_ms, e.time_hi) for e in pts]), vax,
+                     {e.key: k for k, e in enumerate(off)}, series)
+
+
 def describe(e: Entry, metric: Metric) -> str:
     """One line: what, how fast (with its interval) and how good."""
     noisy = ", noisy timing" if e.noisy else ""

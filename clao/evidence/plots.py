@@ -49,19 +49,13 @@ def _apply_axis(ax, axis, which: str) -> None:
         sub.set_minor_locator(NullLocator())
 
 
-def offscale_order(entries, axis) -> dict:
-    """Each off-scale entry's rank by time (its label's stagger), keyed by entry key."""
-    off = sorted((e for e in entries if axis.place(e.value)[1]), key=lambda e: e.time_ms)
-    return {e.key: k for k, e in enumerate(off)}
-
-
 def pareto_plot(analysis, path: str | Path, scenes: list[str] | None = None) -> None:
     """Error (the analysis's metric) against device time after the G-buffer, one panel per
     (device, size): every setting with its time and error intervals, one colour and marker
     per technique; the front (`front.analyse`) as a step line, its settings ringed and
     numbered, tied ones ringed dashed; a key under each panel naming every numbered
     setting by technique. Outliers sit at the axis's edge, marked with their value."""
-    from .front import format_value, time_axis, value_axis
+    from .front import format_value, panel_view
     plt = _pyplot()
     m = analysis.metric
     panels = analysis.panels
@@ -83,16 +77,10 @@ def pareto_plot(analysis, path: str | Path, scenes: list[str] | None = None) -> 
             ax.set_visible(False)
             continue
         panel = panels[idx]
-        pts = [e for e in panel.entries if e.value is not None]
-        tax = time_axis([(e.time_lo, e.time_ms, e.time_hi) for e in pts])
-        vax = value_axis([(e.value_lo, e.value, e.value_hi) for e in pts], m)
-        offscale_rank = offscale_order(pts, vax)
-        for i, tech in enumerate(techniques):
-            mine = sorted((e for e in pts if e.technique == tech), key=lambda e: e.time_ms)
-            if not mine:
-                continue
+        view = panel_view(panel, m, techniques)
+        tax, vax, offscale_rank = view.time_axis, view.value_axis, view.offscale_rank
+        for i, tech, placed in view.series:
             colour, marker = cmap(i % 10), MARKERS[i % len(MARKERS)]
-            placed = [(e, *vax.place(e.value)) for e in mine]
             ax.plot([e.time_ms for e, _, _ in placed], [y for _, y, _ in placed], linestyle=":",
                     color=colour, linewidth=1, alpha=0.7)
             inside = [(e, y) for e, y, off in placed if not off]

@@ -792,8 +792,7 @@ def _pareto_figure(folder: Path, analysis):
     at the edge with their value, the budgets as dotted lines."""
     from plotly.subplots import make_subplots
 
-    from .front import format_value, time_axis, value_axis
-    from .plots import offscale_order
+    from .front import format_value, panel_view
     m = analysis.metric
     panels = analysis.panels
     cols = min(2, len(panels))
@@ -804,15 +803,9 @@ def _pareto_figure(folder: Path, analysis):
     techniques = analysis.techniques
     for i, panel in enumerate(panels):
         r, c = i // cols + 1, i % cols + 1
-        pts = [e for e in panel.entries if e.value is not None]
-        tax = time_axis([(e.time_lo, e.time_ms, e.time_hi) for e in pts])
-        vax = value_axis([(e.value_lo, e.value, e.value_hi) for e in pts], m)
-        rank = offscale_order(pts, vax)
-        for ti, tech in enumerate(techniques):
-            mine = sorted((e for e in pts if e.technique == tech), key=lambda e: e.time_ms)
-            if not mine:
-                continue
-            placed = [(e, *vax.place(e.value)) for e in mine]
+        view = panel_view(panel, m, techniques)
+        tax, vax, rank = view.time_axis, view.value_axis, view.offscale_rank
+        for ti, tech, placed in view.series:
             colour = PALETTE[ti % 10]
             # the technique's markers on the scale, the off-scale ones apart (a legend shows
             # a trace's first marker), and a line through all of them
