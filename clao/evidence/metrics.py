@@ -24,12 +24,10 @@ import warnings
 
 import numpy as np
 
-from ..errors import UserError
+# the table lives apart (standard library only, for the command line); re-exported here
+from .metric_table import DEFAULT_METRIC, METRIC_TABLE, Metric, get_metric  # noqa: F401
 
 METRICS = ("mae", "rmse", "psnr", "ssim", "bias")
-
-
-from .metric_table import DEFAULT_METRIC, METRIC_TABLE, Metric, get_metric  # noqa: F401
 
 PSNR_IDENTICAL_NOTE = "identical to the reference over the mask: PSNR is infinite (null)"
 

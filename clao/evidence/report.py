@@ -575,7 +575,7 @@ def _sweep_page(folder: Path, metric: str | None = None,
     if rows and not any(m.value(r) is not None for r in rows):
         raise UserError(f"{folder / 'sweep.json'}: no row has {m.name!r} (a sweep older than "
                         "that column?)", file=str(folder / "sweep.json"),
-                        fix=f"re-run the sweep, or give another --metric")
+                        fix="re-run the sweep, or give another --metric")
     analysis = analyse([r for r in rows if _row_time(r) is not None and "device" in r
                         and "size" in r and "technique" in r], m, budgets)
     title = "clao sweep"
@@ -884,7 +884,6 @@ def _pareto_figure(folder: Path, analysis):
                          **_plotly_axis(tax), row=r, col=c)
         fig.update_yaxes(title_text=f"{m.label} ({m.direction})", **_plotly_axis(vax),
                          row=r, col=c)
-    corner = "upper left" if m.higher_is_better else "lower left"
     fig.update_layout(height=560 * nrows, legend=dict(orientation="h", y=-0.18),
                       margin=dict(t=60))
     return fig

@@ -34,7 +34,7 @@ from ..stages.base import tuning_space
 from ..yamlio import LDict, LList, did_you_mean, load_file, parse_value
 from .front import analyse, parse_budgets, setting_label
 from .intervals import MIN_RUNS
-from .jobs import Job, job_id, load_graph_cached, load_scene_cached
+from .jobs import Job, job_id, load_scene_cached
 from .metrics import DEFAULT_METRIC, METRIC_TABLE, get_metric
 from .reference import (REFERENCE_SAMPLES, REFERENCE_STAGES, Reference, ReferenceCache,
                         ReferenceRequest, ao_node, ao_radius, gbuffer_node)
@@ -241,7 +241,7 @@ def check_spec(spec: SweepSpec) -> None:
     for name, lst in (("scenes", spec.scenes), ("sizes", spec.sizes),
                       ("devices", spec.devices)):
         if not lst:
-            raise UserError(f"the sweep's {name} list is empty", fix=f"give at least one")
+            raise UserError(f"the sweep's {name} list is empty", fix="give at least one")
 
 
 # ---- the grid ---------------------------------------------------------------------------
@@ -918,7 +918,6 @@ def analysis_markdown(analysis) -> list[str]:
 
 def rows_to_markdown(rows: list[dict], references: list[dict], meta: dict,
                      prov: dict, analysis) -> str:
-    m = analysis.metric
     lines = ["# clao sweep", ""]
     devs = "; ".join(f"{d['name']} ({d['platform']}, driver {d['driver']})"
                      for d in prov.get("devices", [])) or "see rows"
