@@ -15,61 +15,31 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .api import parse_size, render
-from .device import get_device
-from .errors import EnvironmentProblem, UnusableDeviceError, UserError
+from .errors import EnvironmentProblem, UserError
 from .graph.spec import load_graph
 from .scene import load_scene
 
 
-def warn(message: str) -> None:
-    print(f"clao: warning: {message}", file=sys.stderr)
-
-
-def bench_devices(spec: str | None, note=warn):
+def bench_devices(spec: str | None, note=None):
     """`all` (or nothing): every OpenCL device present that can build; else comma-separated
-    specs. A device that cannot build is left out with a one-line `note` (unless it is the
-    only one named, which is an error), so one broken driver does not sink the rest."""
-    from .device import unusable_devices, usable_devices
+    specs (see `device.choose_devices`)."""
+    from .api import warn
+    from .device import choose_devices
     if spec is None or str(spec).strip().lower() in ("", "all"):
-        for label, verdict in unusable_devices():
-            note(f"skipping device {label}: {verdict.reason} (fix: {verdict.fix})")
-        found = usable_devices()
-        if not found:
-            get_device(None)           # raises: no device, or none that can build
-        return _distinct([get_device(f"{pi}:{di}") for pi, di, _, _ in found])
-    specs = [s.strip() for s in str(spec).split(",") if s.strip()]
-    if not specs:                          # "--devices ," would time nothing
-        raise UserError(f"--devices {spec!r} names no device",
-                        fix="give all, or comma-separated cpu, gpu, P:D or parts of names")
-    devices = []
-    for s in specs:
-        try:
-            devices.append(get_device(s))
-        except UnusableDeviceError as exc:
-            if len(specs) == 1:
-                raise
-            note(f"skipping device {s}: {exc}")
-    if not devices:
-        raise UnusableDeviceError(f"none of the devices {spec!r} can build kernels",
-                                  fix="see `clao devices`")
-    return _distinct(devices)
-
-
-def _distinct(devices):
-    """Each OpenCL device once, however many specs name it (`cpu,0:0`)."""
-    seen, out = set(), []
-    for d in devices:
-        if d.cl_device.int_ptr not in seen:
-            seen.add(d.cl_device.int_ptr)
-            out.append(d)
-    return out
+        specs = ["all"]
+    else:
+        specs = [s.strip() for s in str(spec).split(",") if s.strip()]
+        if not specs:                          # "--devices ," would time nothing
+            raise UserError(f"--devices {spec!r} names no device",
+                            fix="give all, or comma-separated cpu, gpu, P:D or parts of "
+                                "names")
+    return [dev for _, dev in choose_devices(specs, note or warn)]
 
 
 def check_runs(runs: int) -> int:
@@ -117,6 +87,7 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
             if len(devs) == 1:
                 raise
             failed.append(exc)
+            from .api import warn
             warn(f"skipping device {dev.describe()}: {exc}")
     if len(failed) == len(devs):
         raise failed[0]

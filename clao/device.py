@@ -92,6 +92,42 @@ def unusable_devices() -> list[tuple[str, Any]]:
     return out
 
 
+def choose_devices(specs: list[str | None], note) -> list[tuple[str | None, "Device"]]:
+    """[(spec, Device)] for commands that go over several devices (bench, sweep). `all`
+    expands to every device that passes its probe, with a one-line `note` for each that
+    does not; a named device that cannot build is left out with a `note` too, unless it is
+    the only spec (then its error stands), so one broken driver does not sink the rest.
+    Specs that resolve to one OpenCL device (`cpu,0:0`) give it once, the first spec kept."""
+    chosen: dict[int, tuple[str | None, Device]] = {}
+    skipped: list[Exception] = []
+
+    def add(spec, dev):
+        first = chosen.setdefault(dev.cl_device.int_ptr, (spec, dev))[0]
+        if first != spec:
+            note(f"devices {first or '(default)'} and {spec or '(default)'} are the same "
+                 f"device, {dev.name}: it is used once")
+
+    for s in specs:
+        if s is not None and str(s).strip().lower() == "all":
+            for label, verdict in unusable_devices():
+                note(f"skipping device {label}: {verdict.reason} (fix: {verdict.fix})")
+            for pi, di, _, _ in usable_devices():
+                add(f"{pi}:{di}", get_device(f"{pi}:{di}"))
+            continue
+        try:
+            add(s, get_device(s))
+        except UnusableDeviceError as exc:
+            if len(specs) == 1:
+                raise
+            skipped.append(exc)
+            note(f"skipping device {s}: {exc}")
+    if not chosen:
+        if skipped:
+            raise skipped[0]
+        get_device(None)           # raises: no device, or none that can build
+    return list(chosen.values())
+
+
 def _type_name(dev) -> str:
     cl = _cl()
     t = dev.type

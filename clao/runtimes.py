@@ -18,6 +18,7 @@ a placeholder path, so the loader never finds it. clao therefore
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -123,8 +124,10 @@ class Verdict:
         return "usable" if self.usable else f"unusable: {self.reason} (fix: {self.fix})"
 
 
+@functools.lru_cache(maxsize=1)
 def cpu_identity() -> str:
-    """Vendor, family, model and name of this host's CPU: what a CPU compiler targets."""
+    """Vendor, family, model and name of this host's CPU: what a CPU compiler targets (read
+    once per process)."""
     fields = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():

@@ -518,40 +518,12 @@ def _progress(total: int, desc: str, enabled: bool | None):
 
 
 def resolve_devices(specs: list[str | None], note=None) -> list[str | None]:
-    """`all` → the `P:D` of every device that can build, with a one-line `note` for each
-    that cannot; other specs are checked (exit 2 when absent, exit 3 when the only one named
-    cannot build, else a note). Specs that name one device twice (`cpu,0:0`) give it once."""
-    from ..device import get_device, unusable_devices, usable_devices
-    from ..errors import UnusableDeviceError
-    note = note or (lambda m: print(f"clao: warning: {m}", file=sys.stderr))
-    chosen: dict[int, str | None] = {}       # OpenCL device → the first spec naming it
-    skipped: list[Exception] = []
-
-    def add(spec, dev):
-        first = chosen.setdefault(dev.cl_device.int_ptr, spec)
-        if first != spec:
-            note(f"devices {first or '(default)'} and {spec or '(default)'} are the same "
-                 f"device, {dev.name}: one set of workers runs on it")
-
-    for s in specs:
-        if s is not None and str(s).strip().lower() == "all":
-            for label, verdict in unusable_devices():
-                note(f"skipping device {label}: {verdict.reason} (fix: {verdict.fix})")
-            for pi, di, _, _ in usable_devices():
-                add(f"{pi}:{di}", get_device(f"{pi}:{di}"))
-            continue
-        try:
-            add(s, get_device(s))
-        except UnusableDeviceError as exc:
-            if len(specs) == 1:
-                raise
-            skipped.append(exc)
-            note(f"skipping device {s}: {exc}")
-    if not chosen:
-        if skipped:
-            raise skipped[0]
-        get_device(None)           # raises: no device, or none that can build
-    return list(chosen.values())
+    """The specs a sweep's workers take, one per OpenCL device: `all` expanded to the
+    devices that pass their probe, the others and duplicates noted (`device.choose_devices`;
+    exit 2 for a spec that names no device)."""
+    from ..api import warn
+    from ..device import choose_devices
+    return [spec for spec, _ in choose_devices(specs, note or warn)]
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = False,
