@@ -96,14 +96,16 @@ def _registered_elsewhere(library_name: str) -> bool:
 
 
 _REGISTERED: list[Path] = []
+_CHECKED: list[bool] = []         # the check ran in this process (the loader reads it once)
 
 
 def register_pip_runtimes() -> list[Path]:
     """Name pip-installed runtimes the loader would miss in `$OCL_ICD_FILENAMES`; call
-    before the first OpenCL call of the process (the loader reads it once). Idempotent;
-    child processes inherit it."""
-    if _REGISTERED or os.environ.get("CLAO_REGISTER_RUNTIMES", "1") == "0":
+    before the first OpenCL call of the process (the loader reads it once). Idempotent and
+    checked once per process; child processes inherit it."""
+    if _REGISTERED or _CHECKED or os.environ.get("CLAO_REGISTER_RUNTIMES", "1") == "0":
         return list(_REGISTERED)
+    _CHECKED.append(True)
     lib = intel_library()
     if lib is not None and not _registered_elsewhere(INTEL_LIBRARY):
         current = os.environ.get("OCL_ICD_FILENAMES", "")
@@ -157,34 +159,43 @@ def device_key(platform, device) -> str:
     return hashlib.sha256("\n".join(p.strip() for p in parts).encode()).hexdigest()[:24]
 
 
+_DISK: dict[Path, dict] = {}       # each cache file, read once per process
+
+
 def _load_cache() -> dict:
-    try:
-        data = json.loads(_cache_file().read_text())
-    except (OSError, ValueError):
-        return {}
-    return data if isinstance(data, dict) else {}
+    path = _cache_file()
+    if path not in _DISK:
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            data = {}
+        _DISK[path] = data if isinstance(data, dict) else {}
+    return _DISK[path]
 
 
 def _store(key: str, verdict: Verdict, label: str) -> None:
+    from .output import _atomic_write
     path = _cache_file()
+    _DISK.pop(path, None)         # another process may have added devices since: merge
     data = _load_cache()
     data[key] = {"usable": verdict.usable, "reason": verdict.reason, "fix": verdict.fix,
                  "device": label}
+    text = json.dumps(data, indent=1, sort_keys=True)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".device_probe.", suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1, sort_keys=True)
-        os.replace(tmp, path)
+        _atomic_write(path, lambda tmp: Path(tmp).write_text(text))
     except OSError:
         pass                  # a read-only cache costs one probe per process, nothing else
 
 
-_MEMO: dict[str, Verdict] = {}
+_MEMO: dict = {}       # by cache key, and by (platform, device) handle
 
 
 def verdict(platform, device) -> Verdict:
     """The device's probe result: from this process, else the cache, else a fresh probe."""
+    known = _MEMO.get((platform.int_ptr, device.int_ptr))
+    if known is not None:
+        return known
     key = device_key(platform, device)
     known = _MEMO.get(key)
     if known is None:
@@ -196,6 +207,7 @@ def verdict(platform, device) -> Verdict:
             known = probe(platform, device)
             _store(key, known, f"{device.name.strip()} on {platform.name.strip()}")
         _MEMO[key] = known
+    _MEMO[(platform.int_ptr, device.int_ptr)] = known
     return known
 
 

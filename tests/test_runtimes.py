@@ -50,6 +50,7 @@ def _clao(args, tmp_path, **env):
 def test_intel_runtime_is_named_to_the_loader(monkeypatch, tmp_path):
     _need_intel()
     monkeypatch.setattr(runtimes, "_REGISTERED", [])
+    monkeypatch.setattr(runtimes, "_CHECKED", [])
     monkeypatch.delenv("OCL_ICD_FILENAMES", raising=False)
     monkeypatch.setenv("OCL_ICD_VENDORS", str(tmp_path))            # no system ICDs
     assert runtimes.register_pip_runtimes() == [runtimes.intel_library()]
@@ -61,6 +62,7 @@ def test_a_runtime_the_system_lists_is_not_named_twice(monkeypatch, tmp_path):
     _need_intel()
     (tmp_path / "intel.icd").write_text("/opt/intel/oclcpuexp/x64/libintelocl.so\n")
     monkeypatch.setattr(runtimes, "_REGISTERED", [])
+    monkeypatch.setattr(runtimes, "_CHECKED", [])
     monkeypatch.delenv("OCL_ICD_FILENAMES", raising=False)
     monkeypatch.setenv("OCL_ICD_VENDORS", str(tmp_path))
     assert runtimes.register_pip_runtimes() == []
@@ -70,6 +72,7 @@ def test_a_runtime_the_system_lists_is_not_named_twice(monkeypatch, tmp_path):
 def test_registration_keeps_what_the_user_named(monkeypatch, tmp_path):
     _need_intel()
     monkeypatch.setattr(runtimes, "_REGISTERED", [])
+    monkeypatch.setattr(runtimes, "_CHECKED", [])
     monkeypatch.setenv("OCL_ICD_FILENAMES", "/somewhere/libother.so")
     monkeypatch.setenv("OCL_ICD_VENDORS", str(tmp_path))
     runtimes.register_pip_runtimes()
@@ -354,3 +357,14 @@ def test_kernels_build_quietly_on_every_device(device, capfd):
     assert err == "", err
     assert np.isfinite(render("demo", device=device, size=(32, 18),
                               outputs=["ao"]).outputs["ao"]).all()
+
+
+def test_registration_is_checked_once_per_process(monkeypatch):
+    """`_cl()` runs before every OpenCL call; the metadata scan behind it runs once."""
+    calls = []
+    monkeypatch.setattr(runtimes, "_REGISTERED", [])
+    monkeypatch.setattr(runtimes, "_CHECKED", [])
+    monkeypatch.setattr(runtimes, "intel_library", lambda: calls.append(1))
+    for _ in range(3):
+        assert runtimes.register_pip_runtimes() == []
+    assert calls == [1]

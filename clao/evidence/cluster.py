@@ -164,8 +164,7 @@ def remeasure_on_cluster(client, groups: dict, runs: int, seed: int):
                   "first timing stands", file=sys.stderr)
             continue
         futures[name] = client.submit(remeasure_task, jobs, runs, seed, workers=workers[:1],
-                                      allow_other_workers=False, pure=False,
-                                      key=f"remeasure-{len(futures)}")
+                                      allow_other_workers=False, pure=False)
     for name, fut in futures.items():
         yield name, fut.result()
 

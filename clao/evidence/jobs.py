@@ -7,6 +7,7 @@ jobs, so only its first job of a scene pays for loading and acceleration structu
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -117,12 +118,21 @@ def run_job(job: Job, reference: Reference) -> dict:
     metrics against `reference` over its mask (FLIP of the AO and of the shaded image
     included), noise floor and corrected RMSE, device and worker. OpenCL's own errors come back
     as clao's: they cross from a Dask worker to the client, and PyOpenCL's do not pickle."""
-    try:
+    with portable_errors(job.device):
         return _run_job(job, reference)
+
+
+@contextlib.contextmanager
+def portable_errors(device):
+    """Within the block, PyOpenCL's exceptions become picklable clao errors
+    (`portable_opencl_error`), so that they reach a Dask client; clao's own pass as they
+    are."""
+    try:
+        yield
     except ClaoError:
         raise
     except Exception as exc:
-        portable = portable_opencl_error(exc, job.device)
+        portable = portable_opencl_error(exc, device)
         if portable is None:
             raise
         raise portable from None
@@ -201,7 +211,7 @@ def shaded_flip(result, job: Job, scene, graph, dev, reference: Reference):
         return None
     node, port = where
     spec = graph.nodes[node]
-    params = graph.validated_params(dict(job.overrides))[node]
+    params = graph.validated_params(dict(job.overrides), scene=scene)[node]   # as rendered
     inputs = {p: result.outputs[f"{src}.{sport}"] for p, (src, sport) in spec.inputs.items()
               if p != "ao"}
     inputs["ao"] = np.asarray(reference.ao, np.float32)
@@ -327,15 +337,9 @@ def remeasure(jobs: list[Job], runs: int, seed: int = 0, device=None) -> dict:
 
 def remeasure_task(jobs: list[Job], runs: int, seed: int = 0) -> dict:
     """`remeasure` where this runs (a Dask worker: its own device), errors made portable."""
-    try:
-        return remeasure(jobs, runs, seed, device=os.environ.get("CLAO_DEVICE") or None)
-    except ClaoError:
-        raise
-    except Exception as exc:
-        portable = portable_opencl_error(exc, os.environ.get("CLAO_DEVICE"))
-        if portable is None:
-            raise
-        raise portable from None
+    device = os.environ.get("CLAO_DEVICE") or None
+    with portable_errors(device):
+        return remeasure(jobs, runs, seed, device=device)
 
 
 def device_name() -> str:
@@ -348,12 +352,5 @@ def reference_task(req: ReferenceRequest) -> Reference:
     """Compute a reference where this runs (a worker: on its own device)."""
     from .reference import compute_reference
     device = os.environ.get("CLAO_DEVICE") or None
-    try:
+    with portable_errors(device):
         return compute_reference(req, device=device)
-    except ClaoError:
-        raise
-    except Exception as exc:             # to the client as a picklable clao error
-        portable = portable_opencl_error(exc, device)
-        if portable is None:
-            raise
-        raise portable from None

@@ -58,11 +58,8 @@ _KERNEL_NAME = re.compile(r"[\w.-]+\.cl")     # a string constant naming a kerne
 
 def cache_dir() -> Path:
     """`$CLAO_CACHE`, else the user cache folder of the platform (platformdirs)."""
-    env = os.environ.get("CLAO_CACHE")
-    if env:
-        return Path(env).expanduser()
-    import platformdirs
-    return Path(platformdirs.user_cache_dir("clao", appauthor=False))
+    from ..resources import user_cache_dir
+    return user_cache_dir()
 
 
 def _hash_files(paths) -> str:
