@@ -257,11 +257,6 @@ class Scene:
             return np.zeros((0, 3, 3), np.float32)
         return np.concatenate([o.vertices[o.faces] for o in self.objects]).astype(np.float32)
 
-    def triangle_object(self) -> np.ndarray:
-        """Object index of each triangle, (F,) int32."""
-        return np.concatenate([np.full(len(o.faces), i, np.int32)
-                               for i, o in enumerate(self.objects)] or [np.zeros(0, np.int32)])
-
     def corner_normals(self) -> np.ndarray:
         """Per-triangle corner normals (F, 3, 3) float32, world space: the vertex normals
         for smooth objects, the face normal repeated for the others."""

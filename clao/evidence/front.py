@@ -474,13 +474,6 @@ def panel_view(panel: Panel, metric: Metric, techniques: list[str]) -> PanelView
                      {e.key: k for k, e in enumerate(off)}, series)
 
 
-def describe(e: Entry, metric: Metric) -> str:
-    """One line: what, how fast (with its interval) and how good."""
-    noisy = ", noisy timing" if e.noisy else ""
-    return (f"{e.key}: {e.time_ms:.3g} ms [{e.time_lo:.3g}–{e.time_hi:.3g}]{noisy}, "
-            f"{metric.label} {format_value(e.value, metric)}")
-
-
 def format_value(v: float | None, metric: Metric) -> str:
     if v is None:
         return "—"

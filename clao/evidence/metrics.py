@@ -27,9 +27,6 @@ import numpy as np
 # the table lives apart (standard library only, for the command line); re-exported here
 from .metric_table import DEFAULT_METRIC, METRIC_TABLE, Metric, get_metric  # noqa: F401
 
-METRICS = ("mae", "rmse", "psnr", "ssim", "bias")
-
-PSNR_IDENTICAL_NOTE = "identical to the reference over the mask: PSNR is infinite (null)"
 
 def check_metric(name: str, option: str = "--metric") -> str:
     """`name` as a ranking metric of `METRIC_TABLE` (lower case), or a UserError naming the

@@ -487,10 +487,6 @@ def _sweep_doc(folder: Path) -> dict:
     return data if isinstance(data, dict) else {"rows": rows}
 
 
-def _sweep_rows(folder: Path) -> list[dict]:
-    return _sweep_doc(folder)["rows"]
-
-
 def _row_value(row: dict, *names: str) -> Any:
     for n in names:
         if n in row and row[n] is not None:
@@ -505,11 +501,6 @@ def _row_time(row: dict) -> float | None:
 
 def _row_technique(row: dict) -> str:
     return str(_row_value(row, "technique", "ao_stage", "graph") or "?")
-
-
-def _row_params(row: dict) -> dict:
-    p = _row_value(row, "params", "overrides", "parameters")
-    return p if isinstance(p, dict) else {}
 
 
 def _row_images(folder: Path, row: dict) -> list[str]:
