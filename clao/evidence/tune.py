@@ -481,7 +481,7 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
                    metric=metric, seed=seed, progress=progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    name_of = metric.upper()
+    name_of = METRIC_TABLE[metric].label
     remeasure_runs = max(REMEASURE_RUNS, int(runs))
     remeasured: dict[str, Evaluation] = {}
 
