@@ -1,7 +1,7 @@
 """clao: ambient occlusion on OpenCL, as a graph of stages, measured against ray tracing."""
 from __future__ import annotations
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402
 
 from .errors import ClaoError, EnvironmentProblem, UserError  # noqa: E402
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .api import parse_size, render
+from .rendering import parse_size, render
 from .errors import EnvironmentProblem, UserError
 from .graph.spec import load_graph
 from .scene import load_scene
@@ -29,7 +29,7 @@ from .scene import load_scene
 def bench_devices(spec: str | None, note=None):
     """`all` (or nothing): every OpenCL device present that can build; else comma-separated
     specs (see `device.choose_devices`)."""
-    from .api import warn
+    from .rendering import warn
     from .device import choose_devices
     if spec is None or str(spec).strip().lower() in ("", "all"):
         specs = ["all"]
@@ -87,7 +87,7 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
             if len(devs) == 1:
                 raise
             failed.append(exc)
-            from .api import warn
+            from .rendering import warn
             warn(f"skipping device {dev.describe()}: {exc}")
     if len(failed) == len(devs):
         raise failed[0]
@@ -178,7 +178,7 @@ def rep_params(report: dict, node: str) -> dict:
 
 def _geometry_pixels(scene, graph, dev) -> int:
     """Pixels where the graph's G-buffer hits geometry (where AO rays are cast)."""
-    from .evidence.reference import gbuffer_node
+    from .graph.roles import gbuffer_node
     mask = render(scene, graph, device=dev, outputs=[f"{gbuffer_node(graph)}.mask"]).outputs
     return int((next(iter(mask.values())) > 0.5).sum())
 

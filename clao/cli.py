@@ -100,7 +100,7 @@ def check_reference_request(args) -> None:
     """`--reference` needs the AO output and an AO radius; checked before any work."""
     if getattr(args, "reference", None) is None:
         return
-    from .evidence.reference import ao_radius
+    from .graph.roles import ao_radius
     from .graph.spec import load_graph
     if args.reference < 1:
         raise UserError(f"--reference {args.reference}: needs at least one ray per pixel",
@@ -120,8 +120,8 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     import dataclasses
 
     from .evidence.images import write_error_images
-    from .evidence.reference import (ReferenceRequest, ao_radius, fastest_device_spec,
-                                     gbuffer_node, get_reference)
+    from .evidence.reference import ReferenceRequest, fastest_device_spec, get_reference
+    from .graph.roles import ao_radius, gbuffer_node
     from .graph.spec import load_graph
     from .scene import load_scene
     scene = scene if scene is not None else load_scene(args.scene)
@@ -351,7 +351,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="clao", description="Ambient occlusion on OpenCL, as a graph of stages.")
     p.add_argument("--debug", action="store_true",
                    help="show tracebacks, library warnings and kernel compiler output")
-    from . import __version__
+    from ._version import __version__
     p.add_argument("--version", action="version", version=f"clao {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 

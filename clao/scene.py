@@ -243,7 +243,7 @@ class Scene:
 
     @property
     def view(self):
-        from .stages.base import View
+        from .core.view import View
         c = self.camera
         return View(self.width, self.height, c.fov_y, c.near, c.far)
 

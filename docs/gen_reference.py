@@ -115,7 +115,7 @@ def module_path(cls) -> str:
 
 
 def stage_section(cls) -> list[str]:
-    from clao.stages.base import param_roles, tuning_space
+    from clao.core.params import param_roles, tuning_space
     where = "on the host" if cls.on_host else "on the OpenCL device"
     doc = cls.doc[:1].upper() + cls.doc[1:]
     lines = [f"### `{cls.name}`", "", f"{doc}.", "",

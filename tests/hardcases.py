@@ -229,7 +229,7 @@ def length_overrides(L: float, graph=None) -> dict:
     """Every world-space length parameter of the hard-case graph (the `length` and
     `ao_radius` roles its stages declare), at its graph value scaled by L."""
     from clao.graph.spec import graph_from_text
-    from clao.stages.base import ROLE_LENGTH, params_with_role
+    from clao.core.params import ROLE_LENGTH, params_with_role
     graph = graph or graph_from_text(AO_GRAPH, "hard_cases.yaml")
     out = {}
     for node, params in graph.validated_params().items():

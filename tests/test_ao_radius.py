@@ -112,7 +112,7 @@ class TestPrecedence:
         scene's, at its ao_radius line."""
         import clao.graph.spec as spec_mod
         from clao.stages import get_stage
-        from clao.stages.base import ROLE_AO_RADIUS, param
+        from clao.core.params import ROLE_AO_RADIUS, param
         real = get_stage("ao.ssao")
 
         class Bounded(real):

@@ -273,7 +273,7 @@ def test_gbuffer_load_missing_file_names_path_and_line_before_any_device(tmp_pat
     def no_device(*a, **k):
         raise AssertionError("a device was chosen before the file was checked")
 
-    monkeypatch.setattr("clao.api.get_device", no_device)
+    monkeypatch.setattr("clao.rendering.get_device", no_device)
     monkeypatch.setattr("clao.device.get_device", no_device)
     g = _load_graph(tmp_path, "missing.npz")
     code, _, err = _run(["render", "--graph", str(g), "--out", str(tmp_path / "o")], capsys)
@@ -326,7 +326,7 @@ def test_every_seed_parameter_rejects_negatives():
     from pydantic import ValidationError
 
     from clao.stages import get_stage, stage_names
-    from clao.stages.base import ROLE_SEED, params_with_role
+    from clao.core.params import ROLE_SEED, params_with_role
     checked = 0
     for name in stage_names():
         model = get_stage(name).Params
@@ -368,14 +368,14 @@ def test_opencl_logic_error_is_a_bug_not_the_environment(monkeypatch, tmp_path, 
     def broken(*a, **k):
         raise cl.LogicError("clEnqueueNDRangeKernel failed: INVALID_WORK_GROUP_SIZE")
 
-    monkeypatch.setattr("clao.api.run_plan", broken)
+    monkeypatch.setattr("clao.rendering.run_plan", broken)
     code, _, err = _run(["render", "--size", "8x8", "--out", str(tmp_path)], capsys)
     assert code == 1 and "bug" in err and "--debug" in err and "--size" not in err
 
 
 def test_work_group_size_is_checked_before_launch(device):
     from clao.errors import InternalError
-    from clao.stages.base import RunContext
+    from clao.core.context import RunContext
     prog = device.cl.Program(device.context, """
         __kernel __attribute__((reqd_work_group_size(4, 4, 1)))
         void small_groups(__global float* x) { x[get_global_id(0)] = 1.0f; }""").build()
@@ -435,7 +435,7 @@ def test_obj_checks_accept_what_trimesh_reads(tmp_path):
 def _no_device(monkeypatch):
     def no_device(*a, **k):
         raise AssertionError("a device was chosen before the seed was checked")
-    monkeypatch.setattr("clao.api.get_device", no_device)
+    monkeypatch.setattr("clao.rendering.get_device", no_device)
     monkeypatch.setattr("clao.device.get_device", no_device)
     monkeypatch.setattr("clao.device.select_device", no_device)
 
@@ -484,7 +484,7 @@ outputs: {ao: gtao.ao}
 def _no_device_at_all(monkeypatch):
     def no_device(*a, **k):
         raise AssertionError("a device was chosen before the graph was checked")
-    monkeypatch.setattr("clao.api.get_device", no_device)
+    monkeypatch.setattr("clao.rendering.get_device", no_device)
     monkeypatch.setattr("clao.device.get_device", no_device)
     monkeypatch.setattr("clao.device.select_device", no_device)
 
@@ -510,7 +510,7 @@ def test_multibounce_without_albedo_exit_2_before_any_device(how, tmp_path, caps
 
 def _inputs_of(cls, height=6, width=8, odd=None):
     """Images for every input port of `cls`, H x W, except `odd` one column narrower."""
-    from clao.stages.base import Image
+    from clao.core.image import Image
     images = {}
     for port, p in cls.inputs.items():
         w = width - 1 if port == odd else width
@@ -533,7 +533,7 @@ def test_every_stage_refuses_inputs_of_different_sizes(name):
     the port, before any device work (the context has no device at all)."""
     from clao.errors import InputShapeError
     from clao.stages import View, get_stage
-    from clao.stages.base import RunContext
+    from clao.core.context import RunContext
     cls = get_stage(name)
     odd = list(cls.inputs)[-1]
     ctx = RunContext(device=None, view=View(8, 6, 60.0), node="n")
@@ -546,7 +546,8 @@ def test_every_stage_refuses_inputs_of_different_sizes(name):
 def test_every_stage_refuses_an_input_of_the_wrong_kind(name):
     from clao.errors import InputShapeError
     from clao.stages import View, get_stage
-    from clao.stages.base import Image, RunContext
+    from clao.core.context import RunContext
+    from clao.core.image import Image
     cls = get_stage(name)
     images = _inputs_of(cls)
     port = list(cls.inputs)[0]

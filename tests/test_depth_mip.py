@@ -18,7 +18,8 @@ from clao.graph.plan import make_plan
 from clao.graph.spec import graph_from_text, load_graph
 from clao.reference.depth_mip import depth_mip_reference
 from clao.stages import get_stage
-from clao.stages.base import Image, Port, mip_shapes
+from clao.core.image import Image
+from clao.core.ports import Port, mip_shapes
 from clao.stages.depth_mip import depth_mip
 
 PLANE_SCENE = {

@@ -9,7 +9,7 @@ import pytest
 
 from clao.embree import embree_scene
 from clao.scene import load_scene, scene_from_dict
-from clao.stages.base import View
+from clao.core.view import View
 from clao.jit.gbuffer_embree import primary_rays, shade
 from clao.stages.gbuffer_embree import embree_gbuffer, scene_geometry, shade_hits, view_directions
 

@@ -52,7 +52,7 @@ class TestValidation:
         it does not skip) and has a `gbuffer` node with the five ports. The required
         graphs also have an `ao` output and an AO node named after the graph, whose AO
         radius (its `ao_radius` parameter) is what `--set <graph>.<radius>` sets."""
-        from clao.stages.base import ROLE_AO_RADIUS, params_with_role
+        from clao.core.params import ROLE_AO_RADIUS, params_with_role
         g = load_graph(name)
         assert "gbuffer" in g.nodes
         for port in ("position", "normal", "albedo", "depth", "mask"):

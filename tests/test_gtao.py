@@ -32,7 +32,7 @@ from test_ssao import random_gbuffer
 from clao.reference.gtao import gtao_reference, multibounce
 from clao.reference.horizon import slice_arc, slice_arc_angle, slice_bent, slice_integral
 from clao.stages import get_stage
-from clao.stages.base import param_roles, tuning_space
+from clao.core.params import param_roles, tuning_space
 from clao.stages.gtao import PRESETS, GTAOParams, gtao, noise_tables, taps_per_pixel
 
 
@@ -154,7 +154,8 @@ class TestGTAOReference:
         """A user error naming the input and the parameter, from the Python API and from a
         direct call of the stage, before any device work."""
         from clao.errors import MissingInputError
-        from clao.stages.base import Image, RunContext
+        from clao.core.context import RunContext
+        from clao.core.image import Image
         from clao.stages.gtao import GTAO
         gb, view = synthetic_gbuffer()
         with pytest.raises(MissingInputError, match="'albedo' for multibounce"):

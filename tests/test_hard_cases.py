@@ -12,7 +12,7 @@ import pytest
 
 import clao
 from clao.graph.spec import graph_from_text
-from clao.stages.base import ROLE_AO_RADIUS, ROLE_SEED, param_roles, params_with_role
+from clao.core.params import ROLE_AO_RADIUS, ROLE_SEED, param_roles, params_with_role
 from hardcases import (AO_GRAPH, AO_OUTPUTS, CASES, REFERENCES, TECHNIQUES, ao_graph_text,
                        build, length_overrides)
 

@@ -24,7 +24,7 @@ import clao
 from clao.reference.hbao import hbao_reference
 from clao.reference.hbao_blur import hbao_blur_reference, spatial_weights
 from clao.stages import get_stage
-from clao.stages.base import param_roles, tuning_space
+from clao.core.params import param_roles, tuning_space
 from clao.stages.hbao import PRESETS, HBAOParams, hbao, noise_tables, taps_per_pixel
 from clao.stages.hbao_blur import HBAOBlurParams, hbao_blur
 

@@ -30,7 +30,7 @@ from clao.reference.blinn_phong import blinn_phong_reference
 from clao.reference.ssao import ssao_reference
 from clao.stages.bilateral import bilateral, gaussian_weights
 from clao.stages.blinn_phong import DEFAULT_LIGHT, blinn_phong, pack_lights
-from clao.stages.base import run_stage
+from clao.stages import run_stage
 from clao.stages.ssao import SSAOParams, sample_arrays, ssao
 
 NAIVE = Path(__file__).resolve().parents[1] / "bench" / "naive"

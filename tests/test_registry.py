@@ -356,7 +356,7 @@ class TestKernelSearchPath:
         return PluginStage
 
     def _run(self, cls, device):
-        from clao.stages.base import RunContext
+        from clao.core.context import RunContext
         return cls().run(RunContext(device=device), {}, None)["out"]
 
     def test_plugin_kernel_from_its_package_with_clao_headers(self, tmp_path, monkeypatch,

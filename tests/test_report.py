@@ -424,8 +424,8 @@ def test_a_budget_no_trial_meets(decision_dir, tmp_path, capsys):
 def _inject_timing(monkeypatch, ms_of):
     """Every timed render of a sweep reports `ms_of(overrides)` ms after the G-buffer, in
     place of what the device measured (None: the measurement stands)."""
-    import clao.api
-    real = clao.api.render
+    import clao.rendering
+    real = clao.rendering.render
 
     def render(scene, graph, **kw):
         result = real(scene, graph, **kw)
@@ -435,7 +435,7 @@ def _inject_timing(monkeypatch, ms_of):
             for s in after:
                 s["device_ms"] = ms / len(after)
         return result
-    monkeypatch.setattr(clao.api, "render", render)
+    monkeypatch.setattr(clao.rendering, "render", render)
 
 
 @pytest.mark.parametrize("noisy", [False, True])

@@ -202,7 +202,7 @@ def test_ray_origins_match_numpy():
     normal where the camera ray finds nothing)."""
     from clao.embree import embree_scene
     from clao.stages import gbuffer_embree
-    from clao.stages.base import View
+    from clao.core.view import View
     from clao.stages.rtao import ORIGIN_OFFSET
 
     scene = lone_sphere((2.1, 1.7, 1.9), 1.0)

@@ -30,8 +30,9 @@ from clao.reference.depth_normals import normals_from_depth, view_rays
 from clao.reference.sao import sao_blur_reference, sao_reference
 from clao.scene import scene_from_dict
 from clao.stages import View, get_stage
-from clao.stages.base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, RunContext,
-                              param_roles, tuning_space)
+from clao.core.context import RunContext
+from clao.core.image import Image
+from clao.core.params import ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, param_roles, tuning_space
 from clao.stages.depth_mip import depth_mip
 from clao.stages.sao import (MAX_SAMPLES, PRESETS, SPIRAL_TURNS, SAOBlurParams, SAOParams,
                              blur_weights, sao, sao_blur, sao_constants, sao_tables,

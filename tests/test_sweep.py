@@ -131,7 +131,7 @@ def test_sweep_file(tmp_path):
 
 def test_default_grid_comes_from_the_tuning_space(tmp_path):
     from clao.evidence.sweep import SweepSpec, plan_sweep
-    from clao.stages.base import tuning_space
+    from clao.core.params import tuning_space
     from clao.stages.ssao import SSAOParams
     plan = plan_sweep(SweepSpec(graphs=["ssao"], sizes=[(16, 8)]))
     space = tuning_space(SSAOParams)["samples"]

@@ -28,7 +28,7 @@ import clao
 from clao.reference.horizon import slice_arc_angle
 from clao.reference.vbao import popcount, sector_bits, sector_of, vbao_reference
 from clao.stages import get_stage
-from clao.stages.base import param_roles
+from clao.core.params import param_roles
 from clao.stages.gtao import gtao
 from clao.stages.vbao import DEFAULT_THICKNESS, VBAOParams, noise_tables, vbao
 

@@ -1,7 +1,7 @@
 """The evidence layer: sweeps, references, metrics, plots, benchmarks' plots, the cluster.
 
 It sits on top of `clao.render` and names no technique: what a parameter means comes from
-the roles stages declare (`clao.stages.base.param_roles`), never from a stage's name.
+the roles stages declare (`clao.core.params.param_roles`), never from a stage's name.
 
 - `metrics`: MAE, RMSE, PSNR, SSIM, bias (scikit-image) and FLIP over mask pixels, and the
   table of metrics a sweep, report or tune ranks by.

@@ -21,49 +21,10 @@ import numpy as np
 from ..errors import ClaoError, EnvironmentProblem, InternalError
 from .metrics import as_json, compare, corrected_rmse, floor_too_high, noise_floor
 from .intervals import seed_of
-from .reference import Reference, ReferenceRequest, ao_radius, gbuffer_node
+from ..graph.roles import ao_radius, gbuffer_node
+from .reference import Reference, ReferenceRequest
 
-_SCENES: dict = {}
-_GRAPHS: dict = {}
-
-
-def _mtime(source: str) -> float:
-    try:
-        return Path(source).stat().st_mtime
-    except OSError:
-        return 0.0
-
-
-def load_scene_cached(source: str, camera: int = 0):
-    """The scene at `source` (a path or a packaged name) through camera `camera`, loaded
-    once per process (reloaded when the file changes)."""
-    from ..scene import load_scene
-    stamp = _mtime(source)
-    hit = _SCENES.get(source)
-    if hit is None or hit[0] != stamp:
-        hit = (stamp, load_scene(source))
-        _SCENES[source] = hit
-    return hit[1].with_camera(camera)
-
-
-def load_graph_cached(source: str):
-    from ..graph.spec import load_graph
-    stamp = _mtime(source)
-    hit = _GRAPHS.get(source)
-    if hit is None or hit[0] != stamp:
-        hit = (stamp, load_graph(source))
-        _GRAPHS[source] = hit
-    return hit[1]
-
-
-def file_digest(source: str) -> str:
-    """Content hash of a scene or graph file (a packaged name hashes its packaged file)."""
-    from ..resources import resolve_named
-    for kind in ("graphs", "scenes"):
-        p = resolve_named(kind, source)
-        if p is not None:
-            return hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16]
-    return "missing"
+from .inputs import file_digest, load_graph_cached, load_scene_cached  # noqa: F401
 
 
 @dataclass(frozen=True)
@@ -155,7 +116,7 @@ def portable_opencl_error(exc: Exception, device) -> "ClaoError | None":
 
 def _measure(scene, graph, kwargs, gnode: str):
     """One timed render: (ms of every node after the G-buffer, {node: ms}, G-buffer ms)."""
-    from ..api import render
+    from ..rendering import render
     result = render(scene, graph, **kwargs)
     total, nodes, gbuffer_ms = 0.0, {}, None
     for s in result.report["stages"]:
@@ -170,7 +131,7 @@ def _measure(scene, graph, kwargs, gnode: str):
 
 def _timing(job: Job, scene, graph, dev, runs: int, max_runs: int | None = None) -> dict:
     """Warm up once, then `timed_runs`: the row's timing columns, G-buffer ms apart."""
-    from ..api import render
+    from ..rendering import render
     from .intervals import MAX_RUNS, timed_runs
     gnode = gbuffer_node(graph)
     kwargs = dict(device=dev, size=job.size, overrides=dict(job.overrides), outputs=["ao"],
@@ -204,7 +165,7 @@ def shaded_flip(result, job: Job, scene, graph, dev, reference: Reference):
     """FLIP of the graph's shaded `image` (in `result`, rendered with `shading_outputs`)
     against the same node shading the reference AO instead (same kernel, same G-buffer),
     over the mask; None without such an output."""
-    from ..stages.base import run_stage
+    from ..stages import run_stage
     from .metrics import masked_flip
     where = image_node(graph)
     if where is None or "image" not in result.outputs:
@@ -231,7 +192,7 @@ def shading_outputs(graph) -> list[str]:
 
 
 def _run_job(job: Job, reference: Reference) -> dict:
-    from ..api import render
+    from ..rendering import render
     from ..device import get_device
     from .metrics import masked_flip
 

@@ -42,7 +42,7 @@ def device_record(device) -> dict:
 
 
 def provenance(devices=()) -> dict:
-    from .. import __version__
+    from .._version import __version__
     from .reference import estimator_version, kernel_sources_hash
     return {"clao_version": __version__, "git_commit": git_commit(),
             "kernel_sources_hash": kernel_sources_hash(),
@@ -53,7 +53,7 @@ def provenance(devices=()) -> dict:
 
 def row_provenance() -> dict:
     """What every row carries about the code and host that made it."""
-    from .. import __version__
+    from .._version import __version__
     from .reference import kernel_sources_hash
     return {"clao_version": __version__, "git_commit": git_commit(),
             "kernel_sources_hash": kernel_sources_hash(), "cpu_model": cpu_model()}

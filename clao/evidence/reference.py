@@ -45,7 +45,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import GraphError
-from ..stages.base import ROLE_AO_RADIUS, params_with_role
 
 REFERENCE_SAMPLES = 1024
 REFERENCE_SEED = 0
@@ -163,46 +162,6 @@ def kernel_sources_hash() -> str:
 
 
 # ---- the graph's technique: found by roles, never by name --------------------------------
-def gbuffer_node(graph) -> str:
-    """The graph's G-buffer node (SPEC: named `gbuffer`; else its one `gbuffer` family node)."""
-    if "gbuffer" in graph.nodes:
-        return "gbuffer"
-    roots = [n for n, s in graph.nodes.items() if s.stage_cls.family() == "gbuffer"]
-    return roots[0]
-
-
-def ao_node(graph, output: str = "ao") -> str:
-    """The node whose AO radius defines what `output` estimates: the nearest node upstream
-    of `output` (itself included) that declares a parameter of role `ao_radius`."""
-    if output not in graph.outputs:
-        raise GraphError(f"graph {graph.name!r} has no output {output!r} to compare with the "
-                         "reference", file=graph.file,
-                         fix=f"give the graph an output named {output!r} (its AO)")
-    start = graph.outputs[output][0]
-    frontier, seen = [start], set()
-    while frontier:                       # breadth first: the nearest declaring node wins
-        nxt = []
-        for node in frontier:
-            if node in seen:
-                continue
-            seen.add(node)
-            spec = graph.nodes[node]
-            if params_with_role(spec.stage_cls.Params, ROLE_AO_RADIUS):
-                return node
-            nxt.extend(src for src, _ in spec.inputs.values())
-        frontier = nxt
-    raise GraphError(f"graph {graph.name!r}: nothing upstream of output {output!r} declares "
-                     "an AO radius (a parameter of role ao_radius)", file=graph.file,
-                     fix="declare the AO stage's radius with param(..., role='ao_radius')")
-
-
-def ao_radius(graph, params: dict) -> tuple[str, str, float]:
-    """(node, parameter, value) of the technique's AO radius under validated `params`."""
-    node = ao_node(graph)
-    name = params_with_role(graph.nodes[node].stage_cls.Params, ROLE_AO_RADIUS)[0]
-    return node, name, float(getattr(params[node], name))
-
-
 # ---- keys -------------------------------------------------------------------------------
 def geometry_hash(scene) -> str:
     """Content hash of what the AO depends on in the geometry: world-space triangles and the
@@ -343,9 +302,9 @@ def reference_graph(req: ReferenceRequest, stage: str):
 def compute_reference(req: ReferenceRequest, *, device=None, scene=None,
                       progress: bool = False) -> Reference:
     """Render the reference for `req` (on `device`; default `fastest_device_spec()`)."""
-    from ..api import render
+    from ..rendering import render
     from ..device import get_device
-    from .jobs import load_scene_cached
+    from .inputs import load_scene_cached
     from .metrics import noise_floor
 
     dev = get_device(device if device is not None else fastest_device_spec())
@@ -371,7 +330,7 @@ def get_reference(req: ReferenceRequest, cache: ReferenceCache | None = None, *,
     """(reference, was it cached) for `req`: from the cache, else computed and stored."""
     cache = cache or ReferenceCache()
     if not req.key:
-        from .jobs import load_scene_cached
+        from .inputs import load_scene_cached
         req = req.with_key(scene if scene is not None else load_scene_cached(req.scene,
                                                                              req.camera))
     hit = cache.get(req.key)

@@ -30,14 +30,16 @@ from typing import Any, Iterable
 import numpy as np
 
 from ..errors import SWEEP_FORMAT, UserError
-from ..stages.base import tuning_space
+from ..core.params import tuning_space
 from ..yamlio import LDict, LList, did_you_mean, load_file, parse_value
 from .front import analyse, parse_budgets, setting_label
 from .intervals import MIN_RUNS
-from .jobs import Job, job_id, load_scene_cached
+from .inputs import load_scene_cached
+from .jobs import Job, job_id
 from .metrics import DEFAULT_METRIC, METRIC_TABLE, get_metric
+from ..graph.roles import ao_node, ao_radius, gbuffer_node
 from .reference import (REFERENCE_SAMPLES, REFERENCE_STAGES, Reference, ReferenceCache,
-                        ReferenceRequest, ao_node, ao_radius, gbuffer_node)
+                        ReferenceRequest)
 
 SWEEP_KEYS = ("scenes", "graphs", "grid", "sizes", "devices", "runs", "reference_samples",
               "seed", "workers", "metric", "budgets")
@@ -107,7 +109,7 @@ def parse_grid_arg(text: str) -> tuple[str, Any]:
 
 
 def parse_size_value(value, file: str, line: int | None):
-    from ..api import parse_size
+    from ..rendering import parse_size
     if value is None:
         return None
     try:
@@ -232,7 +234,7 @@ def check_spec(spec: SweepSpec) -> None:
         file, line = spec.source("workers")
         raise UserError(f"workers must be 0 (in this process) or more, got {spec.workers}",
                         file=file, line=line, fix="give --workers 1 or more")
-    from ..api import check_seed
+    from ..rendering import check_seed
     file, line = spec.source("seed")
     check_seed(spec.seed, "seed", file=file, line=line)
     get_metric(spec.metric)
@@ -521,7 +523,7 @@ def resolve_devices(specs: list[str | None], note=None) -> list[str | None]:
     """The specs a sweep's workers take, one per OpenCL device: `all` expanded to the
     devices that pass their probe, the others and duplicates noted (`device.choose_devices`;
     exit 2 for a spec that names no device)."""
-    from ..api import warn
+    from ..rendering import warn
     from ..device import choose_devices
     return [spec for spec, _ in choose_devices(specs, note or warn)]
 

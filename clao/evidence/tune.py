@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import BudgetNotMet, GraphError, UserError
-from ..stages.base import ROLE_AO_RADIUS, ROLE_SEED, param_roles, tuning_space
+from ..core.params import ROLE_AO_RADIUS, ROLE_SEED, param_roles, tuning_space
 
 ORBIT_CAMERAS = 4          # a one-camera scene is tuned on 2 orbit views, held out on 2
 PRUNE_FACTOR = 1.25        # a trial over budget by this much on any view is pruned
@@ -264,7 +264,8 @@ class Evaluator:
         self._refs: dict = {}
 
     def reference(self, view: View, radius: float):
-        from .reference import ReferenceRequest, gbuffer_node, get_reference
+        from ..graph.roles import gbuffer_node
+        from .reference import ReferenceRequest, get_reference
         key = (view.scene_name, view.index, tuple(view.size), radius)
         if key not in self._refs:
             gspec = self.graph.nodes[gbuffer_node(self.graph)]
@@ -285,9 +286,9 @@ class Evaluator:
         """Each view: one warm-up render, then `runs` timed ones; its median time and its
         error against the reference. With `budget_ms`, stops (pruned) at the first view over
         `PRUNE_FACTOR` times it."""
-        from ..api import render
+        from ..rendering import render
         from .metrics import compare
-        from .reference import ao_radius, gbuffer_node
+        from ..graph.roles import ao_radius, gbuffer_node
         gnode = gbuffer_node(self.graph)
         runs = max(1, int(runs or self.runs))
         per_view = []
@@ -443,7 +444,7 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     from optuna.storages import JournalStorage
     from optuna.storages.journal import JournalFileBackend
 
-    from ..api import check_seed, parse_size
+    from ..rendering import check_seed, parse_size
     from ..graph.spec import load_graph
     from ..scene import load_scene
     from .metrics import METRIC_TABLE, check_metric

@@ -9,7 +9,9 @@ import numpy as np
 
 from ..device import Device, event_ms
 from ..errors import GraphError
-from ..stages.base import Image, RunContext, View
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.view import View
 from .plan import Plan
 
 

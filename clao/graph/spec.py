@@ -13,7 +13,7 @@ from ..errors import GRAPH_FORMAT, GraphError
 from ..resources import packaged_names, resolve_named
 from ..schema import validate
 from ..stages import get_stage, has_stage, stage_names
-from ..stages.base import ROLE_AO_RADIUS, ROLE_LENGTH, param_roles
+from ..core.params import ROLE_AO_RADIUS, ROLE_LENGTH, param_roles
 from ..yamlio import LDict, check_keys, did_you_mean, load_file, load_text
 
 if TYPE_CHECKING:
@@ -115,7 +115,7 @@ class GraphSpec:
     def _scale_for(self, radius: float) -> float:
         """The factor by which a scene's `ao_radius` scales the graph's other world-space
         lengths: against the AO radius the graph gives its `ao` output (1 without one)."""
-        from ..evidence.reference import ao_radius
+        from .roles import ao_radius
         try:
             _, _, own = ao_radius(self, self.validated_params())
         except GraphError:
@@ -164,7 +164,7 @@ def check_needed_inputs(graph: GraphSpec, node: str, params, connected,
     ports, or those a plan keeps; `culled` says why a producer is gone), else a
     `MissingInputError` naming the node, the parameter, the input and where it was set."""
     from ..errors import MissingInputError
-    from ..stages.checks import drop_hint
+    from ..core.checks import drop_hint
     spec = graph.nodes[node]
     for port, param in spec.stage_cls.required_inputs(params).items():
         if port in connected:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..stages.base import mip_shapes
+from ..core.ports import mip_shapes
 
 
 def depth_mip_reference(depth: np.ndarray, levels: int) -> list[np.ndarray]:

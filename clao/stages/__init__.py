@@ -29,7 +29,14 @@ import pkgutil
 import types
 from importlib.metadata import EntryPoint, entry_points
 from ..errors import EnvironmentProblem, InternalError
-from .base import FAMILIES, Image, Port, RunContext, Stage, StageParams, View, run_stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, StageParams, param,
+                           param_roles, params_with_role, tuning_space)
+from ..core.ports import FAMILIES, Port, mip_shapes
+from ..core.runner import run_stage_class
+from ..core.stage import Stage
+from ..core.view import View
 from .index import BuiltinStage, builtin_index
 
 GROUP = "clao.stages"
@@ -287,12 +294,21 @@ def stages_of_family(family: str) -> list[type[Stage]]:
     return [get_stage(n) for n in stage_names() if n.split(".", 1)[0] == family]
 
 
+def run_stage(stage_name: str, inputs: dict, view: View | None, device=None, **kw) -> dict:
+    """Run the stage named `stage_name` on numpy arrays, without a graph: `{port: array}` in,
+    `{port: array}` out, plus `_device_ms` and `_host_ms` (`clao.core.runner.run_stage_class`
+    says what the keywords are)."""
+    return run_stage_class(get_stage(stage_name), inputs, view, device, **kw)
+
+
 def stage_owner(name: str) -> str:
     """Who registered a stage: `clao`, or the plugin's entry point."""
     _load()
     return "clao" if name in _builtins() else _OWNER[name]
 
 
-__all__ = ["Image", "Port", "RunContext", "Stage", "StageParams", "View", "register",
+__all__ = ["Image", "Port", "RunContext", "Stage", "StageParams", "View", "register", "param",
+           "ROLE_AO_RADIUS", "ROLE_LENGTH", "ROLE_SEED", "param_roles", "params_with_role",
+           "tuning_space", "mip_shapes", "FAMILIES",
            "get_stage", "stage_names", "has_stage", "stages_of_family", "stage_owner",
            "run_stage", "load_builtins", "load_package", "PluginError"]

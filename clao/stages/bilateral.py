@@ -16,7 +16,13 @@ from .. import constants
 from ..device import LOCAL_2D
 from ..launch import image_grid
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View, param, run_stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "bilateral.cl"
 
@@ -91,7 +97,7 @@ def bilateral(src: np.ndarray, depth: np.ndarray, *, axis: str = "x", radius: in
     Returns:
         The filtered image, float32 (H, W); background pixels equal `src`.
     """
-    out = run_stage("filter.bilateral", {"src": src, "depth": depth}, view, device=device,
+    out = run_stage_class(Bilateral, {"src": src, "depth": depth}, view, device=device,
                     axis=axis, radius=radius, sigma=sigma, depth_threshold=depth_threshold)
     return out["out"]
 

@@ -21,7 +21,12 @@ from .. import constants
 from ..device import LOCAL_2D, global_2d
 from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, param, run_stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "blinn_phong.cl"
 LIGHT_FLOATS = 8
@@ -175,5 +180,5 @@ def blinn_phong(position: np.ndarray, normal: np.ndarray, albedo: np.ndarray,
         scene = SimpleNamespace(lights=list(lights), camera=SimpleNamespace(
             view_matrix=np.eye(4) if view_matrix is None else view_matrix))
     inputs = {"position": position, "normal": normal, "albedo": albedo, "mask": mask, "ao": ao}
-    return run_stage(BlinnPhong.name, inputs, None, device, scene=scene, params=params,
+    return run_stage_class(BlinnPhong, inputs, None, device, scene=scene, params=params,
                      node="blinn_phong")["color"]

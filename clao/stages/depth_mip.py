@@ -11,7 +11,13 @@ from __future__ import annotations
 import numpy as np
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View, param, run_stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "depth_mip.cl"
 DEFAULT_LEVELS = 6          # SAO's MAX_MIP_LEVEL 5, plus level 0
@@ -68,5 +74,5 @@ def depth_mip(depth: np.ndarray, *, levels: int = DEFAULT_LEVELS, view: View | N
         [level 0 (= depth), level 1, ...], float32, level k of shape
         (max(1, H >> k), max(1, W >> k)).
     """
-    out = run_stage(DepthMip.name, {"depth": depth}, view, device, levels=levels)
+    out = run_stage_class(DepthMip, {"depth": depth}, view, device, levels=levels)
     return out["mip"]

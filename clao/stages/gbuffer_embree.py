@@ -10,7 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
 
 GBUFFER_PORTS = {
     "position": Port("vec3", doc="view-space position, world units; 0 at background",

@@ -18,7 +18,11 @@ from pydantic import Field
 
 from ..errors import UserError
 from . import register
-from .base import Image, RunContext, Stage, StageParams, View
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams
+from ..core.stage import Stage
+from ..core.view import View
 from .gbuffer_embree import GBUFFER_PORTS, view_directions
 
 

@@ -9,7 +9,10 @@ from pydantic import Field
 
 from ..accel.upload import bvh_buffers, launch_traced, view_to_world_rows
 from . import register
-from .base import Image, RunContext, Stage, StageParams
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams
+from ..core.stage import Stage
 from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
 from .rtao import BVH_LAYOUT_DOC
 

@@ -23,8 +23,13 @@ import numpy as np
 from ..reference.gtao import falloff_coefficients
 from ..reference.noise import slice_directions, step_jitter
 from . import register
-from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, StageParams,
-                   View, param, run_stage)
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import ROLE_AO_RADIUS, ROLE_SEED, StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "gtao.cl"
 PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (9, 3)}
@@ -136,7 +141,7 @@ def gtao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
         Accessibility in [0, 1], float32 (H, W); exactly 1 at background. With
         `bent_normal=True`, (ao, bent normal (H, W, 3)).
     """
-    out = run_stage(GTAO.name, {"position": position, "normal": normal, "depth": depth,
+    out = run_stage_class(GTAO, {"position": position, "normal": normal, "depth": depth,
                                 "albedo": albedo}, view, device,
                     params=GTAOParams(**params), node="gtao")
     if params.get("bent_normal"):

@@ -16,8 +16,13 @@ import numpy as np
 
 from ..reference.noise import slice_directions, step_jitter
 from . import register
-from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, StageParams,
-                   View, param, run_stage)
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import ROLE_AO_RADIUS, ROLE_SEED, StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
+from ..core.runner import run_stage_class
 from .gtao import rotation
 
 KERNEL_FILE = "hbao.cl"
@@ -95,6 +100,6 @@ def hbao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
          device=None, **params) -> np.ndarray:
     """HBAO of a G-buffer: view-space position/normal (H, W, 3), depth (H, W); `HBAOParams`
     fields as keywords. Returns accessibility in [0, 1], float32 (H, W), 1 at background."""
-    out = run_stage(HBAO.name, {"position": position, "normal": normal, "depth": depth},
+    out = run_stage_class(HBAO, {"position": position, "normal": normal, "depth": depth},
                     view, device, params=HBAOParams(**params), node="hbao")
     return out["ao"]

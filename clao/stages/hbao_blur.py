@@ -9,7 +9,12 @@ from pydantic import Field
 
 from ..reference.hbao_blur import spatial_weights
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, param, run_stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "hbao_blur.cl"
 
@@ -52,6 +57,6 @@ class HBAOBlur(Stage):
 def hbao_blur(src: np.ndarray, depth: np.ndarray, *, axis: str = "x", radius: int = 4,
               sharpness: float = 16.0, device=None) -> np.ndarray:
     """One HBAO+ blur pass of `src` (H, W) along `axis`, guided by `depth`; float32 (H, W)."""
-    out = run_stage(HBAOBlur.name, {"src": src, "depth": depth}, None, device,
+    out = run_stage_class(HBAOBlur, {"src": src, "depth": depth}, None, device,
                     params=HBAOBlurParams(axis=axis, radius=radius, sharpness=sharpness))
     return out["out"]

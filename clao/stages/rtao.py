@@ -17,8 +17,11 @@ from pydantic import Field
 from ..accel.upload import (bvh_buffers, face_normal_buffer, launch_traced,
                             view_to_world_rows)
 from . import register
-from .base import (ROLE_AO_RADIUS, ROLE_SEED, Image, Port, RunContext, Stage, StageParams,
-                   param)
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import ROLE_AO_RADIUS, ROLE_SEED, StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
 
 # Ray origins move off the surface by ORIGIN_OFFSET times the largest magnitude that went
 # into the position (see rtao.cl); shared with ao.rtao_embree. 2^-21 is 4-8 float32 ulps of

@@ -26,7 +26,9 @@ import numpy as np
 
 from ..reference.sampling import hash_u32
 from . import register
-from .base import Image, RunContext, Stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.stage import Stage
 from . import rtao as _rtao
 from .rtao import RTAO, RTAOParams
 

@@ -28,8 +28,13 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from . import register
-from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
-                   StageParams, View, param, run_stage)
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
+from ..core.runner import run_stage_class
 from .depth_mip import build_depth_mip
 
 KERNEL_FILE = "sao.cl"
@@ -205,7 +210,7 @@ def sao(depth: np.ndarray, view: View, *, normal: np.ndarray | None = None,
         Accessibility in [0, 1] (1 = unoccluded; exactly 1 at background), float32 (H, W).
     """
     inputs = {"depth": depth, "normal": normal, "mip": mip}
-    out = run_stage(SAO.name, inputs, view, device, params=SAOParams(**params), node="sao")
+    out = run_stage_class(SAO, inputs, view, device, params=SAOParams(**params), node="sao")
     return out["ao"]
 
 
@@ -271,6 +276,6 @@ def sao_blur(src: np.ndarray, depth: np.ndarray, *, device=None, view: View | No
     """One pass of SAO's blur along `axis` (`SAOBlurParams`: axis, radius, scale, sigma,
     offset, depth_tolerance). src, depth: (H, W); returns float32 (H, W), background and
     non-finite pixels unchanged."""
-    out = run_stage(SAOBlur.name, {"src": src, "depth": depth}, view, device,
+    out = run_stage_class(SAOBlur, {"src": src, "depth": depth}, view, device,
                     params=SAOBlurParams(**params))
     return out["out"]

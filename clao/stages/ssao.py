@@ -16,8 +16,13 @@ from .. import constants
 from ..device import LOCAL_2D, global_2d
 from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
 from . import register
-from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
-                   StageParams, View, param, run_stage)
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "ssao.cl"
 
@@ -159,7 +164,7 @@ def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
     """
     params = SSAOParams(samples=samples, radius=radius, bias=bias, noise_size=noise_size,
                         seed=seed, depth_test=depth_test, pixels_per_item=pixels_per_item)
-    out = run_stage(SSAO.name, {"position": position, "normal": normal, "depth": depth},
+    out = run_stage_class(SSAO, {"position": position, "normal": normal, "depth": depth},
                     view, device, params=params, node="ssao")
     return out["ao"]
 

@@ -16,8 +16,13 @@ from typing import Literal
 import numpy as np
 
 from . import register
-from .base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, Port, RunContext, Stage,
-                   StageParams, View, param, run_stage)
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
+from ..core.runner import run_stage_class
 from .gtao import PRESETS, noise_tables, rotation, taps_per_pixel  # noqa: F401
 
 KERNEL_FILE = "vbao.cl"
@@ -82,6 +87,6 @@ def vbao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
          device=None, **params) -> np.ndarray:
     """VBAO of a G-buffer: view-space position/normal (H, W, 3), depth (H, W); `VBAOParams`
     fields as keywords. Returns accessibility in [0, 1], float32 (H, W), 1 at background."""
-    out = run_stage(VBAO.name, {"position": position, "normal": normal, "depth": depth},
+    out = run_stage_class(VBAO, {"position": position, "normal": normal, "depth": depth},
                     view, device, params=VBAOParams(**params), node="vbao")
     return out["ao"]

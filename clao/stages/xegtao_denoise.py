@@ -6,7 +6,12 @@ from __future__ import annotations
 import numpy as np
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, param, run_stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "xegtao_denoise.cl"
 
@@ -42,6 +47,6 @@ class XeGTAODenoise(Stage):
 def xegtao_denoise(src: np.ndarray, depth: np.ndarray, *, blur_beta: float = 1.2,
                    final: bool = True, device=None) -> np.ndarray:
     """One XeGTAO denoise pass of `src` (H, W) guided by `depth` (H, W); float32 (H, W)."""
-    out = run_stage(XeGTAODenoise.name, {"src": src, "depth": depth}, None, device,
+    out = run_stage_class(XeGTAODenoise, {"src": src, "depth": depth}, None, device,
                     params=XeGTAODenoiseParams(blur_beta=blur_beta, final=final))
     return out["out"]

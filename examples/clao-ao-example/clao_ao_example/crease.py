@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from clao.stages import Image, Port, RunContext, Stage, StageParams, register
-from clao.stages.base import ROLE_AO_RADIUS, param
+from clao.stages import (ROLE_AO_RADIUS, Image, Port, RunContext, Stage, StageParams, param,
+                         register)
 
 KERNEL_FILE = "crease.cl"
 # float32 rounding of neighbouring depths, relative to depth; shared by kernel and twin

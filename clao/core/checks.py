@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from .base import Stage, View
+    from .stage import Stage
+    from .view import View
 
 KIND_SHAPES = {"scalar": "H x W", "vec3": "H x W x 3", "mip": "a MIP chain over H x W"}
 

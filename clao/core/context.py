@@ -1,0 +1,69 @@
+"""`RunContext`: what a stage sees while it runs (device, camera, seed, schedule, launcher)."""
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..device import LOCAL_2D, Device, global_2d
+from .image import Image
+from .ports import mip_shapes
+from .view import View
+
+
+@dataclass
+class RunContext:
+    """What a stage sees while it runs: the device, the camera, its seed, a launcher."""
+    device: Device
+    view: View | None = None
+    scene: Any = None
+    base_seed: int = 0
+    node: str = ""
+    progress: bool = False
+    events: list = field(default_factory=list)
+    transfer_events: list = field(default_factory=list)
+    notes: dict = field(default_factory=dict)
+
+    def note(self, items: dict) -> None:
+        """Record per-device choices (a strategy and why) in this node's report.json entry."""
+        self.notes.update(items)
+
+    def seed_for(self, params) -> int:
+        """The node's own `seed` parameter, else one derived from the run's seed and name."""
+        own = getattr(params, "seed", None)
+        if own is not None:
+            return int(own)
+        return zlib.crc32(f"{self.base_seed}:{self.node}".encode()) & 0x7FFFFFFF
+
+    def launch(self, kernel, global_size, local_size, *args):
+        if local_size is not None:
+            self.device.check_work_group(kernel, local_size)
+        event = kernel(self.device.queue, global_size, local_size, *args)
+        self.events.append(event)
+        return event
+
+    def launch_image(self, kernel, width: int, height: int, *args):
+        return self.launch(kernel, global_2d(width, height), LOCAL_2D, *args)
+
+    def record_transfer(self, event) -> None:
+        if event is not None:
+            self.transfer_events.append(event)
+
+    def alloc(self, shape) -> Image:
+        img = Image(shape)
+        self.device.check_memory(img.nbytes, f"a {'x'.join(map(str, shape))} image")
+        img.buf = self.device.empty(img.nbytes)
+        return img
+
+    def alloc_mip(self, height: int, width: int, levels: int) -> Image:
+        """An uninitialised MIP chain of `levels` levels (fewer if 1 x 1 comes first)."""
+        count = len(mip_shapes(height, width, levels))
+        img = Image((height, width), levels=count)
+        self.device.check_memory(img.nbytes, f"a {width}x{height} MIP chain of {count} levels")
+        img.buf = self.device.empty(img.nbytes)
+        return img
+
+    def require_view(self) -> View:
+        if self.view is None:
+            raise RuntimeError(f"node {self.node!r} needs a camera, but no G-buffer stage ran")
+        return self.view

@@ -1,0 +1,104 @@
+"""`Stage`: one node kind of a graph: declared ports, a parameter model, and a `run`
+that enqueues work through its `RunContext`."""
+from __future__ import annotations
+
+import functools
+from typing import Any, ClassVar
+
+from ..resources import package_dir, using_kernel_dirs
+from .checks import check_stage_inputs
+from .context import RunContext
+from .image import Image
+from .params import StageParams
+from .ports import Port
+
+
+class Stage:
+    """One node kind of a graph. Besides its name, ports, `Params` and `run`, a stage declares:
+
+    `kernel_package`: the importable package whose folder holds the stage's `.cl` files as
+        package data (a plugin sets it to its own package, e.g. `"clao_ao_example"`). While
+        the stage runs, `ctx.device.kernel(file, ...)` looks `file` up there first and then
+        in clao's `kernels/`, and both folders are include paths, so a plugin's kernel can
+        `#include "common.h"`. None (clao's own stages): clao's `kernels/` only.
+    `open_plane_tolerance`: what the hard-case suite (`tests/hardcases.py`) allows on an open
+        plane, where nothing occludes: the mean of 1 − AO over the plane's pixels must be at
+        most this. 0 (the default: SSAO, the ray-traced references) means every pixel is
+        exactly 1; the slice and obscurance methods (HBAO, GTAO, VBAO, SAO) declare 0.02 (a
+        flat floor's mean AO within 0.02 of 1), because their horizon quantisation (a few
+        directions and steps over the depth buffer) is not exact at every pixel.
+    `open_plane_params`: parameter values under which that promise holds at grazing
+        incidence (e.g. SSAO's `{"depth_test": "plane"}`); {} means the defaults.
+    """
+    name: ClassVar[str] = ""
+    inputs: ClassVar[dict[str, Port]] = {}
+    outputs: ClassVar[dict[str, Port]] = {}
+    Params: ClassVar[type[StageParams]] = StageParams
+    on_host: ClassVar[bool] = False      # host stages report device_ms = None
+    needs_scene: ClassVar[bool] = False  # traces the scene's geometry (not a loaded G-buffer)
+    doc: ClassVar[str] = ""
+    kernel_package: ClassVar[str | None] = None
+    open_plane_tolerance: ClassVar[float] = 0.0
+    open_plane_params: ClassVar[dict[str, Any]] = {}
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        run = cls.__dict__.get("run")
+        if run is not None and not getattr(run, "_clao_kernel_scoped", False):
+            # however a stage is called (graph runner, run_stage, a stage running another),
+            # its inputs are checked first (`check_stage_inputs`: one error for every
+            # stage), and it sees its own kernel folders and no other stage's
+            @functools.wraps(run)
+            def scoped_run(self, ctx, inputs, params, *args, **kw):
+                check_stage_inputs(type(self), inputs, params, node=ctx.node)
+                with using_kernel_dirs(type(self).kernel_dirs()):
+                    return run(self, ctx, inputs, params, *args, **kw)
+            scoped_run._clao_kernel_scoped = True
+            cls.run = scoped_run
+
+    # Memory beyond the output images, per pixel, for the memory check before a run:
+    # device buffers the stage allocates and releases itself, and host arrays it builds.
+    scratch_bytes_per_pixel: ClassVar[int] = 0
+    host_bytes_per_pixel: ClassVar[int] = 0
+
+    @classmethod
+    def family(cls) -> str:
+        return cls.name.split(".", 1)[0]
+
+    @classmethod
+    def kernel_dirs(cls) -> tuple:
+        """The stage's own kernel folders, searched before clao's `kernels/`."""
+        return (package_dir(cls.kernel_package),) if cls.kernel_package else ()
+
+    @classmethod
+    def scratch_bytes(cls, params, width: int, height: int) -> int:
+        """Device scratch of one run at W x H (override where it depends on params)."""
+        return cls.scratch_bytes_per_pixel * width * height
+
+    @classmethod
+    def host_bytes(cls, params, width: int, height: int) -> int:
+        """Host memory of one run at W x H beyond its outputs."""
+        return cls.host_bytes_per_pixel * width * height
+
+    @classmethod
+    def prepare(cls, params, source):
+        """Check the files the parameters name and resolve their paths, before a device is
+        chosen; return the parameters to run with (raise `UserError` naming the place
+        `source.where(param)` gives: a `clao.graph.plan.ParamSource`)."""
+        return params
+
+    @classmethod
+    def required_inputs(cls, params) -> dict[str, str]:
+        """The optional inputs that these parameters make necessary, each with the
+        parameter that needs it: `{port: param}` (`ao.gtao` with `multibounce: true` needs
+        `albedo`). Checked when a graph is validated and planned, and before every run."""
+        return {}
+
+    @classmethod
+    def produced_size(cls, params) -> tuple[int, int] | None:
+        """(W, H) of the images this stage makes when it does not follow the scene's camera
+        (a G-buffer read from a file); None otherwise. Called after `prepare`."""
+        return None
+
+    def run(self, ctx: RunContext, inputs: dict[str, Image], params) -> dict[str, Image]:
+        raise NotImplementedError
