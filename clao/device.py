@@ -30,9 +30,6 @@ INSTALL_HINT = ("install an OpenCL driver: `pip install clao[cpu]` (PoCL and Int
 
 # Fixed launch shape for image kernels: PoCL compiles a kernel per work-group size, so every
 # 2-D image kernel uses the same one; 16x8 = 128 work-items also suits NVIDIA's warps.
-LOCAL_2D = (16, 8)
-
-
 def _cl():
     from .runtimes import register_pip_runtimes
     register_pip_runtimes()        # before the ICD loader's first call, which reads it once
@@ -45,10 +42,6 @@ def _cl():
 
 def round_up(n: int, m: int) -> int:
     return ((int(n) + m - 1) // m) * m
-
-
-def global_2d(width: int, height: int, local=LOCAL_2D) -> tuple[int, int]:
-    return round_up(max(width, 1), local[0]), round_up(max(height, 1), local[1])
 
 
 def all_devices() -> list[tuple[int, int, Any, Any]]:

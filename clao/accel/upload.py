@@ -1,51 +1,20 @@
 """The scene's BVH, built once per scene and layout and uploaded once per device, shared by
-every stage that traces rays (`ao.rtao`, `gbuffer.raycast`), and the per-device choice of
-layout (binary, kernels/bvh.h, or 4-wide, kernels/bvh4.h)."""
+every stage that traces rays (`ao.rtao`, `gbuffer.raycast`), in the width the stage's
+schedule picks (`clao.core.schedule`: binary, kernels/bvh.h, or 4-wide, kernels/bvh4.h)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
-#: SIMD width (native float vector width) from which the 4-wide BVH pays: its slab and
-#: triangle tests are float4 operations inside one work-item.
-WIDE_MIN_VECTOR_WIDTH = 4
-
 
 @dataclass(frozen=True)
 class LayoutChoice:
     layout: str          # "binary" | "wide"
-    reason: str
 
     @property
     def defines(self) -> dict:
         return {"BVH_WIDE": 1 if self.layout == "wide" else 0}
-
-    def report(self) -> dict:
-        return {"bvh": self.layout, "bvh_reason": self.reason}
-
-
-def auto_layout(cl_device) -> LayoutChoice:
-    """The BVH layout for a device, from its reported properties (never its name).
-
-    A device whose work-items have SIMD lanes of their own (CPUs: PoCL reports a native
-    float vector width of 4-16) runs bvh4.h's float4 tests as one vector instruction per
-    node, so the 4-wide tree wins (measured on PoCL: bench/bench_rtao.py). A device whose
-    work-item is a scalar lane of a SIMT warp (GPUs report width 1) gains nothing from
-    float4 and pays 128-byte node reads: the binary tree there, Aila & Laine's traversal.
-    (Not yet measured on a GPU: bench_rtao.py prints both layouts for that.)"""
-    width = int(getattr(cl_device, "native_vector_width_float", 1) or 1)
-    if width >= WIDE_MIN_VECTOR_WIDTH:
-        return LayoutChoice("wide", f"native float vector width {width} >= "
-                            f"{WIDE_MIN_VECTOR_WIDTH}: float4 node tests are SIMD per work-item")
-    return LayoutChoice("binary", f"native float vector width {width} < "
-                        f"{WIDE_MIN_VECTOR_WIDTH}: scalar work-items, binary traversal")
-
-
-def choose_layout(device, requested: str = "auto") -> LayoutChoice:
-    if requested in ("binary", "wide"):
-        return LayoutChoice(requested, "forced by the stage's bvh parameter")
-    return auto_layout(device.cl_device)
 
 
 def scene_bvh(scene):
@@ -67,19 +36,24 @@ def scene_wide_bvh(scene):
     return scene.cached("bvh4", build)
 
 
-def bvh_buffers(ctx, layout: str = "auto"):
-    """(choice, tri_index, device buffers) of ctx.scene's BVH in the layout for ctx.device
-    (`layout`: auto, binary or wide). The buffers go to the kernels' BVH_PARAMS and
-    `choice.defines` to their build; `tri_index` maps slots to original triangle ids.
+def bvh_buffers(ctx):
+    """(choice, tri_index, device buffers) of ctx.scene's BVH in the width the schedule
+    says (`ctx.schedule.bvh`: binary or wide). The buffers go to the kernels' BVH_PARAMS and
+    `choice.defines` to their build; `tri_index` maps slots to original triangle ids. Where
+    the 4-wide tree would overflow bvh4.h's stack the binary one serves, and the schedule
+    (recorded in report.json) says so.
 
     The upload is recorded as a transfer the first time a device needs it."""
+    from dataclasses import replace
     scene = ctx.scene
-    choice = choose_layout(ctx.device, layout)
+    choice = LayoutChoice(ctx.schedule.bvh or "binary")
     bvh = None
     if choice.layout == "wide":
         bvh = scene_wide_bvh(scene)
         if bvh is None:
-            choice = LayoutChoice("binary", "the 4-wide tree would overflow bvh4.h's stack")
+            choice = LayoutChoice("binary")
+            ctx.schedule = replace(ctx.schedule, bvh="binary", why={
+                **ctx.schedule.why, "bvh": "the 4-wide tree would overflow bvh4.h's stack"})
     if bvh is None:
         bvh = scene_bvh(scene)
     key = ("bvh_buffers", choice.layout, ctx.device.cl_device.int_ptr)
@@ -123,9 +97,9 @@ def launch_traced(ctx, kernel, width: int, height: int, *args):
     where the compiled kernel allows fewer work-items (CL_KERNEL_WORK_GROUP_SIZE: a GPU
     compiler may cap it for kernels with a large private BVH stack), so it never fails
     with an invalid work-group size."""
-    from ..device import LOCAL_2D, global_2d
+    from ..core.schedule import global_2d
 
-    local = _local_shape(ctx.device, kernel, LOCAL_2D)
+    local = _local_shape(ctx.device, kernel, ctx.schedule.local)
     return ctx.launch(kernel, global_2d(width, height, local), local, *args)
 
 

@@ -5,15 +5,18 @@ import zlib
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..device import LOCAL_2D, Device, global_2d
+from ..device import Device
 from .image import Image
 from .ports import mip_shapes
+from .schedule import Schedule
 from .view import View
 
 
 @dataclass
 class RunContext:
-    """What a stage sees while it runs: the device, the camera, its seed, a launcher."""
+    """What a stage sees while it runs: the device, the camera, its seed, its schedule (the
+    runner sets it before `run`: `choose_schedule`), a launcher that follows the schedule.
+    `forced_schedule` is a run-wide forcing of schedule knobs (bench's `--schedule`)."""
     device: Device
     view: View | None = None
     scene: Any = None
@@ -22,11 +25,8 @@ class RunContext:
     progress: bool = False
     events: list = field(default_factory=list)
     transfer_events: list = field(default_factory=list)
-    notes: dict = field(default_factory=dict)
-
-    def note(self, items: dict) -> None:
-        """Record per-device choices (a strategy and why) in this node's report.json entry."""
-        self.notes.update(items)
+    schedule: Schedule = field(default_factory=Schedule)
+    forced_schedule: dict = field(default_factory=dict)
 
     def seed_for(self, params) -> int:
         """The node's own `seed` parameter, else one derived from the run's seed and name."""
@@ -43,7 +43,10 @@ class RunContext:
         return event
 
     def launch_image(self, kernel, width: int, height: int, *args):
-        return self.launch(kernel, global_2d(width, height), LOCAL_2D, *args)
+        """Launch over a width x height image as the schedule says (work-group shape,
+        pixels per work-item, padded grid)."""
+        grid, _ = self.schedule.grid(width, height)
+        return self.launch(kernel, grid, self.schedule.local, *args)
 
     def record_transfer(self, event) -> None:
         if event is not None:

@@ -4,12 +4,24 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
 
 class StageParams(BaseModel):
     """Base of every stage's parameter model: unknown keys are errors; floats may be inf."""
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
+    # schedule knobs given as parameters (`--set ssao.pixels_per_item=1`): not parameters of
+    # the technique, kept beside them for `clao.core.schedule.choose_schedule`
+    _schedule: dict = PrivateAttr(default_factory=dict)
+
+    def forced_schedule(self) -> dict:
+        return dict(self._schedule)
+
+    def with_schedule(self, forced: dict) -> "StageParams":
+        """A copy that also forces these schedule knobs."""
+        out = self.model_copy()
+        out._schedule = {**self._schedule, **forced}
+        return out
 
 
 # Parameter roles: what a parameter *means*, declared once in the stage's model, so that the

@@ -40,6 +40,9 @@ class Stage:
     kernel_package: ClassVar[str | None] = None
     open_plane_tolerance: ClassVar[float] = 0.0
     open_plane_params: ClassVar[dict[str, Any]] = {}
+    # the schedule knobs (`clao.core.schedule.KNOBS`) that apply to this stage's kernels;
+    # each may be forced as a node parameter of the same name
+    schedule_knobs: ClassVar[tuple[str, ...]] = ("local",)
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -92,6 +95,12 @@ class Stage:
         """The optional inputs that these parameters make necessary, each with the
         parameter that needs it: `{port: param}` (`ao.gtao` with `multibounce: true` needs
         `albedo`). Checked when a graph is validated and planned, and before every run."""
+        return {}
+
+    @classmethod
+    def loop_trips(cls, params) -> dict[str, int]:
+        """{loop: trip count} of the kernel loops whose counts the `loops` knob compiles in
+        or passes at run time (`ao.gtao`: slices and steps)."""
         return {}
 
     @classmethod

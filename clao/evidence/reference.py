@@ -44,7 +44,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import GraphError
 
 REFERENCE_SAMPLES = 1024
 REFERENCE_SEED = 0

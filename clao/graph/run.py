@@ -11,6 +11,7 @@ from ..device import Device, event_ms
 from ..errors import GraphError
 from ..core.context import RunContext
 from ..core.image import Image
+from ..core.schedule import choose_schedule
 from ..core.view import View
 from .plan import Plan
 
@@ -35,9 +36,11 @@ def _jsonable(params) -> dict:
 
 
 def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View | None = None,
-             seed: int = 0, progress: bool = False) -> RunResult:
+             seed: int = 0, progress: bool = False, schedule: dict | None = None) -> RunResult:
+    """Run the plan's steps in order on `device`. `schedule` forces schedule knobs for every
+    node that has them (`clao.core.schedule`; a node's own forced knobs win)."""
     ctx = RunContext(device=device, view=view, scene=scene, base_seed=int(seed),
-                     progress=progress)
+                     progress=progress, forced_schedule=dict(schedule or {}))
     values: dict[tuple[str, str], Image] = {}
     stages = []
     t_start = time.perf_counter()
@@ -46,7 +49,6 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
         stage = cls()
         ctx.node = step.node
         ctx.events = []
-        ctx.notes = {}
         if cls.needs_scene and ctx.scene is None:
             raise GraphError(f"node {step.node!r} ({step.stage}) traces the scene's geometry, "
                              "but this run's G-buffer comes from a file (gbuffer.load)",
@@ -54,6 +56,11 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                              fix="render a scene with gbuffer.embree or gbuffer.raycast, or "
                                  "use a screen-space AO stage")
         inputs = {port: values[ref] for port, ref in step.inputs.items()}
+        ctx.schedule = choose_schedule(cls, params[step.node], device,
+                                       {**ctx.forced_schedule,
+                                        **params[step.node].forced_schedule()})
+        shape = next((img.shape for img in inputs.values()), None) or \
+            ((ctx.view.height, ctx.view.width) if ctx.view is not None else None)
         t0 = time.perf_counter()
         if not cls.on_host:
             for img in inputs.values():      # uploads belong to transfers, not the stage
@@ -69,7 +76,8 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
         stages.append({"node": step.node, "stage": step.stage,
                        "device_ms": None if cls.on_host and not ctx.events else kernel_ms,
                        "host_ms": host_ms, "params": _jsonable(params[step.node]),
-                       **({"strategy": dict(ctx.notes)} if ctx.notes else {})})
+                       "schedule": ctx.schedule.report(*(shape[1::-1] if shape
+                                                         else (None, None)))})
         for ref in step.release_after:
             img = values.pop(ref, None)
             if img is not None and img not in values.values():

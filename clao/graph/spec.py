@@ -87,7 +87,7 @@ class GraphSpec:
                                  fix=did_you_mean(node, self.nodes) or
                                  f"nodes: {', '.join(self.nodes)}")
             fields = self.nodes[node].stage_cls.Params.model_fields
-            if param not in fields:
+            if param not in fields and param not in self.nodes[node].stage_cls.schedule_knobs:
                 raise GraphError(f"--set {key}: stage {self.nodes[node].stage} has no "
                                  f"parameter {param!r}", file=self.file,
                                  fix=did_you_mean(param, fields) or
@@ -95,10 +95,13 @@ class GraphSpec:
             per_node[node][param] = value
         out = {}
         for name, spec in self.nodes.items():
+            values, forced = self._split_schedule(name, per_node[name], overrides)
             try:
-                out[name] = validate(spec.stage_cls.Params, per_node[name], file=self.file,
+                out[name] = validate(spec.stage_cls.Params, values, file=self.file,
                                      what=f"params of node {name!r} ({spec.stage})",
                                      error_cls=GraphError)
+                if forced:
+                    out[name] = out[name].with_schedule(forced)
             except GraphError as exc:
                 key = exc.loc[0] if getattr(exc, "loc", ()) else None
                 if f"{name}.{key}" in from_scene and f"{name}.{key}" not in overrides:
@@ -111,6 +114,22 @@ class GraphSpec:
                 raise
             check_needed_inputs(self, name, out[name], spec.inputs, overrides)
         return out
+
+    def _split_schedule(self, node: str, values: dict, overrides) -> tuple[dict, dict]:
+        """(parameters, forced schedule knobs) of a node's values; a knob's bad value is a
+        GraphError at the line (or `--set`) that gave it."""
+        from ..core.schedule import KNOBS, split_schedule
+        stage_cls = self.nodes[node].stage_cls
+        try:
+            return split_schedule(stage_cls, values)
+        except ValueError as exc:
+            knob = next((k for k in values if k in stage_cls.schedule_knobs and
+                         k in str(exc)), None)
+            file, line = self.param_source(node, knob, overrides) if knob else (self.file,
+                                                                                None)
+            raise GraphError(f"node {node!r} ({self.nodes[node].stage}): {exc}", file=file,
+                             line=line, fix=f"{knob}: {KNOBS[knob][1]}" if knob else
+                             "see docs/graph-format.md, schedule knobs") from None
 
     def _scale_for(self, radius: float) -> float:
         """The factor by which a scene's `ao_radius` scales the graph's other world-space

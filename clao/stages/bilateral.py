@@ -13,8 +13,6 @@ import numpy as np
 from pydantic import Field
 
 from .. import constants
-from ..device import LOCAL_2D
-from ..launch import image_grid
 from . import register
 from ..core.context import RunContext
 from ..core.image import Image
@@ -69,11 +67,14 @@ class Bilateral(Stage):
         wbuf = Image.from_host(gaussian_weights(params.radius, params.sigma)).device_buffer(ctx)
         # RADIUS is compile-time (one program per radius): the tap loop unrolls, so PoCL
         # vectorises across work-items.
-        grid, padded = image_grid(width, height)
+        # an exact grid (no bounds test) where the work-group tiles the image: the kernel
+        # then has no masked loads, whose speed varies by an order of magnitude between
+        # x86 cores (PoCL turns loads of one address behind a mask into gathers)
+        grid, padded = ctx.schedule.grid(width, height)
         kern = ctx.device.kernel(KERNEL_FILE, f"bilateral_{params.axis}",
-                                 {"RADIUS": params.radius, "CLAO_PADDED_GRID": padded,
+                                 {"RADIUS": params.radius, "CLAO_PADDED_GRID": int(padded),
                                   **constants.kernel_defines("CLAO_EPS")})
-        ctx.launch(kern, grid, LOCAL_2D, src.device_buffer(ctx), depth.device_buffer(ctx),
+        ctx.launch(kern, grid, ctx.schedule.local, src.device_buffer(ctx), depth.device_buffer(ctx),
                          wbuf, out.buf, np.int32(width), np.int32(height),
                          np.float32(params.depth_threshold))
         return {"out": out}

@@ -13,17 +13,14 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
-from typing import Literal
 
 from pydantic import Field, field_validator
 
 from .. import constants
-from ..device import LOCAL_2D, global_2d
-from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
 from . import register
 from ..core.context import RunContext
 from ..core.image import Image
-from ..core.params import StageParams, param
+from ..core.params import StageParams
 from ..core.ports import Port
 from ..core.stage import Stage
 from ..core.runner import run_stage_class
@@ -92,9 +89,6 @@ class BlinnPhongParams(StageParams):
     ao_ambient_only: bool = Field(False, description="AO darkens the ambient term only")
     background: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3,
                                     max_length=3, description="background linear RGB")
-    pixels_per_item: Literal["auto", 1, 8] = param("auto", description=PIXELS_PER_ITEM_DOC)
-    _exact_pixels_per_item = field_validator("pixels_per_item", mode="before")(
-        exact_pixels_per_item)
 
     @field_validator("background")
     @classmethod
@@ -117,6 +111,8 @@ class BlinnPhong(Stage):
     }
     outputs = {"color": Port("vec3", doc="linear RGB, unclamped")}
     Params = BlinnPhongParams
+    # blinn_phong.cl is written in float8 lanes: BP_PIXELS_PER_ITEM pixels a work-item
+    schedule_knobs = ("local", "pixels_per_item")
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BlinnPhongParams):
         mask = inputs["mask"]
@@ -128,16 +124,13 @@ class BlinnPhong(Stage):
         out = ctx.alloc((height, width, 3))
         # N_LIGHTS is compile-time (one program per light count): the light loop unrolls.
         # One work-item shades BP_PIXELS_PER_ITEM pixels of a row (kernels/blinn_phong.cl),
-        # 8 or 1 by the device's properties (clao/lanes.py).
-        choice = choose_pixels_per_item(ctx.device, params.pixels_per_item)
-        ctx.note(choice.report())
-        grid = global_2d(-(-width // choice.pixels_per_item), height)
+        # 8 or 1 by the schedule (clao/core/schedule.py).
         kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong",
                                  {"N_LIGHTS": len(table),
                                   **constants.kernel_defines("CLAO_EPS"),
-                                  "BP_PIXELS_PER_ITEM": choice.pixels_per_item})
+                                  "BP_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
         bg = [np.float32(c) for c in params.background]
-        ctx.launch(kern, grid, LOCAL_2D,
+        ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          inputs["albedo"].device_buffer(ctx),

@@ -174,6 +174,7 @@ class EmbreeGBuffer(Stage):
     outputs = GBUFFER_PORTS
     needs_scene = True
     on_host = True
+    schedule_knobs = ()                # runs on the host: no kernel to schedule
 
     class Params(StageParams):
         pass

@@ -224,6 +224,7 @@ class LoadGBuffer(Stage):
     inputs = {}
     outputs = GBUFFER_PORTS
     on_host = True
+    schedule_knobs = ()                # runs on the host: no kernel to schedule
     host_bytes_per_pixel = 256     # float64 working copies of every array while loading
 
     class Params(StageParams):

@@ -2,19 +2,15 @@
 `gbuffer.embree` (positions, normals, mask), so a whole pipeline can stay on the GPU."""
 from __future__ import annotations
 
-from typing import Literal
 
 import numpy as np
-from pydantic import Field
 
 from ..accel.upload import bvh_buffers, launch_traced, view_to_world_rows
 from . import register
 from ..core.context import RunContext
-from ..core.image import Image
 from ..core.params import StageParams
 from ..core.stage import Stage
 from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
-from .rtao import BVH_LAYOUT_DOC
 
 
 def _f4(a: np.ndarray) -> np.ndarray:
@@ -30,16 +26,16 @@ class RaycastGBuffer(Stage):
     inputs = {}
     outputs = GBUFFER_PORTS
     needs_scene = True
+    schedule_knobs = ("local", "bvh")     # the BVH width: bvh.h or bvh4.h
 
     class Params(StageParams):
-        bvh: Literal["auto", "binary", "wide"] = Field("auto", description=BVH_LAYOUT_DOC)
+        """No parameters of its own (its BVH width is a schedule knob)."""
 
     def run(self, ctx: RunContext, inputs, params):
         scene = ctx.scene
         view = ctx.require_view()
         w, h = view.width, view.height
-        choice, _, bvh_bufs = bvh_buffers(ctx, params.bvh)
-        ctx.note(choice.report())
+        choice, _, bvh_bufs = bvh_buffers(ctx)
         vm = scene.camera.view_matrix
         key = ("raycast_shading", ctx.device.cl_device.int_ptr, vm.tobytes())
 

@@ -18,7 +18,6 @@ from ..accel.upload import (bvh_buffers, face_normal_buffer, launch_traced,
                             view_to_world_rows)
 from . import register
 from ..core.context import RunContext
-from ..core.image import Image
 from ..core.params import ROLE_AO_RADIUS, ROLE_SEED, StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
@@ -45,14 +44,6 @@ class RTAOParams(StageParams):
                                 "from the run's")
 
 
-BVH_LAYOUT_DOC = ("BVH layout: auto (per device, from its SIMD width; recorded in "
-                  "report.json), binary or wide (4-wide); the result is the same")
-
-
-class RTAOOpenCLParams(RTAOParams):
-    bvh: Literal["auto", "binary", "wide"] = Field("auto", description=BVH_LAYOUT_DOC)
-
-
 def batch_size(params: RTAOParams, pixels: int) -> int:
     if params.batch:
         return min(params.batch, params.samples)
@@ -69,16 +60,16 @@ class RTAO(Stage):
     outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background"),
                "stderr": Port("scalar", doc="standard error of ao per pixel; 0 at background",
                               encoding="range")}
-    Params = RTAOOpenCLParams
+    Params = RTAOParams
     needs_scene = True
+    schedule_knobs = ("local", "bvh")     # the BVH width: bvh.h or bvh4.h
     scratch_bytes_per_pixel = 36      # origin and world normal (float4 each), visible count
 
-    def run(self, ctx: RunContext, inputs, params: RTAOOpenCLParams):
+    def run(self, ctx: RunContext, inputs, params: RTAOParams):
         view = ctx.require_view()
         w, h = view.width, view.height
-        choice, _, bvh_bufs = bvh_buffers(ctx, params.bvh)
+        choice, _, bvh_bufs = bvh_buffers(ctx)
         face_n = face_normal_buffer(ctx)
-        ctx.note(choice.report())
         defines = {"COSINE": 1 if params.weighting == "cosine" else 0,
                    "ORIGIN_OFFSET": float(ORIGIN_OFFSET), **choice.defines}
         org_k = ctx.device.kernel("rtao.cl", "rtao_origins", defines)

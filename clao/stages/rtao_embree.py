@@ -202,6 +202,7 @@ class RTAOEmbree(Stage):
     Params = RTAOParams
     needs_scene = True
     on_host = True
+    schedule_knobs = ()                # runs on the host: no kernel to schedule
 
     def run(self, ctx: RunContext, inputs, params: RTAOParams):
         ao, err = rtao_embree(ctx.scene, inputs["position"].host_array(ctx),

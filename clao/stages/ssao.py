@@ -10,11 +10,8 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from pydantic import field_validator
 
 from .. import constants
-from ..device import LOCAL_2D, global_2d
-from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
 from . import register
 from ..core.context import RunContext
 from ..core.image import Image
@@ -58,13 +55,6 @@ def make_noise(size: int, rng: np.random.Generator) -> np.ndarray:
     return noise.astype(np.float32)
 
 
-def launch_grid(width: int, height: int,
-                pixels_per_item: int = constants.SIMD_PIXELS_PER_ITEM) -> tuple[int, int]:
-    """`ssao.cl`'s global size: one work-item per `pixels_per_item` pixels of a row
-    (SSAO_PIXELS_PER_ITEM), padded up to the work-group LOCAL_2D."""
-    return global_2d(-(-int(width) // int(pixels_per_item)), height)
-
-
 def sample_arrays(samples: int, noise_size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(kernel (N, 3), noise (S, S, 3)), float32: exactly what a node with this seed uses.
 
@@ -92,9 +82,6 @@ class SSAOParams(StageParams):
         "depth along the sample's ray (no self-occlusion at grazing angles)")
     seed: int | None = param(None, role=ROLE_SEED, ge=0,
                              description="own seed; default derives from the run's")
-    pixels_per_item: Literal["auto", 1, 8] = param("auto", description=PIXELS_PER_ITEM_DOC)
-    _exact_pixels_per_item = field_validator("pixels_per_item", mode="before")(
-        exact_pixels_per_item)
 
 
 @register
@@ -108,6 +95,8 @@ class SSAO(Stage):
     }
     outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background")}
     Params = SSAOParams
+    # ssao.cl is written in float8 lanes: SSAO_PIXELS_PER_ITEM pixels of a row a work-item
+    schedule_knobs = ("local", "pixels_per_item")
     # exactly 1 on an open plane (the default tolerance 0), at grazing incidence only with
     # the tangent-plane depth test; the seed's nearest-pixel test is a documented limit
     open_plane_params = {"depth_test": "plane"}
@@ -121,15 +110,13 @@ class SSAO(Stage):
         kbuf = Image.from_host(kernel_pts).device_buffer(ctx)
         nbuf = Image.from_host(noise).device_buffer(ctx)
         out = ctx.alloc((height, width))
-        choice = choose_pixels_per_item(ctx.device, params.pixels_per_item)
-        ctx.note(choice.report())
         kern = ctx.device.kernel(KERNEL_FILE, "ssao",
                                  {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size,
                                   "DEPTH_TEST_PLANE": int(params.depth_test == "plane"),
                                   **constants.kernel_defines(),
-                                  "SSAO_PIXELS_PER_ITEM": choice.pixels_per_item})
+                                  "SSAO_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
         _, _, at, t = view.kernel_args()
-        ctx.launch(kern, launch_grid(width, height, choice.pixels_per_item), LOCAL_2D,
+        ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          depth.device_buffer(ctx), kbuf, nbuf, out.buf,
