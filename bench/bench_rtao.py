@@ -39,7 +39,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import clao  # noqa: E402
 from clao.accel import LAYOUTS  # noqa: E402
-from clao.accel.upload import auto_layout  # noqa: E402
+from clao.core.schedule import choose_schedule  # noqa: E402
+from clao.stages.rtao import RTAO, RTAOParams  # noqa: E402
 from clao.device import all_devices, get_device  # noqa: E402
 from clao.graph.spec import graph_from_text  # noqa: E402
 from clao.scene import load_scene  # noqa: E402
@@ -48,6 +49,11 @@ from scenes import SCENES, scene_file  # noqa: E402
 CHUNK = 1 << 16
 SEED = 1          # the AO node's own seed, so the bare query's rays are the same
 
+
+
+def auto_bvh(device) -> str:
+    """The BVH width the schedule picks for ao.rtao on `device` (clao/core/schedule.py)."""
+    return choose_schedule(RTAO, RTAOParams(), device).bvh
 
 def ao_graph(stage: str, samples: int, max_distance, layout: str | None = None):
     extra = f", bvh: {layout}" if layout else ""
@@ -176,7 +182,7 @@ def machine_lines(devices):
         lines.append(f"OpenCL: {i['name']} [{i['type']}] | {cd.platform.version.strip()} | "
                      f"driver {i['driver']} | {i['compute_units']} compute units | native "
                      f"float vector width {cd.native_vector_width_float} -> auto BVH "
-                     f"{auto_layout(cd).layout}")
+                     f"{auto_bvh(d)}")
     return lines
 
 
@@ -228,7 +234,7 @@ def main():
         occ = bare()
         print(f"  {len(org) / 1e6:.2f} M AO rays, {occ:.3f} of them occluded (bare query)")
         for dev in devices:
-            auto = auto_layout(dev.cl_device).layout
+            auto = auto_bvh(dev)
             for lay in layouts:
                 bare_s, d_ms, ratio, res = side_by_side(
                     bare, scene, ao_graph("ao.rtao", a.samples, R, lay), dev, a.runs)

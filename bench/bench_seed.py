@@ -13,7 +13,8 @@ compiles each kernel at its first launch); the naive kernels are timed the same 
 same G-buffer. numpy is timed on that G-buffer too (median of --ref-runs). Uploads are
 reported apart (transfer ms).
 
-SSAO and Blinn-Phong pick their pixels per work-item per device (1 or 8, clao/lanes.py);
+SSAO and Blinn-Phong pick their pixels per work-item per device (1 or 8, the schedule:
+clao/core/schedule.py);
 the choice and its reason are printed per stage. `--pixels-per-item auto,1,8` times several
 strategies side by side in one run (renders interleaved, run by run), e.g. on a GPU:
 
@@ -46,7 +47,8 @@ sys.path.insert(0, str(HERE))
 from scenes import SCENES, scene_file  # noqa: E402
 
 import clao  # noqa: E402
-from clao.device import LOCAL_2D, all_devices, get_device, global_2d  # noqa: E402
+from clao.core.schedule import LOCAL_2D, global_2d  # noqa: E402
+from clao.device import all_devices, get_device  # noqa: E402
 from clao.reference.bilateral import bilateral_reference  # noqa: E402
 from clao.reference.blinn_phong import blinn_phong_reference  # noqa: E402
 from clao.reference.ssao import ssao_reference  # noqa: E402
@@ -175,7 +177,8 @@ def time_device(scene, dev, runs, strategies=("auto",)):
                     per[st][s["node"]].append(s["device_ms"])
                 elif s["node"] == "gbuffer":
                     gbuffer[st].append(s["host_ms"])
-            notes[st] = {s["node"]: s["strategy"] for s in rep["stages"] if s.get("strategy")}
+            notes[st] = {s["node"]: s["schedule"] for s in rep["stages"]
+                         if "pixels_per_item" in s.get("schedule", {})}
             transfer[st].append(rep["transfer_ms"])
     return {st: ({n: statistics.median(v) for n, v in per[st].items()},
                  statistics.median(transfer[st]), statistics.median(gbuffer[st]), notes[st])
@@ -183,7 +186,7 @@ def time_device(scene, dev, runs, strategies=("auto",)):
 
 
 def describe_strategy(notes: dict) -> str:
-    return "; ".join(f"{node} {n['pixels_per_item']} px/item ({n['pixels_per_item_reason']})"
+    return "; ".join(f"{node} {n['pixels_per_item']} px/item ({n['why']['pixels_per_item']})"
                      for node, n in notes.items() if "pixels_per_item" in n)
 
 
@@ -334,9 +337,9 @@ def main():
                   f"pixels within 1e-4, max |diff| {diff.max():.4f}")
         record["devices"].append({**facts, "kernel_ms": per, "naive_ms": naive,
                                   "transfer_ms": transfer, "gbuffer_host_ms": gb_ms,
-                                  "strategy": notes,
+                                  "schedule": notes,
                                   "pixels_per_item": {st: {"kernel_ms": timed[st][0],
-                                                           "strategy": timed[st][3]}
+                                                           "schedule": timed[st][3]}
                                                       for st in strategies}})
     if a.json:
         a.json.write_text(json.dumps(record, indent=2))

@@ -62,10 +62,14 @@ def rays_per_pixel(stage_cls, params) -> float | None:
 
 
 def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out",
-              overrides=None, echo=print, plot: bool = True) -> list[dict]:
+              overrides=None, echo=print, plot: bool = True,
+              schedule: dict | None = None) -> list[dict]:
     """Time every device × scene × size × graph; write bench.json (+ scaling.png); return
-    the rows."""
+    the rows. `schedule` forces schedule knobs on every node that has them (each row says
+    the schedule it ran with)."""
+    from .rendering import check_schedule
     check_runs(runs)
+    schedule = check_schedule(schedule)
     overrides = dict(overrides or {})
     graph_specs = [load_graph(g) for g in graphs]
     for g in graph_specs:         # --set applies to the graphs that have its node
@@ -82,7 +86,8 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
     failed = []
     for dev in devs:
         try:
-            rows.extend(_bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs))
+            rows.extend(_bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs,
+                                      schedule))
         except EnvironmentProblem as exc:   # its driver rejects a kernel: time the others
             if len(devs) == 1:
                 raise
@@ -95,7 +100,8 @@ def run_bench(scenes, graphs, devices="all", sizes=(None,), runs=5, out_dir="out
     return rows
 
 
-def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> list[dict]:
+def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs,
+                  schedule=None) -> list[dict]:
     """The rows of one device: every scene × size × graph."""
     from .evidence.intervals import is_wide, median_interval, seed_of
     from .evidence.provenance import row_provenance
@@ -110,11 +116,13 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> li
             for graph in graph_specs:
                 mine = {k: v for k, v in overrides.items() if k.split(".")[0] in graph.nodes}
                 params = graph.validated_params(mine, scene=scene)
-                first = render(scene, graph, device=dev, overrides=mine)   # warm-up
+                first = render(scene, graph, device=dev, overrides=mine,   # warm-up
+                               schedule=schedule)
                 samples: dict[str, list] = {}
                 stages: dict[str, tuple] = {}
                 for _ in range(runs):
-                    rep = render(scene, graph, device=dev, overrides=mine).report
+                    rep = render(scene, graph, device=dev, overrides=mine,
+                                 schedule=schedule).report
                     for s in rep["stages"]:
                         ms = s["device_ms"] if s["device_ms"] is not None else s["host_ms"]
                         samples.setdefault(s["node"], []).append(ms)
@@ -150,6 +158,8 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> li
                         "rays_per_s": rays / secs if rays is not None and secs > 0
                         else None,
                         "params": {k: v for k, v in rep_params(first.report, node).items()},
+                        "schedule": next((s.get("schedule", {}) for s in first.report["stages"]
+                                          if s["node"] == node), {}),
                         **row_provenance()})
     return rows
 

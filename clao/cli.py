@@ -275,8 +275,21 @@ def cmd_bench(args) -> int:
     check_out_dir(args.out)
     run_bench(scenes=args.scenes or ["demo"], graphs=args.graph or ["ssao"],
               devices=args.devices, sizes=args.size or [None], runs=args.runs, out_dir=args.out,
-              overrides=_overrides(args.set))
+              overrides=_overrides(args.set), schedule=_schedule(args.schedule))
     return 0
+
+
+def _schedule(pairs: list[str]) -> dict:
+    from .yamlio import parse_value
+    out = {}
+    for item in pairs or []:
+        if "=" not in item:
+            raise UserError(f"--schedule {item!r}: expected KNOB=VALUE",
+                            fix="for example --schedule local=8x8 or --schedule loops=runtime")
+        key, value = item.split("=", 1)
+        value = value.strip()
+        out[key.strip()] = value if "x" in value.lower() else parse_value(value)
+    return out
 
 
 def sweep_spec_from_args(args):
@@ -430,6 +443,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="timed runs after one warm-up; median, min and max kept (default 5)")
     b.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override a parameter in the graphs that have the node (repeatable)")
+    b.add_argument("--schedule", action="append", default=[], metavar="KNOB=VALUE",
+                   help="force a schedule knob on every node that has it, e.g. local=8x8, "
+                   "loops=runtime, pixels_per_item=1, bvh=binary (repeatable)")
     b.add_argument("--out", default="out", metavar="DIR",
                    help="folder for bench.json and scaling.png (default ./out)")
     b.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,

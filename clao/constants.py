@@ -8,14 +8,14 @@ from __future__ import annotations
 
 CLAO_EPS = 1e-20        # |v|^2 at or below this: a vector too short to normalise
 SSAO_GS_EPS = 1e-6      # ssao: Gram-Schmidt while |r - n(r.n)|^2 > SSAO_GS_EPS |r|^2
-# ssao / blinn_phong: pixels of one row per work-item, chosen per device (clao/lanes.py)
-# and passed as -DSSAO_PIXELS_PER_ITEM / -DBP_PIXELS_PER_ITEM; the kernels #error otherwise
-SIMD_PIXELS_PER_ITEM = 8            # float8 lanes: CPUs
-PIXELS_PER_ITEM_CHOICES = (1, SIMD_PIXELS_PER_ITEM)
-# the CPU strategy's width under the kernels' own names (the kernels' fallback value)
-SSAO_PIXELS_PER_ITEM = BP_PIXELS_PER_ITEM = SIMD_PIXELS_PER_ITEM
+# the slice methods' first tap, pixels from the pixel's centre: past the pixel itself, whose
+# own depth sample would otherwise occlude it
+GTAO_MIN_PX = 1.3       # XeGTAO's value (its squared distribution starts there)
+VBAO_MIN_PX = 1.3       # GTAO's taps, so GTAO's first tap
+HBAO_MIN_PX = 1.0       # Bavoil and Sainz: uniform steps from one pixel out
 
-SHARED = {"CLAO_EPS": CLAO_EPS, "SSAO_GS_EPS": SSAO_GS_EPS}
+SHARED = {"CLAO_EPS": CLAO_EPS, "SSAO_GS_EPS": SSAO_GS_EPS, "GTAO_MIN_PX": GTAO_MIN_PX,
+          "VBAO_MIN_PX": VBAO_MIN_PX, "HBAO_MIN_PX": HBAO_MIN_PX}
 
 
 def kernel_defines(*names: str) -> dict[str, float | int]:

@@ -74,6 +74,16 @@ def check_seed(seed, what: str = "seed", *, file: str | None = None, line: int |
     return int(seed)
 
 
+def check_schedule(schedule: dict | None) -> dict:
+    """Run-wide forced schedule knobs, checked (a `UserError` naming the knob)."""
+    from .core.schedule import KNOBS, parse_forced
+    try:
+        return parse_forced(dict(schedule or {}))
+    except ValueError as exc:
+        raise UserError(f"--schedule: {exc}", fix="; ".join(
+            f"{k}: {doc}" for k, (_, doc) in KNOBS.items())) from None
+
+
 def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao",
                 *, size=None, overrides: dict[str, Any] | None = None,
                 outputs: list[str] | None = None, camera: int = 0) -> PreparedRun:
@@ -115,22 +125,25 @@ def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpe
 def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao", *,
            device=None, size=None, overrides: dict[str, Any] | None = None,
            outputs: list[str] | None = None, seed: int = 0, out_dir: str | Path | None = None,
-           progress: bool = False, camera: int = 0) -> Result:
+           progress: bool = False, camera: int = 0, schedule: dict | None = None) -> Result:
     """Render `scene` through `graph` seen through camera `camera` of the scene's
     `cameras:` list (default 0); return the requested outputs (float32 arrays, as in
     NAME.npy), the report (as report.json) and the `View` the outputs were made with.
-    With `out_dir`, also write the files. `progress` shows bars for long work on stderr."""
+    With `out_dir`, also write the files. `progress` shows bars for long work on stderr.
+    `schedule` forces schedule knobs on every node that has them (`clao.core.schedule`)."""
     check_seed(seed)                # before any file is read or device chosen
     with clao_progress.enabled_for(progress):
         prepared = prepare_run(scene, graph, size=size, overrides=overrides, outputs=outputs,
                                camera=camera)
-        return render_prepared(prepared, device=device, seed=seed, out_dir=out_dir)
+        return render_prepared(prepared, device=device, seed=seed, out_dir=out_dir,
+                               schedule=schedule)
 
 
 def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
-                    out_dir: str | Path | None = None) -> Result:
+                    out_dir: str | Path | None = None, schedule: dict | None = None) -> Result:
     """Run a `prepare_run` result on a device (the second half of `render`)."""
     seed = check_seed(seed)
+    schedule = check_schedule(schedule)
     scene_obj, graph_spec, plan = prepared.scene, prepared.graph, prepared.plan
     dev = get_device(device)
     view = scene_obj.view
@@ -142,7 +155,7 @@ def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
                               scene_obj.triangle_count)
     dev.check_run_memory(need, f"graph {graph_spec.name} at {prepared.width}x{prepared.height}")
     result = run_plan(plan, dev, prepared.params, scene=scene_obj, view=view, seed=seed,
-                      progress=clao_progress.enabled())
+                      progress=clao_progress.enabled(), schedule=schedule)
     out_view = result.view or view
     report = {
         "device": {k: dev.info()[k] for k in ("platform", "name", "type", "driver")},

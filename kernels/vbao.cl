@@ -17,124 +17,36 @@
  * reach the half-circle's edge and VBAO becomes GTAO with a hard cut (to 1/64 of A an
  * edge). Background pixels get exactly 1.
  *
- * Compile-time defines: SLICES, STEPS (>= 1). No OpenCL builtin on x86 CPU compilers
- * (acos, sqrt from horizon.h / projection.h; popcount by bit tricks); compile-time trip
- * counts. Work-group: any 2-D shape (LOCAL_2D), bounds-checked. No local memory.
+ * The estimator is vbao_estimator.h; the pixel set-up, the slice loop and the loop counts
+ * (SLICES, STEPS, or runtime) are slice_kernel.h's. No OpenCL builtin on x86 CPU compilers
+ * (acos, sqrt from horizon.h / projection.h; popcount by bit tricks). Work-group: any 2-D
+ * shape, bounds-checked. No local memory.
  *
- * Buffers (row-major, row 0 = top): position, normal float[H*W*3]; depth float[H*W];
- *   dirs float[64*64*2] (slice 0 of noise.h's table), jitter float[64*64]; ao float[H*W] out.
- * Scalars: width, height, at, t, radius (world units), rot_c, rot_s = cos, sin of pi/SLICES
- *   (the step between slices), inv_thickness = 1/thickness
- * (0 for an infinite thickness).
+ * Buffers and scalars: slice_kernel.h's SLICE_KERNEL_PARAMS (rot_c, rot_s of pi/SLICES),
+ * then inv_thickness = 1/thickness (0 for an infinite thickness).
  */
 #include "common.h"
 #include "projection.h"
-#include "noise.h"
-#include "horizon.h"
+#include "slice_kernel.h"
+#include "vbao_estimator.h"
 
-#ifndef SLICES
-#define SLICES 3
-#endif
-#ifndef STEPS
-#define STEPS 3
-#endif
-#define VBAO_MIN_PX 1.3f
-#define VBAO_SECTORS 32
-
-/* Helpers are statement macros (projection.h says why). */
-#define VB_POPCOUNT(out, v) {                                                              \
-    uint pc_x = (v);                                                                       \
-    pc_x = pc_x - ((pc_x >> 1) & 0x55555555u);                                             \
-    pc_x = (pc_x & 0x33333333u) + ((pc_x >> 2) & 0x33333333u);                             \
-    pc_x = (pc_x + (pc_x >> 4)) & 0x0F0F0F0Fu;                                             \
-    out = (pc_x * 0x01010101u) >> 24; }
-
-/* out = round(32 u) of the slice angle with cosine c on `side`, in [0, 32]; the angle is
- * first clamped to the normal's half-circle (cos theta >= -side sin g), beyond which u
- * would fall again. */
-#define VB_SECTOR(out, c, side, cosg, sing, f_lo, inv_a) {                                 \
-    const float vs_c0 = (c) > 1.0f ? 1.0f : (c);                                           \
-    const float vs_edge = -(side) * (sing);                                                \
-    const float vs_cc = vs_c0 > vs_edge ? vs_c0 : vs_edge;                                 \
-    float vs_h;                                                                            \
-    CLAO_ACOS(vs_h, vs_cc)                                                                 \
-    vs_h *= (side);                                                                        \
-    const float vs_s = (side) * CLAO_SQRT(CLAO_MAX(1.0f - vs_cc * vs_cc, 0.0f));           \
-    const float vs_u = ((f_lo) + (side) * SLICE_ARC(vs_h, vs_cc, vs_s, cosg, sing))        \
-                       * (inv_a);                                                          \
-    out = (int)((float)VBAO_SECTORS * CLAO_CLAMP01(vs_u) + 0.5f); }
-
-__kernel void vbao(__global const float* restrict position,
-                   __global const float* restrict normal,
-                   __global const float* restrict depth,
-                   __global const float* restrict dirs,
-                   __global const float* restrict jitter,
-                   __global float* restrict ao,
-                   int width, int height, float at, float t, float radius,
-                   float rot_c, float rot_s,
-                   float inv_thickness)
+__kernel void vbao(SLICE_KERNEL_PARAMS, float inv_thickness)
 {
     const int j = get_global_id(0);
     const int i = get_global_id(1);
     if (j >= width || i >= height) return;
-    SLICE_PIXEL_SETUP(position, normal, depth, jitter, width, height, t, radius)
+    SlicePixel pix;
+    slice_pixel_setup(&pix, position, normal, depth, jitter, i, j, width, height, at, t,
+                      radius);
 
     float vis = 0.0f;
-    /* slice 0's direction from the noise table, the others by rotating it (rot_c, rot_s):
-     * per-slice table loads let the SLP vectoriser pack slices together, which stops the
-     * work-group vectoriser */
-    float cp = dirs[2 * ni], sp = dirs[2 * ni + 1];
-#if SLICES <= 16
-#pragma unroll
-#endif
-    for (int s = 0; s < SLICES; ++s) {
-        SLICE_FRAME(s, vis)
-        float g;
-        CLAO_ACOS(g, cosg)
-        g = sing < 0.0f ? -g : g;
-        const float area = cosg + g * sing;             /* A = F(g - pi/2) + F(g + pi/2) */
-        /* F(g - pi/2): cos = sin g, sin = -cos g */
-        const float f_lo = SLICE_ARC(g - CLAO_HALF_PI, sing, -cosg, cosg, sing);
-        const float inv_a = area > 1e-12f ? 1.0f / area : 0.0f;
-        uint mask = 0u;
-#pragma unroll
-        for (int side_i = 0; side_i < 2; ++side_i) {
-            const float side = side_i ? -1.0f : 1.0f;
-#pragma unroll
-            for (int k = 0; k < STEPS; ++k) {
-                const float off = CLAO_SEQ(TAP_OFFSET_PX(k, STEPS, jit, extent, 2, VBAO_MIN_PX),
-                                           (float)(mask & 1u) + vis);
-                float dx, dy, dz, d2;
-                int ok;
-                HORIZON_TAP(ok, dx, dy, dz, d2, normal, depth, width, height, at, t,
-                            x0, y0, side * ux, side * uy, off, px, py, pz)
-                const float inv = CLAO_RSQRT(ok ? d2 : 1.0f);
-                const float cf = (dx * vx + dy * vy + dz * vz) * inv;
-                /* back point D + thickness Q/|Q| (Q = P + D), scaled by 1/thickness so
-                 * that thickness = inf is the view ray's direction */
-                const float qx = px + dx, qy = py + dy, qz = pz + dz;
-                const float q2 = qx * qx + qy * qy + qz * qz;
-                const float iq = CLAO_RSQRT(q2 > 1e-30f ? q2 : 1.0f);
-                const float bx = CLAO_SEQ(dx * inv_thickness + qx * iq, cf);
-                const float by = dy * inv_thickness + qy * iq;
-                const float bz = dz * inv_thickness + qz * iq;
-                const float b2 = bx * bx + by * by + bz * bz;
-                const float cb = (bx * vx + by * vy + bz * vz)
-                                 * CLAO_RSQRT(b2 > 1e-30f ? b2 : 1.0f);
-                int sf, sb;
-                VB_SECTOR(sf, cf, side, cosg, sing, f_lo, inv_a)
-                VB_SECTOR(sb, CLAO_SEQ(cb, (float)sf), side, cosg, sing, f_lo, inv_a)
-                const int lo = sf < sb ? sf : sb, hi = sf < sb ? sb : sf;
-                const int count = hi - lo;
-                const uint bits = count >= VBAO_SECTORS ? 0xFFFFFFFFu
-                                : (count <= 0 ? 0u : ((1u << count) - 1u) << lo);
-                mask |= (ok & (d2 <= radius2)) ? bits : 0u;
-            }
-        }
-        uint occupied;
-        VB_POPCOUNT(occupied, mask)
-        vis += npl * area * (1.0f - (float)occupied * (1.0f / VBAO_SECTORS));
+    float cp = dirs[2 * pix.ni], sp = dirs[2 * pix.ni + 1];
+    SLICE_UNROLL
+    for (int s = 0; s < SLICE_COUNT; ++s) {
+        SliceFrame fr;
+        slice_frame(&fr, &cp, &sp, s, vis, rot_c, rot_s, &pix);
+        vis += vbao_slice_visibility(normal, depth, &pix, &fr, STEP_COUNT, inv_thickness, vis);
     }
-    const float a = vis / (float)SLICES;
-    ao[idx] = fg ? CLAO_CLAMP01(a) : 1.0f;
+    const float a = vis / (float)SLICE_COUNT;
+    ao[pix.idx] = pix.fg ? CLAO_CLAMP01(a) : 1.0f;
 }

@@ -15,7 +15,7 @@ from conftest import synthetic_gbuffer
 from seeds import get_seed, seed_note
 from pydantic import ValidationError
 
-from clao.constants import PIXELS_PER_ITEM_CHOICES
+from clao.core.schedule import PIXELS_PER_ITEM_CHOICES
 from clao.reference.blinn_phong import blinn_phong_reference
 from clao.stages import Image, RunContext, get_stage
 from clao.stages.blinn_phong import (
@@ -140,7 +140,8 @@ class TestBlinnPhongReference:
         ctx = RunContext(device=device, scene=scene, node="shade")
         imgs = {k: Image.from_host(gb[k]) for k in ("position", "normal", "albedo", "mask",
                                                     "ao")}
-        out = BlinnPhong().run(ctx, imgs, BlinnPhongParams(pixels_per_item=ppi))["color"]
+        out = BlinnPhong().run(ctx, imgs, BlinnPhongParams().with_schedule(
+            {"pixels_per_item": ppi}))["color"]
         out = out.host_array(ctx)
         assert_rel(out, reference(gb, pack_lights(LIGHTS, vm)))
 

@@ -19,7 +19,8 @@ def _fallbacks(text: str) -> dict[str, float]:
     return {name: float(value) for name, value in pat.findall(text)}
 
 
-@pytest.mark.parametrize("file", ["common.h", "ssao.cl"])
+@pytest.mark.parametrize("file", ["common.h", "ssao.cl", "gtao_estimator.h", "hbao_estimator.h",
+                                  "vbao_estimator.h"])
 def test_kernel_fallbacks_equal_constants(file):
     found = _fallbacks((kernels_dir() / file).read_text())
     shared = {k: v for k, v in found.items() if k in constants.SHARED}
@@ -55,11 +56,12 @@ def test_kernel_defines_subset():
 @pytest.mark.parametrize("file,define", [("ssao.cl", "SSAO_PIXELS_PER_ITEM"),
                                          ("blinn_phong.cl", "BP_PIXELS_PER_ITEM")])
 def test_pixels_per_item_choices_build_and_others_fail(device, file, define):
-    """The kernels build for exactly the choices of constants.PIXELS_PER_ITEM_CHOICES (the
-    per-device strategy, clao/lanes.py) and #error on any other value."""
+    """The kernels build for exactly the choices of the schedule's PIXELS_PER_ITEM_CHOICES
+    (clao/core/schedule.py) and #error on any other value."""
+    from clao.core.schedule import PIXELS_PER_ITEM_CHOICES
     from clao.errors import KernelBuildError
     name = file.removesuffix(".cl")
-    for n in constants.PIXELS_PER_ITEM_CHOICES:
+    for n in PIXELS_PER_ITEM_CHOICES:
         device.kernel(file, name, {define: n, **constants.kernel_defines()})
     with pytest.raises(KernelBuildError):
         device.kernel(file, name, {define: 4, **constants.kernel_defines()})
@@ -67,6 +69,7 @@ def test_pixels_per_item_choices_build_and_others_fail(device, file, define):
 
 @pytest.mark.parametrize("file,define", [("ssao.cl", "SSAO_PIXELS_PER_ITEM"),
                                          ("blinn_phong.cl", "BP_PIXELS_PER_ITEM")])
-def test_pixels_per_item_fallback_is_the_cpu_strategy(file, define):
+def test_pixels_per_item_fallback_is_the_cpu_schedule(file, define):
+    from clao.core.schedule import SIMD_PIXELS_PER_ITEM
     found = _fallbacks((kernels_dir() / file).read_text())
-    assert found[define] == constants.SIMD_PIXELS_PER_ITEM == getattr(constants, define)
+    assert found[define] == SIMD_PIXELS_PER_ITEM

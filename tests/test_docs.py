@@ -292,7 +292,7 @@ def test_errors_point_at_pages_that_exist(tmp_path, capsys):
 
 # ---- docs/outputs.md against real runs -----------------------------------------------------------
 OPTIONAL_REPORT_KEYS = {"extra_files"}          # only for a bare mesh
-OPTIONAL_STAGE_KEYS = {"strategy"}              # only where a stage picks a per-device form
+OPTIONAL_STAGE_KEYS: set[str] = set()
 
 
 def test_report_json_keys_are_those_a_render_writes(tmp_path):

@@ -34,7 +34,7 @@ def run(device, gb, view, **params):
 
 
 def reference(gb, view, seed, radius=0.5, angle_bias=0.1, falloff=True, **kw):
-    ndir, steps = HBAOParams(**kw).directions_steps()
+    ndir, steps = HBAOParams(**kw).slice_steps()
     dirs, jitter = noise_tables(ndir, seed)
     return hbao_reference(gb["position"], gb["normal"], gb["depth"], view, dirs, jitter,
                           radius, steps=steps, angle_bias=angle_bias, falloff=falloff)
@@ -52,7 +52,7 @@ class TestHBAOParams:
         assert set(cls.inputs) == {"position", "normal", "depth"} and set(cls.outputs) == {"ao"}
         assert [taps_per_pixel(*PRESETS[q]) for q in ("low", "medium", "high", "ultra")] \
             == [8, 16, 32, 64]
-        assert HBAOParams(quality="high", steps=7).directions_steps() == (8, 7)
+        assert HBAOParams(quality="high", steps=7).slice_steps() == (8, 7)
 
     def test_roles(self):
         assert param_roles(HBAOParams) == {"radius": "ao_radius", "seed": "seed"}
@@ -82,7 +82,7 @@ class TestHBAOReference:
         gb, view = random_gbuffer(seed=seed)
         ao = run(device, gb, view, seed=11, **kw)
         assert_close(ao, reference(gb, view, 11, **kw),
-                     HBAOParams(**kw).directions_steps()[0], note=seed_note(seed))
+                     HBAOParams(**kw).slice_steps()[0], note=seed_note(seed))
         assert (ao[gb["mask"] == 0] == 1.0).all()
 
 

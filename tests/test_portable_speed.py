@@ -2,11 +2,11 @@
 results unchanged, and the benchmark's yardsticks compute the same thing as the kernels
 they measure.
 
-- The bilateral kernel compiles in two launch forms (`clao.launch.image_grid`): the exact
+- The bilateral kernel compiles in two launch forms (the schedule's `padded`): the exact
   image without a bounds test, and a padded grid with one. Both are forced here on every
   device and must agree bit for bit. SSAO and Blinn-Phong shade 1 or 8 pixels of a row
-  per work-item (clao/lanes.py picks per device); both are forced here, and widths that
-  are and are not multiples of 8 cover full and partial blocks.
+  per work-item (the schedule picks per device, `clao.core.schedule`); both are forced
+  here, and widths that are and are not multiples of 8 cover full and partial blocks.
 - The GPU maths (-DCLAO_NO_CPU_MATH=1: rsqrt, log2, exp2, convert_int) run on PoCL too,
   with both strategies; 1 pixel per item is what a GPU runs.
 - The naive kernels of `bench/naive/` (the yardsticks of `bench/bench_seed.py`) agree with
@@ -21,11 +21,7 @@ import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
 
-import clao.stages.bilateral as bilateral_stage
-import clao.stages.ssao as ssao_stage
-from clao.constants import PIXELS_PER_ITEM_CHOICES
-from clao.device import LOCAL_2D, global_2d
-from clao.launch import image_grid
+from clao.core.schedule import LOCAL_2D, PIXELS_PER_ITEM_CHOICES, Schedule, global_2d
 from clao.reference.blinn_phong import blinn_phong_reference
 from clao.reference.ssao import ssao_reference
 from clao.stages.bilateral import bilateral, gaussian_weights
@@ -34,32 +30,23 @@ from clao.stages import run_stage
 from clao.stages.ssao import SSAOParams, sample_arrays, ssao
 
 NAIVE = Path(__file__).resolve().parents[1] / "bench" / "naive"
-STAGE_MODULES = (bilateral_stage,)
 
 
 def test_image_grid():
-    assert image_grid(48, 32) == ((48, 32), 0)
-    assert image_grid(37, 23) == (global_2d(37, 23), 1)
-    assert image_grid(1280, 720) == ((1280, 720), 0)
-    assert image_grid(1366, 768) == (global_2d(1366, 768), 1)
+    grid = Schedule().grid
+    assert grid(48, 32) == ((48, 32), False)
+    assert grid(37, 23) == (global_2d(37, 23), True)
+    assert grid(1280, 720) == ((1280, 720), False)
+    assert grid(1366, 768) == (global_2d(1366, 768), True)
+    assert Schedule(padded="always").grid(48, 32) == ((48, 32), True)
 
 
-@pytest.fixture
-def force_padded(monkeypatch):
-    """Launch every seed kernel on the padded grid, with its bounds test, even where the
-    work-group tiles the image."""
-    def padded(width, height):
-        return global_2d(width, height), 1
-    for module in STAGE_MODULES:
-        monkeypatch.setattr(module, "image_grid", padded)
-
-
-def _all_stages(device, gb, view):
+def _all_stages(device, gb, view, **schedule):
     ao = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device, seed=3)
     inputs = {k: gb[k] for k in ("position", "normal", "depth")}
     ao_plane = run_stage("ao.ssao", inputs, view, device, node="ssao",
                          params=SSAOParams(depth_test="plane", seed=3))["ao"]
-    blurred = bilateral(ao, gb["depth"], axis="y", device=device)
+    blurred = bilateral(ao, gb["depth"], axis="y", device=device, **schedule)
     color = blinn_phong(gb["position"], gb["normal"], gb["albedo"], gb["mask"], blurred,
                         device=device)
     return ao, ao_plane, blurred, color
@@ -67,19 +54,15 @@ def _all_stages(device, gb, view):
 
 def test_padded_and_exact_grids_agree(device, monkeypatch):
     gb, view = synthetic_gbuffer(48, 32)                # LOCAL_2D tiles it: exact grid
-    assert image_grid(48, 32)[1] == 0
+    assert Schedule().grid(48, 32)[1] is False
     exact = _all_stages(device, gb, view)
-    def padded(width, height):
-        return global_2d(width, height), 1
-    for module in STAGE_MODULES:
-        monkeypatch.setattr(module, "image_grid", padded)
-    forced = _all_stages(device, gb, view)
+    forced = _all_stages(device, gb, view, padded="always")
     for a, b in zip(exact, forced):
         np.testing.assert_array_equal(a, b)
 
 
-def test_padded_grid_matches_reference(device, force_padded):
-    gb, view = synthetic_gbuffer(48, 32)
+def test_padded_grid_matches_reference(device):
+    gb, view = synthetic_gbuffer(37, 23)                # not a multiple of 16x8: padded
     kernel, noise = sample_arrays(32, 4, 3)
     ao = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device, seed=3)
     ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], view, kernel, noise,
@@ -107,11 +90,13 @@ def test_ssao_sizes_and_sample_counts(device, ppi, samples, width):
 
 
 def test_ssao_launch_grid():
-    assert ssao_stage.launch_grid(48, 32) == (16, 32)          # 6 items, padded to 16
-    assert ssao_stage.launch_grid(1280, 720) == (160, 720)
-    assert ssao_stage.launch_grid(37, 23) == (16, 24)
-    assert ssao_stage.launch_grid(1280, 720, 1) == (1280, 720)
-    assert ssao_stage.launch_grid(37, 23, 1) == (48, 24)
+    def grid(w, h, ppi=8):
+        return Schedule(pixels_per_item=ppi).grid(w, h)[0]
+    assert grid(48, 32) == (16, 32)          # 6 items, padded to 16
+    assert grid(1280, 720) == (160, 720)
+    assert grid(37, 23) == (16, 24)
+    assert grid(1280, 720, 1) == (1280, 720)
+    assert grid(37, 23, 1) == (48, 24)
 
 
 @pytest.mark.parametrize("n_lights,width", [(0, 37), (1, 41), (1, 48), (3, 1), (2, 9)])
@@ -229,8 +214,8 @@ def test_gpu_math_path_ssao(device, gpu_math, ppi, depth_test):
     kernel, noise = sample_arrays(16, 4, 8)
     inputs = {k: gb[k] for k in ("position", "normal", "depth")}
     ao = run_stage("ao.ssao", inputs, view, device, node="ssao",
-                   params=SSAOParams(samples=16, seed=8, depth_test=depth_test,
-                                     pixels_per_item=ppi))["ao"]
+                   params=SSAOParams(samples=16, seed=8, depth_test=depth_test),
+                   pixels_per_item=ppi)["ao"]
     ref = ssao_reference(gb["position"], gb["normal"], gb["depth"], view, kernel, noise,
                          0.5, 0.025, depth_test=depth_test)
     diff = np.abs(ao - ref)
@@ -274,7 +259,7 @@ def test_bench_seed_times_strategies_side_by_side(tmp_path):
     assert "ssao 1 px/item (forced" in run.stdout and "shade 8 px/item (forced" in run.stdout
     dev = json.loads(out.read_text())["devices"][0]
     for st in ("8", "1"):
-        assert dev["pixels_per_item"][st]["strategy"]["ssao"]["pixels_per_item"] == int(st)
+        assert dev["pixels_per_item"][st]["schedule"]["ssao"]["pixels_per_item"] == int(st)
         assert dev["pixels_per_item"][st]["kernel_ms"]["shade"] > 0
     bad = subprocess.run([sys.executable, str(script), "--pixels-per-item", "4"],
                          capture_output=True, text=True, timeout=600, env=env)

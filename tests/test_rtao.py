@@ -58,7 +58,7 @@ outputs: {{ao: rtao.ao, stderr: rtao.stderr}}
 def render(scene, device, stage="ao.rtao", size=(FAST, FAST), run_seed=0,
            gbuffer="gbuffer.embree", **params):
     """Outputs ao, stderr and the G-buffer; `params` are the AO node's, `run_seed` the run's.
-    `stage` may name a BVH layout too: "ao.rtao:wide"."""
+    `stage` may name a BVH width too: "ao.rtao:wide" (the schedule knob `bvh`)."""
     if ":" in stage:
         stage, params["bvh"] = stage.split(":")
     res = clao.render(scene, ao_graph(stage, gbuffer, **params), device=device, size=size,
@@ -629,8 +629,10 @@ def test_reflect_below_geometric_twin():
 def test_layouts_agree_and_choice_is_reported(device):
     """Both BVH layouts trace the same rays to the same answers (float32 triangle tests
     written alike: identical but for rare grazing rays), and report.json records the
-    layout each node used and why; `auto` follows the device's native float vector width."""
-    from clao.accel.upload import auto_layout
+    layout each node used and why (its schedule); `auto` follows the device's native float
+    vector width. `bvh` is a schedule knob given as a node parameter, its old spelling."""
+    from clao.core.schedule import choose_schedule
+    from clao.stages.rtao import RTAO, RTAOParams
 
     scene = load_scene("demo")
     outs, notes = {}, {}
@@ -639,32 +641,38 @@ def test_layouts_agree_and_choice_is_reported(device):
                                           bvh=layout),
                           device=device, size=(48, 27), outputs=["ao"], seed=0)
         outs[layout] = res.outputs["ao"]
-        notes[layout] = {s["node"]: s.get("strategy") for s in res.report["stages"]}
+        notes[layout] = {s["node"]: s.get("schedule") for s in res.report["stages"]}
     assert np.mean(outs["binary"] == outs["wide"]) >= 0.99
     assert np.abs(outs["binary"] - outs["wide"]).mean() < 1e-3
-    picked = auto_layout(device.cl_device).layout
+    picked = choose_schedule(RTAO, RTAOParams(), device).bvh
     np.testing.assert_array_equal(outs["auto"], outs[picked])
     for layout in ("binary", "wide"):
         assert notes[layout]["rtao"]["bvh"] == layout
-        assert "forced" in notes[layout]["rtao"]["bvh_reason"]
+        assert "forced" in notes[layout]["rtao"]["why"]["bvh"]
     for layout in ("binary", "wide", "auto"):     # gbuffer.raycast left on auto
         assert notes[layout]["gbuffer"]["bvh"] == picked
-        assert "vector width" in notes[layout]["gbuffer"]["bvh_reason"]
+        assert "vector width" in notes[layout]["gbuffer"]["why"]["bvh"]
     assert notes["auto"]["rtao"]["bvh"] == picked
-    assert "vector width" in notes["auto"]["rtao"]["bvh_reason"]
+    assert "vector width" in notes["auto"]["rtao"]["why"]["bvh"]
 
 
 def test_auto_layout_reads_properties_not_names():
-    from clao.accel.upload import auto_layout
+    from types import SimpleNamespace
+
+    from clao.core.schedule import choose_schedule
+    from clao.stages.rtao import RTAO, RTAOParams
 
     class Dev:
         def __init__(self, width, name):
             self.native_vector_width_float = width
             self.name = name
-    assert auto_layout(Dev(1, "pthread-Intel CPU")).layout == "binary"     # name ignored
-    assert auto_layout(Dev(8, "NVIDIA H100")).layout == "wide"
-    assert auto_layout(Dev(4, "x")).layout == "wide"
-    assert auto_layout(Dev(2, "x")).layout == "binary"
+
+    def bvh(width, name):
+        return choose_schedule(RTAO, RTAOParams(), SimpleNamespace(cl_device=Dev(width, name))).bvh
+    assert bvh(1, "pthread-Intel CPU") == "binary"     # name ignored
+    assert bvh(8, "NVIDIA H100") == "wide"
+    assert bvh(4, "x") == "wide"
+    assert bvh(2, "x") == "binary"
 
 
 def test_work_group_fits_kernel_limit(device):

@@ -19,8 +19,9 @@ from seeds import get_seed, seed_note
 from pydantic import ValidationError
 
 import clao
-from clao.constants import PIXELS_PER_ITEM_CHOICES
-from clao.lanes import auto_pixels_per_item
+from clao.core.schedule import (PIXELS_PER_ITEM_CHOICES, SIMD_MIN_VECTOR_WIDTH,
+                                 choose_schedule)
+from clao.stages.ssao import SSAO
 from clao.reference.ssao import ssao_reference
 from clao.stages import View, get_stage
 from clao.stages.ssao import SSAOParams, make_kernel, make_noise, sample_arrays, ssao
@@ -104,11 +105,13 @@ class TestSSAOSmoke:
     def test_defaults(self):
         p = SSAOParams()
         assert (p.samples, p.radius, p.bias, p.noise_size, p.seed) == (32, 0.5, 0.025, 4, None)
-        assert p.pixels_per_item == "auto"
-        assert SSAOParams(pixels_per_item=1).pixels_per_item == 1
+        assert "pixels_per_item" not in SSAOParams.model_fields     # a schedule knob now
+        from clao.core.schedule import split_schedule
+        assert split_schedule(SSAO, {"pixels_per_item": 1, "samples": 8}) == \
+            ({"samples": 8}, {"pixels_per_item": 1})
         for bad in (2, 4, 16, "eight", "8", True, 8.0):
-            with pytest.raises(ValidationError):
-                SSAOParams(pixels_per_item=bad)
+            with pytest.raises(ValueError):
+                split_schedule(SSAO, {"pixels_per_item": bad})
 
 
 class TestSSAOReference:
@@ -217,31 +220,33 @@ def gpu_math(monkeypatch):
 class TestPixelsPerItem:
     def test_auto_reads_properties_not_names(self):
         """The choice follows the reported native float vector width, whatever the name
-        (the BVH layout's threshold, WIDE_MIN_VECTOR_WIDTH)."""
-        from clao.accel.upload import WIDE_MIN_VECTOR_WIDTH
+        (the BVH width's threshold too, SIMD_MIN_VECTOR_WIDTH)."""
+        from types import SimpleNamespace
 
         class Dev:
             def __init__(self, width, name):
                 self.native_vector_width_float, self.name = width, name
         for width, name, want in [(1, "pthread-Intel(R) Xeon", 1), (16, "NVIDIA H100", 8),
-                                  (WIDE_MIN_VECTOR_WIDTH, "x", 8),
-                                  (WIDE_MIN_VECTOR_WIDTH - 1, "CPU", 1), (0, "cpu", 1)]:
-            choice = auto_pixels_per_item(Dev(width, name))
-            assert choice.pixels_per_item == want, (width, name)
-            assert f"vector width {width or 1}" in choice.reason
+                                  (SIMD_MIN_VECTOR_WIDTH, "x", 8),
+                                  (SIMD_MIN_VECTOR_WIDTH - 1, "CPU", 1), (0, "cpu", 1)]:
+            sched = choose_schedule(SSAO, SSAOParams(), SimpleNamespace(cl_device=Dev(width, name)))
+            assert sched.pixels_per_item == want, (width, name)
+            assert f"vector width {width or 1}" in sched.why["pixels_per_item"]
 
     def test_choice_is_reported(self, device):
-        """report.json's stage entries say which strategy ran and why, forced or auto."""
-        picked = auto_pixels_per_item(device.cl_device).pixels_per_item
+        """report.json's stage entries say which schedule ran and why, forced or auto."""
+        picked = choose_schedule(SSAO, SSAOParams(), device).pixels_per_item
         for forced in (None, 1, 8):
             over = {} if forced is None else {"ssao.pixels_per_item": forced,
                                               "shade.pixels_per_item": forced}
             res = clao.render("demo", device=device, size=(40, 24), outputs=["image"],
                               overrides=over)
-            notes = {s["node"]: s.get("strategy") for s in res.report["stages"]}
+            notes = {s["node"]: s.get("schedule") for s in res.report["stages"]}
             for node in ("ssao", "shade"):
                 assert notes[node]["pixels_per_item"] == (forced or picked), (node, forced)
-                reason = notes[node]["pixels_per_item_reason"]
+                assert "pixels_per_item" not in next(
+                    s["params"] for s in res.report["stages"] if s["node"] == node)
+                reason = notes[node]["why"]["pixels_per_item"]
                 assert ("forced" in reason) if forced else ("vector width" in reason)
 
     @pytest.mark.parametrize("depth_test", ["nearest", "plane"])

@@ -16,7 +16,9 @@ from .view import View
 class RunContext:
     """What a stage sees while it runs: the device, the camera, its seed, its schedule (the
     runner sets it before `run`: `choose_schedule`), a launcher that follows the schedule.
-    `forced_schedule` is a run-wide forcing of schedule knobs (bench's `--schedule`)."""
+    `forced_schedule` is a run-wide forcing of schedule knobs (bench's `--schedule`).
+    A stage called with a context whose schedule was chosen for another (a test, a stage
+    running another) chooses its own for the call (`Stage.run`'s wrapper)."""
     device: Device
     view: View | None = None
     scene: Any = None
@@ -26,7 +28,17 @@ class RunContext:
     events: list = field(default_factory=list)
     transfer_events: list = field(default_factory=list)
     schedule: Schedule = field(default_factory=Schedule)
+    schedule_owner: Any = None       # the stage class `schedule` was chosen for
     forced_schedule: dict = field(default_factory=dict)
+
+    def use_schedule(self, stage_cls, params) -> Schedule:
+        """Choose and set the schedule of `stage_cls` with `params` on this device."""
+        from .schedule import choose_schedule
+        forced = {**self.forced_schedule, **params.forced_schedule()} \
+            if hasattr(params, "forced_schedule") else dict(self.forced_schedule)
+        self.schedule = choose_schedule(stage_cls, params, self.device, forced)
+        self.schedule_owner = stage_cls
+        return self.schedule
 
     def seed_for(self, params) -> int:
         """The node's own `seed` parameter, else one derived from the run's seed and name."""

@@ -10,7 +10,7 @@ from ..device import Device, event_ms
 from .checks import check_stage_inputs
 from .context import RunContext
 from .image import Image
-from .schedule import choose_schedule, split_schedule
+from .schedule import split_schedule
 from .view import View
 
 
@@ -38,7 +38,7 @@ def run_stage_class(cls, inputs: dict[str, np.ndarray], view: View | None,
     ctx = RunContext(device=dev, view=view, scene=scene, base_seed=base_seed,
                      node=node or cls.name.split(".")[-1])
     images = {k: Image.from_value(v) for k, v in inputs.items() if v is not None}
-    ctx.schedule = choose_schedule(cls, model, dev, model.forced_schedule())
+    ctx.use_schedule(cls, model)
     t0 = time.perf_counter()
     out = cls().run(ctx, images, model)
     result = {k: v.value(ctx) for k, v in out.items() if v is not None}

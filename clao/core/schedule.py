@@ -25,9 +25,11 @@ Knobs:
     bvh              the tracers' BVH width: "wide" (4-wide, bvh4.h: float4 node tests, for
                      SIMD work-items) or "binary" (bvh.h: Aila and Laine's traversal, for
                      scalar SIMT work-items); same threshold as pixels_per_item.
-    padded           not a choice but a consequence, recorded: the grid is padded up to the
-                     work-group where the image is not a multiple of it (kernels compiled with
-                     CLAO_PADDED_GRID then bounds-check).
+    padded           "auto": the grid is padded up to the work-group where the image is not a
+                     multiple of it, and only then do kernels compiled with CLAO_PADDED_GRID
+                     bounds-check (an exact grid has no masked loads); "always" keeps the
+                     bounds test on an exact grid too (to compare the two forms). Recorded in
+                     every report (`padded`: whether the grid was padded).
 """
 from __future__ import annotations
 
@@ -87,6 +89,8 @@ KNOBS: dict[str, tuple[Callable[[Any], Any], str]] = {
     "loops": (_choice("loops", ("auto", "unrolled", "runtime")),
               f"auto (unrolled up to {UNROLL_MAX_TRIPS} trips, runtime beyond), unrolled, "
               "or runtime"),
+    "padded": (_choice("padded", ("auto", "always")),
+               "auto (a bounds test only where the grid is padded) or always"),
     "bvh": (_choice("bvh", ("auto", "binary", "wide")),
             "BVH width: auto (wide on SIMD work-items, binary on SIMT), binary or wide"),
 }
@@ -100,6 +104,7 @@ class Schedule:
     pixels_per_item: int | None = None
     loops: str | None = None
     bvh: str | None = None
+    padded: str | None = None          # "auto" or "always", for stages with the knob
     why: dict[str, str] = field(default_factory=dict, compare=False)
 
     def grid(self, width: int, height: int) -> tuple[tuple[int, int], bool]:
@@ -108,7 +113,7 @@ class Schedule:
         lx, ly = self.local or LOCAL_2D
         cols = -(-int(width) // (self.pixels_per_item or 1))
         gx, gy = -(-cols // lx) * lx, -(-int(height) // ly) * ly
-        padded = (gx, gy) != (cols, int(height))
+        padded = (gx, gy) != (cols, int(height)) or self.padded == "always"
         return (gx, gy), padded
 
     @property
@@ -189,6 +194,11 @@ def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = N
         why["bvh"] = "forced" if want != "auto" else simd_why
         schedule = replace(schedule, bvh=want if want != "auto" else ("wide" if simd else
                                                                        "binary"))
+    if "padded" in knobs:
+        want = forced.get("padded", "auto")
+        if want != "auto":
+            why["padded"] = "forced"
+        schedule = replace(schedule, padded=want)
     if "loops" in knobs:
         want = forced.get("loops", "auto")
         trips = max(stage_cls.loop_trips(params).values(), default=0)

@@ -54,6 +54,14 @@ class Stage:
             @functools.wraps(run)
             def scoped_run(self, ctx, inputs, params, *args, **kw):
                 check_stage_inputs(type(self), inputs, params, node=ctx.node)
+                if ctx.schedule_owner is not type(self):   # not chosen for this stage
+                    saved = ctx.schedule, ctx.schedule_owner
+                    ctx.use_schedule(type(self), params)
+                    try:
+                        with using_kernel_dirs(type(self).kernel_dirs()):
+                            return run(self, ctx, inputs, params, *args, **kw)
+                    finally:
+                        ctx.schedule, ctx.schedule_owner = saved
                 with using_kernel_dirs(type(self).kernel_dirs()):
                     return run(self, ctx, inputs, params, *args, **kw)
             scoped_run._clao_kernel_scoped = True

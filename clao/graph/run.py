@@ -11,7 +11,6 @@ from ..device import Device, event_ms
 from ..errors import GraphError
 from ..core.context import RunContext
 from ..core.image import Image
-from ..core.schedule import choose_schedule
 from ..core.view import View
 from .plan import Plan
 
@@ -56,9 +55,7 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                              fix="render a scene with gbuffer.embree or gbuffer.raycast, or "
                                  "use a screen-space AO stage")
         inputs = {port: values[ref] for port, ref in step.inputs.items()}
-        ctx.schedule = choose_schedule(cls, params[step.node], device,
-                                       {**ctx.forced_schedule,
-                                        **params[step.node].forced_schedule()})
+        ctx.use_schedule(cls, params[step.node])
         shape = next((img.shape for img in inputs.values()), None) or \
             ((ctx.view.height, ctx.view.width) if ctx.view is not None else None)
         t0 = time.perf_counter()

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .horizon import horizon_search, slice_arc, slice_bent, slice_normal, slice_pixel_setup
-from .projection import slice_screen_direction
+from ..constants import GTAO_MIN_PX
 
-GTAO_MIN_PX = 1.3      # gtao.cl
+from .horizon import slice_arc, slice_bent, slice_frames, slice_pixel_setup, slice_tap, tap_offset_px
+
 
 
 def falloff_coefficients(radius: float, falloff: bool, falloff_range: float = 0.615):
@@ -31,6 +31,21 @@ def multibounce(ao: np.ndarray, albedo: np.ndarray) -> np.ndarray:
     return np.clip(np.maximum(ao, ((ao * a + b) * ao + c) * ao), 0.0, 1.0)
 
 
+def gtao_horizon_cos(sp, fr, side, steps, power, min_px, radius, falloff_mul, falloff_add):
+    """GTAO's largest horizon cosine along one side of a slice (gtao_estimator.h)."""
+    lo = -side * fr.sing
+    best = lo.copy()
+    for k in range(steps):
+        off = tap_offset_px(k, steps, sp.jit, sp.extent, power, min_px)
+        d, d2, ok = slice_tap(sp, side * fr.u[..., 0], side * fr.u[..., 1], off)
+        inv = 1.0 / np.sqrt(np.where(ok, d2, 1.0))
+        hc = (d * sp.v).sum(-1) * inv
+        w0 = np.sqrt(d2) * falloff_mul + falloff_add
+        w = np.where(ok & (d2 <= radius * radius), np.clip(w0, 0.0, 1.0), 0.0)
+        best = np.maximum(best, lo + (hc - lo) * w)
+    return best
+
+
 def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
                    falloff=True, falloff_range=0.615, albedo=None, power=2,
                    min_px=GTAO_MIN_PX, return_slices=False, return_bent_normal=False):
@@ -48,18 +63,15 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
             |n_p| int_{h1}^{h2} (cos t V + sin t o) cos(t - g)|sin t| dt, normalised; n where
             the sum is ~0, 0 at background. Returned after ao (and before the slices).
     """
-    (p, nraw, d, n, va, v, e1, e2, bg, extent, x0, y0, dirs_px, jit,
-     nv) = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
+    sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
     mul, add = falloff_coefficients(radius, falloff, falloff_range)
     slices = []
-    bent = np.zeros_like(p)
-    for s in range(dirs_px.shape[2]):
-        o = dirs_px[..., s, 0:1] * e1 + dirs_px[..., s, 1:2] * e2
-        u = slice_screen_direction(o, v)
-        npl, cosg, sing = slice_normal(nv, (n * o).sum(-1))
-        args = (extent, jit, steps, power, min_px, p, v, sing, radius, mul, add)
-        c2 = horizon_search(p, nraw, d, va, x0, y0, u[..., 0], u[..., 1], 1.0, *args)
-        c1 = horizon_search(p, nraw, d, va, x0, y0, u[..., 0], u[..., 1], -1.0, *args)
+    bent = np.zeros_like(sp.p)
+    for fr in slice_frames(sp):
+        npl, cosg, sing, v, o = fr.npl, fr.cosg, fr.sing, sp.v, fr.o
+        args = (steps, power, min_px, radius, mul, add)
+        c2 = gtao_horizon_cos(sp, fr, 1.0, *args)
+        c1 = gtao_horizon_cos(sp, fr, -1.0, *args)
         h2, h1 = np.arccos(np.clip(c2, -1, 1)), -np.arccos(np.clip(c1, -1, 1))
         s2, s1 = np.sqrt(np.maximum(1 - c2 * c2, 0)), -np.sqrt(np.maximum(1 - c1 * c1, 0))
         slices.append(npl * (slice_arc(h1, c1, s1, cosg, sing)
@@ -71,13 +83,13 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
     ao = np.clip(slices.mean(0), 0.0, 1.0)
     if albedo is not None:
         ao = multibounce(ao, np.asarray(albedo, np.float64))
-    ao = np.where(bg, 1.0, ao)
+    ao = np.where(sp.bg, 1.0, ao)
     result = (ao,)
     if return_bent_normal:
         length2 = (bent * bent).sum(-1, keepdims=True)
         ok = length2 > 1e-20
-        bent = np.where(ok, bent / np.sqrt(np.where(ok, length2, 1.0)), n)
-        result += (np.where(bg[..., None], 0.0, bent),)
+        bent = np.where(ok, bent / np.sqrt(np.where(ok, length2, 1.0)), sp.n)
+        result += (np.where(sp.bg[..., None], 0.0, bent),)
     if return_slices:
         result += (slices,)
     return result if len(result) > 1 else ao

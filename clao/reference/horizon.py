@@ -1,5 +1,7 @@
-"""Numpy float64 twins of `kernels/horizon.h`: the normal in a slice, taps along a slice,
-GTAO's horizon search and the cosine-weighted slice integral. Vectorised over pixels."""
+"""Numpy float64 twins of `kernels/horizon.h` (the normal in a slice, taps along a slice, the
+cosine-weighted slice integral) and of the skeleton `kernels/slice_kernel.h` (the pixel's
+set-up, the slice frames). The techniques' estimators are in their own twins (gtao.py,
+hbao.py, vbao.py), as in the kernels. Vectorised over pixels."""
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -21,11 +23,10 @@ def slice_normal(nv: np.ndarray, no: np.ndarray):
     return length, c, np.where(no < 0, -s, s)
 
 
-def horizon_tap(position, normal, depth, view_args, x0, y0, ux, uy, off, p):
+def horizon_tap(normal, depth, view_args, x0, y0, ux, uy, off, p):
     """(D = Q - P (..., 3), |D|^2, valid) for the tap `off` pixels along (ux, uy); Q on the
     tap's own view ray and the nearest pixel's tangent plane, that pixel's point rebuilt
-    from its depth on its centre's ray (horizon.h). `position` is unused (kept for the
-    signature: the kernel reads only depth and normal at taps)."""
+    from its depth on its centre's ray (horizon.h: a tap reads only depth and normal)."""
     height, width = depth.shape
     at, t = view_args
     x = x0 + ux * off
@@ -78,26 +79,9 @@ def slice_integral(h1, h2, g):
     return slice_arc_angle(h1, g) + slice_arc_angle(h2, g)
 
 
-def horizon_search(position, normal, depth, view_args, x0, y0, ux, uy, side, extent, jitter,
-                   steps, power,
-                   min_px, p, v, sing, radius, falloff_mul, falloff_add):
-    """GTAO's largest horizon cosine along one side of a slice (horizon.h)."""
-    lo = -side * sing
-    best = lo.copy()
-    for k in range(steps):
-        off = tap_offset_px(k, steps, jitter, extent, power, min_px)
-        d, d2, ok = horizon_tap(position, normal, depth, view_args, x0, y0, side * ux, side * uy,
-                                off, p)
-        inv = 1.0 / np.sqrt(np.where(ok, d2, 1.0))
-        hc = (d * v).sum(-1) * inv
-        w0 = np.sqrt(d2) * falloff_mul + falloff_add
-        w = np.where(ok & (d2 <= radius * radius), np.clip(w0, 0.0, 1.0), 0.0)
-        best = np.maximum(best, lo + (hc - lo) * w)
-    return best
-
-
 class SlicePixels(NamedTuple):
-    """What every slice method sets up per pixel before its slices (SLICE_PIXEL_SETUP)."""
+    """What every slice method sets up per pixel before its slices (slice_kernel.h's
+    SlicePixel)."""
     p: np.ndarray            # (H, W, 3) view-space position
     nraw: np.ndarray         # (H, W, 3) the normals as given (the taps read these)
     d: np.ndarray            # (H, W) depth
@@ -116,7 +100,7 @@ class SlicePixels(NamedTuple):
 
 
 def slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius) -> SlicePixels:
-    """The float64 twin of horizon.h's SLICE_PIXEL_SETUP, over the whole image."""
+    """The float64 twin of slice_kernel.h's slice_pixel_setup, over the whole image."""
     p = np.asarray(position, np.float64)
     d = np.asarray(depth, np.float64)
     height, width = d.shape
@@ -133,3 +117,28 @@ def slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius) -> Sl
                        per_pixel(np.asarray(dirs, np.float64), height, width),
                        per_pixel(np.asarray(jitter, np.float64), height, width),
                        (n * v).sum(-1))
+
+
+class SliceFrame(NamedTuple):
+    """One slice of every pixel (slice_kernel.h's SliceFrame)."""
+    o: np.ndarray            # (H, W, 3) the slice's direction, perpendicular to v
+    u: np.ndarray            # (H, W, 2) its screen direction (pixels, y down)
+    npl: np.ndarray          # (H, W) |n_p|
+    cosg: np.ndarray
+    sing: np.ndarray
+
+
+def slice_frames(sp: SlicePixels):
+    """Each slice's frame in turn (slice_kernel.h's slice_frame; the twin reads every
+    slice's direction from the table, the kernel rotates slice 0's)."""
+    from .projection import slice_screen_direction
+    for s in range(sp.dirs_px.shape[2]):
+        o = sp.dirs_px[..., s, 0:1] * sp.e1 + sp.dirs_px[..., s, 1:2] * sp.e2
+        npl, cosg, sing = slice_normal(sp.nv, (sp.n * o).sum(-1))
+        yield SliceFrame(o, slice_screen_direction(o, sp.v), npl, cosg, sing)
+
+
+def slice_tap(sp: SlicePixels, ux, uy, off):
+    """(D, |D|^2, valid) of the tap `off` pixels from each pixel along (ux, uy)
+    (slice_kernel.h's slice_tap)."""
+    return horizon_tap(sp.nraw, sp.d, sp.va, sp.x0, sp.y0, ux, uy, off, sp.p)

@@ -3,15 +3,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from .horizon import horizon_tap, slice_arc, slice_normal, slice_pixel_setup, tap_offset_px
-from .projection import slice_screen_direction
+from ..constants import VBAO_MIN_PX
 
-VBAO_MIN_PX = 1.3
+from .horizon import slice_arc, slice_frames, slice_pixel_setup, slice_tap, tap_offset_px
+
 SECTORS = 32
 
 
 def sector_of(c, side, cosg, sing, f_lo, inv_a):
-    """round(32 u(theta)) of the slice angle with cosine c on `side` (vbao.cl)."""
+    """round(32 u(theta)) of the slice angle with cosine c on `side` (vbao_estimator.h)."""
     cc = np.maximum(np.minimum(c, 1.0), -side * sing)
     h = side * np.arccos(cc)
     s = side * np.sqrt(np.maximum(1.0 - cc * cc, 0.0))
@@ -37,33 +37,33 @@ def popcount(x):
 def vbao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
                    thickness, power=2, min_px=VBAO_MIN_PX):
     """Accessibility (H, W) float64 as `vbao.cl` computes it (GTAO's noise tables)."""
-    (p, nraw, d, n, va, v, e1, e2, bg, extent, x0, y0, dirs_px, jit,
-     nv) = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
-    vis = np.zeros(d.shape)
-    nslices = dirs_px.shape[2]
-    for s in range(nslices):
-        o = dirs_px[..., s, 0:1] * e1 + dirs_px[..., s, 1:2] * e2
-        u = slice_screen_direction(o, v)
-        npl, cosg, sing = slice_normal(nv, (n * o).sum(-1))
-        g = np.where(sing < 0, -1.0, 1.0) * np.arccos(cosg)
-        area = cosg + g * sing
-        f_lo = slice_arc(g - np.pi / 2, sing, -cosg, cosg, sing)
-        inv_a = np.where(area > 1e-12, 1.0 / np.where(area > 1e-12, area, 1.0), 0.0)
-        mask = np.zeros(d.shape, np.uint64)
-        for side in (1.0, -1.0):
-            for k in range(steps):
-                off = tap_offset_px(k, steps, jit, extent, power, min_px)
-                dd, d2, ok = horizon_tap(p, nraw, d, va, x0, y0, side * u[..., 0],
-                                         side * u[..., 1], off, p)
-                cf = (dd * v).sum(-1) / np.sqrt(np.where(ok, d2, 1.0))
-                q = p + dd
-                q2 = (q * q).sum(-1, keepdims=True)
-                b = dd / thickness + q / np.sqrt(np.where(q2 > 1e-30, q2, 1.0))
-                b2 = (b * b).sum(-1)
-                cb = (b * v).sum(-1) / np.sqrt(np.where(b2 > 1e-30, b2, 1.0))
-                sf = sector_of(cf, side, cosg, sing, f_lo, inv_a)
-                sb = sector_of(cb, side, cosg, sing, f_lo, inv_a)
-                bits = sector_bits(np.minimum(sf, sb), np.maximum(sf, sb))
-                mask |= np.where(ok & (d2 <= radius * radius), bits, np.uint64(0))
-        vis += npl * area * (1.0 - popcount(mask) / SECTORS)
-    return np.where(bg, 1.0, np.clip(vis / nslices, 0.0, 1.0))
+    sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
+    vis = np.zeros(sp.d.shape)
+    for fr in slice_frames(sp):
+        vis += vbao_slice_visibility(sp, fr, steps, thickness, radius, power, min_px)
+    return np.where(sp.bg, 1.0, np.clip(vis / sp.dirs_px.shape[2], 0.0, 1.0))
+
+
+def vbao_slice_visibility(sp, fr, steps, thickness, radius, power=2, min_px=VBAO_MIN_PX):
+    """A slice's |n_p| A (1 - popcount/32) (vbao_estimator.h; Therrien et al. 2023)."""
+    cosg, sing = fr.cosg, fr.sing
+    g = np.where(sing < 0, -1.0, 1.0) * np.arccos(cosg)
+    area = cosg + g * sing
+    f_lo = slice_arc(g - np.pi / 2, sing, -cosg, cosg, sing)
+    inv_a = np.where(area > 1e-12, 1.0 / np.where(area > 1e-12, area, 1.0), 0.0)
+    mask = np.zeros(sp.d.shape, np.uint64)
+    for side in (1.0, -1.0):
+        for k in range(steps):
+            off = tap_offset_px(k, steps, sp.jit, sp.extent, power, min_px)
+            dd, d2, ok = slice_tap(sp, side * fr.u[..., 0], side * fr.u[..., 1], off)
+            cf = (dd * sp.v).sum(-1) / np.sqrt(np.where(ok, d2, 1.0))
+            q = sp.p + dd
+            q2 = (q * q).sum(-1, keepdims=True)
+            b = dd / thickness + q / np.sqrt(np.where(q2 > 1e-30, q2, 1.0))
+            b2 = (b * b).sum(-1)
+            cb = (b * sp.v).sum(-1) / np.sqrt(np.where(b2 > 1e-30, b2, 1.0))
+            sf = sector_of(cf, side, cosg, sing, f_lo, inv_a)
+            sb = sector_of(cb, side, cosg, sing, f_lo, inv_a)
+            bits = sector_bits(np.minimum(sf, sb), np.maximum(sf, sb))
+            mask |= np.where(ok & (d2 <= radius * radius), bits, np.uint64(0))
+    return fr.npl * area * (1.0 - popcount(mask) / SECTORS)

@@ -54,6 +54,7 @@ class Bilateral(Stage):
     }
     outputs = {"out": Port("scalar", doc="blurred image; background unchanged")}
     Params = BilateralParams
+    schedule_knobs = ("local", "padded")
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BilateralParams):
         src, depth = inputs["src"], inputs["depth"]
@@ -82,7 +83,7 @@ class Bilateral(Stage):
 
 def bilateral(src: np.ndarray, depth: np.ndarray, *, axis: str = "x", radius: int = 4,
               sigma: float = 2.0, depth_threshold: float = 0.05, view: View | None = None,
-              device=None) -> np.ndarray:
+              device=None, **schedule) -> np.ndarray:
     """One pass of a depth-aware Gaussian blur along `axis`.
 
     Args:
@@ -94,12 +95,14 @@ def bilateral(src: np.ndarray, depth: np.ndarray, *, axis: str = "x", radius: in
         depth_threshold: a tap is kept where |depth(tap) - depth(c)| <= this * depth(c).
         view: unused by the filter; accepted for symmetry with the other stages.
         device: a `Device`, a device spec string, or None for the default device.
+        **schedule: schedule knobs (`clao.core.schedule`: `local`, `padded`).
 
     Returns:
         The filtered image, float32 (H, W); background pixels equal `src`.
     """
     out = run_stage_class(Bilateral, {"src": src, "depth": depth}, view, device=device,
-                    axis=axis, radius=radius, sigma=sigma, depth_threshold=depth_threshold)
+                          axis=axis, radius=radius, sigma=sigma,
+                          depth_threshold=depth_threshold, schedule=schedule)
     return out["out"]
 
 

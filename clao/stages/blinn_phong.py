@@ -159,19 +159,19 @@ def blinn_phong(position: np.ndarray, normal: np.ndarray, albedo: np.ndarray,
         lights: light objects (see `pack_lights`) in world space; None: `DEFAULT_LIGHT`.
         view_matrix: 4x4 world -> view for `lights`; None: lights are in view space.
         ambient, shininess, ao_power, ao_ambient_only, background: the stage's parameters.
-        pixels_per_item: "auto" (from the device's properties, `clao.lanes`), 1 or 8.
+        pixels_per_item: the schedule knob (`clao.core.schedule`): "auto", 1 or 8.
         device: a `Device`, a device spec string, or None for the default device.
 
     Returns:
         Linear RGB (unclamped), float32 (H, W, 3); background pixels get `background`.
     """
     params = BlinnPhongParams(ambient=ambient, shininess=shininess, ao_power=ao_power,
-                              ao_ambient_only=ao_ambient_only, background=list(background),
-                              pixels_per_item=pixels_per_item)
+                              ao_ambient_only=ao_ambient_only, background=list(background))
     scene = None
     if lights is not None:
         scene = SimpleNamespace(lights=list(lights), camera=SimpleNamespace(
             view_matrix=np.eye(4) if view_matrix is None else view_matrix))
     inputs = {"position": position, "normal": normal, "albedo": albedo, "mask": mask, "ao": ao}
     return run_stage_class(BlinnPhong, inputs, None, device, scene=scene, params=params,
-                     node="blinn_phong")["color"]
+                           node="blinn_phong",
+                           schedule={"pixels_per_item": pixels_per_item})["color"]

@@ -15,39 +15,26 @@ stage which of its outputs are requested, so the parameter chooses; off, the ker
 """
 from __future__ import annotations
 
-import math
 from typing import Literal
 
 import numpy as np
 
-from ..reference.gtao import falloff_coefficients
-from ..reference.noise import slice_directions, step_jitter
-from . import register
-from ..core.context import RunContext
-from ..core.image import Image
-from ..core.params import ROLE_AO_RADIUS, ROLE_SEED, StageParams, param
+from .. import constants
+from ..core.params import param
 from ..core.ports import Port
-from ..core.stage import Stage
 from ..core.view import View
-from ..core.runner import run_stage_class
+from ..reference.gtao import falloff_coefficients
+from . import register
+from .slice_family import SliceParams, SliceStage, preset_doc, run_slice
 
-KERNEL_FILE = "gtao.cl"
 PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (9, 3)}
 
 
-def taps_per_pixel(slices: int, steps: int) -> int:
-    return 2 * int(slices) * int(steps)
-
-
-class GTAOParams(StageParams):
+class GTAOParams(SliceParams):
+    PRESETS = PRESETS
     quality: Literal["low", "medium", "high", "ultra"] = param(
-        "high", tune=list(PRESETS), description="XeGTAO preset: slices x steps per side "
-        "low 1x2, medium 2x2, high 3x3, ultra 9x3")
+        "high", tune=list(PRESETS), description="XeGTAO preset: " + preset_doc(PRESETS))
     slices: int | None = param(None, ge=1, le=64, description="slices; overrides the preset")
-    steps: int | None = param(None, ge=1, le=256,
-                              description="taps per side of a slice; overrides the preset")
-    radius: float = param(0.5, role=ROLE_AO_RADIUS, gt=0, allow_inf_nan=False,
-                          description="occluders farther than this from p are ignored, world units")
     falloff: bool = param(True, tune=[True, False],
                           description="XeGTAO's distance falloff; false: a hard cut at radius")
     falloff_range: float = param(0.615, tune=(0.05, 1.0), gt=0, le=1,
@@ -56,33 +43,16 @@ class GTAOParams(StageParams):
                               "(needs the albedo input)")
     bent_normal: bool = param(False, description="also output bent_normal (XeGTAO's bent "
                               "normals); off costs nothing")
-    seed: int | None = param(None, role=ROLE_SEED, ge=0,
-                             description="own noise seed; default derives from the run's")
-
-    def slice_steps(self) -> tuple[int, int]:
-        s, k = PRESETS[self.quality]
-        return (self.slices or s, self.steps or k)
-
-
-def noise_tables(slices: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(dirs (64, 64, slices, 2), jitter (64, 64)), float32, as a node with `seed` uploads."""
-    return slice_directions(slices, seed), step_jitter(seed)
 
 
 @register
-class GTAO(Stage):
-    # finitely many directions and steps over a depth buffer make an open plane's AO 1
-    # only on average, not at every pixel: the hard-case suite allows a mean 1 - AO of 0.02
-    open_plane_tolerance = 0.02
+class GTAO(SliceStage):
     name = "ao.gtao"
     doc = "ground-truth AO (Jimenez 2016; XeGTAO presets), cosine-weighted, background 1"
-    inputs = {
-        "position": Port("vec3", doc="view-space position, world units"),
-        "normal": Port("vec3", doc="view-space unit normal"),
-        "depth": Port("scalar", doc="-z of position; +inf at background"),
-        "albedo": Port("vec3", optional=True, doc="linear albedo, for multibounce"),
-    }
-    outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background"),
+    KERNEL_FILE, KERNEL = "gtao.cl", "gtao"
+    inputs = {**SliceStage.inputs,
+              "albedo": Port("vec3", optional=True, doc="linear albedo, for multibounce")}
+    outputs = {**SliceStage.outputs,
                "bent_normal": Port("vec3", optional=True, encoding="normal",
                                    doc="view-space unit bent normal; 0 at background; "
                                    "only with bent_normal: true")}
@@ -92,42 +62,27 @@ class GTAO(Stage):
     def required_inputs(cls, params: GTAOParams) -> dict[str, str]:
         return {"albedo": "multibounce"} if params.multibounce else {}
 
-    def run(self, ctx: RunContext, inputs: dict[str, Image], params: GTAOParams):
-        view = ctx.require_view()
-        depth = inputs["depth"]
-        height, width = depth.shape[:2]
-        slices, steps = params.slice_steps()
-        dirs, jitter = noise_tables(slices, ctx.seed_for(params))
-        # the kernel reads slice 0 and rotates it by the step between slices
-        dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
-        jbuf = Image.from_host(jitter).device_buffer(ctx)
-        out = ctx.alloc((height, width))
-        bent = ctx.alloc((height, width, 3)) if params.bent_normal else None
-        kern = ctx.device.kernel(KERNEL_FILE, "gtao", {
-            "SLICES": slices, "STEPS": steps, "FALLOFF": int(params.falloff),
-            "MULTIBOUNCE": int(params.multibounce), "BENT_NORMAL": int(params.bent_normal)})
-        mul, add = falloff_coefficients(params.radius, params.falloff, params.falloff_range)
+    def technique_defines(self, params: GTAOParams) -> dict:
+        return {"FALLOFF": int(params.falloff), "MULTIBOUNCE": int(params.multibounce),
+                "BENT_NORMAL": int(params.bent_normal),
+                **constants.kernel_defines("GTAO_MIN_PX")}
+
+    def technique_args(self, ctx, inputs, params: GTAOParams, outputs) -> list:
+        ao = outputs["ao"]
+        if params.bent_normal:
+            outputs["bent_normal"] = ctx.alloc(ao.shape + (3,))
         albedo = inputs.get("albedo") if params.multibounce else None
-        _, _, at, t = view.kernel_args()
-        ctx.launch_image(kern, width, height,
-                         inputs["position"].device_buffer(ctx),
-                         inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
-                         (albedo or inputs["normal"]).device_buffer(ctx), dbuf, jbuf, out.buf,
-                         (bent or out).buf,
-                         np.int32(width), np.int32(height), at, t, np.float32(params.radius),
-                         *rotation(slices, math.pi),
-                         np.float32(mul), np.float32(add))
-        return {"ao": out, "bent_normal": bent} if bent is not None else {"ao": out}
+        mul, add = falloff_coefficients(params.radius, params.falloff, params.falloff_range)
+        return [(albedo or inputs["normal"]).device_buffer(ctx),
+                outputs.get("bent_normal", ao).buf, np.float32(mul), np.float32(add)]
 
 
-def rotation(count: int, span: float) -> tuple[np.float32, np.float32]:
-    """(cos, sin) of the angle between consecutive slices, span / count, as kernel args."""
-    a = span / int(count)
-    return np.float32(math.cos(a)), np.float32(math.sin(a))
+taps_per_pixel = GTAO.taps_per_pixel
+noise_tables = GTAO.noise_tables
 
 
 def gtao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,
-         albedo: np.ndarray | None = None, device=None, **params) -> np.ndarray:
+         albedo: np.ndarray | None = None, device=None, **params):
     """GTAO of a G-buffer.
 
     Args:
@@ -135,15 +90,15 @@ def gtao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
         view: the camera (`clao.stages.View`).
         albedo: (H, W, 3), used with `multibounce=True`.
         device: a `Device`, spec string or None.
-        **params: `GTAOParams` fields (quality, slices, steps, radius, falloff, seed, ...).
+        **params: `GTAOParams` fields (quality, slices, steps, radius, falloff, seed, ...),
+            and schedule knobs (`loops="runtime"`).
 
     Returns:
         Accessibility in [0, 1], float32 (H, W); exactly 1 at background. With
         `bent_normal=True`, (ao, bent normal (H, W, 3)).
     """
-    out = run_stage_class(GTAO, {"position": position, "normal": normal, "depth": depth,
-                                "albedo": albedo}, view, device,
-                    params=GTAOParams(**params), node="gtao")
+    out = run_slice(GTAO, position, normal, depth, view, device=device, albedo=albedo,
+                    **params)
     if params.get("bent_normal"):
         return out["ao"], out["bent_normal"]
     return out["ao"]

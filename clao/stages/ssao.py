@@ -143,16 +143,17 @@ def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
         seed: seed of the sample kernel and noise (`sample_arrays`); None derives one from
             run seed 0 and node name "ssao".
         depth_test: "nearest" (the seed's) or "plane" (the tap's tangent-plane depth).
-        pixels_per_item: "auto" (from the device's properties, `clao.lanes`), 1 or 8.
+        pixels_per_item: the schedule knob (`clao.core.schedule`): "auto", 1 or 8.
         device: a `Device`, a device spec string, or None for the default device.
 
     Returns:
         Accessibility in [0, 1] (1 = unoccluded; exactly 1 at background), float32 (H, W).
     """
     params = SSAOParams(samples=samples, radius=radius, bias=bias, noise_size=noise_size,
-                        seed=seed, depth_test=depth_test, pixels_per_item=pixels_per_item)
+                        seed=seed, depth_test=depth_test)
     out = run_stage_class(SSAO, {"position": position, "normal": normal, "depth": depth},
-                    view, device, params=params, node="ssao")
+                          view, device, params=params, node="ssao",
+                          schedule={"pixels_per_item": pixels_per_item})
     return out["ao"]
 
 

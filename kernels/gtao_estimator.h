@@ -1,0 +1,86 @@
+/* gtao_estimator.h — GTAO's estimator for one slice (Jimenez, Wu, Pesce and Jarabo 2016,
+ * "Practical Realtime Strategies for Accurate Indirect Occlusion"; XeGTAO's sampling).
+ * Twin: clao/reference/gtao.py. Needs slice_kernel.h first.
+ *
+ * Per side of a slice the horizon is the largest horizon cosine over the side's taps, each
+ * blended towards the normal's half-circle edge by its distance falloff (gtao_horizon_cos);
+ * the slice's visibility is the paper's inner integral a-hat between the two horizons
+ * (gtao_slice_visibility), and its bent normal the cosine-weighted mean visible direction
+ * (gtao_slice_bent). Multi-bounce is the paper's cubic fit from albedo (gtao_multibounce).
+ */
+#ifndef CLAO_GTAO_ESTIMATOR_H
+#define CLAO_GTAO_ESTIMATOR_H
+
+/* the first tap, pixels out: clao/constants.py, given as -D (this is the fallback) */
+#ifndef GTAO_MIN_PX
+#define GTAO_MIN_PX 1.3f
+#endif
+
+/* GTAO's horizon cosine along one side (side = +1 or -1) of a slice, screen direction
+ * (ux, uy): starting from the normal's half-circle edge lo = -side sin g, the largest
+ * cos theta of `steps` taps (XeGTAO's squared distribution), each blended towards lo by its
+ * distance weight w (XeGTAO: lerp(lo, cos theta, w)); w = clamp01(|D| falloff_mul +
+ * falloff_add) within `radius` of P and 0 beyond (falloff_mul = 0, falloff_add = 1: a hard
+ * cut). */
+CLAO_INLINE float gtao_horizon_cos(__global const float* restrict normal,
+                                   __global const float* restrict depth, const SlicePixel* p,
+                                   const SliceFrame* f, float ux, float uy, float side,
+                                   int steps, float falloff_mul, float falloff_add)
+{
+    const float lo = -side * f->sing;
+    float best = lo;
+    STEP_UNROLL
+    for (int k = 0; k < steps; ++k) {
+        const float off = CLAO_SEQ(tap_offset_px(k, steps, p->jit, p->extent, 2, GTAO_MIN_PX),
+                                   best);
+        HorizonTap tap;
+        slice_tap(&tap, normal, depth, p, side * ux, side * uy, off);
+        const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);
+        const float hc = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
+        const float w0 = tap.d2 * inv * falloff_mul + falloff_add;
+        const float w = (tap.ok & (tap.d2 <= p->radius2)) ? CLAO_CLAMP01(w0) : 0.0f;
+        const float shc = lo + (hc - lo) * w;
+        best = shc > best ? shc : best;
+    }
+    return best;
+}
+
+/* The slice's visibility a-hat = F(h1) + F(h2) (horizon.h's slice_arc) for the horizon
+ * cosines c1 (side -1) and c2 (side +1), times |n_p|: the paper's inner integral
+ * int_{h1}^{h2} cos(t - g) |sin t| dt. Also gives sin h1, sin h2 for the bent normal. */
+CLAO_INLINE float gtao_slice_visibility(float c1, float c2, const SliceFrame* f, float* s1,
+                                        float* s2)
+{
+    const float h2 = clao_acos(c2);
+    const float h1 = -clao_acos(c1);
+    *s2 = CLAO_SQRT(CLAO_MAX(1.0f - c2 * c2, 0.0f));
+    *s1 = -CLAO_SQRT(CLAO_MAX(1.0f - c1 * c1, 0.0f));
+    return f->npl * (slice_arc(h1, c1, *s1, f->cosg, f->sing)
+                     + slice_arc(h2, c2, *s2, f->cosg, f->sing));
+}
+
+/* The slice's cosine-weighted visible direction times |n_p|, in view space, added to b. */
+CLAO_INLINE void gtao_slice_bent(float* bx, float* by, float* bz, float c1, float s1,
+                                 float c2, float s2, const SlicePixel* p, const SliceFrame* f)
+{
+    const float bn_v = f->npl * (slice_bent_v(c1, s1, f->cosg, f->sing)
+                                 + slice_bent_v(c2, s2, f->cosg, f->sing));
+    const float bn_o = f->npl * (slice_bent_o(c1, s1, f->cosg, f->sing)
+                                 + slice_bent_o(c2, s2, f->cosg, f->sing));
+    *bx += bn_v * p->vx + bn_o * f->ox;
+    *by += bn_v * p->vy + bn_o * f->oy;
+    *bz += bn_v * p->vz + bn_o * f->oz;
+}
+
+/* Jimenez et al. 2016's multi-bounce fit from the albedo's luminance a:
+ *   AO' = max(AO, ((AO x + y) AO + z) AO), x = 2.0404a - 0.3324, y = -4.7951a + 0.6417,
+ *   z = 2.7552a + 0.6903. */
+CLAO_INLINE float gtao_multibounce(float a, float lum)
+{
+    const float ca = 2.0404f * lum - 0.3324f, cb = -4.7951f * lum + 0.6417f;
+    const float cc = 2.7552f * lum + 0.6903f;
+    const float m = ((a * ca + cb) * a + cc) * a;
+    return CLAO_CLAMP01(CLAO_MAX(a, m));
+}
+
+#endif

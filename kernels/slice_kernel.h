@@ -1,0 +1,161 @@
+/* slice_kernel.h — the skeleton every slice method (GTAO, HBAO, VBAO) runs on: one
+ * work-item per pixel, the pixel's set-up, and the loop over its slices. A technique adds
+ * only its estimator (gtao_estimator.h, hbao_estimator.h, vbao_estimator.h), called from
+ * its kernel's slice loop. Twin: clao/reference/horizon.py (slice_pixel_setup, slice_frames).
+ * Needs common.h and projection.h first.
+ *
+ * A kernel of this family takes SLICE_KERNEL_PARAMS first (buffers row-major, row 0 = top):
+ *   position, normal float[H*W*3] (packed float3, view space), depth float[H*W]
+ *   dirs     float[64*64*2]  slice 0's (cos psi, sin psi) per noise pixel (noise.h)
+ *   jitter   float[64*64]    the tap offset jitter per noise pixel (noise.h)
+ *   ao       float[H*W] out
+ *   width, height, at = aspect tan(fov/2), t = tan(fov/2), radius (world units),
+ *   rot_c, rot_s  cos, sin of the azimuth step between slices (span / slice count),
+ *   slice_count, step_count  the loop counts, read only with SLICE_RUNTIME_LOOPS = 1
+ * then the technique's own. Work-group: any 2-D shape; the grid may be padded (the kernel
+ * bounds-checks). No local memory.
+ *
+ * Loop counts (clao/core/schedule.py picks the form): compile-time SLICES and STEPS, so the
+ * loops unroll and PoCL vectorises across work-items (SLICE_RUNTIME_LOOPS = 0), or the
+ * arguments slice_count and step_count, so that one program serves every count and a
+ * large one does not cost a long build (SLICE_RUNTIME_LOOPS = 1).
+ */
+#ifndef CLAO_SLICE_KERNEL_H
+#define CLAO_SLICE_KERNEL_H
+
+#include "noise.h"
+#include "horizon.h"
+
+#ifndef SLICE_RUNTIME_LOOPS
+#define SLICE_RUNTIME_LOOPS 0
+#endif
+#ifndef SLICES
+#define SLICES 3
+#endif
+#ifndef STEPS
+#define STEPS 3
+#endif
+
+#if SLICE_RUNTIME_LOOPS
+#define SLICE_COUNT slice_count
+#define STEP_COUNT step_count
+#define SLICE_UNROLL
+#define STEP_UNROLL
+#else
+#define SLICE_COUNT SLICES
+#define STEP_COUNT STEPS
+#if SLICES <= 16
+#define SLICE_UNROLL _Pragma("unroll")
+#else
+#define SLICE_UNROLL
+#endif
+#define STEP_UNROLL _Pragma("unroll")
+#endif
+
+#define SLICE_KERNEL_PARAMS                                                                 \
+    __global const float* restrict position, __global const float* restrict normal,        \
+    __global const float* restrict depth, __global const float* restrict dirs,             \
+    __global const float* restrict jitter, __global float* restrict ao,                    \
+    int width, int height, float at, float t, float radius, float rot_c, float rot_s,      \
+    int slice_count, int step_count
+
+/* Pixel (i, j) as every slice method sees it. */
+typedef struct {
+    int idx;                        /* i * width + j */
+    int fg;                         /* 1 on geometry (depth finite and > 0) */
+    int ni;                         /* index into the 64x64 noise tile */
+    float px, py, pz;               /* view-space position P */
+    float nx, ny, nz;               /* unit normal (+z where degenerate) */
+    float vx, vy, vz;               /* unit view vector V = -P/|P| */
+    float e1x, e1y, e1z, e2x, e2y, e2z;   /* basis perpendicular to V (projection.h) */
+    float x0, y0;                   /* pixel centre, continuous pixel coordinates */
+    float extent;                   /* the search extent R f / (z - R), pixels */
+    float jit;                      /* the pixel's tap jitter */
+    float radius2;                  /* radius^2 */
+    float nv;                       /* n.V */
+    int width, height;
+    float at, t;                    /* projection (common.h) */
+} SlicePixel;
+
+/* The pixel's set-up. n.V is spelt from P as -(n.P)/|P|, which PoCL's vectoriser accepts. */
+CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict position,
+                                   __global const float* restrict normal,
+                                   __global const float* restrict depth,
+                                   __global const float* restrict jitter, int i, int j,
+                                   int width, int height, float at, float t, float radius)
+{
+    p->idx = i * width + j;
+    const float d = depth[p->idx];
+    p->fg = (d < INFINITY) & (d > 0.0f);
+    p->px = position[3 * p->idx];
+    p->py = position[3 * p->idx + 1];
+    p->pz = position[3 * p->idx + 2];
+    float nx = normal[3 * p->idx], ny = normal[3 * p->idx + 1], nz = normal[3 * p->idx + 2];
+    {   /* n = safe_normalize(n, +z) */
+        const float l2 = nx * nx + ny * ny + nz * nz;
+        const int ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
+        const float s = CLAO_RSQRT(ok ? l2 : 1.0f);
+        nx = ok ? nx * s : 0.0f;
+        ny = ok ? ny * s : 0.0f;
+        nz = ok ? nz * s : 1.0f;
+    }
+    p->nx = nx; p->ny = ny; p->nz = nz;
+    float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
+    VIEW_VECTOR(p->px, p->py, p->pz, vx, vy, vz)
+    VIEW_BASIS(vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z)
+    p->vx = vx; p->vy = vy; p->vz = vz;
+    p->e1x = e1x; p->e1y = e1y; p->e1z = e1z;
+    p->e2x = e2x; p->e2y = e2y; p->e2z = e2z;
+    const float f_px = 0.5f * (float)height / t;
+    p->extent = SEARCH_EXTENT_PX(radius, p->fg ? d : 1.0f, f_px, (float)(width + height));
+    p->x0 = (float)j + 0.5f;
+    p->y0 = (float)i + 0.5f;
+    p->ni = NOISE_INDEX(i, j);
+    p->jit = jitter[p->ni];
+    p->radius2 = radius * radius;
+    p->nv = -(nx * p->px + ny * p->py + nz * p->pz)
+            * CLAO_RSQRT(p->px * p->px + p->py * p->py + p->pz * p->pz + 1e-30f);
+    p->width = width; p->height = height;
+    p->at = at; p->t = t;
+}
+
+/* One slice: its direction o (view space, perpendicular to V), its screen direction u and
+ * the normal projected into it (horizon.h's slice_normal). */
+typedef struct {
+    float ox, oy, oz;
+    float ux, uy;
+    float npl, cosg, sing;
+} SliceFrame;
+
+/* Slice k's frame. (cp, sp) starts as slice 0's direction from the noise table; for k > 0
+ * it is rotated by (rot_c, rot_s), chained to the loop's accumulator `acc` by CLAO_SEQ
+ * (per-slice table loads, or independent rotations, let the SLP vectoriser pack slices
+ * together, which stops the work-group vectoriser). */
+CLAO_INLINE void slice_frame(SliceFrame* f, float* cp, float* sp, int k, float acc,
+                             float rot_c, float rot_s, const SlicePixel* p)
+{
+    if (k > 0) {
+        const float cn = CLAO_SEQ(*cp * rot_c - *sp * rot_s, acc);
+        *sp = *sp * rot_c + *cp * rot_s;
+        *cp = cn;
+    }
+    const float ox = *cp * p->e1x + *sp * p->e2x, oy = *cp * p->e1y + *sp * p->e2y,
+                oz = *cp * p->e1z + *sp * p->e2z;
+    f->ox = ox; f->oy = oy; f->oz = oz;
+    float ux, uy;
+    SLICE_SCREEN_DIRECTION(ox, oy, oz, p->vx, p->vy, p->vz, ux, uy)
+    f->ux = ux; f->uy = uy;
+    slice_normal(p->nv, p->nx * ox + p->ny * oy + p->nz * oz, &f->npl, &f->cosg, &f->sing);
+}
+
+/* The tap `off` pixels from the pixel along (ux, uy) (horizon.h's horizon_tap), with the
+ * pixel's own projection. */
+CLAO_INLINE void slice_tap(HorizonTap* tap, __global const float* restrict normal,
+                           __global const float* restrict depth, const SlicePixel* p,
+                           float ux, float uy, float off)
+{
+    horizon_tap(tap, normal, depth, p->width, p->height, p->at, p->t, p->x0, p->y0, ux, uy,
+                off, p->px, p->py, p->pz);
+}
+
+#endif
