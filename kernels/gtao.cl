@@ -56,22 +56,16 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
                    __global float* restrict bent,
                    float falloff_mul, float falloff_add)
 {
-    const int j = get_global_id(0);
-    const int i = get_global_id(1);
-    if (j >= width || i >= height) return;
-    SlicePixel pix;
-    slice_pixel_setup(&pix, position, normal, depth, jitter, i, j, width, height, at, t,
-                      radius);
+    SLICE_PIXEL_BEGIN(pix)
 
     float vis = 0.0f;
 #if BENT_NORMAL
     float bx = 0.0f, by = 0.0f, bz = 0.0f;
 #endif
-    float cp = dirs[2 * pix.ni], sp = dirs[2 * pix.ni + 1];
     SLICE_UNROLL
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
-        slice_frame(&fr, &cp, &sp, s, vis, rot_c, rot_s, &pix);
+        slice_frame(&fr, &slice_cp, &slice_sp, s, vis, rot_c, rot_s, &pix);
         const float c2 = gtao_horizon_cos(normal, depth, &pix, &fr, fr.ux, fr.uy, 1.0f,
                                           STEP_COUNT, falloff_mul, falloff_add);
         const float c1 = gtao_horizon_cos(normal, depth, &pix, &fr, CLAO_SEQ(fr.ux, c2), fr.uy,

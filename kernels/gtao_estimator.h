@@ -30,9 +30,9 @@ CLAO_INLINE float gtao_horizon_cos(__global const float* restrict normal,
     const float lo = -side * f->sing;
     float best = lo;
     STEP_UNROLL
-    for (int k = 0; k < steps; ++k) {
-        const float off = CLAO_SEQ(tap_offset_px(k, steps, p->jit, p->extent, 2, GTAO_MIN_PX),
-                                   best);
+    for (int k = 0; k < STEP_TRIPS(steps); ++k) {
+        const float off = CLAO_SEQ(tap_offset_px(k, STEP_TRIPS(steps), p->jit, p->extent, 2,
+                                                 GTAO_MIN_PX), best);
         HorizonTap tap;
         slice_tap(&tap, normal, depth, p, side * ux, side * uy, off);
         const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);

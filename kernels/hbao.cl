@@ -33,20 +33,14 @@
 
 __kernel void hbao(SLICE_KERNEL_PARAMS, float cos_bias, float sin_bias)
 {
-    const int j = get_global_id(0);
-    const int i = get_global_id(1);
-    if (j >= width || i >= height) return;
-    SlicePixel pix;
-    slice_pixel_setup(&pix, position, normal, depth, jitter, i, j, width, height, at, t,
-                      radius);
+    SLICE_PIXEL_BEGIN(pix)
     const float inv_r2 = 1.0f / pix.radius2;
 
     float occ = 0.0f;
-    float cp = dirs[2 * pix.ni], sp = dirs[2 * pix.ni + 1];
     SLICE_UNROLL
     for (int k = 0; k < SLICE_COUNT; ++k) {
         SliceFrame fr;
-        slice_frame(&fr, &cp, &sp, k, occ, rot_c, rot_s, &pix);
+        slice_frame(&fr, &slice_cp, &slice_sp, k, occ, rot_c, rot_s, &pix);
         hbao_direction_occlusion(&occ, normal, depth, &pix, &fr, STEP_COUNT, cos_bias,
                                  sin_bias, FALLOFF, inv_r2);
     }

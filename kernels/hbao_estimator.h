@@ -31,9 +31,9 @@ CLAO_INLINE void hbao_direction_occlusion(float* occ, __global const float* rest
     const float cb = cos_bias * f->cosg + sin_bias * f->sing;
     float prev = cb < 0.0f ? 1.0f : sb;
     STEP_UNROLL
-    for (int s = 0; s < steps; ++s) {
-        const float off = CLAO_SEQ(tap_offset_px(s, steps, p->jit, p->extent, 1, HBAO_MIN_PX),
-                                   prev + *occ);
+    for (int s = 0; s < STEP_TRIPS(steps); ++s) {
+        const float off = CLAO_SEQ(tap_offset_px(s, STEP_TRIPS(steps), p->jit, p->extent, 1,
+                                                 HBAO_MIN_PX), prev + *occ);
         HorizonTap tap;
         slice_tap(&tap, normal, depth, p, f->ux, f->uy, off);
         const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);

@@ -18,7 +18,9 @@
  * Loop counts (clao/core/schedule.py picks the form): compile-time SLICES and STEPS, so the
  * loops unroll and PoCL vectorises across work-items (SLICE_RUNTIME_LOOPS = 0), or the
  * arguments slice_count and step_count, so that one program serves every count and a
- * large one does not cost a long build (SLICE_RUNTIME_LOOPS = 1).
+ * large one does not cost a long build (SLICE_RUNTIME_LOOPS = 1); the price is PoCL's
+ * vectoriser, which does not take a work-item loop with a loop of unknown count inside
+ * (tests/test_slice_vectorise.py checks the unrolled form).
  */
 #ifndef CLAO_SLICE_KERNEL_H
 #define CLAO_SLICE_KERNEL_H
@@ -36,12 +38,18 @@
 #define STEPS 3
 #endif
 
+/* An estimator's step loop runs STEP_TRIPS(steps) times, `steps` being its argument: the
+ * compile-time STEPS itself where the loops unroll. A count that is only constant after
+ * inlining is not unrolled before PoCL's work-group vectoriser runs, which then gives up on
+ * the kernel ("value that could not be identified as reduction is used outside the loop"). */
 #if SLICE_RUNTIME_LOOPS
 #define SLICE_COUNT slice_count
 #define STEP_COUNT step_count
+#define STEP_TRIPS(steps) (steps)
 #define SLICE_UNROLL
 #define STEP_UNROLL
 #else
+#define STEP_TRIPS(steps) STEPS
 #define SLICE_COUNT SLICES
 #define STEP_COUNT STEPS
 #if SLICES <= 16
@@ -118,6 +126,18 @@ CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict
     p->width = width; p->height = height;
     p->at = at; p->t = t;
 }
+
+/* A kernel's opening: this work-item's pixel (i, j) (returning past the image's edge, the
+ * grid being padded), its set-up as `pix`, and slice 0's direction (slice_cp, slice_sp) from
+ * the noise table, which slice_frame rotates for the others. Uses SLICE_KERNEL_PARAMS. */
+#define SLICE_PIXEL_BEGIN(pix)                                                             \
+    const int j = get_global_id(0);                                                        \
+    const int i = get_global_id(1);                                                        \
+    if (j >= width || i >= height) return;                                                 \
+    SlicePixel pix;                                                                        \
+    slice_pixel_setup(&pix, position, normal, depth, jitter, i, j, width, height, at, t,   \
+                      radius);                                                             \
+    float slice_cp = dirs[2 * pix.ni], slice_sp = dirs[2 * pix.ni + 1];
 
 /* One slice: its direction o (view space, perpendicular to V), its screen direction u and
  * the normal projected into it (horizon.h's slice_normal). */

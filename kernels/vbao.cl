@@ -32,19 +32,13 @@
 
 __kernel void vbao(SLICE_KERNEL_PARAMS, float inv_thickness)
 {
-    const int j = get_global_id(0);
-    const int i = get_global_id(1);
-    if (j >= width || i >= height) return;
-    SlicePixel pix;
-    slice_pixel_setup(&pix, position, normal, depth, jitter, i, j, width, height, at, t,
-                      radius);
+    SLICE_PIXEL_BEGIN(pix)
 
     float vis = 0.0f;
-    float cp = dirs[2 * pix.ni], sp = dirs[2 * pix.ni + 1];
     SLICE_UNROLL
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
-        slice_frame(&fr, &cp, &sp, s, vis, rot_c, rot_s, &pix);
+        slice_frame(&fr, &slice_cp, &slice_sp, s, vis, rot_c, rot_s, &pix);
         vis += vbao_slice_visibility(normal, depth, &pix, &fr, STEP_COUNT, inv_thickness, vis);
     }
     const float a = vis / (float)SLICE_COUNT;

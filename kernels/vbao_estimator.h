@@ -62,8 +62,8 @@ CLAO_INLINE float vbao_slice_visibility(__global const float* restrict normal,
     for (int side_i = 0; side_i < 2; ++side_i) {
         const float side = side_i ? -1.0f : 1.0f;
         STEP_UNROLL
-        for (int k = 0; k < steps; ++k) {
-            const float off = CLAO_SEQ(tap_offset_px(k, steps, p->jit, p->extent, 2,
+        for (int k = 0; k < STEP_TRIPS(steps); ++k) {
+            const float off = CLAO_SEQ(tap_offset_px(k, STEP_TRIPS(steps), p->jit, p->extent, 2,
                                                      VBAO_MIN_PX), (float)(mask & 1u) + vis);
             HorizonTap tap;
             slice_tap(&tap, normal, depth, p, side * f->ux, side * f->uy, off);

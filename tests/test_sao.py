@@ -14,7 +14,6 @@ either way): at most 0.5% of pixels beyond 1e-4.
 """
 from __future__ import annotations
 
-import re
 
 import math
 
@@ -23,6 +22,7 @@ import pytest
 from conftest import synthetic_gbuffer
 from pydantic import ValidationError
 from test_rtao import on_floor, slot_scene, wall_scene, world
+from vectorise import assert_pocl_vectorises
 
 import clao
 from clao.graph.spec import graph_from_text
@@ -458,26 +458,4 @@ def test_pocl_vectorises_every_kernel(device):
     depth_normals.cl: a kernel it
     cannot vectorise runs several times slower on the CPU. Read from PoCL's own remarks
     (POCL_VECTORIZER_REMARKS), with its kernel cache off so that everything is compiled."""
-    import os
-    import subprocess
-    import sys
-    from pathlib import Path
-    if "portable computing language" not in device.info()["platform"].lower():
-        pytest.skip("PoCL's vectoriser remarks only")
-    pi, di = next((pi, di) for pi, di, _, d in __import__("clao.device").device.all_devices()
-                  if d.int_ptr == device.cl_device.int_ptr)
-    env = dict(os.environ, POCL_KERNEL_CACHE="0", POCL_VECTORIZER_REMARKS="1",
-               POCL_DEBUG="llvm")
-    out = subprocess.run([sys.executable, "-c", VECTORISE_SCRIPT, str(Path(__file__).parent),
-                          f"{pi}:{di}"], env=env, capture_output=True, text=True, timeout=600)
-    log = out.stdout + out.stderr
-    assert out.returncode == 0, log[-3000:]
-    target = re.search(r"target-cpu (\S+)", log)
-    # Where a loop cannot be vectorised (a legality failure) the kernel is at fault, on every
-    # target. Whether a legal loop is taken is LLVM's cost model: LLVM 14 takes them for
-    # Intel targets (skylake-avx512, icelake-client, rocketlake) but declines them, without
-    # a remark, for AMD's znver3 (seen on an EPYC of family 25, model 17).
-    if target is None or not target.group(1).startswith("znver"):
-        assert "vectorized loop" in log, "PoCL printed no vectoriser remarks"
-    assert "loop not vectorized" not in log, \
-        "PoCL did not vectorise a kernel: " + log[log.index("loop not vectorized") - 300:][:600]
+    assert_pocl_vectorises(device, VECTORISE_SCRIPT)

@@ -1,17 +1,13 @@
 """PoCL's work-group vectoriser takes the slice methods' kernels (gtao.cl with and without
-bent normals and multi-bounce, hbao.cl, vbao.cl), whose estimators are functions forced
-inline (kernels/horizon.h says why): a kernel it cannot vectorise runs several times slower
-on the CPU. Read from PoCL's own remarks (POCL_VECTORIZER_REMARKS), with its kernel cache
-off so that everything is compiled, in a subprocess."""
+bent normals and multi-bounce, hbao.cl, vbao.cl) in their unrolled form, whose estimators
+are functions forced inline (kernels/horizon.h says why): a kernel it cannot vectorise runs
+several times slower on the CPU. (The runtime-loop form, which the schedule takes past 16
+trips to keep builds short, has a loop inside the work-item loop and is not vectorised:
+that is its price, kernels/slice_kernel.h.) Read from PoCL's own remarks (POCL_VECTORIZER_REMARKS), with its kernel cache
+off so that everything is compiled, in a subprocess (tests/vectorise.py)."""
 from __future__ import annotations
 
-import os
-import re
-import subprocess
-import sys
-from pathlib import Path
-
-import pytest
+from vectorise import assert_pocl_vectorises
 
 SCRIPT = r"""
 import sys
@@ -29,26 +25,8 @@ gtao(*args, device=dev)
 gtao(*args, device=dev, bent_normal=True, multibounce=True, albedo=gb["albedo"])
 hbao(*args, device=dev)
 vbao(*args, device=dev)
-gtao(*args, device=dev, steps=20, loops="runtime")
 """
 
 
 def test_pocl_vectorises_the_slice_kernels(device):
-    if "portable computing language" not in device.info()["platform"].lower():
-        pytest.skip("PoCL's vectoriser remarks only")
-    from clao.device import all_devices
-    pi, di = next((pi, di) for pi, di, _, d in all_devices()
-                  if d.int_ptr == device.cl_device.int_ptr)
-    env = dict(os.environ, POCL_KERNEL_CACHE="0", POCL_VECTORIZER_REMARKS="1",
-               POCL_DEBUG="llvm")
-    out = subprocess.run([sys.executable, "-c", SCRIPT, str(Path(__file__).parent),
-                          f"{pi}:{di}"], env=env, capture_output=True, text=True, timeout=600)
-    log = out.stdout + out.stderr
-    assert out.returncode == 0, log[-3000:]
-    target = re.search(r"target-cpu (\S+)", log)
-    # as in test_sao.py: legality failures show on every target; LLVM 14's cost model takes
-    # the legal loops on Intel targets and declines them, without a remark, on znver3
-    if target is None or not target.group(1).startswith("znver"):
-        assert "vectorized loop" in log, "PoCL printed no vectoriser remarks"
-    assert "loop not vectorized" not in log, \
-        "PoCL did not vectorise a kernel: " + log[log.index("loop not vectorized") - 300:][:600]
+    assert_pocl_vectorises(device, SCRIPT)

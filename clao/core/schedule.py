@@ -21,7 +21,8 @@ Knobs:
     loops            "unrolled" (trip counts are compile-time defines: the loops unroll,
                      PoCL vectorises across work-items) or "runtime" (kernel arguments: one
                      program serves every count, and a large count does not cost a 10 s
-                     build). Unrolled up to UNROLL_MAX_TRIPS, runtime beyond.
+                     build, but PoCL no longer vectorises across work-items). Unrolled up
+                     to UNROLL_MAX_TRIPS, runtime beyond.
     bvh              the tracers' BVH width: "wide" (4-wide, bvh4.h: float4 node tests, for
                      SIMD work-items) or "binary" (bvh.h: Aila and Laine's traversal, for
                      scalar SIMT work-items); same threshold as pixels_per_item.
