@@ -100,7 +100,7 @@ def check_reference_request(args) -> None:
     """`--reference` needs the AO output and an AO radius; checked before any work."""
     if getattr(args, "reference", None) is None:
         return
-    from .evidence.reference import ao_radius
+    from .graph.roles import ao_radius
     from .graph.spec import load_graph
     if args.reference < 1:
         raise UserError(f"--reference {args.reference}: needs at least one ray per pixel",
@@ -120,8 +120,8 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     import dataclasses
 
     from .evidence.images import write_error_images
-    from .evidence.reference import (ReferenceRequest, ao_radius, fastest_device_spec,
-                                     gbuffer_node, get_reference)
+    from .evidence.reference import ReferenceRequest, fastest_device_spec, get_reference
+    from .graph.roles import ao_radius, gbuffer_node
     from .graph.spec import load_graph
     from .scene import load_scene
     scene = scene if scene is not None else load_scene(args.scene)
@@ -275,8 +275,21 @@ def cmd_bench(args) -> int:
     check_out_dir(args.out)
     run_bench(scenes=args.scenes or ["demo"], graphs=args.graph or ["ssao"],
               devices=args.devices, sizes=args.size or [None], runs=args.runs, out_dir=args.out,
-              overrides=_overrides(args.set))
+              overrides=_overrides(args.set), schedule=_schedule(args.schedule))
     return 0
+
+
+def _schedule(pairs: list[str]) -> dict:
+    from .yamlio import parse_value
+    out = {}
+    for item in pairs or []:
+        if "=" not in item:
+            raise UserError(f"--schedule {item!r}: expected KNOB=VALUE",
+                            fix="for example --schedule local=8x8 or --schedule loops=runtime")
+        key, value = item.split("=", 1)
+        value = value.strip()
+        out[key.strip()] = value if "x" in value.lower() else parse_value(value)
+    return out
 
 
 def sweep_spec_from_args(args):
@@ -351,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="clao", description="Ambient occlusion on OpenCL, as a graph of stages.")
     p.add_argument("--debug", action="store_true",
                    help="show tracebacks, library warnings and kernel compiler output")
-    from . import __version__
+    from ._version import __version__
     p.add_argument("--version", action="version", version=f"clao {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -430,6 +443,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="timed runs after one warm-up; median, min and max kept (default 5)")
     b.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="override a parameter in the graphs that have the node (repeatable)")
+    b.add_argument("--schedule", action="append", default=[], metavar="KNOB=VALUE",
+                   help="force a schedule knob on every node that has it, e.g. local=8x8, "
+                   "loops=runtime, pixels_per_item=1, bvh=binary (repeatable)")
     b.add_argument("--out", default="out", metavar="DIR",
                    help="folder for bench.json and scaling.png (default ./out)")
     b.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,

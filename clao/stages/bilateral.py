@@ -13,10 +13,14 @@ import numpy as np
 from pydantic import Field
 
 from .. import constants
-from ..device import LOCAL_2D
-from ..launch import image_grid
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View, param, run_stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams, param
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "bilateral.cl"
 
@@ -50,6 +54,7 @@ class Bilateral(Stage):
     }
     outputs = {"out": Port("scalar", doc="blurred image; background unchanged")}
     Params = BilateralParams
+    schedule_knobs = ("local", "padded")
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BilateralParams):
         src, depth = inputs["src"], inputs["depth"]
@@ -63,11 +68,14 @@ class Bilateral(Stage):
         wbuf = Image.from_host(gaussian_weights(params.radius, params.sigma)).device_buffer(ctx)
         # RADIUS is compile-time (one program per radius): the tap loop unrolls, so PoCL
         # vectorises across work-items.
-        grid, padded = image_grid(width, height)
+        # an exact grid (no bounds test) where the work-group tiles the image: the kernel
+        # then has no masked loads, whose speed varies by an order of magnitude between
+        # x86 cores (PoCL turns loads of one address behind a mask into gathers)
+        grid, padded = ctx.schedule.grid(width, height)
         kern = ctx.device.kernel(KERNEL_FILE, f"bilateral_{params.axis}",
-                                 {"RADIUS": params.radius, "CLAO_PADDED_GRID": padded,
+                                 {"RADIUS": params.radius, "CLAO_PADDED_GRID": int(padded),
                                   **constants.kernel_defines("CLAO_EPS")})
-        ctx.launch(kern, grid, LOCAL_2D, src.device_buffer(ctx), depth.device_buffer(ctx),
+        ctx.launch(kern, grid, ctx.schedule.local, src.device_buffer(ctx), depth.device_buffer(ctx),
                          wbuf, out.buf, np.int32(width), np.int32(height),
                          np.float32(params.depth_threshold))
         return {"out": out}
@@ -75,7 +83,7 @@ class Bilateral(Stage):
 
 def bilateral(src: np.ndarray, depth: np.ndarray, *, axis: str = "x", radius: int = 4,
               sigma: float = 2.0, depth_threshold: float = 0.05, view: View | None = None,
-              device=None) -> np.ndarray:
+              device=None, **schedule) -> np.ndarray:
     """One pass of a depth-aware Gaussian blur along `axis`.
 
     Args:
@@ -87,12 +95,14 @@ def bilateral(src: np.ndarray, depth: np.ndarray, *, axis: str = "x", radius: in
         depth_threshold: a tap is kept where |depth(tap) - depth(c)| <= this * depth(c).
         view: unused by the filter; accepted for symmetry with the other stages.
         device: a `Device`, a device spec string, or None for the default device.
+        **schedule: schedule knobs (`clao.core.schedule`: `local`, `padded`).
 
     Returns:
         The filtered image, float32 (H, W); background pixels equal `src`.
     """
-    out = run_stage("filter.bilateral", {"src": src, "depth": depth}, view, device=device,
-                    axis=axis, radius=radius, sigma=sigma, depth_threshold=depth_threshold)
+    out = run_stage_class(Bilateral, {"src": src, "depth": depth}, view, device=device,
+                          axis=axis, radius=radius, sigma=sigma,
+                          depth_threshold=depth_threshold, schedule=schedule)
     return out["out"]
 
 

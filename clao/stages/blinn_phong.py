@@ -13,15 +13,17 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import numpy as np
-from typing import Literal
 
 from pydantic import Field, field_validator
 
 from .. import constants
-from ..device import LOCAL_2D, global_2d
-from ..lanes import PIXELS_PER_ITEM_DOC, choose_pixels_per_item, exact_pixels_per_item
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, param, run_stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.runner import run_stage_class
 
 KERNEL_FILE = "blinn_phong.cl"
 LIGHT_FLOATS = 8
@@ -87,9 +89,6 @@ class BlinnPhongParams(StageParams):
     ao_ambient_only: bool = Field(False, description="AO darkens the ambient term only")
     background: list[float] = Field(default_factory=lambda: [0.0, 0.0, 0.0], min_length=3,
                                     max_length=3, description="background linear RGB")
-    pixels_per_item: Literal["auto", 1, 8] = param("auto", description=PIXELS_PER_ITEM_DOC)
-    _exact_pixels_per_item = field_validator("pixels_per_item", mode="before")(
-        exact_pixels_per_item)
 
     @field_validator("background")
     @classmethod
@@ -112,6 +111,8 @@ class BlinnPhong(Stage):
     }
     outputs = {"color": Port("vec3", doc="linear RGB, unclamped")}
     Params = BlinnPhongParams
+    # blinn_phong.cl is written in float8 lanes: BP_PIXELS_PER_ITEM pixels a work-item
+    schedule_knobs = ("local", "pixels_per_item")
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BlinnPhongParams):
         mask = inputs["mask"]
@@ -123,16 +124,13 @@ class BlinnPhong(Stage):
         out = ctx.alloc((height, width, 3))
         # N_LIGHTS is compile-time (one program per light count): the light loop unrolls.
         # One work-item shades BP_PIXELS_PER_ITEM pixels of a row (kernels/blinn_phong.cl),
-        # 8 or 1 by the device's properties (clao/lanes.py).
-        choice = choose_pixels_per_item(ctx.device, params.pixels_per_item)
-        ctx.note(choice.report())
-        grid = global_2d(-(-width // choice.pixels_per_item), height)
+        # 8 or 1 by the schedule (clao/core/schedule.py).
         kern = ctx.device.kernel(KERNEL_FILE, "blinn_phong",
                                  {"N_LIGHTS": len(table),
                                   **constants.kernel_defines("CLAO_EPS"),
-                                  "BP_PIXELS_PER_ITEM": choice.pixels_per_item})
+                                  "BP_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
         bg = [np.float32(c) for c in params.background]
-        ctx.launch(kern, grid, LOCAL_2D,
+        ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          inputs["albedo"].device_buffer(ctx),
@@ -161,19 +159,19 @@ def blinn_phong(position: np.ndarray, normal: np.ndarray, albedo: np.ndarray,
         lights: light objects (see `pack_lights`) in world space; None: `DEFAULT_LIGHT`.
         view_matrix: 4x4 world -> view for `lights`; None: lights are in view space.
         ambient, shininess, ao_power, ao_ambient_only, background: the stage's parameters.
-        pixels_per_item: "auto" (from the device's properties, `clao.lanes`), 1 or 8.
+        pixels_per_item: the schedule knob (`clao.core.schedule`): "auto", 1 or 8.
         device: a `Device`, a device spec string, or None for the default device.
 
     Returns:
         Linear RGB (unclamped), float32 (H, W, 3); background pixels get `background`.
     """
     params = BlinnPhongParams(ambient=ambient, shininess=shininess, ao_power=ao_power,
-                              ao_ambient_only=ao_ambient_only, background=list(background),
-                              pixels_per_item=pixels_per_item)
+                              ao_ambient_only=ao_ambient_only, background=list(background))
     scene = None
     if lights is not None:
         scene = SimpleNamespace(lights=list(lights), camera=SimpleNamespace(
             view_matrix=np.eye(4) if view_matrix is None else view_matrix))
     inputs = {"position": position, "normal": normal, "albedo": albedo, "mask": mask, "ao": ao}
-    return run_stage(BlinnPhong.name, inputs, None, device, scene=scene, params=params,
-                     node="blinn_phong")["color"]
+    return run_stage_class(BlinnPhong, inputs, None, device, scene=scene, params=params,
+                           node="blinn_phong",
+                           schedule={"pixels_per_item": pixels_per_item})["color"]

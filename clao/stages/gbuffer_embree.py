@@ -10,7 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams
+from ..core.ports import Port
+from ..core.stage import Stage
+from ..core.view import View
 
 GBUFFER_PORTS = {
     "position": Port("vec3", doc="view-space position, world units; 0 at background",
@@ -169,6 +174,7 @@ class EmbreeGBuffer(Stage):
     outputs = GBUFFER_PORTS
     needs_scene = True
     on_host = True
+    schedule_knobs = ()                # runs on the host: no kernel to schedule
 
     class Params(StageParams):
         pass

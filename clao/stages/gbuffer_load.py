@@ -18,7 +18,11 @@ from pydantic import Field
 
 from ..errors import UserError
 from . import register
-from .base import Image, RunContext, Stage, StageParams, View
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.params import StageParams
+from ..core.stage import Stage
+from ..core.view import View
 from .gbuffer_embree import GBUFFER_PORTS, view_directions
 
 
@@ -220,6 +224,7 @@ class LoadGBuffer(Stage):
     inputs = {}
     outputs = GBUFFER_PORTS
     on_host = True
+    schedule_knobs = ()                # runs on the host: no kernel to schedule
     host_bytes_per_pixel = 256     # float64 working copies of every array while loading
 
     class Params(StageParams):

@@ -26,7 +26,9 @@ import numpy as np
 
 from ..reference.sampling import hash_u32
 from . import register
-from .base import Image, RunContext, Stage
+from ..core.context import RunContext
+from ..core.image import Image
+from ..core.stage import Stage
 from . import rtao as _rtao
 from .rtao import RTAO, RTAOParams
 
@@ -200,6 +202,7 @@ class RTAOEmbree(Stage):
     Params = RTAOParams
     needs_scene = True
     on_host = True
+    schedule_knobs = ()                # runs on the host: no kernel to schedule
 
     def run(self, ctx: RunContext, inputs, params: RTAOParams):
         ao, err = rtao_embree(ctx.scene, inputs["position"].host_array(ctx),
