@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_rtao_embree import cpu_model, llvm_cpu, median_times  # noqa: E402
+from bench_rtao_embree import llvm_cpu, median_times  # noqa: E402
+from clao.evidence.provenance import cpu_model  # noqa: E402
 from scenes import scene_file  # noqa: E402
 
 from clao.embree import chunked_map, embree_scene, worker_count  # noqa: E402

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import platform
 import statistics
 import sys
 import time
@@ -32,19 +31,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from scenes import scene_file  # noqa: E402
 
 from clao.embree import CHUNK, chunked_map, embree_scene, worker_count  # noqa: E402
+from clao.evidence.provenance import cpu_model  # noqa: E402
 from clao.scene import load_scene  # noqa: E402
 from clao.stages.gbuffer_embree import embree_gbuffer  # noqa: E402
 from clao.stages.rtao_embree import ao_ray_setup, ray_origins, rtao_embree  # noqa: E402
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def llvm_cpu() -> str:

@@ -30,7 +30,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import re
 import statistics
 import subprocess
@@ -47,6 +46,7 @@ from scenes import SCENES, scene_file  # noqa: E402
 
 import clao  # noqa: E402
 from clao.device import LOCAL_2D, all_devices, get_device, global_2d  # noqa: E402
+from clao.evidence.provenance import cpu_model  # noqa: E402
 from clao.reference.bilateral import bilateral_reference  # noqa: E402
 from clao.reference.blinn_phong import blinn_phong_reference  # noqa: E402
 from clao.reference.ssao import ssao_reference  # noqa: E402
@@ -66,16 +66,6 @@ import sys, pyopencl as cl
 d = cl.get_platforms()[int(sys.argv[1])].get_devices()[int(sys.argv[2])]
 cl.Program(cl.Context([d]), "__kernel void k(__global float* a) { a[0] = 1.0f; }").build()
 """
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def pocl_llvm_cpu(pi: int, di: int) -> str:

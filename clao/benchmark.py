@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from .api import parse_size, render
 from .errors import EnvironmentProblem, UserError
+from .files import write_text_atomic
 from .graph.spec import load_graph
 from .scene import load_scene
 
@@ -157,10 +156,7 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs) -> li
 def _write_rows(rows, out_dir, echo, plot) -> None:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out, prefix=".bench.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(rows, fh, indent=2)
-    os.replace(tmp, out / "bench.json")
+    write_text_atomic(out / "bench.json", json.dumps(rows, indent=2))
     echo(format_rows(rows))
     echo(f"wrote {out / 'bench.json'}")
     if plot and rows:

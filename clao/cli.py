@@ -161,10 +161,11 @@ def _write_reference_arrays(out: Path, ao) -> None:
     import imageio.v3 as iio
     import numpy as np
 
-    from .output import _atomic_write, _save_npy, to_png_pixels
-    _atomic_write(out / "reference.npy", lambda t: _save_npy(t, np.asarray(ao, np.float32)))
+    from .files import write_atomic
+    from .output import _save_npy, to_png_pixels
+    write_atomic(out / "reference.npy", lambda t: _save_npy(t, np.asarray(ao, np.float32)))
     pixels = to_png_pixels(ao, "unit")[0]
-    _atomic_write(out / "reference.png", lambda t: iio.imwrite(t, pixels, extension=".png"))
+    write_atomic(out / "reference.png", lambda t: iio.imwrite(t, pixels, extension=".png"))
 
 
 def check_out_dir(out: str) -> None:

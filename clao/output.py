@@ -9,11 +9,11 @@ same range (all levels' finite values), recorded once in report.json's `png_rang
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from .files import write_atomic
 
 
 def srgb_encode(linear: np.ndarray) -> np.ndarray:
@@ -69,21 +69,8 @@ def to_png_pixels(array: np.ndarray, encoding: str, value_range=None):
     return np.round(v * 255.0).astype(np.uint8), value_range
 
 
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-
-
-def _atomic_write(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_UMASK)      # mkstemp makes 0600; give what open() would
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+# the old private name, for code written against it; the one implementation is clao.files
+_atomic_write = write_atomic
 
 
 def _save_npy(path: str, array) -> None:
@@ -141,18 +128,18 @@ def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
     for name, arr in outputs.items():
         files = [out_dir / f for f in output_files(name, arr)]
         if is_mip_value(arr):
-            _atomic_write(files[0], lambda t, a=arr: _save_npz(t, a))
+            write_atomic(files[0], lambda t, a=arr: _save_npz(t, a))
             for png, p in zip(files[1:], encoded[name]):
-                _atomic_write(png, lambda t, p=p: iio.imwrite(t, p, extension=".png"))
+                write_atomic(png, lambda t, p=p: iio.imwrite(t, p, extension=".png"))
         else:
-            _atomic_write(files[0], lambda t, a=arr: _save_npy(t, a))
-            _atomic_write(files[1], lambda t, p=encoded[name]: iio.imwrite(t, p, extension=".png"))
+            write_atomic(files[0], lambda t, a=arr: _save_npy(t, a))
+            write_atomic(files[1], lambda t, p=encoded[name]: iio.imwrite(t, p, extension=".png"))
         written[name] = [str(f) for f in files]
     report = dict(report)
     for name, text in (extra_files or {}).items():
-        _atomic_write(out_dir / name, lambda t, x=text: Path(t).write_text(x))
+        write_atomic(out_dir / name, lambda t, x=text: Path(t).write_text(x))
     report["png_ranges"] = ranges
     report["files"] = written
-    _atomic_write(out_dir / "report.json",
+    write_atomic(out_dir / "report.json",
                   lambda t: Path(t).write_text(json.dumps(report, indent=2) + "\n"))
     return written

@@ -174,7 +174,7 @@ def _load_cache() -> dict:
 
 
 def _store(key: str, verdict: Verdict, label: str) -> None:
-    from .output import _atomic_write
+    from .files import write_text_atomic
     path = _cache_file()
     _DISK.pop(path, None)         # another process may have added devices since: merge
     data = _load_cache()
@@ -183,7 +183,7 @@ def _store(key: str, verdict: Verdict, label: str) -> None:
     text = json.dumps(data, indent=1, sort_keys=True)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        _atomic_write(path, lambda tmp: Path(tmp).write_text(text))
+        write_text_atomic(path, text)
     except OSError:
         pass                  # a read-only cache costs one probe per process, nothing else
 

@@ -27,14 +27,17 @@
 #define CLAO_EPS 1e-20f
 #endif
 
-/* x86 CPU compilers (PoCL): exact sqrt as clang's builtin (an instruction, no call) and a
- * division; elsewhere (GPUs) the rsqrt builtin. -DCLAO_NO_CPU_MATH=1 takes the GPU path on
- * any compiler (the tests use it to run the GPU code on PoCL). */
+/* x86 CPU compilers (PoCL, Intel's CPU runtime): exact sqrt as clang's builtin (an
+ * instruction, no call) and, for 1/sqrt, a division; elsewhere (GPUs) the sqrt and rsqrt
+ * builtins. -DCLAO_NO_CPU_MATH=1 takes the GPU path on any compiler (the tests use it to run
+ * the GPU code on PoCL). Every kernel and header takes CLAO_SQRT and CLAO_RSQRT from here. */
 #if !defined(CLAO_NO_CPU_MATH) && defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
 #define CLAO_CPU_MATH 1
+#define CLAO_SQRT(x) __builtin_sqrtf(x)
 #define CLAO_RSQRT(x) (1.0f / __builtin_sqrtf(x))
 #else
 #define CLAO_CPU_MATH 0
+#define CLAO_SQRT(x) sqrt(x)
 #define CLAO_RSQRT(x) rsqrt(x)
 #endif
 
@@ -106,19 +109,6 @@ inline float3 safe_normalize(float3 v, float3 fallback) {
 }
 
 inline float clamp01(float x) { return CLAO_CLAMP01(x); }
-
-inline float smoothstep01(float x) {
-    const float t = CLAO_CLAMP01(x);
-    return CLAO_SMOOTHSTEP_OF_CLAMPED(t);
-}
-
-/* Points at or behind the camera plane map to a far-off-screen value. */
-inline float2 project_to_pixel(float3 p, int width, int height, float at, float t) {
-    float hw, hh, xs, ys, x, y, w, iw;
-    CLAO_PROJECTION_CONSTANTS((float)width, (float)height, at, t, hw, hh, xs, ys);
-    CLAO_PROJECT(p.x, p.y, p.z, hw, hh, xs, ys, x, y, w, iw);
-    return w > 0.0f ? (float2)(x, y) : (float2)(-1e30f, -1e30f);
-}
 
 /* Unnormalised view ray (z = -1) through the centre of pixel (i, j). */
 inline float3 pixel_ray(int i, int j, int width, int height, float at, float t) {

@@ -3,7 +3,8 @@
  *
  * Everything is scalar code, builtin-free on x86 CPU compilers (PoCL's builtins are
  * out-of-line calls that stop its vectoriser): sqrt is clang's __builtin_sqrtf there, the
- * OpenCL builtin elsewhere (GPUs). Vectors are passed as scalars and pointer outputs, which
+ * OpenCL builtin elsewhere (GPUs), both through common.h's CLAO_SQRT / CLAO_RSQRT (which
+ * honour -DCLAO_NO_CPU_MATH=1). Vectors are passed as scalars and pointer outputs, which
  * inlining turns back into registers.
  *
  * Conventions (common.h): view space looks down -Z; pixel (i, j) has centre (x, y) =
@@ -13,13 +14,7 @@
 #ifndef CLAO_PROJECTION_H
 #define CLAO_PROJECTION_H
 
-#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
-#define CLAO_SQRT(x) __builtin_sqrtf(x)
-#define CLAO_RSQRT(x) (1.0f / __builtin_sqrtf(x))
-#else
-#define CLAO_SQRT(x) sqrt(x)
-#define CLAO_RSQRT(x) rsqrt(x)
-#endif
+#include "common.h"          /* CLAO_SQRT, CLAO_RSQRT, CLAO_CLAMP01 */
 
 #define CLAO_MIN(a, b) ((a) < (b) ? (a) : (b))
 #define CLAO_MAX(a, b) ((a) > (b) ? (a) : (b))
@@ -28,7 +23,6 @@
  * by PoCL's SLP vectoriser into 2-wide vectors, after which its work-group vectoriser (8
  * work-items at once, the big win) gives up on the kernel. Costs one FMA on GPUs. */
 #define CLAO_SEQ(x, dep) ((x) + 0.0f * (dep))
-#define CLAO_CLAMP01(x) ((x) > 0.0f ? ((x) < 1.0f ? (x) : 1.0f) : 0.0f)
 
 /* The helpers are statement macros, not functions: PoCL's work-group vectoriser gives up on
  * a kernel whose helper functions return values ("instruction return type cannot be

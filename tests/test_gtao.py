@@ -27,7 +27,7 @@ from pydantic import ValidationError
 from scipy.integrate import quad
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
     slot_from_above, wall
-from test_ssao import random_gbuffer
+from helpers import random_gbuffer
 
 from clao.reference.gtao import gtao_reference, multibounce
 from clao.reference.horizon import slice_arc, slice_arc_angle, slice_bent, slice_integral

@@ -18,7 +18,7 @@ from seeds import get_seed, seed_note
 from pydantic import ValidationError
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
     slot_from_above, wall
-from test_ssao import random_gbuffer
+from helpers import random_gbuffer
 
 import clao
 from clao.reference.hbao import hbao_reference

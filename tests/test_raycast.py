@@ -23,14 +23,13 @@ traversals are covered whatever this device would pick; the real-mesh ones use `
 """
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 import clao
 from clao.graph.spec import graph_from_text
 from clao.scene import load_scene, scene_from_dict
+from helpers import real_scene
 
 PORTS = ("position", "normal", "albedo", "depth", "mask")
 
@@ -49,11 +48,6 @@ def gbuffers(scene, device, size, layout=None):
     """(gbuffer.raycast with BVH `layout` (None: auto), gbuffer.embree) outputs."""
     return [clao.render(scene, gbuffer_graph(s, lay), device=device, size=size).outputs
             for s, lay in (("gbuffer.raycast", layout), ("gbuffer.embree", None))]
-
-
-def real_scene(shared: Path, name: str):
-    from test_rtao import real_scene as rs
-    return rs(shared, name)
 
 
 def assert_background(out):

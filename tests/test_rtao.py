@@ -30,6 +30,7 @@ import trimesh
 import clao
 from clao.graph.spec import graph_from_text
 from clao.scene import load_scene, scene_from_dict
+from helpers import on_floor, real_scene, slot_scene, wall_scene, world
 
 # ao.rtao once per BVH layout (forced: CI covers the one its CPU would not pick), and the
 # Embree reference; "stage:layout" is split by `render`
@@ -64,19 +65,6 @@ def render(scene, device, stage="ao.rtao", size=(FAST, FAST), run_seed=0,
     res = clao.render(scene, ao_graph(stage, gbuffer, **params), device=device, size=size,
                       outputs=["ao", "stderr", *GBUFFER_OUTPUTS], seed=run_seed)
     return res.outputs
-
-
-def world(scene, out):
-    """World-space positions and normals (float64) of the G-buffer pixels, and the mask."""
-    inv = np.linalg.inv(scene.camera.view_matrix)
-    p = out["gbuffer.position"].astype(np.float64) @ inv[:3, :3].T + inv[:3, 3]
-    n = out["gbuffer.normal"].astype(np.float64) @ inv[:3, :3].T
-    return p, n, out["gbuffer.mask"] > 0.5
-
-
-def on_floor(p, n, mask, tol=1e-3):
-    """Pixels on the plane y = 0 with an upward normal."""
-    return mask & (np.abs(p[..., 1]) < tol) & (n[..., 1] > 0.999)
 
 
 def pooled_stats(ao, exact, samples):
@@ -128,29 +116,8 @@ def sphere_exact(p, r, cy):
     return 1.0 - (r / d) ** 2 * (cy / d)
 
 
-def wall_scene(h=1.0, length=1000.0):
-    """Floor y = 0; a wall (zero thickness) in the plane x = 0 from y = 0 to h, |z| < L/2."""
-    return scene_from_dict({
-        "camera": {"position": [3.0, 2.5, 0.3], "look_at": [1.0, 0.0, 0.0], "fov_y": 60,
-                   "near": 0.01, "far": 200},
-        "objects": [
-            {"primitive": "plane", "size": [80, 80]},
-            {"primitive": "plane", "size": [h, length],
-             "transform": {"rotate": [0, 0, 90], "translate": [0, h / 2, 0]}}]})
-
-
 def wall_exact(d, h):
     return 0.5 * (1 + d / np.sqrt(d * d + h * h))
-
-
-def slot_scene(w=1.0, h=0.7, length=1000.0):
-    """Floor y = 0 and two walls of height h at x = 0 and x = w: a slot of width w."""
-    walls = [{"primitive": "plane", "size": [h, length],
-              "transform": {"rotate": [0, 0, 90], "translate": [x, h / 2, 0]}} for x in (0, w)]
-    return scene_from_dict({
-        "camera": {"position": [w / 2 + 0.3, 2.2, 1.2], "look_at": [w / 2, 0.0, 0.0],
-                   "fov_y": 50, "near": 0.01, "far": 200},
-        "objects": [{"primitive": "plane", "size": [80, 80]}, *walls]})
 
 
 def slot_exact(x, w, h):
@@ -533,22 +500,6 @@ def test_sampling_matches_numpy_twin(device):
 
 # --------------------------------------------------------------------------------------
 # ao.rtao against ao.rtao_embree on real meshes
-def real_scene(shared, name):
-    cams = {
-        "cornell": ({"position": [0.0, 1.0, 3.9], "look_at": [0.0, 1.0, 0.0], "fov_y": 39},
-                    [{"mesh": str(shared / "cornell_box.obj"), "normals": "face"}]),
-        "bunny": ({"position": [0.12, 0.16, 0.3], "look_at": [-0.01, 0.09, 0.0],
-                   "fov_y": 40, "near": 0.005},
-                  [{"mesh": str(shared / "stanford-bunny.obj"), "normals": "smooth"},
-                   {"primitive": "plane", "size": [1, 1],
-                    "transform": {"translate": [0, 0.0335, 0]}}]),
-        "sponza": ({"position": [-11.0, 2.2, -0.4], "look_at": [6.0, 4.0, 0.6], "fov_y": 65},
-                   [{"mesh": str(shared / "sponza_dabrovic.obj")}]),
-    }
-    camera, objects = cams[name]
-    return scene_from_dict({"name": name, "camera": camera, "objects": objects})
-
-
 @pytest.mark.parametrize("name,size", [("cornell", (48, 48)), ("bunny", (48, 48)),
                                        ("sponza", (64, 36))])
 def test_opencl_vs_embree_real_meshes(device, shared_scenes, name, size):

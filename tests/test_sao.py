@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
 from pydantic import ValidationError
-from test_rtao import on_floor, slot_scene, wall_scene, world
+from helpers import kernel_normals, on_floor, slot_scene, wall_scene, world
 
 import clao
 from clao.graph.spec import graph_from_text
@@ -30,8 +30,8 @@ from clao.reference.depth_normals import normals_from_depth, view_rays
 from clao.reference.sao import sao_blur_reference, sao_reference
 from clao.scene import scene_from_dict
 from clao.stages import View, get_stage
-from clao.stages.base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, Image, RunContext,
-                              param_roles, tuning_space)
+from clao.stages.base import (ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, param_roles,
+                              tuning_space)
 from clao.stages.depth_mip import depth_mip
 from clao.stages.sao import (MAX_SAMPLES, PRESETS, SPIRAL_TURNS, SAOBlurParams, SAOParams,
                              blur_weights, sao, sao_blur, sao_constants, sao_tables,
@@ -76,22 +76,6 @@ def assert_close_to_twin(ao, ref, note=""):
     diff = np.abs(ao.astype(np.float64) - ref)
     assert (diff > 1e-4).mean() <= 0.005, f"{(diff > 1e-4).sum()} pixels differ > 1e-4 {note}"
     assert diff.mean() < 1e-5, f"mean difference {diff.mean()} {note}"
-
-
-def kernel_normals(depth, view, device):
-    """kernels/depth_normals.cl (the header's own kernel) on `depth`."""
-    ctx = RunContext(device=device, view=view)
-    h, w = depth.shape
-    src = Image.from_host(depth)
-    out = ctx.alloc((h, w, 3))
-    kern = device.kernel("depth_normals.cl", "normals_from_depth")
-    _, _, at, t = view.kernel_args()
-    ctx.launch_image(kern, w, h, src.device_buffer(ctx), out.buf, np.int32(w), np.int32(h),
-                     at, t)
-    result = out.host_array(ctx).copy()
-    src.release()
-    out.release()
-    return result
 
 
 def sao_graph(normals: bool = False, **params):
@@ -435,7 +419,7 @@ import sys
 import numpy as np
 sys.path.insert(0, sys.argv[1])
 from conftest import synthetic_gbuffer
-from test_sao import kernel_normals
+from helpers import kernel_normals
 from clao.device import get_device, show_build_logs
 from clao.stages.depth_mip import depth_mip
 from clao.stages.sao import sao, sao_blur

@@ -15,6 +15,7 @@ import zlib
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from helpers import random_gbuffer
 from seeds import get_seed, seed_note
 from pydantic import ValidationError
 
@@ -24,29 +25,6 @@ from clao.lanes import auto_pixels_per_item
 from clao.reference.ssao import ssao_reference
 from clao.stages import View, get_stage
 from clao.stages.ssao import SSAOParams, make_kernel, make_noise, sample_arrays, ssao
-
-
-def random_gbuffer(width=37, height=23, seed=0, fov_y=60.0, background=0.1):
-    """Blocky random depths (3x3-pixel blocks in [1, 4]), random camera-facing normals,
-    `background` fraction of background pixels. Positions lie on their pixels' rays."""
-    rng = np.random.default_rng(seed)
-    view = View(width, height, fov_y, 0.05, 1000.0)
-    t = np.tan(np.radians(fov_y) / 2)
-    j, i = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-    ray = np.stack([(2 * j / width - 1) * width / height * t, (1 - 2 * i / height) * t,
-                    -np.ones_like(j)], -1)
-    blocks = rng.uniform(1.0, 4.0, (height // 3 + 1, width // 3 + 1))
-    depth = np.kron(blocks, np.ones((3, 3)))[:height, :width]
-    depth = depth + rng.uniform(0, 0.05, depth.shape)
-    mask = rng.random((height, width)) >= background
-    n = rng.normal(size=(height, width, 3))
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    n = np.where((n * ray).sum(-1, keepdims=True) > 0, -n, n)     # face the camera
-    pos = ray * depth[..., None]
-    gb = {"position": np.where(mask[..., None], pos, 0.0),
-              "normal": np.where(mask[..., None], n, 0.0),
-              "depth": np.where(mask, depth, np.inf), "mask": mask.astype(float)}
-    return {k: v.astype(np.float32) for k, v in gb.items()}, view
 
 
 @pytest.fixture(params=PIXELS_PER_ITEM_CHOICES, ids=lambda n: f"ppi{n}")

@@ -22,7 +22,7 @@ from pydantic import ValidationError
 from scipy.integrate import quad
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
     slot_from_above, wall
-from test_ssao import random_gbuffer
+from helpers import random_gbuffer
 
 import clao
 from clao.reference.horizon import slice_arc_angle

@@ -40,7 +40,7 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    from ..output import _atomic_write
+    from ..files import write_atomic
     from .metrics import corrected_rmse, masked_flip, noise_floor
 
     out = Path(out_dir)
@@ -62,7 +62,7 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
     ax.set_title(f"{label}: signed error against the ray-traced reference "
                  f"({reference.meta.get('samples')} spp); grey = background", fontsize=10)
     fig.tight_layout()
-    _atomic_write(out / "ao_error.png", lambda p: fig.savefig(p, format="png", dpi=110))
+    write_atomic(out / "ao_error.png", lambda p: fig.savefig(p, format="png", dpi=110))
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(min(12, 5 * aspect + 1.8), 5.4))
@@ -72,7 +72,7 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
     ax.set_title(f"{label}: NVIDIA FLIP against the reference, mean over geometry "
                  f"{metrics['flip']:.4f}", fontsize=10)
     fig.tight_layout()
-    _atomic_write(out / "ao_flip_error.png", lambda p: fig.savefig(p, format="png", dpi=110))
+    write_atomic(out / "ao_flip_error.png", lambda p: fig.savefig(p, format="png", dpi=110))
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(min(20, 3 * (4 * aspect) + 2.5), 4.6))
@@ -90,7 +90,7 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
                       f"bias {metrics['bias']:+.4f}\nSSIM {metrics['ssim']:.3f}, PSNR "
                       f"{'∞' if not np.isfinite(psnr) else f'{psnr:.1f} dB'}, FLIP "
                       f"{metrics['flip']:.3f}", fontsize=9)
-    _atomic_write(out / "compare.png", lambda p: fig.savefig(p, format="png", dpi=110,
+    write_atomic(out / "compare.png", lambda p: fig.savefig(p, format="png", dpi=110,
                                                              bbox_inches="tight"))
     plt.close(fig)
     return metrics

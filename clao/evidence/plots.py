@@ -19,8 +19,8 @@ def _pyplot():
 
 
 def _save(fig, path: Path, metadata: dict | None = None) -> None:
-    from ..output import _atomic_write
-    _atomic_write(Path(path), lambda t: fig.savefig(t, format="png", dpi=120,
+    from ..files import write_atomic
+    write_atomic(Path(path), lambda t: fig.savefig(t, format="png", dpi=120,
                                                     metadata=metadata))
 
 

@@ -26,6 +26,8 @@ def git_commit() -> str | None:
 
 @lru_cache(maxsize=1)
 def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), else what `platform` knows; the one copy, which
+    the bench scripts import too."""
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):

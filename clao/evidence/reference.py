@@ -33,9 +33,7 @@ import importlib.util
 import io
 import json
 import math
-import os
 import re
-import tempfile
 import time
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -45,6 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import GraphError
+from ..files import write_atomic
 from ..stages.base import ROLE_AO_RADIUS, params_with_role
 
 REFERENCE_SAMPLES = 1024
@@ -298,16 +297,7 @@ class ReferenceCache:
         np.savez_compressed(buf, ao=ref.ao.astype(np.float32),
                             stderr=ref.stderr.astype(np.float32),
                             mask=ref.mask.astype(np.float32), meta=json.dumps(ref.meta))
-        fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(buf.getvalue())
-            os.replace(tmp, p)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return p
+        return write_atomic(p, lambda tmp: Path(tmp).write_bytes(buf.getvalue()))
 
 
 # ---- computing one ----------------------------------------------------------------------

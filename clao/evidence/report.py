@@ -15,14 +15,13 @@ import html
 import io
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
 
 from ..errors import UserError
+from ..files import write_text_atomic
 
 THUMB_WIDTH = 480          # pixels; thumbnails are inlined, the full-size file is linked
 REPORT_NAME = "report.html"
@@ -60,16 +59,7 @@ def build_report(folder: str | Path, metric: str | None = None,
         title, body = builder(folder)
     page = _page(title, body)
     target = folder / REPORT_NAME
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".report.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(page)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
+    return write_text_atomic(target, page)
 
 
 def _read_json(path: Path) -> Any:

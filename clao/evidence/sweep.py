@@ -436,7 +436,8 @@ def write_row_images(out_dir: Path, row: dict, reference: Reference | None) -> N
     import imageio.v3 as iio
     import matplotlib
 
-    from ..output import _atomic_write, to_png_pixels
+    from ..files import write_atomic
+    from ..output import to_png_pixels
     from .images import error_limit
 
     ao = row.pop("_ao", None)
@@ -448,7 +449,7 @@ def write_row_images(out_dir: Path, row: dict, reference: Reference | None) -> N
 
     def png(name: str, pixels) -> str:
         rel = f"{IMAGES_DIR}/{name}"
-        _atomic_write(Path(out_dir) / rel, lambda p: iio.imwrite(p, pixels, extension=".png"))
+        write_atomic(Path(out_dir) / rel, lambda p: iio.imwrite(p, pixels, extension=".png"))
         return rel
 
     images = {"ao": png(f"{row['id']}_ao.png", to_png_pixels(ao, "unit")[0])}
@@ -693,7 +694,7 @@ def remeasure_front(out: Path, rows: list[dict], jobs_by_id: dict, spec: SweepSp
     takes {device name: [jobs]}) and stored there. Where the new times bring rows onto a
     front that were not timed again, all the candidates are timed again together, up to
     `REMEASURE_PASSES` passes."""
-    from ..output import _atomic_write
+    from ..files import write_atomic
     saved = saved_remeasurement(out, rows)
     if saved is not None:
         return saved
@@ -722,7 +723,7 @@ def remeasure_front(out: Path, rows: list[dict], jobs_by_id: dict, spec: SweepSp
         wanted = {i for i in front_candidates(trial) if i in jobs_by_id}
     if timings:
         text = json.dumps(jsonable({"rows": ids, "timings": timings, "passes": passes}))
-        _atomic_write(out / REMEASURED_NAME, lambda t: Path(t).write_text(text))
+        write_atomic(out / REMEASURED_NAME, lambda t: Path(t).write_text(text))
     return timings
 
 
@@ -944,8 +945,8 @@ def rows_to_markdown(rows: list[dict], references: list[dict], meta: dict,
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    from ..output import _atomic_write
-    _atomic_write(path, lambda t: Path(t).write_text(text, encoding="utf-8"))
+    from ..files import write_atomic
+    write_atomic(path, lambda t: Path(t).write_text(text, encoding="utf-8"))
 
 
 def write_outputs(out_dir: Path, rows: list[dict], spec: SweepSpec, plan: SweepPlan,

@@ -35,8 +35,6 @@ import hashlib
 import io
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import BudgetNotMet, GraphError, UserError
+from ..files import write_text_atomic
 from ..stages.base import ROLE_AO_RADIUS, ROLE_SEED, param_roles, tuning_space
 
 ORBIT_CAMERAS = 4          # a one-camera scene is tuned on 2 orbit views, held out on 2
@@ -327,17 +326,6 @@ def _study_name(graph, dims: list[Dimension], scenes: list[str], sizes: dict, bu
     return "clao-tune-" + hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
 
 def best_graph_yaml(graph, best: dict[str, Any], label: str = "") -> str:
     """The graph's YAML with the best parameters written into its nodes; `label` says which
@@ -588,7 +576,7 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     if removed:
         stale.unlink()             # an earlier run's best.yaml would contradict tune.json
     for name in summary["files"]:
-        _atomic_write(out / name, texts[name])
+        write_text_atomic(out / name, texts[name])
 
     if summary["best"] is not None:
         b = summary["best"]

@@ -41,14 +41,14 @@ def clamp01(x: np.ndarray) -> np.ndarray:
 
 
 def smoothstep01(x: np.ndarray) -> np.ndarray:
-    """common.h CLAO_SMOOTHSTEP_OF_CLAMPED(CLAO_CLAMP01(x)) / `smoothstep01`."""
+    """common.h CLAO_SMOOTHSTEP_OF_CLAMPED(CLAO_CLAMP01(x)), as ssao.cl takes it."""
     t = np.clip(x, 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
 
 
 def project_to_pixel(p: np.ndarray, width: int, height: int, at: float, t: float):
-    """common.h CLAO_PROJECT / `project_to_pixel`: continuous (x = column, y = row); NaN
-    behind the camera."""
+    """common.h CLAO_PROJECT (with CLAO_PROJECTION_CONSTANTS): continuous (x = column,
+    y = row); NaN behind the camera."""
     w = -p[..., 2]
     ok = w > 0
     ws = np.where(ok, w, 1.0)

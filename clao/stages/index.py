@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import ast
 import json
-import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -143,20 +142,11 @@ def _well_formed(entry) -> bool:
 def _write_cache(path: Path, entries: dict) -> None:
     if sys.dont_write_bytecode:
         return
-    import tempfile
+    from ..files import write_text_atomic
     try:
         path.parent.mkdir(exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".stage_index.", suffix=".tmp")
-    except OSError:
-        return                         # a read-only installation: parse every run
-    try:
         # written whole, then renamed: a process running beside this one reads the old
         # cache or the new one, never half of one
-        with os.fdopen(fd, "w") as f:
-            json.dump({"format": CACHE_FORMAT, "files": entries}, f)
-        os.replace(tmp, path)
+        write_text_atomic(path, json.dumps({"format": CACHE_FORMAT, "files": entries}))
     except OSError:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
+        return                         # a read-only installation: parse every run
