@@ -3,9 +3,11 @@ reflection of directions below the geometric plane (docs/conventions.md).
 
 * The compiled pass (numba) gives the twin's rays bit for bit: `reference.sampling` points,
   mappings and `reflect_below_geometric` (shared with `ao.rtao`'s tests),
-  `reference.common.onb_frisvad`, float32, the t > 0 step. Its shortcuts (Sobol dimension 1 by a subset-parity transform, a
-  polynomial sin/cos) are checked on their own too: the first exactly, the second to 2 ulp
-  of float64 (which leaves the float32 directions equal).
+  `reference.common.onb_frisvad`, float32, the t > 0 step. The points are the twin's own
+  integer functions, compiled; their shortcut (Sobol dimension 1 by a subset-parity
+  transform, reversals that cancel left out) is checked against the twin's literal
+  composition exactly, and the pass's polynomial sin/cos to 2 ulp of float64 (which leaves
+  the float32 directions equal).
 * A smooth-shaded subdivision-1 icosphere alone in space: AO exactly 1 on every pixel (the
   shading normals there deviate from the facets by up to ~19°, so without the reflection
   several % of the rays would enter the sphere), from several views and at several scales.
@@ -96,21 +98,49 @@ def test_ao_rays_match_twin(cosine, with_ng, samples):
         assert seen[start:stop].all() and not seen[:start].any() and not seen[stop:].any()
 
 
+def _points():
+    rng = np.random.default_rng(3)
+    return np.concatenate([np.arange(4096), rng.integers(0, 2 ** 32, 100000),
+                           [2 ** 32 - 1, 2 ** 31]]).astype(np.uint64)
+
+
 def test_superset_parity_is_reversed_sobol_dim1():
+    """The twin's shortcut, as numpy runs it and as numba compiles it for the passes."""
     import numba
 
     @numba.njit
     def parity(x):
         out = np.empty_like(x)
         for i in range(x.size):
-            out[i] = passes._superset_parity(x[i])
+            out[i] = ref.superset_parity_64(x[i])
         return out
 
-    rng = np.random.default_rng(3)
-    x = np.concatenate([np.arange(4096), rng.integers(0, 2 ** 32, 100000),
-                        [2 ** 32 - 1, 2 ** 31]]).astype(np.uint64)
-    want = ref.reverse_bits32(ref.sobol_dim1(x.astype(np.uint32)))
-    np.testing.assert_array_equal(parity(x), want.astype(np.uint64))
+    x = _points()
+    want = ref.reverse_bits32(ref.sobol_dim1(x.astype(np.uint32))).astype(np.uint64)
+    np.testing.assert_array_equal(ref.superset_parity_64(x), want)
+    np.testing.assert_array_equal(parity(x), want)
+
+
+def test_the_compiled_points_are_the_twins_sobol_owen_2d():
+    """`sobol_owen_point_64` (the shortened composition the passes run) equals the twin's
+    `sobol_owen_2d`, sampling.h's own steps, bit for bit: in numpy, and compiled by numba
+    from the same function (with its seeds from `scramble_seeds_64`)."""
+    import numba
+
+    @numba.njit
+    def points(index, pixel_seed):
+        u = np.empty((index.size, 2))
+        for k in range(index.size):
+            si, sx, sy = ref.scramble_seeds_64(pixel_seed[k])
+            u[k, 0], u[k, 1] = ref.sobol_owen_point_64(index[k], si, sx, sy)
+        return u
+
+    index = _points()
+    pixel_seed = np.random.default_rng(4).integers(0, 2 ** 32, index.size).astype(np.uint64)
+    want = ref.sobol_owen_2d(index.astype(np.uint32), pixel_seed.astype(np.uint32))
+    np.testing.assert_array_equal(points(index, pixel_seed), want)
+    u0, u1 = ref.sobol_owen_point_64(index, *ref.scramble_seeds_64(pixel_seed))
+    np.testing.assert_array_equal(np.stack([u0, u1], -1), want)
 
 
 def test_cos_sin_within_2_ulp():

@@ -1,5 +1,6 @@
-"""`ao.rtao_embree`'s compiled per-ray passes (numba): the twin of sampling.h's points,
-the AO rays of a block, the count of unoccluded ones, and the per-pixel pre-pass.
+"""`ao.rtao_embree`'s compiled per-ray passes (numba): sampling.h's points (the twin's own
+functions, `clao.reference.sampling`, compiled), the AO rays of a block, the count of
+unoccluded ones, and the per-pixel pre-pass.
 
 In a module of their own so that importing the stage (to list or validate it) does not
 import numba; `clao.stages.rtao_embree` imports this where it runs.
@@ -8,13 +9,15 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
+
+from ..reference import sampling as twin
 
 # the loop over rays vectorises over a pixel's samples where there are enough of them
 # (9 ns a ray on a 2 GHz AVX-512 core), else across pixels (18 ns: more loads a ray)
 PIXEL_MAJOR_SAMPLES = 16
 
 U = np.uint64
-M32 = np.uint64(0xFFFFFFFF)
 
 
 @numba.njit(inline="always")
@@ -23,63 +26,14 @@ def _sample_major(npix, nsamp):
     return nsamp < PIXEL_MAJOR_SAMPLES and npix >= 8
 
 
-@numba.njit(inline="always")
-def _reverse_bits32(x):
-    x = ((x >> U(1)) & U(0x55555555)) | ((x & U(0x55555555)) << U(1))
-    x = ((x >> U(2)) & U(0x33333333)) | ((x & U(0x33333333)) << U(2))
-    x = ((x >> U(4)) & U(0x0F0F0F0F)) | ((x & U(0x0F0F0F0F)) << U(4))
-    x = ((x >> U(8)) & U(0x00FF00FF)) | ((x & U(0x00FF00FF)) << U(8))
-    return ((x >> U(16)) | (x << U(16))) & M32
-
-
-@numba.njit(inline="always")
-def _laine_karras(x, seed):
-    x = (x + seed) & M32
-    x ^= (x * U(0x6C50B47C)) & M32
-    x ^= (x * U(0xB82F1E52)) & M32
-    x ^= (x * U(0xC7AFE638)) & M32
-    x ^= (x * U(0x8D22F6E6)) & M32
-    return x
-
-
-@numba.njit(inline="always")
-def _hash_u32(x):
-    x ^= x >> U(16)
-    x = (x * U(0x7FEB352D)) & M32
-    x ^= x >> U(15)
-    x = (x * U(0x846CA68B)) & M32
-    return x ^ (x >> U(16))
-
-
-@numba.njit(inline="always")
-def _hash_combine(seed, v):
-    return _hash_u32(seed ^ ((v + U(0x9E3779B9) + ((seed << U(6)) & M32) + (seed >> U(2)))
-                             & M32))
-
-
-@numba.njit(inline="always")
-def _superset_parity(x):
-    """Bit k of the result: the XOR of the bits j of x whose 5-bit position j has every bit
-    of k (the zeta transform over subsets). Sobol's dimension 1 matrix is the Pascal matrix
-    mod 2, and by Lucas's theorem reverse_bits32(sobol_dim1(i)) is exactly this of i: five
-    steps instead of sampling.h's 32."""
-    x ^= (x & U(0xAAAAAAAA)) >> U(1)
-    x ^= (x & U(0xCCCCCCCC)) >> U(2)
-    x ^= (x & U(0xF0F0F0F0)) >> U(4)
-    x ^= (x & U(0xFF00FF00)) >> U(8)
-    x ^= (x & U(0xFFFF0000)) >> U(16)
-    return x
-
-
-@numba.njit(inline="always")
-def _sobol_owen_2d(index, seed_i, seed_x, seed_y):
-    """sampling.h `sobol_owen_2d` for one point: (u0, u1) float64, the twin's values.
-    Reversals that cancel are left out: nested_uniform_scramble(reverse_bits(i), s) is
-    reverse(LK(i, s)), and reverse(sobol_dim1(i)) is _superset_parity(i)."""
-    i = _reverse_bits32(_laine_karras(_reverse_bits32(index), seed_i))
-    x = _reverse_bits32(_laine_karras(i, seed_x))
-    y = _reverse_bits32(_laine_karras(_superset_parity(i), seed_y))
-    return (x >> U(8)) * (1.0 / 16777216.0), (y >> U(8)) * (1.0 / 16777216.0)
+# sampling.h's integer steps: the twin's own functions (`clao.reference.sampling`, written
+# for numpy and numba alike), compiled where the passes below call them. numba's cache of
+# this module is keyed on this file alone: after editing those functions, delete
+# clao/jit/__pycache__ (tests/test_rtao_embree.py fails on stale compiled code).
+for _step in (twin.reverse_bits32_64, twin.hash_u32_64, twin.hash_combine_64,
+              twin.laine_karras_64, twin.superset_parity_64, twin.scramble_seeds_64,
+              twin.sobol_owen_point_64):
+    register_jitable(inline="always")(_step)
 
 
 # sin and cos of phi = 2 pi u: Cody-Waite reduction by pi/2 (q <= 4, so q * PIO2_HI is
@@ -127,7 +81,7 @@ def _ray(sample, cosine, far, ox, oy, oz, tx, ty, tz, bx, by, bz, nx, ny, nz, gx
     ω − (2d) n_g, as rtao.cl), float32; then the origin steps `step` along ω (embreex
     counts hits at t = 0, bvh.h only t > 0) and the range shortens by as much. Scalars in
     and out, selects rather than branches: the callers' loops vectorise."""
-    u0, u1 = _sobol_owen_2d(U(sample), seed_i, seed_x, seed_y)
+    u0, u1 = twin.sobol_owen_point_64(U(sample), seed_i, seed_x, seed_y)
     lz_c = np.sqrt(max(1.0 - u0, 0.0))
     rad_c = np.sqrt(u0)
     lz_u = 1.0 - u0
@@ -315,7 +269,5 @@ def pixel_scramble_seeds(pixel, seed_hash, out):
     hash_combine(it, pixel). 1-D rows in the loop, so that it vectorises."""
     seed_i, seed_x, seed_y = out[0], out[1], out[2]
     for i in range(pixel.shape[0]):
-        pixel_seed = _hash_combine(seed_hash, U(pixel[i]))
-        seed_i[i] = _hash_combine(pixel_seed, U(0x5BD1E995))
-        seed_x[i] = _hash_combine(pixel_seed, U(1))
-        seed_y[i] = _hash_combine(pixel_seed, U(2))
+        seed_i[i], seed_x[i], seed_y[i] = twin.scramble_seeds_64(
+            twin.hash_combine_64(seed_hash, U(pixel[i])))
