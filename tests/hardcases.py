@@ -160,13 +160,28 @@ def _renamed(graph: str, node: str) -> str:
     return node if node == graph else f"{graph}_{node}"
 
 
-def _technique_graphs():
-    """[(graph name, GraphSpec)] of every packaged graph with a non-reference AO node."""
-    from clao.graph.spec import load_graph
+# `CLAO_HARDCASE_GRAPHS=a.yaml:b.yaml` (os.pathsep-separated graph files or packaged names):
+# the suite's techniques come from these graphs instead of the packaged ones, so a plugin's
+# technique runs through the same suite, unchanged (tests/test_toy_technique.py does so).
+GRAPHS_ENV = "CLAO_HARDCASE_GRAPHS"
+
+
+def graph_sources() -> list[str]:
+    """The graphs the techniques come from: $CLAO_HARDCASE_GRAPHS's, else every packaged one."""
+    import os
     from clao.resources import packaged_names
+    given = [g for g in os.environ.get(GRAPHS_ENV, "").split(os.pathsep) if g.strip()]
+    return given or packaged_names("graphs")
+
+
+def _technique_graphs():
+    """[(graph name, GraphSpec)] of every graph of `graph_sources()` with a non-reference AO
+    node."""
+    from clao.graph.spec import load_graph
     found = []
-    for name in packaged_names("graphs"):
-        spec = load_graph(name)
+    for source in graph_sources():
+        spec = load_graph(source)
+        name = spec.name
         ao = [n for n, s in spec.nodes.items() if s.stage.startswith("ao.")]
         if ao and not all(spec.nodes[n].stage in REFERENCES.values() for n in ao):
             found.append((name, spec))

@@ -97,6 +97,16 @@ def test_reference_is_what_the_generator_makes():
         "docs/reference.md is out of date: run `python docs/gen_reference.py`"
 
 
+def test_generated_blocks_are_what_the_generator_makes():
+    """README's tables of AO techniques and of stage modules, and hard_cases.md's table of
+    the suite's techniques, are generated from the registry and the packaged graphs: a new
+    stage or graph fails here, naming the file, until the generator runs."""
+    gen = _gen_reference()
+    for path, text in gen.outputs().items():
+        assert _text(path) == text, \
+            f"{path.relative_to(ROOT)} is out of date: run `python docs/gen_reference.py`"
+
+
 def test_reference_names_every_stage_parameter_and_graph():
     """Parsed back from the page, independently of the generator: the stage headings, each
     stage's parameter table and the packaged graphs are exactly the registry's."""
@@ -471,12 +481,25 @@ def test_the_index_links_every_page_and_readme_links_the_index():
 
 
 # ---- README's architecture table ---------------------------------------------------------------
+def _cells(text: str) -> list[str]:
+    """Every cell of every markdown table's body rows in `text`."""
+    cells = []
+    for line in text.splitlines():
+        if line.startswith("|"):
+            row = [c.strip() for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
+            if not set("".join(row)) <= set("-: "):
+                cells += row
+    return cells
+
+
 def _architecture_paths() -> set[str]:
-    """Paths the table names: a backticked path with a `/` sets the folder for the bare file
-    names after it in the same cell (`clao/graph/spec.py`, `plan.py` → clao/graph/plan.py)."""
+    """Paths the section's tables name (the hand-written one, and the generated one of stage
+    modules, kernels and twins): a backticked path with a `/` sets the folder for the bare
+    file names after it in the same cell (`clao/graph/spec.py`, `plan.py` →
+    clao/graph/plan.py)."""
     section = _section(_text(README), "Architecture")
     named = set()
-    for cell in _tables(section)[0]:
+    for cell in _cells(section):
         folder = None
         for token in _ticked(cell):
             if "/" in token:

@@ -13,8 +13,8 @@ import pytest
 import clao
 from clao.graph.spec import graph_from_text
 from clao.stages.base import ROLE_AO_RADIUS, ROLE_SEED, param_roles, params_with_role
-from hardcases import (AO_GRAPH, AO_OUTPUTS, CASES, REFERENCES, TECHNIQUES, ao_graph_text,
-                       build, length_overrides)
+from hardcases import (AO_GRAPH, AO_OUTPUTS, CASES, GRAPHS_ENV, REFERENCES, TECHNIQUES,
+                       ao_graph_text, build, graph_sources, length_overrides)
 
 GRAPH = graph_from_text(AO_GRAPH, "hard_cases.yaml")
 AO_NODES = [t.node for t in TECHNIQUES] + list(REFERENCES)
@@ -35,17 +35,21 @@ def check_invariants(out, names=AO_OUTPUTS):
 
 
 def test_every_packaged_technique_is_in_the_suite():
-    """The suite is driven by the packaged graphs: each one with an AO node that is not a
-    reference contributes a technique, and the seed's SSAO is among them."""
+    """The suite is driven by the packaged graphs (or those of $CLAO_HARDCASE_GRAPHS): each
+    one with an AO node that is not a reference contributes a technique, and of the
+    packaged ones the seed's SSAO is among them."""
+    import os
+
     from clao.graph.spec import load_graph
-    from clao.resources import packaged_names
     graphs = {t.graph for t in TECHNIQUES}
-    for name in packaged_names("graphs"):
-        stages = {s.stage for s in load_graph(name).nodes.values()}
+    for source in graph_sources():
+        g = load_graph(source)
+        stages = {s.stage for s in g.nodes.values()}
         if any(st.startswith("ao.") and st not in REFERENCES.values() for st in stages):
-            assert name in graphs, name
-    assert "ao.ssao" in {t.stage.name for t in TECHNIQUES}
-    assert len(set(AO_OUTPUTS)) == len(AO_OUTPUTS)
+            assert g.name in graphs, source
+    if not os.environ.get(GRAPHS_ENV):
+        assert "ao.ssao" in {t.stage.name for t in TECHNIQUES}
+    assert TECHNIQUES and len(set(AO_OUTPUTS)) == len(AO_OUTPUTS)
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
