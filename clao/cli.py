@@ -24,10 +24,50 @@ METRIC_NAMES = tuple(METRIC_TABLE)
 
 
 class _Parser(argparse.ArgumentParser):
+    # a function whose text ends the help, called only when the help is printed: listing the
+    # stages loads the registry and its plugins, which no other use of the parser needs
+    help_listing = None
+
     def error(self, message):           # argparse's own exit 2, but in clao's one-line form
         self.print_usage(sys.stderr)
         print(f"clao: error: {message}", file=sys.stderr)
         sys.exit(2)
+
+    def format_help(self):
+        if self.help_listing is not None:
+            self.epilog = self.help_listing()
+        return super().format_help()
+
+
+def _packaged_graphs() -> list[str]:
+    from .resources import packaged_names         # the standard library alone
+    return packaged_names("graphs")
+
+
+def _wrapped(label: str, names: list[str], indent: str = "  ") -> list[str]:
+    import textwrap
+    return textwrap.wrap(", ".join(names), width=86, initial_indent=f"{indent}{label}: ",
+                         subsequent_indent=indent + "  ")
+
+
+def stages_and_graphs_help() -> str:
+    """The end of `clao render --help`: every stage by family (clao's and plugins') and every
+    packaged graph, from the registry and graphs/ as they are now."""
+    lines = ["stages (a graph node's `stage:`), from clao and its plugins:"]
+    try:
+        from .stages import stage_names, stage_owner
+        names = stage_names()
+        for family in ("gbuffer", "ao", "filter", "shade"):
+            of_family = [n for n in names if n.split(".", 1)[0] == family]
+            if of_family:
+                lines += _wrapped(family, of_family)
+        plugins = [n for n in names if stage_owner(n) != "clao"]
+        if plugins:
+            lines += _wrapped("from plugins", plugins)
+    except ClaoError as exc:                  # a broken plugin: the help still prints
+        lines.append(f"  (cannot be listed: {exc})")
+    lines += _wrapped("packaged graphs (--graph NAME)", _packaged_graphs(), indent="")
+    return "\n".join(lines)
 
 
 def _overrides(pairs: list[str]) -> dict:
@@ -356,13 +396,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"clao {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    r = sub.add_parser("render", help="render a scene through a graph")
+    r = sub.add_parser("render", help="render a scene through a graph",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.help_listing = stages_and_graphs_help
     r.add_argument("scene", nargs="?", default="demo", metavar="SCENE",
                    help="a scene YAML, a packaged scene's name (default demo) or a bare mesh "
                    "file (framed on a ground plane; the scene used is written as scene.yaml)")
     r.add_argument("--graph", default="ssao", metavar="GRAPH",
-                   help="a graph YAML or a packaged graph: ssao (default), rtao, hbao, gtao, "
-                   "sao, vbao")
+                   help="a graph YAML or a packaged graph: "
+                   + ", ".join(f"{g} (default)" if g == "ssao" else g
+                               for g in _packaged_graphs()))
     r.add_argument("--out", default="out", metavar="DIR",
                    help="folder for NAME.npy, NAME.png and report.json (default ./out)")
     r.add_argument("--device", default=None, metavar="SPEC",

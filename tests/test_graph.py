@@ -31,7 +31,12 @@ GOOD = textwrap.dedent("""\
 
 
 # the packaged graphs the contract requires by name (docs/reference.md lists them)
-SPEC_GRAPHS = ("ssao", "rtao", "hbao", "gtao", "sao", "vbao")
+# The contract's required technique graphs (../shared/SPEC.md, "Required packaged graphs"),
+# whose AO node is named after the graph: a fixed list because it IS the contract. Every
+# other packaged graph is checked by the same test without being listed; what the contract
+# names but is not packaged yet is in docs/README.md's "Not yet implemented", which
+# tests/test_toy_technique.py holds to this list.
+SPEC_GRAPHS = ("ssao", "rtao", "hbao", "gtao", "sao", "vbao", "ssrt")
 
 
 def _err(text: str) -> GraphError:

@@ -48,8 +48,8 @@ import contextlib, io
 import clao.cli
 out = io.StringIO()
 codes = []
-for argv in (["--help"], ["render", "--help"], ["validate", "--help"],
-             ["graph", "show", "--help"], ["sweep", "--help"], ["--version"]):
+for argv in (["--help"], ["validate", "--help"], ["graph", "show", "--help"],
+             ["sweep", "--help"], ["--version"]):
     with contextlib.redirect_stdout(out):
         try:
             clao.cli.main(argv)
@@ -58,8 +58,33 @@ for argv in (["--help"], ["render", "--help"], ["validate", "--help"],
 result = [codes, out.getvalue()]
 """)
     codes, text = got["result"]
-    assert codes == [0] * 6 and "usage: clao" in text and "clao 0." in text
+    assert codes == [0] * 5 and "usage: clao" in text and "clao 0." in text
     assert got["heavy"] == [] and got["stages"] == []
+
+
+def test_render_help_lists_the_registry_without_importing_a_stage():
+    """`clao render --help` ends with every stage and packaged graph: it reads the registry
+    (its index, and the plugins), but imports no stage module and none of the run-time
+    libraries."""
+    got = _imports_after("""\
+import contextlib, io
+import clao.cli
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    try:
+        clao.cli.main(["render", "--help"])
+    except SystemExit as exc:
+        code = exc.code
+result = [code, out.getvalue()]
+""")
+    code, text = got["result"]
+    assert code == 0 and "usage: clao render" in text
+    listed = text.split("stages (a graph node's `stage:`)", 1)[1]
+    for name in builtin_index():
+        assert name in listed, name
+    assert "ssao" in listed.split("packaged graphs", 1)[1]
+    defining = set(got["stages"]) & _stage_modules(builtin_index())
+    assert not defining and not set(got["heavy"]) & set(RUN_TIME_ONLY)
 
 
 def test_import_clao_is_light_and_its_api_loads_on_use():
