@@ -279,3 +279,22 @@ def test_bench_seed_times_strategies_side_by_side(tmp_path):
     bad = subprocess.run([sys.executable, str(script), "--pixels-per-item", "4"],
                          capture_output=True, text=True, timeout=600, env=env)
     assert bad.returncode == 2 and "--pixels-per-item" in bad.stderr
+
+
+@pytest.mark.parametrize("stage", ["ao.hbao", "ao.gtao", "ao.vbao"])
+def test_gpu_math_path_slice_methods(device, monkeypatch, stage):
+    """The slice kernels take CLAO_SQRT / CLAO_RSQRT from common.h alone (projection.h
+    includes it), so -DCLAO_NO_CPU_MATH=1 gives them the GPU's sqrt and rsqrt builtins too:
+    they build so and agree with the CPU path to float32 rounding of 1/sqrt (on CPU
+    runtimes, where rsqrt is 1/sqrt, exactly)."""
+    from clao.device import Device
+    from helpers import random_gbuffer
+    gb, view = random_gbuffer(seed=6)
+    inputs = {k: gb[k] for k in ("position", "normal", "depth")}
+    cpu = run_stage(stage, inputs, view, device, quality="low", seed=1)["ao"]
+    plain = Device.kernel
+    monkeypatch.setattr(Device, "kernel", lambda self, file, name, defines=None: plain(
+        self, file, name, {**(defines or {}), "CLAO_NO_CPU_MATH": 1}))
+    gpu = run_stage(stage, inputs, view, device, quality="low", seed=1)["ao"]
+    assert np.isfinite(gpu).all()
+    np.testing.assert_allclose(gpu, cpu, atol=1e-4)
