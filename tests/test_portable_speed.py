@@ -281,11 +281,28 @@ def test_bench_seed_times_strategies_side_by_side(tmp_path):
     assert bad.returncode == 2 and "--pixels-per-item" in bad.stderr
 
 
-@pytest.mark.parametrize("stage", ["ao.hbao", "ao.gtao", "ao.vbao"])
+def _stages_including(header: str) -> list[str]:
+    """The built-in AO stages whose kernel file (named in their module) includes `header`:
+    found from the source, not listed."""
+    import re
+
+    from clao.resources import kernels_dir
+    from clao.stages.index import builtin_index
+    found = []
+    for name, where in sorted(builtin_index().items()):
+        kernels = re.findall(r"[\"']([A-Za-z0-9_]+\.cl)[\"']", Path(where.file).read_text())
+        if name.startswith("ao.") and any(
+                (kernels_dir() / k).is_file() and f'#include "{header}"' in
+                (kernels_dir() / k).read_text() for k in kernels):
+            found.append(name)
+    return found
+
+
+@pytest.mark.parametrize("stage", _stages_including("projection.h"))
 def test_gpu_math_path_slice_methods(device, monkeypatch, stage):
-    """The slice kernels take CLAO_SQRT / CLAO_RSQRT from common.h alone (projection.h
-    includes it), so -DCLAO_NO_CPU_MATH=1 gives them the GPU's sqrt and rsqrt builtins too:
-    they build so and agree with the CPU path to float32 rounding of 1/sqrt (on CPU
+    """The slice kernels (those that include projection.h) take CLAO_SQRT / CLAO_RSQRT from
+    common.h alone, so -DCLAO_NO_CPU_MATH=1 gives them the GPU's sqrt and rsqrt builtins
+    too: they build so and agree with the CPU path to float32 rounding of 1/sqrt (on CPU
     runtimes, where rsqrt is 1/sqrt, exactly)."""
     from clao.device import Device
     from helpers import random_gbuffer
