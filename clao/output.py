@@ -141,5 +141,5 @@ def write_outputs(out_dir: str | Path, outputs: dict, ports: dict,
     report["png_ranges"] = ranges
     report["files"] = written
     write_atomic(out_dir / "report.json",
-                  lambda t: Path(t).write_text(json.dumps(report, indent=2) + "\n"))
+                 lambda t: Path(t).write_text(json.dumps(report, indent=2) + "\n"))
     return written

@@ -91,6 +91,6 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
                       f"{'∞' if not np.isfinite(psnr) else f'{psnr:.1f} dB'}, FLIP "
                       f"{metrics['flip']:.3f}", fontsize=9)
     write_atomic(out / "compare.png", lambda p: fig.savefig(p, format="png", dpi=110,
-                                                             bbox_inches="tight"))
+                                                            bbox_inches="tight"))
     plt.close(fig)
     return metrics

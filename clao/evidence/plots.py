@@ -21,7 +21,7 @@ def _pyplot():
 def _save(fig, path: Path, metadata: dict | None = None) -> None:
     from ..files import write_atomic
     write_atomic(Path(path), lambda t: fig.savefig(t, format="png", dpi=120,
-                                                    metadata=metadata))
+                                                   metadata=metadata))
 
 
 FRONT_KEY = "clao-front"     # the PNG text chunk naming the front the picture draws

@@ -945,8 +945,8 @@ def rows_to_markdown(rows: list[dict], references: list[dict], meta: dict,
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    from ..files import write_atomic
-    write_atomic(path, lambda t: Path(t).write_text(text, encoding="utf-8"))
+    from ..files import write_text_atomic
+    write_text_atomic(path, text)
 
 
 def write_outputs(out_dir: Path, rows: list[dict], spec: SweepSpec, plan: SweepPlan,
