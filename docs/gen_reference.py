@@ -324,15 +324,22 @@ def _tolerance(value: float) -> str:
 
 
 def hard_case_table() -> list[str]:
-    """hard_cases.md: what the hard-case suite runs, as tests/hardcases.py finds it."""
+    """hard_cases.md: what the hard-case suite runs, as tests/hardcases.py finds it in the
+    packaged graphs (whatever CLAO_HARDCASE_GRAPHS says in this process)."""
+    import os
+    saved = os.environ.pop("CLAO_HARDCASE_GRAPHS", None)
     sys.path.insert(0, str(ROOT / "tests"))
     try:
         import hardcases
+        assert hardcases.GRAPHS_ENV == "CLAO_HARDCASE_GRAPHS"
+        techniques = hardcases.techniques()
     finally:
         sys.path.pop(0)
+        if saved is not None:
+            os.environ["CLAO_HARDCASE_GRAPHS"] = saved
     lines = ["| packaged graph | AO stage | outputs checked | open plane: mean 1 − AO at most "
              "| at grazing incidence with |", "|---|---|---|---|---|"]
-    for t in hardcases.TECHNIQUES:
+    for t in techniques:
         extra = ", ".join(f"{k}: {_value(v)}" for k, v in t.stage.open_plane_params.items())
         lines.append(f"| `{t.graph}` | `{t.stage.name}` | "
                      + ", ".join(f"`{o}`" for o in t.outputs)
