@@ -19,9 +19,9 @@ def _pyplot():
 
 
 def _save(fig, path: Path, metadata: dict | None = None) -> None:
-    from ..output import _atomic_write
-    _atomic_write(Path(path), lambda t: fig.savefig(t, format="png", dpi=120,
-                                                    metadata=metadata))
+    from ..files import write_atomic
+    write_atomic(Path(path), lambda t: fig.savefig(t, format="png", dpi=120,
+                                                   metadata=metadata))
 
 
 FRONT_KEY = "clao-front"     # the PNG text chunk naming the front the picture draws

@@ -35,8 +35,6 @@ import hashlib
 import io
 import json
 import math
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,6 +44,7 @@ import numpy as np
 
 from ..errors import BudgetNotMet, GraphError, UserError
 from ..core.params import ROLE_AO_RADIUS, ROLE_SEED, param_roles, tuning_space
+from ..files import write_text_atomic
 
 ORBIT_CAMERAS = 4          # a one-camera scene is tuned on 2 orbit views, held out on 2
 PRUNE_FACTOR = 1.25        # a trial over budget by this much on any view is pruned
@@ -328,17 +327,6 @@ def _study_name(graph, dims: list[Dimension], scenes: list[str], sizes: dict, bu
     return "clao-tune-" + hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
 
 def best_graph_yaml(graph, best: dict[str, Any], label: str = "") -> str:
     """The graph's YAML with the best parameters written into its nodes; `label` says which
@@ -589,7 +577,7 @@ def tune(graph: str, scenes: list[str] | None = None, *, budget_ms: float,
     if removed:
         stale.unlink()             # an earlier run's best.yaml would contradict tune.json
     for name in summary["files"]:
-        _atomic_write(out / name, texts[name])
+        write_text_atomic(out / name, texts[name])
 
     if summary["best"] is not None:
         b = summary["best"]
