@@ -24,7 +24,7 @@ from ..resources import package_dir, using_kernel_dirs
 FAMILIES = ("gbuffer", "ao", "filter", "shade")
 
 
-PORT_KINDS = ("scalar", "vec3", "mip")
+PORT_KINDS = ("scalar", "vec3", "mip", "vec2")
 
 
 def mip_shapes(height: int, width: int, levels: int | None = None) -> list[tuple[int, int]]:
@@ -42,7 +42,8 @@ def mip_shapes(height: int, width: int, levels: int | None = None) -> list[tuple
 
 @dataclass(frozen=True)
 class Port:
-    """A stage's input or output. Kinds: "scalar" (H x W float32), "vec3" (H x W x 3) and
+    """A stage's input or output. Kinds: "scalar" (H x W float32), "vec3" (H x W x 3),
+    "vec2" (H x W x 2, motion vectors) and
     "mip", a scalar MIP chain: level 0 is H x W, level k as `mip_shapes`, held on the
     device as one buffer with the levels packed one after another (level 0 first, each
     row-major). On the host a MIP value is a list of (rows, columns) float32 arrays."""
@@ -61,7 +62,7 @@ class Port:
 
     @property
     def channels(self) -> int:
-        return 3 if self.kind == "vec3" else 1
+        return {"vec3": 3, "vec2": 2}.get(self.kind, 1)
 
     def nbytes(self, width: int, height: int) -> int:
         """Device bytes of one value of this port for a W x H run. A MIP chain counts every

@@ -1,5 +1,7 @@
-"""`gbuffer.load`: a user's own G-buffer from an `.npz`, so clao can add AO to renders made
-elsewhere.
+"""`gbuffer.load`: a user's own G-buffer from files, so clao can add AO to renders made
+elsewhere: an `.npz` in this stage's own layout (below), or an OpenEXR / `.npz` / folder of
+`.npy`/`.pfm` channel files stored as a conventions file says (`clao.io`, docs/
+conventions.md), one frame of a `%04d` pattern or glob with cameras from a sidecar file.
 
 The file holds `position` (H x W x 3, view space) or `depth` (H x W, -z), optionally
 `normal` (H x W x 3, view space; reconstructed from depth derivatives if absent), `albedo`,
@@ -19,7 +21,18 @@ from pydantic import Field
 from ..errors import UserError
 from . import register
 from .base import Image, RunContext, Stage, StageParams, View
+from .base import Port
 from .gbuffer_embree import GBUFFER_PORTS, view_directions
+
+# what a loaded G-buffer offers beyond the five ports, where its file has the channel
+EXTRA_PORTS = {
+    "motion": Port("vec2", optional=True, encoding="range",
+                   doc="pixels: where the surface point was in the previous frame minus "
+                   "where it is now, x right, y down; where the file has motion vectors"),
+    "ao_truth": Port("scalar", optional=True,
+                     doc="the file's own ray-traced AO (an engine's or Blender's), 1 at "
+                     "background; where the file has one"),
+}
 
 
 def _one_sided(p: np.ndarray, valid: np.ndarray, axis: int):
@@ -138,6 +151,12 @@ def npz_image_size(path: Path) -> tuple[int, int] | None:
 
 def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
              far: float = np.inf):
+    """(G-buffer arrays, View, dropped pixels) of an .npz in gbuffer.load's own layout."""
+    gb, view, dropped, _ = _load_npz(path, fov_y, near, far)
+    return gb, view, dropped
+
+
+def _load_npz(path, fov_y, near, far):
     path = Path(path)
     check_npz_file(path)
     try:
@@ -157,8 +176,9 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
         fov_y = float(np.asarray(data["fov_y"]).reshape(-1)[0])
     if not (0 < fov_y < 180):
         raise UserError(f"fov_y {fov_y} is out of range", file=str(path), fix="0 < fov_y < 180")
-    arrays = {k: data[k] for k in GBUFFER_PORTS if k in keys}      # each read once
-    check_channel_shapes({k: a.shape for k, a in arrays.items()}, str(path))
+    arrays = {k: data[k] for k in (*GBUFFER_PORTS, *EXTRA_PORTS) if k in keys}  # read once
+    check_channel_shapes({k: a.shape for k, a in arrays.items() if k in GBUFFER_PORTS},
+                         str(path))
     if "position" in keys:
         position = np.asarray(arrays["position"], np.float64)
         h, w = position.shape[:2]
@@ -177,15 +197,49 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
         raise UserError("the G-buffer is empty", file=str(path), fix="save a non-empty image")
 
     def _load(name):
-        return np.asarray(arrays[name], np.float64)
+        return np.asarray(arrays[name], np.float64) if name in arrays else None
 
+    gb, dropped = assemble(position, nan_pixels, _load("normal"), _load("albedo"),
+                           _load("mask"), near, far, str(path))
+    extras = {}
+    for name, port in EXTRA_PORTS.items():
+        if name in arrays:
+            a = np.asarray(arrays[name], np.float64)
+            want = (h, w, 2) if port.kind == "vec2" else (h, w)
+            if a.shape != want:
+                raise UserError(f"{name} has shape {a.shape}, expected {want}",
+                                file=str(path), fix=f"store {name} with the H x W of depth")
+            extras[name] = a
+    return gb, View(w, h, fov_y), dropped, finish_extras(extras, gb["mask"] > 0)
+
+
+def finish_extras(extras: dict, valid: np.ndarray) -> dict:
+    """Motion 0 and AO truth 1 at background pixels (as a G-buffer stage writes them)."""
+    out = {}
+    if extras.get("motion") is not None:
+        m = np.nan_to_num(extras["motion"], nan=0.0, posinf=0.0, neginf=0.0)
+        out["motion"] = np.where(valid[..., None], m, 0.0).astype(np.float32)
+    if extras.get("ao_truth") is not None:
+        a = np.clip(np.nan_to_num(extras["ao_truth"], nan=1.0), 0.0, 1.0)
+        out["ao_truth"] = np.where(valid, a, 1.0).astype(np.float32)
+    return out
+
+
+def assemble(position: np.ndarray, nan_pixels: np.ndarray, normal: np.ndarray | None,
+             albedo: np.ndarray | None, mask: np.ndarray | None, near: float, far: float,
+             file: str):
+    """The G-buffer ports from view-space positions (inf where there is no surface) and
+    the optional normal, albedo and mask (float64): pixels outside near/far, masked off,
+    non-finite or with a zero normal become background; normals made unit and facing the
+    camera, or reconstructed from positions when absent. Returns (arrays, dropped)."""
+    h, w = position.shape[:2]
+    nan_pixels = nan_pixels.copy()
     with np.errstate(invalid="ignore"):
         depth = -position[..., 2]
         valid = np.isfinite(position).all(-1) & (depth > 0) & (depth >= near) & (depth <= far)
-    if "mask" in keys:
-        valid &= _load("mask") > 0.5
-    if "normal" in keys:
-        normal = _load("normal")
+    if mask is not None:
+        valid &= mask > 0.5
+    if normal is not None:
         nan_pixels |= ~np.isfinite(normal).all(-1)      # before the division hides them
         length = np.linalg.norm(normal, axis=-1)
         with np.errstate(invalid="ignore"):
@@ -197,11 +251,11 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
     else:
         normal = _reconstruct_normals(position, valid)
         valid &= np.linalg.norm(normal, axis=-1) > 0
-    albedo = _load("albedo") if "albedo" in keys else np.full((h, w, 3), 0.8)
+    albedo = albedo if albedo is not None else np.full((h, w, 3), 0.8)
     albedo = np.clip(np.nan_to_num(albedo), 0.0, 1.0)
     if not valid.any():
         raise UserError(f"the G-buffer has no valid pixel: all {h * w} are background, "
-                        "non-finite or degenerate", file=str(path),
+                        "non-finite or degenerate", file=file,
                         fix="check the arrays saved (depth > 0, finite positions and normals)")
     dropped = int(nan_pixels.sum())
     v3 = valid[..., None]
@@ -210,24 +264,101 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
           "albedo": np.where(v3, albedo, 0.0),
           "depth": np.where(valid, depth, np.inf),
           "mask": valid.astype(np.float64)}
-    return {k: v.astype(np.float32) for k, v in gb.items()}, View(w, h, fov_y), dropped
+    return {k: v.astype(np.float32) for k, v in gb.items()}, dropped
+
+
+def load_gbuffer(path: str | Path, conventions=None, camera=None, fov_y: float | None = None,
+                 near: float = 0.0, far: float = np.inf):
+    """One frame's G-buffer from any supported file: (arrays, View, dropped pixels,
+    extras {motion, ao_truth} where the file has them).
+
+    `conventions` (a `clao.io.conventions.LoadedConventions`, or None) says how the file
+    stores it; without one an .npz is read in gbuffer.load's own layout and an EXR must be
+    clao's own (its header carries its conventions). `camera` is the frame's
+    `clao.io.sequence.FrameCamera` from a cameras file, if any."""
+    from ..io.decode import decode_frame
+    from ..io.exr import is_exr
+    from ..io.formats import read_frame
+    path = Path(path)
+    if conventions is None and path.is_file() and not is_exr(path):
+        return _load_npz(path, fov_y, near, far)
+    frame = read_frame(path)
+    if conventions is None:
+        conventions = header_conventions(frame.header, str(path), frame.kind)
+    dec = decode_frame(frame, conventions, camera, fov_y)
+    gb, dropped = assemble(dec.position, dec.nan_pixels, dec.normal, dec.albedo, dec.mask,
+                           near, far, str(path))
+    extras = finish_extras({"motion": dec.motion, "ao_truth": dec.ao_truth}, gb["mask"] > 0)
+    return gb, View(frame.width, frame.height, dec.fov_y), dropped, extras
+
+
+def header_conventions(header: dict, file: str, kind: str = "exr"):
+    """The conventions an EXR's header carries (clao's own export), else a `UserError`."""
+    from ..io.conventions import conventions_from_text
+    text = header.get("clao_conventions")
+    if not text:
+        raise UserError(f"the {'EXR' if kind == 'exr' else 'G-buffer folder'} does not say "
+                        "how it stores its G-buffer", file=file,
+                        fix="give --conventions FILE (or a preset: blender, plain), or set "
+                            "gbuffer.conventions")
+    return conventions_from_text(text, f"{file} (its clao_conventions header)")
+
+
+def resolve_relative(text: str, base: Path) -> Path:
+    path = Path(text).expanduser()
+    return path if path.is_absolute() else (base / path).resolve()
+
+
+def frame_path(params) -> str:
+    """The file of frame `params.frame` of `params.path` (a file, a pattern or a glob)."""
+    from ..io.sequence import expand
+    frames = expand(params.path, "gbuffer.load path")
+    if params.frame >= len(frames):
+        raise UserError(f"gbuffer.load path {params.path}: frame {params.frame} asked for, "
+                        f"but it matches {len(frames)} frame(s)",
+                        fix=f"set gbuffer.frame from 0 to {len(frames) - 1}")
+    return frames[params.frame].path
+
+
+def frame_camera(params, conventions):
+    """The cameras file's camera for frame `params.frame` (None without a cameras file)."""
+    from ..io.sequence import camera_for, expand, load_cameras
+    if conventions is None or conventions.conv.cameras is None:
+        return None
+    cams = load_cameras(resolve_relative(conventions.conv.cameras, conventions.base_dir))
+    number = expand(params.path, "gbuffer.load path")[params.frame].number
+    return camera_for(cams, number)
+
+
+def load_params_conventions(params):
+    from ..io.conventions import load_conventions
+    return load_conventions(params.conventions) if params.conventions else None
 
 
 @register
 class LoadGBuffer(Stage):
     name = "gbuffer.load"
-    doc = "a user's own G-buffer from an .npz file"
+    doc = "a user's own G-buffer from files: .npz, OpenEXR, or per-channel .npy/.pfm"
     inputs = {}
-    outputs = GBUFFER_PORTS
+    outputs = {**GBUFFER_PORTS, **EXTRA_PORTS}
     on_host = True
     host_bytes_per_pixel = 256     # float64 working copies of every array while loading
 
     class Params(StageParams):
         path: str = Field(..., min_length=1,
-                          description="the .npz; relative to the file that names it")
+                          description="the .npz, .exr or folder of .npy/.pfm channel files, "
+                          "or a %04d pattern or glob of them (a sequence); relative to the "
+                          "file that names it")
+        conventions: Optional[str] = Field(None, description="how the file stores its "
+                                           "G-buffer: a conventions YAML (relative to the "
+                                           "file that names it) or a preset (blender, plain, "
+                                           "clao); default: the file's own (an .npz in this "
+                                           "stage's layout, clao's EXR header)")
+        frame: int = Field(0, ge=0, description="which frame of a pattern or glob path, "
+                           "counted from 0 in frame order")
         fov_y: Optional[float] = Field(None, gt=0, lt=180,
                                        description="vertical field of view, degrees; default "
-                                       "the file's own `fov_y`")
+                                       "the conventions' projection or the file's own `fov_y`")
         near: float = Field(0.0, ge=0, description="pixels nearer than this (depth) become "
                             "background")
         far: float = Field(float("inf"), gt=0, description="pixels farther than this (depth) "
@@ -235,25 +366,77 @@ class LoadGBuffer(Stage):
 
     @classmethod
     def prepare(cls, params, source):
+        from ..io.conventions import PRESETS, load_conventions
+        from ..io.exr import exr_header, is_exr
+        from ..io.sequence import expand, is_sequence
         file, line, base = source.where("path")
-        path = Path(params.path).expanduser()
-        if not path.is_absolute():
-            path = (base / path).resolve()
-        check_npz_file(path, file, line)
-        shapes = npz_shapes(path)
-        if shapes is not None:          # else load_npz says what is wrong with the file
-            check_channel_shapes(shapes, file, line, where=f"gbuffer.load path {path}")
-        return params.model_copy(update={"path": str(path)})
+        path = resolve_relative(params.path, base) if not Path(params.path).is_absolute() \
+            else Path(params.path)
+        update = {"path": str(path)}
+        conv = None
+        if params.conventions:
+            c_file, c_line, c_base = source.where("conventions")
+            spec = params.conventions
+            if spec not in PRESETS:
+                spec = str(resolve_relative(spec, c_base))
+            try:
+                conv = load_conventions(spec)
+            except UserError as exc:
+                if exc.file is None:
+                    exc.file, exc.line = c_file, c_line
+                raise
+            update["conventions"] = spec
+        frames = expand(str(path), "gbuffer.load path", file, line) \
+            if is_sequence(str(path)) else None
+        if frames is not None:
+            if params.frame >= len(frames):
+                raise UserError(f"gbuffer.load path {path}: frame {params.frame} asked for, "
+                                f"but it matches {len(frames)} frame(s)", file=file,
+                                line=line, fix=f"set frame from 0 to {len(frames) - 1}")
+            one = Path(frames[params.frame].path)
+        else:
+            one = path
+        if one.is_dir():
+            if conv is None:
+                from ..io.formats import read_frame
+                header_conventions({}, str(one), "folder")
+                read_frame(one)
+        elif conv is None and one.is_file() and is_exr(one):
+            head = exr_header(one)
+            if head is None:
+                raise UserError(f"gbuffer.load path {one}: the OpenEXR file is truncated "
+                                "or damaged", file=file, line=line,
+                                fix="export it again; check the copy is complete")
+            header_conventions(head, str(one))
+        elif not (one.is_file() and is_exr(one)):
+            check_npz_file(one, file, line)
+            if conv is None:
+                shapes = npz_shapes(one)
+                if shapes is not None:       # else load_npz says what is wrong with the file
+                    check_channel_shapes(shapes, file, line, where=f"gbuffer.load path {one}")
+        if conv is not None and conv.conv.cameras is not None:
+            from ..io.sequence import load_cameras
+            load_cameras(resolve_relative(conv.conv.cameras, conv.base_dir))
+        return params.model_copy(update=update)
 
     @classmethod
     def produced_size(cls, params):
-        return npz_image_size(Path(params.path))
+        from ..io.formats import frame_size
+        try:
+            return frame_size(frame_path(params))
+        except UserError:
+            return None
 
     def run(self, ctx: RunContext, inputs, params):
-        gb, view, dropped = load_npz(params.path, params.fov_y, params.near, params.far)
+        conv = load_params_conventions(params)
+        path = frame_path(params)
+        gb, view, dropped, extras = load_gbuffer(path, conv, frame_camera(params, conv),
+                                                 params.fov_y, params.near, params.far)
         if dropped:
-            print(f"clao: warning: {params.path}: {dropped} pixels with non-finite or "
+            print(f"clao: warning: {path}: {dropped} pixels with non-finite or "
                   "degenerate values treated as background", file=sys.stderr)
         ctx.view = View(view.width, view.height, view.fov_y, params.near, params.far)
         ctx.scene = None      # lights and camera of the scene file do not apply
-        return {k: Image.from_host(v) for k, v in gb.items()}
+        out = {k: Image.from_host(v) for k, v in gb.items()}
+        out.update({k: Image.from_host(v) for k, v in extras.items()})
+        return out

@@ -1,0 +1,395 @@
+"""Raw channels + conventions → clao's G-buffer (docs/conventions.md).
+
+Every conversion is plain float64 numpy on the host:
+
+- depth → view depth d = −z. `view_z` is d itself; `distance` (ray length L) is
+  d = L·(−dir_z) for the unit pixel ray; device depth is unprojected through the
+  projection's depth row: with NDC depth z_n = (P22·z + P23)/(−z), d = P23 / (z_n + P22).
+  Without a matrix the depth row is built from near/far: OpenGL [−1, 1]
+  P22 = −(f+n)/(f−n), P23 = −2fn/(f−n) (infinite far: −1, −2n); D3D/Vulkan [0, 1]
+  P22 = −f/(f−n), P23 = −fn/(f−n) (infinite: −1, −n); reversed-Z swaps the two ends
+  (D3D: P22 = n/(f−n), P23 = fn/(f−n); infinite: 0, n). The clear value (far plane:
+  1, or 0 / −1 reversed) is background.
+- normals: `packed01` n = 2v − 1; `octahedral` two channels in [−1, 1] unfolded as in
+  Cigolle et al. 2014 ("A Survey of Efficient Representations for Independent Unit
+  Vectors", JCGT 3(2), listing 1); `world` normals turn into view space by the view
+  matrix's rotation.
+- motion: the named channels times `motion_scale` (SPEC's motion: previous position minus
+  this one, pixels, x right, y down); 0 at background.
+
+The projection must be the symmetric one of SPEC's pixel-ray formula: a matrix is checked
+to be one (square pixels, centred) and gives fov_y; jitter must be 0 (see
+`check_symmetric`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import UserError
+from .conventions import NPZ_CHANNELS, LoadedConventions, check_projection_matrix
+from .formats import RawFrame
+from .sequence import FrameCamera
+
+DEVICE_DEPTH = ("ndc_gl", "ndc_d3d")
+RANGE_TOL = 1e-6
+UNIT_TOL = 1e-2            # |n| - 1 allowed for `unit` normals (half floats: ~1e-3)
+UNIT_BAD_SHARE = 0.01      # more than this share of pixels off by UNIT_TOL: not unit
+
+
+@dataclass
+class Decoded:
+    """What a frame gives beyond its G-buffer arrays: the camera and optional channels."""
+    position: np.ndarray            # (H, W, 3) float64 view space; inf where no depth
+    nan_pixels: np.ndarray          # non-finite input pixels (counted in a warning)
+    normal: np.ndarray | None
+    albedo: np.ndarray | None
+    mask: np.ndarray | None
+    fov_y: float
+    near: float | None
+    far: float | None
+    motion: np.ndarray | None = None
+    ao_truth: np.ndarray | None = None
+    notes: dict = field(default_factory=dict)
+
+
+def depth_row(kind: str, near: float, far: float, reversed_z: bool) -> tuple[float, float]:
+    """(P22, P23) of the depth row for device depth `kind` (see the module docstring)."""
+    n, f = float(near), float(far)
+    inf = math.isinf(f)
+    if kind == "ndc_gl":
+        if reversed_z:
+            return (1.0, 2.0 * n) if inf else ((f + n) / (f - n), 2.0 * f * n / (f - n))
+        return (-1.0, -2.0 * n) if inf else (-(f + n) / (f - n), -2.0 * f * n / (f - n))
+    if reversed_z:
+        return (0.0, n) if inf else (n / (f - n), f * n / (f - n))
+    return (-1.0, -n) if inf else (-f / (f - n), -f * n / (f - n))
+
+
+def projection_matrix(fov_y: float, aspect: float, kind: str = "ndc_gl", near: float = 0.05,
+                      far: float = 1000.0, reversed_z: bool = False) -> np.ndarray:
+    """The symmetric perspective projection of SPEC's pixel rays with the depth row of
+    `kind` (`ndc_gl` or `ndc_d3d`), acting on column vectors."""
+    t = math.tan(math.radians(fov_y) / 2.0)
+    m = np.zeros((4, 4))
+    m[0, 0], m[1, 1] = 1.0 / (aspect * t), 1.0 / t
+    m[2, 2], m[2, 3] = depth_row(kind, near, far, reversed_z)
+    m[3, 2] = -1.0
+    return m
+
+
+def device_depth_of(d: np.ndarray, p22: float, p23: float) -> np.ndarray:
+    """NDC depth of view depth d (the inverse of `view_depth_of`)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return -p22 + p23 / d
+
+
+def view_depth_of(zn: np.ndarray, p22: float, p23: float) -> np.ndarray:
+    """View depth d = P23 / (z_n + P22) of NDC depth z_n."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return p23 / (zn + p22)
+
+
+def pixel_rays(width: int, height: int, fov_y: float) -> np.ndarray:
+    """Unit view-space rays through pixel centres, SPEC's formula (float64, (H, W, 3))."""
+    from ..stages.base import View
+    from ..stages.gbuffer_embree import view_directions
+    rows, cols = np.mgrid[0:height, 0:width]
+    return view_directions(View(width, height, fov_y), rows, cols)
+
+
+def octahedral_decode(e: np.ndarray) -> np.ndarray:
+    """Unit vectors of octahedral codes e (..., 2) in [−1, 1]²."""
+    x, y = e[..., 0].astype(np.float64), e[..., 1].astype(np.float64)
+    z = 1.0 - np.abs(x) - np.abs(y)
+    fold = z < 0
+    xf = np.where(fold, (1.0 - np.abs(y)) * np.where(x >= 0, 1.0, -1.0), x)
+    yf = np.where(fold, (1.0 - np.abs(x)) * np.where(y >= 0, 1.0, -1.0), y)
+    n = np.stack([xf, yf, z], -1)
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
+def octahedral_encode(n: np.ndarray) -> np.ndarray:
+    """Octahedral codes (..., 2) in [−1, 1]² of unit vectors n (the inverse of decode)."""
+    n = np.asarray(n, np.float64)
+    s = np.abs(n).sum(-1, keepdims=True)
+    p = np.divide(n, s, out=np.zeros_like(n), where=s > 0)
+    x, y, z = p[..., 0], p[..., 1], p[..., 2]
+    sx, sy = np.where(x >= 0, 1.0, -1.0), np.where(y >= 0, 1.0, -1.0)
+    ex = np.where(z < 0, (1.0 - np.abs(y)) * sx, x)
+    ey = np.where(z < 0, (1.0 - np.abs(x)) * sy, y)
+    return np.stack([ex, ey], -1)
+
+
+class Channels:
+    """Channel lookup by the conventions' names, with errors naming file and channel."""
+
+    def __init__(self, frame: RawFrame, conv: LoadedConventions):
+        self.frame, self.conv = frame, conv
+
+    def names(self, key: str):
+        c = self.conv.conv
+        if key in c.channels:
+            return c.channels[key]
+        if self.frame.kind in ("npz", "folder") and not c.preset:
+            return NPZ_CHANNELS[key]
+        return None
+
+    def present(self, key: str) -> bool:
+        names = self.names(key)
+        if names is None:
+            return False
+        names = names if isinstance(names, list) else [names]
+        return all(self.frame.find(n) is not None for n in names)
+
+    def get(self, key: str, required: bool = False) -> np.ndarray | None:
+        """(H, W) or (H, W, C) float64 (integer channels of packed normals scaled to
+        [0, 1]); None where absent and not required."""
+        names = self.names(key)
+        file = self.frame.file
+        if names is None:
+            if required:
+                raise UserError(f"the conventions name no {key} channel", file=file,
+                                fix=f"add channels: {{{key}: NAME}} to the conventions")
+            return None
+        listed = names if isinstance(names, list) else [names]
+        found = [self.frame.find(n) for n in listed]
+        missing = [n for n, f in zip(listed, found) if f is None]
+        if missing:
+            if not required and len(missing) == len(listed):
+                return None
+            have = ", ".join(sorted(self.frame.arrays)[:12])
+            raise UserError(f"no channel {missing[0]!r} ({key}); the file has: {have}",
+                            file=file, fix=f"name the {key} channel(s) in the conventions' "
+                            f"channels: (or export the {key} pass)")
+        arrays = []
+        for name in found:
+            a = self.frame.arrays[name]
+            if a.dtype.kind == "u" or a.dtype.kind == "i":
+                if key == "normal" and self.conv.conv.normal_encoding == "packed01":
+                    a = a.astype(np.float64) / float(np.iinfo(a.dtype).max)
+                elif key == "mask":
+                    a = a.astype(np.float64)
+                else:
+                    raise UserError(f"channel {name!r} ({key}) holds integers "
+                                    f"({a.dtype}); {key} must be half or float",
+                                    file=file, fix=f"export {key} as a float channel")
+            elif a.dtype.kind != "f":
+                raise UserError(f"channel {name!r} ({key}) has type {a.dtype}", file=file,
+                                fix=f"export {key} as a float channel")
+            arrays.append(np.asarray(a, np.float64))
+        if len(arrays) == 1:
+            out = arrays[0]
+        else:
+            shapes = {a.shape for a in arrays}
+            if len(shapes) != 1 or arrays[0].ndim != 2:
+                raise UserError(f"the {key} channels {listed} differ in shape "
+                                f"({sorted(shapes)})", file=file,
+                                fix="export every channel at the same resolution")
+            out = np.stack(arrays, -1)
+        return self._shaped(key, out, listed)
+
+    def _shaped(self, key, a, listed):
+        h, w = self.frame.height, self.frame.width
+        width = 2 if (key == "normal" and self.conv.conv.normal_encoding == "octahedral") \
+            else {"position": 3, "normal": 3, "albedo": 3, "motion": 2}.get(key, 1)
+        want = (h, w) if width == 1 else (h, w, width)
+        if width == 1 and a.ndim == 3 and a.shape[2] >= 1 and a.shape[:2] == (h, w) \
+                and key in ("ao_truth", "mask"):
+            a = a[..., 0]                  # an RGB(A) AO or mask image: its first channel
+        if key == "albedo" and a.ndim == 3 and a.shape[2] == 4:
+            a = a[..., :3]
+        if a.shape != want:
+            raise UserError(f"channel {'/'.join(listed)} ({key}) has shape {a.shape}, "
+                            f"expected {want}", file=self.frame.file,
+                            fix=f"store {key} as {'x'.join(map(str, want))} (the frame's "
+                                f"H x W{'' if width == 1 else f' x {width}'})")
+        return a
+
+
+def check_symmetric(matrix: np.ndarray | None, jitter, width: int, height: int, where: str,
+                    file: str | None, line: int | None = None) -> float | None:
+    """fov_y of a projection matrix (None for None), after checking it is SPEC's symmetric
+    case: square pixels at this image's aspect, centred (no off-axis terms) and no jitter.
+    The AO stages reconstruct pixel rays by that formula only (asymmetric frusta and
+    jitter are not supported yet), so anything else is refused rather than resampled."""
+    jx, jy = (float(jitter[0]), float(jitter[1])) if jitter is not None else (0.0, 0.0)
+    if abs(jx) > 1e-9 or abs(jy) > 1e-9:
+        raise UserError(f"{where}: a sub-pixel jitter of [{jx:g}, {jy:g}] px: clao's AO "
+                        "stages reconstruct rays through unjittered pixel centres only (a "
+                        "jittered projection is not supported yet)", file=file, line=line,
+                        fix="export frames without TAA jitter (jitter: [0, 0])")
+    if matrix is None:
+        return None
+    m = np.asarray(matrix, float)
+    if abs(m[0, 2]) > 1e-6 or abs(m[1, 2]) > 1e-6:
+        raise UserError(f"{where}: an asymmetric (off-centre) frustum, m[0][2] = "
+                        f"{m[0, 2]:g}, m[1][2] = {m[1, 2]:g}: clao's AO stages support the "
+                        "symmetric projection only so far", file=file, line=line,
+                        fix="export with a centred projection (no lens shift or jitter)")
+    aspect = m[1, 1] / m[0, 0]
+    if abs(aspect - width / height) > 1e-4 * (width / height):
+        raise UserError(f"{where}: the matrix's aspect {aspect:.5f} is not the image's "
+                        f"{width}x{height} = {width / height:.5f} (non-square pixels)",
+                        file=file, line=line,
+                        fix="give the projection this image was rendered with")
+    return math.degrees(2.0 * math.atan(1.0 / m[1, 1]))
+
+
+def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera | None,
+                 fov_param: float | None) -> Decoded:
+    """Decode one raw frame into view-space position (from depth or a position channel),
+    unit-or-None normals in view space, albedo, mask and the optional motion and
+    ao_truth, checking that the data fit the conventions."""
+    c = loaded.conv
+    file = frame.file
+    ch = Channels(frame, loaded)
+    w, h = frame.width, frame.height
+    if w < 1 or h < 1:
+        raise UserError("the G-buffer is empty", file=file, fix="export a non-empty image")
+    # --- projection: per-frame camera > conventions > the stage's fov_y > the file's
+    matrix = camera.matrix if camera is not None and camera.matrix is not None else None
+    fov = camera.fov_y if camera is not None and camera.fov_y is not None else None
+    where = "cameras file" if (matrix is not None or fov is not None) else "conventions"
+    if matrix is None and fov is None and c.projection is not None:
+        matrix = None if c.projection.matrix is None else np.asarray(c.projection.matrix,
+                                                                     float)
+        fov = c.projection.fov_y
+    jitter = camera.jitter if camera is not None and camera.jitter != (0.0, 0.0) else c.jitter
+    if matrix is not None:
+        check_projection_matrix(matrix, where=f"{where} projection.matrix", file=loaded.file
+                                if where == "conventions" else file)
+    fov_m = check_symmetric(matrix, jitter, w, h, f"{where} projection",
+                            loaded.file if where == "conventions" else file,
+                            loaded.line("projection") if where == "conventions" else None)
+    fov = fov_m if fov_m is not None else fov
+    if fov is None:
+        fov = fov_param
+    if fov is None and "fov_y" in frame.arrays:
+        fov = float(np.asarray(frame.arrays["fov_y"]).reshape(-1)[0])
+    if fov is None and frame.header.get("clao_fov_y"):
+        fov = float(frame.header["clao_fov_y"])
+    if fov is None:
+        raise UserError("the G-buffer does not say the camera's projection", file=file,
+                        fix="add projection: {fov_y: DEGREES} (or a matrix) to the "
+                            "conventions, or set gbuffer.fov_y")
+    if not 0 < fov < 180:
+        raise UserError(f"fov_y {fov} is out of range", file=file, fix="0 < fov_y < 180")
+    near, far = c.near, c.far
+    if matrix is not None and c.depth in DEVICE_DEPTH:
+        p22, p23 = float(matrix[2, 2]), float(matrix[2, 3])
+    elif c.depth in DEVICE_DEPTH:
+        p22, p23 = depth_row(c.depth, near, far, c.reversed_z)
+    # --- position
+    nan_pixels = np.zeros((h, w), bool)
+    if ch.present("position"):                 # view space, as clao writes it
+        position = ch.get("position", True)
+        nan_pixels |= ~np.isfinite(position).all(-1)
+    else:
+        raw = ch.get("depth", required=True)
+        nan_pixels |= np.isnan(raw)
+        finite = np.isfinite(raw)
+        rays = pixel_rays(w, h, fov)
+        if c.depth in DEVICE_DEPTH:
+            lo, hi = (0.0, 1.0) if c.depth == "ndc_d3d" else (-1.0, 1.0)
+            bad = finite & ((raw < lo - RANGE_TOL) | (raw > hi + RANGE_TOL))
+            if bad.any():
+                k = int(bad.sum())
+                raise UserError(f"channel {_name(ch, 'depth')} (depth: {c.depth}) has {k} "
+                                f"pixels outside [{lo:g}, {hi:g}] (e.g. {raw[bad][0]:g})",
+                                file=file, fix="this is not device depth of that range: "
+                                "say depth: view_z or distance in the conventions, or the "
+                                "other ndc range")
+            clear = (lo if c.reversed_z else hi)
+            d = view_depth_of(raw, p22, p23)
+            background = ~finite | (raw == clear)
+            with np.errstate(invalid="ignore"):
+                if (finite & ~background & ~(d > 0)).any():
+                    k = int((finite & ~background & ~(d > 0)).sum())
+                    raise UserError(f"channel {_name(ch, 'depth')}: {k} pixels unproject "
+                                    f"behind the camera under depth: {c.depth}, reversed_z: "
+                                    f"{str(c.reversed_z).lower()}", file=file,
+                                    fix="check reversed_z and near/far (or the matrix)")
+            d = np.where(background, np.inf, d)
+        else:
+            with np.errstate(invalid="ignore"):
+                neg = finite & (raw < 0)
+            if neg.any() and neg.sum() > 0.5 * max(finite.sum(), 1):
+                raise UserError(f"channel {_name(ch, 'depth')}: most depths are negative "
+                                f"({int(neg.sum())} pixels): that is signed z, not −z",
+                                file=file, fix="store −z (positive in front), or say depth: "
+                                "ndc_gl/ndc_d3d for device depth")
+            d = raw if c.depth == "view_z" else raw * (-rays[..., 2])
+            d = np.where(np.isneginf(raw), np.nan, d)
+            nan_pixels |= np.isneginf(raw)
+        if c.background_depth is not None:
+            with np.errstate(invalid="ignore"):
+                d = np.where(d >= c.background_depth, np.inf, d)
+        with np.errstate(invalid="ignore"):
+            given = np.isfinite(d) & (d > 0)
+        position = rays * (np.where(given, d, 0.0) / -rays[..., 2])[..., None]
+        position[~given] = np.inf
+    # --- normals
+    normal = None
+    if ch.present("normal"):
+        normal = decode_normals(ch.get("normal", True), loaded, camera, file,
+                                _name(ch, "normal"), position)
+    albedo = ch.get("albedo") if ch.present("albedo") else None
+    mask = ch.get("mask") if ch.present("mask") else None
+    motion = None
+    if ch.present("motion"):
+        motion = ch.get("motion", True) * np.asarray(c.motion_scale, float)
+    ao_truth = ch.get("ao_truth") if ch.present("ao_truth") else None
+    return Decoded(position, nan_pixels, normal, albedo, mask, float(fov), near, far, motion,
+                   ao_truth)
+
+
+def _name(ch: Channels, key: str) -> str:
+    names = ch.names(key)
+    return "/".join(names) if isinstance(names, list) else str(names)
+
+
+def decode_normals(raw: np.ndarray, loaded: LoadedConventions, camera: FrameCamera | None,
+                   file: str, name: str, position: np.ndarray) -> np.ndarray:
+    """View-space normals (not yet unit or facing; `assemble` does that) from the stored
+    encoding and space, checked against what the conventions say."""
+    c = loaded.conv
+    finite = np.isfinite(raw).all(-1)
+    valid = finite & np.isfinite(position).all(-1)
+    if c.normal_encoding == "octahedral":
+        if (np.abs(raw[finite]) > 1 + RANGE_TOL).any():
+            raise UserError(f"channel {name}: octahedral codes outside [-1, 1]", file=file,
+                            fix="store octahedral normals in [-1, 1] (not packed to [0, 1])")
+        n = octahedral_decode(np.where(finite[..., None], raw, 0.0))
+    elif c.normal_encoding == "packed01":
+        sel = raw[finite]
+        if sel.size and ((sel < -RANGE_TOL) | (sel > 1 + RANGE_TOL)).any():
+            raise UserError(f"channel {name}: values outside [0, 1] under normal_encoding: "
+                            "packed01 (min {:.3g}, max {:.3g})".format(sel.min(), sel.max()),
+                            file=file, fix="say normal_encoding: unit for normals stored as "
+                            "unit vectors")
+        n = raw * 2.0 - 1.0
+    else:
+        n = raw
+        length = np.linalg.norm(np.where(finite[..., None], n, 0.0), axis=-1)
+        hit = valid & (length > 0)
+        if hit.any():
+            off = np.abs(length[hit] - 1.0) > UNIT_TOL
+            if off.mean() > UNIT_BAD_SHARE:
+                sel = raw[hit]
+                hint = ("all in [0, 1]: say normal_encoding: packed01"
+                        if sel.min() >= -RANGE_TOL else "normalise them before export")
+                raise UserError(f"channel {name}: {100 * off.mean():.1f} % of normals are "
+                                f"not unit length (median length "
+                                f"{np.median(length[hit]):.3g})", file=file, fix=hint)
+    if c.normals == "world":
+        vm = camera.view_matrix if camera is not None and camera.view_matrix is not None \
+            else (np.asarray(c.view_matrix, float) if c.view_matrix is not None else None)
+        if vm is None:
+            raise UserError("normals: world, but no view matrix for this frame", file=file,
+                            fix="give view_matrix in the conventions or the cameras file")
+        n = n @ np.asarray(vm, float)[:3, :3].T
+    return np.where(finite[..., None], n, np.nan)

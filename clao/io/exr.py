@@ -1,0 +1,139 @@
+"""OpenEXR files through the Academy Software Foundation's `openexr` bindings.
+
+`read_exr` returns every channel of every part as a full-resolution array (a subsampled
+channel is repeated up to the data window's size, nearest sample), keeping half floats as
+float16 until a consumer converts them; `write_exr` writes one single-part scanline file,
+ZIP-compressed, with string attributes in its header. Channel names of a multi-part file
+are `PART.CHANNEL`, and also plain `CHANNEL` where no other part has that name.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+
+EXR_MAGIC = b"\x76\x2f\x31\x01"
+
+
+@dataclass
+class ExrImage:
+    channels: dict[str, np.ndarray]          # name -> (H, W) array, float16/float32/uint32
+    width: int
+    height: int
+    header: dict = field(default_factory=dict)   # string attributes of the first part
+    parts: list[str] = field(default_factory=list)
+
+
+def is_exr(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(4) == EXR_MAGIC
+    except OSError:
+        return False
+
+
+def _upsample(pixels: np.ndarray, xs: int, ys: int, width: int, height: int) -> np.ndarray:
+    """A subsampled channel (one sample per xs x ys pixels) at full resolution, nearest."""
+    if pixels.shape == (height, width):
+        return pixels
+    full = np.repeat(np.repeat(pixels, max(ys, 1), axis=0), max(xs, 1), axis=1)
+    return full[:height, :width]
+
+
+def read_exr(path: str | Path, what: str = "G-buffer") -> ExrImage:
+    """All channels of the EXR at `path`; a `UserError` naming the file for anything that is
+    not a readable flat (non-deep) OpenEXR image."""
+    import OpenEXR
+
+    path = Path(path)
+    if not is_exr(path):
+        raise UserError(f"the {what} is not an OpenEXR file (its first bytes are not EXR's)",
+                        file=str(path), fix="export it as OpenEXR (.exr) or give an .npz")
+    try:
+        f = OpenEXR.File(str(path), separate_channels=True)
+        parts = list(f.parts)
+        raw = []
+        for k, part in enumerate(parts):
+            name = part.name() or f"part{k}"
+            storage = str(part.type())
+            if "deep" in storage:
+                raise UserError(f"part {name!r} is a deep image, which clao does not read",
+                                file=str(path), fix="export flat (non-deep) passes")
+            chans = {}
+            for cname, ch in part.channels.items():
+                chans[cname] = (np.asarray(ch.pixels), int(ch.xSampling), int(ch.ySampling))
+            raw.append((name, part.width(), part.height(), chans, part.header))
+    except UserError:
+        raise
+    except Exception as exc:          # the bindings raise RuntimeError/ValueError alike
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise UserError(f"cannot read the {what}: the OpenEXR file is truncated or damaged "
+                        f"({text})", file=str(path),
+                        fix="export it again; check the copy is complete") from None
+    if not raw:
+        raise UserError(f"the {what} EXR has no parts", file=str(path),
+                        fix="export at least one layer")
+    width, height = raw[0][1], raw[0][2]
+    channels: dict[str, np.ndarray] = {}
+    counts: dict[str, int] = {}
+    for name, w, h, chans, _ in raw:
+        if (w, h) != (width, height):
+            raise UserError(f"part {name!r} is {w}x{h} but part {raw[0][0]!r} is "
+                            f"{width}x{height}", file=str(path),
+                            fix="export every layer at the same resolution")
+        for cname in chans:
+            counts[cname] = counts.get(cname, 0) + 1
+    for name, w, h, chans, _ in raw:
+        for cname, (pixels, xs, ys) in chans.items():
+            if pixels.ndim != 2:
+                raise UserError(f"channel {cname!r} of part {name!r} has shape "
+                                f"{pixels.shape}", file=str(path),
+                                fix="export flat scanline or tiled channels")
+            full = _upsample(pixels, xs, ys, w, h)
+            if len(raw) > 1:
+                channels[f"{name}.{cname}"] = full
+            if len(raw) == 1 or counts[cname] == 1:
+                channels[cname] = full
+    header = {k: v for k, v in raw[0][4].items() if isinstance(v, str)}
+    return ExrImage(channels, width, height, header, [r[0] for r in raw])
+
+
+def exr_size(path: str | Path) -> tuple[int, int] | None:
+    """(W, H) of an EXR's first part from its header alone; None when unreadable."""
+    import OpenEXR
+    try:
+        f = OpenEXR.File(str(path), header_only=True)
+        lo, hi = f.parts[0].header["dataWindow"]
+        return int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
+    except Exception:
+        return None
+
+
+def exr_header(path: str | Path) -> dict | None:
+    """String attributes and channel names of an EXR's first part, from its header alone."""
+    import OpenEXR
+    try:
+        f = OpenEXR.File(str(path), header_only=True)
+    except Exception:
+        return None
+    out = {k: v for k, v in f.parts[0].header.items() if isinstance(v, str)}
+    names = []
+    for part in f.parts:
+        names += [c.name for c in part.header.get("channels", [])]
+    out["__channels__"] = names
+    return out
+
+
+def write_exr(path: str | Path, channels: dict[str, np.ndarray],
+              attributes: dict[str, str] | None = None) -> None:
+    """One single-part scanline EXR, ZIP-compressed: `channels` {name: (H, W) float32 or
+    float16}, `attributes` string header attributes."""
+    import OpenEXR
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header.update(attributes or {})
+    chans = {name: OpenEXR.Channel(name, np.ascontiguousarray(a))
+             for name, a in channels.items()}
+    OpenEXR.File(header, chans).write(str(path))
