@@ -127,8 +127,10 @@ def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "
 
 
 def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
-                    out_dir: str | Path | None = None) -> Result:
-    """Run a `prepare_run` result on a device (the second half of `render`)."""
+                    out_dir: str | Path | None = None, hidden_outputs=()) -> Result:
+    """Run a `prepare_run` result on a device (the second half of `render`).
+    `hidden_outputs` are returned but not written as files (what `--exr` needs besides the
+    outputs asked for)."""
     seed = check_seed(seed)
     scene_obj, graph_spec, plan = prepared.scene, prepared.graph, prepared.plan
     dev = get_device(device)
@@ -162,7 +164,8 @@ def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
         if extra:
             report["extra_files"] = [str(Path(out_dir) / name) for name in extra]
         report["wall_ms"] = float((time.perf_counter() - prepared.started) * 1e3)
-        write_outputs(out_dir, result.outputs, result.ports, report, extra_files=extra)
+        shown = {k: v for k, v in result.outputs.items() if k not in hidden_outputs}
+        write_outputs(out_dir, shown, result.ports, report, extra_files=extra)
     report["wall_ms"] = float((time.perf_counter() - prepared.started) * 1e3)
     return Result(result.outputs, report, plan, out_view)
 

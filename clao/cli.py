@@ -63,27 +63,47 @@ def cmd_render(args) -> int:
     from . import progress
     from .api import check_seed, prepare_run, render_prepared
     from .device import get_device
-    from .output import output_files
+    from .graph.spec import load_graph
 
     progress.enable(progress.wanted(args.no_progress))
     check_seed(args.seed, "--seed")
+    if args.conventions and not args.gbuffer:
+        raise UserError("--conventions says how a --gbuffer file is stored, and no "
+                        "--gbuffer is given", fix="add --gbuffer FILE, or drop --conventions")
+    if args.gbuffer:
+        return render_imported(args)
     # every file and value is checked before a device is chosen or touched
     overrides = _overrides(args.set)
-    prepared = prepare_run(args.scene, args.graph, size=args.size, overrides=overrides,
-                           outputs=args.output or None, camera=args.camera)
+    graph = load_graph(args.graph)
+    outputs, hidden = exr_outputs(args, graph)
+    prepared = prepare_run(args.scene, graph, size=args.size, overrides=overrides,
+                           outputs=outputs, camera=args.camera)
     check_reference_request(args)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
-    result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out)
+    result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out,
+                             hidden_outputs=hidden)
+    print_render(result, Path(args.out), hidden)
+    ref = None
+    if args.reference is not None:
+        ref = render_against_reference(args, result, prepared.scene, prepared.graph)
+    if args.exr:
+        write_exr_file(args.out, result, hidden, None if ref is None else ref.ao)
+    return 0
+
+
+def print_render(result, out: Path, hidden=()) -> None:
+    from .output import output_files
     rep = result.report
     print(f"scene {rep['scene']}, graph {rep['graph']}, {rep['size'][0]}x{rep['size'][1]}, "
           f"seed {rep['seed']}")
     print(stage_table(rep["stages"], rep["culled"]))
     print(f"  total device {rep['total_device_ms']:.3f} ms, transfers {rep['transfer_ms']:.3f}"
           f" ms, scene load {rep['load_ms']:.1f} ms, wall {rep['wall_ms']:.1f} ms")
-    out = Path(args.out)
     for name, value in result.outputs.items():
+        if name in hidden:
+            continue
         files = [str(out / f) for f in output_files(name, value)]
         print(f"wrote {', '.join(files[:-1])} and {files[-1]}")
     for item in rep.get("not_written", []):
@@ -91,8 +111,113 @@ def cmd_render(args) -> int:
     for path in rep.get("extra_files", []):
         print(f"wrote {path} (the scene used; edit it and render it again)")
     print(f"wrote {out / 'report.json'}")
+
+
+def exr_outputs(args, graph, has_motion: bool = False):
+    """(outputs to plan, those only --exr needs): with --exr, the G-buffer ports the EXR
+    must carry to be read back are added to what was asked for."""
+    from .io.export import GBUFFER_EXPORT
+    from .io.imported import gbuffer_node_name
+    asked = list(args.output or [])
+    if not args.exr:
+        return asked or None, ()
+    node = gbuffer_node_name(graph)
+    ports = graph.nodes[node].stage_cls.outputs
+    base = asked or list(graph.outputs)
+    hidden = []
+    for port in GBUFFER_EXPORT:
+        if port not in ports or (ports[port].optional and not
+                                 (port == "motion" and has_motion)):
+            continue
+        name = f"{node}.{port}"
+        if name not in base:
+            hidden.append(name)
+    return base + hidden, tuple(hidden)
+
+
+def write_exr_file(out, result, hidden, reference=None) -> None:
+    """DIR/outputs.exr: the outputs asked for, the G-buffer ports, the reference."""
+    from .io.export import GBUFFER_EXPORT, write_outputs_exr
+    plan = result.plan
+    node = next((n for n, (nd, _) in plan.outputs.items()), None)
+    from .io.imported import gbuffer_node_name
+    gnode = gbuffer_node_name(plan.graph)
+    ports, gbuffer, shown = {}, {}, {}
+    for name, (nd, port) in plan.outputs.items():
+        if name not in result.outputs:
+            continue
+        ports[name] = plan.graph.nodes[nd].stage_cls.outputs[port]
+        if nd == gnode and port in GBUFFER_EXPORT:
+            gbuffer[port] = result.outputs[name]
+        if name not in hidden:
+            shown[name] = result.outputs[name]
+    del node
+    path = write_outputs_exr(out, shown, ports, gbuffer, result.view.fov_y, reference)
+    print(f"wrote {path}")
+
+
+def render_imported(args) -> int:
+    """`clao render --gbuffer FILE|PATTERN`: the graph with its G-buffer node replaced by
+    gbuffer.load; one frame into --out, several into --out/frames/0000/ …"""
+    from .api import prepare_run, render_prepared
+    from .device import get_device
+    from .graph.spec import load_graph
+    from .io.formats import frame_size
+    from .io.imported import (check_sequence, frame_has_channel, imported_graph,
+                              imported_scene, resolve_conventions_arg,
+                              write_sequence_report)
     if args.reference is not None:
-        render_against_reference(args, result, prepared.scene, prepared.graph)
+        raise UserError("--reference ray-traces the scene, and a --gbuffer file has no "
+                        "geometry", fix="drop --reference; a file's own ray-traced AO is its "
+                        "ao_truth channel (clao sweep --gbuffer compares against it)")
+    if getattr(args, "frames", None) is not None:
+        raise UserError("--frames renders a scene's camera path; with --gbuffer the frames "
+                        "are the files the pattern matches", fix="drop --frames")
+    overrides = _overrides(args.set)
+    conventions = resolve_conventions_arg(args.conventions)
+    pattern = str(Path(args.gbuffer).expanduser().absolute())
+    frames = check_sequence(pattern, conventions)
+    graph = load_graph(args.graph)
+    has_motion = frame_has_channel(frames[0].path, conventions, "motion")
+    outputs, hidden = exr_outputs(args, graph, has_motion)
+    explicit_scene = args.scene != "demo"
+    prepared_all = []
+    for k, fr in enumerate(frames):           # every frame checked before any device work
+        g = imported_graph(graph, pattern if len(frames) > 1 else fr.path, conventions, k
+                           if len(frames) > 1 else 0)
+        scene = args.scene if explicit_scene else imported_scene(fr.path,
+                                                                 frame_size(fr.path))
+        prepared_all.append(prepare_run(scene, g, size=None, overrides=overrides,
+                                        outputs=outputs))
+        if len(frames) > 2 and k == 0:
+            break                              # the rest are prepared as they run
+    check_out_dir(args.out)
+    dev = get_device(args.device)
+    print(f"device: {dev.describe()}")
+    out = Path(args.out)
+    reports = []
+    for k, fr in enumerate(frames):
+        if k < len(prepared_all):
+            prepared = prepared_all[k]
+        else:
+            g = imported_graph(graph, pattern, conventions, k)
+            scene = args.scene if explicit_scene else imported_scene(fr.path,
+                                                                     frame_size(fr.path))
+            prepared = prepare_run(scene, g, size=None, overrides=overrides, outputs=outputs)
+        dest = out if len(frames) == 1 else out / "frames" / f"{k:04d}"
+        result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=dest,
+                                 hidden_outputs=hidden)
+        result.report["gbuffer_file"] = fr.path
+        if len(frames) == 1:
+            print_render(result, dest, hidden)
+        else:
+            print(f"frame {k:04d} ({Path(fr.path).name}): device "
+                  f"{result.report['total_device_ms']:.3f} ms, wrote {dest}")
+        if args.exr:
+            write_exr_file(dest, result, hidden)
+        reports.append(result.report)
+    if len(frames) > 1:
+        print(f"wrote {write_sequence_report(out, reports)} ({len(frames)} frames)")
     return 0
 
 
@@ -155,6 +280,7 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     out = Path(args.out)
     print(f"wrote {out / 'ao_error.png'}, {out / 'compare.png'} and "
           f"{out / 'reference.npy'}/.png")
+    return ref
 
 
 def _write_reference_arrays(out: Path, ao) -> None:
@@ -383,6 +509,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--reference", type=int, nargs="?", const=1024, default=None, metavar="N",
                    help="also compare output ao with the cached ray-traced reference (N rays "
                    "per pixel, default 1024): writes ao_error.png and compare.png")
+    r.add_argument("--gbuffer", default=None, metavar="FILE|PATTERN",
+                   help="replace the graph's G-buffer node by gbuffer.load of this .npz, .exr "
+                   "or folder of .npy/.pfm channels, or a %%04d pattern / glob of them (one "
+                   "per frame, written to DIR/frames/0000/ ...)")
+    r.add_argument("--conventions", default=None, metavar="FILE",
+                   help="how the --gbuffer file stores its G-buffer: a conventions YAML or a "
+                   "preset (blender, plain, clao); default the file's own")
+    r.add_argument("--exr", action="store_true",
+                   help="also write DIR/outputs.exr: the outputs, the G-buffer ports to read "
+                   "it back, and the reference as ao_truth where computed")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks, library warnings and kernel compiler output")
     r.set_defaults(fn=cmd_render)

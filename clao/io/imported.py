@@ -1,0 +1,127 @@
+"""Rendering imported G-buffers: a graph whose `gbuffer` node is replaced by
+`gbuffer.load` reading a user's file (or one frame of a sequence), the stand-in scene such
+a run has, and `render --gbuffer PATTERN`'s loop over frames into `DIR/frames/0000/`…"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from ..errors import UserError
+
+
+def gbuffer_node_name(graph) -> str:
+    if "gbuffer" in graph.nodes:
+        return "gbuffer"
+    roots = [n for n, s in graph.nodes.items() if s.stage_cls.family() == "gbuffer"]
+    if not roots:
+        raise UserError(f"graph {graph.name!r} has no G-buffer node to replace",
+                        file=graph.file, fix="name the G-buffer node `gbuffer`")
+    return roots[0]
+
+
+def imported_graph(graph, path: str, conventions: str | None, frame: int = 0):
+    """`graph` with its G-buffer node replaced by `gbuffer.load` of `path` (absolute)."""
+    from ..graph.spec import NodeSpec
+    node = gbuffer_node_name(graph)
+    old = graph.nodes[node]
+    params = {"path": str(path), "frame": int(frame)}
+    if conventions:
+        params["conventions"] = conventions
+    nodes = dict(graph.nodes)
+    nodes[node] = NodeSpec(node, "gbuffer.load", {}, params, old.line, {}, {})
+    return dataclasses.replace(graph, nodes=nodes)
+
+
+def resolve_conventions_arg(spec: str | None) -> str | None:
+    """`--conventions`: a preset's name as it is, a file as an absolute path (checked)."""
+    from .conventions import PRESETS, load_conventions
+    if spec is None:
+        return None
+    if spec in PRESETS and not Path(spec).is_file():
+        return spec
+    load_conventions(spec)                       # a UserError naming the file, if bad
+    return str(Path(spec).expanduser().resolve())
+
+
+def check_sequence(pattern: str, conventions: str | None, where: str = "--gbuffer"):
+    """The frames of `--gbuffer PATTERN`, with the sizes of all of them checked alike
+    (from their headers) and the conventions and cameras file loaded once."""
+    from .conventions import load_conventions
+    from .formats import frame_size
+    from .sequence import expand, load_cameras
+    frames = expand(str(Path(pattern).expanduser().absolute()) if not
+                    Path(pattern).is_absolute() else pattern, where)
+    loaded = load_conventions(conventions)
+    if loaded is not None and loaded.conv.cameras is not None:
+        from ..stages.gbuffer_load import resolve_relative
+        load_cameras(resolve_relative(loaded.conv.cameras, loaded.base_dir))
+    first = None
+    for fr in frames:
+        size = frame_size(fr.path)
+        if size is None:
+            continue
+        if first is None:
+            first = (fr, size)
+        elif size != first[1]:
+            raise UserError(f"frame {fr.number} is {size[0]}x{size[1]} but frame "
+                            f"{first[0].number} ({first[0].path}) is "
+                            f"{first[1][0]}x{first[1][1]}", file=fr.path,
+                            fix="export every frame of a sequence at the same resolution")
+    return frames
+
+
+def imported_scene(path: str, size: tuple[int, int] | None):
+    """A scene without geometry for a run whose G-buffer comes from a file: named after
+    the file, default effects and light, the file's size."""
+    import numpy as np
+
+    from ..scene import Camera, Scene
+    w, h = size or (64, 64)
+    cam = Camera(np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([0.0, 1.0, 0.0]), 60.0,
+                 0.05, 1000.0)
+    return Scene(name=Path(path).name, path=None, camera=cam, width=w, height=h)
+
+
+def frame_has_channel(path: str, conventions: str | None, key: str) -> bool:
+    """Whether the frame at `path` has the `key` channel (motion, ao_truth) under its
+    conventions, from the header where the file is an EXR."""
+    from ..stages.gbuffer_load import header_conventions
+    from .conventions import load_conventions
+    from .decode import Channels
+    from .exr import exr_header, is_exr
+    from .formats import RawFrame, read_frame
+    p = Path(path)
+    try:
+        if p.is_file() and is_exr(p):
+            head = exr_header(p) or {}
+            names = head.pop("__channels__", [])
+            frame = RawFrame(str(p), {n: None for n in names}, 0, 0, head, "exr")
+        elif p.is_file() and conventions is None:
+            import numpy as np
+            with np.load(p, allow_pickle=False) as data:
+                return key in data.files
+        else:
+            frame = read_frame(p)
+        conv = load_conventions(conventions) if conventions else \
+            header_conventions(frame.header, str(p), frame.kind)
+        return Channels(frame, conv).present(key)
+    except (UserError, OSError, ValueError):
+        return False
+
+
+def write_sequence_report(out: Path, reports: list[dict]) -> Path:
+    """`DIR/report.json` of a sequence render: the first frame's fields, `frames` N and
+    per-frame totals (SPEC's frames layout)."""
+    from ..output import _atomic_write
+    head = {k: v for k, v in reports[0].items() if k not in ("files", "png_ranges")}
+    head["frames"] = len(reports)
+    head["per_frame"] = [{"frame": k, "dir": f"frames/{k:04d}",
+                          "total_device_ms": r["total_device_ms"], "wall_ms": r["wall_ms"],
+                          "gbuffer": r.get("gbuffer_file")}
+                         for k, r in enumerate(reports)]
+    head["total_device_ms"] = float(sum(r["total_device_ms"] for r in reports))
+    head["wall_ms"] = float(sum(r["wall_ms"] for r in reports))
+    path = out / "report.json"
+    _atomic_write(path, lambda t: Path(t).write_text(json.dumps(head, indent=2) + "\n"))
+    return path
