@@ -349,9 +349,16 @@ def cmd_graph_show(args) -> int:
 def cmd_validate(args) -> int:
     """Check every file, printing one line for each, then exit 2 if any was bad."""
     bad = 0
+    conventions = None
+    if args.conventions:
+        from .io.imported import resolve_conventions_arg
+        conventions = resolve_conventions_arg(args.conventions)
     for f in args.files:
         try:
-            _validate_one(f)
+            if conventions or _is_gbuffer_path(f):
+                _validate_gbuffer(f, conventions)
+            else:
+                _validate_one(f)
         except ClaoError as exc:
             if args.debug:
                 raise
@@ -360,6 +367,43 @@ def cmd_validate(args) -> int:
     if bad and len(args.files) > 1:
         print(f"clao: {bad} of {len(args.files)} files are not valid", file=sys.stderr)
     return 2 if bad else 0
+
+
+def _is_gbuffer_path(f: str) -> bool:
+    from .io.sequence import is_sequence
+    p = Path(f)
+    return p.suffix.lower() in (".exr", ".npz") or p.is_dir() or is_sequence(f)
+
+
+def _validate_gbuffer(f: str, conventions: str | None) -> None:
+    """A G-buffer file, folder or sequence read frame by frame as gbuffer.load would,
+    every frame checked against the conventions (one frame in memory at a time)."""
+    from .io.imported import check_sequence
+    from .io.conventions import load_conventions
+    from .io.sequence import camera_for, load_cameras
+    from .stages.gbuffer_load import load_gbuffer, resolve_relative
+    frames = check_sequence(f, conventions, where="FILE")
+    conv = load_conventions(conventions)
+    cams = None
+    if conv is not None and conv.conv.cameras is not None:
+        cams = load_cameras(resolve_relative(conv.conv.cameras, conv.base_dir))
+    size = None
+    seen = set()
+    for fr in frames:
+        cam = camera_for(cams, fr.number) if cams else None
+        gb, view, dropped, extras = load_gbuffer(fr.path, conv, cam)
+        if size is not None and (view.width, view.height) != size:
+            raise UserError(f"frame {fr.number} is {view.width}x{view.height} but the first "
+                            f"is {size[0]}x{size[1]}", file=fr.path,
+                            fix="export every frame at the same resolution")
+        size = (view.width, view.height)
+        seen |= set(extras)
+        fov = view.fov_y
+        del gb, extras
+    extra = f"; with {', '.join(sorted(seen))}" if seen else ""
+    n = len(frames)
+    print(f"{f}: valid G-buffer ({n} frame{'s' if n != 1 else ''}, {size[0]}x{size[1]}, "
+          f"fov_y {fov:.4g}{extra})")
 
 
 def _validate_one(f: str) -> None:
@@ -445,6 +489,17 @@ def sweep_spec_from_args(args):
 def cmd_sweep(args) -> int:
     from .evidence.sweep import plan_sweep, run_sweep
     spec = sweep_spec_from_args(args)
+    if args.conventions and not args.gbuffer:
+        raise UserError("--conventions says how a --gbuffer file is stored, and no "
+                        "--gbuffer is given", fix="add --gbuffer PATTERN, or drop --conventions")
+    if args.gbuffer:
+        from .evidence.imported import run_imported_sweep
+        if [s for s in args.inputs if s]:
+            raise UserError("with --gbuffer the frames are the combinations; scenes and sweep "
+                            "files are not swept alongside", fix="drop the SCENE arguments")
+        check_out_dir(args.out)
+        run_imported_sweep(spec, args.gbuffer, args.conventions, args.out, resume=args.resume)
+        return 0
     plan_sweep(spec)                       # every file, grid entry and value checked first
     check_out_dir(args.out)
     run_sweep(spec, args.out, resume=args.resume, scheduler=args.scheduler,
@@ -544,7 +599,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("validate", help="check scene, graph and sweep files")
     v.add_argument("files", nargs="+", metavar="FILE",
-                   help="scene, graph or sweep YAML files, or mesh files")
+                   help="scene, graph or sweep YAML files, mesh files, or G-buffer files "
+                   "(.exr, .npz, a folder of channel files, a %%04d pattern or glob)")
+    v.add_argument("--conventions", default=None, metavar="FILE",
+                   help="check the G-buffer FILEs against this conventions file or preset")
     v.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     v.set_defaults(fn=cmd_validate)
@@ -653,6 +711,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="rays per pixel of the ray-traced reference (default 1024)")
     sw.add_argument("--seed", type=int, default=None, help="base seed of every render "
                     "(default 0)")
+    sw.add_argument("--gbuffer", default=None, metavar="FILE|PATTERN",
+                    help="sweep over imported frames (an .exr/.npz or a %%04d pattern or glob "
+                    "of them) instead of scenes, each frame against its ao_truth channel")
+    sw.add_argument("--conventions", default=None, metavar="FILE",
+                    help="how the --gbuffer frames are stored (a conventions YAML or preset)")
     sw.add_argument("--resume", action="store_true",
                     help="skip combinations already committed in --out")
     sw.add_argument("--out", default="out", help="output folder (default ./out)")

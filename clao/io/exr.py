@@ -8,6 +8,8 @@ are `PART.CHANNEL`, and also plain `CHANNEL` where no other part has that name.
 """
 from __future__ import annotations
 
+import contextlib
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,6 +37,37 @@ def is_exr(path: Path) -> bool:
         return False
 
 
+@contextlib.contextmanager
+def _captured_stderr(sink: list):
+    """The OpenEXR library prints its complaints straight to file descriptors 1 and 2;
+    within the block they go to `sink` (a list that gets the text), so that a damaged file
+    is one clao error line, not a page of library messages."""
+    import sys
+    import tempfile
+    streams = []
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+            streams.append(stream.fileno())
+        except (AttributeError, ValueError, OSError):
+            pass
+    if not streams:
+        yield
+        return
+    with tempfile.TemporaryFile() as tmp:
+        saved = [(fd, os.dup(fd)) for fd in streams]
+        for fd in streams:
+            os.dup2(tmp.fileno(), fd)
+        try:
+            yield
+        finally:
+            for fd, copy in saved:
+                os.dup2(copy, fd)
+                os.close(copy)
+            tmp.seek(0)
+            sink.append(tmp.read().decode("utf-8", "replace"))
+
+
 def _upsample(pixels: np.ndarray, xs: int, ys: int, width: int, height: int) -> np.ndarray:
     """A subsampled channel (one sample per xs x ys pixels) at full resolution, nearest."""
     if pixels.shape == (height, width):
@@ -52,9 +85,14 @@ def read_exr(path: str | Path, what: str = "G-buffer") -> ExrImage:
     if not is_exr(path):
         raise UserError(f"the {what} is not an OpenEXR file (its first bytes are not EXR's)",
                         file=str(path), fix="export it as OpenEXR (.exr) or give an .npz")
+    noise: list[str] = []
     try:
-        f = OpenEXR.File(str(path), separate_channels=True)
-        parts = list(f.parts)
+        with _captured_stderr(noise):
+            f = OpenEXR.File(str(path), separate_channels=True)
+            parts = list(f.parts)
+        if not parts or (noise and noise[0].strip()):
+            lines = [ln for ln in "".join(noise).splitlines() if ln.strip()]
+            raise RuntimeError(lines[-1] if lines else "no image parts could be read")
         raw = []
         for k, part in enumerate(parts):
             name = part.name() or f"part{k}"
@@ -73,9 +111,6 @@ def read_exr(path: str | Path, what: str = "G-buffer") -> ExrImage:
         raise UserError(f"cannot read the {what}: the OpenEXR file is truncated or damaged "
                         f"({text})", file=str(path),
                         fix="export it again; check the copy is complete") from None
-    if not raw:
-        raise UserError(f"the {what} EXR has no parts", file=str(path),
-                        fix="export at least one layer")
     width, height = raw[0][1], raw[0][2]
     channels: dict[str, np.ndarray] = {}
     counts: dict[str, int] = {}
@@ -105,7 +140,8 @@ def exr_size(path: str | Path) -> tuple[int, int] | None:
     """(W, H) of an EXR's first part from its header alone; None when unreadable."""
     import OpenEXR
     try:
-        f = OpenEXR.File(str(path), header_only=True)
+        with _captured_stderr([]):
+            f = OpenEXR.File(str(path), header_only=True)
         lo, hi = f.parts[0].header["dataWindow"]
         return int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
     except Exception:
@@ -116,8 +152,11 @@ def exr_header(path: str | Path) -> dict | None:
     """String attributes and channel names of an EXR's first part, from its header alone."""
     import OpenEXR
     try:
-        f = OpenEXR.File(str(path), header_only=True)
+        with _captured_stderr([]):
+            f = OpenEXR.File(str(path), header_only=True)
     except Exception:
+        return None
+    if not f.parts:
         return None
     out = {k: v for k, v in f.parts[0].header.items() if isinstance(v, str)}
     names = []
