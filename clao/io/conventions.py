@@ -132,6 +132,8 @@ class LoadedConventions:
         self.lines = lines or {}
         self.base_dir = base_dir or Path(".")
         self.given = set(conv.model_fields_set) | set(self.lines)
+        # channels the user's file names itself (a preset's may be absent from a file)
+        self.explicit_channels: set[str] = set()
 
     def line(self, key: str) -> int | None:
         return self.lines.get(key)
@@ -180,6 +182,8 @@ def parse_conventions(data, file: str | None, base_dir: Path | None = None
     conv = validate(Conventions, merged, file=file or "<conventions>",
                     what="the conventions", base_data=data)
     loaded = LoadedConventions(conv, file, lines, base_dir)
+    if isinstance(data.get("channels"), dict):
+        loaded.explicit_channels = set(data["channels"])
     check_static(loaded)
     return loaded
 

@@ -139,11 +139,24 @@ class Channels:
         return None
 
     def present(self, key: str) -> bool:
+        """Whether the frame has the `key` channel(s); one the user's conventions name
+        explicitly must be there (a missing one is an error, not an absent channel)."""
         names = self.names(key)
         if names is None:
             return False
-        names = names if isinstance(names, list) else [names]
-        return all(self.frame.find(n) is not None for n in names)
+        listed = names if isinstance(names, list) else [names]
+        if key in self.conv.explicit_channels:
+            self.get(key, required=True)
+            return True
+        return self.named(key)
+
+    def named(self, key: str) -> bool:
+        """Whether every channel name of `key` is in the frame (names only, no data)."""
+        names = self.names(key)
+        if names is None:
+            return False
+        listed = names if isinstance(names, list) else [names]
+        return all(self.frame.find(n) is not None for n in listed)
 
     def get(self, key: str, required: bool = False) -> np.ndarray | None:
         """(H, W) or (H, W, C) float64 (integer channels of packed normals scaled to

@@ -114,7 +114,13 @@ def read_frame(path: str | Path) -> RawFrame:
 
 
 def _sized(frame: RawFrame) -> RawFrame:
-    """W and H from the first image-shaped array (2-D or 3-D)."""
+    """W and H from the first image-shaped array (2-D or 3-D); each channel of an
+    H x W x C array is also offered as `NAME.X`/`.Y`/`.Z`/`.W` and `NAME.R`/`.G`/`.B`/`.A`."""
+    for name, a in list(frame.arrays.items()):
+        if a.ndim == 3 and 1 <= a.shape[2] <= 4:
+            for k in range(a.shape[2]):
+                for suffix in ("XYZW"[k], "RGBA"[k]):
+                    frame.arrays.setdefault(f"{name}.{suffix}", a[..., k])
     for a in frame.arrays.values():
         if a.ndim in (2, 3) and min(a.shape[:2]) >= 1:
             frame.height, frame.width = a.shape[:2]

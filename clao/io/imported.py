@@ -105,7 +105,7 @@ def frame_has_channel(path: str, conventions: str | None, key: str) -> bool:
             frame = read_frame(p)
         conv = load_conventions(conventions) if conventions else \
             header_conventions(frame.header, str(p), frame.kind)
-        return Channels(frame, conv).present(key)
+        return Channels(frame, conv).named(key)
     except (UserError, OSError, ValueError):
         return False
 

@@ -1,0 +1,384 @@
+"""G-buffers from elsewhere (clao.io, gbuffer.load, --gbuffer/--conventions/--exr): a clao
+G-buffer written in every supported convention and read back gives the AO of the original
+on every packaged screen-space graph, within what the convention's precision allows
+(stated per case in CASES); bad files are one line, exit 2, nothing written."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import clao
+from clao.io.decode import (depth_row, device_depth_of, octahedral_decode,
+                            octahedral_encode, pixel_rays, projection_matrix, view_depth_of)
+from clao.io.exr import read_exr, write_exr
+from clao.io.export import write_outputs_exr
+from clao.io.formats import write_pfm
+
+from seeds import get_seed, seed_note
+
+SIZE = (64, 48)
+SCREEN_SPACE = ("ssao", "hbao", "gtao", "sao", "vbao")
+PORTS = ("position", "depth", "normal", "albedo", "mask")
+NEAR, FAR = 0.05, 100.0
+_ORIGINALS: dict = {}
+
+
+def loaded_graph(graph: str, path, conventions=None, frame: int = 0):
+    """A packaged graph with its G-buffer node replaced by gbuffer.load of `path`."""
+    from clao.graph.spec import load_graph
+    from clao.io.imported import imported_graph
+    return imported_graph(load_graph(graph), str(path),
+                          None if conventions is None else str(conventions), frame)
+
+
+def original(device):
+    """The demo's Embree G-buffer at 64x48, its View, and the AO of every screen-space
+    graph on it, on `device` (computed once per device)."""
+    key = device.info()["name"] + device.info()["platform"]
+    if key not in _ORIGINALS:
+        r = clao.render("demo", size=SIZE, device=device,
+                        outputs=[f"gbuffer.{p}" for p in PORTS])
+        gb = {p: r.outputs[f"gbuffer.{p}"] for p in PORTS}
+        ao = {g: clao.render("demo", graph=g, size=SIZE, device=device,
+                             outputs=["ao"]).outputs["ao"] for g in SCREEN_SPACE}
+        _ORIGINALS[key] = (gb, r.view, ao)
+    return _ORIGINALS[key]
+
+
+def ao_of(path, device, conventions=None, graphs=SCREEN_SPACE) -> dict:
+    return {g: clao.render("demo", graph=loaded_graph(g, path, conventions), device=device,
+                           outputs=["ao"]).outputs["ao"] for g in graphs}
+
+
+def write_conventions(tmp: Path, name: str, text: str) -> Path:
+    p = tmp / f"{name}.yaml"
+    p.write_text(text)
+    return p
+
+
+# ---- the conversions themselves (float64, no device) ------------------------------------
+@pytest.mark.parametrize("kind,reversed_z,far", [("ndc_gl", False, 100.0),
+                                                 ("ndc_gl", False, math.inf),
+                                                 ("ndc_gl", True, 100.0),
+                                                 ("ndc_d3d", False, 100.0),
+                                                 ("ndc_d3d", False, math.inf),
+                                                 ("ndc_d3d", True, 100.0),
+                                                 ("ndc_d3d", True, math.inf)])
+def test_device_depth_row_maps_near_and_far_to_the_ends_and_inverts(kind, reversed_z, far):
+    p22, p23 = depth_row(kind, NEAR, far, reversed_z)
+    lo = -1.0 if kind == "ndc_gl" else 0.0
+    ends = (1.0, lo) if reversed_z else (lo, 1.0)
+    assert device_depth_of(np.array(NEAR), p22, p23) == pytest.approx(ends[0], abs=1e-12)
+    at_far = device_depth_of(np.array(far), p22, p23) if math.isfinite(far) else -p22
+    assert at_far == pytest.approx(ends[1], abs=1e-12)
+    seed = get_seed()
+    d = np.random.default_rng(seed).uniform(NEAR, 99.0, 1000)
+    back = view_depth_of(device_depth_of(d, p22, p23), p22, p23)
+    assert np.allclose(back, d, rtol=1e-9), seed_note(seed)
+    # the matrix built from the same numbers has that depth row and the symmetric frustum
+    m = projection_matrix(60.0, 4 / 3, kind, NEAR, far, reversed_z)
+    assert (m[2, 2], m[2, 3]) == (p22, p23) and m[0, 2] == m[1, 2] == 0
+
+
+def test_octahedral_round_trip():
+    seed = get_seed()
+    v = np.random.default_rng(seed).normal(size=(5000, 3))
+    v /= np.linalg.norm(v, axis=-1, keepdims=True)
+    e = octahedral_encode(v)
+    assert np.abs(e).max() <= 1.0 + 1e-12
+    assert np.abs(octahedral_decode(e) - v).max() < 1e-12, seed_note(seed)
+
+
+# ---- every convention round-trips (AO on every screen-space graph) -----------------------
+def _encode(case: str, gb: dict, view, tmp: Path):
+    """(file, conventions file or None, (within, share, largest)) for the demo's G-buffer
+    written in convention `case`: at least `share` of the pixels have AO within `within` of
+    the original's, and none differs by more than `largest`."""
+    d = gb["depth"].astype(np.float64)
+    m = gb["mask"] > 0.5
+    n = gb["normal"].astype(np.float64)
+    fov = view.fov_y
+    proj = f"projection: {{fov_y: {fov!r}}}\n"
+    chans = lambda z, nn, dt=np.float32: {          # noqa: E731 - plain layout channels
+        "Z": z.astype(dt), "N.X": nn[..., 0].astype(dt), "N.Y": nn[..., 1].astype(dt),
+        "N.Z": nn[..., 2].astype(dt), "M": gb["mask"].astype(dt)}
+    exact = (1e-5, 1.0, 1e-5)
+    # half floats (11 significant bits: ~5e-4 relative depth, normals ~1e-3 off) and 8-bit
+    # packed normals (1/255 steps): a normal that moves flips single samples of SSAO's and
+    # the slice methods' tests, so AO moves in steps of 1/samples at some pixels
+    coarse = (1e-2, 0.99, 0.1)
+    if case == "view_z":
+        write_exr(tmp / "f.exr", chans(gb["depth"], n))
+        return tmp / "f.exr", write_conventions(tmp, case, "preset: plain\n" + proj), exact
+    if case == "distance":
+        rays = pixel_rays(*SIZE, fov)
+        length = np.where(m, d / -rays[..., 2], np.inf)
+        write_exr(tmp / "f.exr", chans(length, n))
+        return tmp / "f.exr", write_conventions(tmp, case, "preset: plain\ndepth: distance\n"
+                                                + proj), exact
+    if case.startswith("ndc"):
+        kind, rev, far = {"ndc_d3d": ("ndc_d3d", False, FAR),
+                          "ndc_d3d_reversed_inf": ("ndc_d3d", True, math.inf),
+                          "ndc_gl": ("ndc_gl", False, FAR),
+                          "ndc_gl_inf": ("ndc_gl", False, math.inf),
+                          "ndc_d3d_matrix": ("ndc_d3d", True, FAR)}[case]
+        p22, p23 = depth_row(kind, NEAR, far, rev)
+        clear = (-1.0 if kind == "ndc_gl" else 0.0) if rev else 1.0
+        zn = np.where(m, device_depth_of(d, p22, p23), clear)
+        write_exr(tmp / "f.exr", chans(zn, n))
+        far_text = ".inf" if math.isinf(far) else repr(far)
+        if case == "ndc_d3d_matrix":
+            mat = projection_matrix(fov, SIZE[0] / SIZE[1], kind, NEAR, far, rev)
+            text = (f"preset: plain\ndepth: {kind}\nreversed_z: true\n"
+                    f"projection: {{matrix: {mat.tolist()}}}\n")
+        else:
+            text = (f"preset: plain\ndepth: {kind}\nreversed_z: {str(rev).lower()}\n"
+                    f"near: {NEAR}\nfar: {far_text}\n" + proj)
+        # float32 device depth: standard-Z with a finite far plane loses the most at
+        # distance (the demo's far wall at ~8 units: ~1e-4 relative depth); reversed-Z
+        # with an infinite far plane keeps float32's relative precision
+        # with an infinite far plane keeps float32's relative precision: there ≥ 99.5 % of
+        # pixels within 1e-3 and none off by more than 1e-2
+        tol = exact if case == "ndc_d3d_reversed_inf" else (1e-3, 0.995, 1e-2)
+        return tmp / "f.exr", write_conventions(tmp, case, text), tol
+    if case == "half":
+        # half floats: 11 significant bits, ~5e-4 relative depth and normal error
+        write_exr(tmp / "f.exr", chans(gb["depth"], n, np.float16))
+        return tmp / "f.exr", write_conventions(tmp, case, "preset: plain\n" + proj), coarse
+    if case == "world_normals":
+        from clao.scene import load_scene
+        vm = load_scene("demo").camera.view_matrix
+        nw = n @ vm[:3, :3]                            # view → world (R orthonormal)
+        write_exr(tmp / "f.exr", chans(gb["depth"], nw))
+        return tmp / "f.exr", write_conventions(
+            tmp, case, "preset: plain\nnormals: world\n" + proj +
+            f"view_matrix: {vm.tolist()}\n"), exact
+    if case == "packed01_8bit":
+        # 8-bit packed normals: 1/255 steps, up to ~0.4 degrees off
+        packed = np.round((n * 0.5 + 0.5) * 255).astype(np.uint8)
+        folder = tmp / "frame"
+        folder.mkdir()
+        np.save(folder / "depth.npy", gb["depth"])
+        np.save(folder / "normal.npy", packed)
+        np.save(folder / "mask.npy", gb["mask"])
+        return folder, write_conventions(
+            tmp, case, "channels: {depth: depth, normal: normal, mask: mask}\n"
+            "normal_encoding: packed01\n" + proj), coarse
+    if case == "octahedral_pfm":
+        folder = tmp / "frame"
+        folder.mkdir()
+        write_pfm(folder / "depth.pfm", gb["depth"])
+        oct_ = np.concatenate([octahedral_encode(n), np.zeros(n.shape[:2] + (1,))], -1)
+        write_pfm(folder / "oct.pfm", oct_)
+        np.save(folder / "mask.npy", gb["mask"])
+        return folder, write_conventions(
+            tmp, case, "channels: {depth: depth, normal: [oct.X, oct.Y], mask: mask}\n"
+            "normal_encoding: octahedral\n" + proj), exact
+    if case == "npz_layout":
+        np.savez(tmp / "g.npz", depth=gb["depth"], normal=gb["normal"], mask=gb["mask"],
+                 fov_y=fov)
+        return tmp / "g.npz", None, exact
+    raise AssertionError(case)
+
+
+CASES = ("view_z", "distance", "ndc_d3d", "ndc_d3d_reversed_inf", "ndc_gl", "ndc_gl_inf",
+         "ndc_d3d_matrix", "half", "world_normals", "packed01_8bit", "octahedral_pfm",
+         "npz_layout")
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_convention_round_trip_gives_the_same_ao(case, tmp_path, device):
+    """Written in `case`, read back, the AO of each screen-space graph matches the
+    original's within the case's stated precision (`_encode`): float32 view depth, ray
+    length, reversed-Z infinite device depth and float normals in any space or encoding:
+    every pixel within 1e-5."""
+    gb, view, want = original(device)
+    path, conv, (within, share, largest) = _encode(case, gb, view, tmp_path)
+    got = ao_of(path, device, conv)
+    for g in SCREEN_SPACE:
+        diff = np.abs(got[g].astype(np.float64) - want[g])
+        ok = float((diff <= within).mean())
+        assert ok >= share, f"{case} {g}: {ok:.4f} of pixels within {within:g}"
+        assert diff.max() <= largest, f"{case} {g}: max AO difference {diff.max():.2e}"
+
+
+def test_clao_exr_reads_back_exactly_with_no_conventions(tmp_path, device):
+    """render --exr's file (position included) gives bit-identical AO on every graph."""
+    gb, view, want = original(device)
+    write_outputs_exr(tmp_path, {}, {}, gb, view.fov_y)
+    img = read_exr(tmp_path / "outputs.exr")
+    assert {"depth", "normal.X", "albedo.R", "mask", "position.Z"} <= set(img.channels)
+    assert "clao_conventions" in img.header
+    got = ao_of(tmp_path / "outputs.exr", device)
+    for g in SCREEN_SPACE:
+        assert np.abs(got[g] - want[g]).max() <= 1e-5, g
+
+
+def test_blender_layout_world_normals_motion_and_ao_truth(tmp_path, device):
+    """Blender's multilayer passes (view layer prefix, Depth.Z view depth with 1e10 at
+    background, world-space Normal, 4-channel Vector, AO as ao_truth) through the preset
+    and a cameras file."""
+    from clao.scene import load_scene
+    gb, view, want = original(device)
+    vm = load_scene("demo").camera.view_matrix
+    m = gb["mask"] > 0.5
+    nw = gb["normal"].astype(np.float64) @ vm[:3, :3]
+    rng = np.random.default_rng(get_seed())
+    vec = rng.normal(size=SIZE[::-1] + (4,)).astype(np.float32)
+    lay = "ViewLayer."
+    ch = {lay + "Depth.Z": np.where(m, gb["depth"], 1e10).astype(np.float32),
+          **{lay + f"Normal.{a}": nw[..., k].astype(np.float32) for k, a in enumerate("XYZ")},
+          **{lay + f"DiffCol.{a}": gb["albedo"][..., k] for k, a in enumerate("RGB")},
+          **{lay + f"Vector.{a}": vec[..., k] for k, a in enumerate("XYZW")},
+          **{lay + f"AO.{a}": np.full(SIZE[::-1], 0.75, np.float32) for a in "RGB"}}
+    write_exr(tmp_path / "b0001.exr", ch)
+    (tmp_path / "cams.yaml").write_text(
+        f"- {{frame: 1, view_matrix: {vm.tolist()}, projection: {{fov_y: {view.fov_y!r}}}}}\n")
+    conv = write_conventions(tmp_path, "b", "preset: blender\ncameras: cams.yaml\n")
+    got = ao_of(tmp_path / "b%04d.exr", device, conv, graphs=("gtao",))
+    assert np.abs(got["gtao"] - want["gtao"]).max() <= 1e-5
+    spec = loaded_graph("gtao", tmp_path / "b%04d.exr", conv)
+    r = clao.render("demo", graph=spec, device=device,
+                    outputs=["gbuffer.motion", "gbuffer.ao_truth", "gbuffer.mask"])
+    mo = r.outputs["gbuffer.motion"]
+    assert mo.shape == SIZE[::-1] + (2,)
+    assert np.allclose(mo[m], np.stack([vec[..., 0], -vec[..., 1]], -1)[m])  # y up → down
+    assert (mo[~m] == 0).all()
+    assert np.allclose(r.outputs["gbuffer.ao_truth"][m], 0.75)
+
+
+# ---- the command line: sequences, export, validate, sweep, bad input ---------------------
+def run_cli(args, capsys):
+    from clao.cli import main
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_render_exr_then_gbuffer_sequence(tmp_path, capsys, device):
+    """render --exr writes outputs.exr; two copies as a %04d sequence render into
+    frames/0000 and frames/0001 with report.json's frames and per-frame totals."""
+    spec = f"{device.platform_index}:{device.device_index}" if hasattr(
+        device, "platform_index") else device.info()["name"]
+    code, out, err = run_cli(["render", "--size", "64x48", "--exr", "--out", tmp_path / "a",
+                              "--graph", "gtao", "--device", spec], capsys)
+    assert code == 0, err
+    exr = tmp_path / "a" / "outputs.exr"
+    assert exr.is_file() and not (tmp_path / "a" / "gbuffer.depth.npy").exists()
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    for k in (7, 8):
+        (seq / f"shot.{k:04d}.exr").write_bytes(exr.read_bytes())
+    code, out, err = run_cli(["render", "--gbuffer", seq / "shot.%04d.exr", "--graph", "gtao",
+                              "--out", tmp_path / "b", "--device", spec, "--exr"], capsys)
+    assert code == 0, err
+    rep = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert rep["frames"] == 2 and len(rep["per_frame"]) == 2
+    a0 = np.load(tmp_path / "a" / "ao.npy")
+    for k in (0, 1):
+        d = tmp_path / "b" / "frames" / f"{k:04d}"
+        assert np.abs(np.load(d / "ao.npy") - a0).max() <= 1e-5
+        assert (d / "outputs.exr").is_file()
+
+
+def test_validate_with_conventions(tmp_path, capsys, device):
+    gb, view, _ = original(device)
+    write_exr(tmp_path / "f.exr", {"Z": gb["depth"], "N.X": gb["normal"][..., 0],
+                                   "N.Y": gb["normal"][..., 1], "N.Z": gb["normal"][..., 2]})
+    conv = write_conventions(tmp_path, "c", f"preset: plain\nprojection: {{fov_y: {view.fov_y}}}\n")
+    code, out, err = run_cli(["validate", tmp_path / "f.exr", "--conventions", conv], capsys)
+    assert code == 0 and "valid G-buffer" in out and "64x48" in out, err
+    bad = write_conventions(tmp_path, "d", "preset: plain\ndepth: ndc_d3d\nnear: 0.05\n"
+                            f"far: 100\nprojection: {{fov_y: {view.fov_y}}}\n")
+    code, out, err = run_cli(["validate", tmp_path / "f.exr", "--conventions", bad], capsys)
+    assert code == 2 and "outside [0, 1]" in err and "f.exr" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def _bad_cases(tmp: Path, gb: dict, fov: float):
+    """(name, files to make, conventions text, --gbuffer path, words the error must say)."""
+    n = gb["normal"]
+    plain = {"Z": gb["depth"], "N.X": n[..., 0], "N.Y": n[..., 1], "N.Z": n[..., 2]}
+    proj = f"projection: {{fov_y: {fov}}}\n"
+    yield ("missing channel", {"f.exr": {"Z": gb["depth"]}}, "preset: plain\n" + proj +
+           "channels: {normal: [N.X, N.Y, N.Z]}\n", "f.exr", ["N.X", "normal"])
+    yield ("wrong channel type", {"f.npz": {"depth": gb["depth"].astype(np.uint32)}},
+           "channels: {depth: depth}\n" + proj, "f.npz", ["integers", "depth"])
+    yield ("non-unit normals", {"f.exr": {**plain, "N.X": n[..., 0] * 0.5 + 0.5,
+                                          "N.Y": n[..., 1] * 0.5 + 0.5,
+                                          "N.Z": n[..., 2] * 0.5 + 0.5}},
+           "preset: plain\n" + proj, "f.exr", ["not unit", "packed01"])
+    yield ("device depth out of range", {"f.exr": plain},
+           "preset: plain\ndepth: ndc_d3d\nnear: 0.05\nfar: 100\n" + proj, "f.exr",
+           ["outside [0, 1]", "Z"])
+    yield ("a matrix that is not a projection", {"f.exr": plain},
+           "preset: plain\nprojection: {matrix: [[1,0,0,0],[0,1,0,0],[0,0,-1,-1],"
+           "[0,0,-0.1,0]]}\n", "f.exr", ["projection", "last row"])
+    yield ("jitter", {"f.exr": plain}, "preset: plain\njitter: [0.25, -0.5]\n" + proj,
+           "f.exr", ["jitter", "not supported"])
+    yield ("mismatched sizes across frames",
+           {"s0001.exr": plain, "s0002.exr": {k: v[:-2] for k, v in plain.items()}},
+           "preset: plain\n" + proj, "s%04d.exr", ["frame 2", "64x46", "same resolution"])
+    yield ("world normals without a camera", {"f.exr": plain},
+           "preset: plain\nnormals: world\n" + proj, "f.exr", ["view matrix", "normals"])
+    yield ("truncated EXR", {"f.exr": plain, "_truncate": "f.exr"}, "preset: plain\n" + proj,
+           "f.exr", ["truncated"])
+
+
+@pytest.mark.parametrize("name", ["missing channel", "wrong channel type", "non-unit normals",
+                                  "device depth out of range",
+                                  "a matrix that is not a projection", "jitter",
+                                  "mismatched sizes across frames",
+                                  "world normals without a camera", "truncated EXR"])
+def test_bad_input_is_one_line_exit_2_nothing_written(name, tmp_path, capsys, device):
+    gb, view, _ = original(device)
+    case = next(c for c in _bad_cases(tmp_path, gb, view.fov_y) if c[0] == name)
+    _, files, conv_text, target, words = case
+    for fname, chans in files.items():
+        if fname == "_truncate":
+            data = (tmp_path / chans).read_bytes()
+            (tmp_path / chans).write_bytes(data[: len(data) // 2])
+        elif fname.endswith(".npz"):
+            np.savez(tmp_path / fname, **chans)
+        else:
+            write_exr(tmp_path / fname, chans)
+    conv = write_conventions(tmp_path, "conv", conv_text)
+    out = tmp_path / "out"
+    code, _, err = run_cli(["render", "--gbuffer", tmp_path / target, "--conventions", conv,
+                            "--graph", "gtao", "--out", out, "--device", "cpu"], capsys)
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1, err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_sweep_over_imported_frames_against_ao_truth(tmp_path, capsys, device):
+    gb, view, want = original(device)
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    for k in range(2):
+        write_outputs_exr(seq, {}, {}, gb, view.fov_y, reference=want["gtao"])
+        (seq / "outputs.exr").rename(seq / f"f{k:04d}.exr")
+    dev = device.info()["name"]
+    code, out, err = run_cli(["sweep", "--gbuffer", seq / "f%04d.exr", "--graph", "gtao",
+                              "--grid", "gtao.quality=high", "--device", dev, "--runs", "5",
+                              "--out", tmp_path / "sw", "--no-progress"], capsys)
+    assert code == 0, err
+    rows = json.loads((tmp_path / "sw" / "sweep.json").read_text())["rows"]
+    assert len(rows) == 2 and {r["frame"] for r in rows} == {0, 1}
+    assert all(r["reference_stage"] == "ao_truth" for r in rows)
+    assert all(r["mae"] <= 1e-5 for r in rows)     # the truth is gtao's own AO here
+    # frames without ao_truth: the screen-space reference (ao.ssrt) is not available
+    for f in seq.iterdir():
+        f.unlink()
+    write_outputs_exr(seq, {}, {}, gb, view.fov_y)
+    code, out, err = run_cli(["sweep", "--gbuffer", seq / "outputs.exr", "--graph", "gtao",
+                              "--out", tmp_path / "sw2", "--device", dev], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "ao.ssrt" in lines[0] and "ao_truth" in lines[0]
+    assert not (tmp_path / "sw2").exists()
