@@ -382,3 +382,61 @@ def test_sweep_over_imported_frames_against_ao_truth(tmp_path, capsys, device):
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and "ao.ssrt" in lines[0] and "ao_truth" in lines[0]
     assert not (tmp_path / "sw2").exists()
+
+
+BLENDER = Path(__file__).resolve().parent / "data" / "blender"
+
+
+def test_blender_passes_match_embree(device):
+    """Blender's passes of tests/data/blender/scene.yaml (Cycles, 1 sample a pixel, the
+    narrowest pixel filter; made by tools/blender_passes.py) against clao's Embree
+    G-buffer of the same scene: on ≥ 99 % of the pixels away from edges, depth within 1e-4
+    relative (so Blender's Depth is view z, not ray length) and normals within 1e-3 (so
+    Normal is world space), and GTAO on those pixels within 1e-3."""
+    first = BLENDER / "frame.0001.exr"
+    if not first.is_file():
+        pytest.skip(f"Blender pass files are not present ({first} is absent; make them with "
+                    "`python tools/blender_passes.py tests/data/blender` where bpy installs)")
+    from scipy.ndimage import binary_erosion
+    scene = BLENDER / "scene.yaml"
+    conv = BLENDER / "conventions.yaml"
+    r = clao.render(str(scene), graph="gtao", device=device,
+                    outputs=["ao", "gbuffer.depth", "gbuffer.normal", "gbuffer.mask"])
+    spec = loaded_graph("gtao", BLENDER / "frame.%04d.exr", conv)
+    b = clao.render(str(scene), graph=spec, device=device,
+                    outputs=["ao", "gbuffer.depth", "gbuffer.normal", "gbuffer.mask"])
+    m = (r.outputs["gbuffer.mask"] > 0) & (b.outputs["gbuffer.mask"] > 0)
+    d0, d1 = r.outputs["gbuffer.depth"], b.outputs["gbuffer.depth"]
+    n0, n1 = r.outputs["gbuffer.normal"], b.outputs["gbuffer.normal"]
+    # away from edges: the pixel and its 8 neighbours on geometry, on one face
+    same_face = np.ones_like(m)
+    for axis in (0, 1):
+        for shift in (1, -1):
+            same_face &= (np.abs(n0 - np.roll(n0, shift, axis)).max(-1) < 1e-3)
+    inner = binary_erosion(m, np.ones((3, 3), bool)) & same_face
+    assert inner.mean() > 0.3
+    rel = np.abs(d1[inner] - d0[inner]) / d0[inner]
+    assert (rel <= 1e-4).mean() >= 0.99
+    assert (np.abs(n1 - n0).max(-1)[inner] <= 1e-3).mean() >= 0.99
+    assert (np.abs(b.outputs["ao"] - r.outputs["ao"])[inner] <= 1e-3).mean() >= 0.99
+
+    # frame 2's Vector pass, through the preset's motion_scale, is SPEC's motion: where the
+    # surface point of each pixel was in frame 1 minus where it is, x right, y down
+    from clao.io.sequence import load_cameras
+    cams = load_cameras(BLENDER / "cameras.yaml")
+    f2 = clao.render(str(scene), graph=loaded_graph("gtao", BLENDER / "frame.%04d.exr", conv,
+                                                    frame=1), device=device,
+                     outputs=["gbuffer.position", "gbuffer.motion", "gbuffer.mask"])
+    m2 = f2.outputs["gbuffer.mask"] > 0
+    p2 = f2.outputs["gbuffer.position"].astype(np.float64)
+    to_1 = cams[1].view_matrix @ np.linalg.inv(cams[2].view_matrix)
+    p1 = p2 @ to_1[:3, :3].T + to_1[:3, 3]
+    h, w = m2.shape
+    t = math.tan(math.radians(cams[1].fov_y) / 2)
+    col = (p1[..., 0] / -p1[..., 2] / (w / h * t) + 1) / 2 * w
+    row = (1 - p1[..., 1] / -p1[..., 2] / t) / 2 * h
+    j, i = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+    want_motion = np.stack([col - j, row - i], -1)
+    err = np.abs(f2.outputs["gbuffer.motion"] - want_motion).max(-1)[m2]
+    assert np.abs(want_motion[m2]).max() > 0.1          # the camera did move
+    assert (err <= 1e-3).mean() >= 0.99

@@ -1,0 +1,2 @@
+preset: blender
+cameras: cameras.yaml
