@@ -22,7 +22,7 @@ HERE = Path(__file__).resolve().parent
 TARGET = HERE / "reference.md"
 ROOT = HERE.parent
 
-KIND_TEXT = {"scalar": "H×W", "vec3": "H×W×3", "mip": "MIP chain"}
+KIND_TEXT = {"scalar": "H×W", "vec3": "H×W×3", "vec2": "H×W×2", "mip": "MIP chain"}
 PNG_TEXT = {"unit": "grey [0, 1]", "color": "sRGB", "normal": "n/2 + 0.5",
             "range": "normalised over its range"}
 ROLE_TEXT = {"ao_radius": "AO radius", "length": "length (world units)", "seed": "seed"}
@@ -132,7 +132,7 @@ def stage_section(cls) -> list[str]:
     lines += ["| output | shape | PNG | what |", "|---|---|---|---|"]
     for name, port in cls.outputs.items():
         doc = port.doc + (" (optional: made only when its parameter asks)"
-                          if port.optional else "")
+                          if port.optional and "where the file has" not in port.doc else "")
         lines.append(f"| `{name}` | {KIND_TEXT[port.kind]} | {PNG_TEXT[port.png_encoding]} | "
                      f"{_cell(doc)} |")
     lines.append("")
