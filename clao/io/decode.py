@@ -159,8 +159,10 @@ class Channels:
         return all(self.frame.find(n) is not None for n in listed)
 
     def get(self, key: str, required: bool = False) -> np.ndarray | None:
-        """(H, W) or (H, W, C) float64 (integer channels of packed normals scaled to
-        [0, 1]); None where absent and not required."""
+        """(H, W) or (H, W, C) array, float64 for depth (device depth needs it), float32
+        otherwise (integer channels of packed normals scaled to [0, 1]); None where absent
+        and not required."""
+        dtype = np.float64 if key == "depth" else np.float32
         names = self.names(key)
         file = self.frame.file
         if names is None:
@@ -183,9 +185,9 @@ class Channels:
             a = self.frame.arrays[name]
             if a.dtype.kind == "u" or a.dtype.kind == "i":
                 if key == "normal" and self.conv.conv.normal_encoding == "packed01":
-                    a = a.astype(np.float64) / float(np.iinfo(a.dtype).max)
+                    a = a.astype(dtype) / dtype(np.iinfo(a.dtype).max)
                 elif key == "mask":
-                    a = a.astype(np.float64)
+                    a = a.astype(dtype)
                 else:
                     raise UserError(f"channel {name!r} ({key}) holds integers "
                                     f"({a.dtype}); {key} must be half or float",
@@ -193,7 +195,7 @@ class Channels:
             elif a.dtype.kind != "f":
                 raise UserError(f"channel {name!r} ({key}) has type {a.dtype}", file=file,
                                 fix=f"export {key} as a float channel")
-            arrays.append(np.asarray(a, np.float64))
+            arrays.append(np.asarray(a, dtype))
         if len(arrays) == 1:
             out = arrays[0]
         else:
@@ -305,7 +307,11 @@ def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera
         raw = ch.get("depth", required=True)
         nan_pixels |= np.isnan(raw)
         finite = np.isfinite(raw)
-        rays = pixel_rays(w, h, fov)
+        # SPEC's pixel ray before normalising, (rx, ry, -1): a point at view depth d is
+        # d·(rx, ry, -1), and the ray's unit z is -1/|(rx, ry, -1)|
+        t = math.tan(math.radians(fov) / 2.0)
+        rx = (2.0 * (np.arange(w) + 0.5) / w - 1.0) * (w / h) * t
+        ry = (1.0 - 2.0 * (np.arange(h) + 0.5) / h) * t
         if c.depth in DEVICE_DEPTH:
             lo, hi = (0.0, 1.0) if c.depth == "ndc_d3d" else (-1.0, 1.0)
             bad = finite & ((raw < lo - RANGE_TOL) | (raw > hi + RANGE_TOL))
@@ -335,7 +341,10 @@ def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera
                                 f"({int(neg.sum())} pixels): that is signed z, not −z",
                                 file=file, fix="store −z (positive in front), or say depth: "
                                 "ndc_gl/ndc_d3d for device depth")
-            d = raw if c.depth == "view_z" else raw * (-rays[..., 2])
+            if c.depth == "view_z":
+                d = raw
+            else:
+                d = raw / np.sqrt(rx[None, :] ** 2 + ry[:, None] ** 2 + 1.0)
             d = np.where(np.isneginf(raw), np.nan, d)
             nan_pixels |= np.isneginf(raw)
         if c.background_depth is not None:
@@ -343,8 +352,13 @@ def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera
                 d = np.where(d >= c.background_depth, np.inf, d)
         with np.errstate(invalid="ignore"):
             given = np.isfinite(d) & (d > 0)
-        position = rays * (np.where(given, d, 0.0) / -rays[..., 2])[..., None]
-        position[~given] = np.inf
+        dd = np.where(given, d, np.inf)
+        with np.errstate(invalid="ignore"):
+            position = np.empty((h, w, 3), np.float32)
+            position[..., 0] = rx[None, :] * dd
+            position[..., 1] = ry[:, None] * dd
+            position[..., 2] = -dd
+        position[~given] = np.inf          # background: inf, without 0·inf NaNs
     # --- normals
     normal = None
     if ch.present("normal"):
@@ -376,7 +390,7 @@ def decode_normals(raw: np.ndarray, loaded: LoadedConventions, camera: FrameCame
         if (np.abs(raw[finite]) > 1 + RANGE_TOL).any():
             raise UserError(f"channel {name}: octahedral codes outside [-1, 1]", file=file,
                             fix="store octahedral normals in [-1, 1] (not packed to [0, 1])")
-        n = octahedral_decode(np.where(finite[..., None], raw, 0.0))
+        n = octahedral_decode(np.where(finite[..., None], raw, 0.0)).astype(np.float32)
     elif c.normal_encoding == "packed01":
         sel = raw[finite]
         if sel.size and ((sel < -RANGE_TOL) | (sel > 1 + RANGE_TOL)).any():
@@ -387,7 +401,9 @@ def decode_normals(raw: np.ndarray, loaded: LoadedConventions, camera: FrameCame
         n = raw * 2.0 - 1.0
     else:
         n = raw
-        length = np.linalg.norm(np.where(finite[..., None], n, 0.0), axis=-1)
+        with np.errstate(invalid="ignore"):
+            length = np.sqrt(n[..., 0] * n[..., 0] + n[..., 1] * n[..., 1]
+                             + n[..., 2] * n[..., 2])
         hit = valid & (length > 0)
         if hit.any():
             off = np.abs(length[hit] - 1.0) > UNIT_TOL
@@ -404,5 +420,5 @@ def decode_normals(raw: np.ndarray, loaded: LoadedConventions, camera: FrameCame
         if vm is None:
             raise UserError("normals: world, but no view matrix for this frame", file=file,
                             fix="give view_matrix in the conventions or the cameras file")
-        n = n @ np.asarray(vm, float)[:3, :3].T
-    return np.where(finite[..., None], n, np.nan)
+        n = (n @ np.asarray(vm, float)[:3, :3].T).astype(np.float32)
+    return n                # non-finite entries stay so: `assemble` counts and drops them

@@ -29,6 +29,13 @@ class ExrImage:
     parts: list[str] = field(default_factory=list)
 
 
+def _threads() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
 def is_exr(path: Path) -> bool:
     try:
         with open(path, "rb") as fh:
@@ -88,7 +95,9 @@ def read_exr(path: str | Path, what: str = "G-buffer") -> ExrImage:
     noise: list[str] = []
     try:
         with _captured_stderr(noise):
-            f = OpenEXR.File(str(path), separate_channels=True)
+            # decompress on every core this process may use (the bindings' default is
+            # their global pool, one thread here)
+            f = OpenEXR.File(str(path), separate_channels=True, num_threads=_threads())
             parts = list(f.parts)
         if not parts or (noise and noise[0].strip()):
             lines = [ln for ln in "".join(noise).splitlines() if ln.strip()]

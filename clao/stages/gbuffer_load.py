@@ -231,8 +231,12 @@ def assemble(position: np.ndarray, nan_pixels: np.ndarray, normal: np.ndarray | 
     """The G-buffer ports from view-space positions (inf where there is no surface) and
     the optional normal, albedo and mask (float64): pixels outside near/far, masked off,
     non-finite or with a zero normal become background; normals made unit and facing the
-    camera, or reconstructed from positions when absent. Returns (arrays, dropped)."""
+    camera, or reconstructed from positions when absent. Returns (arrays, dropped).
+    Works in the inputs' precision (float64 for an .npz in this stage's layout, float32
+    for the conventions path)."""
     h, w = position.shape[:2]
+    if position.dtype == np.float32 and normal is not None:
+        return _assemble_f32(position, nan_pixels, normal, albedo, mask, near, far, file)
     nan_pixels = nan_pixels.copy()
     with np.errstate(invalid="ignore"):
         depth = -position[..., 2]
@@ -241,7 +245,9 @@ def assemble(position: np.ndarray, nan_pixels: np.ndarray, normal: np.ndarray | 
         valid &= mask > 0.5
     if normal is not None:
         nan_pixels |= ~np.isfinite(normal).all(-1)      # before the division hides them
-        length = np.linalg.norm(normal, axis=-1)
+        length = np.sqrt(normal[..., 0] * normal[..., 0] + normal[..., 1] * normal[..., 1]
+                         + normal[..., 2] * normal[..., 2]) if normal.dtype == np.float32 \
+            else np.linalg.norm(normal, axis=-1)
         with np.errstate(invalid="ignore"):
             valid &= np.isfinite(length) & (length > 1e-12)
         normal = np.divide(normal, length[..., None], out=np.zeros_like(normal),
@@ -251,7 +257,7 @@ def assemble(position: np.ndarray, nan_pixels: np.ndarray, normal: np.ndarray | 
     else:
         normal = _reconstruct_normals(position, valid)
         valid &= np.linalg.norm(normal, axis=-1) > 0
-    albedo = albedo if albedo is not None else np.full((h, w, 3), 0.8)
+    albedo = albedo if albedo is not None else np.full((h, w, 3), 0.8, position.dtype)
     albedo = np.clip(np.nan_to_num(albedo), 0.0, 1.0)
     if not valid.any():
         raise UserError(f"the G-buffer has no valid pixel: all {h * w} are background, "
@@ -264,7 +270,49 @@ def assemble(position: np.ndarray, nan_pixels: np.ndarray, normal: np.ndarray | 
           "albedo": np.where(v3, albedo, 0.0),
           "depth": np.where(valid, depth, np.inf),
           "mask": valid.astype(np.float64)}
-    return {k: v.astype(np.float32) for k, v in gb.items()}, dropped
+    return {k: v.astype(np.float32, copy=False) for k, v in gb.items()}, dropped
+
+
+def _assemble_f32(position, nan_pixels, normal, albedo, mask, near, far, file):
+    """`assemble` for float32 inputs with normals (the conventions path), the same rules
+    written channel by channel and in place, so that a 1920x1080 frame takes a few tens of
+    milliseconds rather than a second of (H, W, 3) temporaries."""
+    h, w = position.shape[:2]
+    px, py, pz = position[..., 0], position[..., 1], position[..., 2]
+    nx, ny, nz = (np.ascontiguousarray(normal[..., k], np.float32) for k in range(3))
+    with np.errstate(invalid="ignore", over="ignore"):
+        depth = -pz
+        valid = np.isfinite(px) & np.isfinite(py) & np.isfinite(depth) & (depth > 0) & \
+            (depth >= near) & (depth <= far)
+        if mask is not None:
+            valid &= mask > 0.5
+        bad_n = ~(np.isfinite(nx) & np.isfinite(ny) & np.isfinite(nz))
+        nan_pixels = nan_pixels | bad_n
+        length = np.sqrt(nx * nx + ny * ny + nz * nz)
+        valid &= ~bad_n & (length > 1e-12)
+        inv = np.where(valid, 1.0 / np.where(valid, length, 1.0), 0.0).astype(np.float32)
+        facing = (nx * px + ny * py + nz * pz) * inv > 0
+        inv = np.where(facing, -inv, inv)
+    if not valid.any():
+        raise UserError(f"the G-buffer has no valid pixel: all {h * w} are background, "
+                        "non-finite or degenerate", file=file,
+                        fix="check the arrays saved (depth > 0, finite positions and normals)")
+    out_n = np.empty((h, w, 3), np.float32)
+    for k, c in enumerate((nx, ny, nz)):
+        np.multiply(c, inv, out=out_n[..., k])
+    out_n[~valid] = 0.0                        # NaN · 0 at background
+    out_p = position if position.flags.c_contiguous else np.array(position, np.float32)
+    out_p[~valid] = 0.0                         # the decoder's own array, reused
+    if albedo is None:
+        out_a = np.full((h, w, 3), 0.8, np.float32)
+    else:
+        out_a = np.clip(np.asarray(albedo, np.float32), 0.0, 1.0)   # ±inf → 1 / 0
+        out_a[np.isnan(out_a)] = 0.0
+    out_a[~valid] = 0.0
+    gb = {"position": out_p, "normal": out_n, "albedo": out_a,
+          "depth": np.where(valid, depth, np.float32(np.inf)).astype(np.float32),
+          "mask": valid.astype(np.float32)}
+    return gb, int(nan_pixels.sum())
 
 
 def load_gbuffer(path: str | Path, conventions=None, camera=None, fov_y: float | None = None,

@@ -1,0 +1,109 @@
+"""How fast imported G-buffers load, and that a sweep over a sequence streams.
+
+    python bench/bench_exr_load.py [--frames N] [--skip-sweep]
+
+1. A 1920x1080 multi-layer EXR (float32, ZIP; depth, normal X/Y/Z, albedo R/G/B, mask:
+   8 channels) is written once, then read with `clao.io.exr.read_exr` (the file's channels)
+   and with `gbuffer.load`'s whole path (`load_gbuffer`: read, decode under the `plain`
+   conventions, assemble the five ports), each 7 times; the median and min are printed.
+2. A sequence of N frames at 640x360 (default 100) is swept (`clao sweep --gbuffer`, one
+   graph, one setting, 5 timed runs) under `tracemalloc`; the peak of traced memory is
+   printed against one frame's G-buffer, to show that frames are streamed.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+
+def frame_channels(w: int, h: int, seed: int = 0) -> dict:
+    """A frame like a render's: a floor and a sphere (smooth depth and normals, which is
+    what ZIP sees in real G-buffers), with a little noise in the albedo."""
+    from clao.io.decode import pixel_rays
+    rng = np.random.default_rng(seed)
+    d = pixel_rays(w, h, 60.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_floor = np.where(d[..., 1] < -1e-3, -1.5 / d[..., 1], 1e9)
+    c = np.array([0.2 * np.sin(seed), -0.5, -4.0])
+    b = d @ c
+    disc = b * b - (c @ c - 1.0)
+    t_sph = np.where(disc > 0, b - np.sqrt(np.maximum(disc, 0)), 1e9)
+    t = np.minimum(t_floor, t_sph)
+    p = d * t[..., None]
+    n = np.where((t_sph < t_floor)[..., None], (p - c), [0.0, 1.0, 0.0])
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    depth = np.where(t < 1e8, -p[..., 2], np.inf).astype(np.float32)
+    alb = np.clip(0.6 + 0.05 * rng.normal(size=(h, w, 3)), 0, 1).astype(np.float32)
+    ch = {"Z": depth, "M": np.ones((h, w), np.float32)}
+    ch.update({f"N.{a}": n[..., k].astype(np.float32) for k, a in enumerate("XYZ")})
+    ch.update({f"A.{a}": alb[..., k] for k, a in enumerate("RGB")})
+    return ch
+
+
+def bench_load(tmp: Path) -> None:
+    from clao.io.conventions import load_conventions
+    from clao.io.exr import read_exr, write_exr
+    from clao.stages.gbuffer_load import load_gbuffer
+    path = tmp / "hd.exr"
+    write_exr(path, frame_channels(1920, 1080))
+    conv = load_conventions(str(_conv(tmp)))
+    for what, fn in (("read_exr (8 channels)", lambda: read_exr(path)),
+                     ("load_gbuffer (read + decode + assemble)",
+                      lambda: load_gbuffer(path, conv))):
+        fn()                                     # warm: imports, page cache
+        times = []
+        for _ in range(7):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        print(f"1920x1080 {what}: median {statistics.median(times) * 1e3:.0f} ms, "
+              f"min {min(times) * 1e3:.0f} ms ({path.stat().st_size / 2**20:.1f} MiB file)")
+
+
+def _conv(tmp: Path) -> Path:
+    p = tmp / "plain.yaml"
+    p.write_text("preset: plain\nprojection: {fov_y: 60}\n")
+    return p
+
+
+def bench_stream(tmp: Path, frames: int) -> None:
+    from clao.cli import main
+    from clao.io.exr import write_exr
+    seq = tmp / "seq"
+    seq.mkdir()
+    for k in range(frames):
+        ch = frame_channels(640, 360, k)
+        ch["AO"] = np.full((360, 640), 0.8, np.float32)
+        write_exr(seq / f"f{k:04d}.exr", ch)
+    one_frame = 640 * 360 * 4 * (3 + 3 + 3 + 1 + 1)
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    code = main(["sweep", "--gbuffer", str(seq / "f%04d.exr"), "--conventions",
+                 str(_conv(tmp)), "--graph", "gtao", "--grid", "gtao.quality=low",
+                 "--runs", "5", "--out", str(tmp / "sweep"), "--no-progress"])
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    print(f"sweep over {frames} frames at 640x360: exit {code}, "
+          f"{time.perf_counter() - t0:.0f} s, peak traced memory {peak / 2**20:.0f} MiB = "
+          f"{peak / one_frame:.1f} x one frame's float32 G-buffer ({one_frame / 2**20:.1f} MiB)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--skip-sweep", action="store_true")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as d:
+        bench_load(Path(d))
+        if not args.skip_sweep:
+            bench_stream(Path(d), args.frames)
+
+
+if __name__ == "__main__":
+    main()
