@@ -440,3 +440,27 @@ def test_blender_passes_match_embree(device):
     err = np.abs(f2.outputs["gbuffer.motion"] - want_motion).max(-1)[m2]
     assert np.abs(want_motion[m2]).max() > 0.1          # the camera did move
     assert (err <= 1e-3).mean() >= 0.99
+
+
+def test_subsampled_half_channels_are_repeated_to_full_size(tmp_path, device):
+    """An EXR whose albedo is stored 2x2-subsampled in half floats (and depth and normals
+    in full float32) loads at full size: albedo repeated from its samples, AO as the
+    original's."""
+    from exr_raw import write_raw_exr
+    gb, view, want = original(device)
+    w, h = SIZE
+    chans = {"Z": (gb["depth"], 1, 1), "M": (gb["mask"], 1, 1)}
+    chans.update({f"N.{a}": (gb["normal"][..., k], 1, 1) for k, a in enumerate("XYZ")})
+    sub = gb["albedo"][::2, ::2].astype(np.float16)
+    chans.update({f"A.{a}": (sub[..., k], 2, 2) for k, a in enumerate("RGB")})
+    write_raw_exr(tmp_path / "sub.exr", chans, w, h)
+    img = read_exr(tmp_path / "sub.exr")
+    assert img.channels["A.R"].shape == (h, w) and img.channels["A.R"].dtype == np.float16
+    assert (img.channels["A.G"][1::2, 1::2] == sub[..., 1]).all()
+    conv = write_conventions(tmp_path, "c", f"preset: plain\nprojection: {{fov_y: {view.fov_y!r}}}\n")
+    spec = loaded_graph("gtao", tmp_path / "sub.exr", conv)
+    r = clao.render("demo", graph=spec, device=device, outputs=["ao", "gbuffer.albedo"])
+    assert np.abs(r.outputs["ao"] - want["gtao"]).max() <= 1e-5
+    m = gb["mask"] > 0
+    up = np.repeat(np.repeat(sub.astype(np.float32), 2, 0), 2, 1)
+    assert np.array_equal(r.outputs["gbuffer.albedo"][m], up[m])

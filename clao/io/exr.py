@@ -94,6 +94,9 @@ def read_exr(path: str | Path, what: str = "G-buffer") -> ExrImage:
                         file=str(path), fix="export it as OpenEXR (.exr) or give an .npz")
     noise: list[str] = []
     try:
+        legacy = _read_subsampled(path)
+        if legacy is not None:
+            return legacy
         with _captured_stderr(noise):
             # decompress on every core this process may use (the bindings' default is
             # their global pool, one thread here)
@@ -143,6 +146,38 @@ def read_exr(path: str | Path, what: str = "G-buffer") -> ExrImage:
                 channels[cname] = full
     header = {k: v for k, v in raw[0][4].items() if isinstance(v, str)}
     return ExrImage(channels, width, height, header, [r[0] for r in raw])
+
+
+def _read_subsampled(path: Path) -> ExrImage | None:
+    """A single-part file with subsampled channels, through the bindings' older
+    `InputFile` API (the newer `File` refuses channels of different sizes); None for any
+    other file, which `File` reads."""
+    import OpenEXR
+    try:
+        with _captured_stderr([]):
+            f = OpenEXR.InputFile(str(path))
+            header = f.header()
+    except Exception:
+        return None
+    chans = header.get("channels", {})
+    if not any((c.xSampling, c.ySampling) != (1, 1) for c in chans.values()):
+        f.close()
+        return None
+    dw = header["dataWindow"]
+    width, height = dw.max.x - dw.min.x + 1, dw.max.y - dw.min.y + 1
+    dtypes = {0: np.uint32, 1: np.float16, 2: np.float32}
+    out = {}
+    with _captured_stderr([]):
+        for name, c in chans.items():
+            xs, ys = int(c.xSampling), int(c.ySampling)
+            rows, cols = -(-height // ys), -(-width // xs)
+            data = np.frombuffer(f.channel(name), dtypes[int(c.type.v)])
+            if data.size != rows * cols:
+                raise RuntimeError(f"channel {name}: {data.size} samples for {cols}x{rows}")
+            out[name] = _upsample(data.reshape(rows, cols), xs, ys, width, height)
+    f.close()
+    attrs = {k: v for k, v in header.items() if isinstance(v, str)}
+    return ExrImage(out, width, height, attrs, ["part0"])
 
 
 def exr_size(path: str | Path) -> tuple[int, int] | None:
