@@ -135,12 +135,11 @@ def exr_outputs(args, graph, has_motion: bool = False):
     return base + hidden, tuple(hidden)
 
 
-def write_exr_file(out, result, hidden, reference=None) -> None:
+def write_exr_file(out, result, hidden, reference=None, quiet: bool = False) -> None:
     """DIR/outputs.exr: the outputs asked for, the G-buffer ports, the reference."""
     from .io.export import GBUFFER_EXPORT, write_outputs_exr
-    plan = result.plan
-    node = next((n for n, (nd, _) in plan.outputs.items()), None)
     from .io.imported import gbuffer_node_name
+    plan = result.plan
     gnode = gbuffer_node_name(plan.graph)
     ports, gbuffer, shown = {}, {}, {}
     for name, (nd, port) in plan.outputs.items():
@@ -151,9 +150,9 @@ def write_exr_file(out, result, hidden, reference=None) -> None:
             gbuffer[port] = result.outputs[name]
         if name not in hidden:
             shown[name] = result.outputs[name]
-    del node
     path = write_outputs_exr(out, shown, ports, gbuffer, result.view.fov_y, reference)
-    print(f"wrote {path}")
+    if not quiet:
+        print(f"wrote {path}")
 
 
 def render_imported(args) -> int:
@@ -181,43 +180,57 @@ def render_imported(args) -> int:
     has_motion = frame_has_channel(frames[0].path, conventions, "motion")
     outputs, hidden = exr_outputs(args, graph, has_motion)
     explicit_scene = args.scene != "demo"
-    prepared_all = []
-    for k, fr in enumerate(frames):           # every frame checked before any device work
-        g = imported_graph(graph, pattern if len(frames) > 1 else fr.path, conventions, k
-                           if len(frames) > 1 else 0)
-        scene = args.scene if explicit_scene else imported_scene(fr.path,
-                                                                 frame_size(fr.path))
-        prepared_all.append(prepare_run(scene, g, size=None, overrides=overrides,
-                                        outputs=outputs))
-        if len(frames) > 2 and k == 0:
-            break                              # the rest are prepared as they run
+
+    def prepare(k, fr):
+        g = imported_graph(graph, pattern if len(frames) > 1 else fr.path, conventions,
+                           k if len(frames) > 1 else 0)
+        scene = args.scene if explicit_scene else imported_scene(fr.path, frame_size(fr.path))
+        return prepare_run(scene, g, size=None, overrides=overrides, outputs=outputs)
+
+    first = prepare(0, frames[0])          # every file and value checked before any device
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
     out = Path(args.out)
-    reports = []
-    for k, fr in enumerate(frames):
-        if k < len(prepared_all):
-            prepared = prepared_all[k]
-        else:
-            g = imported_graph(graph, pattern, conventions, k)
-            scene = args.scene if explicit_scene else imported_scene(fr.path,
-                                                                     frame_size(fr.path))
-            prepared = prepare_run(scene, g, size=None, overrides=overrides, outputs=outputs)
-        dest = out if len(frames) == 1 else out / "frames" / f"{k:04d}"
-        result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=dest,
+    if len(frames) == 1:
+        result = render_prepared(first, device=dev, seed=args.seed, out_dir=out,
                                  hidden_outputs=hidden)
-        result.report["gbuffer_file"] = fr.path
-        if len(frames) == 1:
-            print_render(result, dest, hidden)
-        else:
-            print(f"frame {k:04d} ({Path(fr.path).name}): device "
-                  f"{result.report['total_device_ms']:.3f} ms, wrote {dest}")
+        print_render(result, out, hidden)
         if args.exr:
-            write_exr_file(dest, result, hidden)
-        reports.append(result.report)
-    if len(frames) > 1:
+            write_exr_file(out, result, hidden)
+        return 0
+    # a sequence is written into a staging folder beside --out and moved in at the end, so
+    # that a frame that fails leaves no partial sequence behind
+    import shutil
+    import tempfile
+    out.absolute().parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".clao-frames-", dir=out.absolute().parent))
+    try:
+        reports = []
+        for k, fr in enumerate(frames):
+            prepared = first if k == 0 else prepare(k, fr)
+            dest = staging / "frames" / f"{k:04d}"
+            result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=dest,
+                                     hidden_outputs=hidden)
+            result.report["gbuffer_file"] = fr.path
+            if args.exr:
+                write_exr_file(dest, result, hidden, quiet=True)
+            print(f"frame {k:04d} ({Path(fr.path).name}): device "
+                  f"{result.report['total_device_ms']:.3f} ms, wrote {out / 'frames' / f'{k:04d}'}")
+            reports.append(result.report)
+            del result
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "report.json").unlink(missing_ok=True)
+        if (out / "frames").exists():
+            shutil.rmtree(out / "frames")
+        (staging / "frames").rename(out / "frames")
+        for k in range(len(frames)):          # the frames' reports name where files are now
+            rep = out / "frames" / f"{k:04d}" / "report.json"
+            rep.write_text(rep.read_text().replace(str(staging / "frames"),
+                                                   str(out / "frames")))
         print(f"wrote {write_sequence_report(out, reports)} ({len(frames)} frames)")
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return 0
 
 

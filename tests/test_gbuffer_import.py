@@ -283,6 +283,9 @@ def test_render_exr_then_gbuffer_sequence(tmp_path, capsys, device):
         d = tmp_path / "b" / "frames" / f"{k:04d}"
         assert np.abs(np.load(d / "ao.npy") - a0).max() <= 1e-5
         assert (d / "outputs.exr").is_file()
+        files = json.loads((d / "report.json").read_text())["files"]["ao"]
+        assert all(Path(f).is_file() for f in files)
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".clao-frames-")]
 
 
 def test_validate_with_conventions(tmp_path, capsys, device):
