@@ -172,13 +172,17 @@ def render_imported(args) -> int:
     if getattr(args, "frames", None) is not None:
         raise UserError("--frames renders a scene's camera path; with --gbuffer the frames "
                         "are the files the pattern matches", fix="drop --frames")
+    if args.size:
+        raise UserError(f"--size {args.size}: an imported G-buffer renders at its own size "
+                        "(clao does not resample it)", fix="drop --size")
     overrides = _overrides(args.set)
     conventions = resolve_conventions_arg(args.conventions)
     pattern = str(Path(args.gbuffer).expanduser().absolute())
     frames = check_sequence(pattern, conventions)
     graph = load_graph(args.graph)
     has_motion = frame_has_channel(frames[0].path, conventions, "motion")
-    outputs, hidden = exr_outputs(args, graph, has_motion)
+    outputs, hidden = exr_outputs(args, imported_graph(graph, frames[0].path, conventions),
+                                  has_motion)
     explicit_scene = args.scene != "demo"
 
     def prepare(k, fr):

@@ -251,6 +251,29 @@ def test_blender_layout_world_normals_motion_and_ao_truth(tmp_path, device):
     assert np.allclose(r.outputs["gbuffer.ao_truth"][m], 0.75)
 
 
+def test_render_exr_of_an_imported_frame_carries_its_motion(tmp_path, capsys):
+    """render --gbuffer (Blender's passes) --exr: outputs.exr has motion.X/Y, and reads
+    back (no conventions file) to the same motion and AO."""
+    first = BLENDER / "frame.0002.exr"
+    if not first.is_file():
+        pytest.skip(f"Blender pass files are not present ({first} is absent)")
+    code, out, err = run_cli(["render", "--gbuffer", BLENDER / "frame.%04d.exr",
+                              "--conventions", BLENDER / "conventions.yaml", "--graph", "gtao",
+                              "--exr", "--out", tmp_path / "o", "--device", "cpu",
+                              "--output", "ao", "--output", "gbuffer.motion"], capsys)
+    assert code == 0, err
+    f1 = tmp_path / "o" / "frames" / "0001"
+    img = read_exr(f1 / "outputs.exr")
+    assert {"motion.X", "motion.Y", "ao", "depth"} <= set(img.channels)
+    code, out, err = run_cli(["render", "--gbuffer", f1 / "outputs.exr", "--graph", "gtao",
+                              "--out", tmp_path / "back", "--device", "cpu", "--output", "ao",
+                              "--output", "gbuffer.motion"], capsys)
+    assert code == 0, err
+    for name in ("ao", "gbuffer.motion"):
+        assert np.abs(np.load(tmp_path / "back" / f"{name}.npy") -
+                      np.load(f1 / f"{name}.npy")).max() <= 1e-5, name
+
+
 # ---- the command line: sequences, export, validate, sweep, bad input ---------------------
 def run_cli(args, capsys):
     from clao.cli import main
