@@ -6,9 +6,10 @@
    8 channels) is written once, then read with `clao.io.exr.read_exr` (the file's channels)
    and with `gbuffer.load`'s whole path (`load_gbuffer`: read, decode under the `plain`
    conventions, assemble the five ports), each 7 times; the median and min are printed.
-2. A sequence of N frames at 640x360 (default 100) is swept (`clao sweep --gbuffer`, one
-   graph, one setting, 5 timed runs) under `tracemalloc`; the peak of traced memory is
-   printed against one frame's G-buffer, to show that frames are streamed.
+2. Sequences of N frames at 640x360 (`--frames 3,10`: each count in turn; default 100)
+   are swept (`clao sweep --gbuffer`, one graph, one setting, 5 timed runs) under
+   `tracemalloc`; the peak of traced (numpy and Python) memory is printed against one
+   frame's G-buffer. Frames are streamed when the peak does not grow with N.
 """
 from __future__ import annotations
 
@@ -96,13 +97,17 @@ def bench_stream(tmp: Path, frames: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--frames", default="100", help="frame counts, comma-separated")
     ap.add_argument("--skip-sweep", action="store_true")
+    ap.add_argument("--skip-load", action="store_true")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as d:
-        bench_load(Path(d))
-        if not args.skip_sweep:
-            bench_stream(Path(d), args.frames)
+    if not args.skip_load:
+        with tempfile.TemporaryDirectory() as d:
+            bench_load(Path(d))
+    if not args.skip_sweep:
+        for n in (int(x) for x in args.frames.split(",")):
+            with tempfile.TemporaryDirectory() as d:
+                bench_stream(Path(d), n)
 
 
 if __name__ == "__main__":

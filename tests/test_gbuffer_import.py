@@ -490,3 +490,29 @@ def test_subsampled_half_channels_are_repeated_to_full_size(tmp_path, device):
     m = gb["mask"] > 0
     up = np.repeat(np.repeat(sub.astype(np.float32), 2, 0), 2, 1)
     assert np.array_equal(r.outputs["gbuffer.albedo"][m], up[m])
+
+
+def test_compiled_assembly_matches_its_numpy_oracle():
+    """The numba pass of imported frames (`_assemble_compiled`) against `_assemble_f32` on
+    random positions and normals with NaN, inf, zero and back-facing normals, masks and
+    near/far clipping: the same arrays and the same count of dropped pixels."""
+    from clao.stages.gbuffer_load import _assemble_compiled, _assemble_f32
+    seed = get_seed()
+    rng = np.random.default_rng(seed)
+    h, w = 37, 53
+    pos = rng.normal(size=(h, w, 3)).astype(np.float32)
+    pos[..., 2] = -np.abs(pos[..., 2]) * 5
+    nrm = rng.normal(size=(h, w, 3)).astype(np.float32)
+    pos[rng.random((h, w)) < 0.05] = np.inf
+    nrm[rng.random((h, w)) < 0.05] = np.nan
+    nrm[rng.random((h, w)) < 0.05] = 0.0
+    alb = rng.uniform(-0.5, 1.5, (h, w, 3)).astype(np.float32)
+    alb[rng.random((h, w)) < 0.05] = np.nan
+    mask = (rng.random((h, w)) > 0.1).astype(np.float32)
+    nan_pixels = rng.random((h, w)) < 0.02
+    for albedo, m, near, far in ((alb, mask, 0.5, 8.0), (None, None, 0.0, np.inf)):
+        a, da = _assemble_f32(pos.copy(), nan_pixels, nrm, albedo, m, near, far, "x")
+        b, db = _assemble_compiled(pos.copy(), nan_pixels, nrm, albedo, m, near, far, "x")
+        assert da == db, seed_note(seed)
+        for k in a:
+            assert np.allclose(a[k], b[k], rtol=1e-6, atol=1e-7), (k, seed_note(seed))

@@ -302,7 +302,7 @@ def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera
     nan_pixels = np.zeros((h, w), bool)
     if ch.present("position"):                 # view space, as clao writes it
         position = ch.get("position", True)
-        nan_pixels |= ~np.isfinite(position).all(-1)
+        nan_pixels |= ~_all_finite(position)
     else:
         raw = ch.get("depth", required=True)
         nan_pixels |= np.isnan(raw)
@@ -379,13 +379,22 @@ def _name(ch: Channels, key: str) -> str:
     return "/".join(names) if isinstance(names, list) else str(names)
 
 
+def _all_finite(a: np.ndarray) -> np.ndarray:
+    """isfinite over the last axis, channel by channel (an (H, W, C) reduction over its
+    short last axis is several times slower)."""
+    out = np.isfinite(a[..., 0])
+    for k in range(1, a.shape[-1]):
+        out &= np.isfinite(a[..., k])
+    return out
+
+
 def decode_normals(raw: np.ndarray, loaded: LoadedConventions, camera: FrameCamera | None,
                    file: str, name: str, position: np.ndarray) -> np.ndarray:
     """View-space normals (not yet unit or facing; `assemble` does that) from the stored
     encoding and space, checked against what the conventions say."""
     c = loaded.conv
-    finite = np.isfinite(raw).all(-1)
-    valid = finite & np.isfinite(position).all(-1)
+    finite = _all_finite(raw)
+    valid = finite & np.isfinite(position[..., 2])
     if c.normal_encoding == "octahedral":
         if (np.abs(raw[finite]) > 1 + RANGE_TOL).any():
             raise UserError(f"channel {name}: octahedral codes outside [-1, 1]", file=file,

@@ -236,7 +236,8 @@ def assemble(position: np.ndarray, nan_pixels: np.ndarray, normal: np.ndarray | 
     for the conventions path)."""
     h, w = position.shape[:2]
     if position.dtype == np.float32 and normal is not None:
-        return _assemble_f32(position, nan_pixels, normal, albedo, mask, near, far, file)
+        return _assemble_compiled(position, nan_pixels, normal, albedo, mask, near, far,
+                                  file)
     nan_pixels = nan_pixels.copy()
     with np.errstate(invalid="ignore"):
         depth = -position[..., 2]
@@ -313,6 +314,29 @@ def _assemble_f32(position, nan_pixels, normal, albedo, mask, near, far, file):
           "depth": np.where(valid, depth, np.float32(np.inf)).astype(np.float32),
           "mask": valid.astype(np.float32)}
     return gb, int(nan_pixels.sum())
+
+
+def _assemble_compiled(position, nan_pixels, normal, albedo, mask, near, far, file):
+    """`_assemble_f32` as one compiled pass over the pixels (`clao.jit.gbuffer_import`)."""
+    from ..jit.gbuffer_import import assemble_pixels
+    h, w = position.shape[:2]
+    f32 = np.float32
+    out = {"position": np.empty((h, w, 3), f32), "normal": np.empty((h, w, 3), f32),
+           "albedo": np.empty((h, w, 3), f32), "depth": np.empty((h, w), f32),
+           "mask": np.empty((h, w), f32)}
+    none3, none2 = np.zeros((0, 0, 3), f32), np.zeros((0, 0), f32)
+    n_valid, dropped = assemble_pixels(
+        np.ascontiguousarray(position, f32), np.ascontiguousarray(normal, f32),
+        none3 if albedo is None else np.ascontiguousarray(albedo, f32),
+        none2 if mask is None else np.ascontiguousarray(mask, f32),
+        np.ascontiguousarray(nan_pixels, np.bool_), f32(near),
+        f32(min(far, np.finfo(np.float32).max)) if np.isfinite(far) else f32(np.inf),
+        out["position"], out["normal"], out["albedo"], out["depth"], out["mask"])
+    if n_valid == 0:
+        raise UserError(f"the G-buffer has no valid pixel: all {h * w} are background, "
+                        "non-finite or degenerate", file=file,
+                        fix="check the arrays saved (depth > 0, finite positions and normals)")
+    return out, int(dropped)
 
 
 def load_gbuffer(path: str | Path, conventions=None, camera=None, fov_y: float | None = None,
