@@ -514,6 +514,9 @@ def cmd_sweep(args) -> int:
         if [s for s in args.inputs if s]:
             raise UserError("with --gbuffer the frames are the combinations; scenes and sweep "
                             "files are not swept alongside", fix="drop the SCENE arguments")
+        if args.scheduler or (args.workers not in (None, 0, 1)):
+            raise UserError("a --gbuffer sweep runs in this process, one frame at a time",
+                            fix="drop --scheduler and --workers")
         check_out_dir(args.out)
         run_imported_sweep(spec, args.gbuffer, args.conventions, args.out, resume=args.resume)
         return 0

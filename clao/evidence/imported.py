@@ -84,7 +84,7 @@ def run_imported_sweep(spec, pattern: str, conventions: str | None, out_dir, *,
             raise UserError(f"frame {fr.number} has no ao_truth channel: {SSRT_NEEDED}",
                             file=fr.path, fix="export an AO pass (Blender: the AO pass, "
                             "channels.ao_truth in the conventions) with every frame")
-    if len(spec.devices) > 1:
+    if len(spec.devices) > 1 or spec.devices[0] == "all":
         raise UserError("a --gbuffer sweep runs on one device", fix="give one --device")
     names = screen_space_graphs(spec.graphs)
     graphs = {n: load_graph(n) for n in names}
