@@ -418,7 +418,8 @@ def test_blender_passes_match_embree(device):
     narrowest pixel filter; made by tools/blender_passes.py) against clao's Embree
     G-buffer of the same scene: on ≥ 99 % of the pixels away from edges, depth within 1e-4
     relative (so Blender's Depth is view z, not ray length) and normals within 1e-3 (so
-    Normal is world space), and GTAO on those pixels within 1e-3."""
+    Normal is world space), and the AO of every screen-space graph on those pixels within
+    1e-3; frame 2's Vector pass is clao's motion (so its y is up)."""
     first = BLENDER / "frame.0001.exr"
     if not first.is_file():
         pytest.skip(f"Blender pass files are not present ({first} is absent; make them with "
@@ -444,7 +445,13 @@ def test_blender_passes_match_embree(device):
     rel = np.abs(d1[inner] - d0[inner]) / d0[inner]
     assert (rel <= 1e-4).mean() >= 0.99
     assert (np.abs(n1 - n0).max(-1)[inner] <= 1e-3).mean() >= 0.99
-    assert (np.abs(b.outputs["ao"] - r.outputs["ao"])[inner] <= 1e-3).mean() >= 0.99
+    for g in SCREEN_SPACE:                 # the AO of every screen-space graph on them
+        ra = r.outputs["ao"] if g == "gtao" else clao.render(
+            str(scene), graph=g, device=device, outputs=["ao"]).outputs["ao"]
+        ba = b.outputs["ao"] if g == "gtao" else clao.render(
+            str(scene), graph=loaded_graph(g, BLENDER / "frame.%04d.exr", conv),
+            device=device, outputs=["ao"]).outputs["ao"]
+        assert (np.abs(ba - ra)[inner] <= 1e-3).mean() >= 0.99, g
 
     # frame 2's Vector pass, through the preset's motion_scale, is SPEC's motion: where the
     # surface point of each pixel was in frame 1 minus where it is, x right, y down
