@@ -523,3 +523,28 @@ def test_compiled_assembly_matches_its_numpy_oracle():
         assert da == db, seed_note(seed)
         for k in a:
             assert np.allclose(a[k], b[k], rtol=1e-6, atol=1e-7), (k, seed_note(seed))
+
+
+def test_multi_part_exr(tmp_path, device):
+    """A two-part EXR (G-buffer in one part, AO truth in another): channels are found by
+    their own names where unique and as PART.CHANNEL, and load as one frame."""
+    import OpenEXR
+    gb, view, want = original(device)
+    n = gb["normal"]
+    p1 = OpenEXR.Part({"compression": OpenEXR.ZIP_COMPRESSION},
+                      {"Z": gb["depth"], "N.X": np.ascontiguousarray(n[..., 0]),
+                       "N.Y": np.ascontiguousarray(n[..., 1]),
+                       "N.Z": np.ascontiguousarray(n[..., 2])}, name="gbuffer")
+    p2 = OpenEXR.Part({"compression": OpenEXR.ZIP_COMPRESSION},
+                      {"Z": np.zeros_like(gb["depth"]),
+                       "AO": np.full_like(gb["depth"], 0.5)}, name="extra")
+    OpenEXR.File([p1, p2]).write(str(tmp_path / "mp.exr"))
+    img = read_exr(tmp_path / "mp.exr")
+    assert {"gbuffer.Z", "extra.Z", "N.X", "AO", "extra.AO"} <= set(img.channels)
+    assert "Z" not in img.channels                  # two parts have a Z: no plain name
+    conv = write_conventions(tmp_path, "c", "preset: plain\nchannels: {depth: gbuffer.Z}\n"
+                             f"projection: {{fov_y: {view.fov_y!r}}}\n")
+    r = clao.render("demo", graph=loaded_graph("gtao", tmp_path / "mp.exr", conv),
+                    device=device, outputs=["ao", "gbuffer.ao_truth"])
+    assert np.abs(r.outputs["ao"] - want["gtao"]).max() <= 1e-5
+    assert np.allclose(r.outputs["gbuffer.ao_truth"][gb["mask"] > 0], 0.5)
