@@ -548,3 +548,19 @@ def test_multi_part_exr(tmp_path, device):
                     device=device, outputs=["ao", "gbuffer.ao_truth"])
     assert np.abs(r.outputs["ao"] - want["gtao"]).max() <= 1e-5
     assert np.allclose(r.outputs["gbuffer.ao_truth"][gb["mask"] > 0], 0.5)
+
+
+def test_tiled_half_exr_reads_as_stored():
+    import OpenEXR
+    seed = get_seed()
+    z = np.random.default_rng(seed).uniform(1, 5, (40, 50)).astype(np.float16)
+    td = OpenEXR.TileDescription()
+    td.xSize, td.ySize, td.mode = 16, 16, OpenEXR.ONE_LEVEL
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "tiled.exr"
+        OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.tiledimage,
+                      "tiles": td}, {"Z": z}).write(str(p))
+        img = read_exr(p)
+    assert img.channels["Z"].dtype == np.float16
+    assert np.array_equal(img.channels["Z"], z), seed_note(seed)
