@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import UserError
-from .reference import Reference, ao_node, ao_radius
+from .reference import Reference, ao_radius
 
 SSRT_NEEDED = ("imported frames without an ao_truth channel are compared against the "
                "screen-space reference (ao.ssrt), which this clao does not have yet")

@@ -7,7 +7,6 @@ of `PRESETS` (`blender`, `plain`, `clao`) and the file's own keys replace the pr
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Literal, Optional, Union
 
@@ -291,13 +290,3 @@ def check_view_matrix(m: np.ndarray, loaded: LoadedConventions | None = None,
         if loaded is not None:
             raise loaded.error(msg, "view_matrix", fix=fix)
         raise UserError(msg, file=file, line=line, fix=fix)
-
-
-def conventions_yaml(conv: Conventions) -> str:
-    """The conventions as YAML text (for an EXR header)."""
-    import yaml
-    data = conv.model_dump(exclude_none=True)
-    for k in ("near", "far", "background_depth"):
-        if isinstance(data.get(k), float) and math.isinf(data[k]):
-            data[k] = ".inf"
-    return yaml.safe_dump(data, sort_keys=False)

@@ -141,10 +141,8 @@ class Channels:
     def present(self, key: str) -> bool:
         """Whether the frame has the `key` channel(s); one the user's conventions name
         explicitly must be there (a missing one is an error, not an absent channel)."""
-        names = self.names(key)
-        if names is None:
+        if self.names(key) is None:
             return False
-        listed = names if isinstance(names, list) else [names]
         if key in self.conv.explicit_channels:
             self.get(key, required=True)
             return True
