@@ -258,7 +258,7 @@ def test_normals_parallel_to_noise_vectors(device):
     n[0, 0] = [0, 0, 0]                                        # a zero normal
     depth = np.full((h, w), 3.0)
     rows, cols = np.mgrid[0:h, 0:w]
-    from clao.stages.gbuffer_embree import view_directions
+    from clao.core.view import view_directions
     d = view_directions(view, rows, cols)
     pos = d * (depth / -d[..., 2])[..., None]
     ao = run_stage("ao.ssao", {"position": pos, "normal": n, "depth": depth}, view, device,

@@ -14,6 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = [
     ("clao.core", ("clao.stages", "clao.graph", "clao.evidence", "clao.rendering", "clao.api",
                    "clao.cli", "clao.scene", "clao.reference")),
+    ("clao.io", ("clao.stages", "clao.graph", "clao.evidence", "clao.rendering", "clao.api",
+                 "clao.cli")),
     ("clao.reference", ("clao.stages", "clao.graph", "clao.evidence", "clao.rendering",
                         "clao.api", "clao.cli")),
     ("clao.stages", ("clao.graph", "clao.evidence", "clao.rendering", "clao.api", "clao.cli")),

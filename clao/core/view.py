@@ -28,3 +28,13 @@ class View:
         """(width, height, aspect·tan, tan) as the kernels' projection arguments."""
         return (np.int32(self.width), np.int32(self.height),
                 np.float32(self.aspect * self.tan_half), np.float32(self.tan_half))
+
+
+def view_directions(view: View, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Unit view-space directions through pixel centres (float64, (..., 3)): SPEC's
+    pixel-ray formula."""
+    t = view.tan_half
+    x = (2.0 * (cols + 0.5) / view.width - 1.0) * view.aspect * t
+    y = (1.0 - 2.0 * (rows + 0.5) / view.height) * t
+    d = np.stack([x, y, -np.ones_like(x)], axis=-1)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)

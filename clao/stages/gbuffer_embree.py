@@ -29,15 +29,6 @@ GBUFFER_PORTS = {
 }
 
 
-def view_directions(view: View, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Unit view-space directions through pixel centres (float64, (..., 3))."""
-    t = view.tan_half
-    x = (2.0 * (cols + 0.5) / view.width - 1.0) * view.aspect * t
-    y = (1.0 - 2.0 * (rows + 0.5) / view.height) * t
-    d = np.stack([x, y, -np.ones_like(x)], axis=-1)
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-
 class SceneGeometry:
     """Per-triangle data in the layout the G-buffer stages index by primitive id."""
 
