@@ -17,6 +17,14 @@
  * row-major (row 0 = top), level k of size max(1, H >> k) x max(1, W >> k). The kernel
  * reads the level at src_offset (src_width x src_height) and writes the one at dst_offset
  * (dst_width x dst_height); the two ranges are disjoint.
+ *
+ * `depth_mip_min_level` (reduce: min) is the hierarchical-Z chain instead (Uludag 2014,
+ * "Hi-Z Screen-Space Cone-Traced Reflections", GPU Pro 5; McGuire and Mara 2014): each texel
+ * is the minimum (nearest) depth of the 2 x 2 block above it, and the last row / column of a
+ * level also takes the odd row / column that the halving drops, so every level-k texel
+ * covers its 2 x 2 block (plus the leftovers at the far edges) and the chain is a
+ * conservative bound: nothing in a texel's footprint is nearer than its value. +inf only
+ * where the whole footprint is background.
  */
 
 __kernel void depth_mip_level(__global float* chain,
@@ -30,4 +38,25 @@ __kernel void depth_mip_level(__global float* chain,
     const int si = si0 < src_height - 1 ? si0 : src_height - 1;
     const int sj = sj0 < src_width - 1 ? sj0 : src_width - 1;
     chain[dst_offset + i * dst_width + j] = chain[src_offset + si * src_width + sj];
+}
+
+__kernel void depth_mip_min_level(__global float* chain,
+                                  int src_offset, int src_width, int src_height,
+                                  int dst_offset, int dst_width, int dst_height)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= dst_width || i >= dst_height) return;
+    /* rows 2i .. 2i+1 (and the dropped odd row on the last one), clamped to the level */
+    const int r1 = i == dst_height - 1 ? src_height - 1 : 2 * i + 1;
+    const int c1 = j == dst_width - 1 ? src_width - 1 : 2 * j + 1;
+    const int r0 = 2 * i < src_height - 1 ? 2 * i : src_height - 1;
+    const int c0 = 2 * j < src_width - 1 ? 2 * j : src_width - 1;
+    float m = INFINITY;
+    for (int r = r0; r <= r1; ++r)
+        for (int c = c0; c <= c1; ++c) {
+            const float v = chain[src_offset + r * src_width + c];
+            m = v < m ? v : m;
+        }
+    chain[dst_offset + i * dst_width + j] = m;
 }

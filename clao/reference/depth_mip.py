@@ -1,4 +1,5 @@
-"""Numpy twin of `kernels/depth_mip.cl`: SAO's rotated-grid depth MIP chain (exact: it picks)."""
+"""Numpy twins of `kernels/depth_mip.cl`: SAO's rotated-grid depth MIP chain (exact: it picks)
+and the min (hierarchical-Z) chain (exact: a minimum of floats)."""
 from __future__ import annotations
 
 import numpy as np
@@ -21,3 +22,28 @@ def depth_mip_reference(depth: np.ndarray, levels: int) -> list[np.ndarray]:
         sj = np.minimum(2 * j + (i & 1), prev.shape[1] - 1)
         chain.append(prev[si, sj])
     return chain
+
+
+def depth_mip_min_reference(depth: np.ndarray, levels: int) -> list[np.ndarray]:
+    """The min chain of `depth_mip_min_level`, float64: level_{k+1}[i, j] is the minimum of
+    level_k over rows 2i..2i+1 and columns 2j..2j+1, the last row (column) of a level also
+    taking the odd row (column) the halving drops; clamped to the level."""
+    d = np.asarray(depth, np.float64)
+    shapes = mip_shapes(d.shape[0], d.shape[1], levels)
+    chain = [d]
+    for h, w in shapes[1:]:
+        chain.append(_min_halve(_min_halve(chain[-1], h), w, axis=1))
+    return chain
+
+
+def _min_halve(a: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
+    """Minimum over index pairs 2k, 2k+1 along `axis` into `n` entries, the last one also
+    taking what lies beyond (the odd leftover), indices clamped to the array."""
+    a = np.moveaxis(a, axis, 0)
+    size = a.shape[0]
+    out = np.empty((n,) + a.shape[1:])
+    for k in range(n):       # n <= half the size: a short loop over whole rows / columns
+        lo = min(2 * k, size - 1)
+        hi = size - 1 if k == n - 1 else 2 * k + 1
+        out[k] = a[lo:hi + 1].min(axis=0)
+    return np.moveaxis(out, 0, axis)

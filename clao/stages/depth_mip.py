@@ -1,12 +1,17 @@
-"""`filter.depth_mip`: a depth MIP chain, downsampled as SAO does (`kernels/depth_mip.cl`).
+"""`filter.depth_mip`: a depth MIP chain (`kernels/depth_mip.cl`), as SAO downsamples it or as
+hierarchical-Z marching needs it.
 
-Level 0 is the depth; each further level picks one texel of every 2 x 2 of the level above
-on a rotated grid (never averages: a mean depth across an edge invents an occluder). The
+Level 0 is the depth. With `reduce: pick` (SAO) each further level picks one texel of every
+2 x 2 of the level above on a rotated grid (never averages: a mean depth across an edge
+invents an occluder); with `reduce: min` each texel is the nearest depth of its 2 x 2 block
+(the odd last row / column included), a conservative bound for a Hi-Z march (`ao.ssrt`). The
 output is a "mip" port: one device buffer with the levels packed, a list of arrays on the
 host. Screen-space AO stages read wide taps from coarser levels, so their cost stops
 growing with the radius (`ao.sao`).
 """
 from __future__ import annotations
+
+from typing import Literal
 
 import numpy as np
 
@@ -20,18 +25,22 @@ DEFAULT_LEVELS = 6          # SAO's MAX_MIP_LEVEL 5, plus level 0
 class DepthMipParams(StageParams):
     levels: int = param(DEFAULT_LEVELS, ge=1, le=16,
                         description="levels including level 0 (fewer where 1x1 comes first)")
+    reduce: Literal["pick", "min"] = param(
+        "pick", description="pick: one texel of each 2x2 on SAO's rotated grid; min: the "
+        "nearest depth of each 2x2 (hierarchical-Z, for ao.ssrt's march)")
 
 
-def build_depth_mip(ctx: RunContext, depth: Image, levels: int) -> Image:
+def build_depth_mip(ctx: RunContext, depth: Image, levels: int, reduce: str = "pick") -> Image:
     """Enqueue the chain of `depth` (an H x W device image) and return it (kernels and the
-    level-0 copy are recorded as the running node's events)."""
+    level-0 copy are recorded as the running node's events); `reduce` "pick" or "min"."""
     height, width = depth.shape[:2]
     chain = ctx.alloc_mip(height, width, levels)
     cl = ctx.device.cl
     ctx.events.append(cl.enqueue_copy(ctx.device.queue, chain.buf, depth.device_buffer(ctx),
                                       byte_count=4 * height * width))
     if chain.levels > 1:
-        kern = ctx.device.kernel(KERNEL_FILE, "depth_mip_level")
+        kern = ctx.device.kernel(KERNEL_FILE, "depth_mip_min_level" if reduce == "min"
+                                 else "depth_mip_level")
         offsets, shapes = chain.level_offsets, chain.level_shapes
         for k in range(1, chain.levels):
             (sh, sw), (dh, dw) = shapes[k - 1], shapes[k]
@@ -44,23 +53,26 @@ def build_depth_mip(ctx: RunContext, depth: Image, levels: int) -> Image:
 @register
 class DepthMip(Stage):
     name = "filter.depth_mip"
-    doc = "depth MIP chain, one texel of each 2x2 picked on a rotated grid (SAO)"
+    doc = ("depth MIP chain: one texel of each 2x2 picked on a rotated grid (SAO), or each "
+           "2x2's minimum (hierarchical Z)")
     inputs = {"depth": Port("scalar", doc="-z of the view-space position; +inf at background")}
     outputs = {"mip": Port("mip", encoding="range",
                            doc="levels 0.. of the depth; level k is (H>>k) x (W>>k), at least 1")}
     Params = DepthMipParams
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: DepthMipParams):
-        return {"mip": build_depth_mip(ctx, inputs["depth"], params.levels)}
+        return {"mip": build_depth_mip(ctx, inputs["depth"], params.levels, params.reduce)}
 
 
-def depth_mip(depth: np.ndarray, *, levels: int = DEFAULT_LEVELS, view: View | None = None,
-              device=None) -> list[np.ndarray]:
-    """SAO's depth MIP chain of `depth`.
+def depth_mip(depth: np.ndarray, *, levels: int = DEFAULT_LEVELS, reduce: str = "pick",
+              view: View | None = None, device=None) -> list[np.ndarray]:
+    """The depth MIP chain of `depth`: SAO's rotated-grid picks, or with `reduce="min"` the
+    nearest depth of each 2 x 2.
 
     Args:
         depth: view depth (-z), world units, +inf at background, (H, W).
         levels: levels including level 0 (the chain stops early at 1 x 1).
+        reduce: "pick" (SAO) or "min" (hierarchical Z).
         view: unused; accepted for symmetry with the other stages.
         device: a `Device`, a device spec string, or None for the default device.
 
@@ -68,5 +80,6 @@ def depth_mip(depth: np.ndarray, *, levels: int = DEFAULT_LEVELS, view: View | N
         [level 0 (= depth), level 1, ...], float32, level k of shape
         (max(1, H >> k), max(1, W >> k)).
     """
-    out = run_stage(DepthMip.name, {"depth": depth}, view, device, levels=levels)
+    out = run_stage(DepthMip.name, {"depth": depth}, view, device, levels=levels,
+                    reduce=reduce)
     return out["mip"]
