@@ -8,7 +8,14 @@
  * it heads towards the camera, SSRT_NEAR_FRACTION). The segment is projected to the screen
  * and walked texel by texel; A = (unoccluded rays) / RAYS.
  *
- * The occupancy model. Texel q (depth d_q, position Q, normal N_q) stands for its tangent
+ * A direction below the pixel's face plane (n_g·w < 0; n_g reconstructed from the depth
+ * buffer, depth_normals.h) is reflected into it, w - 2(n_g·w) n_g, as rtao.cl reflects those
+ * below the hit triangle: on a faceted mesh with smooth shading normals the rays would
+ * otherwise enter the facet the depth buffer holds and darken every curved surface.
+ *
+ * The occupancy model. Texel q (depth d_q, position Q, its face normal N_q reconstructed
+ * from the depth buffer, so that its plane is the facet the depth holds, not the shading
+ * normal's) stands for its tangent
  * plane, not a flat-fronted box (no stair-step self-occlusion on slanted surfaces): along the
  * view ray through a screen point (x, y), r = ((x - W/2)/xs, (H/2 - y)/ys, -1) (the inverse of
  * common.h's CLAO_PROJECT; depth 1), the plane lies at depth d'(x, y) = (N_q·Q) / (N_q·r),
@@ -54,6 +61,7 @@
  */
 #include "common.h"
 #include "sampling.h"
+#include "depth_normals.h"
 
 #ifndef RAYS
 #define RAYS 16
@@ -64,6 +72,7 @@
 #ifndef LAYERS
 #define LAYERS 1
 #endif
+
 #define SSRT_NEAR_FRACTION 0.05f   /* a ray towards the camera stops at 5 % of p's depth */
 #define SSRT_PLANE_CLAMP 2.0f      /* tangent-plane depth within [d/2, 2d] of its texel's */
 #define SSRT_STEP_PX 0.01f         /* past a cell boundary, in pixels along the segment */
@@ -103,11 +112,16 @@ __kernel void ssrt(__global const float* restrict position,
     const float ax = p.x / d * xs + hw, ay = hh - p.y / d * ys;
     const float inv_a = 1.0f / d;
     const uint pixel_seed = hash_combine(hash_u32(seed), (uint)idx);
+    float ngx, ngy, ngz;
+    depth_normal(depth, i, j, width, height, at, t, d, &ngx, &ngy, &ngz);
+    const float3 ng = (float3)(ngx, ngy, ngz);
 
     int visible = 0;
     for (int r = 0; r < RAYS; ++r) {
         const float3 l = hemisphere_cosine(sobol_owen_2d((uint)r, pixel_seed));
-        const float3 w = l.x * tb + l.y * bb + l.z * n;
+        float3 w = l.x * tb + l.y * bb + l.z * n;
+        const float below = dot(w, ng);
+        if (below < 0.0f) w -= (2.0f * below) * ng;     /* reflect into the facet's side */
         float tend = radius;
         if (w.z > 0.0f) tend = fmin(tend, (1.0f - SSRT_NEAR_FRACTION) * d / w.z);
         const float3 e = p + tend * w;
@@ -155,7 +169,9 @@ __kernel void ssrt(__global const float* restrict position,
             const float dq = depth[q];
             if (!is_background(dq)) {
                 const float3 qp = vload3(q, position);
-                const float3 nq = safe_normalize(vload3(q, normal), (float3)(0.0f, 0.0f, 1.0f));
+                float nqx, nqy, nqz;
+                depth_normal(depth, iy, ix, width, height, at, t, dq, &nqx, &nqy, &nqz);
+                const float3 nq = (float3)(nqx, nqy, nqz);
                 const float nq_q = dot(nq, qp);
                 const float xe = ax + se * dx, ye = ay + se * dy;
                 const float a = zs - plane_depth(x, y, hw, hh, xs, ys, nq, nq_q, dq);

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .common import is_background, onb_frisvad, safe_normalize
+from .depth_normals import normals_from_depth
 from .sampling import hemisphere_cosine, pixel_seeds, sobol_owen_2d
 
 NEAR_FRACTION = 0.05     # ssrt.cl SSRT_NEAR_FRACTION
@@ -63,8 +64,8 @@ def ssrt_reference(position, normal, depth, view, *, radius, rays, seed, thickne
     h, w = dep.shape
     thickness = radius if thickness is None else thickness
     max_steps = default_max_steps(max_level, w, h) if max_steps is None else int(max_steps)
-    nrm = safe_normalize(np.asarray(normal, np.float64), (0.0, 0.0, 1.0))
-    flat_pos, flat_nrm, flat_dep = pos.reshape(-1, 3), nrm.reshape(-1, 3), dep.reshape(-1)
+    face = normals_from_depth(dep, view)          # the facets the depth buffer holds
+    flat_pos, flat_nrm, flat_dep = pos.reshape(-1, 3), face.reshape(-1, 3), dep.reshape(-1)
     flat_d2 = None if depth2 is None else np.asarray(depth2, np.float64).reshape(-1)
     levels = [np.asarray(a, np.float64) for a in (mip or [dep])][:max_level + 1]
     if len(levels) < max_level + 1:
@@ -83,6 +84,9 @@ def ssrt_reference(position, normal, depth, view, *, radius, rays, seed, thickne
     p = np.repeat(flat_pos[pix], R, axis=0)
     d = np.repeat(flat_dep[pix], R)
     wv = dirs.reshape(-1, 3)
+    ng = np.repeat(flat_nrm[pix], R, axis=0)
+    below = (wv * ng).sum(-1, keepdims=True)
+    wv = np.where(below < 0, wv - 2.0 * below * ng, wv)      # into the facet's side
     tend = np.full(P * R, float(radius))
     toward = wv[:, 2] > 0
     with np.errstate(divide="ignore", invalid="ignore"):
