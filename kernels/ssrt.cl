@@ -38,7 +38,8 @@
  * reaching the image's edge). At level k > 0 the ray's depth range over its crossing of the
  * cell is compared with the cell's minimum: wholly nearer, the cell is skipped and the march
  * climbs a level (at most MAX_LEVEL); otherwise it descends. At level 0 it takes the
- * tangent-plane test above, then moves on and climbs to level 1. So open space costs
+ * tangent-plane test above, then moves on, climbing to level 1 where the ray passed in front
+ * of the texel's depth (behind a surface it stays at level 0). So open space costs
  * O(log of the ray's length in pixels) steps, not one a texel. MAX_LEVEL 0 is the plain
  * texel walk (steps of at most one pixel, every texel the segment crosses). After
  * `max_steps` iterations, or where the segment leaves the screen, the ray counts as
@@ -184,7 +185,9 @@ __kernel void ssrt(__global const float* restrict position,
                 hit = fmax(a, b) > 0.0f && fmin(a, b) < tq;
             }
             s = se + ds;
-            level = MAX_LEVEL > 0 ? 1 : 0;
+            /* climb only out of a texel the ray passed in front of: behind a surface the
+             * next texels are likely behind it too, and a coarse cell would send it back */
+            level = MAX_LEVEL > 0 && fmax(zs, ze) < dq ? 1 : 0;
         }
         visible += hit ? 0 : 1;
     }

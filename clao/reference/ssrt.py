@@ -165,7 +165,7 @@ def ssrt_reference(position, normal, depth, view, *, radius, rays, seed, thickne
                     tq = np.where(d2 < np.inf, np.minimum(tq, d2 - dq), tq)
                 blocked = live & (np.maximum(a, b) > 0) & (np.minimum(a, b) < tq)
             hit[a_i[f]] = blocked
-            new_level[f] = 1 if max_level > 0 else 0
+            new_level[f] = np.where((max_level > 0) & (np.maximum(zs[f], ze[f]) < dq), 1, 0)
         s[a_i] = new_s
         level[a_i] = new_level
     vis = (~hit).reshape(P, R)
