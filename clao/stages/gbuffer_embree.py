@@ -4,13 +4,16 @@ Ray generation, the query and the per-hit shading data run chunk by chunk on a t
 core (embreex releases the GIL); the compiled passes are in `clao.jit.gbuffer_embree`,
 imported where they run, so importing this module imports no numba. Normals are interpolated from vertex normals for smooth
 objects (the face normal otherwise), turned into view space and flipped to face the camera.
+With `layers: 2` a second ray per hit pixel, along the same line from `layer_separation`
+behind the first hit's depth, gives a second layer (`position2`, `normal2`, `depth2`: a deep
+G-buffer's nearest surface at least that far behind the first, Mara et al. 2016).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from . import register
-from .base import Image, Port, RunContext, Stage, StageParams, View
+from .base import ROLE_LENGTH, Image, Port, RunContext, Stage, StageParams, View, param
 
 GBUFFER_PORTS = {
     "position": Port("vec3", doc="view-space position, world units; 0 at background",
@@ -22,6 +25,28 @@ GBUFFER_PORTS = {
                   encoding="range"),
     "mask": Port("scalar", doc="1 where geometry was hit, else 0"),
 }
+
+# the second layer of a deep G-buffer (`layers: 2`): the nearest surface at least
+# `layer_separation` (in depth) behind the first, along the same pixel ray; +inf where none
+LAYER2_PORTS = {
+    "position2": Port("vec3", optional=True, encoding="range",
+                      doc="second layer's view-space position; 0 where none (layers: 2)"),
+    "normal2": Port("vec3", optional=True, encoding="normal",
+                    doc="second layer's unit normal facing the camera; 0 where none "
+                    "(layers: 2)"),
+    "depth2": Port("scalar", optional=True, encoding="range",
+                   doc="second layer's depth, >= depth + layer_separation; +inf where none "
+                   "(layers: 2)"),
+}
+
+
+class LayerParams(StageParams):
+    """The deep G-buffer parameters of the G-buffer stages that trace the scene."""
+    layers: int = param(1, ge=1, le=2, description="1, or 2: also position2, normal2, depth2 "
+                        "(the nearest surface at least layer_separation behind the first)")
+    layer_separation: float = param(0.01, role=ROLE_LENGTH, gt=0, allow_inf_nan=False,
+                                    description="least depth between the two layers, world "
+                                    "units")
 
 
 def view_directions(view: View, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -113,12 +138,16 @@ def shade_hits(d_view: np.ndarray, t: np.ndarray, prim: np.ndarray, u: np.ndarra
     out["mask"][rows] = 1.0
 
 
-def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.ndarray]:
+def embree_gbuffer(scene, view: View, progress: bool = False, layers: int = 1,
+                   separation: float = 0.01) -> dict[str, np.ndarray]:
     """The scene's G-buffer as numpy arrays (H x W [x 3] float32), by Embree.
 
     Per chunk of rows, on a thread per core: one compiled pass makes the rays into the
     chunk's buffers, Embree intersects them, one compiled pass writes the outputs (numpy
-    spent more on these per-ray steps than Embree on the query)."""
+    spent more on these per-ray steps than Embree on the query). With `layers` 2 the
+    chunk's rays are traced again from `separation` (depth) behind the first hits, and the
+    same pass writes `position2`, `normal2`, `depth2` (background values where the first or
+    the second ray found nothing)."""
     from ..embree import CHUNK, chunked_map, embree_scene
     from ..jit.gbuffer_embree import primary_rays, shade
 
@@ -136,6 +165,10 @@ def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.nd
     out = {"position": np.zeros((n, 3), np.float32), "normal": np.zeros((n, 3), np.float32),
            "albedo": np.zeros((n, 3), np.float32), "depth": np.full(n, np.inf, np.float32),
            "mask": np.zeros(n, np.float32)}
+    if layers == 2:
+        out.update({"position2": np.zeros((n, 3), np.float32),
+                    "normal2": np.zeros((n, 3), np.float32),
+                    "depth2": np.full(n, np.inf, np.float32)})
     rows_per_chunk = max(1, CHUNK // max(W, 1))
     near, far = np.float32(view.near), np.float32(view.far)
 
@@ -153,6 +186,8 @@ def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.nd
               geo.normal_du, geo.normal_dv, geo.face_normals_view, geo.triangle_albedo,
               near, far, out["position"][sl], out["normal"][sl], out["albedo"][sl],
               out["depth"][sl], out["mask"][sl])
+        if layers == 2:
+            _second_layer(es, geo, d_view, d_world, org, t0, out, sl, separation, near, far)
 
     from ..progress import bar
     with bar(n, "Embree G-buffer", "ray", enabled=progress) as rays:
@@ -161,18 +196,39 @@ def embree_gbuffer(scene, view: View, progress: bool = False) -> dict[str, np.nd
     return {k: v.reshape((H, W, 3) if v.ndim == 2 else (H, W)) for k, v in out.items()}
 
 
+def _second_layer(es, geo, d_view, d_world, org, t0, out, sl, separation, near, far):
+    """One chunk's second layer: the rays again, from `separation` in depth behind the first
+    hit (t = (depth + separation) / -d.z along the unit ray), shaded as the first layer."""
+    from ..jit.gbuffer_embree import shade
+    depth1 = out["depth"][sl]
+    hit = np.isfinite(depth1)
+    m = len(depth1)
+    # (pixels without a first hit are traced too, from the camera, and their hits dropped)
+    start = np.where(hit, (depth1 + np.float32(separation)) / -d_view[:, 2],
+                     t0).astype(np.float32)
+    org2 = (org + d_world * (start - t0)[:, None]).astype(np.float32)
+    hits = es.run(org2, d_world, query="INTERSECT", output=1)
+    prim = np.where(hit, hits["primID"], -1).astype(np.int32)
+    tfar = np.asarray(hits["tfar"], np.float32)
+    albedo2, mask2 = np.zeros((m, 3), np.float32), np.zeros(m, np.float32)
+    shade(d_view, start, tfar, prim, hits["u"], hits["v"], geo.normal0, geo.normal_du,
+          geo.normal_dv, geo.face_normals_view, geo.triangle_albedo, near, far,
+          out["position2"][sl], out["normal2"][sl], albedo2, out["depth2"][sl], mask2)
+
+
 @register
 class EmbreeGBuffer(Stage):
     name = "gbuffer.embree"
     doc = "G-buffer by Embree primary rays on the host"
     inputs = {}
-    outputs = GBUFFER_PORTS
+    outputs = {**GBUFFER_PORTS, **LAYER2_PORTS}
     needs_scene = True
     on_host = True
 
-    class Params(StageParams):
+    class Params(LayerParams):
         pass
 
     def run(self, ctx: RunContext, inputs, params):
-        gb = embree_gbuffer(ctx.scene, ctx.require_view(), progress=ctx.progress)
+        gb = embree_gbuffer(ctx.scene, ctx.require_view(), progress=ctx.progress,
+                            layers=params.layers, separation=params.layer_separation)
         return {k: Image.from_host(v) for k, v in gb.items()}
