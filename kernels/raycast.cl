@@ -75,3 +75,65 @@ __kernel void raycast_gbuffer(BVH_PARAMS,
     depth[c] = z;
     mask[c] = m;
 }
+
+/* `raycast_layer2` (layers: 2): the second layer of a deep G-buffer (Mara et al. 2016), the
+ * nearest surface at least `separation` (in depth) behind the first. Per pixel with a first
+ * hit (depth1 finite), the same pixel ray from distance (depth1 + separation) / -d.z, closest
+ * hit, shaded as above (corner normals oriented to the camera, geometric normal where the
+ * shading one faces away); no first hit, no hit, or a hit beyond far: depth2 +inf,
+ * position2 and normal2 0. Same work-group rules and buffers as `raycast_gbuffer`, plus
+ * depth1 float[H*W] (the first layer's depth) read, position2 / normal2 float[H*W*3] and
+ * depth2 float[H*W] written. */
+__kernel void raycast_layer2(BVH_PARAMS,
+                             __global const float4* restrict tri_n0,
+                             __global const float4* restrict tri_ndu,
+                             __global const float4* restrict tri_ndv,
+                             __global const float4* restrict tri_ng,
+                             __global const float* restrict depth1,
+                             __global float* restrict position2,
+                             __global float* restrict normal2,
+                             __global float* restrict depth2,
+                             int width, int height, float at, float t_half,
+                             float4 row0, float4 row1, float4 row2, float far,
+                             float separation)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= width || i >= height) return;
+    const int c = i * width + j;
+    float3 p = (float3)(0.0f), n = (float3)(0.0f);
+    float z = INFINITY;
+    const float d1 = depth1[c];
+    if (d1 < INFINITY) {
+        const float3 raw = pixel_ray(i, j, width, height, at, t_half);
+        const float inv_len = rsqrt(dot(raw, raw));
+        const float3 d = raw * inv_len;
+        const float3 dw = (float3)(row0.x * d.x + row0.y * d.y + row0.z * d.z,
+                                   row1.x * d.x + row1.y * d.y + row1.z * d.z,
+                                   row2.x * d.x + row2.y * d.y + row2.z * d.z);
+        const float t0 = (d1 + separation) / inv_len;         /* (depth1 + sep) / -d.z */
+        const float3 org = (float3)(row0.w, row1.w, row2.w) + dw * t0;
+        float t, u, v;
+        const int slot = trace_closest(BVH_ARGS, org, dw, 0.0f, INFINITY, &t, &u, &v);
+        const int hit = slot >= 0 ? trace_triangle_id(BVH_ARGS, slot) : -1;
+        if (hit >= 0) {
+            const float dist = t + t0;
+            const float dep = dist * -d.z;
+            if (dep <= far) {
+                float3 s = tri_n0[hit].xyz + u * tri_ndu[hit].xyz + v * tri_ndv[hit].xyz;
+                float3 g = tri_ng[hit].xyz;
+                const float flip = dot(g, d) > 0.0f ? -1.0f : 1.0f;
+                s *= flip;
+                g *= flip;
+                const float s_len = length(s);
+                if (s_len > 1e-12f && dot(s, d) < 0.0f) n = s / s_len;
+                else n = safe_normalize(g, -d);
+                p = d * dist;
+                z = dep;
+            }
+        }
+    }
+    vstore3(p, c, position2);
+    vstore3(n, c, normal2);
+    depth2[c] = z;
+}

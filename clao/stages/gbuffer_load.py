@@ -3,7 +3,9 @@ elsewhere.
 
 The file holds `position` (H x W x 3, view space) or `depth` (H x W, -z), optionally
 `normal` (H x W x 3, view space; reconstructed from depth derivatives if absent), `albedo`,
-`mask`, and `fov_y` (degrees; or give it as a parameter). Pixels whose position, depth or
+`mask`, and `fov_y` (degrees; or give it as a parameter); `depth2` (H x W, a deep G-buffer's
+second layer, +inf where none) and `normal2` give the optional ports `depth2`, `position2`
+(from depth2 along each pixel's ray) and `normal2` (0 where absent). Pixels whose position, depth or
 normal is not finite, or whose normal is zero, become background (mask 0): a NaN in the
 input never reaches a kernel. The count of NaN pixels is reported as a warning on stderr.
 """
@@ -19,7 +21,7 @@ from pydantic import Field
 from ..errors import UserError
 from . import register
 from .base import Image, RunContext, Stage, StageParams, View
-from .gbuffer_embree import GBUFFER_PORTS, view_directions
+from .gbuffer_embree import GBUFFER_PORTS, LAYER2_PORTS, view_directions
 
 
 def _one_sided(p: np.ndarray, valid: np.ndarray, axis: int):
@@ -210,7 +212,39 @@ def load_npz(path: str | Path, fov_y: float | None = None, near: float = 0.0,
           "albedo": np.where(v3, albedo, 0.0),
           "depth": np.where(valid, depth, np.inf),
           "mask": valid.astype(np.float64)}
+    if "depth2" in keys:
+        gb.update(_second_layer(data, keys, str(path), valid, depth, view_directions(
+            View(w, h, fov_y), *np.mgrid[0:h, 0:w])))
     return {k: v.astype(np.float32) for k, v in gb.items()}, View(w, h, fov_y), dropped
+
+
+def _second_layer(data, keys, path: str, valid, depth, rays) -> dict[str, np.ndarray]:
+    """`depth2` (and `normal2` where the file has it) of an .npz: position2 along the pixel
+    rays; +inf / 0 where the first layer is background or the second is missing, not
+    finite, or not behind the first."""
+    h, w = depth.shape
+    d2 = np.asarray(data["depth2"], np.float64)
+    if d2.shape != (h, w):
+        raise UserError(f"depth2 has shape {d2.shape}, expected {(h, w)} (the H x W of the "
+                        "G-buffer)", file=path, fix="store depth2 (-z of the second layer, "
+                        "+inf where none) with the same H x W")
+    with np.errstate(invalid="ignore"):
+        ok = valid & np.isfinite(d2) & (d2 > depth)
+    out = {"depth2": np.where(ok, d2, np.inf),
+           "position2": np.where(ok[..., None], rays * (np.where(ok, d2, 0.0)
+                                                        / -rays[..., 2])[..., None], 0.0),
+           "normal2": np.zeros((h, w, 3))}
+    if "normal2" in keys:
+        n2 = np.asarray(data["normal2"], np.float64)
+        if n2.shape != (h, w, 3):
+            raise UserError(f"normal2 has shape {n2.shape}, expected {(h, w, 3)}", file=path,
+                            fix="store normal2 (view space, unit) with the same H x W as depth")
+        length = np.linalg.norm(n2, axis=-1)
+        with np.errstate(invalid="ignore"):
+            good = ok & np.isfinite(length) & (length > 1e-12)
+        out["normal2"] = np.divide(n2, length[..., None], out=np.zeros_like(n2),
+                                   where=good[..., None])
+    return out
 
 
 @register
@@ -218,7 +252,7 @@ class LoadGBuffer(Stage):
     name = "gbuffer.load"
     doc = "a user's own G-buffer from an .npz file"
     inputs = {}
-    outputs = GBUFFER_PORTS
+    outputs = {**GBUFFER_PORTS, **LAYER2_PORTS}      # the second layer where the file has it
     on_host = True
     host_bytes_per_pixel = 256     # float64 working copies of every array while loading
 

@@ -1,5 +1,7 @@
 """`gbuffer.raycast`: the G-buffer by primary rays through the BVH on the device, matching
-`gbuffer.embree` (positions, normals, mask), so a whole pipeline can stay on the GPU."""
+`gbuffer.embree` (positions, normals, mask), so a whole pipeline can stay on the GPU. With
+`layers: 2` a second kernel (`raycast_layer2`) traces the second layer as gbuffer.embree
+does."""
 from __future__ import annotations
 
 from typing import Literal
@@ -9,8 +11,8 @@ from pydantic import Field
 
 from ..accel.upload import bvh_buffers, launch_traced, view_to_world_rows
 from . import register
-from .base import Image, RunContext, Stage, StageParams
-from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
+from .base import Image, RunContext, Stage
+from .gbuffer_embree import GBUFFER_PORTS, LAYER2_PORTS, LayerParams, scene_geometry
 from .rtao import BVH_LAYOUT_DOC
 
 
@@ -25,10 +27,10 @@ class RaycastGBuffer(Stage):
     name = "gbuffer.raycast"
     doc = "G-buffer by primary rays through the BVH on the device"
     inputs = {}
-    outputs = GBUFFER_PORTS
+    outputs = {**GBUFFER_PORTS, **LAYER2_PORTS}
     needs_scene = True
 
-    class Params(StageParams):
+    class Params(LayerParams):
         bvh: Literal["auto", "binary", "wide"] = Field("auto", description=BVH_LAYOUT_DOC)
 
     def run(self, ctx: RunContext, inputs, params):
@@ -63,4 +65,13 @@ class RaycastGBuffer(Stage):
                          *view.kernel_args(), *view_to_world_rows(vm),
                          np.float32(max(view.near, 0.0)),
                          np.float32(view.far if np.isfinite(view.far) else np.inf))
+        if params.layers == 2:
+            out.update({"position2": ctx.alloc((h, w, 3)), "normal2": ctx.alloc((h, w, 3)),
+                        "depth2": ctx.alloc((h, w))})
+            k2 = ctx.device.kernel("raycast.cl", "raycast_layer2", choice.defines)
+            launch_traced(ctx, k2, w, h, *bvh_bufs, *shading[:4], out["depth"].buf,
+                          *(out[n].buf for n in ("position2", "normal2", "depth2")),
+                          *view.kernel_args(), *view_to_world_rows(vm),
+                          np.float32(view.far if np.isfinite(view.far) else np.inf),
+                          np.float32(params.layer_separation))
         return out
