@@ -51,7 +51,15 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                              file=plan.graph.file, line=plan.graph.nodes[step.node].line,
                              fix="render a scene with gbuffer.embree or gbuffer.raycast, or "
                                  "use a screen-space AO stage")
-        inputs = {port: values[ref] for port, ref in step.inputs.items()}
+        inputs = {}
+        for port, ref in step.inputs.items():
+            if ref in values:
+                inputs[port] = values[ref]
+            elif not cls.inputs[port].optional:   # an optional one stays unconnected
+                raise GraphError(f"node {step.node!r} needs input {port!r} from {ref[0]}."
+                                 f"{ref[1]}, an optional output its parameters left off",
+                                 file=plan.graph.file, line=plan.graph.nodes[step.node].line,
+                                 fix=f"turn {ref[1]} on in {ref[0]}'s params")
         t0 = time.perf_counter()
         if not cls.on_host:
             for img in inputs.values():      # uploads belong to transfers, not the stage
