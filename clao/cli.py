@@ -120,8 +120,8 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     import dataclasses
 
     from .evidence.images import write_error_images
-    from .evidence.reference import (ReferenceRequest, ao_radius, fastest_device_spec,
-                                     gbuffer_node, get_reference)
+    from .evidence.reference import (ReferenceRequest, ao_radius, falloff_definition,
+                                     fastest_device_spec, gbuffer_node, get_reference)
     from .graph.spec import load_graph
     from .scene import load_scene
     scene = scene if scene is not None else load_scene(args.scene)
@@ -140,7 +140,8 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     req = ReferenceRequest(str(args.scene), camera, (w, h),
                            graph.nodes[gnode].stage,
                            tuple(sorted(params[gnode].model_dump().items())), radius,
-                           args.reference).with_key(seen)
+                           args.reference,
+                           falloff_range=falloff_definition(graph, params)).with_key(seen)
     ref, cached = get_reference(req, scene=seen, device=fastest_device_spec(),
                                 progress=sys.stderr.isatty())
     metrics = write_error_images(args.out, result.outputs["ao"], ref, label=graph.name)

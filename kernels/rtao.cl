@@ -4,6 +4,11 @@
  * For each G-buffer pixel, estimates A(p) = (1/pi) ∫ V(p, w) (n·w) dw (COSINE = 1: directions
  * cosine-distributed, A = mean V) or the unweighted hemisphere average (COSINE = 0: uniform
  * directions, A = mean V), V = 0 where a ray from p hits geometry within max_distance.
+ * FALLOFF = 1 replaces the hard cut by GTAO's distance falloff (Jimenez et al. 2016, XeGTAO's
+ * weight clamp01(t falloff_mul + falloff_add), 1 up to (1 - falloff_range) max_distance and 0
+ * at max_distance): the closest hit at distance t counts 1 - w(t) unoccluded, a miss 1, so a
+ * technique with its falloff on is compared with truth of its own definition. It needs the
+ * closest hit (trace_closest), not any hit, so it is slower than the default.
  * Directions come from sampling.h: Owen-scrambled Sobol points, decorrelated per pixel.
  * A direction sampled about the shading normal n that falls below the hit triangle's plane
  * (n_g·ω < 0, n_g its face normal turned to the camera side) is reflected into it,
@@ -32,7 +37,8 @@
  *   world_normal      float4[H*W]   world-space unit normal
  *   face_normal       float4[F]     world-space unit face normal by original triangle id
  *                                   (0 for degenerate triangles)
- *   visible           float[H*W]    running count of unoccluded rays (accumulate)
+ *   visible           float[H*W]    running count of unoccluded rays (accumulate; with
+ *                                   FALLOFF their weights 1 - w(t))
  *   ao, stderr_out    float[H*W]    results (finish); background: ao 1, stderr 0
  */
 #include "common.h"
@@ -41,6 +47,9 @@
 
 #ifndef COSINE
 #define COSINE 1
+#endif
+#ifndef FALLOFF
+#define FALLOFF 0
 #endif
 #ifndef ORIGIN_OFFSET
 #define ORIGIN_OFFSET 4.76837158203125e-07f   /* 2^-21 (~4-8 float32 ulps) of the scale */
@@ -107,7 +116,8 @@ __kernel void rtao_accumulate(__global const float4* restrict origin,
                               __global const float4* restrict face_normal,
                               __global float* restrict visible,
                               int width, int height, float max_distance,
-                              uint sample_begin, uint sample_count, uint seed, float4 camera)
+                              uint sample_begin, uint sample_count, uint seed, float4 camera,
+                              float falloff_mul, float falloff_add)
 {
     const int j = get_global_id(0);
     const int i = get_global_id(1);
@@ -134,7 +144,13 @@ __kernel void rtao_accumulate(__global const float4* restrict origin,
         float3 dir = l.x * t + l.y * b + l.z * n;
         const float below = dir.x * ng.x + dir.y * ng.y + dir.z * ng.z;
         if (below < 0.0f) dir -= (2.0f * below) * ng;      /* reflect into the facet's side */
+#if FALLOFF
+        float th, uh, vh;
+        const int hit = trace_closest(BVH_ARGS, org, dir, 0.0f, max_distance, &th, &uh, &vh);
+        count += hit >= 0 ? 1.0f - clamp01(th * falloff_mul + falloff_add) : 1.0f;
+#else
         count += trace_any(BVH_ARGS, org, dir, 0.0f, max_distance) ? 0.0f : 1.0f;
+#endif
     }
     visible[c] += count;
 }

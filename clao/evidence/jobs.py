@@ -21,7 +21,7 @@ import numpy as np
 from ..errors import ClaoError, EnvironmentProblem, InternalError
 from .metrics import as_json, compare, corrected_rmse, floor_too_high, noise_floor
 from .intervals import seed_of
-from .reference import Reference, ReferenceRequest, ao_radius, gbuffer_node
+from .reference import Reference, ReferenceRequest, ao_radius, definition_label, gbuffer_node
 
 _SCENES: dict = {}
 _GRAPHS: dict = {}
@@ -250,6 +250,7 @@ def _run_job(job: Job, reference: Reference) -> dict:
                     outputs=["ao", *shading_outputs(graph)], seed=job.seed)
     ao = result.outputs["ao"]
     metrics = compare(ao, reference.ao, reference.mask)
+    screen = screen_columns(ao, reference)
     flip, flip_ao_map = masked_flip(ao, reference.ao, reference.mask)
     floor = noise_floor(reference.stderr, reference.mask)
     info = dev.info()
@@ -274,6 +275,9 @@ def _run_job(job: Job, reference: Reference) -> dict:
         "mask_pixels": metrics["pixels"],
         "reference_key": reference.key, "reference_samples": reference.meta.get("samples"),
         "reference_stage": reference.meta.get("stage"),
+        "reference_definition": definition_label(
+            job.reference.falloff_range if job.reference is not None else None),
+        **screen,
         "wall_ms": (time.perf_counter() - t0) * 1e3,
         "started_at": started_at, "finished_at": time.time(),
     }
@@ -286,6 +290,24 @@ def _run_job(job: Job, reference: Reference) -> dict:
     row["_ao"] = np.asarray(ao, np.float32)
     row["_flip"] = np.asarray(flip_ao_map, np.float32)
     return row
+
+
+SCREEN_METRICS = ("mae", "rmse", "psnr", "ssim", "bias")
+
+
+def screen_columns(ao, reference: Reference) -> dict:
+    """Where a row's error comes from: for each metric M of SCREEN_METRICS,
+    `M_vs_screen_ref` (the row's AO against the screen-space reference: the technique's
+    approximation error) and `screen_ref_M` (that reference against the ray-traced one:
+    what the depth buffer does not hold), over the reference's mask. The two need not add
+    up. None where the reference has no screen-space counterpart (no finite radius)."""
+    if reference.screen is None:
+        return {**{f"{m}_vs_screen_ref": None for m in SCREEN_METRICS},
+                **{f"screen_ref_{m}": None for m in SCREEN_METRICS}}
+    vs = compare(ao, reference.screen, reference.mask)
+    own = compare(reference.screen, reference.ao, reference.mask)
+    return {**{f"{m}_vs_screen_ref": as_json(vs[m]) for m in SCREEN_METRICS},
+            **{f"screen_ref_{m}": as_json(own[m]) for m in SCREEN_METRICS}}
 
 
 def remeasure(jobs: list[Job], runs: int, seed: int = 0, device=None) -> dict:

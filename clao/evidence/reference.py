@@ -16,6 +16,18 @@ nothing else:
   builders of `clao.accel` among them), and each kernel those modules name with every
   header it includes, found from the code itself (`estimator_sources`).
 
+A technique whose AO node has GTAO's falloff on (a boolean `falloff` beside a
+`falloff_range`) is compared with the reference of that definition (`falloff_range` in the
+request and the key: the ray-traced stages' `falloff: true`); every other one with the hard
+cut at the radius. `definition_label` names which, for the rows.
+
+The screen-space reference (`screen_reference_graph`) is the same idea for the depth buffer:
+`ao.ssrt` converged on the same G-buffer (SCREEN_RAYS rays a pixel, the texel walk, steps of
+at most one pixel, thickness = the radius, one layer), what an exact ray tracer sees of the
+depth buffer under that thickness model; cached beside the references, keyed the same way
+its estimator's sources in every key. It is computed with the ray-traced one, on the same
+device, and travels with it (`Reference.screen`).
+
 Which stage computed it (`ao.rtao` on a GPU, `ao.rtao_embree` on the host when only a CPU
 is present) is not in the key: both are the same estimator over the same sample points.
 
@@ -230,6 +242,7 @@ class ReferenceRequest:
     samples: int = REFERENCE_SAMPLES
     seed: int = REFERENCE_SEED
     weighting: str = WEIGHTING
+    falloff_range: float | None = None    # GTAO's falloff over this fraction; None: hard cut
     key: str = ""                         # filled by `with_key`
 
     def with_key(self, scene_obj) -> "ReferenceRequest":
@@ -252,19 +265,46 @@ def reference_key(scene, req: ReferenceRequest) -> str:
         "reference": {"samples": int(req.samples), "max_distance": _num(req.max_distance),
                       "weighting": req.weighting, "seed": int(req.seed)},
         "estimator": estimator_version(req.gbuffer_stage),
+        "screen": {"rays": SCREEN_RAYS, "estimator": screen_estimator_version(req.gbuffer_stage)},
     }
+    if req.falloff_range is not None:     # absent for the hard cut: earlier keys stay valid
+        content["reference"]["falloff_range"] = _num(req.falloff_range)
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
+
+
+def definition_label(falloff_range: float | None) -> str:
+    """Which AO definition a reference estimates (sweep rows' `reference_definition`)."""
+    if falloff_range is None:
+        return "hard cut at the radius"
+    return f"GTAO falloff over {falloff_range:g} of the radius"
+
+
+def falloff_definition(graph, params: dict) -> float | None:
+    """The falloff range the technique's AO node defines its AO by: its `falloff_range`
+    where it has GTAO's pair of parameters (a boolean `falloff`, a number `falloff_range`)
+    and the falloff is on; None (the hard cut) otherwise."""
+    node = ao_node(graph)
+    p = params[node]
+    on = getattr(p, "falloff", None)
+    rng = getattr(p, "falloff_range", None)
+    if isinstance(on, bool) and on and isinstance(rng, (int, float)) \
+            and not isinstance(rng, bool):
+        return float(rng)
+    return None
 
 
 # ---- the data and the cache -------------------------------------------------------------
 @dataclass
 class Reference:
     """Reference AO (H x W float32), its per-pixel standard error and the G-buffer mask,
-    with `meta`: key, stage, device, samples, radius, ms, noise_floor."""
+    with `meta`: key, stage, device, samples, radius, ms, noise_floor; `screen`: the
+    screen-space reference of the same G-buffer and radius (H x W; None without a finite
+    radius), described by meta["screen"]."""
     ao: np.ndarray
     stderr: np.ndarray
     mask: np.ndarray
     meta: dict = field(default_factory=dict)
+    screen: np.ndarray | None = None
 
     @property
     def key(self) -> str:
@@ -287,7 +327,9 @@ class ReferenceCache:
         try:
             with np.load(p, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
-                return Reference(z["ao"].copy(), z["stderr"].copy(), z["mask"].copy(), meta)
+                screen = z["screen"].copy() if "screen" in z.files else None
+                return Reference(z["ao"].copy(), z["stderr"].copy(), z["mask"].copy(), meta,
+                                 screen)
         except (OSError, ValueError, KeyError):      # a damaged entry is a miss
             return None
 
@@ -297,7 +339,9 @@ class ReferenceCache:
         buf = io.BytesIO()
         np.savez_compressed(buf, ao=ref.ao.astype(np.float32),
                             stderr=ref.stderr.astype(np.float32),
-                            mask=ref.mask.astype(np.float32), meta=json.dumps(ref.meta))
+                            mask=ref.mask.astype(np.float32), meta=json.dumps(ref.meta),
+                            **({"screen": ref.screen.astype(np.float32)}
+                               if ref.screen is not None else {}))
         fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
         try:
             with os.fdopen(fd, "wb") as fh:
@@ -335,7 +379,10 @@ def reference_graph(req: ReferenceRequest, stage: str):
                                           "normal": "gbuffer.normal", "depth": "gbuffer.depth"},
                                "params": {"samples": int(req.samples),
                                           "max_distance": float(req.max_distance),
-                                          "weighting": req.weighting, "seed": int(req.seed)}}},
+                                          "weighting": req.weighting, "seed": int(req.seed),
+                                          **({"falloff": True,
+                                              "falloff_range": float(req.falloff_range)}
+                                             if req.falloff_range is not None else {})}}},
             "outputs": {"ao": "rtao.ao", "stderr": "rtao.stderr", "mask": "gbuffer.mask"}}
     return graph_from_text(yaml.safe_dump(data), "<reference graph>")
 
@@ -362,8 +409,18 @@ def compute_reference(req: ReferenceRequest, *, device=None, scene=None,
             "weighting": req.weighting, "seed": int(req.seed), "size": list(req.size),
             "scene": req.scene, "camera": int(req.camera), "ms": ms,
             "noise_floor": noise_floor(out["stderr"], out["mask"]),
-            "estimator": estimator_version(req.gbuffer_stage)}
-    return Reference(out["ao"], out["stderr"], out["mask"], meta)
+            "estimator": estimator_version(req.gbuffer_stage),
+            "definition": definition_label(req.falloff_range)}
+    screen = None
+    if math.isfinite(req.max_distance):
+        t1 = time.perf_counter()
+        screen = render(scene_obj, screen_reference_graph(req), device=dev, size=req.size,
+                        outputs=["ao"], seed=REFERENCE_SEED).outputs["ao"]
+        meta["screen"] = {"stage": SCREEN_STAGE, "rays": SCREEN_RAYS, "march": "linear",
+                          "thickness": "radius", "layers": 1,
+                          "ms": (time.perf_counter() - t1) * 1e3,
+                          "estimator": screen_estimator_version(req.gbuffer_stage)}
+    return Reference(out["ao"], out["stderr"], out["mask"], meta, screen)
 
 
 def get_reference(req: ReferenceRequest, cache: ReferenceCache | None = None, *,
@@ -380,3 +437,38 @@ def get_reference(req: ReferenceRequest, cache: ReferenceCache | None = None, *,
     ref = compute_reference(req, device=device, scene=scene, progress=progress)
     cache.put(ref)
     return ref, False
+
+
+# ---- the screen-space reference ---------------------------------------------------------
+SCREEN_STAGE = "ao.ssrt"
+SCREEN_RAYS = 256
+
+
+@lru_cache(maxsize=None)
+def screen_estimator_version(gbuffer_stage: str | None = None) -> str:
+    """A hash of what computes the screen-space reference (ao.ssrt and the G-buffer stage)."""
+    modules, kernels = estimator_sources((SCREEN_STAGE,) + ((gbuffer_stage,) if gbuffer_stage
+                                                            else ()))
+    h = hashlib.sha256()
+    for name, source in sorted(modules.items()):
+        h.update(f"module {name} {len(source)}\n".encode() + source)
+    for name, text in sorted(kernels.items()):
+        data = text.encode()
+        h.update(f"kernel {name} {len(data)}\n".encode() + data)
+    return h.hexdigest()[:16]
+
+
+def screen_reference_graph(req: ReferenceRequest):
+    import yaml
+    from ..graph.spec import graph_from_text
+    radius = float(req.max_distance)
+    data = {"name": "screen_reference",
+            "nodes": {"gbuffer": {"stage": req.gbuffer_stage, "params": dict(req.gbuffer_params)},
+                      "ssrt": {"stage": SCREEN_STAGE,
+                               "inputs": {"position": "gbuffer.position",
+                                          "normal": "gbuffer.normal", "depth": "gbuffer.depth"},
+                               "params": {"rays": SCREEN_RAYS, "radius": radius,
+                                          "thickness": radius, "march": "linear",
+                                          "seed": REFERENCE_SEED}}},
+            "outputs": {"ao": "ssrt.ao", "mask": "gbuffer.mask"}}
+    return graph_from_text(yaml.safe_dump(data), "<screen-space reference graph>")

@@ -37,7 +37,8 @@ from .intervals import MIN_RUNS
 from .jobs import Job, job_id, load_scene_cached
 from .metrics import DEFAULT_METRIC, METRIC_TABLE, get_metric
 from .reference import (REFERENCE_SAMPLES, REFERENCE_STAGES, Reference, ReferenceCache,
-                        ReferenceRequest, ao_node, ao_radius, gbuffer_node)
+                        ReferenceRequest, ao_node, ao_radius, falloff_definition,
+                        gbuffer_node)
 
 SWEEP_KEYS = ("scenes", "graphs", "grid", "sizes", "devices", "runs", "reference_samples",
               "seed", "workers", "metric", "budgets")
@@ -398,7 +399,8 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
                         _, _, radius = ao_radius(g, params)
                         gparams = tuple(sorted(params[gnode].model_dump().items()))
                         req = ReferenceRequest(source, cam, tuple(wh), g.nodes[gnode].stage,
-                                               gparams, radius, spec.reference_samples
+                                               gparams, radius, spec.reference_samples,
+                                               falloff_range=falloff_definition(g, params)
                                                ).with_key(seen)
                         refs.setdefault(req.key, req)
                         jid = job_id(source, cam, wh, g.file, overrides, spec.seed, req.key)

@@ -221,6 +221,26 @@ def count_unoccluded(p0, p1, s0, s1, hits, visible):
 
 
 @numba.njit(nogil=True, cache=True)
+def count_weighted(p0, p1, s0, s1, prim, tfar, tmin, mul, add, visible):
+    """With the falloff (`falloff: true`): visible[p] += 1 - w(t) for each ray of the block
+    (in `ao_rays`' order), t the closest hit's distance from the surface (the origin's
+    step tmin[p] plus Embree's tfar) and w(t) = clamp01(t mul + add); + 1 for a miss."""
+    npix, nsamp = p1 - p0, s1 - s0
+    sample_major = _sample_major(npix, nsamp)
+    for q in range(npix):
+        count = 0.0
+        step = np.float64(tmin[p0 + q])
+        for j in range(nsamp):
+            r = j * npix + q if sample_major else q * nsamp + j
+            if prim[r] < 0:
+                count += 1.0
+            else:
+                wt = (step + tfar[r]) * mul + add
+                count += 1.0 - (0.0 if wt <= 0.0 else (1.0 if wt >= 1.0 else wt))
+        visible[p0 + q] += count
+
+
+@numba.njit(nogil=True, cache=True)
 def to_world(position, normal, pixels, rot32, cam, rot64, p_out, n_out, d_out):
     """View → world for the G-buffer points (float32) and normals (float64, unit) of image
     pixels `pixels` (position, normal: H*W x 3), and the camera rays toward the points

@@ -4,7 +4,8 @@ A(p) = (1/π)∫ V(p, ω)(n·ω) dω, cosine-distributed Owen-scrambled Sobol di
 (`weighting: uniform` for the unweighted hemisphere average). Samples are traced in batches,
 so thousands per pixel neither exceed a GPU's kernel time limit nor hide progress; the
 batches together use exactly the points of one pass. Also outputs the per-pixel standard
-error of the estimate (`stderr`).
+error of the estimate (`stderr`). `falloff: true` weighs each closest hit by GTAO's distance
+falloff instead of the hard cut at `max_distance` (slower: closest hits, not any hit).
 """
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import math
 from typing import Literal, Optional
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from ..accel.upload import (bvh_buffers, face_normal_buffer, launch_traced,
                             view_to_world_rows)
@@ -36,10 +37,28 @@ class RTAOParams(StageParams):
     weighting: Literal["cosine", "uniform"] = Field(
         "cosine", description="cosine: the cosine-weighted accessibility (1/π)∫V(n·ω)dω; "
         "uniform: the unweighted hemisphere average of V")
+    falloff: bool = Field(False, description="weigh a hit at distance t by GTAO's falloff "
+                          "(counts 1 - w(t) unoccluded) instead of the hard cut at "
+                          "max_distance; needs closest hits, so slower")
+    falloff_range: float = Field(0.615, gt=0, le=1, description="with falloff: the "
+                                 "fraction of max_distance over which w fades to 0 (GTAO's)")
     batch: int = Field(0, ge=0, description="samples per launch; 0 chooses")
     seed: Optional[int] = param(None, role=ROLE_SEED, ge=0,
                                 description="own seed of the sample points; default derives "
                                 "from the run's")
+
+
+    @model_validator(mode="after")
+    def _falloff_needs_a_range(self):
+        if self.falloff and not math.isfinite(self.max_distance):
+            raise ValueError("falloff: true needs a finite max_distance (the falloff fades "
+                             "to 0 there); give max_distance or the scene's ao_radius")
+        return self
+
+    def falloff_coefficients(self) -> tuple[float, float]:
+        """(mul, add) of w(t) = clamp01(t mul + add); (0, 1) without falloff (unused)."""
+        from ..reference.gtao import falloff_coefficients
+        return falloff_coefficients(self.max_distance, self.falloff, self.falloff_range)
 
 
 BVH_LAYOUT_DOC = ("BVH layout: auto (per device, from its SIMD width; recorded in "
@@ -77,6 +96,7 @@ class RTAO(Stage):
         face_n = face_normal_buffer(ctx)
         ctx.note(choice.report())
         defines = {"COSINE": 1 if params.weighting == "cosine" else 0,
+                   "FALLOFF": int(params.falloff),
                    "ORIGIN_OFFSET": float(ORIGIN_OFFSET), **choice.defines}
         org_k = ctx.device.kernel("rtao.cl", "rtao_origins", defines)
         acc = ctx.device.kernel("rtao.cl", "rtao_accumulate", defines)
@@ -101,6 +121,7 @@ class RTAO(Stage):
         max_d = np.float32(params.max_distance if math.isfinite(params.max_distance)
                            else np.inf)
         step = batch_size(params, w * h)
+        fall = tuple(np.float32(c) for c in params.falloff_coefficients())
         bar = None
         if ctx.progress and params.samples * w * h >= 1 << 26:
             from tqdm import tqdm
@@ -110,7 +131,7 @@ class RTAO(Stage):
                 count = min(step, params.samples - begin)
                 launch_traced(ctx, acc, w, h, origin.buf, world_n.buf, *bvh_bufs, face_n,
                               visible.buf, np.int32(w), np.int32(h), max_d, np.uint32(begin),
-                              np.uint32(count), seed, camera)
+                              np.uint32(count), seed, camera, *fall)
                 if bar is not None:
                     ctx.device.queue.finish()
                     bar.update(count)

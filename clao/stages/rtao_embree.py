@@ -153,10 +153,13 @@ def ao_ray_setup(scene, position, normal, depth, *, samples=256, max_distance=ma
 
 
 def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=math.inf,
-                weighting="cosine", seed=0, progress=False):
-    """AO and its standard error (H x W float32) by Embree, for a view-space G-buffer."""
+                weighting="cosine", seed=0, progress=False, falloff=None):
+    """AO and its standard error (H x W float32) by Embree, for a view-space G-buffer.
+
+    `falloff`: None (the hard cut), or (mul, add) of GTAO's weight w(t) = clamp01(t mul +
+    add): closest-hit queries, a hit at t counting 1 - w(t) unoccluded (rtao.cl FALLOFF)."""
     from ..embree import chunked_map, embree_scene
-    from ..jit.rtao_embree import count_unoccluded, finish
+    from ..jit.rtao_embree import count_unoccluded, count_weighted, finish
 
     es = embree_scene(scene)
     h, w = depth.shape
@@ -173,8 +176,14 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
         for p0, p1, s0, s1 in rays.blocks(start, stop):
             m = (p1 - p0) * (s1 - s0)
             rays.generate(p0, p1, s0, s1, ray_o, ray_d, dist)
-            hits = es.run(ray_o[:m], ray_d[:m], query="OCCLUDED", dists=dist[:m])
-            count_unoccluded(p0, p1, s0, s1, hits, visible)
+            if falloff is None:
+                hits = es.run(ray_o[:m], ray_d[:m], query="OCCLUDED", dists=dist[:m])
+                count_unoccluded(p0, p1, s0, s1, hits, visible)
+            else:
+                res = es.run(ray_o[:m], ray_d[:m], query="INTERSECT", dists=dist[:m],
+                             output=1)
+                count_weighted(p0, p1, s0, s1, res["primID"], res["tfar"], rays.tmin,
+                               float(falloff[0]), float(falloff[1]), visible)
 
     bar = None
     if progress and samples * len(flat) >= 1 << 24:
@@ -206,5 +215,7 @@ class RTAOEmbree(Stage):
                               inputs["normal"].host_array(ctx), inputs["depth"].host_array(ctx),
                               samples=params.samples, max_distance=params.max_distance,
                               weighting=params.weighting, seed=ctx.seed_for(params),
-                              progress=ctx.progress)
+                              progress=ctx.progress,
+                              falloff=params.falloff_coefficients() if params.falloff
+                              else None)
         return {"ao": Image.from_host(ao), "stderr": Image.from_host(err)}
