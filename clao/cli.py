@@ -153,9 +153,36 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
           f"(noise floor {metrics['noise_floor']:.4f}), SSIM {metrics['ssim']:.4f}, "
           f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, FLIP {metrics['flip']:.4f}, "
           f"bias {metrics['bias']:+.4f}")
+    if ref.screen is not None:
+        from .evidence.metrics import compare
+        vs = compare(result.outputs["ao"], ref.screen, ref.mask)
+        own = compare(ref.screen, ref.ao, ref.mask)
+        print(f"against the screen-space reference (ao.ssrt, {ref.meta['screen']['rays']} "
+              f"rays, thickness = radius, one layer): MAE {vs['mae']:.4f}, bias "
+              f"{vs['bias']:+.4f} (the technique's approximation); the screen-space reference "
+              f"against the ray-traced one: MAE {own['mae']:.4f}, bias {own['bias']:+.4f} "
+              "(what the depth buffer does not hold); the two need not add up")
+        _write_attribution(Path(args.out), metrics, vs, own, ref)
     out = Path(args.out)
     print(f"wrote {out / 'ao_error.png'}, {out / 'compare.png'} and "
           f"{out / 'reference.npy'}/.png")
+
+
+def _write_attribution(out: Path, truth: dict, vs: dict, own: dict, ref) -> None:
+    """`error_sources.json` beside a `render --reference`: the AO against the ray-traced
+    reference, against the screen-space reference, and that one against the first."""
+    import json
+    from .evidence.metrics import as_json
+    from .output import _atomic_write
+    keys = ("mae", "rmse", "psnr", "ssim", "bias")
+    doc = {"vs_reference": {k: as_json(truth.get(k)) for k in keys if k in truth},
+           "vs_screen_ref": {k: as_json(vs[k]) for k in keys},
+           "screen_ref_vs_reference": {k: as_json(own[k]) for k in keys},
+           "screen_ref": ref.meta.get("screen", {}),
+           "reference_definition": ref.meta.get("definition", "hard cut at the radius"),
+           "note": "the two parts need not add up: errors of opposite sign cancel"}
+    _atomic_write(out / "error_sources.json",
+                  lambda t: Path(t).write_text(json.dumps(doc, indent=1)))
 
 
 def _write_reference_arrays(out: Path, ao) -> None:

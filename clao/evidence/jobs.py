@@ -292,7 +292,7 @@ def _run_job(job: Job, reference: Reference) -> dict:
     return row
 
 
-SCREEN_METRICS = ("mae", "rmse", "psnr", "ssim", "bias")
+SCREEN_METRICS = ("mae", "rmse", "psnr", "ssim", "flip", "bias")
 
 
 def screen_columns(ao, reference: Reference) -> dict:
@@ -304,8 +304,8 @@ def screen_columns(ao, reference: Reference) -> dict:
     if reference.screen is None:
         return {**{f"{m}_vs_screen_ref": None for m in SCREEN_METRICS},
                 **{f"screen_ref_{m}": None for m in SCREEN_METRICS}}
-    vs = compare(ao, reference.screen, reference.mask)
-    own = compare(reference.screen, reference.ao, reference.mask)
+    vs = compare(ao, reference.screen, reference.mask, with_flip=True)
+    own = compare(reference.screen, reference.ao, reference.mask, with_flip=True)
     return {**{f"{m}_vs_screen_ref": as_json(vs[m]) for m in SCREEN_METRICS},
             **{f"screen_ref_{m}": as_json(own[m]) for m in SCREEN_METRICS}}
 

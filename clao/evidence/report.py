@@ -384,6 +384,16 @@ def _reference_section(folder: Path, rep: dict, shown: set[str]) -> str:
             out.append('<div class="row">' + _flip(folder, "ao.png", ref_png, "technique (ao)",
                                                     "reference", "flip-ref") + "</div>")
             shown |= {ref_png}
+    src = _read_json(folder / "error_sources.json") if (
+        folder / "error_sources.json").is_file() else None
+    if isinstance(src, dict) and src.get("vs_screen_ref"):
+        vs, own = src["vs_screen_ref"], src.get("screen_ref_vs_reference") or {}
+        out.append(f"<p><b>Where the error comes from.</b> Against the screen-space reference "
+                   f"(<code>ao.ssrt</code> converged on this G-buffer, thickness = radius, one "
+                   f"layer): MAE {_fmt(vs.get('mae'))}, bias {_fmt(vs.get('bias'))} (the "
+                   f"technique's approximation). The screen-space reference against the "
+                   f"ray-traced one: MAE {_fmt(own.get('mae'))}, bias {_fmt(own.get('bias'))} "
+                   "(what the depth buffer does not hold). The two need not add up.</p>")
     row = "".join(_figure(folder, n, c) for n, c in (
         ("ao_error.png", "signed error, with colour bar"),
         ("ao_flip_error.png", "NVIDIA FLIP error map (perceptual, 0 to 1)"),
@@ -603,8 +613,59 @@ def _sweep_page(folder: Path, metric: str | None = None,
     parts.append(_figure(folder, png, f"{png}: the same front, as clao sweep draws it",
                          width=1240))
     parts += ["<h2>The front</h2>", _front_table(analysis)]
+    parts.append(_attribution_section(rows, m))
     parts += ["<h2>All rows</h2>", _rows_table(folder, rows, m)]
     return title, "".join(parts)
+
+
+def _attribution_section(rows: list[dict], m) -> str:
+    """Where each technique's error comes from: per technique, the mean over its rows of
+    its error against the screen-space reference (its own approximation: sampling, horizon
+    assumptions) and of that reference's error against the ray-traced truth (what the depth
+    buffer does not hold), as a two-part bar beside the error against truth."""
+    import plotly.graph_objects as go
+    vs_key, own_key = f"{m.name}_vs_screen_ref", f"screen_ref_{m.name}"
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        if r.get(vs_key) is not None and r.get(own_key) is not None:
+            groups.setdefault(_row_technique(r), []).append(r)
+    if not groups:
+        return ""
+
+    def mean(rs, key):
+        vals = [float(r[key]) for r in rs if r.get(key) is not None]
+        return sum(vals) / len(vals) if vals else None
+    names = sorted(groups)
+    approx = [mean(groups[n], vs_key) for n in names]
+    depth = [mean(groups[n], own_key) for n in names]
+    truth = [mean(groups[n], m.column) for n in names]
+    fig = go.Figure()
+    fig.add_bar(x=names, y=approx, name="approximation: against the screen-space reference",
+                marker_color="#4c78a8")
+    fig.add_bar(x=names, y=depth, name="depth buffer: screen-space reference against truth",
+                marker_color="#f58518")
+    fig.add_scatter(x=names, y=truth, mode="markers", name="against the ray-traced truth",
+                    marker=dict(color="black", size=10, symbol="diamond"))
+    # errors stack (two parts of one bar); scores where higher is better stand side by side
+    fig.update_layout(barmode="group" if m.higher_is_better else "stack",
+                      yaxis_title=m.label, height=420,
+                      legend=dict(orientation="h", y=-0.25))
+    body = [[n, len(groups[n]), t, a, d] for n, t, a, d in zip(names, truth, approx, depth)]
+    return "".join([
+        "<h2>Where the error comes from</h2>",
+        f'<p class="note">Per technique, means over its rows of {_esc(m.label)}: against '
+        "the screen-space reference (<code>ao.ssrt</code> converged on the same G-buffer: "
+        "256 rays a pixel, steps of at most one pixel, thickness equal to the radius, one "
+        "layer), the technique's own approximation error (sampling, horizon assumptions); "
+        "and that reference against the ray-traced truth, what the depth buffer does not "
+        "hold (hidden and off-screen surfaces, thickness). The bar stacks the two (for a "
+        "score where higher is better they stand side by side); the diamond is the error "
+        "against truth. <b>The two parts need not add up</b>: errors "
+        "of opposite sign cancel, so a technique can even beat the screen-space reference "
+        "against truth.</p>",
+        _figure_html(fig, "attribution"),
+        _table(["technique", "rows", f"{m.label} vs truth", f"{m.label} vs screen-space ref",
+                f"screen-space ref {m.label} vs truth"], body)])
 
 
 def _pick_html(p, m, budget_note: bool = True) -> str:
