@@ -373,12 +373,8 @@ def test_what_is_listed_as_not_yet_implemented_is_absent():
     graphs = _ticked(graphs_line)
     assert graphs and not set(graphs) & set(packaged_names("graphs"))
     # the parameters, ports and keys named
-    assert "reduce" not in get_stage("filter.depth_mip").Params.model_fields
-    assert "falloff" not in get_stage("ao.rtao").Params.model_fields
-    assert "falloff" not in get_stage("ao.rtao_embree").Params.model_fields
     with pytest.raises(ValueError):
         get_stage("filter.sao_blur").Params(radius=0)
-    assert "layers" not in get_stage("gbuffer.embree").Params.model_fields
     assert "motion" not in get_stage("gbuffer.embree").outputs
     assert "camera_path" not in scene.SceneSpec.model_fields
     assert not {"projection", "jitter", "matrix"} & set(scene.CameraSpec.model_fields)
