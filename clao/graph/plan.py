@@ -73,7 +73,7 @@ class Plan:
         live: dict[tuple[str, str], int] = {}
         peak = largest = 0
         for step in self.steps:
-            for port, p in self.graph.nodes[step.node].stage_cls.outputs.items():
+            for port, p in self._counted_outputs(step):
                 nbytes = p.nbytes(width, height)        # a MIP chain counts all its levels
                 live[(step.node, port)] = nbytes
                 largest = max(largest, nbytes)
@@ -81,6 +81,16 @@ class Plan:
             for ref in step.release_after:
                 live.pop(ref, None)
         return peak, largest
+
+    def _counted_outputs(self, step):
+        """The output ports of `step` that can hold an image in this plan: every required
+        one, and an optional one (a second depth layer, bent normals) only where a later
+        step reads it or it is a requested output; others are not made unless their
+        parameters ask, and nothing would keep them."""
+        used = {ref for s in self.steps for ref in s.inputs.values()} | set(
+            self.outputs.values())
+        return [(port, p) for port, p in self.graph.nodes[step.node].stage_cls.outputs.items()
+                if not p.optional or (step.node, port) in used]
 
     def memory_needed(self, params: dict, width: int, height: int,
                       triangles: int = 0) -> "MemoryNeed":
@@ -98,7 +108,7 @@ class Plan:
             host_work = max(host_work, cls.host_bytes(p, width, height))
             if cls.on_host:
                 host_outputs += sum(4 * pixels * port.channels
-                                    for port in cls.outputs.values())
+                                    for _, port in self._counted_outputs(step))
         downloads = sum(4 * pixels * self.graph.nodes[n].stage_cls.outputs[p].channels
                         for n, p in self.outputs.values())
         # PNG encoding (after the device buffers are released): one output at a time in
