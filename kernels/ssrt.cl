@@ -52,6 +52,7 @@
  *
  * Buffers (row-major, row 0 = top):
  *   position float[H*W*3], normal float[H*W*3] (packed float3, view space), depth float[H*W]
+ *   planes   float4[H*W] each texel's (face normal, normal·position), from `ssrt_planes`
  *   mip      float[sum of level sizes] (levels packed, level 0 first; read with MAX_LEVEL > 0)
  *   levels   int[3 * (MAX_LEVEL + 1)]: per level its element offset, width, height
  *   depth2   float[H*W] second layer's depth, +inf where none (read with LAYERS 2)
@@ -88,9 +89,30 @@ inline float plane_depth(float x, float y, float hw, float hh, float xs, float y
     return fmin(fmax(dp, dq * (1.0f / SSRT_PLANE_CLAMP)), dq * SSRT_PLANE_CLAMP);
 }
 
+/* `ssrt_planes`, once per run before `ssrt`: each texel's plane, (N_q, N_q·Q), N_q its face
+ * normal from the depth buffer (depth_normals.h), Q its position; 0 at background. The march
+ * reads one float4 per texel it tests instead of rebuilding the normal every time. */
+__kernel void ssrt_planes(__global const float* restrict position,
+                          __global const float* restrict depth,
+                          __global float4* restrict planes,
+                          int width, int height, float at, float t)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= width || i >= height) return;
+    const int idx = i * width + j;
+    const float d = depth[idx];
+    if (is_background(d)) { planes[idx] = (float4)(0.0f); return; }
+    float nx, ny, nz;
+    depth_normal(depth, i, j, width, height, at, t, d, &nx, &ny, &nz);
+    const float3 q = vload3(idx, position);
+    planes[idx] = (float4)(nx, ny, nz, nx * q.x + ny * q.y + nz * q.z);
+}
+
 __kernel void ssrt(__global const float* restrict position,
                    __global const float* restrict normal,
                    __global const float* restrict depth,
+                   __global const float4* restrict planes,
                    __global const float* restrict mip,
                    __global const int* restrict levels,
                    __global const float* restrict depth2,
@@ -113,37 +135,46 @@ __kernel void ssrt(__global const float* restrict position,
     const float ax = p.x / d * xs + hw, ay = hh - p.y / d * ys;
     const float inv_a = 1.0f / d;
     const uint pixel_seed = hash_combine(hash_u32(seed), (uint)idx);
-    float ngx, ngy, ngz;
-    depth_normal(depth, i, j, width, height, at, t, d, &ngx, &ngy, &ngz);
-    const float3 ng = (float3)(ngx, ngy, ngz);
+    const float3 ng = planes[idx].xyz;
 
-    int visible = 0;
-    for (int r = 0; r < RAYS; ++r) {
-        const float3 l = hemisphere_cosine(sobol_owen_2d((uint)r, pixel_seed));
-        float3 w = l.x * tb + l.y * bb + l.z * n;
-        const float below = dot(w, ng);
-        if (below < 0.0f) w -= (2.0f * below) * ng;     /* reflect into the facet's side */
-        float tend = radius;
-        if (w.z > 0.0f) tend = fmin(tend, (1.0f - SSRT_NEAR_FRACTION) * d / w.z);
-        const float3 e = p + tend * w;
-        const float db = -e.z;
-        const float bx = e.x / db * xs + hw, by = hh - e.y / db * ys;
-        const float dx = bx - ax, dy = by - ay;
-        const float len = sqrt(dx * dx + dy * dy);
-        const float inv_b = 1.0f / db;
-        /* the segment's part on the screen, s in [0, s_end] */
-        float s_end = 1.0f;
-        if (dx > 0.0f) s_end = fmin(s_end, ((float)width - ax) / dx);
-        if (dx < 0.0f) s_end = fmin(s_end, -ax / dx);
-        if (dy > 0.0f) s_end = fmin(s_end, ((float)height - ay) / dy);
-        if (dy < 0.0f) s_end = fmin(s_end, -ay / dy);
-        const float idx_ = dx != 0.0f ? 1.0f / dx : 0.0f;
-        const float idy_ = dy != 0.0f ? 1.0f / dy : 0.0f;
-        const float ds = SSRT_STEP_PX / fmax(len, 1e-6f);
-
-        int hit = 0, level = 0, own = 1;
-        float s = 0.0f;
-        for (int it = 0; it < max_steps && s < s_end && !hit; ++it) {
+    /* One loop over every march step of every ray of the pixel: a ray that ends (hit, off
+     * the segment, out of steps) starts the next in the same iteration stream, so the
+     * work-items of a SIMD group, whose rays take very different numbers of steps, stay
+     * busy until their totals end, not until each group's longest ray does. The steps
+     * each ray takes are exactly those of a loop per ray. */
+    int visible = 0, r = 0, fresh = 1;
+    int hit = 0, level = 0, own = 1, it = 0;
+    float dx = 0.0f, dy = 0.0f, inv_b = 0.0f, s_end = 0.0f, idx_ = 0.0f, idy_ = 0.0f;
+    float ds = 0.0f, s = 0.0f;
+    for (;;) {
+        if (fresh) {
+            if (r >= RAYS) break;
+            const float3 l = hemisphere_cosine(sobol_owen_2d((uint)r, pixel_seed));
+            float3 w = l.x * tb + l.y * bb + l.z * n;
+            const float below = dot(w, ng);
+            if (below < 0.0f) w -= (2.0f * below) * ng;  /* reflect into the facet's side */
+            float tend = radius;
+            if (w.z > 0.0f) tend = fmin(tend, (1.0f - SSRT_NEAR_FRACTION) * d / w.z);
+            const float3 e = p + tend * w;
+            const float db = -e.z;
+            const float bx = e.x / db * xs + hw, by = hh - e.y / db * ys;
+            dx = bx - ax;
+            dy = by - ay;
+            const float len = sqrt(dx * dx + dy * dy);
+            inv_b = 1.0f / db;
+            /* the segment's part on the screen, s in [0, s_end] */
+            s_end = 1.0f;
+            if (dx > 0.0f) s_end = fmin(s_end, ((float)width - ax) / dx);
+            if (dx < 0.0f) s_end = fmin(s_end, -ax / dx);
+            if (dy > 0.0f) s_end = fmin(s_end, ((float)height - ay) / dy);
+            if (dy < 0.0f) s_end = fmin(s_end, -ay / dy);
+            idx_ = dx != 0.0f ? 1.0f / dx : 0.0f;
+            idy_ = dy != 0.0f ? 1.0f / dy : 0.0f;
+            ds = SSRT_STEP_PX / fmax(len, 1e-6f);
+            hit = 0; level = 0; own = 1; it = 0; s = 0.0f; fresh = 0;
+        }
+        int end = !(s < s_end) || it >= max_steps;
+        if (!end) {
             const float x = ax + s * dx, y = ay + s * dy;
             const int ix = clamp((int)floor(x), 0, width - 1);
             const int iy = clamp((int)floor(y), 0, height - 1);
@@ -155,41 +186,44 @@ __kernel void ssrt(__global const float* restrict position,
             const float sx = dx > 0.0f ? (x1 - ax) * idx_ : (dx < 0.0f ? (x0 - ax) * idx_ : INFINITY);
             const float sy = dy > 0.0f ? (y1 - ay) * idy_ : (dy < 0.0f ? (y0 - ay) * idy_ : INFINITY);
             const float se = fmin(fmin(sx, sy), s_end);
-            if (own) { own = 0; s = se + ds; continue; }       /* the pixel's own texel */
-            const float zs = 1.0f / ((1.0f - s) * inv_a + s * inv_b);
-            const float ze = 1.0f / ((1.0f - se) * inv_a + se * inv_b);
-#if MAX_LEVEL > 0
-            if (level > 0) {
-                const float cmin = mip[levels[3 * level] + cy * lw + cx];
-                if (fmax(zs, ze) < cmin) { s = se + ds; level = min(level + 1, MAX_LEVEL); }
-                else --level;
-                continue;
-            }
-#endif
-            const int q = iy * width + ix;
-            const float dq = depth[q];
-            if (!is_background(dq)) {
-                const float3 qp = vload3(q, position);
-                float nqx, nqy, nqz;
-                depth_normal(depth, iy, ix, width, height, at, t, dq, &nqx, &nqy, &nqz);
-                const float3 nq = (float3)(nqx, nqy, nqz);
-                const float nq_q = dot(nq, qp);
-                const float xe = ax + se * dx, ye = ay + se * dy;
-                const float a = zs - plane_depth(x, y, hw, hh, xs, ys, nq, nq_q, dq);
-                const float b = ze - plane_depth(xe, ye, hw, hh, xs, ys, nq, nq_q, dq);
-                float tq = thickness;
+            if (own) {                                   /* the pixel's own texel */
+                own = 0;
+                s = se + ds;
+            } else {
+                const float zs = 1.0f / ((1.0f - s) * inv_a + s * inv_b);
+                const float ze = 1.0f / ((1.0f - se) * inv_a + se * inv_b);
+                if (MAX_LEVEL > 0 && level > 0) {
+                    const float cmin = mip[levels[3 * level] + cy * lw + cx];
+                    if (fmax(zs, ze) < cmin) { s = se + ds; level = min(level + 1, MAX_LEVEL); }
+                    else --level;
+                } else {
+                    const int q = iy * width + ix;
+                    const float dq = depth[q];
+                    if (!is_background(dq)) {
+                        const float4 pl = planes[q];
+                        const float3 nq = pl.xyz;
+                        const float nq_q = pl.w;
+                        const float xe = ax + se * dx, ye = ay + se * dy;
+                        const float a = zs - plane_depth(x, y, hw, hh, xs, ys, nq, nq_q, dq);
+                        const float b = ze - plane_depth(xe, ye, hw, hh, xs, ys, nq, nq_q, dq);
+                        float tq = thickness;
 #if LAYERS == 2
-                const float d2 = depth2[q];
-                if (d2 < INFINITY) tq = fmin(tq, d2 - dq);
+                        const float d2 = depth2[q];
+                        if (d2 < INFINITY) tq = fmin(tq, d2 - dq);
 #endif
-                hit = fmax(a, b) > 0.0f && fmin(a, b) < tq;
+                        hit = fmax(a, b) > 0.0f && fmin(a, b) < tq;
+                    }
+                    s = se + ds;
+                    /* climb only out of a texel the ray passed in front of: behind a
+                     * surface the next texels are likely behind it too, and a coarse cell
+                     * would send it back */
+                    level = MAX_LEVEL > 0 && fmax(zs, ze) < dq ? 1 : 0;
+                }
             }
-            s = se + ds;
-            /* climb only out of a texel the ray passed in front of: behind a surface the
-             * next texels are likely behind it too, and a coarse cell would send it back */
-            level = MAX_LEVEL > 0 && fmax(zs, ze) < dq ? 1 : 0;
+            ++it;
+            end = hit;
         }
-        visible += hit ? 0 : 1;
+        if (end) { visible += hit ? 0 : 1; ++r; fresh = 1; }
     }
     ao[idx] = (float)visible * (1.0f / (float)RAYS);
 }

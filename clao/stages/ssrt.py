@@ -86,8 +86,10 @@ class SSRT(Stage):
 
     @classmethod
     def scratch_bytes(cls, params: SSRTParams, width: int, height: int) -> int:
-        # a chain the node builds itself (at most 4/3 of the depth) and the level table
-        return (16 * width * height) // 3 + 4 if params.march == "hiz" else 64
+        # the texel planes (float4 a pixel), a chain the node builds itself (at most 4/3
+        # of the depth) and the level table
+        chain = (16 * width * height) // 3 + 4 if params.march == "hiz" else 0
+        return 16 * width * height + chain + 64
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SSRTParams):
         view = ctx.require_view()
@@ -116,12 +118,16 @@ class SSRT(Stage):
             "RAYS": params.ray_count(), "MAX_LEVEL": max_level,
             "LAYERS": 2 if depth2 is not None else 1})
         steps = params.max_steps or default_max_steps(max_level, width, height)
-        thickness = params.thickness if params.thickness is not None else params.radius
         _, _, at, t = view.kernel_args()
+        planes = ctx.alloc((height, width, 4))
+        ctx.launch_image(ctx.device.kernel(KERNEL_FILE, "ssrt_planes"), width, height,
+                         inputs["position"].device_buffer(ctx), depth.device_buffer(ctx),
+                         planes.buf, np.int32(width), np.int32(height), at, t)
+        thickness = params.thickness if params.thickness is not None else params.radius
         ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
-                         mip_buf, tbuf, (depth2 or depth).device_buffer(ctx), out.buf,
+                         planes.buf, mip_buf, tbuf, (depth2 or depth).device_buffer(ctx), out.buf,
                          np.int32(width), np.int32(height), at, t, np.float32(params.radius),
                          np.float32(thickness), np.int32(steps),
                          np.uint32(ctx.seed_for(params) & 0xFFFFFFFF))
@@ -129,6 +135,7 @@ class SSRT(Stage):
                   "max_steps": steps, "layers": 2 if depth2 is not None else 1})
         ctx.device.queue.finish()
         tbuf.release()
+        planes.release()
         if own_chain is not None:
             own_chain.release()
         return {"ao": out}
