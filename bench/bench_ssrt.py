@@ -5,7 +5,9 @@ at --samples rays a pixel (default 1024), cosine-weighted, max_distance = the sc
 radius. Scenes held out from any tuning: Sponza (radius 1.5), the Cornell box (0.5) and
 `thin` (sheets and poles on a floor before a wall, 0.5; bench_accuracy.py's) from
 ../shared/scenes; the dragon on a plane (3.0) is printed too but is a tuning scene, so it
-is outside the held-out mean. For each scene:
+is outside the held-out mean. `--scenes teapot,suzanne` adds two more real meshes nothing
+is tuned on (each on a floor; radius 0.5 and 0.3), printed and in a second mean. For each
+scene:
 
 - `ssrt` as packaged (graphs/ssrt.yaml: 16 rays, Hi-Z, two depth layers, XeGTAO denoise),
   only the radius given, and the same with `gbuffer.layers=1` (one layer: each texel a
@@ -29,6 +31,7 @@ import dataclasses
 import json
 import statistics
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -42,8 +45,26 @@ from clao.device import get_device  # noqa: E402
 from clao.graph.spec import graph_from_text  # noqa: E402
 from clao.scene import load_scene  # noqa: E402
 
-RADII = {"sponza": 1.5, "cornell": 0.5, "thin": 0.5, "dragon": 3.0}
+RADII = {"sponza": 1.5, "cornell": 0.5, "thin": 0.5, "dragon": 3.0, "teapot": 0.5,
+         "suzanne": 0.3}
 HELD_OUT = ("sponza", "cornell", "thin")
+# two more real meshes of ../shared/scenes that nothing is tuned on, each on a floor
+EXTRA = {
+    "teapot": """name: teapot
+camera: {{position: [5.0, 4.0, 7.0], look_at: [0.2, 1.2, 0.0], fov_y: 45, near: 0.05, far: 200}}
+image: {{width: 640, height: 360}}
+objects:
+  - {{mesh: {dir}/teapot.obj, normals: smooth, material: {{albedo: [0.8, 0.8, 0.8]}}}}
+  - {{primitive: plane, size: [40, 40]}}
+""",
+    "suzanne": """name: suzanne
+camera: {{position: [-2.0, 2.2, 8.5], look_at: [-2.5, 1.2, 4.1], fov_y: 45, near: 0.05, far: 200}}
+image: {{width: 640, height: 360}}
+objects:
+  - {{mesh: {dir}/suzanne.obj, normals: smooth, material: {{albedo: [0.8, 0.8, 0.8]}}}}
+  - {{primitive: plane, size: [40, 40], transform: {{translate: [-2.5, 0.267, 4.1]}}}}
+""",
+}
 TARGET_MAE = 0.045
 
 TRUTH = """
@@ -65,6 +86,13 @@ outputs: {{truth: rtao.ao, one: one.ao, two: two.ao, mask: gbuffer.mask}}
 def scene_of(name: str, size):
     if name == "thin":
         scene = thin_scene()
+    elif name in EXTRA:
+        from scenes import SHARED
+        if not SHARED.is_dir():
+            return None
+        path = Path(tempfile.gettempdir()) / f"clao_bench_{name}.yaml"
+        path.write_text(EXTRA[name].format(dir=SHARED))
+        scene = load_scene(path)
     else:
         path = scene_file(name)
         if path is None:
@@ -152,6 +180,12 @@ def main(argv=None):
         s1, s2 = summary["screen-ref 1 layer"], summary["screen-ref 2 layers"]
         print(f"the second layer removes {100 * (s1 - s2) / s1:.0f} % of the screen-space "
               f"reference's MAE against truth ({s1:.4f} -> {s2:.4f})")
+    extra = [n for n in EXTRA if n in report["scenes"]]
+    if extra:
+        rows = [report["scenes"][n]["rows"] for n in extra]
+        print(f"\nmean MAE over {', '.join(extra)} (also never tuned on):")
+        for k in rows[0]:
+            print(f"  {k:<22} {float(np.mean([r[k]['mae'] for r in rows])):.4f}")
     if a.json:
         Path(a.json).write_text(json.dumps(report, indent=1))
     return report
