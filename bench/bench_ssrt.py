@@ -158,7 +158,8 @@ def main(argv=None):
                 rows[f"ssrt {q} {layers}L"] = {**errors(ao, truth, mask), "ms": ms,
                                               "ms_vs_ssao32": ms / ssao_ms}
         report["scenes"][name] = {"radius": r, "ssao32_ms": ssao_ms, "rows": rows}
-        print(f"\n{name} (radius {r}; held out: {name in HELD_OUT}; SSAO-32 {ssao_ms:.2f} ms)")
+        print(f"\n{name} (radius {r}; never tuned on: {name in HELD_OUT or name in EXTRA}; "
+              f"SSAO-32 {ssao_ms:.2f} ms)")
         print(f"{'setting':<22} {'MAE':>8} {'bias':>8} {'ms':>9} {'ms/ssao':>8}")
         for k, v in rows.items():
             ms = f"{v['ms']:9.2f} {v['ms_vs_ssao32']:8.1f}" if "ms" in v else ""
