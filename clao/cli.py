@@ -303,7 +303,7 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
 
     from .evidence.images import write_error_images
     from .evidence.reference import ReferenceRequest, fastest_device_spec, get_reference
-    from .graph.roles import ao_radius, gbuffer_node
+    from .graph.roles import ao_radius, falloff_definition, gbuffer_node
     from .graph.spec import load_graph
     from .scene import load_scene
     scene = scene if scene is not None else load_scene(args.scene)
@@ -322,7 +322,8 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     req = ReferenceRequest(str(args.scene), camera, (w, h),
                            graph.nodes[gnode].stage,
                            tuple(sorted(params[gnode].model_dump().items())), radius,
-                           args.reference).with_key(seen)
+                           args.reference,
+                           falloff_range=falloff_definition(graph, params)).with_key(seen)
     ref, cached = get_reference(req, scene=seen, device=fastest_device_spec(),
                                 progress=sys.stderr.isatty())
     metrics = write_error_images(args.out, result.outputs["ao"], ref, label=graph.name)
@@ -334,10 +335,36 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
           f"(noise floor {metrics['noise_floor']:.4f}), SSIM {metrics['ssim']:.4f}, "
           f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, FLIP {metrics['flip']:.4f}, "
           f"bias {metrics['bias']:+.4f}")
+    if ref.screen is not None:
+        from .evidence.metrics import compare
+        vs = compare(result.outputs["ao"], ref.screen, ref.mask)
+        own = compare(ref.screen, ref.ao, ref.mask)
+        print(f"against the screen-space reference (ao.ssrt, {ref.meta['screen']['rays']} "
+              f"rays, thickness = radius, one layer): MAE {vs['mae']:.4f}, bias "
+              f"{vs['bias']:+.4f} (the technique's approximation); the screen-space reference "
+              f"against the ray-traced one: MAE {own['mae']:.4f}, bias {own['bias']:+.4f} "
+              "(what the depth buffer does not hold); the two need not add up")
+        _write_attribution(Path(args.out), metrics, vs, own, ref)
     out = Path(args.out)
     print(f"wrote {out / 'ao_error.png'}, {out / 'compare.png'} and "
           f"{out / 'reference.npy'}/.png")
     return ref
+
+
+def _write_attribution(out: Path, truth: dict, vs: dict, own: dict, ref) -> None:
+    """`error_sources.json` beside a `render --reference`: the AO against the ray-traced
+    reference, against the screen-space reference, and that one against the first."""
+    import json
+    from .evidence.metrics import as_json
+    from .files import write_text_atomic
+    keys = ("mae", "rmse", "psnr", "ssim", "bias")
+    doc = {"vs_reference": {k: as_json(truth.get(k)) for k in keys if k in truth},
+           "vs_screen_ref": {k: as_json(vs[k]) for k in keys},
+           "screen_ref_vs_reference": {k: as_json(own[k]) for k in keys},
+           "screen_ref": ref.meta.get("screen", {}),
+           "reference_definition": ref.meta.get("definition", "hard cut at the radius"),
+           "note": "the two parts need not add up: errors of opposite sign cancel"}
+    write_text_atomic(out / "error_sources.json", json.dumps(doc, indent=1))
 
 
 def _write_reference_arrays(out: Path, ao) -> None:

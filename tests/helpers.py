@@ -101,3 +101,19 @@ def kernel_normals(depth, view, device):
     src.release()
     out.release()
     return result
+
+
+# a plane with a box on it, and random depth with background: the depth-MIP tests'
+PLANE_SCENE = {
+    "camera": {"position": [0.0, 2.0, 4.0], "look_at": [0.0, 0.0, 0.0], "fov_y": 60},
+    "image": {"width": 40, "height": 24},
+    "objects": [{"primitive": "plane", "size": [4, 4]},
+                {"primitive": "box", "extents": [0.6, 0.6, 0.6],
+                 "transform": {"translate": [0, 0.3, 0]}}]}
+
+
+def random_depth(h, w, seed, background=0.15):
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(0.5, 20.0, (h, w))
+    d[rng.random((h, w)) < background] = np.inf
+    return d.astype(np.float32)

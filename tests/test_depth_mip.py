@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from helpers import PLANE_SCENE, random_depth
 import pytest
 from conftest import synthetic_gbuffer
 
@@ -21,21 +22,6 @@ from clao.stages import get_stage
 from clao.core.image import Image
 from clao.core.ports import Port, mip_shapes
 from clao.stages.depth_mip import depth_mip
-
-PLANE_SCENE = {
-    "camera": {"position": [0.0, 2.0, 4.0], "look_at": [0.0, 0.0, 0.0], "fov_y": 60},
-    "image": {"width": 40, "height": 24},
-    "objects": [{"primitive": "plane", "size": [4, 4]},
-                {"primitive": "box", "extents": [0.6, 0.6, 0.6],
-                 "transform": {"translate": [0, 0.3, 0]}}]}
-
-
-def random_depth(h, w, seed, background=0.15):
-    rng = np.random.default_rng(seed)
-    d = rng.uniform(0.5, 20.0, (h, w))
-    d[rng.random((h, w)) < background] = np.inf
-    return d.astype(np.float32)
-
 
 class TestChainShapes:
     def test_opengl_sizes(self):

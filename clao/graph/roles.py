@@ -45,3 +45,17 @@ def ao_radius(graph, params: dict) -> tuple[str, str, float]:
     node = ao_node(graph)
     name = params_with_role(graph.nodes[node].stage_cls.Params, ROLE_AO_RADIUS)[0]
     return node, name, float(getattr(params[node], name))
+
+
+def falloff_definition(graph, params: dict) -> float | None:
+    """The falloff range the technique's AO node defines its AO by: its `falloff_range`
+    where it has GTAO's pair of parameters (a boolean `falloff`, a number `falloff_range`)
+    and the falloff is on; None (the hard cut) otherwise."""
+    node = ao_node(graph)
+    p = params[node]
+    on = getattr(p, "falloff", None)
+    rng = getattr(p, "falloff_range", None)
+    if isinstance(on, bool) and on and isinstance(rng, (int, float)) \
+            and not isinstance(rng, bool):
+        return float(rng)
+    return None

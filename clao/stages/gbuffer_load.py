@@ -5,7 +5,9 @@ conventions.md), one frame of a `%04d` pattern or glob with cameras from a sidec
 
 The file holds `position` (H x W x 3, view space) or `depth` (H x W, -z), optionally
 `normal` (H x W x 3, view space; reconstructed from depth derivatives if absent), `albedo`,
-`mask`, and `fov_y` (degrees; or give it as a parameter). Pixels whose position, depth or
+`mask`, and `fov_y` (degrees; or give it as a parameter); `depth2` (H x W, a deep G-buffer's
+second layer, +inf where none) and `normal2` give the optional ports `depth2`, `position2`
+(from depth2 along each pixel's ray) and `normal2` (0 where absent). Pixels whose position, depth or
 normal is not finite, or whose normal is zero, become background (mask 0): a NaN in the
 input never reaches a kernel. The count of NaN pixels is reported as a warning on stderr.
 """
@@ -27,7 +29,7 @@ from ..core.ports import Port
 from ..core.stage import Stage
 from ..core.view import View, view_directions
 from ..io.formats import npz_header_shapes
-from .gbuffer_embree import GBUFFER_PORTS
+from .gbuffer_embree import GBUFFER_PORTS, LAYER2_PORTS
 
 # what a loaded G-buffer offers beyond the five ports, where its file has the channel
 EXTRA_PORTS = {
@@ -180,6 +182,11 @@ def _load_npz(path, fov_y, near, far):
 
     gb, dropped = assemble(position, nan_pixels, _load("normal"), _load("albedo"),
                            _load("mask"), near, far, str(path))
+    if "depth2" in keys:           # a deep G-buffer's second layer (Mara et al. 2016)
+        layer2 = _second_layer(data, keys, str(path), gb["mask"] > 0,
+                               gb["depth"].astype(np.float64),
+                               view_directions(View(w, h, fov_y), *np.mgrid[0:h, 0:w]))
+        gb.update({k: v.astype(np.float32) for k, v in layer2.items()})
     extras = {}
     for name, port in EXTRA_PORTS.items():
         if name in arrays:
@@ -386,12 +393,41 @@ def load_params_conventions(params):
     return load_conventions(params.conventions) if params.conventions else None
 
 
+def _second_layer(data, keys, path: str, valid, depth, rays) -> dict[str, np.ndarray]:
+    """`depth2` (and `normal2` where the file has it) of an .npz: position2 along the pixel
+    rays; +inf / 0 where the first layer is background or the second is missing, not
+    finite, or not behind the first."""
+    h, w = depth.shape
+    d2 = np.asarray(data["depth2"], np.float64)
+    if d2.shape != (h, w):
+        raise UserError(f"depth2 has shape {d2.shape}, expected {(h, w)} (the H x W of the "
+                        "G-buffer)", file=path, fix="store depth2 (-z of the second layer, "
+                        "+inf where none) with the same H x W")
+    with np.errstate(invalid="ignore"):
+        ok = valid & np.isfinite(d2) & (d2 > depth)
+    out = {"depth2": np.where(ok, d2, np.inf),
+           "position2": np.where(ok[..., None], rays * (np.where(ok, d2, 0.0)
+                                                        / -rays[..., 2])[..., None], 0.0),
+           "normal2": np.zeros((h, w, 3))}
+    if "normal2" in keys:
+        n2 = np.asarray(data["normal2"], np.float64)
+        if n2.shape != (h, w, 3):
+            raise UserError(f"normal2 has shape {n2.shape}, expected {(h, w, 3)}", file=path,
+                            fix="store normal2 (view space, unit) with the same H x W as depth")
+        length = np.linalg.norm(n2, axis=-1)
+        with np.errstate(invalid="ignore"):
+            good = ok & np.isfinite(length) & (length > 1e-12)
+        out["normal2"] = np.divide(n2, length[..., None], out=np.zeros_like(n2),
+                                   where=good[..., None])
+    return out
+
+
 @register
 class LoadGBuffer(Stage):
     name = "gbuffer.load"
     doc = "a user's own G-buffer from files: .npz, OpenEXR, or per-channel .npy/.pfm"
     inputs = {}
-    outputs = {**GBUFFER_PORTS, **EXTRA_PORTS}
+    outputs = {**GBUFFER_PORTS, **EXTRA_PORTS, **LAYER2_PORTS}   # the extra ones where the file has them
     on_host = True
     schedule_knobs = ()                # runs on the host: no kernel to schedule
     host_bytes_per_pixel = 256     # float64 working copies of every array while loading
