@@ -23,7 +23,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from slicebench import chains, gbuffer, median, run_chain  # noqa: E402
 
 from clao.device import get_device  # noqa: E402
-from clao.stages import get_stage  # noqa: E402
 
 
 def taps(label):
@@ -33,8 +32,8 @@ def taps(label):
     if name == "ssao":
         return 32
     if name == "hbao":
-        return hbao.taps_per_pixel(*hbao.PRESETS[q])
-    return gtao.taps_per_pixel(*gtao.PRESETS[q])
+        return hbao.HBAO.taps_per_pixel(*hbao.PRESETS[q])
+    return gtao.GTAO.taps_per_pixel(*gtao.PRESETS[q])
 
 
 def main(argv=None):

@@ -33,7 +33,7 @@ from clao.reference.gtao import gtao_reference, multibounce
 from clao.reference.horizon import slice_arc, slice_arc_angle, slice_bent, slice_integral
 from clao.stages import get_stage
 from clao.core.params import param_roles, tuning_space
-from clao.stages.gtao import PRESETS, GTAOParams, gtao, noise_tables, taps_per_pixel
+from clao.stages.gtao import GTAO, PRESETS, GTAOParams, gtao
 
 
 def run(device, gb, view, **params):
@@ -44,7 +44,7 @@ def run(device, gb, view, **params):
 def reference(gb, view, seed, radius=0.5, quality="high", slices=None, steps=None,
               falloff=True, albedo=None, **kw):
     s, k = GTAOParams(quality=quality, slices=slices, steps=steps).slice_steps()
-    dirs, jitter = noise_tables(s, seed)
+    dirs, jitter = GTAO.noise_tables(s, seed)
     return gtao_reference(gb["position"], gb["normal"], gb["depth"], view, dirs, jitter,
                           radius, steps=k, falloff=falloff, albedo=albedo, **kw)
 
@@ -65,7 +65,7 @@ class TestGTAOParams:
 
     def test_presets(self):
         assert PRESETS == {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (9, 3)}
-        assert [taps_per_pixel(*PRESETS[q]) for q in PRESETS] == [4, 8, 18, 54]
+        assert [GTAO.taps_per_pixel(*PRESETS[q]) for q in PRESETS] == [4, 8, 18, 54]
         assert GTAOParams(quality="ultra", steps=5).slice_steps() == (9, 5)
 
     def test_roles(self):

@@ -25,7 +25,7 @@ from clao.reference.hbao import hbao_reference
 from clao.reference.hbao_blur import hbao_blur_reference, spatial_weights
 from clao.stages import get_stage
 from clao.core.params import param_roles, tuning_space
-from clao.stages.hbao import PRESETS, HBAOParams, hbao, noise_tables, taps_per_pixel
+from clao.stages.hbao import HBAO, PRESETS, HBAOParams, hbao
 from clao.stages.hbao_blur import HBAOBlurParams, hbao_blur
 
 
@@ -35,7 +35,7 @@ def run(device, gb, view, **params):
 
 def reference(gb, view, seed, radius=0.5, angle_bias=0.1, falloff=True, **kw):
     ndir, steps = HBAOParams(**kw).slice_steps()
-    dirs, jitter = noise_tables(ndir, seed)
+    dirs, jitter = HBAO.noise_tables(ndir, seed)
     return hbao_reference(gb["position"], gb["normal"], gb["depth"], view, dirs, jitter,
                           radius, steps=steps, angle_bias=angle_bias, falloff=falloff)
 
@@ -50,7 +50,7 @@ class TestHBAOParams:
     def test_registered_and_presets(self):
         cls = get_stage("ao.hbao")
         assert set(cls.inputs) == {"position", "normal", "depth"} and set(cls.outputs) == {"ao"}
-        assert [taps_per_pixel(*PRESETS[q]) for q in ("low", "medium", "high", "ultra")] \
+        assert [HBAO.taps_per_pixel(*PRESETS[q]) for q in ("low", "medium", "high", "ultra")] \
             == [8, 16, 32, 64]
         assert HBAOParams(quality="high", steps=7).slice_steps() == (8, 7)
 

@@ -30,7 +30,7 @@ from clao.reference.vbao import popcount, sector_bits, sector_of, vbao_reference
 from clao.stages import get_stage
 from clao.core.params import param_roles
 from clao.stages.gtao import gtao
-from clao.stages.vbao import DEFAULT_THICKNESS, VBAOParams, noise_tables, vbao
+from clao.stages.vbao import DEFAULT_THICKNESS, VBAO, VBAOParams, vbao
 
 
 def run(device, gb, view, **params):
@@ -39,7 +39,7 @@ def run(device, gb, view, **params):
 
 def reference(gb, view, seed, radius=0.5, thickness=DEFAULT_THICKNESS, **kw):
     s, k = VBAOParams(**kw).slice_steps()
-    dirs, jitter = noise_tables(s, seed)
+    dirs, jitter = VBAO.noise_tables(s, seed)
     return vbao_reference(gb["position"], gb["normal"], gb["depth"], view, dirs, jitter,
                           radius, steps=k, thickness=thickness)
 

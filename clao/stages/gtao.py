@@ -11,7 +11,8 @@ is integrated in closed form (see `kernels/gtao.cl`). Quality presets are XeGTAO
 output `bent_normal` (compiled in with -DBENT_NORMAL=1 only then: the plan does not tell a
 stage which of its outputs are requested, so the parameter chooses; off, the kernel and
 `ao` are exactly as without it). The noise tables come from
-`clao.reference.noise` with the node's seed; `noise_tables` returns exactly what is uploaded.
+`clao.reference.noise` with the node's seed; `GTAO.noise_tables` returns exactly what is
+uploaded.
 """
 from __future__ import annotations
 
@@ -75,10 +76,6 @@ class GTAO(SliceStage):
         mul, add = falloff_coefficients(params.radius, params.falloff, params.falloff_range)
         return [(albedo or inputs["normal"]).device_buffer(ctx),
                 outputs.get("bent_normal", ao).buf, np.float32(mul), np.float32(add)]
-
-
-taps_per_pixel = GTAO.taps_per_pixel
-noise_tables = GTAO.noise_tables
 
 
 def gtao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,

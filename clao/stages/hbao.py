@@ -52,10 +52,6 @@ class HBAO(SliceStage):
         return [np.float32(math.cos(params.angle_bias)), np.float32(math.sin(params.angle_bias))]
 
 
-taps_per_pixel = HBAO.taps_per_pixel
-noise_tables = HBAO.noise_tables
-
-
 def hbao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,
          device=None, **params) -> np.ndarray:
     """HBAO of a G-buffer: view-space position/normal (H, W, 3), depth (H, W); `HBAOParams`

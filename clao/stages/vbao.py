@@ -49,10 +49,6 @@ class VBAO(SliceStage):
         return [np.float32(1.0 / params.thickness)]
 
 
-taps_per_pixel = VBAO.taps_per_pixel
-noise_tables = VBAO.noise_tables
-
-
 def vbao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,
          device=None, **params) -> np.ndarray:
     """VBAO of a G-buffer: view-space position/normal (H, W, 3), depth (H, W); `VBAOParams`
