@@ -2,7 +2,7 @@
 
 For a change that means to keep speed (a restructuring, a schedule change), this runs
 `bench/bench_techniques.py` of each checkout with its own `clao` in turn, `--rounds` times
-alternately (so load on the machine hits both alike), and prints, per chain, the median over
+alternately, in ABBA order (so load on the machine hits both alike), and prints, per chain, the median over
 rounds of each side's AO + denoiser device ms and the ratio after/before.
 
     git worktree add /tmp/before <commit>
@@ -48,7 +48,9 @@ def main(argv=None) -> int:
     times: dict[str, dict[str, list[float]]] = {s: {} for s in sides}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(a.rounds):
-            for side, tree in sides.items():
+            order = list(sides.items())
+            for side, tree in (order if r % 2 == 0 else order[::-1]):   # ABBA: no side
+                                                                        # always goes first
                 got = run_tree(tree, a, Path(tmp) / f"{side}{r}.json")
                 for chain, ms in got.items():
                     times[side].setdefault(chain, []).append(ms)
