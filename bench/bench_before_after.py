@@ -2,11 +2,11 @@
 
 For a change that means to keep speed (a restructuring, a schedule change), this runs
 `bench/bench_techniques.py` of each checkout with its own `clao` in turn, `--rounds` times
-alternately, in ABBA order (so load on the machine hits both alike), and prints, per chain, the median over
-rounds of each side's AO + denoiser device ms and the ratio after/before.
+in ABBA order (so load on the machine hits both alike), and prints, per chain, the median
+over rounds of each side's AO + denoiser device ms and the ratio after/before.
 
     git worktree add /tmp/before <commit>
-    python bench/bench_before_after.py --before /tmp/before [--after .] [--rounds 3]
+    python bench/bench_before_after.py --before /tmp/before [--after .] [--rounds 4]
         [--size 640x360] [--runs 3] [--device cpu] [--only gtao-high,ssao-32] [--json FILE]
 """
 from __future__ import annotations
