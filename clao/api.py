@@ -27,6 +27,7 @@ class Result:
     report: dict
     plan: Plan
     view: View | None = None     # the camera the outputs were made with (fov, size, clip)
+    frames: list | None = None   # with frames=N: each frame's `FrameResult` (outputs, report)
 
 
 @dataclass
@@ -114,16 +115,43 @@ def prepare_run(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpe
 def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "ssao", *,
            device=None, size=None, overrides: dict[str, Any] | None = None,
            outputs: list[str] | None = None, seed: int = 0, out_dir: str | Path | None = None,
-           progress: bool = False, camera: int = 0) -> Result:
+           progress: bool = False, camera: int = 0, frames: int | None = None) -> Result:
     """Render `scene` through `graph` seen through camera `camera` of the scene's
     `cameras:` list (default 0); return the requested outputs (float32 arrays, as in
     NAME.npy), the report (as report.json) and the `View` the outputs were made with.
-    With `out_dir`, also write the files. `progress` shows bars for long work on stderr."""
+    With `out_dir`, also write the files. `progress` shows bars for long work on stderr.
+
+    `frames=N` renders N frames along the scene's `camera_path` (or N frames of its still
+    camera): `Result.frames` holds each frame's outputs and report, `Result.outputs` the
+    last frame's, `Result.report` the sequence's (as DIR/report.json); with `out_dir`,
+    DIR/frames/0000/ ... hold what a single render writes."""
     check_seed(seed)                # before any file is read or device chosen
+    if frames is not None:
+        from .frames import check_frames
+        check_frames(frames, "frames")
     with clao_progress.enabled_for(progress):
         prepared = prepare_run(scene, graph, size=size, overrides=overrides, outputs=outputs,
                                camera=camera)
+        if frames is not None:
+            return render_frames_prepared(prepared, device=device, seed=seed,
+                                          out_dir=out_dir, frames=frames)
         return render_prepared(prepared, device=device, seed=seed, out_dir=out_dir)
+
+
+def render_frames_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
+                           out_dir: str | Path | None = None, frames: int = 1) -> Result:
+    """`render_prepared` for a sequence of `frames` frames (see `render`)."""
+    from .frames import render_frames
+    seed = check_seed(seed)
+    dev = get_device(device)
+    plan = prepared.plan
+    need = plan.memory_needed(prepared.params, prepared.width, prepared.height,
+                              prepared.scene.triangle_count)
+    dev.check_run_memory(need, f"graph {prepared.graph.name} at "
+                               f"{prepared.width}x{prepared.height}")
+    run = render_frames(prepared, dev, seed=seed, frames=frames, out_dir=out_dir)
+    last = run.frames[-1]
+    return Result(last.outputs, run.report, plan, last.view, frames=run.frames)
 
 
 def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,

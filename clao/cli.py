@@ -69,12 +69,21 @@ def cmd_render(args) -> int:
     check_seed(args.seed, "--seed")
     # every file and value is checked before a device is chosen or touched
     overrides = _overrides(args.set)
+    if args.frames is not None:
+        from .frames import check_frames
+        check_frames(args.frames)
+        if args.reference is not None:
+            raise UserError("--reference compares a single frame; with --frames use "
+                            "`clao sweep --frames` for per-frame references",
+                            fix="drop --reference, or drop --frames")
     prepared = prepare_run(args.scene, args.graph, size=args.size, overrides=overrides,
                            outputs=args.output or None, camera=args.camera)
     check_reference_request(args)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
+    if args.frames is not None:
+        return _render_frames(args, prepared, dev)
     result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out)
     rep = result.report
     print(f"scene {rep['scene']}, graph {rep['graph']}, {rep['size'][0]}x{rep['size'][1]}, "
@@ -93,6 +102,30 @@ def cmd_render(args) -> int:
     print(f"wrote {out / 'report.json'}")
     if args.reference is not None:
         render_against_reference(args, result, prepared.scene, prepared.graph)
+    return 0
+
+
+def _render_frames(args, prepared, dev) -> int:
+    from .api import render_frames_prepared
+    result = render_frames_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out,
+                                    frames=args.frames)
+    rep = result.report
+    print(f"scene {rep['scene']}, graph {rep['graph']}, {rep['size'][0]}x{rep['size'][1]}, "
+          f"seed {rep['seed']}, {rep['frames']} frames"
+          + (" along the scene's camera_path" if rep["camera_path"] else " of a still camera"))
+    print(stage_table(result.frames[-1].report["stages"], rep["culled"]))
+    print(f"  device per frame: median {rep['median_device_ms']:.3f} ms, mean "
+          f"{rep['mean_device_ms']:.3f} ms; total device {rep['total_device_ms']:.3f} ms, "
+          f"wall {rep['wall_ms']:.1f} ms")
+    out = Path(args.out)
+    last = f"{rep['frames'] - 1:04d}"
+    print(f"wrote {out / 'frames' / '0000'} ... {out / 'frames' / last}")
+    if "preview" in rep:
+        print(f"wrote {out / 'contact.png'} and {out / 'preview.gif'} "
+              f"(output {rep['preview']['output']})")
+    for item in rep.get("not_written", []):
+        print(f"not written: {item['output']} ({item['reason']})")
+    print(f"wrote {out / 'report.json'}")
     return 0
 
 
@@ -383,6 +416,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--reference", type=int, nargs="?", const=1024, default=None, metavar="N",
                    help="also compare output ao with the cached ray-traced reference (N rays "
                    "per pixel, default 1024): writes ao_error.png and compare.png")
+    r.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="render N frames along the scene's camera_path (or of its still "
+                   "camera) into DIR/frames/0000/ ..., with contact.png and preview.gif")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks, library warnings and kernel compiler output")
     r.set_defaults(fn=cmd_render)

@@ -51,6 +51,15 @@ def to_png_pixels(array: np.ndarray, encoding: str, value_range=None):
     elif encoding == "normal":
         v = np.clip(np.nan_to_num(a) * 0.5 + 0.5, 0, 1)
         v = v * np.any(a != 0, axis=-1, keepdims=True)     # background stays black
+    elif encoding == "motion":
+        # H x W x 2 pixel offsets: red x, green y, 0.5 where still, scaled by the largest
+        # finite |component| (recorded as the range [-s, s]); blue 0
+        m = np.nan_to_num(a, nan=0.0, posinf=0.0, neginf=0.0)
+        scale = float(np.abs(m).max()) if m.size else 0.0
+        scale = scale if scale > 0 else 1.0
+        value_range = [-scale, scale]
+        v = np.zeros(a.shape[:2] + (3,), np.float32)
+        v[..., :2] = np.clip(0.5 + m[..., :2] / (2.0 * scale), 0.0, 1.0)
     elif encoding == "range":
         m = _range_mask(a)
         if fixed_range is not None:

@@ -52,6 +52,51 @@ class CameraSpec(_Strict):
         return self
 
 
+class PathKeySpec(_Strict):
+    time: float = Field(allow_inf_nan=False)
+    position: Vec3
+    look_at: Vec3
+
+    @model_validator(mode="after")
+    def _check(self):
+        if not all(math.isfinite(v) for v in (*self.position, *self.look_at)):
+            raise ValueError("a key's position and look_at must be finite")
+        if np.linalg.norm(np.subtract(self.look_at, self.position)) == 0:
+            raise ValueError("a key's look_at must differ from its position")
+        return self
+
+
+class OrbitSpec(_Strict):
+    center: Vec3 = (0.0, 0.0, 0.0)
+    radius: float = Field(gt=0.0, allow_inf_nan=False)
+    height: float = Field(0.0, allow_inf_nan=False)
+    turns: float = Field(1.0, allow_inf_nan=False)
+    start: float = Field(0.0, allow_inf_nan=False)     # degrees about +Y from +Z
+
+
+class CameraPathSpec(_Strict):
+    """`camera_path:`: keyframes (`keys:`, interpolated smoothly in time) or an `orbit:`,
+    with the intrinsics and `up` of `camera:`."""
+    keys: Optional[list[PathKeySpec]] = Field(None, min_length=1)
+    orbit: Optional[OrbitSpec] = None
+    up: Vec3 = (0.0, 1.0, 0.0)
+    fov_y: float = Field(60.0, gt=0.0, lt=180.0)
+    near: float = Field(0.05, ge=0.0)
+    far: float = Field(1000.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _check(self):
+        if (self.keys is None) == (self.orbit is None):
+            raise ValueError("a camera_path gives either keys: or orbit:, not both or neither")
+        if self.keys is not None:
+            times = [k.time for k in self.keys]
+            if any(b <= a for a, b in zip(times, times[1:])):
+                raise ValueError("the keys' times must increase strictly")
+        if self.far <= self.near:
+            raise ValueError("far must be greater than near")
+        return self
+
+
 class ImageSpec(_Strict):
     width: int = Field(1280, ge=1, le=16384)
     height: int = Field(720, ge=1, le=16384)
@@ -149,6 +194,7 @@ class SceneSpec(_Strict):
     description: Optional[str] = None
     camera: CameraSpec = CameraSpec()
     cameras: Optional[list[CameraSpec]] = Field(None, min_length=1)   # several views
+    camera_path: Optional[CameraPathSpec] = None      # for --frames
     image: ImageSpec = ImageSpec()
     objects: list[ObjectSpec] = Field(default_factory=list)
     lights: Optional[list[LightSpec]] = None     # absent: a default light from the camera
@@ -218,6 +264,20 @@ class Scene:
     cameras: list[Camera] = field(default_factory=list)     # a `cameras:` list; else [camera]
     ao_radius: float | None = None              # the scene's `ao_radius`, where it gives one
     ao_radius_line: int | None = None           # its YAML line, for error messages
+    camera_path: "CameraPath | None" = None     # the scene's `camera_path:` (for --frames)
+
+    def frame_camera(self, frame: int, frames: int) -> Camera:
+        """The camera of frame `frame` of `frames`: on the scene's camera path at time
+        frame / (frames − 1) of it, or the scene's camera where it has no path."""
+        if self.camera_path is None:
+            return self.camera
+        return self.camera_path.at(frame / (frames - 1) if frames > 1 else 0.0)
+
+    def with_frame(self, frame: int, frames: int) -> "Scene":
+        """The same scene seen through frame `frame`'s camera (geometry shared)."""
+        import dataclasses
+        return dataclasses.replace(self, camera=self.frame_camera(frame, frames),
+                                   cameras=self.cameras, cache=self.cache)
 
     def __post_init__(self):
         if not self.cameras:
@@ -821,8 +881,88 @@ def _camera(c: CameraSpec) -> Camera:
                   np.array(c.up, float), c.fov_y, c.near, c.far)
 
 
+@dataclass
+class CameraPath:
+    """A camera moving along keyframes or an orbit; `at(s)` for s in [0, 1] of the path.
+
+    Keys: position and look_at are interpolated by a cubic Hermite spline through the keys
+    in time (Catmull-Rom tangents for uneven times: (p_{k+1} − p_{k−1}) / (t_{k+1} −
+    t_{k−1}), one-sided at the ends), so the motion is C1 (smooth velocity) through every
+    key; s maps linearly onto [first key's time, last key's time]. Orbit: position
+    centre + (r sin θ, height, r cos θ) with θ = start + 360° · turns · s, looking at the
+    centre."""
+    times: np.ndarray | None
+    positions: np.ndarray | None
+    look_ats: np.ndarray | None
+    orbit: dict | None
+    up: np.ndarray
+    fov_y: float
+    near: float
+    far: float
+
+    @staticmethod
+    def _hermite(times, values, t):
+        n = len(times)
+        if n == 1:
+            return values[0].copy()
+        t = min(max(t, times[0]), times[-1])
+        k = int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, n - 2))
+
+        def tangent(i):
+            lo, hi = max(i - 1, 0), min(i + 1, n - 1)
+            return (values[hi] - values[lo]) / (times[hi] - times[lo])
+        h = times[k + 1] - times[k]
+        u = (t - times[k]) / h
+        h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
+        h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+        return (h00 * values[k] + h10 * h * tangent(k) + h01 * values[k + 1]
+                + h11 * h * tangent(k + 1))
+
+    def at(self, s: float) -> Camera:
+        s = float(s)
+        if self.orbit is not None:
+            o = self.orbit
+            theta = math.radians(o["start"] + 360.0 * o["turns"] * s)
+            c = np.asarray(o["center"], float)
+            pos = c + np.array([o["radius"] * math.sin(theta), o["height"],
+                                o["radius"] * math.cos(theta)])
+            look = c.copy()
+        else:
+            t = self.times[0] + s * (self.times[-1] - self.times[0])
+            pos = self._hermite(self.times, self.positions, t)
+            look = self._hermite(self.times, self.look_ats, t)
+        return Camera(pos, look, self.up.copy(), self.fov_y, self.near, self.far)
+
+
+def _camera_path(p: CameraPathSpec, file: str | None) -> CameraPath:
+    if p.keys is not None:
+        path = CameraPath(np.array([k.time for k in p.keys], float),
+                          np.array([k.position for k in p.keys], float),
+                          np.array([k.look_at for k in p.keys], float), None,
+                          np.array(p.up, float), p.fov_y, p.near, p.far)
+    else:
+        path = CameraPath(None, None, None, p.orbit.model_dump(), np.array(p.up, float),
+                          p.fov_y, p.near, p.far)
+    for s in np.linspace(0.0, 1.0, 257):        # every frame must have a valid camera
+        c = path.at(s)
+        d = c.look_at - c.position
+        if np.linalg.norm(d) == 0 or np.linalg.norm(np.cross(d, c.up)) <= 1e-9 * np.linalg.norm(d):
+            raise SceneError(f"camera_path: at {s:.3f} of the path the camera looks along "
+                             "`up` or at its own position", file=file,
+                             fix="move the keys (or the orbit's height) so the camera never "
+                                 "looks straight up or down, or change camera_path.up")
+    return path
+
+
 def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:
-    cameras = [_camera(c) for c in spec.cameras] if spec.cameras else [_camera(spec.camera)]
+    camera_path = _camera_path(spec.camera_path, str(path) if path else None) \
+        if spec.camera_path is not None else None
+    if spec.cameras:
+        cameras = [_camera(c) for c in spec.cameras]
+    elif camera_path is not None and "camera" not in spec.model_fields_set:
+        cameras = [camera_path.at(0.0)]         # a still render sees the path's start
+    else:
+        cameras = [_camera(spec.camera)]
     camera = cameras[0]
     lights = [Light(ls.type, None if ls.position is None else np.array(ls.position, float),
                     None if ls.direction is None else np.array(ls.direction, float),
@@ -831,7 +971,7 @@ def _scene_from_spec(spec: SceneSpec, path: Path | None, objects) -> Scene:
     name = spec.name or (path.stem if path else "scene")
     return Scene(name, str(path) if path else None, camera, spec.image.width, spec.image.height,
                  objects, lights, {"ao": spec.effects.ao, "shading": spec.effects.shading},
-                 cameras=cameras, ao_radius=spec.ao_radius)
+                 cameras=cameras, ao_radius=spec.ao_radius, camera_path=camera_path)
 
 
 def scene_from_dict(data: dict, base: Path | str = ".", file: str = "<dict>") -> Scene:

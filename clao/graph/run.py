@@ -2,6 +2,7 @@
 time measured around the step, copies counted apart, buffers released after last use."""
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -32,12 +33,33 @@ def _jsonable(params) -> dict:
     return out
 
 
+def step_view(view: View | None, inputs: dict) -> View | None:
+    """The camera a step sees: the run's, or the same camera at another size where all of
+    the step's inputs share one other size (a technique after `gbuffer.downsample` runs at
+    half resolution; `filter.upsample`, given both sizes, sees the run's camera)."""
+    if view is None or not inputs:
+        return view
+    sizes = {tuple(img.shape[:2]) for img in inputs.values()}
+    if len(sizes) == 1:
+        h, w = sizes.pop()
+        if (w, h) != (view.width, view.height):
+            return dataclasses.replace(view, width=int(w), height=int(h))
+    return view
+
+
 def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View | None = None,
-             seed: int = 0, progress: bool = False) -> RunResult:
+             seed: int = 0, progress: bool = False, frame: int = 0, view_matrix=None,
+             previous_view_matrix=None, states: dict | None = None) -> RunResult:
+    """Run the plan once. For a frame of a sequence: `frame` (its index), the world-to-view
+    matrices of this frame's and the previous frame's camera, and `states`, the dict of
+    what stateful nodes keep across frames (`Stage.state`), carried from call to call."""
     ctx = RunContext(device=device, view=view, scene=scene, base_seed=int(seed),
-                     progress=progress)
+                     progress=progress, frame=int(frame), view_matrix=view_matrix,
+                     previous_view_matrix=previous_view_matrix,
+                     states=states if states is not None else {})
     values: dict[tuple[str, str], Image] = {}
     stages = []
+    run_view = view
     t_start = time.perf_counter()
     for step in plan.steps:
         cls = plan.graph.nodes[step.node].stage_cls
@@ -52,6 +74,9 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                              fix="render a scene with gbuffer.embree or gbuffer.raycast, or "
                                  "use a screen-space AO stage")
         inputs = {port: values[ref] for port, ref in step.inputs.items()}
+        if run_view is None:                 # a G-buffer read from a file sets the camera
+            run_view = ctx.view
+        ctx.view = step_view(run_view, inputs)
         t0 = time.perf_counter()
         if not cls.on_host:
             for img in inputs.values():      # uploads belong to transfers, not the stage
@@ -70,7 +95,7 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                        **({"strategy": dict(ctx.notes)} if ctx.notes else {})})
         for ref in step.release_after:
             img = values.pop(ref, None)
-            if img is not None and img not in values.values():
+            if img is not None and img not in values.values() and not _kept(ctx, img):
                 img.release()
     outputs, ports = {}, {}
     for name, (node, port) in plan.outputs.items():
@@ -85,6 +110,16 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
     device.queue.finish()
     wall_ms = (time.perf_counter() - t_start) * 1e3
     transfer_ms = sum(event_ms(e) for e in ctx.transfer_events)
+    kept = [img for st in ctx.states.values() for img in st.values()]
     for img in values.values():
-        img.release()
-    return RunResult(outputs, ports, stages, transfer_ms, wall_ms, ctx.view)
+        if all(img is not k for k in kept):
+            img.release()
+    if states is None:                      # a single run: nothing outlives it
+        for img in kept:
+            img.release()
+    return RunResult(outputs, ports, stages, transfer_ms, wall_ms,
+                     run_view if run_view is not None else ctx.view)
+
+
+def _kept(ctx: RunContext, img: Image) -> bool:
+    return any(img is k for st in ctx.states.values() for k in st.values())

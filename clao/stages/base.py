@@ -24,7 +24,7 @@ from ..resources import package_dir, using_kernel_dirs
 FAMILIES = ("gbuffer", "ao", "filter", "shade")
 
 
-PORT_KINDS = ("scalar", "vec3", "mip")
+PORT_KINDS = ("scalar", "vec2", "vec3", "mip")
 
 
 def mip_shapes(height: int, width: int, levels: int | None = None) -> list[tuple[int, int]]:
@@ -42,14 +42,16 @@ def mip_shapes(height: int, width: int, levels: int | None = None) -> list[tuple
 
 @dataclass(frozen=True)
 class Port:
-    """A stage's input or output. Kinds: "scalar" (H x W float32), "vec3" (H x W x 3) and
+    """A stage's input or output. Kinds: "scalar" (H x W float32), "vec2" (H x W x 2, e.g.
+    motion vectors), "vec3" (H x W x 3) and
     "mip", a scalar MIP chain: level 0 is H x W, level k as `mip_shapes`, held on the
     device as one buffer with the levels packed one after another (level 0 first, each
     row-major). On the host a MIP value is a list of (rows, columns) float32 arrays."""
     kind: str = "scalar"
     optional: bool = False
     doc: str = ""
-    encoding: str = ""            # PNG: "unit" (grey, [0,1]), "color" (sRGB), "normal", "range"
+    encoding: str = ""            # PNG: "unit" (grey, [0,1]), "color" (sRGB), "normal", "range",
+                                  # "motion" (vec2: 0.5 + m / (2 max|m|) in red and green)
 
     def __post_init__(self):
         if self.kind not in PORT_KINDS:
@@ -57,11 +59,11 @@ class Port:
 
     @property
     def png_encoding(self) -> str:
-        return self.encoding or ("color" if self.kind == "vec3" else "unit")
+        return self.encoding or {"vec3": "color", "vec2": "motion"}.get(self.kind, "unit")
 
     @property
     def channels(self) -> int:
-        return 3 if self.kind == "vec3" else 1
+        return {"vec3": 3, "vec2": 2}.get(self.kind, 1)
 
     def nbytes(self, width: int, height: int) -> int:
         """Device bytes of one value of this port for a W x H run. A MIP chain counts every
@@ -274,6 +276,26 @@ class RunContext:
     events: list = field(default_factory=list)
     transfer_events: list = field(default_factory=list)
     notes: dict = field(default_factory=dict)
+    # frames (`--frames`): this frame's index, and the world-to-view matrices (4x4 float64)
+    # of this frame's and the previous frame's camera (None: a first or single frame)
+    frame: int = 0
+    view_matrix: Any = None
+    previous_view_matrix: Any = None
+    # state kept across frames by stages that declare `Stage.state`: {node: {name: Image}}
+    states: dict = field(default_factory=dict)
+
+    def previous_state(self) -> dict | None:
+        """What this node kept at the previous frame (`keep_state`), or None (first frame)."""
+        return self.states.get(self.node)
+
+    def keep_state(self, images: dict) -> None:
+        """Keep `images` ({name: Image}, the names of the stage's `state`) for the next
+        frame, releasing what the node kept before (an image kept again is not released)."""
+        old = self.states.get(self.node) or {}
+        for name, img in old.items():
+            if img is not None and all(img is not new for new in images.values()):
+                img.release()
+        self.states[self.node] = dict(images)
 
     def note(self, items: dict) -> None:
         """Record per-device choices (a strategy and why) in this node's report.json entry."""
@@ -347,6 +369,10 @@ class Stage:
     kernel_package: ClassVar[str | None] = None
     open_plane_tolerance: ClassVar[float] = 0.0
     open_plane_params: ClassVar[dict[str, Any]] = {}
+    # What the stage keeps from one frame to the next ({name: Port}, e.g. a temporal
+    # filter's history); the plan lists it and counts its memory, the frame runner hands it
+    # back through `RunContext.previous_state` / `keep_state`. {}: the stage is stateless.
+    state: ClassVar[dict[str, Port]] = {}
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

@@ -10,7 +10,9 @@ import numpy as np
 if TYPE_CHECKING:
     from .base import Stage, View
 
-KIND_SHAPES = {"scalar": "H x W", "vec3": "H x W x 3", "mip": "a MIP chain over H x W"}
+KIND_SHAPES = {"scalar": "H x W", "vec2": "H x W x 2", "vec3": "H x W x 3",
+               "mip": "a MIP chain over H x W"}
+VEC_CHANNELS = {"vec2": 2, "vec3": 3}
 
 
 def needed_inputs(cls: type[Stage], params) -> dict[str, str | None]:
@@ -63,8 +65,8 @@ def check_stage_inputs(cls: type[Stage], inputs: dict[str, Any], params,
             continue
         kind = cls.inputs[port].kind
         shape, is_mip = _shape(value)
-        ok = (is_mip == (kind == "mip") and len(shape) == (3 if kind == "vec3" else 2)
-              and (kind != "vec3" or shape[2] == 3))
+        ok = (is_mip == (kind == "mip") and len(shape) == (3 if kind in VEC_CHANNELS else 2)
+              and (kind not in VEC_CHANNELS or shape[2] == VEC_CHANNELS[kind]))
         if not ok:
             got = f"a MIP chain over {shape}" if is_mip else f"shape {shape}"
             raise InputShapeError(f"{who}: input {port!r} is {got}, expected "

@@ -23,6 +23,21 @@ GBUFFER_PORTS = {
     "mask": Port("scalar", doc="1 where geometry was hit, else 0"),
 }
 
+MOTION_PORT = Port("vec2", encoding="motion",
+                   doc="pixels: where the surface point was in the previous frame minus "
+                       "where it is now, x right, y down; 0 on a first frame and at background")
+# the G-buffer of the stages that trace the scene: with motion from the previous camera
+TRACED_GBUFFER_PORTS = {**GBUFFER_PORTS, "motion": MOTION_PORT}
+
+
+def motion_matrix(ctx) -> np.ndarray | None:
+    """M = V_prev · V_cur⁻¹ of this frame (None on a first or single frame)."""
+    from ..reference.motion import previous_from_current
+    if ctx.previous_view_matrix is None:
+        return None
+    current = ctx.view_matrix if ctx.view_matrix is not None else ctx.scene.camera.view_matrix
+    return previous_from_current(current, ctx.previous_view_matrix)
+
 
 def view_directions(view: View, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """Unit view-space directions through pixel centres (float64, (..., 3))."""
@@ -166,7 +181,7 @@ class EmbreeGBuffer(Stage):
     name = "gbuffer.embree"
     doc = "G-buffer by Embree primary rays on the host"
     inputs = {}
-    outputs = GBUFFER_PORTS
+    outputs = TRACED_GBUFFER_PORTS
     needs_scene = True
     on_host = True
 
@@ -174,5 +189,10 @@ class EmbreeGBuffer(Stage):
         pass
 
     def run(self, ctx: RunContext, inputs, params):
-        gb = embree_gbuffer(ctx.scene, ctx.require_view(), progress=ctx.progress)
+        from ..reference.motion import motion_vectors
+        view = ctx.require_view()
+        gb = embree_gbuffer(ctx.scene, view, progress=ctx.progress)
+        m = motion_matrix(ctx)
+        gb["motion"] = (np.zeros(gb["depth"].shape + (2,), np.float32) if m is None else
+                        motion_vectors(gb["position"], gb["depth"], view, m).astype(np.float32))
         return {k: Image.from_host(v) for k, v in gb.items()}

@@ -10,8 +10,14 @@ from pydantic import Field
 from ..accel.upload import bvh_buffers, launch_traced, view_to_world_rows
 from . import register
 from .base import Image, RunContext, Stage, StageParams
-from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
+from .gbuffer_embree import TRACED_GBUFFER_PORTS, motion_matrix, scene_geometry
 from .rtao import BVH_LAYOUT_DOC
+
+
+def cl_float4(v) -> np.ndarray:
+    """A float4 kernel argument from 4 numbers."""
+    import pyopencl.cltypes as cltypes
+    return cltypes.make_float4(*(float(x) for x in v))
 
 
 def _f4(a: np.ndarray) -> np.ndarray:
@@ -25,7 +31,7 @@ class RaycastGBuffer(Stage):
     name = "gbuffer.raycast"
     doc = "G-buffer by primary rays through the BVH on the device"
     inputs = {}
-    outputs = GBUFFER_PORTS
+    outputs = TRACED_GBUFFER_PORTS
     needs_scene = True
 
     class Params(StageParams):
@@ -63,4 +69,11 @@ class RaycastGBuffer(Stage):
                          *view.kernel_args(), *view_to_world_rows(vm),
                          np.float32(max(view.near, 0.0)),
                          np.float32(view.far if np.isfinite(view.far) else np.inf))
+        out["motion"] = ctx.alloc((h, w, 2))
+        m = motion_matrix(ctx)
+        m = np.eye(4) if m is None else m           # the identity gives exactly 0
+        rows = [np.array(r, np.float32) for r in m[:3]]
+        km = ctx.device.kernel("motion.cl", "gbuffer_motion")
+        ctx.launch_image(km, w, h, out["position"].buf, out["depth"].buf, out["motion"].buf,
+                         *view.kernel_args(), *(cl_float4(r) for r in rows))
         return out
