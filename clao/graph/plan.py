@@ -67,6 +67,17 @@ class Plan:
     outputs: dict[str, tuple[str, str]]      # requested outputs that will be produced
     dropped_outputs: dict[str, str]          # requested outputs not produced → reason
 
+    @property
+    def state(self) -> dict[str, dict]:
+        """{node: {name: Port}}: what the running nodes keep from one frame to the next
+        (their stages' `state`), alive for the whole sequence, never released by a step."""
+        return {s.node: dict(self.graph.nodes[s.node].stage_cls.state) for s in self.steps
+                if self.graph.nodes[s.node].stage_cls.state}
+
+    def state_bytes(self, width: int, height: int) -> int:
+        """Device bytes of the state kept across frames at W x H."""
+        return sum(p.nbytes(width, height) for st in self.state.values() for p in st.values())
+
     def peak_image_bytes(self, width: int, height: int) -> tuple[int, int]:
         """(peak bytes of images alive at once, largest single image) for a W x H run,
         from the plan's lifetimes; stages' small tables and scratch buffers are extra."""
@@ -109,7 +120,8 @@ class Plan:
         encoding = 5 * 4 * pixels * widest + downloads // 4
         scene_bytes = triangles * BYTES_PER_TRIANGLE if any(
             self.graph.nodes[s.node].stage_cls.needs_scene for s in self.steps) else 0
-        return MemoryNeed(device=image_peak + scratch + scene_bytes, largest=largest,
+        return MemoryNeed(device=image_peak + scratch + scene_bytes
+                          + self.state_bytes(width, height), largest=largest,
                           host=host_outputs + host_work + downloads + scene_bytes,
                           host_after=downloads + encoding)
 
@@ -123,7 +135,11 @@ class Plan:
         running = set(self.order)
         for name, spec in self.graph.nodes.items():
             label = f"{name}\\n{spec.stage}"
-            if name in running:
+            if name in running and spec.stage_cls.state:
+                kept = ", ".join(spec.stage_cls.state)
+                lines.append(f'  "{name}" [label="{label}\\nkeeps across frames: {kept}", '
+                             'peripheries=2];')
+            elif name in running:
                 lines.append(f'  "{name}" [label="{label}"];')
             else:
                 why = self.culled.get(name, "culled").replace('"', "'")
@@ -149,6 +165,9 @@ class Plan:
             rel = ", ".join(f"{n}.{q}" for n, q in s.release_after)
             out.append(f"  {i}. {s.node} [{s.stage}] inputs: {ins}"
                        + (f"; then releases {rel}" if rel else ""))
+        for node, st in self.state.items():
+            out.append(f"  {node} keeps across frames: {', '.join(st)} (declared by "
+                       f"{self.graph.nodes[node].stage}; alive for the whole sequence)")
         if self.culled:
             out.append("culled:")
             for n, why in self.culled.items():

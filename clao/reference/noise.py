@@ -2,7 +2,12 @@
 
 XeGTAO's noise: the pixel's index along a 64x64 Hilbert curve drives the R2 sequence,
 `xi = frac(0.5 + k * (0.7548776662, 0.5698402909))`, so that any small neighbourhood holds
-well-spread values (what a 3x3 denoiser averages). The seed shifts k. The kernels do no
+well-spread values (what a 3x3 denoiser averages). The seed shifts k by 288 per step, and so
+does the frame index of a sequence (XeGTAO's spatio-temporal variant, `index += 288 *
+frameIndex`): for a fixed pixel, frame f's xi = frac(c + f · frac(288 · R2)) is a Kronecker
+(Weyl) low-discrepancy sequence over frames, so a temporal accumulation of f frames
+averages well-spread rotations and offsets instead of one pattern repeated. Frame 0 is the
+single-frame noise exactly (seed s at frame f equals seed s + f at frame 0). The kernels do no
 trigonometry on it: the host turns xi_1 into each slice's direction (cos, sin) and uploads
 the tables; kernels and twins read the same float32 values (`kernels/noise.h`).
 """
@@ -37,30 +42,41 @@ def hilbert_index(x: np.ndarray, y: np.ndarray, width: int = NOISE_TILE) -> np.n
     return index
 
 
-def r2_noise(seed: int = 0) -> np.ndarray:
-    """(64, 64, 2) float64 in [0, 1): (xi_1, xi_2) of pixel (i % 64, j % 64)."""
+def r2_noise(seed: int = 0, frame: int = 0) -> np.ndarray:
+    """(64, 64, 2) float64 in [0, 1): (xi_1, xi_2) of pixel (i % 64, j % 64) at `frame`."""
     ii, jj = np.meshgrid(np.arange(NOISE_TILE), np.arange(NOISE_TILE), indexing="ij")
-    k = hilbert_index(jj, ii) + 288 * (int(seed) % 65536)
+    k = hilbert_index(jj, ii) + 288 * (int(seed) % 65536) + 288 * int(frame)
     xi = 0.5 + k[..., None].astype(np.float64) * np.asarray(R2)
     return xi - np.floor(xi)
 
 
-def slice_directions(slices: int, seed: int = 0, full_circle: bool = False) -> np.ndarray:
+def slice_directions(slices: int, seed: int = 0, full_circle: bool = False,
+                     frame: int = 0) -> np.ndarray:
     """(64, 64, slices, 2) float32: (cos psi, sin psi) of each pixel's slices.
 
     psi_s = span (s + xi_1) / slices with span = pi (two-sided slices: GTAO, VBAO) or 2 pi
     (one-sided directions: HBAO). psi is the azimuth about the pixel's view vector in the
     basis of `projection.view_basis`, so slices are uniform in azimuth about V.
     """
-    xi1 = r2_noise(seed)[..., 0]
+    xi1 = r2_noise(seed, frame)[..., 0]
     span = 2.0 * math.pi if full_circle else math.pi
     psi = span * (np.arange(int(slices))[None, None, :] + xi1[..., None]) / int(slices)
     return np.stack([np.cos(psi), np.sin(psi)], -1).astype(np.float32)
 
 
-def step_jitter(seed: int = 0) -> np.ndarray:
+def step_jitter(seed: int = 0, frame: int = 0) -> np.ndarray:
     """(64, 64) float32 in [0, 1): xi_2, the pixel's offset of its taps along a slice."""
-    return r2_noise(seed)[..., 1].astype(np.float32)
+    return r2_noise(seed, frame)[..., 1].astype(np.float32)
+
+
+GOLDEN = 0.61803398874989484820      # 1/phi: the Kronecker step of rotations over frames
+
+
+def frame_rotation(frame: int) -> float:
+    """The angle (radians) by which a technique with a fixed random rotation table (SSAO's
+    noise) turns it at `frame`: 2π · frac(frame / φ), a golden-ratio Kronecker sequence,
+    0 at frame 0."""
+    return 2.0 * math.pi * ((int(frame) * GOLDEN) % 1.0)
 
 
 def per_pixel(table: np.ndarray, height: int, width: int) -> np.ndarray:

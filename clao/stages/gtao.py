@@ -59,9 +59,10 @@ class GTAOParams(StageParams):
         return (self.slices or s, self.steps or k)
 
 
-def noise_tables(slices: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(dirs (64, 64, slices, 2), jitter (64, 64)), float32, as a node with `seed` uploads."""
-    return slice_directions(slices, seed), step_jitter(seed)
+def noise_tables(slices: int, seed: int, frame: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(dirs (64, 64, slices, 2), jitter (64, 64)), float32, as a node with `seed` uploads
+    at frame `frame` of a sequence (`clao.reference.noise`: frame 0 is the still noise)."""
+    return slice_directions(slices, seed, frame=frame), step_jitter(seed, frame)
 
 
 @register
@@ -92,7 +93,7 @@ class GTAO(Stage):
         depth = inputs["depth"]
         height, width = depth.shape[:2]
         slices, steps = params.slice_steps()
-        dirs, jitter = noise_tables(slices, ctx.seed_for(params))
+        dirs, jitter = noise_tables(slices, ctx.seed_for(params), ctx.frame)
         # the kernel reads slice 0 and rotates it by the step between slices
         dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
         jbuf = Image.from_host(jitter).device_buffer(ctx)

@@ -48,9 +48,10 @@ class HBAOParams(StageParams):
         return (self.directions or d, self.steps or s)
 
 
-def noise_tables(directions: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def noise_tables(directions: int, seed: int, frame: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """(dirs (64, 64, directions, 2) over the full circle, jitter (64, 64)), float32."""
-    return slice_directions(directions, seed, full_circle=True), step_jitter(seed)
+    return (slice_directions(directions, seed, full_circle=True, frame=frame),
+            step_jitter(seed, frame))
 
 
 @register
@@ -73,7 +74,7 @@ class HBAO(Stage):
         depth = inputs["depth"]
         height, width = depth.shape[:2]
         ndir, steps = params.directions_steps()
-        dirs, jitter = noise_tables(ndir, ctx.seed_for(params))
+        dirs, jitter = noise_tables(ndir, ctx.seed_for(params), ctx.frame)
         # the kernel reads slice 0 and rotates it by the step between slices
         dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
         jbuf = Image.from_host(jitter).device_buffer(ctx)

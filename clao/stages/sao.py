@@ -170,7 +170,10 @@ class SAO(Stage):
             "NORMALS_FROM_DEPTH": int(normal is None), "CONTRAST": params.contrast})
         from ..reference.sampling import hash_u32
         with np.errstate(over="ignore"):                 # uint32 wrapping is the hash
-            seed_hash = np.uint32(hash_u32(np.uint32(ctx.seed_for(params) & 0xFFFFFFFF)))
+            # a sequence's frame f hashes seed + f·0x9E3779B9 (golden-ratio steps); frame 0
+            # is the still seed
+            seed_hash = np.uint32(hash_u32(np.uint32(
+                (ctx.seed_for(params) + 0x9E3779B9 * ctx.frame) & 0xFFFFFFFF)))
         k = sao_constants(params, view)
         _, _, at, t = view.kernel_args()
         dbuf = depth.device_buffer(ctx)

@@ -60,15 +60,27 @@ def launch_grid(width: int, height: int,
     return global_2d(-(-int(width) // int(pixels_per_item)), height)
 
 
-def sample_arrays(samples: int, noise_size: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(kernel (N, 3), noise (S, S, 3)), float32: exactly what a node with this seed uses.
+def sample_arrays(samples: int, noise_size: int, seed: int,
+                  frame: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """(kernel (N, 3), noise (S, S, 3)), float32: exactly what a node with this seed uses
+    at frame `frame` of a sequence.
 
     `seed` is the node's effective seed, `RunContext.seed_for(params)`: its own `seed`
-    parameter if set, else one derived from the run's seed and the node's name.
+    parameter if set, else one derived from the run's seed and the node's name. From frame
+    to frame the noise vectors turn about the normal by `noise.frame_rotation(frame)`
+    (golden-ratio steps), so that accumulated frames see well-spread rotations of the
+    kernel; frame 0 is the still noise exactly.
     """
     rng = np.random.default_rng(int(seed))
     kernel = make_kernel(samples, rng)
     noise = make_noise(noise_size, rng)
+    if frame:
+        from ..reference.noise import frame_rotation
+        a = frame_rotation(frame)
+        c, s = np.cos(a), np.sin(a)
+        x, y = noise[..., 0].astype(np.float64), noise[..., 1].astype(np.float64)
+        noise = noise.copy()
+        noise[..., 0], noise[..., 1] = c * x - s * y, s * x + c * y
     return kernel, noise
 
 
@@ -112,7 +124,7 @@ class SSAO(Stage):
         depth = inputs["depth"]
         height, width = depth.shape[:2]
         kernel_pts, noise = sample_arrays(params.samples, params.noise_size,
-                                          ctx.seed_for(params))
+                                          ctx.seed_for(params), ctx.frame)
         kbuf = Image.from_host(kernel_pts).device_buffer(ctx)
         nbuf = Image.from_host(noise).device_buffer(ctx)
         out = ctx.alloc((height, width))

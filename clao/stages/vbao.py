@@ -62,7 +62,7 @@ class VBAO(Stage):
         depth = inputs["depth"]
         height, width = depth.shape[:2]
         slices, steps = params.slice_steps()
-        dirs, jitter = noise_tables(slices, ctx.seed_for(params))
+        dirs, jitter = noise_tables(slices, ctx.seed_for(params), ctx.frame)
         # the kernel reads slice 0 and rotates it by the step between slices
         dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
         jbuf = Image.from_host(jitter).device_buffer(ctx)
