@@ -52,6 +52,9 @@ class Port:
     doc: str = ""
     encoding: str = ""            # PNG: "unit" (grey, [0,1]), "color" (sRGB), "normal", "range",
                                   # "motion" (vec2: 0.5 + m / (2 max|m|) in red and green)
+    # inputs of one `resolution` group share one size; "" (every port by default) is the
+    # run's; another name (filter.upsample's "low") is a second size, checked on its own
+    resolution: str = ""
 
     def __post_init__(self):
         if self.kind not in PORT_KINDS:

@@ -58,8 +58,8 @@ def check_stage_inputs(cls: type[Stage], inputs: dict[str, Any], params,
                 f"{who} needs input {port!r}" + (f" for {param}" if param else ""),
                 fix=f"pass {port}, or {drop_hint(params, param)}" if param else
                 f"pass every required input: {', '.join(needed_inputs(cls, None))}")
-    size = (view.height, view.width) if view is not None else None
-    size_of = "the view" if view is not None else None
+    sizes = {"": (view.height, view.width)} if view is not None else {}
+    sizes_of = {"": "the view"} if view is not None else {}
     for port, value in inputs.items():
         if value is None:
             continue
@@ -72,10 +72,15 @@ def check_stage_inputs(cls: type[Stage], inputs: dict[str, Any], params,
             raise InputShapeError(f"{who}: input {port!r} is {got}, expected "
                                   f"{KIND_SHAPES[kind]}",
                                   fix=f"give {port} as {KIND_SHAPES[kind]}")
+        group = cls.inputs[port].resolution
+        size = sizes.get(group)
         if size is None:
-            size, size_of = tuple(shape[:2]), f"input {port!r}"
+            sizes[group], sizes_of[group] = tuple(shape[:2]), f"input {port!r}"
         elif tuple(shape[:2]) != size:
             raise InputShapeError(
-                f"{who}: input {port!r} is {shape[1]}x{shape[0]} (W x H), but {size_of} is "
-                f"{size[1]}x{size[0]}",
-                fix="give every input, and the view, the same width and height")
+                f"{who}: input {port!r} is {shape[1]}x{shape[0]} (W x H), but "
+                f"{sizes_of[group]} is {size[1]}x{size[0]}",
+                fix="give every input, and the view, the same width and height" if not group
+                else f"give the {group}-resolution inputs "
+                     f"({', '.join(p for p, q in cls.inputs.items() if q.resolution == group)})"
+                     " one width and height")
