@@ -203,10 +203,12 @@ def sweep(scenes=("demo",), graphs=None, *, grid: dict | None = None, sizes=(Non
           device=None, workers: int = 0, runs: int = 5, reference_samples: int = 1024,
           seed: int = 0, resume: bool = False, out_dir: str | Path = "out",
           scheduler: str | None = None, progress: bool = False, metric: str = "mae",
-          budgets: list[float] | None = None) -> list[dict]:
+          budgets: list[float] | None = None, frames=(1,)) -> list[dict]:
     """Sweep `grid` ({"node.param": [values]}) over scenes × cameras × sizes × graphs, each
     combination against the cached ray-traced reference; write `out_dir`'s sweep.csv,
     sweep.json, sweep.md and pareto.png, and return the rows (dicts, as in sweep.json).
+    `frames` is the frames axis: an int or a list of them; N > 1 measures N-frame sequences
+    along each scene's camera_path against per-frame references (`evidence.temporal`).
 
     `device` is a spec, a list of specs, or "all". `workers=0` (the default here) runs in
     this process; `workers=N` starts a local Dask cluster of N workers per device;
@@ -224,6 +226,8 @@ def sweep(scenes=("demo",), graphs=None, *, grid: dict | None = None, sizes=(Non
                      sizes=[parse_size(s) for s in sizes], devices=list(devices),
                      runs=runs, reference_samples=reference_samples, seed=seed,
                      workers=workers, metric=metric,
+                     frames=[int(f) for f in ([frames] if isinstance(frames, int)
+                                              else frames)],
                      budgets=None if budgets is None else [float(b) for b in budgets])
     return run_sweep(spec, out_dir, resume=resume, scheduler=scheduler, progress=progress,
                      echo=lambda *a, **k: None)

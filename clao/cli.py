@@ -346,6 +346,10 @@ def sweep_spec_from_args(args):
     if args.budgets is not None:
         from .evidence.front import parse_budgets
         spec.budgets = parse_budgets(args.budgets)
+    if args.frames is not None:
+        from .frames import check_frames
+        spec.frames = [check_frames(args.frames)]
+        spec.where["frames"] = ("--frames", None)
     return spec
 
 
@@ -545,6 +549,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--metric", default=None, metavar="|".join(METRIC_NAMES),
                     help="the error every plot, front and summary ranks by (default mae; "
                     "for psnr and ssim higher is better)")
+    sw.add_argument("--frames", type=int, default=None, metavar="N",
+                    help="measure N-frame sequences along each scene's camera_path (or of a "
+                    "still camera) against per-frame references: the last frame's metrics, "
+                    "per-frame time, flicker, temporal instability and ghosting")
     sw.add_argument("--budgets", default=None, metavar="MS,MS,...",
                     help="time budgets sweep.md recommends a setting for (default 1, 2, 4, "
                     "8, … ms up to the slowest row)")

@@ -1,4 +1,5 @@
-# GTAO as the paper ships it: one slice per frame (the steps of XeGTAO high), its noise
+# GTAO as the paper ships it: one slice per frame (the steps of XeGTAO high; unclamped
+# above 1, so one slice is unbiased and the accumulation clamps instead), its noise
 # varied frame to frame, accumulated by `filter.temporal` over up to 32 frames with
 # reprojection and disocclusion tests, then XeGTAO's denoise. Render it with --frames N:
 # on a single frame `temporal` passes its input through.
@@ -10,7 +11,8 @@ nodes:
     stage: ao.gtao
     inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth,
              albedo: gbuffer.albedo}
-    params: {quality: high, slices: 1, radius: 0.5, falloff: false, multibounce: false}
+    params: {quality: high, slices: 1, radius: 0.5, falloff: false, multibounce: false,
+             clamp_above: false}
   temporal:
     stage: filter.temporal
     inputs: {src: gtao.ao, position: gbuffer.position, normal: gbuffer.normal,

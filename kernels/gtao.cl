@@ -45,6 +45,9 @@
 #include "noise.h"
 #include "horizon.h"
 
+#ifndef CLAMP_ABOVE
+#define CLAMP_ABOVE 1      /* 0: AO above 1 kept (one slice's estimate), for accumulation */
+#endif
 #ifndef SLICES
 #define SLICES 3
 #endif
@@ -121,7 +124,7 @@ __kernel void gtao(__global const float* restrict position,
     }
     const float a0 = vis * (1.0f / (float)SLICES);
     const float a1 = a0 > 0.0f ? a0 : 0.0f;
-    float a = a1 < 1.0f ? a1 : 1.0f;
+    float a = (a1 < 1.0f || !CLAMP_ABOVE) ? a1 : 1.0f;   /* CLAMP_ABOVE 0: unbiased per frame */
 #if MULTIBOUNCE
     {
         const float lum = 0.2126f * albedo[3 * idx] + 0.7152f * albedo[3 * idx + 1]

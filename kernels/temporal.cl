@@ -18,7 +18,10 @@
  *     length; out = h + (src - h) / n — the running mean 1/(n+1) of the new frame while the
  *     history is short, an exponential average of weight 1/max_frames after.
  * Without history (has_history 0, a rejected pixel): out = src, n = 1. Background: out =
- * src, n = 0. The kernel also writes the next frame's state: out, n, depth and normal.
+ * src, n = 0. `out` is clamped to [0, 1]; the state keeps the unclamped blend, so that an
+ * estimate allowed above 1 (GTAO's clamp_above: false, one slice a frame) averages without
+ * the bias a per-frame clamp would add. The kernel also writes the next frame's state: the
+ * blend, n, depth and normal.
  *
  * Work-group: any 2-D shape (launched 16x8), bounds-checked; x = column j, y = row i.
  * Buffers (row-major, row 0 = top; H x W this frame's size, the history the same):
@@ -119,7 +122,7 @@ __kernel void temporal_accumulate(__global const float* restrict src,
             result = hist + (a - hist) / len;
         }
     }
-    out[c] = result; out_len[c] = len;
+    out[c] = CLAO_CLAMP01(result); out_len[c] = len;
     s_ao[c] = result; s_len[c] = len; s_depth[c] = d;
     vstore3(n, c, s_normal);
 }

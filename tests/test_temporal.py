@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import clao
-from clao.reference.temporal import temporal_reference
+from clao.reference.temporal import temporal_output, temporal_reference
 from clao.stages.temporal import temporal
 
 from seeds import get_seed, seed_note
@@ -45,6 +45,7 @@ class TestTwin:
         ro, rl = temporal_reference(src, g["position"], g["normal"], g["depth"], motion, hist,
                                     previous_from_current(vm1, vm0), clamp_radius=clamp_radius,
                                     max_frames=16)
+        ro = temporal_output(ro, g["depth"])
         # a tap whose depth sits within float32 rounding of the tolerance may be decided
         # either way: allow a handful of such pixels
         bad = (np.abs(out - ro) > TOL) | (np.abs(length - rl) > 1e-3)
@@ -72,6 +73,7 @@ class TestTwin:
                                   r.frames[0].camera.view_matrix)
         ro, rl = temporal_reference(f1["ao_raw"], f1["gbuffer.position"], f1["gbuffer.normal"],
                                     f1["gbuffer.depth"], f1["gbuffer.motion"], hist, m)
+        ro = temporal_output(ro, f1["gbuffer.depth"])      # raw GTAO here exceeds 1 (unclamped)
         out, length = temporal(f1["ao_raw"], f1["gbuffer.position"], f1["gbuffer.normal"],
                                f1["gbuffer.depth"], f1["gbuffer.motion"], history=hist,
                                view_matrix=r.frames[1].camera.view_matrix,
@@ -175,3 +177,49 @@ class TestGraph:
         flicker_acc = acc[4:].std(0)[m].mean()
         assert flicker_raw > 0.01 and flicker_acc < 0.25 * flicker_raw, \
             (flicker_raw, flicker_acc)
+
+
+class TestUnclampedGTAO:
+    """GTAO's `clamp_above: false` (what gtao_temporal uses): one slice's estimate may
+    exceed 1; clamping it each frame biases an accumulation darker."""
+
+    def test_kernel_matches_twin(self, device, gbuffer_small):
+        from clao.reference.gtao import gtao_reference
+        from clao.stages.gtao import gtao, noise_tables
+        g, view = gbuffer_small
+        seed = 11
+        got = gtao(g["position"], g["normal"], g["depth"], view, device=device, slices=1,
+                   steps=3, falloff=False, clamp_above=False, seed=seed)
+        dirs, jitter = noise_tables(1, seed)
+        want = gtao_reference(g["position"], g["normal"], g["depth"], view, dirs, jitter, 0.5,
+                              steps=3, falloff=False, clamp_above=False)
+        diff = np.abs(got - want)
+        assert (diff > 1e-4).mean() <= 0.01 and diff.max() <= 2.0
+        assert (want > 1.0 + 1e-3).any() and (got > 1.0 + 1e-3).any()
+        clamped = gtao(g["position"], g["normal"], g["depth"], view, device=device, slices=1,
+                       steps=3, falloff=False, seed=seed)
+        assert clamped.max() <= 1.0
+        np.testing.assert_array_equal(np.minimum(got, 1.0), clamped)
+
+    def test_one_slice_over_frames_is_unbiased(self):
+        """The mean of 16 frames of 1-slice GTAO (per-frame noise) is within 0.02 of
+        8-slice GTAO unclamped, and 0.05 darker clamped: why the temporal graph unclamps."""
+        from clao.scene import load_scene
+        from clao.resources import scenes_dir  # noqa: F401
+        from clao.scene import scene_from_dict
+        scene = scene_from_dict({"camera": {"position": [2.5, 2, 3], "look_at": [0, 0.4, 0]},
+                                 "image": {"width": 64, "height": 48},
+                                 "objects": [{"primitive": "plane", "size": [8, 8]},
+                                             {"primitive": "sphere", "radius": 0.6,
+                                              "transform": {"translate": [0, 0.6, 0]}}]})
+        del load_scene
+        eight = clao.render(scene, "gtao", device="cpu", overrides={"gtao.slices": 8},
+                            outputs=["ao_raw", "gbuffer.mask"]).outputs
+        m = eight["gbuffer.mask"] > 0
+        means = {}
+        for clamp in (True, False):
+            r = clao.render(scene, "gtao", device="cpu", frames=16, outputs=["ao_raw"],
+                            overrides={"gtao.slices": 1, "gtao.clamp_above": clamp})
+            means[clamp] = np.mean([f.outputs["ao_raw"] for f in r.frames], axis=0)
+        err = {k: np.abs(v - eight["ao_raw"])[m].mean() for k, v in means.items()}
+        assert err[False] < 0.02 and err[True] > err[False] + 0.05, err

@@ -83,16 +83,20 @@ class Job:
     grid_keys: tuple = ()                 # the sweep's grid columns, for the row
     id: str = ""
     labels: dict = field(default_factory=dict, compare=False, hash=False)
+    frames: int = 1                       # > 1: a sequence; `reference` is its last frame's
 
 
 def job_id(scene: str, camera: int, size, graph: str, overrides, seed: int,
-           reference_key: str) -> str:
+           reference_key: str, frames: int = 1) -> str:
     """Stable identity of a combination (what `--resume` matches on): its inputs' content,
     not the device or worker that runs it."""
-    text = json.dumps({"scene": file_digest(scene), "scene_name": scene, "camera": camera,
-                       "size": list(size), "graph": file_digest(graph), "graph_name": graph,
-                       "overrides": [[k, repr(v)] for k, v in overrides], "seed": seed,
-                       "reference": reference_key}, sort_keys=True)
+    content = {"scene": file_digest(scene), "scene_name": scene, "camera": camera,
+               "size": list(size), "graph": file_digest(graph), "graph_name": graph,
+               "overrides": [[k, repr(v)] for k, v in overrides], "seed": seed,
+               "reference": reference_key}
+    if frames != 1:                      # single frames keep the ids they always had
+        content["frames"] = int(frames)
+    text = json.dumps(content, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -243,11 +247,20 @@ def _run_job(job: Job, reference: Reference) -> dict:
     params = graph.validated_params(overrides, scene=scene)
     node, radius_param, radius = ao_radius(graph, params)
     dev = get_device(job.device)
-    timing = _timing(job, scene, graph, dev, job.runs)
-    # the same seed renders the same AO: one more render, untimed, gives the AO and what
-    # the shaded image's FLIP needs
-    result = render(scene, graph, device=dev, size=job.size, overrides=overrides,
-                    outputs=["ao", *shading_outputs(graph)], seed=job.seed)
+    sequence = {}
+    if job.frames > 1:
+        # a sequence: per-frame time, the last frame's AO against its reference, and the
+        # temporal columns (`evidence.temporal`)
+        from .temporal import measure_sequence
+        seq = measure_sequence(job, scene, graph, dev, reference)
+        timing, result, scene = seq.timing, seq.result, seq.scene
+        sequence = seq.columns
+    else:
+        timing = _timing(job, scene, graph, dev, job.runs)
+        # the same seed renders the same AO: one more render, untimed, gives the AO and what
+        # the shaded image's FLIP needs
+        result = render(scene, graph, device=dev, size=job.size, overrides=overrides,
+                        outputs=["ao", *shading_outputs(graph)], seed=job.seed)
     ao = result.outputs["ao"]
     metrics = compare(ao, reference.ao, reference.mask)
     flip, flip_ao_map = masked_flip(ao, reference.ao, reference.mask)
@@ -259,7 +272,7 @@ def _run_job(job: Job, reference: Reference) -> dict:
         "graph": graph.name, "technique": graph.name, "ao_node": node,
         "ao_stage": graph.nodes[node].stage, "radius": radius,
         "params": {k: overrides[k] for k in job.grid_keys if k in overrides},
-        "seed": job.seed,
+        "seed": job.seed, "frames": int(job.frames),
         "device": info["name"], "platform": info["platform"], "driver": info["driver"],
         "device_type": info["type"], "device_spec": job.device, **worker_identity(),
         **timing,
@@ -285,6 +298,9 @@ def _run_job(job: Job, reference: Reference) -> dict:
     # (`sweep.write_row_images`)
     row["_ao"] = np.asarray(ao, np.float32)
     row["_flip"] = np.asarray(flip_ao_map, np.float32)
+    if job.frames > 1:
+        row.update(sequence)
+        row["_playback"] = seq.playback
     return row
 
 

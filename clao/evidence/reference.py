@@ -231,6 +231,12 @@ class ReferenceRequest:
     seed: int = REFERENCE_SEED
     weighting: str = WEIGHTING
     key: str = ""                         # filled by `with_key`
+    frame: int = 0                        # of `frames`: the camera on the scene's path
+    frames: int = 1
+
+    def seen(self, scene_obj):
+        """The scene as this request sees it: through frame `frame` of `frames`."""
+        return scene_obj.with_frame(self.frame, self.frames) if self.frames > 1 else scene_obj
 
     def with_key(self, scene_obj) -> "ReferenceRequest":
         return dataclasses.replace(self, key=reference_key(scene_obj, self))
@@ -349,7 +355,8 @@ def compute_reference(req: ReferenceRequest, *, device=None, scene=None,
     from .metrics import noise_floor
 
     dev = get_device(device if device is not None else fastest_device_spec())
-    scene_obj = scene if scene is not None else load_scene_cached(req.scene, req.camera)
+    scene_obj = scene if scene is not None else req.seen(load_scene_cached(req.scene,
+                                                                              req.camera))
     stage = reference_stage(dev)
     t0 = time.perf_counter()
     result = render(scene_obj, reference_graph(req, stage), device=dev, size=req.size,
@@ -372,8 +379,8 @@ def get_reference(req: ReferenceRequest, cache: ReferenceCache | None = None, *,
     cache = cache or ReferenceCache()
     if not req.key:
         from .jobs import load_scene_cached
-        req = req.with_key(scene if scene is not None else load_scene_cached(req.scene,
-                                                                             req.camera))
+        req = req.with_key(scene if scene is not None else req.seen(
+            load_scene_cached(req.scene, req.camera)))
     hit = cache.get(req.key)
     if hit is not None:
         return hit, True

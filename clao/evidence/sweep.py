@@ -40,7 +40,7 @@ from .reference import (REFERENCE_SAMPLES, REFERENCE_STAGES, Reference, Referenc
                         ReferenceRequest, ao_node, ao_radius, gbuffer_node)
 
 SWEEP_KEYS = ("scenes", "graphs", "grid", "sizes", "devices", "runs", "reference_samples",
-              "seed", "workers", "metric", "budgets")
+              "seed", "workers", "metric", "budgets", "frames")
 AUTO_SETTINGS = 4                  # values an `auto` grid entry (and the default grid) takes
 LOG_NAME = "rows.jsonl"
 REMEASURED_NAME = "remeasured.json"      # the front's interleaved re-measurement, for --resume
@@ -64,6 +64,7 @@ class SweepSpec:
     workers: int = 1
     metric: str = DEFAULT_METRIC
     budgets: list[float] | None = None       # None: 1, 2, 4, … ms up to the slowest row
+    frames: list[int] = field(default_factory=lambda: [1])   # the frames axis (1: a still)
     where: dict[str, tuple[str, int | None]] = field(default_factory=dict)
 
     def source(self, key: str) -> tuple[str, int | None]:
@@ -171,6 +172,14 @@ def load_sweep_file(path: str | Path) -> SweepSpec:
                                 line=line(key), fix=f"write {key}: N")
             setattr(spec, key, value)
             where[key] = (file, line(key))
+    if "frames" in data:
+        values = as_list("frames")
+        if not values or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1
+                                 for v in values):
+            raise UserError(f"frames: expected whole numbers ≥ 1, got {data['frames']!r}",
+                            file=file, line=line("frames"), fix="write frames: 8 or [1, 8]")
+        spec.frames = [int(v) for v in values]
+        where["frames"] = (file, line("frames"))
     if "metric" in data:
         try:
             spec.metric = get_metric(data["metric"], source="metric:").name
@@ -238,8 +247,15 @@ def check_spec(spec: SweepSpec) -> None:
     get_metric(spec.metric)
     if spec.budgets is not None:
         spec.budgets = parse_budgets(",".join(map(str, spec.budgets)))
+    from ..frames import check_frames
+    file, line = spec.source("frames")
+    for f in spec.frames:
+        try:
+            check_frames(f, "frames")
+        except UserError as exc:
+            raise UserError(exc.message, file=file, line=line, fix=exc.fix) from None
     for name, lst in (("scenes", spec.scenes), ("sizes", spec.sizes),
-                      ("devices", spec.devices)):
+                      ("devices", spec.devices), ("frames", spec.frames)):
         if not lst:
             raise UserError(f"the sweep's {name} list is empty", fix="give at least one")
 
@@ -392,18 +408,25 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
                     grid = grids[gname]
                     keys = sorted(grid)
                     gnode = gbuffer_node(g)
-                    for combo in itertools.product(*(grid[k] for k in keys)):
+                    for combo, frames in itertools.product(
+                            itertools.product(*(grid[k] for k in keys)), spec.frames):
                         overrides = tuple(zip(keys, combo))
                         params = g.validated_params(dict(overrides), scene=seen)
                         _, _, radius = ao_radius(g, params)
                         gparams = tuple(sorted(params[gnode].model_dump().items()))
+                        # a sequence is compared at its last frame (the others' references
+                        # come from the cache as the job runs: `evidence.temporal`)
+                        last = seen.with_frame(frames - 1, frames) if frames > 1 else seen
                         req = ReferenceRequest(source, cam, tuple(wh), g.nodes[gnode].stage,
-                                               gparams, radius, spec.reference_samples
-                                               ).with_key(seen)
+                                               gparams, radius, spec.reference_samples,
+                                               frame=max(frames - 1, 0), frames=frames
+                                               ).with_key(last)
                         refs.setdefault(req.key, req)
-                        jid = job_id(source, cam, wh, g.file, overrides, spec.seed, req.key)
+                        jid = job_id(source, cam, wh, g.file, overrides, spec.seed, req.key,
+                                     frames)
                         jobs.append(Job(source, cam, tuple(wh), g.file, overrides, spec.runs,
-                                        spec.seed, None, req, tuple(grid_keys), jid))
+                                        spec.seed, None, req, tuple(grid_keys), jid,
+                                        frames=frames))
     return SweepPlan(jobs, refs, list(spec.devices), grid_keys)
 
 
@@ -441,6 +464,7 @@ def write_row_images(out_dir: Path, row: dict, reference: Reference | None) -> N
 
     ao = row.pop("_ao", None)
     flip = row.pop("_flip", None)
+    playback = row.pop("_playback", None)
     if ao is None:
         return
     folder = Path(out_dir) / IMAGES_DIR
@@ -469,6 +493,11 @@ def write_row_images(out_dir: Path, row: dict, reference: Reference | None) -> N
         rgba = matplotlib.colormaps["magma"](np.clip(np.asarray(flip, np.float64), 0, 1))
         images["flip"] = png(f"{row['id']}_flip.png",
                              (rgba[..., :3] * 255 + 0.5).astype(np.uint8))
+    if playback is not None:          # a sequence: technique | truth, frame by frame
+        rel = f"{IMAGES_DIR}/{row['id']}_playback.gif"
+        _atomic_write(Path(out_dir) / rel, lambda p: iio.imwrite(
+            p, playback, extension=".gif", duration=100, loop=0))
+        images["playback"] = rel
     row["images"] = images
 
 

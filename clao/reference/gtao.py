@@ -33,7 +33,8 @@ def multibounce(ao: np.ndarray, albedo: np.ndarray) -> np.ndarray:
 
 def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
                    falloff=True, falloff_range=0.615, albedo=None, power=2,
-                   min_px=GTAO_MIN_PX, return_slices=False, return_bent_normal=False):
+                   min_px=GTAO_MIN_PX, return_slices=False, return_bent_normal=False,
+                   clamp_above=True):
     """Accessibility (H, W) float64 as `gtao.cl` computes it.
 
     Args:
@@ -68,7 +69,7 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
         bv2, bo2 = slice_bent(c2, s2, cosg, sing)
         bent += npl[..., None] * ((bv1 + bv2)[..., None] * v + (bo1 + bo2)[..., None] * o)
     slices = np.array(slices)
-    ao = np.clip(slices.mean(0), 0.0, 1.0)
+    ao = np.clip(slices.mean(0), 0.0, 1.0 if clamp_above else np.inf)   # CLAMP_ABOVE
     if albedo is not None:
         ao = multibounce(ao, np.asarray(albedo, np.float64))
     ao = np.where(bg, 1.0, ao)

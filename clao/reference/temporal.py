@@ -39,7 +39,8 @@ def temporal_reference(src, position, normal, depth, motion, history, matrix, *,
                        normal_threshold: float = 0.9, clamp_radius: int = 1):
     """One frame of accumulation, float64. `history` is None (no history) or a dict with
     `ao`, `length`, `depth` (H, W) and `normal` (H, W, 3) of the previous frame; `matrix`
-    M = V_prev · V_cur⁻¹ (4x4; None: the identity). Returns (out, length), each (H, W)."""
+    M = V_prev · V_cur⁻¹ (4x4; None: the identity). Returns (blend, length), each (H, W):
+    the unclamped blend the state keeps (`temporal_output` gives the stage's `out`)."""
     a = np.asarray(src, np.float64)
     d = np.asarray(depth, np.float64)
     n = np.asarray(normal, np.float64)
@@ -91,3 +92,9 @@ def temporal_reference(src, position, normal, depth, motion, history, matrix, *,
     out = np.where(keep, hist + (a - hist) / nn, out)
     length = np.where(keep, nn, length)
     return out, length
+
+
+def temporal_output(blend: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """The stage's `out` from `temporal_reference`'s blend (what the state keeps): clamped
+    to [0, 1] at foreground pixels, background unchanged."""
+    return np.where(_fg(depth), np.clip(blend, 0.0, 1.0), blend)

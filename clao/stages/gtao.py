@@ -53,6 +53,8 @@ class GTAOParams(StageParams):
                               "normals); off costs nothing")
     seed: int | None = param(None, role=ROLE_SEED, ge=0,
                              description="own noise seed; default derives from the run's")
+    clamp_above: bool = param(True, description="clamp AO at 1; false keeps a few slices' "
+                              "estimate above 1 (unbiased), for filter.temporal to average")
 
     def slice_steps(self) -> tuple[int, int]:
         s, k = PRESETS[self.quality]
@@ -101,7 +103,8 @@ class GTAO(Stage):
         bent = ctx.alloc((height, width, 3)) if params.bent_normal else None
         kern = ctx.device.kernel(KERNEL_FILE, "gtao", {
             "SLICES": slices, "STEPS": steps, "FALLOFF": int(params.falloff),
-            "MULTIBOUNCE": int(params.multibounce), "BENT_NORMAL": int(params.bent_normal)})
+            "MULTIBOUNCE": int(params.multibounce), "BENT_NORMAL": int(params.bent_normal),
+            **({} if params.clamp_above else {"CLAMP_ABOVE": 0})})
         mul, add = falloff_coefficients(params.radius, params.falloff, params.falloff_range)
         albedo = inputs.get("albedo") if params.multibounce else None
         _, _, at, t = view.kernel_args()
