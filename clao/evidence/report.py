@@ -603,6 +603,8 @@ def _sweep_page(folder: Path, metric: str | None = None,
     parts.append(_figure(folder, png, f"{png}: the same front, as clao sweep draws it",
                          width=1240))
     parts += ["<h2>The front</h2>", _front_table(analysis)]
+    from .temporal_report import temporal_section
+    parts += temporal_section(folder, rows, m, _figure_html, _esc)
     parts += ["<h2>All rows</h2>", _rows_table(folder, rows, m)]
     return title, "".join(parts)
 

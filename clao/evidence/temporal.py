@@ -159,14 +159,16 @@ def measure_sequence(job, scene, graph, dev, last_reference) -> SequenceMeasurem
     prepared = prepare_run(scene, graph, size=job.size, overrides=overrides, outputs=outputs)
     run = run_frames(prepared, dev, seed=job.seed, frames=frames)
     cache = ReferenceCache()
-    refs = []
+    refs, cached, ref_ms = [], 0, 0.0
     for k, fr in enumerate(run.frames):
         scene_k = prepared.scene.with_frame(k, frames)
         if k == frames - 1:
             refs.append(last_reference)
         else:
-            ref, _ = get_reference(frame_request(job.reference, k, scene_k), cache,
-                                   scene=scene_k)
+            ref, hit = get_reference(frame_request(job.reference, k, scene_k), cache,
+                                     scene=scene_k)
+            cached += int(hit)
+            ref_ms += 0.0 if hit else float(ref.meta.get("ms", 0.0))
             refs.append(ref)
     totals, nodes = [], {}
     for fr in run.frames[1:] if frames > 1 else run.frames:
@@ -189,7 +191,8 @@ def measure_sequence(job, scene, graph, dev, last_reference) -> SequenceMeasurem
     last = run.frames[-1]
     result = Result(last.outputs, last.report, prepared.plan, last.view)
     columns = {"frames": frames, **metrics.columns(),
-               "reference_keys": [r.key for r in refs]}
+               "reference_keys": [r.key for r in refs],
+               "frame_references_cached": cached, "frame_references_ms": ref_ms}
     return SequenceMeasurement(timing, np.asarray(last.outputs["ao"], np.float32), result,
                                prepared.scene.with_frame(frames - 1, frames), refs[-1],
                                columns, playback)
