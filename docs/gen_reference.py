@@ -22,9 +22,10 @@ HERE = Path(__file__).resolve().parent
 TARGET = HERE / "reference.md"
 ROOT = HERE.parent
 
-KIND_TEXT = {"scalar": "H×W", "vec3": "H×W×3", "mip": "MIP chain"}
+KIND_TEXT = {"scalar": "H×W", "vec2": "H×W×2", "vec3": "H×W×3", "mip": "MIP chain"}
 PNG_TEXT = {"unit": "grey [0, 1]", "color": "sRGB", "normal": "n/2 + 0.5",
-            "range": "normalised over its range"}
+            "range": "normalised over its range",
+            "motion": "0.5 + m / (2 max|m|) in red (x) and green (y)"}
 ROLE_TEXT = {"ao_radius": "AO radius", "length": "length (world units)", "seed": "seed"}
 
 
@@ -126,16 +127,18 @@ def stage_section(cls) -> list[str]:
     if cls.inputs:
         lines += ["| input | shape | required | what |", "|---|---|---|---|"]
         for name, port in cls.inputs.items():
-            lines.append(f"| `{name}` | {KIND_TEXT[port.kind]} | "
+            size = f" ({port.resolution} resolution)" if port.resolution else ""
+            lines.append(f"| `{name}` | {KIND_TEXT[port.kind]}{size} | "
                          f"{'no' if port.optional else 'yes'} | {_cell(port.doc)} |")
         lines.append("")
     lines += ["| output | shape | PNG | what |", "|---|---|---|---|"]
     for name, port in cls.outputs.items():
-        doc = port.doc + (" (optional: made only when its parameter asks)"
+        doc = port.doc + (" (optional: made only when its parameters or inputs ask)"
                           if port.optional else "")
         lines.append(f"| `{name}` | {KIND_TEXT[port.kind]} | {PNG_TEXT[port.png_encoding]} | "
                      f"{_cell(doc)} |")
     lines.append("")
+
     fields = cls.Params.model_fields
     if fields:
         roles = param_roles(cls.Params)
@@ -151,6 +154,12 @@ def stage_section(cls) -> list[str]:
     else:
         lines.append("No parameters.")
     lines.append("")
+    if cls.state:          # after the parameters: the tables above keep their order
+        lines += ["Keeps across frames (its declared `state`, alive for a whole `--frames` "
+                  "sequence):", "", "| state | shape | what |", "|---|---|---|"]
+        for name, port in cls.state.items():
+            lines.append(f"| `{name}` | {KIND_TEXT[port.kind]} | {_cell(port.doc)} |")
+        lines.append("")
     return lines
 
 

@@ -181,10 +181,18 @@ def _compose(gbuffer: dict, references: bool):
     techniques = []
     for gname, spec in _technique_graphs():
         for n, s in spec.nodes.items():
-            if s.stage.split(".")[0] not in ("ao", "filter"):
+            # the AO and filter nodes, and the G-buffer nodes other than the root (a
+            # half-resolution graph's gbuffer.downsample)
+            if s.stage.split(".")[0] not in ("ao", "filter") and \
+                    not (s.stage.startswith("gbuffer.") and n != "gbuffer"):
                 continue
+            params = dict(s.params)
+            if params.get("clamp_above") is False:
+                # gtao_temporal's per-frame GTAO leaves one slice's estimate above 1 for its
+                # accumulation to average (which clamps); the suite checks AO in [0, 1]
+                params["clamp_above"] = True
             nodes[_renamed(gname, n)] = {
-                "stage": s.stage, "params": dict(s.params),
+                "stage": s.stage, "params": params,
                 "inputs": {port: f"{src if src == 'gbuffer' else _renamed(gname, src)}.{p}"
                            for port, (src, p) in s.inputs.items()}}
         denoised = spec.outputs.get("ao")

@@ -237,7 +237,9 @@ def test_scene_format_names_every_key_of_every_scene_model():
     sections = {"Top-level keys": scene.SceneSpec, "`camera:`": scene.CameraSpec,
                 "`image:`": scene.ImageSpec, "`objects:`": scene.ObjectSpec,
                 "`transform:`": scene.TransformSpec, "`material:`": scene.MaterialSpec,
-                "`lights:`": scene.LightSpec, "`effects:`": scene.EffectsSpec}
+                "`lights:`": scene.LightSpec, "`effects:`": scene.EffectsSpec,
+                "`camera_path:`": scene.CameraPathSpec, "`keys:`": scene.PathKeySpec,
+                "`orbit:`": scene.OrbitSpec}
     assert set(sections.values()) == _models_under(scene.SceneSpec), \
         "a scene model without a section in docs/scene-format.md"
     for heading, model in sections.items():
@@ -364,7 +366,7 @@ def test_what_is_listed_as_not_yet_implemented_is_absent():
     text = _not_yet()
     parsers = _parsers()
     pairs = re.findall(r"`(clao [a-z]+(?: show)?) (--[a-z][a-z-]*)`", text)
-    assert len(pairs) >= 8
+    assert len(pairs) >= 5
     for command, flag in pairs:
         assert flag not in _flags(parsers[command]), f"{command} {flag} exists now"
     stages = _ticked(re.search(r"^- Stages: (.*)$", text, flags=re.M).group(1))
@@ -379,8 +381,7 @@ def test_what_is_listed_as_not_yet_implemented_is_absent():
     with pytest.raises(ValueError):
         get_stage("filter.sao_blur").Params(radius=0)
     assert "layers" not in get_stage("gbuffer.embree").Params.model_fields
-    assert "motion" not in get_stage("gbuffer.embree").outputs
-    assert "camera_path" not in scene.SceneSpec.model_fields
+    assert "motion" not in get_stage("gbuffer.load").outputs
     assert not {"projection", "jitter", "matrix"} & set(scene.CameraSpec.model_fields)
     assert "--metric" in _flags(parsers["clao tune"])       # tune has it, without flip
 

@@ -849,7 +849,8 @@ def run_inline(jobs, missing, references, devices, on_reference, on_row, progres
 CSV_COLUMNS = ("scene", "camera", "size", "graph", "technique", "ao_stage", "radius",
                "time_ms", "time_ms_lo", "time_ms_hi", "time_noisy", "remeasured",
                "time_ms_first", "gbuffer_ms", "mae", "rmse", "rmse_corrected", "noise_floor",
-               "floor_warning", "psnr", "ssim", "bias", "flip", "flip_image", "device",
+               "floor_warning", "psnr", "ssim", "bias", "flip", "flip_image", "frames",
+               "flicker", "flicker_reference", "temporal_instability", "ghosting", "device",
                "driver", "platform", "worker", "worker_pid", "host", "runs", "seed", "wall_ms",
                "reference_samples", "reference_stage", "reference_key", "clao_version",
                "git_commit", "kernel_sources_hash", "cpu_model", "id")
