@@ -1,5 +1,6 @@
 # GTAO at half resolution, as XeGTAO-style engines ship it: the G-buffer downsampled by a
-# depth-aware pick (checkerboard nearest/farthest of each 2x2), GTAO (XeGTAO high) and its
+# depth-aware pick (the top-left of each smooth 2x2, nearest/farthest in a checkerboard
+# across depth edges), GTAO (XeGTAO high) and its
 # denoise on the half image, then a depth- and normal-aware upsample to full resolution.
 name: gtao_half
 description: GTAO (XeGTAO high) at half resolution, XeGTAO denoise, joint bilateral upsample
@@ -9,7 +10,7 @@ nodes:
     stage: gbuffer.downsample
     inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth,
              mask: gbuffer.mask, albedo: gbuffer.albedo}
-    params: {pick: checkerboard}
+    params: {pick: auto, edge_tolerance: 0.02}
   gtao:
     stage: ao.gtao
     inputs: {position: half.position, normal: half.normal, depth: half.depth,

@@ -200,8 +200,14 @@ def _compose(gbuffer: dict, references: bool):
             if not s.stage.startswith("ao."):
                 continue
             node = _renamed(gname, n)
-            outputs[node] = f"{node}.ao"
-            names = [node]
+            # an AO node fed by a non-root G-buffer node (gbuffer.downsample) runs at another
+            # size: the suite checks its graph's full-size `ao` (upsampled) only
+            resized = any(src != "gbuffer" and spec.nodes[src].stage.startswith("gbuffer.")
+                          for src, _ in s.inputs.values())
+            names = []
+            if not resized:
+                outputs[node] = f"{node}.ao"
+                names = [node]
             if denoised is not None and denoised[0] != n:
                 outputs[f"{gname}_denoised"] = f"{_renamed(gname, denoised[0])}.{denoised[1]}"
                 names.append(f"{gname}_denoised")

@@ -30,7 +30,7 @@ def _odd_gbuffer(seed):
 
 
 class TestDownsample:
-    @pytest.mark.parametrize("pick", ["checkerboard", "nearest", "farthest"])
+    @pytest.mark.parametrize("pick", ["auto", "checkerboard", "nearest", "farthest"])
     def test_matches_twin_exactly(self, device, pick):
         seed = get_seed()
         g, _ = _odd_gbuffer(seed)
@@ -61,7 +61,8 @@ class TestDownsample:
 
     def test_checkerboard_keeps_both_sides_of_an_edge(self, device):
         g, _ = _odd_gbuffer(get_seed())
-        got = downsample(g["position"], g["normal"], g["depth"], g["mask"], device=device)
+        got = downsample(g["position"], g["normal"], g["depth"], g["mask"], device=device,
+                         pick="checkerboard")
         d = got["depth"]
         ii, jj = np.indices(d.shape)
         fg = np.isfinite(d)
@@ -70,6 +71,26 @@ class TestDownsample:
         even = ((ii + jj) % 2 == 0) & fg
         assert np.array_equal(d[even], near[even])
         assert np.all(d[~even & fg] >= near[~even & fg])
+
+
+    def test_auto_keeps_a_plane_on_a_regular_grid(self, device):
+        """On the floor and the sphere (smooth 2x2s) auto takes the top-left pixel; across
+        the silhouette it takes the checkerboard's pick."""
+        from conftest import synthetic_gbuffer
+        from clao.reference.downsample import pick_indices
+        g, _ = synthetic_gbuffer(64, 48)
+        idx = pick_indices(g["depth"], "auto", 0.02, g["position"], g["normal"])
+        chk = pick_indices(g["depth"], "checkerboard")
+        ii, jj = np.indices(idx.shape)
+        top_left = idx == (2 * ii) * 64 + 2 * jj
+        floor = (g["normal"][::2, ::2, 1] > 0.999) & np.isfinite(g["depth"][::2, ::2])
+        interior = floor.copy()
+        interior[1:-1, 1:-1] &= floor[:-2, 1:-1] & floor[2:, 1:-1] & floor[1:-1, :-2] & \
+            floor[1:-1, 2:]
+        assert top_left[interior[:idx.shape[0], :idx.shape[1]]].mean() > 0.95
+        assert np.array_equal(idx[~top_left], chk[~top_left])
+        got = downsample(g["position"], g["normal"], g["depth"], g["mask"], device=device)
+        assert np.array_equal(got["depth"], g["depth"].ravel()[idx])
 
 
 class TestUpsample:

@@ -1,6 +1,7 @@
 """`gbuffer.downsample`: the G-buffer at half resolution (`kernels/downsample.cl`), each
-half pixel a copy of one pixel of its 2x2 chosen by depth (checkerboard nearest/farthest by
-default), never an average across an edge. An AO node fed from it runs at half resolution
+half pixel a copy of one pixel of its 2x2 chosen by depth, never an average across an
+edge: by default the top-left pixel on a smooth surface and, across a depth edge, the
+nearest and the farthest in a checkerboard, so both sides of the edge survive. An AO node fed from it runs at half resolution
 (the runner gives it the camera at its inputs' size), and `filter.upsample` brings its
 result back to full resolution."""
 from __future__ import annotations
@@ -18,9 +19,13 @@ KERNEL_FILE = "downsample.cl"
 
 
 class DownsampleParams(StageParams):
-    pick: Literal["checkerboard", "nearest", "farthest"] = param(
-        "checkerboard", tune=list(PICKS), description="which pixel of each 2x2 a half pixel "
-        "copies: the nearest and the farthest in a checkerboard, the nearest, or the farthest")
+    pick: Literal["auto", "checkerboard", "nearest", "farthest"] = param(
+        "auto", tune=list(PICKS), description="which pixel of each 2x2 a half pixel copies: "
+        "auto (the top-left on one smooth surface, else as checkerboard), the nearest and the "
+        "farthest in a checkerboard, the nearest, or the farthest")
+    edge_tolerance: float = param(0.02, gt=0, le=1, allow_inf_nan=False,
+                                  description="auto: a tap farther than this (relative to "
+                                  "depth) from the top-left tap's tangent plane makes an edge")
 
 
 def _optional(port: Port, why: str) -> Port:
@@ -63,7 +68,8 @@ class Downsample(Stage):
                          out.get("albedo", out["normal"]).buf, out["depth"].buf,
                          out["mask"].buf, out.get("motion", out["depth"]).buf,
                          np.int32(width), np.int32(height), np.int32(hw), np.int32(hh),
-                         np.int32(albedo is not None), np.int32(motion is not None))
+                         np.int32(albedo is not None), np.int32(motion is not None),
+                         np.float32(params.edge_tolerance))
         return out
 
 
