@@ -160,13 +160,24 @@ def _renamed(graph: str, node: str) -> str:
     return node if node == graph else f"{graph}_{node}"
 
 
+def is_sequence_graph(spec) -> bool:
+    """A graph with a node that keeps state across frames (`filter.temporal`): its AO is
+    made to be accumulated over frames (GTAO at 1 slice, SSAO at 8 samples a frame), so a
+    single frame is not what it ships; its techniques are in the suite through their own
+    graphs (`gtao`, `ssao`), and tests/test_temporal.py checks the accumulation."""
+    return any(s.stage_cls.state for s in spec.nodes.values())
+
+
 def _technique_graphs():
-    """[(graph name, GraphSpec)] of every packaged graph with a non-reference AO node."""
+    """[(graph name, GraphSpec)] of every packaged graph with a non-reference AO node,
+    sequence graphs (`is_sequence_graph`) aside."""
     from clao.graph.spec import load_graph
     from clao.resources import packaged_names
     found = []
     for name in packaged_names("graphs"):
         spec = load_graph(name)
+        if is_sequence_graph(spec):
+            continue
         ao = [n for n, s in spec.nodes.items() if s.stage.startswith("ao.")]
         if ao and not all(spec.nodes[n].stage in REFERENCES.values() for n in ao):
             found.append((name, spec))
@@ -186,13 +197,8 @@ def _compose(gbuffer: dict, references: bool):
             if s.stage.split(".")[0] not in ("ao", "filter") and \
                     not (s.stage.startswith("gbuffer.") and n != "gbuffer"):
                 continue
-            params = dict(s.params)
-            if params.get("clamp_above") is False:
-                # gtao_temporal's per-frame GTAO leaves one slice's estimate above 1 for its
-                # accumulation to average (which clamps); the suite checks AO in [0, 1]
-                params["clamp_above"] = True
             nodes[_renamed(gname, n)] = {
-                "stage": s.stage, "params": params,
+                "stage": s.stage, "params": dict(s.params),
                 "inputs": {port: f"{src if src == 'gbuffer' else _renamed(gname, src)}.{p}"
                            for port, (src, p) in s.inputs.items()}}
         denoised = spec.outputs.get("ao")

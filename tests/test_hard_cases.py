@@ -40,10 +40,12 @@ def test_every_packaged_technique_is_in_the_suite():
     from clao.graph.spec import load_graph
     from clao.resources import packaged_names
     graphs = {t.graph for t in TECHNIQUES}
+    from hardcases import is_sequence_graph
     for name in packaged_names("graphs"):
-        stages = {s.stage for s in load_graph(name).nodes.values()}
+        spec = load_graph(name)
+        stages = {s.stage for s in spec.nodes.values()}
         if any(st.startswith("ao.") and st not in REFERENCES.values() for st in stages):
-            assert name in graphs, name
+            assert (name in graphs) != is_sequence_graph(spec), name
     assert "ao.ssao" in {t.stage.name for t in TECHNIQUES}
     assert len(set(AO_OUTPUTS)) == len(AO_OUTPUTS)
 
