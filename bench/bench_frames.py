@@ -13,8 +13,9 @@ graphs were not tuned on (bench/scenes.py: the Cornell box, the dragon, Sponza, 
   ratio <= 0.35, MAE ratio <= 1.15.
 - flicker: on the still camera, `--flicker-frames` frames of `gtao_temporal` and of the same
   GTAO (1 slice, per-frame noise) + denoise without accumulation: each pixel's temporal
-  standard deviation of `ao`, averaged over the mask, over all frames and over the second
-  half. Target: ratio <= 0.25.
+  standard deviation of `ao`, averaged over the mask, over the second half of the frames
+  (the sweep's `flicker`: once the accumulation has settled) and, for comparison, over all
+  frames (convergence from the first frame included). Target: ratio <= 0.25.
 
     python bench/bench_frames.py [--scenes cornell,dragon,sponza] [--size 640x360]
         [--half-size 1280x720] [--frames 8] [--flicker-frames 16] [--samples 256]
@@ -125,7 +126,7 @@ def bench_flicker(name, path, scene, dev, a):
     out["ratio"] = out["flicker_temporal"] / out["flicker_no_accumulation"]
     out["ratio_2nd_half"] = out["flicker_temporal_2nd_half"] / \
         out["flicker_no_accumulation_2nd_half"]
-    out["target_met"] = out["ratio"] <= 0.25
+    out["target_met"] = out["ratio_2nd_half"] <= 0.25
     return out
 
 

@@ -224,14 +224,19 @@ class TestNoise:
         assert np.array_equal(step_jitter(5, 0), step_jitter(5))
         assert not np.array_equal(step_jitter(5, 1), step_jitter(5))
 
-    def test_frames_spread_each_pixels_rotation(self):
-        """Over 8 frames each pixel's slice angle xi_1 visits every eighth of [0, 1) once
-        or nearly (a Kronecker sequence): its largest gap is at most 2.5/8."""
+    def test_frames_stratify_each_pixels_rotation(self):
+        """Over 2^m frames each pixel's slice angle xi_1 is stratified exactly (spacing
+        2^-m, as GTAO's 2^m slices), and its step offset xi_2 over 9 frames by thirds."""
         from clao.reference.noise import r2_noise
-        xi = np.stack([r2_noise(3, f)[..., 0] for f in range(8)], -1)
-        s = np.sort(xi, -1)
+        for frames in (2, 4, 8):
+            xi = np.stack([r2_noise(3, f)[..., 0] for f in range(frames)], -1)
+            s = np.sort(xi, -1)
+            gaps = np.concatenate([np.diff(s, axis=-1), (s[..., :1] + 1 - s[..., -1:])], -1)
+            np.testing.assert_allclose(gaps, 1.0 / frames, atol=1e-12)
+        xi2 = np.stack([r2_noise(3, f)[..., 1] for f in range(9)], -1)
+        s = np.sort(xi2, -1)
         gaps = np.concatenate([np.diff(s, axis=-1), (s[..., :1] + 1 - s[..., -1:])], -1)
-        assert gaps.max() <= 2.5 / 8
+        np.testing.assert_allclose(gaps, 1.0 / 9, atol=1e-12)
 
     def test_ssao_noise_turns_and_keeps_lengths(self):
         from clao.stages.ssao import sample_arrays

@@ -35,7 +35,7 @@ class TestMetrics:
         tm = temporal_metrics(ao, [truth] * n, gb, vm)
         assert tm.still and tm.temporal_instability is None
         assert tm.flicker_reference == pytest.approx(0.0, abs=1e-12)
-        want = np.std(np.stack(ao), axis=0).mean()
+        want = np.std(np.stack(ao[n // 2:]), axis=0).mean()      # the settled half
         assert tm.flicker == pytest.approx(want), seed_note(seed)
         assert tm.mae_frames[0] > tm.mae_frames[-1]                  # converging
         assert tm.ghosting is None and tm.ghost_pixels == 0          # nothing disoccluded

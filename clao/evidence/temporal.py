@@ -4,9 +4,11 @@ references (each from the reference cache, `reference.get_reference`).
 Metrics, all over mask pixels (`docs/outputs.md` names the row columns):
 - `mae_frames`: the MAE of every frame, the convergence curve; the row's `mae` etc. are the
   last frame's.
-- `flicker`: on a still camera, each pixel's standard deviation of AO over the frames,
-  averaged over the pixels in the mask of every frame (`flicker_reference`: the same of the
-  references, their own Monte Carlo noise, the floor a technique is held against).
+- `flicker`: on a still camera, each pixel's standard deviation of AO over the second half
+  of the frames (from frame N // 2 on, once an accumulation has settled; every frame when
+  N < 4), averaged over the pixels in the mask of every frame (`flicker_reference`: the
+  same of the references, their own Monte Carlo noise, the floor a technique is held
+  against).
 - `temporal_instability`: on a moving camera, the mean |AO_t − warp(AO_{t−1})| over the
   pixels visible in both frames, warp by the true motion (nearest pixel), minus the same for
   the references: how much more the technique changes from frame to frame than truth does.
@@ -25,6 +27,11 @@ from ..reference.motion import previous_from_current
 
 GHOST_FRAMES = 4                 # "disoccluded within the last 4 frames"
 DISOCCLUSION_TOLERANCE = 0.02    # relative depth difference, as filter.temporal's default
+
+
+def flicker_start(frames: int) -> int:
+    """The first frame flicker is measured over: N // 2 (the settled half), 0 when N < 4."""
+    return frames // 2 if frames >= 4 else 0
 
 
 def previous_lookup(motion: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -89,9 +96,11 @@ def temporal_metrics(ao: list, references: list, gbuffers: list, view_matrices: 
     flicker = flicker_ref = instability = None
     if n >= 2 and still:
         common = np.logical_and.reduce(masks)
+        first = flicker_start(n)
         if common.any():
-            flicker = float(np.std(np.stack(ao).astype(np.float64), axis=0)[common].mean())
-            flicker_ref = float(np.std(np.stack(references).astype(np.float64),
+            flicker = float(np.std(np.stack(ao[first:]).astype(np.float64),
+                                   axis=0)[common].mean())
+            flicker_ref = float(np.std(np.stack(references[first:]).astype(np.float64),
                                        axis=0)[common].mean())
     diffs, ghost_err, ghost_px = [], 0.0, 0
     age = np.full(np.shape(ao[0]), GHOST_FRAMES, np.int64)     # frames since disoccluded

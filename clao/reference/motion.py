@@ -20,9 +20,13 @@ BEHIND = 1e-6          # -z at or below this: no previous projection (BEHIND in 
 
 
 def previous_from_current(view_matrix, previous_view_matrix) -> np.ndarray:
-    """M = V_prev · V_cur⁻¹ (4x4 float64): this frame's view space → the previous frame's."""
-    return np.asarray(previous_view_matrix, np.float64) @ np.linalg.inv(
-        np.asarray(view_matrix, np.float64))
+    """M = V_prev · V_cur⁻¹ (4x4 float64): this frame's view space → the previous frame's;
+    exactly the identity for a camera that did not move (so a still camera's motion is 0)."""
+    cur = np.asarray(view_matrix, np.float64)
+    prev = np.asarray(previous_view_matrix, np.float64)
+    if np.array_equal(cur, prev):
+        return np.eye(4)
+    return prev @ np.linalg.inv(cur)
 
 
 def project(p: np.ndarray, width: int, height: int, at: float, t: float):

@@ -2,12 +2,16 @@
 
 XeGTAO's noise: the pixel's index along a 64x64 Hilbert curve drives the R2 sequence,
 `xi = frac(0.5 + k * (0.7548776662, 0.5698402909))`, so that any small neighbourhood holds
-well-spread values (what a 3x3 denoiser averages). The seed shifts k by 288 per step, and so
-does the frame index of a sequence (XeGTAO's spatio-temporal variant, `index += 288 *
-frameIndex`): for a fixed pixel, frame f's xi = frac(c + f · frac(288 · R2)) is a Kronecker
-(Weyl) low-discrepancy sequence over frames, so a temporal accumulation of f frames
-averages well-spread rotations and offsets instead of one pattern repeated. Frame 0 is the
-single-frame noise exactly (seed s at frame f equals seed s + f at frame 0). The kernels do no
+well-spread values (what a 3x3 denoiser averages). The seed shifts k by 288 per step.
+
+Over the frames of a sequence each pixel's (xi_1, xi_2) is turned by the Halton point of the
+frame index (a Cranley-Patterson rotation): xi_f = frac(xi + (phi_2(f), phi_3(f))), phi_b the
+radical inverse in base b (van der Corput). Frame 0 adds (0, 0): the single-frame noise
+exactly. phi_2 stratifies: frames 0..2^m − 1 turn xi_1 by exactly k / 2^m, so 8 accumulated
+frames of GTAO at 1 slice see slice angles as stratified as GTAO's 8 slices (spacing π/8,
+at another offset), and phi_3 spreads the step offsets likewise. (XeGTAO's own
+spatio-temporal noise adds 288 · frame to k instead, a Kronecker sequence over frames,
+which clusters: after 6 frames two of them lie 0.02 apart.) The kernels do no
 trigonometry on it: the host turns xi_1 into each slice's direction (cos, sin) and uploads
 the tables; kernels and twins read the same float32 values (`kernels/noise.h`).
 """
@@ -42,12 +46,28 @@ def hilbert_index(x: np.ndarray, y: np.ndarray, width: int = NOISE_TILE) -> np.n
     return index
 
 
+def radical_inverse(index: int, base: int) -> float:
+    """phi_base(index): the digits of `index` in `base` mirrored about the point (van der
+    Corput); phi_2(1, 2, 3, ...) = 1/2, 1/4, 3/4, 1/8, ..."""
+    out, scale, n = 0.0, 1.0 / base, int(index)
+    while n > 0:
+        n, digit = divmod(n, base)
+        out += digit * scale
+        scale /= base
+    return out
+
+
 def r2_noise(seed: int = 0, frame: int = 0) -> np.ndarray:
-    """(64, 64, 2) float64 in [0, 1): (xi_1, xi_2) of pixel (i % 64, j % 64) at `frame`."""
+    """(64, 64, 2) float64 in [0, 1): (xi_1, xi_2) of pixel (i % 64, j % 64) at `frame`
+    (turned by the frame's Halton (2, 3) point; frame 0 unturned)."""
     ii, jj = np.meshgrid(np.arange(NOISE_TILE), np.arange(NOISE_TILE), indexing="ij")
-    k = hilbert_index(jj, ii) + 288 * (int(seed) % 65536) + 288 * int(frame)
+    k = hilbert_index(jj, ii) + 288 * (int(seed) % 65536)
     xi = 0.5 + k[..., None].astype(np.float64) * np.asarray(R2)
-    return xi - np.floor(xi)
+    xi = xi - np.floor(xi)
+    if frame:
+        xi = xi + np.array([radical_inverse(frame, 2), radical_inverse(frame, 3)])
+        xi = xi - np.floor(xi)
+    return xi
 
 
 def slice_directions(slices: int, seed: int = 0, full_circle: bool = False,
@@ -69,14 +89,11 @@ def step_jitter(seed: int = 0, frame: int = 0) -> np.ndarray:
     return r2_noise(seed, frame)[..., 1].astype(np.float32)
 
 
-GOLDEN = 0.61803398874989484820      # 1/phi: the Kronecker step of rotations over frames
-
-
 def frame_rotation(frame: int) -> float:
     """The angle (radians) by which a technique with a fixed random rotation table (SSAO's
-    noise) turns it at `frame`: 2π · frac(frame / φ), a golden-ratio Kronecker sequence,
-    0 at frame 0."""
-    return 2.0 * math.pi * ((int(frame) * GOLDEN) % 1.0)
+    noise) turns it at `frame`: 2π · phi_2(frame), so 2^m frames turn it by exactly the
+    multiples of 2π / 2^m; 0 at frame 0."""
+    return 2.0 * math.pi * radical_inverse(frame, 2)
 
 
 def per_pixel(table: np.ndarray, height: int, width: int) -> np.ndarray:

@@ -68,8 +68,8 @@ def sample_arrays(samples: int, noise_size: int, seed: int,
     `seed` is the node's effective seed, `RunContext.seed_for(params)`: its own `seed`
     parameter if set, else one derived from the run's seed and the node's name. From frame
     to frame the noise vectors turn about the normal by `noise.frame_rotation(frame)`
-    (golden-ratio steps), so that accumulated frames see well-spread rotations of the
-    kernel; frame 0 is the still noise exactly.
+    (2π times the van der Corput point of the frame), so that accumulated frames see
+    stratified rotations of the kernel; frame 0 is the still noise exactly.
     """
     rng = np.random.default_rng(int(seed))
     kernel = make_kernel(samples, rng)
