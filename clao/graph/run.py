@@ -74,9 +74,7 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                              fix="render a scene with gbuffer.embree or gbuffer.raycast, or "
                                  "use a screen-space AO stage")
         inputs = {port: values[ref] for port, ref in step.inputs.items()}
-        if run_view is None:                 # a G-buffer read from a file sets the camera
-            run_view = ctx.view
-        ctx.view = step_view(run_view, inputs)
+        ctx.view = given = step_view(run_view, inputs)
         t0 = time.perf_counter()
         if not cls.on_host:
             for img in inputs.values():      # uploads belong to transfers, not the stage
@@ -84,6 +82,8 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
             device.queue.finish()
             t0 = time.perf_counter()
         produced = stage.run(ctx, inputs, params[step.node])
+        if ctx.view is not given:            # a G-buffer read from a file sets the camera
+            run_view = ctx.view
         device.queue.finish()
         host_ms = (time.perf_counter() - t0) * 1e3
         for port, img in (produced or {}).items():
