@@ -398,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "file (framed on a ground plane; the scene used is written as scene.yaml)")
     r.add_argument("--graph", default="ssao", metavar="GRAPH",
                    help="a graph YAML or a packaged graph: ssao (default), rtao, hbao, gtao, "
-                   "sao, vbao")
+                   "sao, vbao, gtao_half; gtao_temporal and ssao_temporal with --frames")
     r.add_argument("--out", default="out", metavar="DIR",
                    help="folder for NAME.npy, NAME.png and report.json (default ./out)")
     r.add_argument("--device", default=None, metavar="SPEC",

@@ -223,3 +223,22 @@ class TestUnclampedGTAO:
             means[clamp] = np.mean([f.outputs["ao_raw"] for f in r.frames], axis=0)
         err = {k: np.abs(v - eight["ao_raw"])[m].mean() for k, v in means.items()}
         assert err[False] < 0.02 and err[True] > err[False] + 0.05, err
+
+    def test_ssao_temporal_accumulates(self):
+        """ssao_temporal on 8 still frames: SSAO at 8 samples with its noise turned frame to
+        frame; the accumulated AO flickers far less than the raw and ends near the mean of
+        the raw frames (the clamp to the neighbourhood's range aside)."""
+        from clao.scene import scene_from_dict
+        scene = scene_from_dict({"camera": {"position": [2.5, 2, 3], "look_at": [0, 0.4, 0]},
+                                 "image": {"width": 64, "height": 48},
+                                 "objects": [{"primitive": "plane", "size": [8, 8]},
+                                             {"primitive": "box", "extents": [1, 1, 1],
+                                              "transform": {"translate": [0, 0.5, 0]}}]})
+        r = clao.render(scene, "ssao_temporal", device="cpu", frames=8,
+                        outputs=["ao_raw", "ao", "gbuffer.mask"])
+        raw = np.stack([f.outputs["ao_raw"] for f in r.frames])
+        acc = np.stack([f.outputs["ao"] for f in r.frames])
+        m = r.frames[0].outputs["gbuffer.mask"] > 0
+        assert raw[4:].std(0)[m].mean() > 0.01
+        assert acc[4:].std(0)[m].mean() < 0.3 * raw[4:].std(0)[m].mean()
+        assert np.abs(acc[-1] - raw.mean(0))[m].mean() < 0.02

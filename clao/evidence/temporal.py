@@ -14,8 +14,9 @@ Metrics, all over mask pixels (`docs/outputs.md` names the row columns):
   the references: how much more the technique changes from frame to frame than truth does.
 - `ghosting`: the MAE over pixels disoccluded within the last `GHOST_FRAMES` frames,
   disocclusion decided from the true G-buffers: a pixel is disoccluded at frame t when its
-  point, carried into frame t−1 (motion, nearest pixel), is outside the image, on the
-  background, or more than `DISOCCLUSION_TOLERANCE` (relative) from the depth there.
+  point, carried into frame t−1 by the true motion, meets no pixel of its bilinear footprint
+  there that is foreground and within `DISOCCLUSION_TOLERANCE` (relative) of its expected
+  depth (`visible_in_both`).
 """
 from __future__ import annotations
 
@@ -34,30 +35,41 @@ def flicker_start(frames: int) -> int:
     return frames // 2 if frames >= 4 else 0
 
 
-def previous_lookup(motion: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(rows, columns, inside) of the previous frame's pixel that holds each pixel's point
-    (nearest pixel of position + motion)."""
-    h, w = motion.shape[:2]
-    ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-    ci = np.floor(ii + 0.5 + motion[..., 1]).astype(np.int64)
-    cj = np.floor(jj + 0.5 + motion[..., 0]).astype(np.int64)
-    inside = (ci >= 0) & (cj >= 0) & (ci < h) & (cj < w)
-    return np.clip(ci, 0, h - 1), np.clip(cj, 0, w - 1), inside
-
-
 def visible_in_both(frame: dict, previous: dict, matrix: np.ndarray,
                     tolerance: float = DISOCCLUSION_TOLERANCE):
     """(rows, columns, visible): where each pixel's point lies in the previous frame and
-    whether it was visible there (true G-buffers: `depth`, `position`, `motion`, `mask`)."""
-    ci, cj, inside = previous_lookup(np.asarray(frame["motion"], np.float64))
+    whether it was visible there, from the true G-buffers (`depth`, `position`, `motion`,
+    `mask`). Of the 2x2 previous pixels around the point (its bilinear footprint, as
+    `filter.temporal` reads), those with a positive weight whose depth is within `tolerance`
+    (relative) of the point's expected depth there pass; the point is visible when one does,
+    at the passing pixel of largest weight (a single nearest pixel would call much of a
+    grazing floor disoccluded, its depth changing by more than 2 % a pixel)."""
+    mv = np.asarray(frame["motion"], np.float64)
+    h, w = mv.shape[:2]
+    ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    x, y = jj + mv[..., 0], ii + mv[..., 1]             # among pixel centres k + 0.5
+    x0, y0 = np.floor(x), np.floor(y)
+    fx, fy = x - x0, y - y0
+    x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
     p = np.asarray(frame["position"], np.float64)
     expected = -(p @ matrix[2, :3] + matrix[2, 3])
-    d_prev = np.asarray(previous["depth"], np.float64)[ci, cj]
-    with np.errstate(invalid="ignore"):
-        ok = inside & (np.asarray(frame["mask"]) > 0.5) & \
-            (np.asarray(previous["mask"])[ci, cj] > 0.5) & (expected > 0) & \
-            (np.abs(d_prev - expected) <= tolerance * np.abs(expected))
-    return ci, cj, ok
+    d_prev_all = np.asarray(previous["depth"], np.float64)
+    m_prev_all = np.asarray(previous["mask"]) > 0.5
+    here = (np.asarray(frame["mask"]) > 0.5) & (expected > 0)
+    best = np.full((h, w), -1.0)
+    ci, cj = np.clip(y0, 0, h - 1), np.clip(x0, 0, w - 1)
+    for t in range(4):
+        tx, ty = x0 + (t & 1), y0 + (t >> 1)
+        wt = (fx if t & 1 else 1 - fx) * (fy if t >> 1 else 1 - fy)
+        inside = (tx >= 0) & (ty >= 0) & (tx < w) & (ty < h)
+        cy, cx = np.clip(ty, 0, h - 1), np.clip(tx, 0, w - 1)
+        with np.errstate(invalid="ignore"):
+            ok = here & inside & (wt > 0) & m_prev_all[cy, cx] & \
+                (np.abs(d_prev_all[cy, cx] - expected) <= tolerance * np.abs(expected))
+        take = ok & (wt > best)
+        best = np.where(take, wt, best)
+        ci, cj = np.where(take, cy, ci), np.where(take, cx, cj)
+    return ci, cj, best > 0
 
 
 def _mae(a, b, m) -> float:
