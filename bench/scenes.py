@@ -32,6 +32,17 @@ objects:
 lights:
   - {{type: directional, direction: [-0.4, -1.0, -0.5], intensity: 0.8}}
 """,
+    "sponza_orbit": """\
+name: sponza_orbit
+camera_path: {{orbit: {{center: [0.0, 3.0, 0.0], radius: 3.0, height: 0.5, turns: 1.0}},
+               fov_y: 65, near: 0.05, far: 200}}
+image: {{width: 640, height: 360}}
+ao_radius: 1.5
+objects:
+  - {{mesh: {dir}/sponza_dabrovic.obj, material: {{albedo: [0.75, 0.72, 0.66]}}}}
+lights:
+  - {{type: directional, direction: [0.3, -1.0, 0.2], intensity: 0.8}}
+""",
     "cornell": """\
 name: cornell
 camera: {{position: [0.0, 1.0, 3.9], look_at: [0.0, 1.0, 0.0], fov_y: 39, near: 0.05, far: 100}}
