@@ -96,7 +96,6 @@ class TestCameraPath:
 
 class TestMotion:
     def test_kernel_matches_twin(self, device, gbuffer_small):
-        from clao.graph.run import run_plan  # noqa: F401  (the stage runs through run_stage)
         from clao.stages.base import RunContext, Image
         from clao.stages.gbuffer_raycast import cl_float4
         seed = get_seed()

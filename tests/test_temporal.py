@@ -204,15 +204,12 @@ class TestUnclampedGTAO:
     def test_one_slice_over_frames_is_unbiased(self):
         """The mean of 16 frames of 1-slice GTAO (per-frame noise) is within 0.02 of
         8-slice GTAO unclamped, and 0.05 darker clamped: why the temporal graph unclamps."""
-        from clao.scene import load_scene
-        from clao.resources import scenes_dir  # noqa: F401
         from clao.scene import scene_from_dict
         scene = scene_from_dict({"camera": {"position": [2.5, 2, 3], "look_at": [0, 0.4, 0]},
                                  "image": {"width": 64, "height": 48},
                                  "objects": [{"primitive": "plane", "size": [8, 8]},
                                              {"primitive": "sphere", "radius": 0.6,
                                               "transform": {"translate": [0, 0.6, 0]}}]})
-        del load_scene
         eight = clao.render(scene, "gtao", device="cpu", overrides={"gtao.slices": 8},
                             outputs=["ao_raw", "gbuffer.mask"]).outputs
         m = eight["gbuffer.mask"] > 0
