@@ -114,6 +114,16 @@ def cmd_render(args) -> int:
         return render_imported(args)
     # every file and value is checked before a device is chosen or touched
     overrides = _overrides(args.set)
+    if args.frames is not None:
+        from .frames import check_frames
+        check_frames(args.frames)
+        if args.reference is not None:
+            raise UserError("--reference compares a single frame; with --frames use "
+                            "`clao sweep --frames` for per-frame references",
+                            fix="drop --reference, or drop --frames")
+        if args.exr:
+            raise UserError("--exr writes one frame's outputs.exr; --frames writes a "
+                            "folder a frame", fix="drop --exr, or drop --frames")
     graph = load_graph(args.graph)
     outputs, hidden = exr_outputs(args, graph)
     prepared = prepare_run(args.scene, graph, size=args.size, overrides=overrides,
@@ -122,6 +132,8 @@ def cmd_render(args) -> int:
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
+    if args.frames is not None:
+        return _render_frames(args, prepared, dev)
     result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out,
                              hidden_outputs=hidden)
     print_render(result, Path(args.out), hidden)
@@ -275,6 +287,30 @@ def render_imported(args) -> int:
         print(f"wrote {write_sequence_report(out, reports)} ({len(frames)} frames)")
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+    return 0
+
+
+def _render_frames(args, prepared, dev) -> int:
+    from .rendering import render_frames_prepared
+    result = render_frames_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out,
+                                    frames=args.frames)
+    rep = result.report
+    print(f"scene {rep['scene']}, graph {rep['graph']}, {rep['size'][0]}x{rep['size'][1]}, "
+          f"seed {rep['seed']}, {rep['frames']} frames"
+          + (" along the scene's camera_path" if rep["camera_path"] else " of a still camera"))
+    print(stage_table(result.frames[-1].report["stages"], rep["culled"]))
+    print(f"  device per frame: median {rep['median_device_ms']:.3f} ms, mean "
+          f"{rep['mean_device_ms']:.3f} ms; total device {rep['total_device_ms']:.3f} ms, "
+          f"wall {rep['wall_ms']:.1f} ms")
+    out = Path(args.out)
+    last = f"{rep['frames'] - 1:04d}"
+    print(f"wrote {out / 'frames' / '0000'} ... {out / 'frames' / last}")
+    if "preview" in rep:
+        print(f"wrote {out / 'contact.png'} and {out / 'preview.gif'} "
+              f"(output {rep['preview']['output']})")
+    for item in rep.get("not_written", []):
+        print(f"not written: {item['output']} ({item['reason']})")
+    print(f"wrote {out / 'report.json'}")
     return 0
 
 
@@ -581,6 +617,10 @@ def sweep_spec_from_args(args):
     if args.budgets is not None:
         from .evidence.front import parse_budgets
         spec.budgets = parse_budgets(args.budgets)
+    if args.frames is not None:
+        from .frames import check_frames
+        spec.frames = [check_frames(args.frames)]
+        spec.where["frames"] = ("--frames", None)
     return spec
 
 
@@ -678,6 +718,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--exr", action="store_true",
                    help="also write DIR/outputs.exr: the outputs, the G-buffer ports to read "
                    "it back, and the reference as ao_truth where computed")
+    r.add_argument("--frames", type=int, default=None, metavar="N",
+                   help="render N frames along the scene's camera_path (or of its still "
+                   "camera) into DIR/frames/0000/ ..., with contact.png and preview.gif")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks, library warnings and kernel compiler output")
     r.set_defaults(fn=cmd_render)
@@ -810,6 +853,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--metric", default=None, metavar="|".join(METRIC_NAMES),
                     help="the error every plot, front and summary ranks by (default mae; "
                     "for psnr and ssim higher is better)")
+    sw.add_argument("--frames", type=int, default=None, metavar="N",
+                    help="measure N-frame sequences along each scene's camera_path (or of a "
+                    "still camera) against per-frame references: the last frame's metrics, "
+                    "per-frame time, flicker, temporal instability and ghosting")
     sw.add_argument("--budgets", default=None, metavar="MS,MS,...",
                     help="time budgets sweep.md recommends a setting for (default 1, 2, 4, "
                     "8, … ms up to the slowest row)")

@@ -41,6 +41,9 @@
 #include "slice_kernel.h"
 #include "gtao_estimator.h"
 
+#ifndef CLAMP_ABOVE
+#define CLAMP_ABOVE 1      /* 0: AO above 1 kept (one slice's estimate), for accumulation */
+#endif
 #ifndef FALLOFF
 #define FALLOFF 1
 #endif
@@ -78,7 +81,7 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
     }
     const float a0 = vis * (1.0f / (float)SLICE_COUNT);
     const float a1 = a0 > 0.0f ? a0 : 0.0f;
-    float a = a1 < 1.0f ? a1 : 1.0f;
+    float a = (a1 < 1.0f || !CLAMP_ABOVE) ? a1 : 1.0f;   /* CLAMP_ABOVE 0: unbiased per frame */
 #if MULTIBOUNCE
     {
         const int idx = pix.idx;

@@ -160,6 +160,14 @@ def _renamed(graph: str, node: str) -> str:
     return node if node == graph else f"{graph}_{node}"
 
 
+def is_sequence_graph(spec) -> bool:
+    """A graph with a node that keeps state across frames (`filter.temporal`): its AO is
+    made to be accumulated over frames (GTAO at 1 slice, SSAO at 8 samples a frame), so a
+    single frame is not what it ships; its techniques are in the suite through their own
+    graphs (`gtao`, `ssao`), and tests/test_temporal.py checks the accumulation."""
+    return any(s.stage_cls.state for s in spec.nodes.values())
+
+
 # `CLAO_HARDCASE_GRAPHS=a.yaml:b.yaml` (os.pathsep-separated graph files or packaged names):
 # the suite's techniques come from these graphs instead of the packaged ones, so a plugin's
 # technique runs through the same suite, unchanged (tests/test_toy_technique.py does so).
@@ -182,6 +190,8 @@ def _technique_graphs():
     for source in graph_sources():
         spec = load_graph(source)
         name = spec.name
+        if is_sequence_graph(spec):
+            continue
         ao = [n for n, s in spec.nodes.items() if s.stage.startswith("ao.")]
         if ao and not all(spec.nodes[n].stage in REFERENCES.values() for n in ao):
             found.append((name, spec))
@@ -196,7 +206,10 @@ def _compose(gbuffer: dict, references: bool):
     techniques = []
     for gname, spec in _technique_graphs():
         for n, s in spec.nodes.items():
-            if s.stage.split(".")[0] not in ("ao", "filter"):
+            # the AO and filter nodes, and the G-buffer nodes other than the root (a
+            # half-resolution graph's gbuffer.downsample)
+            if s.stage.split(".")[0] not in ("ao", "filter") and \
+                    not (s.stage.startswith("gbuffer.") and n != "gbuffer"):
                 continue
             nodes[_renamed(gname, n)] = {
                 "stage": s.stage, "params": dict(s.params),
@@ -207,8 +220,14 @@ def _compose(gbuffer: dict, references: bool):
             if not s.stage.startswith("ao."):
                 continue
             node = _renamed(gname, n)
-            outputs[node] = f"{node}.ao"
-            names = [node]
+            # an AO node fed by a non-root G-buffer node (gbuffer.downsample) runs at another
+            # size: the suite checks its graph's full-size `ao` (upsampled) only
+            resized = any(src != "gbuffer" and spec.nodes[src].stage.startswith("gbuffer.")
+                          for src, _ in s.inputs.values())
+            names = []
+            if not resized:
+                outputs[node] = f"{node}.ao"
+                names = [node]
             if denoised is not None and denoised[0] != n:
                 outputs[f"{gname}_denoised"] = f"{_renamed(gname, denoised[0])}.{denoised[1]}"
                 names.append(f"{gname}_denoised")

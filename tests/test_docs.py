@@ -247,7 +247,9 @@ def test_scene_format_names_every_key_of_every_scene_model():
     sections = {"Top-level keys": scene.SceneSpec, "`camera:`": scene.CameraSpec,
                 "`image:`": scene.ImageSpec, "`objects:`": scene.ObjectSpec,
                 "`transform:`": scene.TransformSpec, "`material:`": scene.MaterialSpec,
-                "`lights:`": scene.LightSpec, "`effects:`": scene.EffectsSpec}
+                "`lights:`": scene.LightSpec, "`effects:`": scene.EffectsSpec,
+                "`camera_path:`": scene.CameraPathSpec, "`keys:`": scene.PathKeySpec,
+                "`orbit:`": scene.OrbitSpec}
     assert set(sections.values()) == _models_under(scene.SceneSpec), \
         "a scene model without a section in docs/scene-format.md"
     for heading, model in sections.items():
@@ -377,16 +379,15 @@ def test_what_is_listed_as_not_yet_implemented_is_absent():
     assert pairs or not re.search(r"`clao [a-z]+ --", text)    # the pattern finds them all
     for command, flag in pairs:
         assert flag not in _flags(parsers[command]), f"{command} {flag} exists now"
-    stages = _ticked(re.search(r"^- Stages: (.*)$", text, flags=re.M).group(1))
-    assert stages and not [s for s in stages if has_stage(s)]
-    graphs_line = re.search(r"^- Packaged graphs: (.*)$", text, flags=re.M).group(1)
-    graphs = _ticked(graphs_line)
-    assert graphs and not set(graphs) & set(packaged_names("graphs"))
+    stages_line = re.search(r"^- Stages: (.*)$", text, flags=re.M)
+    stages = _ticked(stages_line.group(1)) if stages_line else []
+    assert not [s for s in stages if has_stage(s)]
+    graphs_line = re.search(r"^- Packaged graphs: (.*)$", text, flags=re.M)
+    graphs = _ticked(graphs_line.group(1)) if graphs_line else []
+    assert not set(graphs) & set(packaged_names("graphs"))
     # the parameters, ports and keys named
     with pytest.raises(ValueError):
         get_stage("filter.sao_blur").Params(radius=0)
-    assert "motion" not in get_stage("gbuffer.embree").outputs
-    assert "camera_path" not in scene.SceneSpec.model_fields
     assert not {"projection", "jitter", "matrix"} & set(scene.CameraSpec.model_fields)
     assert "--metric" in _flags(parsers["clao tune"])       # tune has it, without flip
 

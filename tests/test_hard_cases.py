@@ -42,11 +42,12 @@ def test_every_packaged_technique_is_in_the_suite():
 
     from clao.graph.spec import load_graph
     graphs = {t.graph for t in TECHNIQUES}
+    from hardcases import is_sequence_graph
     for source in graph_sources():
         g = load_graph(source)
         stages = {s.stage for s in g.nodes.values()}
         if any(st.startswith("ao.") and st not in REFERENCES.values() for st in stages):
-            assert g.name in graphs, source
+            assert (g.name in graphs) != is_sequence_graph(g), source
     if not os.environ.get(GRAPHS_ENV):
         assert "ao.ssao" in {t.stage.name for t in TECHNIQUES}
     assert TECHNIQUES and len(set(AO_OUTPUTS)) == len(AO_OUTPUTS)

@@ -322,8 +322,10 @@ def test_the_contracts_names_exist_or_are_listed_as_not_yet_implemented():
     from clao.resources import packaged_names
     from clao.stages import has_stage
     not_yet = _not_yet_implemented()
-    stages_line = re.search(r"^- Stages: (.*)$", not_yet, flags=re.M).group(1)
-    graphs_line = re.search(r"^- Packaged graphs: (.*)$", not_yet, flags=re.M).group(1)
+    stages = re.search(r"^- Stages: (.*)$", not_yet, flags=re.M)
+    graphs = re.search(r"^- Packaged graphs: (.*)$", not_yet, flags=re.M)
+    stages_line, graphs_line = (stages.group(1) if stages else ""), (graphs.group(1) if graphs
+                                                                     else "")
     for name in SPEC_STAGES:
         assert has_stage(name) or f"`{name}`" in stages_line, name
     for name in SPEC_REQUIRED_GRAPHS:

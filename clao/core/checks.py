@@ -11,7 +11,9 @@ if TYPE_CHECKING:
     from .stage import Stage
     from .view import View
 
-KIND_SHAPES = {"scalar": "H x W", "vec3": "H x W x 3", "mip": "a MIP chain over H x W"}
+KIND_SHAPES = {"scalar": "H x W", "vec2": "H x W x 2", "vec3": "H x W x 3",
+               "mip": "a MIP chain over H x W"}
+VEC_CHANNELS = {"vec2": 2, "vec3": 3}
 
 
 def needed_inputs(cls: type[Stage], params) -> dict[str, str | None]:
@@ -57,24 +59,29 @@ def check_stage_inputs(cls: type[Stage], inputs: dict[str, Any], params,
                 f"{who} needs input {port!r}" + (f" for {param}" if param else ""),
                 fix=f"pass {port}, or {drop_hint(params, param)}" if param else
                 f"pass every required input: {', '.join(needed_inputs(cls, None))}")
-    size = (view.height, view.width) if view is not None else None
-    size_of = "the view" if view is not None else None
+    sizes = {"": (view.height, view.width)} if view is not None else {}
+    sizes_of = {"": "the view"} if view is not None else {}
     for port, value in inputs.items():
         if value is None:
             continue
         kind = cls.inputs[port].kind
         shape, is_mip = _shape(value)
-        ok = (is_mip == (kind == "mip") and len(shape) == (3 if kind == "vec3" else 2)
-              and (kind != "vec3" or shape[2] == 3))
+        ok = (is_mip == (kind == "mip") and len(shape) == (3 if kind in VEC_CHANNELS else 2)
+              and (kind not in VEC_CHANNELS or shape[2] == VEC_CHANNELS[kind]))
         if not ok:
             got = f"a MIP chain over {shape}" if is_mip else f"shape {shape}"
             raise InputShapeError(f"{who}: input {port!r} is {got}, expected "
                                   f"{KIND_SHAPES[kind]}",
                                   fix=f"give {port} as {KIND_SHAPES[kind]}")
+        group = cls.inputs[port].resolution
+        size = sizes.get(group)
         if size is None:
-            size, size_of = tuple(shape[:2]), f"input {port!r}"
+            sizes[group], sizes_of[group] = tuple(shape[:2]), f"input {port!r}"
         elif tuple(shape[:2]) != size:
             raise InputShapeError(
-                f"{who}: input {port!r} is {shape[1]}x{shape[0]} (W x H), but {size_of} is "
-                f"{size[1]}x{size[0]}",
-                fix="give every input, and the view, the same width and height")
+                f"{who}: input {port!r} is {shape[1]}x{shape[0]} (W x H), but "
+                f"{sizes_of[group]} is {size[1]}x{size[0]}",
+                fix="give every input, and the view, the same width and height" if not group
+                else f"give the {group}-resolution inputs "
+                     f"({', '.join(p for p, q in cls.inputs.items() if q.resolution == group)})"
+                     " one width and height")

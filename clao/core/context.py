@@ -30,6 +30,26 @@ class RunContext:
     schedule: Schedule = field(default_factory=Schedule)
     schedule_owner: Any = None       # the stage class `schedule` was chosen for
     forced_schedule: dict = field(default_factory=dict)
+    # frames (`--frames`): this frame's index, and the world-to-view matrices (4x4 float64)
+    # of this frame's and the previous frame's camera (None: a first or single frame)
+    frame: int = 0
+    view_matrix: Any = None
+    previous_view_matrix: Any = None
+    # state kept across frames by stages that declare `Stage.state`: {node: {name: Image}}
+    states: dict = field(default_factory=dict)
+
+    def previous_state(self) -> dict | None:
+        """What this node kept at the previous frame (`keep_state`), or None (first frame)."""
+        return self.states.get(self.node)
+
+    def keep_state(self, images: dict) -> None:
+        """Keep `images` ({name: Image}, the names of the stage's `state`) for the next
+        frame, releasing what the node kept before (an image kept again is not released)."""
+        old = self.states.get(self.node) or {}
+        for name, img in old.items():
+            if img is not None and all(img is not new for new in images.values()):
+                img.release()
+        self.states[self.node] = dict(images)
 
     def use_schedule(self, stage_cls, params) -> Schedule:
         """Choose and set the schedule of `stage_cls` with `params` on this device."""

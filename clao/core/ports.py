@@ -32,7 +32,11 @@ class Port:
     kind: str = "scalar"
     optional: bool = False
     doc: str = ""
-    encoding: str = ""            # PNG: "unit" (grey, [0,1]), "color" (sRGB), "normal", "range"
+    encoding: str = ""            # PNG: "unit" (grey, [0,1]), "color" (sRGB), "normal", "range",
+                                  # "motion" (vec2: 0.5 + m / (2 max|m|) in red and green)
+    # inputs of one `resolution` group share one size; "" (every port by default) is the
+    # run's; another name (filter.upsample's "low") is a second size, checked on its own
+    resolution: str = ""
 
     def __post_init__(self):
         if self.kind not in PORT_KINDS:
@@ -40,7 +44,7 @@ class Port:
 
     @property
     def png_encoding(self) -> str:
-        return self.encoding or ("color" if self.kind == "vec3" else "unit")
+        return self.encoding or {"vec3": "color", "vec2": "motion"}.get(self.kind, "unit")
 
     @property
     def channels(self) -> int:

@@ -40,6 +40,10 @@ class Stage:
     kernel_package: ClassVar[str | None] = None
     open_plane_tolerance: ClassVar[float] = 0.0
     open_plane_params: ClassVar[dict[str, Any]] = {}
+    # What the stage keeps from one frame to the next ({name: Port}, e.g. a temporal
+    # filter's history); the plan lists it and counts its memory, the frame runner hands it
+    # back through `RunContext.previous_state` / `keep_state`. {}: the stage is stateless.
+    state: ClassVar[dict[str, Port]] = {}
     # the schedule knobs (`clao.core.schedule.KNOBS`) that apply to this stage's kernels;
     # each may be forced as a node parameter of the same name
     schedule_knobs: ClassVar[tuple[str, ...]] = ("local",)

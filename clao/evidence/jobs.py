@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import ClaoError, EnvironmentProblem, InternalError
 from .metrics import as_json, compare, corrected_rmse, floor_too_high, noise_floor
 from .intervals import seed_of
-from ..graph.roles import ao_radius, gbuffer_node
+from ..graph.roles import ao_radius, gbuffer_node, image_node, shading_outputs
 from .reference import Reference, ReferenceRequest, definition_label
 
 from .inputs import file_digest, load_graph_cached, load_scene_cached  # noqa: F401
@@ -43,16 +43,20 @@ class Job:
     grid_keys: tuple = ()                 # the sweep's grid columns, for the row
     id: str = ""
     labels: dict = field(default_factory=dict, compare=False, hash=False)
+    frames: int = 1                       # > 1: a sequence; `reference` is its last frame's
 
 
 def job_id(scene: str, camera: int, size, graph: str, overrides, seed: int,
-           reference_key: str) -> str:
+           reference_key: str, frames: int = 1) -> str:
     """Stable identity of a combination (what `--resume` matches on): its inputs' content,
     not the device or worker that runs it."""
-    text = json.dumps({"scene": file_digest(scene), "scene_name": scene, "camera": camera,
-                       "size": list(size), "graph": file_digest(graph), "graph_name": graph,
-                       "overrides": [[k, repr(v)] for k, v in overrides], "seed": seed,
-                       "reference": reference_key}, sort_keys=True)
+    content = {"scene": file_digest(scene), "scene_name": scene, "camera": camera,
+               "size": list(size), "graph": file_digest(graph), "graph_name": graph,
+               "overrides": [[k, repr(v)] for k, v in overrides], "seed": seed,
+               "reference": reference_key}
+    if frames != 1:                      # single frames keep the ids they always had
+        content["frames"] = int(frames)
+    text = json.dumps(content, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -150,16 +154,6 @@ def _timing(job: Job, scene, graph, dev, runs: int, max_runs: int | None = None)
     return fields
 
 
-def image_node(graph) -> tuple[str, str] | None:
-    """(node, port) of the graph's `image` output where its node takes an `ao` input (the
-    composite a viewer sees), else None."""
-    if "image" not in graph.outputs:
-        return None
-    node, port = graph.outputs["image"]
-    spec = graph.nodes[node]
-    return (node, port) if "ao" in spec.inputs else None
-
-
 def shaded_flip(result, job: Job, scene, graph, dev, reference: Reference):
     """FLIP of the graph's shaded `image` (in `result`, rendered with `shading_outputs`)
     against the same node shading the reference AO instead (same kernel, same G-buffer),
@@ -181,15 +175,6 @@ def shaded_flip(result, job: Job, scene, graph, dev, reference: Reference):
     return value
 
 
-def shading_outputs(graph) -> list[str]:
-    """What to render besides `ao` for `shaded_flip`: `image` and its node's other inputs."""
-    where = image_node(graph)
-    if where is None:
-        return []
-    spec = graph.nodes[where[0]]
-    return ["image"] + [f"{src}.{sport}" for p, (src, sport) in spec.inputs.items() if p != "ao"]
-
-
 def _run_job(job: Job, reference: Reference) -> dict:
     from ..rendering import render
     from ..device import get_device
@@ -203,11 +188,20 @@ def _run_job(job: Job, reference: Reference) -> dict:
     params = graph.validated_params(overrides, scene=scene)
     node, radius_param, radius = ao_radius(graph, params)
     dev = get_device(job.device)
-    timing = _timing(job, scene, graph, dev, job.runs)
-    # the same seed renders the same AO: one more render, untimed, gives the AO and what
-    # the shaded image's FLIP needs
-    result = render(scene, graph, device=dev, size=job.size, overrides=overrides,
-                    outputs=["ao", *shading_outputs(graph)], seed=job.seed)
+    sequence = {}
+    if job.frames > 1:
+        # a sequence: per-frame time, the last frame's AO against its reference, and the
+        # temporal columns (`evidence.temporal`)
+        from .temporal import measure_sequence
+        seq = measure_sequence(job, scene, graph, dev, reference)
+        timing, result, scene = seq.timing, seq.result, seq.scene
+        sequence = seq.columns
+    else:
+        timing = _timing(job, scene, graph, dev, job.runs)
+        # the same seed renders the same AO: one more render, untimed, gives the AO and what
+        # the shaded image's FLIP needs
+        result = render(scene, graph, device=dev, size=job.size, overrides=overrides,
+                        outputs=["ao", *shading_outputs(graph)], seed=job.seed)
     ao = result.outputs["ao"]
     metrics = compare(ao, reference.ao, reference.mask)
     screen = screen_columns(ao, reference)
@@ -220,7 +214,7 @@ def _run_job(job: Job, reference: Reference) -> dict:
         "graph": graph.name, "technique": graph.name, "ao_node": node,
         "ao_stage": graph.nodes[node].stage, "radius": radius,
         "params": {k: overrides[k] for k in job.grid_keys if k in overrides},
-        "seed": job.seed,
+        "seed": job.seed, "frames": int(job.frames),
         "device": info["name"], "platform": info["platform"], "driver": info["driver"],
         "device_type": info["type"], "device_spec": job.device, **worker_identity(),
         **timing,
@@ -249,6 +243,9 @@ def _run_job(job: Job, reference: Reference) -> dict:
     # (`sweep.write_row_images`)
     row["_ao"] = np.asarray(ao, np.float32)
     row["_flip"] = np.asarray(flip_ao_map, np.float32)
+    if job.frames > 1:
+        row.update(sequence)
+        row["_playback"] = seq.playback
     return row
 
 

@@ -604,6 +604,8 @@ def _sweep_page(folder: Path, metric: str | None = None,
                          width=1240))
     parts += ["<h2>The front</h2>", _front_table(analysis)]
     parts.append(_attribution_section(rows, m))
+    from .temporal_report import temporal_section
+    parts += temporal_section(folder, rows, m, _figure_html, _esc)
     parts += ["<h2>All rows</h2>", _rows_table(folder, rows, m)]
     return title, "".join(parts)
 

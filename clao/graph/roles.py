@@ -59,3 +59,22 @@ def falloff_definition(graph, params: dict) -> float | None:
             and not isinstance(rng, bool):
         return float(rng)
     return None
+
+
+def image_node(graph) -> tuple[str, str] | None:
+    """(node, port) of the graph's `image` output where its node takes an `ao` input (the
+    composite a viewer sees), else None."""
+    if "image" not in graph.outputs:
+        return None
+    node, port = graph.outputs["image"]
+    spec = graph.nodes[node]
+    return (node, port) if "ao" in spec.inputs else None
+
+
+def shading_outputs(graph) -> list[str]:
+    """What to render besides `ao` for `shaded_flip`: `image` and its node's other inputs."""
+    where = image_node(graph)
+    if where is None:
+        return []
+    spec = graph.nodes[where[0]]
+    return ["image"] + [f"{src}.{sport}" for p, (src, sport) in spec.inputs.items() if p != "ao"]

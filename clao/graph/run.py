@@ -2,6 +2,7 @@
 time measured around the step, copies counted apart, buffers released after last use."""
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -34,14 +35,37 @@ def _jsonable(params) -> dict:
     return out
 
 
+def step_view(view: View | None, inputs: dict) -> View | None:
+    """The camera a step sees: the run's, or the same camera at another size where all of
+    the step's inputs share one other size (a technique after `gbuffer.downsample` runs at
+    half resolution; `filter.upsample`, given both sizes, sees the run's camera)."""
+    if view is None or not inputs:
+        return view
+    sizes = {tuple(img.shape[:2]) for img in inputs.values()}
+    if len(sizes) == 1:
+        h, w = sizes.pop()
+        if (w, h) != (view.width, view.height):
+            return dataclasses.replace(view, width=int(w), height=int(h))
+    return view
+
+
 def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View | None = None,
-             seed: int = 0, progress: bool = False, schedule: dict | None = None) -> RunResult:
+             seed: int = 0, progress: bool = False, schedule: dict | None = None,
+             frame: int = 0, view_matrix=None, previous_view_matrix=None,
+             states: dict | None = None) -> RunResult:
     """Run the plan's steps in order on `device`. `schedule` forces schedule knobs for every
-    node that has them (`clao.core.schedule`; a node's own forced knobs win)."""
+    node that has them (`clao.core.schedule`; a node's own forced knobs win). For a frame of
+    a sequence: `frame` (its index), the world-to-view matrices of this frame's and the
+    previous frame's camera, and `states`, the dict of what stateful nodes keep across frames
+    (`Stage.state`), carried from call to call."""
     ctx = RunContext(device=device, view=view, scene=scene, base_seed=int(seed),
-                     progress=progress, forced_schedule=dict(schedule or {}))
+                     progress=progress, forced_schedule=dict(schedule or {}),
+                     frame=int(frame), view_matrix=view_matrix,
+                     previous_view_matrix=previous_view_matrix,
+                     states=states if states is not None else {})
     values: dict[tuple[str, str], Image] = {}
     stages = []
+    run_view = view
     t_start = time.perf_counter()
     for step in plan.steps:
         cls = plan.graph.nodes[step.node].stage_cls
@@ -63,6 +87,7 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                                  f"{ref[1]}, an optional output its parameters left off",
                                  file=plan.graph.file, line=plan.graph.nodes[step.node].line,
                                  fix=f"turn {ref[1]} on in {ref[0]}'s params")
+        ctx.view = given = step_view(run_view, inputs)
         ctx.use_schedule(cls, params[step.node])
         shape = next((img.shape for img in inputs.values()), None) or \
             ((ctx.view.height, ctx.view.width) if ctx.view is not None else None)
@@ -73,6 +98,8 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
             device.queue.finish()
             t0 = time.perf_counter()
         produced = stage.run(ctx, inputs, params[step.node])
+        if ctx.view is not given:            # a G-buffer read from a file sets the camera
+            run_view = ctx.view
         device.queue.finish()
         host_ms = (time.perf_counter() - t0) * 1e3
         for port, img in (produced or {}).items():
@@ -85,7 +112,7 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
                                                          else (None, None)))})
         for ref in step.release_after:
             img = values.pop(ref, None)
-            if img is not None and img not in values.values():
+            if img is not None and img not in values.values() and not _kept(ctx, img):
                 img.release()
     outputs, ports = {}, {}
     for name, (node, port) in plan.outputs.items():
@@ -100,6 +127,16 @@ def run_plan(plan: Plan, device: Device, params: dict, *, scene=None, view: View
     device.queue.finish()
     wall_ms = (time.perf_counter() - t_start) * 1e3
     transfer_ms = sum(event_ms(e) for e in ctx.transfer_events)
+    kept = [img for st in ctx.states.values() for img in st.values()]
     for img in values.values():
-        img.release()
-    return RunResult(outputs, ports, stages, transfer_ms, wall_ms, ctx.view)
+        if all(img is not k for k in kept):
+            img.release()
+    if states is None:                      # a single run: nothing outlives it
+        for img in kept:
+            img.release()
+    return RunResult(outputs, ports, stages, transfer_ms, wall_ms,
+                     run_view if run_view is not None else ctx.view)
+
+
+def _kept(ctx: RunContext, img: Image) -> bool:
+    return any(img is k for st in ctx.states.values() for k in st.values())

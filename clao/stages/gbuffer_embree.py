@@ -44,6 +44,22 @@ LAYER2_PORTS = {
                    "(layers: 2)"),
 }
 
+MOTION_PORT = Port("vec2", encoding="motion",
+                   doc="pixels: where the surface point was in the previous frame minus "
+                       "where it is now, x right, y down; 0 on a first frame and at background")
+# the G-buffer of the stages that trace the scene: with motion from the previous camera
+TRACED_GBUFFER_PORTS = {**GBUFFER_PORTS, "motion": MOTION_PORT}
+
+
+def motion_matrix(ctx) -> np.ndarray | None:
+    """M = V_prev · V_cur⁻¹ of this frame (None on a first or single frame)."""
+    from ..reference.motion import previous_from_current
+    if ctx.previous_view_matrix is None:
+        return None
+    current = ctx.view_matrix if ctx.view_matrix is not None else ctx.scene.camera.view_matrix
+    return previous_from_current(current, ctx.previous_view_matrix)
+
+
 
 class LayerParams(StageParams):
     """The deep G-buffer parameters of the G-buffer stages that trace the scene."""
@@ -217,7 +233,7 @@ class EmbreeGBuffer(Stage):
     name = "gbuffer.embree"
     doc = "G-buffer by Embree primary rays on the host"
     inputs = {}
-    outputs = {**GBUFFER_PORTS, **LAYER2_PORTS}
+    outputs = {**TRACED_GBUFFER_PORTS, **LAYER2_PORTS}
     needs_scene = True
     on_host = True
     schedule_knobs = ()                # runs on the host: no kernel to schedule
@@ -226,6 +242,11 @@ class EmbreeGBuffer(Stage):
         pass
 
     def run(self, ctx: RunContext, inputs, params):
-        gb = embree_gbuffer(ctx.scene, ctx.require_view(), progress=ctx.progress,
+        from ..reference.motion import motion_vectors
+        view = ctx.require_view()
+        gb = embree_gbuffer(ctx.scene, view, progress=ctx.progress,
                             layers=params.layers, separation=params.layer_separation)
+        m = motion_matrix(ctx)
+        gb["motion"] = (np.zeros(gb["depth"].shape + (2,), np.float32) if m is None else
+                        motion_vectors(gb["position"], gb["depth"], view, m).astype(np.float32))
         return {k: Image.from_host(v) for k, v in gb.items()}

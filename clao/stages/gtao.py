@@ -44,6 +44,8 @@ class GTAOParams(SliceParams):
                               "(needs the albedo input)")
     bent_normal: bool = param(False, description="also output bent_normal (XeGTAO's bent "
                               "normals); off costs nothing")
+    clamp_above: bool = param(True, description="clamp AO at 1; false keeps a few slices' "
+                              "estimate above 1 (unbiased), for filter.temporal to average")
 
 
 @register
@@ -66,7 +68,8 @@ class GTAO(SliceStage):
     def technique_defines(self, params: GTAOParams) -> dict:
         return {"FALLOFF": int(params.falloff), "MULTIBOUNCE": int(params.multibounce),
                 "BENT_NORMAL": int(params.bent_normal),
-                **constants.kernel_defines("GTAO_MIN_PX")}
+                **constants.kernel_defines("GTAO_MIN_PX"),
+                **({} if params.clamp_above else {"CLAMP_ABOVE": 0})}
 
     def technique_args(self, ctx, inputs, params: GTAOParams, outputs) -> list:
         ao = outputs["ao"]

@@ -83,11 +83,13 @@ class SliceStage(Stage):
         return cls.SIDES * int(count) * int(steps)
 
     @classmethod
-    def noise_tables(cls, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    def noise_tables(cls, count: int, seed: int,
+                     frame: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """(dirs (64, 64, count, 2), jitter (64, 64)), float32, as a node with `seed`
-        uploads (the kernel reads slice 0 and rotates it: `rotation`)."""
-        return (slice_directions(count, seed, full_circle=cls.SPAN > math.pi),
-                step_jitter(seed))
+        uploads at frame `frame` of a sequence (`clao.reference.noise`: frame 0 is the still
+        noise; the kernel reads slice 0 and rotates it: `rotation`)."""
+        return (slice_directions(count, seed, full_circle=cls.SPAN > math.pi, frame=frame),
+                step_jitter(seed, frame))
 
     @classmethod
     def rotation(cls, count: int) -> tuple[np.float32, np.float32]:
@@ -114,7 +116,7 @@ class SliceStage(Stage):
         depth = inputs["depth"]
         height, width = depth.shape[:2]
         count, steps = params.slice_steps()
-        dirs, jitter = self.noise_tables(count, ctx.seed_for(params))
+        dirs, jitter = self.noise_tables(count, ctx.seed_for(params), ctx.frame)
         dbuf = Image.from_host(np.ascontiguousarray(dirs[:, :, 0, :])).device_buffer(ctx)
         jbuf = Image.from_host(jitter).device_buffer(ctx)
         out = ctx.alloc((height, width))
