@@ -99,10 +99,13 @@ outputs: {ao: sao.ao}
         px = 4 * w * h
         chain = 4 * sum(a * b for a, b in mip_shapes(h, w))
         assert get_stage("filter.depth_mip").outputs["mip"].nbytes(w, h) == chain
-        # G-buffer (position, normal, albedo: 3 channels; depth, mask) alive at once first;
-        # then depth + chain + ao while sao runs
+        # the G-buffer (position, normal, albedo: 3 channels; depth, mask; motion: 2) alive at
+        # once first; then depth + chain + ao while sao runs
+        gbuffer = sum(p.channels for p in get_stage("gbuffer.embree").outputs.values()
+                      if not p.optional)
+        assert gbuffer == 13
         peak, largest = make_plan(graph, ["ao_raw"]).peak_image_bytes(w, h)
-        assert (peak, largest) == (max(11 * px, 2 * px + chain), 3 * px)
+        assert (peak, largest) == (max(gbuffer * px, 2 * px + chain), 3 * px)
         # a chain bigger than the G-buffer decides the peak and the largest buffer
         real = Port.nbytes
         monkeypatch.setattr(Port, "nbytes", lambda self, ww, hh: 50 * real(self, ww, hh)
