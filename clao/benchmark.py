@@ -7,7 +7,12 @@ and its 95 % bootstrap interval (`median_ms_lo`, `median_ms_hi`; `noisy` where i
 than 10 % of the median), min and max of the node's device ms (host ms for host stages, `clock: host`), throughput
 in pixels/s, and for ray-traced stages rays/s (primary rays: one per pixel; AO rays: the
 stage's `samples` per geometry pixel). Every row carries the device's name, platform and
-driver version. Writes `bench.json` (the rows), prints a table, and draws `scaling.png`
+driver version. Beside each stage's median a row has the stage's work
+(`Stage.work`: bytes streamed, taps, tap bytes and FLOPs per pixel, device-independent) and,
+from the device's peaks (`clao.core.work.device_peaks`: measured once per device by three
+microbenchmarks and cached), the bound max(bytes / bandwidth, taps / gather rate, flops /
+FMA rate), the term that sets it (`bound_by`) and the fraction of it reached
+(`fraction_of_bound` = bound / median). Writes `bench.json` (the rows), prints a table, and draws `scaling.png`
 (time against pixel count per device and stage, log axes).
 """
 from __future__ import annotations
@@ -104,8 +109,10 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs,
     """The rows of one device: every scene × size × graph."""
     from .evidence.intervals import is_wide, median_interval, seed_of
     from .evidence.provenance import row_provenance
+    from .core.work import device_peaks
     rows = []
     info = dev.info()
+    peaks = None             # measured (or read from the cache) at the first stage with work
     for base_scene in base_scenes:
         for wh in wh_list:
             scene = dataclasses.replace(base_scene, width=wh[0], height=wh[1]) if wh \
@@ -141,6 +148,13 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs,
                                 geometry_pixels = _geometry_pixels(scene, graph, dev)
                             rays = rpp * geometry_pixels
                     secs = median / 1e3
+                    work_cols = {}
+                    work = cls.work(params[node], scene.width, scene.height, scene) \
+                        if not host else None
+                    if work is not None:
+                        if peaks is None:
+                            peaks, _ = device_peaks(dev)
+                        work_cols = _work_columns(work, peaks, median)
                     rows.append({
                         "device": info["name"], "platform": info["platform"],
                         "driver": info["driver"], "device_type": info["type"],
@@ -156,11 +170,25 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs,
                         "rays": rays,
                         "rays_per_s": rays / secs if rays is not None and secs > 0
                         else None,
+                        **work_cols,
                         "params": {k: v for k, v in rep_params(first.report, node).items()},
                         "schedule": next((s.get("schedule", {}) for s in first.report["stages"]
                                           if s["node"] == node), {}),
                         **row_provenance()})
     return rows
+
+
+def _work_columns(work, peaks, median_ms: float) -> dict:
+    """A row's work (per pixel) and its bound on the device whose `peaks` are given."""
+    from .core.work import bound_of
+    bound_ms, by = bound_of(work, peaks)
+    return {**{k: float(v) for k, v in work.per_pixel().items()},
+            "bound_ms": bound_ms, "bound_by": by,
+            "fraction_of_bound": bound_ms / median_ms if median_ms > 0 else None,
+            "work_note": work.note,
+            "peaks": {"bandwidth_bytes_per_s": peaks.bandwidth,
+                      "gather_taps_per_s": peaks.gather_rate,
+                      "fma_flops_per_s": peaks.fma_rate}}
 
 
 def _write_rows(rows, out_dir, echo, plot) -> None:
@@ -198,6 +226,10 @@ def _rate(v: float | None, unit: str) -> str:
     return f"{v:.0f} {unit}"
 
 
+def _num(v, digits: int) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
 def format_rows(rows: list[dict]) -> str:
     """The bench table: one block per device (its full name and driver version above it)."""
     blocks = []
@@ -207,7 +239,7 @@ def format_rows(rows: list[dict]) -> str:
         if key not in devices:
             devices.append(key)
     head = ("graph", "scene", "size", "node", "median ms", "95 % interval", "min", "max",
-            "pixels/s", "rays/s")
+            "pixels/s", "rays/s", "taps/px", "B/px", "bound ms", "set by", "of bound")
     for device, platform, driver in devices:
         table = [head]
         for r in rows:
@@ -220,9 +252,21 @@ def format_rows(rows: list[dict]) -> str:
                            + (" noisy" if r.get("noisy") else "")) if "median_ms_lo" in r
                           else "-", f"{r['min_ms']:.3f}",
                           f"{r['max_ms']:.3f}", _rate(r.get("pixels_per_s"), "px/s"),
-                          _rate(r.get("rays_per_s"), "rays/s")))
+                          _rate(r.get("rays_per_s"), "rays/s"),
+                          _num(r.get("taps_per_pixel"), 1), _num(r.get("bytes_per_pixel"), 1),
+                          _num(r.get("bound_ms"), 4), r.get("bound_by") or "-",
+                          f"{100 * r['fraction_of_bound']:.1f} %"
+                          if r.get("fraction_of_bound") is not None else "-"))
         widths = [max(len(str(row[i])) for row in table) for i in range(len(head))]
         lines = [f"device: {device} — {platform}, driver {driver}"]
+        peaks = next((r["peaks"] for r in rows if r.get("peaks") and
+                      (r["device"], r["platform"], r["driver"]) == (device, platform,
+                                                                    driver)), None)
+        if peaks:
+            lines.append(f"  peaks: {peaks['bandwidth_bytes_per_s'] / 1e9:.1f} GB/s streamed, "
+                         f"{peaks['gather_taps_per_s'] / 1e9:.2f} G taps/s gathered, "
+                         f"{peaks['fma_flops_per_s'] / 1e9:.1f} GFLOP/s FMA; bound = max("
+                         "bytes / bandwidth, taps / gather rate, flops / FMA rate)")
         for k, row in enumerate(table):
             lines.append("  " + "  ".join(str(c).rjust(widths[i]) if i >= 4 else
                                           str(c).ljust(widths[i]) for i, c in enumerate(row)))

@@ -35,6 +35,11 @@
  *   weights  float[RADIUS+1]  Gaussian weights w_0..w_RADIUS (constant memory)
  *   out      float[H*W]       output (must not alias src)
  * Scalars: width, height; depth_threshold (relative, >= 0).
+ *
+ * Work (Bilateral.work): streamed 12 B a pixel (src, depth read, out written); no taps:
+ * the 2 RADIUS neighbours are consecutive across work-items (vector loads the cache
+ * serves); FLOPs 10 a neighbour (|dz| 2, the threshold test 2, finiteness 2, the weight's
+ * select 1, two sums 3) and 4 a pixel (the threshold product, the division, base).
  */
 #include "common.h"
 

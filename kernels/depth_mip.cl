@@ -17,6 +17,9 @@
  * row-major (row 0 = top), level k of size max(1, H >> k) x max(1, W >> k). The kernel
  * reads the level at src_offset (src_width x src_height) and writes the one at dst_offset
  * (dst_width x dst_height); the two ranges are disjoint.
+ *
+ * Work (DepthMip.work): level 0 copied (8 B a pixel streamed); every texel of levels
+ * 1..LEVELS-1 is one picked tap (4 B) and one 4 B write; no FLOPs (integer indexing only).
  */
 
 __kernel void depth_mip_level(__global float* chain,

@@ -14,6 +14,10 @@
  * Work-group: any 2-D shape (LOCAL_2D), bounds-checked. No local memory.
  * Buffers (row-major): src float[H*W], depth float[H*W] (-z, +inf background),
  * spatial float[RADIUS+1] (constant), out float[H*W]. Scalars: width, height, sharpness.
+ *
+ * Work (HBAOBlur.work): streamed 12 B a pixel; no taps (the 2 RADIUS neighbours are
+ * coherent, as bilateral.cl's); FLOPs 22 a neighbour (dz 3, dz^2 1, the exp2 polynomial
+ * and its exponent bits 12, the weight 2, two sums 4) and 4 a pixel.
  */
 #include "common.h"
 

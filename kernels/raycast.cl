@@ -16,6 +16,10 @@
  *   tri_albedo                       float4[F]  linear RGB, by original triangle id
  *   position, normal, albedo         float[H*W*3] (vstore3); depth, mask float[H*W]
  * Camera: view→world rotation rows row0..row2 (xyz) with the camera position in w.
+ *
+ * Work (RaycastGBuffer.work): streamed 44 B a pixel (position, normal, albedo, depth,
+ * mask written); one primary ray: one tap (its first BVH node, 64 B), 80 FLOPs (the ray's
+ * set-up 20, shading the hit 60). Traversal beyond the root is not counted.
  */
 #include "common.h"
 #include "trace.h"

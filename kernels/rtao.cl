@@ -34,6 +34,12 @@
  *                                   (0 for degenerate triangles)
  *   visible           float[H*W]    running count of unoccluded rays (accumulate)
  *   ao, stderr_out    float[H*W]    results (finish); background: ao 1, stderr 0
+ *
+ * Work (RTAO.work): streamed per pixel 28 B in and 32 B out (rtao_origins), 40 B a batch
+ * (rtao_accumulate re-reads origin and normal, updates visible) and 16 B (rtao_finish);
+ * per ray one tap (its first BVH node, 64 B) and 40 FLOPs (the sample's direction and
+ * frame, the ray's set-up). Traversal beyond the root depends on the scene, not on the
+ * parameters, and is not counted: the bound is a lower bound.
  */
 #include "common.h"
 #include "sampling.h"

@@ -25,6 +25,9 @@
  * Buffers (row-major, row 0 = top): src float[H*W] (e.g. AO); depth float[H*W] (-z, +inf
  * at background); weights float[RADIUS+1] (g_0..g_RADIUS, constant); out float[H*W] (must
  * not alias src). Scalars: width, height, depth_tolerance (world units, > 0), offset (>= 0).
+ *
+ * Work (SAOBlur.work): streamed 12 B a pixel; no taps (the 2 RADIUS neighbours, SCALE
+ * pixels apart, are coherent across work-items); FLOPs 11 a neighbour, 4 a pixel.
  */
 #ifndef RADIUS
 #define RADIUS 4

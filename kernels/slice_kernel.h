@@ -21,6 +21,16 @@
  * large one does not cost a long build (SLICE_RUNTIME_LOOPS = 1); the price is PoCL's
  * vectoriser, which does not take a work-item loop with a loop of unknown count inside
  * (tests/test_slice_vectorise.py checks the unrolled form).
+ *
+ * Work (SliceStage.work, clao/stages/slice_family.py): streamed 32 B a pixel (position,
+ * normal, depth read; ao written); taps SIDES x slices x steps (GTAO and VBAO two sides a
+ * slice, HBAO one a direction), each the tap pixel's depth and normal (16 B; its position
+ * is rebuilt from depth, horizon.h); FLOPs 40 a pixel (SLICE_PIXEL_BEGIN's set-up), a
+ * slice's (GTAO 75: the frame 25, two acos and slice arcs 50; HBAO 20: the direction's
+ * frame and the sine difference; VBAO 45: the frame 25, the bitmask's arc 20)
+ * and a tap's (slice_tap 35: offset, projection, depth, the tangent-plane rebuild, d2;
+ * plus the estimator's step body: GTAO 15, HBAO 13, VBAO 27) as the subclasses'
+ * FLOPS_PER_PIXEL, FLOPS_PER_SLICE and FLOPS_PER_TAP state.
  */
 #ifndef CLAO_SLICE_KERNEL_H
 #define CLAO_SLICE_KERNEL_H

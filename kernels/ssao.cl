@@ -54,6 +54,18 @@
  *   ao        float[H*W]    output accessibility in [0, 1]
  * Scalars: width, height; at = aspect * tan(fov_y/2), t = tan(fov_y/2) (projection);
  *          radius (world units, > 0), bias (world units, >= 0).
+ *
+ * Work (SSAO.work, clao/core/work.py; a multiply-add counts 2 FLOPs, a compare, select,
+ * min/max, reciprocal or division 1):
+ *   streamed  32 B a pixel: position 12, normal 12, depth 4 read; ao 4 written
+ *   taps      SAMPLES a pixel: the sample's depth, 4 B (DEPTH_TEST_PLANE: plus the tap
+ *             pixel's position and normal, 28 B)
+ *   FLOPs     46 a tap: S (9 multiply-adds, 18), CLAO_PROJECT (7), the on-screen test (5),
+ *             floor and clamps (3), occ (2), |d - ds| (2), radius / dd (1), clamp and
+ *             smoothstep (5), the masked sum (2) (+16 with DEPTH_TEST_PLANE: m.r, m.Q, the
+ *             division and plane tests); 66 a pixel: the normal's normalisation (10), the
+ *             Gram-Schmidt and Frisvad frames and their select (38), the radius fold (9), the
+ *             noise index and the final clamp (9).
  */
 #include "common.h"
 

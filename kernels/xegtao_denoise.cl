@@ -19,6 +19,11 @@
  * Builtin-free (PoCL vectorises it); work-group: any 2-D shape (LOCAL_2D), bounds-checked.
  * Buffers (row-major): src float[H*W] (AO), depth float[H*W] (-z, +inf background),
  * out float[H*W] (must not alias src). Scalars: width, height, beta.
+ *
+ * Work (XeGTAODenoise.work): streamed 12 B a pixel; no taps (its 12 depth reads, the
+ * radius-2 diamond the neighbours' edges need, and 8 AO reads, the 3x3 ring, are coherent
+ * neighbours the cache serves); FLOPs 150 a pixel (five pixels' edges at 16 each, the
+ * agreement products and leak 14, four corner weights 16, the weighted sum 20).
  */
 #include "common.h"
 

@@ -112,6 +112,15 @@ class Stage:
         return {}
 
     @classmethod
+    def work(cls, params, width: int, height: int, scene=None):
+        """What one run at width x height asks of the device (`clao.core.work.Work`: bytes
+        streamed, taps and their bytes, FLOPs), from the parameters (and, where the work
+        depends on it, the scene: Blinn-Phong's lights); the formula is stated beside the
+        kernel, in its file's header comment. None: not stated (host stages, plugins that
+        do not say); `clao bench` then prints no bound."""
+        return None
+
+    @classmethod
     def produced_size(cls, params) -> tuple[int, int] | None:
         """(W, H) of the images this stage makes when it does not follow the scene's camera
         (a G-buffer read from a file); None otherwise. Called after `prepare`."""

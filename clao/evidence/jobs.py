@@ -190,6 +190,22 @@ def shading_outputs(graph) -> list[str]:
     return ["image"] + [f"{src}.{sport}" for p, (src, sport) in spec.inputs.items() if p != "ao"]
 
 
+def timed_work(graph, params, nodes, size, scene) -> dict:
+    """taps_per_pixel, bytes_per_pixel (and tap_bytes_, flops_per_pixel) of the timed
+    `nodes` together (`Stage.work`: device-independent); None where one of them does not
+    state its work."""
+    keys = ("taps_per_pixel", "bytes_per_pixel", "tap_bytes_per_pixel", "flops_per_pixel")
+    total = dict.fromkeys(keys, 0.0)
+    for node in nodes:
+        cls = graph.nodes[node].stage_cls
+        work = cls.work(params[node], size[0], size[1], scene) if not cls.on_host else None
+        if work is None:
+            return dict.fromkeys(keys)
+        for k, v in work.per_pixel().items():
+            total[k] += v
+    return total if nodes else dict.fromkeys(keys)
+
+
 def _run_job(job: Job, reference: Reference) -> dict:
     from ..rendering import render
     from ..device import get_device
@@ -213,6 +229,8 @@ def _run_job(job: Job, reference: Reference) -> dict:
     flip, flip_ao_map = masked_flip(ao, reference.ao, reference.mask)
     floor = noise_floor(reference.stderr, reference.mask)
     info = dev.info()
+    timed = timing.get("stage_ms") or {}
+    work = timed_work(graph, params, list(timed), job.size, scene)
     row = {
         "id": job.id, "scene": scene.name, "scene_file": job.scene, "camera": job.camera,
         "size": f"{job.size[0]}x{job.size[1]}", "width": job.size[0], "height": job.size[1],
@@ -222,7 +240,7 @@ def _run_job(job: Job, reference: Reference) -> dict:
         "seed": job.seed,
         "device": info["name"], "platform": info["platform"], "driver": info["driver"],
         "device_type": info["type"], "device_spec": job.device, **worker_identity(),
-        **timing,
+        **timing, **work,
         "mae": metrics["mae"], "rmse": metrics["rmse"],
         "rmse_corrected": corrected_rmse(metrics["rmse"], floor), "noise_floor": floor,
         "floor_warning": floor_too_high(metrics["rmse"], floor),

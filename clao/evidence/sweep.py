@@ -822,7 +822,7 @@ def run_inline(jobs, missing, references, devices, on_reference, on_row, progres
 # ---- outputs ----------------------------------------------------------------------------
 CSV_COLUMNS = ("scene", "camera", "size", "graph", "technique", "ao_stage", "radius",
                "time_ms", "time_ms_lo", "time_ms_hi", "time_noisy", "remeasured",
-               "time_ms_first", "gbuffer_ms", "mae", "rmse", "rmse_corrected", "noise_floor",
+               "time_ms_first", "gbuffer_ms", "taps_per_pixel", "bytes_per_pixel", "mae", "rmse", "rmse_corrected", "noise_floor",
                "floor_warning", "psnr", "ssim", "bias", "flip", "flip_image", "device",
                "driver", "platform", "worker", "worker_pid", "host", "runs", "seed", "wall_ms",
                "reference_samples", "reference_stage", "reference_key", "clao_version",
@@ -994,6 +994,10 @@ def write_outputs(out_dir: Path, rows: list[dict], spec: SweepSpec, plan: SweepP
                      "interval stayed wider than 10 % of the median after 30 runs; "
                      "remeasured: timed again, interleaved with the other front candidates, "
                      "at the end (time_ms_first: the first pass)",
+                     "taps_per_pixel, bytes_per_pixel (and tap_bytes_, flops_per_pixel): "
+                     "the work of the timed nodes together, from each stage's stated "
+                     "formula (Stage.work), device-independent; null where a node states "
+                     "none",
                      "flip: NVIDIA FLIP (LDR, 67 pixels per degree) of the AO, averaged over "
                      "mask pixels; flip_image: of the shaded image against the same shading "
                      "of the reference AO",

@@ -19,6 +19,7 @@ from ..core.image import Image
 from ..core.params import StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.view import View
 from ..core.runner import run_stage_class
 
@@ -55,6 +56,16 @@ class Bilateral(Stage):
     outputs = {"out": Port("scalar", doc="blurred image; background unchanged")}
     Params = BilateralParams
     schedule_knobs = ("local", "padded")
+
+    # work (kernels/bilateral.cl, "Work"): 12 B streamed (src, depth, out); no taps (the
+    # 2 radius neighbours are consecutive across work-items: vector loads the cache
+    # serves); 10 FLOPs a neighbour, 4 a pixel
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        return per_pixel_work(width, height, streamed=12, taps=0,
+                              note=f"{2 * params.radius} coherent neighbour reads a pixel "
+                                   "(cache-served, not taps)",
+                              flops_per_pixel=4 + 2 * params.radius * 10)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BilateralParams):
         src, depth = inputs["src"], inputs["depth"]

@@ -23,6 +23,7 @@ from ..core.image import Image
 from ..core.params import StageParams
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.runner import run_stage_class
 
 KERNEL_FILE = "blinn_phong.cl"
@@ -113,6 +114,15 @@ class BlinnPhong(Stage):
     Params = BlinnPhongParams
     # blinn_phong.cl is written in float8 lanes: BP_PIXELS_PER_ITEM pixels a work-item
     schedule_knobs = ("local", "pixels_per_item")
+
+    # work (kernels/blinn_phong.cl, "Work"): 56 B streamed (position, normal, albedo, mask,
+    # ao, colour); no taps; 30 FLOPs a pixel plus 60 a light (the x^B of log2 and exp2
+    # polynomials is 24 of them); lights from the scene (one default light without one)
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        n_lights = len(scene_lights(scene)) if scene is not None else 1
+        return per_pixel_work(width, height, streamed=56,
+                              flops_per_pixel=30 + 60 * n_lights)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BlinnPhongParams):
         mask = inputs["mask"]

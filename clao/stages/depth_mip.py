@@ -16,6 +16,7 @@ from ..core.image import Image
 from ..core.params import StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import Work
 from ..core.view import View
 from ..core.runner import run_stage_class
 
@@ -55,6 +56,17 @@ class DepthMip(Stage):
     outputs = {"mip": Port("mip", encoding="range",
                            doc="levels 0.. of the depth; level k is (H>>k) x (W>>k), at least 1")}
     Params = DepthMipParams
+
+    # work (kernels/depth_mip.cl, "Work"): level 0 copied (8 B a pixel streamed); each
+    # texel of levels 1.. is one picked tap (4 B) and one 4 B write; no FLOPs
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        from ..core.ports import mip_shapes
+        texels = sum(h * w for h, w in mip_shapes(int(height), int(width),
+                                                  params.levels)[1:])
+        n = int(width) * int(height)
+        return Work(bytes_streamed=8 * n + 4 * texels, taps=texels, tap_bytes=4 * texels,
+                    flops=0, pixels=n)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: DepthMipParams):
         return {"mip": build_depth_mip(ctx, inputs["depth"], params.levels)}

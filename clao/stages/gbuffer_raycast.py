@@ -10,6 +10,7 @@ from . import register
 from ..core.context import RunContext
 from ..core.params import StageParams
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
 
 
@@ -30,6 +31,15 @@ class RaycastGBuffer(Stage):
 
     class Params(StageParams):
         """No parameters of its own (its BVH width is a schedule knob)."""
+
+    # work (kernels/raycast.cl, "Work"): 44 B streamed (position, normal, albedo, depth,
+    # mask written); one primary ray a pixel: one tap (its first BVH node, 64 B), 20 FLOPs
+    # of ray set-up and 60 of shading the hit. Traversal beyond the root is not counted.
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        return per_pixel_work(width, height, streamed=44, taps=1, tap_bytes=64,
+                              flops_per_pixel=80,
+                              note="BVH traversal beyond the root not counted")
 
     def run(self, ctx: RunContext, inputs, params):
         scene = ctx.scene

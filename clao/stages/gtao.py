@@ -48,6 +48,8 @@ class GTAOParams(SliceParams):
 @register
 class GTAO(SliceStage):
     name = "ao.gtao"
+    FLOPS_PER_TAP = 50      # slice_tap 35, horizon cosine and falloff 15
+    FLOPS_PER_SLICE = 75    # frame 25, two acos and slice arcs 50
     doc = "ground-truth AO (Jimenez 2016; XeGTAO presets), cosine-weighted, background 1"
     KERNEL_FILE, KERNEL = "gtao.cl", "gtao"
     inputs = {**SliceStage.inputs,

@@ -39,6 +39,8 @@ class HBAOParams(SliceParams):
 @register
 class HBAO(SliceStage):
     name = "ao.hbao"
+    FLOPS_PER_TAP = 48      # slice_tap 35, sine of the elevation and attenuation 13
+    FLOPS_PER_SLICE = 20    # direction frame and the sine difference
     doc = "horizon-based AO (Bavoil and Sainz 2008), obscurance, background 1"
     KERNEL_FILE, KERNEL = "hbao.cl", "hbao"
     SIDES = 1                 # a direction is one side of a slice ...

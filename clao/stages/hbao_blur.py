@@ -14,6 +14,7 @@ from ..core.image import Image
 from ..core.params import StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.runner import run_stage_class
 
 KERNEL_FILE = "hbao_blur.cl"
@@ -35,6 +36,16 @@ class HBAOBlur(Stage):
               "depth": Port("scalar", doc="-z of the view-space position; +inf at background")}
     outputs = {"out": Port("scalar", doc="blurred AO; background unchanged")}
     Params = HBAOBlurParams
+
+    # work (kernels/hbao_blur.cl, "Work"): 12 B streamed; no taps (the 2 radius neighbours
+    # are coherent, as bilateral.cl's); 22 FLOPs a neighbour (the exp2 polynomial is most
+    # of them), 4 a pixel
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        return per_pixel_work(width, height, streamed=12, taps=0,
+                              note=f"{2 * params.radius} coherent neighbour reads a pixel "
+                                   "(cache-served, not taps)",
+                              flops_per_pixel=4 + 2 * params.radius * 22)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: HBAOBlurParams):
         src, depth = inputs["src"], inputs["depth"]

@@ -21,6 +21,7 @@ from ..core.context import RunContext
 from ..core.params import ROLE_AO_RADIUS, ROLE_SEED, StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 
 # Ray origins move off the surface by ORIGIN_OFFSET times the largest magnitude that went
 # into the position (see rtao.cl); shared with ao.rtao_embree. 2^-21 is 4-8 float32 ulps of
@@ -64,6 +65,18 @@ class RTAO(Stage):
     needs_scene = True
     schedule_knobs = ("local", "bvh")     # the BVH width: bvh.h or bvh4.h
     scratch_bytes_per_pixel = 36      # origin and world normal (float4 each), visible count
+
+    # work (kernels/rtao.cl, "Work"): the origins pass (28 B in, 32 B out), every batch
+    # re-reads origin and normal (32 B) and updates the count (8 B), the finish pass 16 B;
+    # per ray one tap (its first BVH node, 64 B) and 40 FLOPs (the sample's direction and
+    # frame, the ray's set-up). The traversal beyond the root is the scene's, not counted:
+    # the bound is a lower bound.
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        batches = -(-params.samples // batch_size(params, int(width) * int(height)))
+        return per_pixel_work(width, height, streamed=28 + 32 + 40 * batches + 16,
+                              taps=params.samples, tap_bytes=64, flops_per_tap=40,
+                              note="BVH traversal beyond the root not counted")
 
     def run(self, ctx: RunContext, inputs, params: RTAOParams):
         view = ctx.require_view()

@@ -33,6 +33,7 @@ from ..core.image import Image
 from ..core.params import ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.view import View
 from ..core.runner import run_stage_class
 from .depth_mip import build_depth_mip
@@ -151,6 +152,14 @@ class SAO(Stage):
     outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background")}
     Params = SAOParams
 
+    # work (kernels/sao.cl, "Work"): 20 B streamed (depth, normal, ao); one depth tap a
+    # sample (4 B, from the MIP level its radius picks) of 34 FLOPs; 40 FLOPs a pixel.
+    # Without a normal input the normal is rebuilt from 4 neighbours' depths instead.
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        return per_pixel_work(width, height, streamed=20, taps=params.tap_count,
+                              tap_bytes=4, flops_per_tap=34, flops_per_pixel=40)
+
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SAOParams):
         view = ctx.require_view()
         depth = inputs["depth"]
@@ -257,6 +266,15 @@ class SAOBlur(Stage):
     }
     outputs = {"out": Port("scalar", doc="blurred image; background unchanged")}
     Params = SAOBlurParams
+
+    # work (kernels/sao_blur.cl, "Work"): 12 B streamed; no taps (the 2 radius neighbours,
+    # SCALE pixels apart, are coherent across work-items); 11 FLOPs a neighbour, 4 a pixel
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        return per_pixel_work(width, height, streamed=12, taps=0,
+                              note=f"{2 * params.radius} coherent neighbour reads a pixel "
+                                   "(cache-served, not taps)",
+                              flops_per_pixel=4 + 2 * params.radius * 11)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SAOBlurParams):
         src, depth = inputs["src"], inputs["depth"]

@@ -26,6 +26,7 @@ from ..core.ports import Port
 from ..core.runner import run_stage_class
 from ..core.stage import Stage
 from ..core.view import View
+from ..core.work import Work, per_pixel_work
 from ..reference.noise import slice_directions, step_jitter
 
 QUALITIES = ("low", "medium", "high", "ultra")
@@ -78,9 +79,27 @@ class SliceStage(Stage):
     }
     outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background")}
 
+    # Work (slice_kernel.h, "Work"): 32 B streamed a pixel (position, normal, depth in; ao
+    # out); SIDES x count x steps taps, each the tap pixel's depth and normal (16 B: the
+    # position is rebuilt from depth, horizon.h); FLOPs counted from the estimator's step
+    # body (per tap), its per-slice part (frame, visibility) and the pixel's set-up
+    FLOPS_PER_TAP: ClassVar[int] = 0
+    FLOPS_PER_SLICE: ClassVar[int] = 0
+    FLOPS_PER_PIXEL: ClassVar[int] = 40
+    STREAMED_BYTES: ClassVar[int] = 32
+
     @classmethod
     def taps_per_pixel(cls, count: int, steps: int) -> int:
         return cls.SIDES * int(count) * int(steps)
+
+    @classmethod
+    def work(cls, params, width, height, scene=None) -> Work:
+        count, steps = params.slice_steps()
+        taps = cls.taps_per_pixel(count, steps)
+        return per_pixel_work(width, height, streamed=cls.STREAMED_BYTES, taps=taps,
+                              tap_bytes=16, flops_per_tap=cls.FLOPS_PER_TAP,
+                              flops_per_pixel=cls.FLOPS_PER_PIXEL
+                              + cls.FLOPS_PER_SLICE * int(count))
 
     @classmethod
     def noise_tables(cls, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:

@@ -18,6 +18,7 @@ from ..core.image import Image
 from ..core.params import ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.view import View
 from ..core.runner import run_stage_class
 
@@ -100,6 +101,19 @@ class SSAO(Stage):
     # exactly 1 on an open plane (the default tolerance 0), at grazing incidence only with
     # the tangent-plane depth test; the seed's nearest-pixel test is a documented limit
     open_plane_params = {"depth_test": "plane"}
+
+    # work (kernels/ssao.cl, "Work"): 32 B streamed (position, normal, depth, ao); one tap
+    # per sample (depth 4 B; plane test: + position and normal, 28 B); FLOPs counted there
+    FLOPS_PER_TAP = {"nearest": 46, "plane": 62}
+    FLOPS_PER_PIXEL = 66
+
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        plane = params.depth_test == "plane"
+        return per_pixel_work(width, height, streamed=32, taps=params.samples,
+                              tap_bytes=28 if plane else 4,
+                              flops_per_tap=cls.FLOPS_PER_TAP[params.depth_test],
+                              flops_per_pixel=cls.FLOPS_PER_PIXEL)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SSAOParams):
         view = ctx.require_view()

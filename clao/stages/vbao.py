@@ -38,6 +38,8 @@ class VBAOParams(SliceParams):
 @register
 class VBAO(SliceStage):
     name = "ao.vbao"
+    FLOPS_PER_TAP = 62      # slice_tap 35, two angles to sectors and the bitmask 27
+    FLOPS_PER_SLICE = 45    # frame 25, the bitmask's popcount-weighted arc 20
     doc = "visibility-bitmask AO (Therrien 2023; cosine sectors), background 1"
     KERNEL_FILE, KERNEL = "vbao.cl", "vbao"
     Params = VBAOParams

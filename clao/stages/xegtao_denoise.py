@@ -11,6 +11,7 @@ from ..core.image import Image
 from ..core.params import StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.runner import run_stage_class
 
 KERNEL_FILE = "xegtao_denoise.cl"
@@ -33,6 +34,16 @@ class XeGTAODenoise(Stage):
               "depth": Port("scalar", doc="-z of the view-space position; +inf at background")}
     outputs = {"out": Port("scalar", doc="denoised AO; background unchanged")}
     Params = XeGTAODenoiseParams
+
+    # work (kernels/xegtao_denoise.cl, "Work"): 12 B streamed; no taps (its 12 depth reads,
+    # the radius-2 diamond the neighbours' edges need, and 8 AO reads, the 3x3 ring, are
+    # coherent neighbours the cache serves); 150 FLOPs a pixel (five pixels' edges, the
+    # weights, the weighted sum)
+    @classmethod
+    def work(cls, params, width, height, scene=None):
+        return per_pixel_work(width, height, streamed=12, taps=0,
+                              note="20 coherent neighbour reads a pixel (cache-served, not taps)",
+                              flops_per_pixel=150)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: XeGTAODenoiseParams):
         src, depth = inputs["src"], inputs["depth"]
