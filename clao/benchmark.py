@@ -149,8 +149,8 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs,
                             rays = rpp * geometry_pixels
                     secs = median / 1e3
                     work_cols = {}
-                    work = cls.work(params[node], scene.width, scene.height, scene) \
-                        if not host else None
+                    work = cls.work(params[node], scene.width, scene.height, scene,
+                                    set(graph.nodes[node].inputs)) if not host else None
                     if work is not None:
                         if peaks is None:
                             peaks, _ = device_peaks(dev)

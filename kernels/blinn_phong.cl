@@ -49,7 +49,7 @@
  *   color    float[H*W*3]   output, linear RGB
  *
  * Work (BlinnPhong.work): streamed 56 B a pixel (position, normal, albedo 12 each, mask
- * and ao 4 each read; colour 12 written); no taps; FLOPs 30 a pixel (normalising n and v,
+ * and ao 4 each read, ao only when has_ao; colour 12 written); no taps; FLOPs 30 a pixel (normalising n and v,
  * ambient, AO^e, background select) and 60 a light (l and its attenuation 14, n.l, n.h and
  * h 16, the log2 / exp2 polynomials of x^B 24, the colour sums 6).
  */

@@ -57,10 +57,13 @@
  * > 0); disk_scale (pixels x world units); ao_scale; bias (per unit depth, >= 0); epsilon
  * (world units^2, > 0); seed_hash (hash_u32 of the node's seed).
  *
- * Work (SAO.work): streamed 20 B a pixel (depth 4, normal 12 read; ao 4 written); taps
- * SAMPLES a pixel, one depth read from the MIP level the tap's radius picks (4 B); FLOPs
- * 34 a tap (the spiral offset 6, the level 4, Q from the tap's depth 6, v, v.v, v.n 12,
- * the falloff and the sum 6) and 40 a pixel (C, the normal, R_px, the contrast power).
+ * Work (SAO.work): streamed 8 B a pixel (depth read, ao written), and the normal's 12
+ * unless NORMALS_FROM_DEPTH; taps SAMPLES a pixel, one depth read from the MIP level the
+ * tap's radius picks (4 B); FLOPs 34 a tap (the spiral offset 6, the level 4, Q from the
+ * tap's depth 6, v, v.v, v.n 12, the falloff and the sum 6) and 40 a pixel (C, R_px, the
+ * contrast power, the normal's normalisation), plus 36 with NORMALS_FROM_DEPTH (the
+ * neighbours' positions, two cross products and their choice, depth_normals.h; its four
+ * depth reads are coherent neighbours, not taps).
  */
 #include "common.h"
 #include "depth_normals.h"

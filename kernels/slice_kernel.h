@@ -23,7 +23,8 @@
  * (tests/test_slice_vectorise.py checks the unrolled form).
  *
  * Work (SliceStage.work, clao/stages/slice_family.py): streamed 32 B a pixel (position,
- * normal, depth read; ao written); taps SIDES x slices x steps (GTAO and VBAO two sides a
+ * normal, depth read; ao written; GTAO: 12 more for the albedo with multibounce, 12 for
+ * the bent normal written with bent_normal); taps SIDES x slices x steps (GTAO and VBAO two sides a
  * slice, HBAO one a direction), each the tap pixel's depth and normal (16 B; its position
  * is rebuilt from depth, horizon.h); FLOPs 40 a pixel (SLICE_PIXEL_BEGIN's set-up), a
  * slice's (GTAO 75: the frame 25, two acos and slice arcs 50; HBAO 20: the direction's

@@ -112,11 +112,12 @@ class Stage:
         return {}
 
     @classmethod
-    def work(cls, params, width: int, height: int, scene=None):
+    def work(cls, params, width: int, height: int, scene=None, inputs=None):
         """What one run at width x height asks of the device (`clao.core.work.Work`: bytes
         streamed, taps and their bytes, FLOPs), from the parameters (and, where the work
-        depends on it, the scene: Blinn-Phong's lights); the formula is stated beside the
-        kernel, in its file's header comment. None: not stated (host stages, plugins that
+        depends on them, the scene (Blinn-Phong's lights) and the set of input ports the
+        node connects (`inputs`; None: all of them; SAO rebuilds normals from depth without
+        one); the formula is stated beside the kernel, in its file's header comment. None: not stated (host stages, plugins that
         do not say); `clao bench` then prints no bound."""
         return None
 

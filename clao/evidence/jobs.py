@@ -198,7 +198,8 @@ def timed_work(graph, params, nodes, size, scene) -> dict:
     total = dict.fromkeys(keys, 0.0)
     for node in nodes:
         cls = graph.nodes[node].stage_cls
-        work = cls.work(params[node], size[0], size[1], scene) if not cls.on_host else None
+        work = cls.work(params[node], size[0], size[1], scene, set(graph.nodes[node].inputs)) \
+            if not cls.on_host else None
         if work is None:
             return dict.fromkeys(keys)
         for k, v in work.per_pixel().items():

@@ -61,7 +61,7 @@ class Bilateral(Stage):
     # 2 radius neighbours are consecutive across work-items: vector loads the cache
     # serves); 10 FLOPs a neighbour, 4 a pixel
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         return per_pixel_work(width, height, streamed=12, taps=0,
                               note=f"{2 * params.radius} coherent neighbour reads a pixel "
                                    "(cache-served, not taps)",

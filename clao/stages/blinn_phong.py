@@ -116,12 +116,13 @@ class BlinnPhong(Stage):
     schedule_knobs = ("local", "pixels_per_item")
 
     # work (kernels/blinn_phong.cl, "Work"): 56 B streamed (position, normal, albedo, mask,
-    # ao, colour); no taps; 30 FLOPs a pixel plus 60 a light (the x^B of log2 and exp2
+    # ao, colour; 52 without an ao input); no taps; 30 FLOPs a pixel plus 60 a light (the x^B of log2 and exp2
     # polynomials is 24 of them); lights from the scene (one default light without one)
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         n_lights = len(scene_lights(scene)) if scene is not None else 1
-        return per_pixel_work(width, height, streamed=56,
+        has_ao = inputs is None or "ao" in inputs
+        return per_pixel_work(width, height, streamed=52 + 4 * has_ao,
                               flops_per_pixel=30 + 60 * n_lights)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: BlinnPhongParams):

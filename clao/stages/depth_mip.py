@@ -60,7 +60,7 @@ class DepthMip(Stage):
     # work (kernels/depth_mip.cl, "Work"): level 0 copied (8 B a pixel streamed); each
     # texel of levels 1.. is one picked tap (4 B) and one 4 B write; no FLOPs
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         from ..core.ports import mip_shapes
         texels = sum(h * w for h, w in mip_shapes(int(height), int(width),
                                                   params.levels)[1:])

@@ -36,7 +36,7 @@ class RaycastGBuffer(Stage):
     # mask written); one primary ray a pixel: one tap (its first BVH node, 64 B), 20 FLOPs
     # of ray set-up and 60 of shading the hit. Traversal beyond the root is not counted.
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         return per_pixel_work(width, height, streamed=44, taps=1, tap_bytes=64,
                               flops_per_pixel=80,
                               note="BVH traversal beyond the root not counted")

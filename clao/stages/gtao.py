@@ -50,6 +50,11 @@ class GTAO(SliceStage):
     name = "ao.gtao"
     FLOPS_PER_TAP = 50      # slice_tap 35, horizon cosine and falloff 15
     FLOPS_PER_SLICE = 75    # frame 25, two acos and slice arcs 50
+
+    @classmethod
+    def streamed_bytes(cls, params) -> int:
+        # + the albedo read (multibounce) and the bent normal written (bent_normal)
+        return cls.STREAMED_BYTES + 12 * int(params.multibounce) + 12 * int(params.bent_normal)
     doc = "ground-truth AO (Jimenez 2016; XeGTAO presets), cosine-weighted, background 1"
     KERNEL_FILE, KERNEL = "gtao.cl", "gtao"
     inputs = {**SliceStage.inputs,

@@ -41,7 +41,7 @@ class HBAOBlur(Stage):
     # are coherent, as bilateral.cl's); 22 FLOPs a neighbour (the exp2 polynomial is most
     # of them), 4 a pixel
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         return per_pixel_work(width, height, streamed=12, taps=0,
                               note=f"{2 * params.radius} coherent neighbour reads a pixel "
                                    "(cache-served, not taps)",

@@ -72,7 +72,7 @@ class RTAO(Stage):
     # frame, the ray's set-up). The traversal beyond the root is the scene's, not counted:
     # the bound is a lower bound.
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         batches = -(-params.samples // batch_size(params, int(width) * int(height)))
         return per_pixel_work(width, height, streamed=28 + 32 + 40 * batches + 16,
                               taps=params.samples, tap_bytes=64, flops_per_tap=40,

@@ -152,13 +152,16 @@ class SAO(Stage):
     outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background")}
     Params = SAOParams
 
-    # work (kernels/sao.cl, "Work"): 20 B streamed (depth, normal, ao); one depth tap a
-    # sample (4 B, from the MIP level its radius picks) of 34 FLOPs; 40 FLOPs a pixel.
-    # Without a normal input the normal is rebuilt from 4 neighbours' depths instead.
+    # work (kernels/sao.cl, "Work"): 8 B streamed (depth, ao) and 12 more with a normal
+    # input; one depth tap a sample (4 B, from the MIP level its radius picks) of 34
+    # FLOPs; 40 FLOPs a pixel, and 36 more to rebuild the normal from the depth's
+    # neighbours (coherent reads, depth_normals.h) without a normal input
     @classmethod
-    def work(cls, params, width, height, scene=None):
-        return per_pixel_work(width, height, streamed=20, taps=params.tap_count,
-                              tap_bytes=4, flops_per_tap=34, flops_per_pixel=40)
+    def work(cls, params, width, height, scene=None, inputs=None):
+        normal = inputs is None or "normal" in inputs
+        return per_pixel_work(width, height, streamed=8 + (12 if normal else 0),
+                              taps=params.tap_count, tap_bytes=4, flops_per_tap=34,
+                              flops_per_pixel=40 + (0 if normal else 36))
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SAOParams):
         view = ctx.require_view()
@@ -270,7 +273,7 @@ class SAOBlur(Stage):
     # work (kernels/sao_blur.cl, "Work"): 12 B streamed; no taps (the 2 radius neighbours,
     # SCALE pixels apart, are coherent across work-items); 11 FLOPs a neighbour, 4 a pixel
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         return per_pixel_work(width, height, streamed=12, taps=0,
                               note=f"{2 * params.radius} coherent neighbour reads a pixel "
                                    "(cache-served, not taps)",

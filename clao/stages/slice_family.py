@@ -93,10 +93,15 @@ class SliceStage(Stage):
         return cls.SIDES * int(count) * int(steps)
 
     @classmethod
-    def work(cls, params, width, height, scene=None) -> Work:
+    def streamed_bytes(cls, params) -> int:
+        """Bytes a pixel streams: STREAMED_BYTES, plus what the technique's options add."""
+        return cls.STREAMED_BYTES
+
+    @classmethod
+    def work(cls, params, width, height, scene=None, inputs=None) -> Work:
         count, steps = params.slice_steps()
         taps = cls.taps_per_pixel(count, steps)
-        return per_pixel_work(width, height, streamed=cls.STREAMED_BYTES, taps=taps,
+        return per_pixel_work(width, height, streamed=cls.streamed_bytes(params), taps=taps,
                               tap_bytes=16, flops_per_tap=cls.FLOPS_PER_TAP,
                               flops_per_pixel=cls.FLOPS_PER_PIXEL
                               + cls.FLOPS_PER_SLICE * int(count))

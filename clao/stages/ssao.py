@@ -108,7 +108,7 @@ class SSAO(Stage):
     FLOPS_PER_PIXEL = 66
 
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         plane = params.depth_test == "plane"
         return per_pixel_work(width, height, streamed=32, taps=params.samples,
                               tap_bytes=28 if plane else 4,

@@ -40,7 +40,7 @@ class XeGTAODenoise(Stage):
     # coherent neighbours the cache serves); 150 FLOPs a pixel (five pixels' edges, the
     # weights, the weighted sum)
     @classmethod
-    def work(cls, params, width, height, scene=None):
+    def work(cls, params, width, height, scene=None, inputs=None):
         return per_pixel_work(width, height, streamed=12, taps=0,
                               note="20 coherent neighbour reads a pixel (cache-served, not taps)",
                               flops_per_pixel=150)
