@@ -148,13 +148,11 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs,
                                 geometry_pixels = _geometry_pixels(scene, graph, dev)
                             rays = rpp * geometry_pixels
                     secs = median / 1e3
-                    work_cols = {}
                     work = cls.work(params[node], scene.width, scene.height, scene,
                                     set(graph.nodes[node].inputs)) if not host else None
-                    if work is not None:
-                        if peaks is None:
-                            peaks, _ = device_peaks(dev)
-                        work_cols = _work_columns(work, peaks, median)
+                    if work is not None and peaks is None:
+                        peaks, _ = device_peaks(dev)
+                    work_cols = _work_columns(work, peaks, median)
                     rows.append({
                         "device": info["name"], "platform": info["platform"],
                         "driver": info["driver"], "device_type": info["type"],
@@ -178,9 +176,16 @@ def _bench_device(dev, base_scenes, wh_list, graph_specs, overrides, runs,
     return rows
 
 
+WORK_KEYS = ("bytes_per_pixel", "taps_per_pixel", "tap_bytes_per_pixel", "flops_per_pixel",
+             "bound_ms", "bound_by", "fraction_of_bound", "work_note", "peaks")
+
+
 def _work_columns(work, peaks, median_ms: float) -> dict:
-    """A row's work (per pixel) and its bound on the device whose `peaks` are given."""
+    """A row's work (per pixel) and its bound on the device whose `peaks` are given; all
+    null for a stage that states no work (host stages)."""
     from .core.work import bound_of
+    if work is None:
+        return dict.fromkeys(WORK_KEYS)
     bound_ms, by = bound_of(work, peaks)
     return {**{k: float(v) for k, v in work.per_pixel().items()},
             "bound_ms": bound_ms, "bound_by": by,

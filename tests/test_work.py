@@ -201,7 +201,7 @@ def test_bench_prints_the_bound(tmp_path, capsys, monkeypatch):
     assert ssao["bound_ms"] == pytest.approx(1e3 * max(terms.values()))
     assert ssao["fraction_of_bound"] == pytest.approx(ssao["bound_ms"] / ssao["median_ms"])
     gb = next(r for r in rows if r["node"] == "gbuffer")        # a host stage: no bound
-    assert "bound_ms" not in gb
+    assert gb["bound_ms"] is None and gb["taps_per_pixel"] is None
 
 
 def test_sweep_work_columns():
