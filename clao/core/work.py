@@ -38,7 +38,7 @@ import math
 import time
 from dataclasses import asdict, dataclass, field
 
-PEAKS_VERSION = 2
+PEAKS_VERSION = 3
 #: each microbenchmark runs until one launch takes at least this long (profiling events)
 MIN_LAUNCH_S = 0.005
 #: a microbenchmark's work is scaled up at most this many times (doubling)
@@ -136,6 +136,7 @@ __kernel void peak_fma(__global float* restrict out, float a, float b)
     const float g = (float)get_global_id(0) * 1e-7f;
     float c0 = g, c1 = g + 1.0f, c2 = g + 2.0f, c3 = g + 3.0f,
           c4 = g + 4.0f, c5 = g + 5.0f, c6 = g + 6.0f, c7 = g + 7.0f;
+#pragma unroll
     for (int k = 0; k < FMA_ITERS; ++k) {
 #pragma unroll
         for (int u = 0; u < 16; ++u) {
