@@ -37,6 +37,7 @@ from ..core.ports import FAMILIES, Port, mip_shapes
 from ..core.runner import run_stage_class
 from ..core.stage import Stage
 from ..core.view import View
+from ..core.work import Work, per_pixel_work
 from .index import BuiltinStage, builtin_index
 
 GROUP = "clao.stages"
@@ -309,6 +310,6 @@ def stage_owner(name: str) -> str:
 
 __all__ = ["Image", "Port", "RunContext", "Stage", "StageParams", "View", "register", "param",
            "ROLE_AO_RADIUS", "ROLE_LENGTH", "ROLE_SEED", "param_roles", "params_with_role",
-           "tuning_space", "mip_shapes", "FAMILIES",
+           "tuning_space", "mip_shapes", "FAMILIES", "Work", "per_pixel_work",
            "get_stage", "stage_names", "has_stage", "stages_of_family", "stage_owner",
            "run_stage", "load_builtins", "load_package", "PluginError"]
