@@ -1,5 +1,5 @@
 """The Python API: `clao.render`, `clao.sweep`, `clao.load_sweep`, `clao.run_stage`. The
-command line is a thin layer over this; it sits above the rendering (`clao.render`) and the
+command line is a thin layer over this; it sits above the rendering (`clao.rendering`) and the
 evidence (`clao.evidence`) layers, and nothing in clao imports it."""
 from __future__ import annotations
 

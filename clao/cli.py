@@ -103,27 +103,47 @@ def cmd_render(args) -> int:
     from . import progress
     from .api import check_seed, prepare_run, render_prepared
     from .device import get_device
-    from .output import output_files
+    from .graph.spec import load_graph
 
     progress.enable(progress.wanted(args.no_progress))
     check_seed(args.seed, "--seed")
+    if args.conventions and not args.gbuffer:
+        raise UserError("--conventions says how a --gbuffer file is stored, and no "
+                        "--gbuffer is given", fix="add --gbuffer FILE, or drop --conventions")
+    if args.gbuffer:
+        return render_imported(args)
     # every file and value is checked before a device is chosen or touched
     overrides = _overrides(args.set)
-    prepared = prepare_run(args.scene, args.graph, size=args.size, overrides=overrides,
-                           outputs=args.output or None, camera=args.camera)
+    graph = load_graph(args.graph)
+    outputs, hidden = exr_outputs(args, graph)
+    prepared = prepare_run(args.scene, graph, size=args.size, overrides=overrides,
+                           outputs=outputs, camera=args.camera)
     check_reference_request(args)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
-    result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out)
+    result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out,
+                             hidden_outputs=hidden)
+    print_render(result, Path(args.out), hidden)
+    ref = None
+    if args.reference is not None:
+        ref = render_against_reference(args, result, prepared.scene, prepared.graph)
+    if args.exr:
+        write_exr_file(args.out, result, hidden, None if ref is None else ref.ao)
+    return 0
+
+
+def print_render(result, out: Path, hidden=()) -> None:
+    from .output import output_files
     rep = result.report
     print(f"scene {rep['scene']}, graph {rep['graph']}, {rep['size'][0]}x{rep['size'][1]}, "
           f"seed {rep['seed']}")
     print(stage_table(rep["stages"], rep["culled"]))
     print(f"  total device {rep['total_device_ms']:.3f} ms, transfers {rep['transfer_ms']:.3f}"
           f" ms, scene load {rep['load_ms']:.1f} ms, wall {rep['wall_ms']:.1f} ms")
-    out = Path(args.out)
     for name, value in result.outputs.items():
+        if name in hidden:
+            continue
         files = [str(out / f) for f in output_files(name, value)]
         print(f"wrote {', '.join(files[:-1])} and {files[-1]}")
     for item in rep.get("not_written", []):
@@ -131,8 +151,130 @@ def cmd_render(args) -> int:
     for path in rep.get("extra_files", []):
         print(f"wrote {path} (the scene used; edit it and render it again)")
     print(f"wrote {out / 'report.json'}")
+
+
+def exr_outputs(args, graph, has_motion: bool = False):
+    """(outputs to plan, those only --exr needs): with --exr, the G-buffer ports the EXR
+    must carry to be read back are added to what was asked for."""
+    from .io.export import GBUFFER_EXPORT
+    from .graph.imported import gbuffer_node_name
+    asked = list(args.output or [])
+    if not args.exr:
+        return asked or None, ()
+    node = gbuffer_node_name(graph)
+    ports = graph.nodes[node].stage_cls.outputs
+    base = asked or list(graph.outputs)
+    hidden = []
+    for port in GBUFFER_EXPORT:
+        if port not in ports or (ports[port].optional and not
+                                 (port == "motion" and has_motion)):
+            continue
+        name = f"{node}.{port}"
+        if name not in base:
+            hidden.append(name)
+    return base + hidden, tuple(hidden)
+
+
+def write_exr_file(out, result, hidden, reference=None, quiet: bool = False) -> None:
+    """DIR/outputs.exr: the outputs asked for, the G-buffer ports, the reference."""
+    from .io.export import GBUFFER_EXPORT, write_outputs_exr
+    from .graph.imported import gbuffer_node_name
+    plan = result.plan
+    gnode = gbuffer_node_name(plan.graph)
+    ports, gbuffer, shown = {}, {}, {}
+    for name, (nd, port) in plan.outputs.items():
+        if name not in result.outputs:
+            continue
+        ports[name] = plan.graph.nodes[nd].stage_cls.outputs[port]
+        if nd == gnode and port in GBUFFER_EXPORT:
+            gbuffer[port] = result.outputs[name]
+        if name not in hidden:
+            shown[name] = result.outputs[name]
+    path = write_outputs_exr(out, shown, ports, gbuffer, result.view.fov_y, reference)
+    if not quiet:
+        print(f"wrote {path}")
+
+
+def render_imported(args) -> int:
+    """`clao render --gbuffer FILE|PATTERN`: the graph with its G-buffer node replaced by
+    gbuffer.load; one frame into --out, several into --out/frames/0000/ …"""
+    from .api import prepare_run, render_prepared
+    from .device import get_device
+    from .graph.spec import load_graph
+    from .io.formats import frame_size
+    from .graph.imported import (check_sequence, frame_has_channel, imported_graph,
+                              imported_scene, resolve_conventions_arg,
+                              write_sequence_report)
     if args.reference is not None:
-        render_against_reference(args, result, prepared.scene, prepared.graph)
+        raise UserError("--reference ray-traces the scene, and a --gbuffer file has no "
+                        "geometry", fix="drop --reference; a file's own ray-traced AO is its "
+                        "ao_truth channel (clao sweep --gbuffer compares against it)")
+    if getattr(args, "frames", None) is not None:
+        raise UserError("--frames renders a scene's camera path; with --gbuffer the frames "
+                        "are the files the pattern matches", fix="drop --frames")
+    if args.size:
+        raise UserError(f"--size {args.size}: an imported G-buffer renders at its own size "
+                        "(clao does not resample it)", fix="drop --size")
+    overrides = _overrides(args.set)
+    conventions = resolve_conventions_arg(args.conventions)
+    pattern = str(Path(args.gbuffer).expanduser().absolute())
+    frames = check_sequence(pattern, conventions)
+    graph = load_graph(args.graph)
+    has_motion = frame_has_channel(frames[0].path, conventions, "motion")
+    outputs, hidden = exr_outputs(args, imported_graph(graph, frames[0].path, conventions),
+                                  has_motion)
+    explicit_scene = args.scene != "demo"
+
+    def prepare(k, fr):
+        g = imported_graph(graph, pattern if len(frames) > 1 else fr.path, conventions,
+                           k if len(frames) > 1 else 0)
+        scene = args.scene if explicit_scene else imported_scene(fr.path, frame_size(fr.path))
+        return prepare_run(scene, g, size=None, overrides=overrides, outputs=outputs)
+
+    first = prepare(0, frames[0])          # every file and value checked before any device
+    check_out_dir(args.out)
+    dev = get_device(args.device)
+    print(f"device: {dev.describe()}")
+    out = Path(args.out)
+    if len(frames) == 1:
+        result = render_prepared(first, device=dev, seed=args.seed, out_dir=out,
+                                 hidden_outputs=hidden)
+        print_render(result, out, hidden)
+        if args.exr:
+            write_exr_file(out, result, hidden)
+        return 0
+    # a sequence is written into a staging folder beside --out and moved in at the end, so
+    # that a frame that fails leaves no partial sequence behind
+    import shutil
+    import tempfile
+    out.absolute().parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".clao-frames-", dir=out.absolute().parent))
+    try:
+        reports = []
+        for k, fr in enumerate(frames):
+            prepared = first if k == 0 else prepare(k, fr)
+            dest = staging / "frames" / f"{k:04d}"
+            result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=dest,
+                                     hidden_outputs=hidden)
+            result.report["gbuffer_file"] = fr.path
+            if args.exr:
+                write_exr_file(dest, result, hidden, quiet=True)
+            print(f"frame {k:04d} ({Path(fr.path).name}): device "
+                  f"{result.report['total_device_ms']:.3f} ms, wrote {out / 'frames' / f'{k:04d}'}")
+            reports.append(result.report)
+            del result
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "report.json").unlink(missing_ok=True)
+        if (out / "frames").exists():
+            shutil.rmtree(out / "frames")
+        (staging / "frames").rename(out / "frames")
+        for k in range(len(frames)):          # the frames' reports name where files are now
+            rep = out / "frames" / f"{k:04d}" / "report.json"
+            rep.write_text(rep.read_text().replace(str(staging / "frames"),
+                                                   str(out / "frames")))
+        print(f"wrote {write_sequence_report(out, reports)} ({len(frames)} frames)")
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
     return 0
 
 
@@ -161,7 +303,7 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
 
     from .evidence.images import write_error_images
     from .evidence.reference import ReferenceRequest, fastest_device_spec, get_reference
-    from .graph.roles import ao_radius, gbuffer_node
+    from .graph.roles import ao_radius, falloff_definition, gbuffer_node
     from .graph.spec import load_graph
     from .scene import load_scene
     scene = scene if scene is not None else load_scene(args.scene)
@@ -180,7 +322,8 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
     req = ReferenceRequest(str(args.scene), camera, (w, h),
                            graph.nodes[gnode].stage,
                            tuple(sorted(params[gnode].model_dump().items())), radius,
-                           args.reference).with_key(seen)
+                           args.reference,
+                           falloff_range=falloff_definition(graph, params)).with_key(seen)
     ref, cached = get_reference(req, scene=seen, device=fastest_device_spec(),
                                 progress=sys.stderr.isatty())
     metrics = write_error_images(args.out, result.outputs["ao"], ref, label=graph.name)
@@ -192,9 +335,36 @@ def render_against_reference(args, result, scene=None, graph=None) -> None:
           f"(noise floor {metrics['noise_floor']:.4f}), SSIM {metrics['ssim']:.4f}, "
           f"PSNR {'inf' if psnr == float('inf') else f'{psnr:.2f}'}, FLIP {metrics['flip']:.4f}, "
           f"bias {metrics['bias']:+.4f}")
+    if ref.screen is not None:
+        from .evidence.metrics import compare
+        vs = compare(result.outputs["ao"], ref.screen, ref.mask)
+        own = compare(ref.screen, ref.ao, ref.mask)
+        print(f"against the screen-space reference (ao.ssrt, {ref.meta['screen']['rays']} "
+              f"rays, thickness = radius, one layer): MAE {vs['mae']:.4f}, bias "
+              f"{vs['bias']:+.4f} (the technique's approximation); the screen-space reference "
+              f"against the ray-traced one: MAE {own['mae']:.4f}, bias {own['bias']:+.4f} "
+              "(what the depth buffer does not hold); the two need not add up")
+        _write_attribution(Path(args.out), metrics, vs, own, ref)
     out = Path(args.out)
     print(f"wrote {out / 'ao_error.png'}, {out / 'compare.png'} and "
           f"{out / 'reference.npy'}/.png")
+    return ref
+
+
+def _write_attribution(out: Path, truth: dict, vs: dict, own: dict, ref) -> None:
+    """`error_sources.json` beside a `render --reference`: the AO against the ray-traced
+    reference, against the screen-space reference, and that one against the first."""
+    import json
+    from .evidence.metrics import as_json
+    from .files import write_text_atomic
+    keys = ("mae", "rmse", "psnr", "ssim", "bias")
+    doc = {"vs_reference": {k: as_json(truth.get(k)) for k in keys if k in truth},
+           "vs_screen_ref": {k: as_json(vs[k]) for k in keys},
+           "screen_ref_vs_reference": {k: as_json(own[k]) for k in keys},
+           "screen_ref": ref.meta.get("screen", {}),
+           "reference_definition": ref.meta.get("definition", "hard cut at the radius"),
+           "note": "the two parts need not add up: errors of opposite sign cancel"}
+    write_text_atomic(out / "error_sources.json", json.dumps(doc, indent=1))
 
 
 def _write_reference_arrays(out: Path, ao) -> None:
@@ -264,9 +434,16 @@ def cmd_graph_show(args) -> int:
 def cmd_validate(args) -> int:
     """Check every file, printing one line for each, then exit 2 if any was bad."""
     bad = 0
+    conventions = None
+    if args.conventions:
+        from .graph.imported import resolve_conventions_arg
+        conventions = resolve_conventions_arg(args.conventions)
     for f in args.files:
         try:
-            _validate_one(f)
+            if conventions or _is_gbuffer_path(f):
+                _validate_gbuffer(f, conventions)
+            else:
+                _validate_one(f)
         except ClaoError as exc:
             if args.debug:
                 raise
@@ -275,6 +452,43 @@ def cmd_validate(args) -> int:
     if bad and len(args.files) > 1:
         print(f"clao: {bad} of {len(args.files)} files are not valid", file=sys.stderr)
     return 2 if bad else 0
+
+
+def _is_gbuffer_path(f: str) -> bool:
+    from .io.sequence import is_sequence
+    p = Path(f)
+    return p.suffix.lower() in (".exr", ".npz") or p.is_dir() or is_sequence(f)
+
+
+def _validate_gbuffer(f: str, conventions: str | None) -> None:
+    """A G-buffer file, folder or sequence read frame by frame as gbuffer.load would,
+    every frame checked against the conventions (one frame in memory at a time)."""
+    from .graph.imported import check_sequence
+    from .io.conventions import load_conventions
+    from .io.sequence import camera_for, load_cameras
+    from .stages.gbuffer_load import load_gbuffer, resolve_relative
+    frames = check_sequence(f, conventions, where="FILE")
+    conv = load_conventions(conventions)
+    cams = None
+    if conv is not None and conv.conv.cameras is not None:
+        cams = load_cameras(resolve_relative(conv.conv.cameras, conv.base_dir))
+    size = None
+    seen = set()
+    for fr in frames:
+        cam = camera_for(cams, fr.number) if cams else None
+        gb, view, dropped, extras = load_gbuffer(fr.path, conv, cam)
+        if size is not None and (view.width, view.height) != size:
+            raise UserError(f"frame {fr.number} is {view.width}x{view.height} but the first "
+                            f"is {size[0]}x{size[1]}", file=fr.path,
+                            fix="export every frame at the same resolution")
+        size = (view.width, view.height)
+        seen |= set(extras)
+        fov = view.fov_y
+        del gb, extras
+    extra = f"; with {', '.join(sorted(seen))}" if seen else ""
+    n = len(frames)
+    print(f"{f}: valid G-buffer ({n} frame{'s' if n != 1 else ''}, {size[0]}x{size[1]}, "
+          f"fov_y {fov:.4g}{extra})")
 
 
 def _validate_one(f: str) -> None:
@@ -373,6 +587,20 @@ def sweep_spec_from_args(args):
 def cmd_sweep(args) -> int:
     from .evidence.sweep import plan_sweep, run_sweep
     spec = sweep_spec_from_args(args)
+    if args.conventions and not args.gbuffer:
+        raise UserError("--conventions says how a --gbuffer file is stored, and no "
+                        "--gbuffer is given", fix="add --gbuffer PATTERN, or drop --conventions")
+    if args.gbuffer:
+        from .evidence.imported import run_imported_sweep
+        if [s for s in args.inputs if s]:
+            raise UserError("with --gbuffer the frames are the combinations; scenes and sweep "
+                            "files are not swept alongside", fix="drop the SCENE arguments")
+        if args.scheduler or (args.workers not in (None, 0, 1)):
+            raise UserError("a --gbuffer sweep runs in this process, one frame at a time",
+                            fix="drop --scheduler and --workers")
+        check_out_dir(args.out)
+        run_imported_sweep(spec, args.gbuffer, args.conventions, args.out, resume=args.resume)
+        return 0
     plan_sweep(spec)                       # every file, grid entry and value checked first
     check_out_dir(args.out)
     run_sweep(spec, args.out, resume=args.resume, scheduler=args.scheduler,
@@ -440,6 +668,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--reference", type=int, nargs="?", const=1024, default=None, metavar="N",
                    help="also compare output ao with the cached ray-traced reference (N rays "
                    "per pixel, default 1024): writes ao_error.png and compare.png")
+    r.add_argument("--gbuffer", default=None, metavar="FILE|PATTERN",
+                   help="replace the graph's G-buffer node by gbuffer.load of this .npz, .exr "
+                   "or folder of .npy/.pfm channels, or a %%04d pattern / glob of them (one "
+                   "per frame, written to DIR/frames/0000/ ...)")
+    r.add_argument("--conventions", default=None, metavar="FILE",
+                   help="how the --gbuffer file stores its G-buffer: a conventions YAML or a "
+                   "preset (blender, plain, clao); default the file's own")
+    r.add_argument("--exr", action="store_true",
+                   help="also write DIR/outputs.exr: the outputs, the G-buffer ports to read "
+                   "it back, and the reference as ao_truth where computed")
     r.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks, library warnings and kernel compiler output")
     r.set_defaults(fn=cmd_render)
@@ -465,7 +703,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("validate", help="check scene, graph and sweep files")
     v.add_argument("files", nargs="+", metavar="FILE",
-                   help="scene, graph or sweep YAML files, or mesh files")
+                   help="scene, graph or sweep YAML files, mesh files, or G-buffer files "
+                   "(.exr, .npz, a folder of channel files, a %%04d pattern or glob)")
+    v.add_argument("--conventions", default=None, metavar="FILE",
+                   help="check the G-buffer FILEs against this conventions file or preset")
     v.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
                    help="show tracebacks")
     v.set_defaults(fn=cmd_validate)
@@ -577,6 +818,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="rays per pixel of the ray-traced reference (default 1024)")
     sw.add_argument("--seed", type=int, default=None, help="base seed of every render "
                     "(default 0)")
+    sw.add_argument("--gbuffer", default=None, metavar="FILE|PATTERN",
+                    help="sweep over imported frames (an .exr/.npz or a %%04d pattern or glob "
+                    "of them) instead of scenes, each frame against its ao_truth channel")
+    sw.add_argument("--conventions", default=None, metavar="FILE",
+                    help="how the --gbuffer frames are stored (a conventions YAML or preset)")
     sw.add_argument("--resume", action="store_true",
                     help="skip combinations already committed in --out")
     sw.add_argument("--out", default="out", help="output folder (default ./out)")

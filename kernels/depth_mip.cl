@@ -18,8 +18,19 @@
  * reads the level at src_offset (src_width x src_height) and writes the one at dst_offset
  * (dst_width x dst_height); the two ranges are disjoint.
  *
- * Work (DepthMip.work): level 0 copied (8 B a pixel streamed); every texel of levels
- * 1..LEVELS-1 is one picked tap (4 B) and one 4 B write; no FLOPs (integer indexing only).
+ * `depth_mip_min_level` (reduce: min) is the hierarchical-Z chain instead (Uludag 2014,
+ * "Hi-Z Screen-Space Cone-Traced Reflections", GPU Pro 5; McGuire and Mara 2014): each texel
+ * is the minimum (nearest) depth of the 2 x 2 block above it, and the last row / column of a
+ * level also takes the odd row / column that the halving drops, so every level-k texel
+ * covers its 2 x 2 block (plus the leftovers at the far edges) and the chain is a
+ * conservative bound: nothing in a texel's footprint is nearer than its value. +inf only
+ * where the whole footprint is background.
+ *
+ * Work (DepthMip.work): level 0 copied (8 B a pixel streamed); level k >= 1 reads level
+ * k-1 once (the picks, 2 apart along a row, and the 2 x 2 blocks touch every cache line of
+ * the source: strided, coherent reads, not scattered taps) and writes its own texels, 4 B
+ * each; FLOPs: none for the picks (integer indexing only), 3 a texel for the minimum of a
+ * 2 x 2 (the leftover row / column at the far edges not counted).
  */
 
 __kernel void depth_mip_level(__global float* chain,
@@ -33,4 +44,25 @@ __kernel void depth_mip_level(__global float* chain,
     const int si = si0 < src_height - 1 ? si0 : src_height - 1;
     const int sj = sj0 < src_width - 1 ? sj0 : src_width - 1;
     chain[dst_offset + i * dst_width + j] = chain[src_offset + si * src_width + sj];
+}
+
+__kernel void depth_mip_min_level(__global float* chain,
+                                  int src_offset, int src_width, int src_height,
+                                  int dst_offset, int dst_width, int dst_height)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= dst_width || i >= dst_height) return;
+    /* rows 2i .. 2i+1 (and the dropped odd row on the last one), clamped to the level */
+    const int r1 = i == dst_height - 1 ? src_height - 1 : 2 * i + 1;
+    const int c1 = j == dst_width - 1 ? src_width - 1 : 2 * j + 1;
+    const int r0 = 2 * i < src_height - 1 ? 2 * i : src_height - 1;
+    const int c0 = 2 * j < src_width - 1 ? 2 * j : src_width - 1;
+    float m = INFINITY;
+    for (int r = r0; r <= r1; ++r)
+        for (int c = c0; c <= c1; ++c) {
+            const float v = chain[src_offset + r * src_width + c];
+            m = v < m ? v : m;
+        }
+    chain[dst_offset + i * dst_width + j] = m;
 }

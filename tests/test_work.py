@@ -101,6 +101,19 @@ def test_sao_taps_are_its_tap_count():
     assert cls.work(cls.Params(samples=11), 16, 8).per_pixel()["taps_per_pixel"] == 11
 
 
+def test_ssrt_and_raycast_count_their_rays():
+    ssrt = get_stage("ao.ssrt")
+    for quality, n in (("low", 8), ("medium", 16), ("ultra", 64)):
+        w = ssrt.work(ssrt.Params(quality=quality), 16, 8)
+        assert w.per_pixel()["taps_per_pixel"] == n and "not counted" in w.note
+    assert ssrt.work(ssrt.Params(rays=5), 16, 8).per_pixel()["taps_per_pixel"] == 5
+    rc = get_stage("gbuffer.raycast")
+    one = rc.work(rc.Params(), 16, 8).per_pixel()
+    two = rc.work(rc.Params(layers=2), 16, 8).per_pixel()
+    assert (one["taps_per_pixel"], two["taps_per_pixel"]) == (1, 2)
+    assert two["bytes_per_pixel"] - one["bytes_per_pixel"] == 12 + 12 + 4   # layer 2
+
+
 def test_blurs_have_no_scattered_taps_and_flops_grow_with_radius():
     for name in ("filter.bilateral", "filter.hbao_blur", "filter.sao_blur"):
         cls = get_stage(name)
@@ -111,18 +124,20 @@ def test_blurs_have_no_scattered_taps_and_flops_grow_with_radius():
 
 
 @pytest.mark.parametrize("w,h,levels", [(64, 48, 5), (17, 9, 3), (8, 8, 16)])
-def test_depth_mip_taps_are_its_texels(w, h, levels):
-    """One picked tap and one write per texel of every level past 0 (counted here by
-    walking the levels: (H >> k) x (W >> k), at least 1, until 1 x 1)."""
+@pytest.mark.parametrize("reduce", ["pick", "min"])
+def test_depth_mip_reads_each_level_once(w, h, levels, reduce):
+    """Level 0 copied; each further level reads the one above once and writes its texels
+    (counted here by walking the levels: (H >> k) x (W >> k), at least 1, until 1 x 1)."""
     cls = get_stage("filter.depth_mip")
-    texels, k = 0, 1
-    while k < levels and (h >> (k - 1), w >> (k - 1)) != (1, 1) and max(h, w) >> k >= 1:
-        texels += max(1, h >> k) * max(1, w >> k)
+    sizes, k = [h * w], 1
+    while k < levels and (max(1, h >> (k - 1)), max(1, w >> (k - 1))) != (1, 1):
+        sizes.append(max(1, h >> k) * max(1, w >> k))
         k += 1
-    assert texels == sum(a * b for a, b in mip_shapes(h, w, levels)[1:])
-    work = cls.work(cls.Params(levels=levels), w, h)
-    assert work.taps == texels and work.flops == 0
-    assert work.bytes_streamed == 8 * w * h + 4 * texels
+    assert sizes == [a * b for a, b in mip_shapes(h, w, levels)]
+    work = cls.work(cls.Params(levels=levels, reduce=reduce), w, h)
+    assert work.taps == 0
+    assert work.bytes_streamed == 8 * w * h + 4 * (sum(sizes[:-1]) + sum(sizes[1:]))
+    assert work.flops == (3 * sum(sizes[1:]) if reduce == "min" else 0)
 
 
 def test_rtao_rays_and_batches():
@@ -220,8 +235,8 @@ def test_sweep_work_columns():
     sao = load_graph("sao")
     params = sao.validated_params({}, scene=scene)
     cols = timed_work(sao, params, ["depth_mip", "sao"], (40, 30), scene)
-    assert cols["taps_per_pixel"] == pytest.approx(16 + sum(
-        a * b for a, b in mip_shapes(30, 40, 6)[1:]) / 1200)
+    levels = [a * b for a, b in mip_shapes(30, 40, 6)]
+    assert cols["taps_per_pixel"] == 16
     assert cols["bytes_per_pixel"] == pytest.approx(
-        8 + 4 * sum(a * b for a, b in mip_shapes(30, 40, 6)[1:]) / 1200 + 8)
+        8 + 4 * (sum(levels[:-1]) + sum(levels[1:])) / 1200 + 8)
     assert timed_work(graph, params, ["gbuffer"], (40, 30), scene)["taps_per_pixel"] is None

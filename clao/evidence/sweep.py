@@ -37,7 +37,7 @@ from .intervals import MIN_RUNS
 from .inputs import load_scene_cached
 from .jobs import Job, job_id
 from .metrics import DEFAULT_METRIC, METRIC_TABLE, get_metric
-from ..graph.roles import ao_node, ao_radius, gbuffer_node
+from ..graph.roles import ao_node, ao_radius, falloff_definition, gbuffer_node
 from .reference import (REFERENCE_SAMPLES, REFERENCE_STAGES, Reference, ReferenceCache,
                         ReferenceRequest)
 
@@ -400,7 +400,8 @@ def plan_sweep(spec: SweepSpec) -> SweepPlan:
                         _, _, radius = ao_radius(g, params)
                         gparams = tuple(sorted(params[gnode].model_dump().items()))
                         req = ReferenceRequest(source, cam, tuple(wh), g.nodes[gnode].stage,
-                                               gparams, radius, spec.reference_samples
+                                               gparams, radius, spec.reference_samples,
+                                               falloff_range=falloff_definition(g, params)
                                                ).with_key(seen)
                         refs.setdefault(req.key, req)
                         jid = job_id(source, cam, wh, g.file, overrides, spec.seed, req.key)
@@ -822,8 +823,13 @@ def run_inline(jobs, missing, references, devices, on_reference, on_row, progres
 # ---- outputs ----------------------------------------------------------------------------
 CSV_COLUMNS = ("scene", "camera", "size", "graph", "technique", "ao_stage", "radius",
                "time_ms", "time_ms_lo", "time_ms_hi", "time_noisy", "remeasured",
-               "time_ms_first", "gbuffer_ms", "taps_per_pixel", "bytes_per_pixel", "mae", "rmse", "rmse_corrected", "noise_floor",
-               "floor_warning", "psnr", "ssim", "bias", "flip", "flip_image", "device",
+               "time_ms_first", "gbuffer_ms", "taps_per_pixel", "bytes_per_pixel",
+               "mae", "rmse", "rmse_corrected", "noise_floor",
+               "floor_warning", "psnr", "ssim", "bias", "flip", "flip_image",
+               "screen_ref_mae", "mae_vs_screen_ref", "screen_ref_rmse", "rmse_vs_screen_ref",
+               "screen_ref_psnr", "psnr_vs_screen_ref", "screen_ref_ssim", "ssim_vs_screen_ref",
+               "screen_ref_flip", "flip_vs_screen_ref", "screen_ref_bias", "bias_vs_screen_ref",
+               "reference_definition", "device",
                "driver", "platform", "worker", "worker_pid", "host", "runs", "seed", "wall_ms",
                "reference_samples", "reference_stage", "reference_key", "clao_version",
                "git_commit", "kernel_sources_hash", "cpu_model", "id")

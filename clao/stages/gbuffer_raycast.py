@@ -1,5 +1,7 @@
 """`gbuffer.raycast`: the G-buffer by primary rays through the BVH on the device, matching
-`gbuffer.embree` (positions, normals, mask), so a whole pipeline can stay on the GPU."""
+`gbuffer.embree` (positions, normals, mask), so a whole pipeline can stay on the GPU. With
+`layers: 2` a second kernel (`raycast_layer2`) traces the second layer as gbuffer.embree
+does."""
 from __future__ import annotations
 
 
@@ -8,10 +10,9 @@ import numpy as np
 from ..accel.upload import bvh_buffers, launch_traced, view_to_world_rows
 from . import register
 from ..core.context import RunContext
-from ..core.params import StageParams
 from ..core.stage import Stage
 from ..core.work import per_pixel_work
-from .gbuffer_embree import GBUFFER_PORTS, scene_geometry
+from .gbuffer_embree import GBUFFER_PORTS, LAYER2_PORTS, LayerParams, scene_geometry
 
 
 def _f4(a: np.ndarray) -> np.ndarray:
@@ -25,20 +26,22 @@ class RaycastGBuffer(Stage):
     name = "gbuffer.raycast"
     doc = "G-buffer by primary rays through the BVH on the device"
     inputs = {}
-    outputs = GBUFFER_PORTS
+    outputs = {**GBUFFER_PORTS, **LAYER2_PORTS}
     needs_scene = True
     schedule_knobs = ("local", "bvh")     # the BVH width: bvh.h or bvh4.h
 
-    class Params(StageParams):
-        """No parameters of its own (its BVH width is a schedule knob)."""
+    class Params(LayerParams):
+        """The second layer's switch (its BVH width is a schedule knob)."""
 
     # work (kernels/raycast.cl, "Work"): 44 B streamed (position, normal, albedo, depth,
-    # mask written); one primary ray a pixel: one tap (its first BVH node, 64 B), 20 FLOPs
-    # of ray set-up and 60 of shading the hit. Traversal beyond the root is not counted.
+    # mask written; with layers 2 also position2, normal2, depth2: 28 more); one primary
+    # ray a pixel (two with layers 2): one tap each (its first BVH node, 64 B), 20 FLOPs of
+    # ray set-up and 60 of shading the hit. Traversal beyond the root is not counted.
     @classmethod
     def work(cls, params, width, height, scene=None, inputs=None):
-        return per_pixel_work(width, height, streamed=44, taps=1, tap_bytes=64,
-                              flops_per_pixel=80,
+        rays = int(params.layers)
+        return per_pixel_work(width, height, streamed=44 + 28 * (rays - 1), taps=rays,
+                              tap_bytes=64, flops_per_pixel=80 * rays,
                               note="BVH traversal beyond the root not counted")
 
     def run(self, ctx: RunContext, inputs, params):
@@ -72,4 +75,13 @@ class RaycastGBuffer(Stage):
                          *view.kernel_args(), *view_to_world_rows(vm),
                          np.float32(max(view.near, 0.0)),
                          np.float32(view.far if np.isfinite(view.far) else np.inf))
+        if params.layers == 2:
+            out.update({"position2": ctx.alloc((h, w, 3)), "normal2": ctx.alloc((h, w, 3)),
+                        "depth2": ctx.alloc((h, w))})
+            k2 = ctx.device.kernel("raycast.cl", "raycast_layer2", choice.defines)
+            launch_traced(ctx, k2, w, h, *bvh_bufs, *shading[:4], out["depth"].buf,
+                          *(out[n].buf for n in ("position2", "normal2", "depth2")),
+                          *view.kernel_args(), *view_to_world_rows(vm),
+                          np.float32(view.far if np.isfinite(view.far) else np.inf),
+                          np.float32(params.layer_separation))
         return out
