@@ -1,13 +1,15 @@
 #!/bin/sh
 # The bound table of issue 18's targets in one call: `clao bench` of the seed pipeline,
-# GTAO `high` (3 x 3), HBAO and VBAO at 2 x 2, SAO at its packaged taps and the ray-traced
-# reference at 16 spp, each stage's median (>= 30 runs after a warm-up, profiling events)
-# beside its work per pixel and its bound max(bytes / bandwidth, taps / gather rate,
-# flops / FMA rate) on the device, with the term that sets it and the fraction reached.
+# GTAO `high` (3 x 3), HBAO and VBAO at 2 x 2, SAO and ao.ssrt at their packaged defaults,
+# the ray-traced reference at 16 spp: each stage's median (>= 30 runs after a warm-up,
+# profiling events) beside its work per pixel and its bound max(bytes / bandwidth,
+# taps / gather rate, flops / FMA rate) on the device, the term that sets it and the
+# fraction reached.
 # The device's peaks are measured once (clao/core/work.py) and printed above its table.
 #
 #   DEVICES=gpu SIZE=1920x1080 RUNS=30 sh bench/bench_limits.sh          # on the GPU
-#   DEVICES=cpu SIZE=640x360 RUNS=10 sh bench/bench_limits.sh            # here, PoCL + Intel
+#   DEVICES=cpu SIZE=640x360 RUNS=10 sh bench/bench_limits.sh            # the best CPU runtime
+#   DEVICES=all SIZE=640x360 RUNS=10 sh bench/bench_limits.sh            # every device
 #
 # Writes $OUT/limits/bench.json (OUT defaults to ./out) and prints the table. HBAO's 2 x 2
 # is 2 directions x 2 steps (HBAO's directions are one-sided: 4 taps a pixel, as VBAO's
@@ -16,7 +18,7 @@
 PY=${PYTHON:-python3}
 OUT=${OUT:-out}
 $PY -m clao bench "${SCENE:-demo}" --graph ssao --graph gtao --graph hbao --graph vbao \
-    --graph sao --graph rtao --size "${SIZE:-1920x1080}" --runs "${RUNS:-30}" \
+    --graph sao --graph ssrt --graph rtao --size "${SIZE:-1920x1080}" --runs "${RUNS:-30}" \
     --devices "${DEVICES:-gpu}" \
     --set gtao.quality=high \
     --set hbao.directions="${HBAO_DIRECTIONS:-2}" --set hbao.steps=2 \
