@@ -117,8 +117,9 @@ class Stage:
         streamed, taps and their bytes, FLOPs), from the parameters (and, where the work
         depends on them, the scene (Blinn-Phong's lights) and the set of input ports the
         node connects (`inputs`; None: all of them; SAO rebuilds normals from depth without
-        one); the formula is stated beside the kernel, in its file's header comment. None: not stated (host stages, plugins that
-        do not say); `clao bench` then prints no bound."""
+        one); the formula is stated beside the kernel, in its file's header comment.
+        None: not stated (host stages, plugins that do not say); `clao bench` then prints
+        no bound."""
         return None
 
     @classmethod

@@ -103,7 +103,7 @@ class SSRT(Stage):
                               flops_per_pixel=40 + 10,
                               note="march steps past each ray's first not counted")
 
-
+    def run(self, ctx: RunContext, inputs: dict[str, Image], params: SSRTParams):
         view = ctx.require_view()
         depth = inputs["depth"]
         height, width = depth.shape[:2]
