@@ -25,6 +25,12 @@
  * covers its 2 x 2 block (plus the leftovers at the far edges) and the chain is a
  * conservative bound: nothing in a texel's footprint is nearer than its value. +inf only
  * where the whole footprint is background.
+ *
+ * Work (DepthMip.work): level 0 copied (8 B a pixel streamed); level k >= 1 reads level
+ * k-1 once (the picks, 2 apart along a row, and the 2 x 2 blocks touch every cache line of
+ * the source: strided, coherent reads, not scattered taps) and writes its own texels, 4 B
+ * each; FLOPs: none for the picks (integer indexing only), 3 a texel for the minimum of a
+ * 2 x 2 (the leftover row / column at the far edges not counted).
  */
 
 __kernel void depth_mip_level(__global float* chain,

@@ -60,6 +60,13 @@
  * Scalars: width, height, at = aspect tan(fov/2), t = tan(fov/2), radius and thickness
  *   (world units), max_steps (iterations per ray), seed (the node's).
  * Twin: clao/reference/ssrt.py (float64).
+ *
+ * Work (SSRT.work): streamed 20 B a pixel for `ssrt_planes` (depth read, its neighbours
+ * coherent; the float4 plane written; 40 FLOPs) and 32 B for the march (position, normal,
+ * depth read, ao written; 4 more with LAYERS 2), 10 FLOPs a pixel; per ray one tap (the
+ * texel plane of its first step, 16 B) and 60 FLOPs (the Sobol direction and its frame, the
+ * reflection, the projection, one step). Steps past a ray's first depend on the depth
+ * buffer, not on the parameters, and are not counted: the bound is a lower bound.
  */
 #include "common.h"
 #include "sampling.h"

@@ -116,6 +116,17 @@ class Stage:
         return {}
 
     @classmethod
+    def work(cls, params, width: int, height: int, scene=None, inputs=None):
+        """What one run at width x height asks of the device (`clao.core.work.Work`: bytes
+        streamed, taps and their bytes, FLOPs), from the parameters (and, where the work
+        depends on them, the scene (Blinn-Phong's lights) and the set of input ports the
+        node connects (`inputs`; None: all of them; SAO rebuilds normals from depth without
+        one); the formula is stated beside the kernel, in its file's header comment.
+        None: not stated (host stages, plugins that do not say); `clao bench` then prints
+        no bound."""
+        return None
+
+    @classmethod
     def produced_size(cls, params) -> tuple[int, int] | None:
         """(W, H) of the images this stage makes when it does not follow the scene's camera
         (a G-buffer read from a file); None otherwise. Called after `prepare`."""

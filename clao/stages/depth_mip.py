@@ -21,6 +21,7 @@ from ..core.image import Image
 from ..core.params import StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import Work
 from ..core.view import View
 from ..core.runner import run_stage_class
 
@@ -65,6 +66,20 @@ class DepthMip(Stage):
     outputs = {"mip": Port("mip", encoding="range",
                            doc="levels 0.. of the depth; level k is (H>>k) x (W>>k), at least 1")}
     Params = DepthMipParams
+
+    # work (kernels/depth_mip.cl, "Work"): level 0 copied (8 B a pixel); level k >= 1
+    # reads level k-1 once (its picks or 2 x 2 blocks are strided but coherent across
+    # work-items: every cache line of the source is read, no scattered taps) and writes
+    # its texels; no FLOPs for the picks, 3 a texel for the minimum of a 2 x 2
+    @classmethod
+    def work(cls, params, width, height, scene=None, inputs=None):
+        from ..core.ports import mip_shapes
+        shapes = mip_shapes(int(height), int(width), params.levels)
+        src = sum(h * w for h, w in shapes[:-1]) if len(shapes) > 1 else 0
+        dst = sum(h * w for h, w in shapes[1:])
+        n = int(width) * int(height)
+        return Work(bytes_streamed=8 * n + 4 * (src + dst), taps=0, tap_bytes=0,
+                    flops=3 * dst if params.reduce == "min" else 0, pixels=n)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: DepthMipParams):
         return {"mip": build_depth_mip(ctx, inputs["depth"], params.levels, params.reduce)}

@@ -17,6 +17,7 @@ from ..core.image import Image
 from ..core.params import StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.runner import run_stage_class
 from .gbuffer_embree import GBUFFER_PORTS, MOTION_PORT
 
@@ -51,6 +52,15 @@ class Downsample(Stage):
                "motion": _optional(MOTION_PORT, "half-resolution pixels; where the input "
                                                 "has it")}
     Params = DownsampleParams
+
+    @classmethod
+    def work(cls, params, width, height, scene=None, inputs=None):
+        """Per full-resolution pixel: its position, normal, depth, mask (32 B; albedo 12 B
+        and motion 8 B where connected) read once, a quarter of that written. FLOPs
+        estimated from downsample.cl's pick (~10 a 2x2, per input pixel ~3)."""
+        inputs = set(inputs or ())
+        per = 32 + 12 * ("albedo" in inputs) + 8 * ("motion" in inputs)
+        return per_pixel_work(width, height, streamed=per * 1.25, flops_per_pixel=3)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: DownsampleParams):
         depth = inputs["depth"]

@@ -11,6 +11,7 @@ from ..accel.upload import bvh_buffers, launch_traced, view_to_world_rows
 from . import register
 from ..core.context import RunContext
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from .gbuffer_embree import (LAYER2_PORTS, TRACED_GBUFFER_PORTS, LayerParams, motion_matrix,
                              scene_geometry)
 
@@ -38,6 +39,20 @@ class RaycastGBuffer(Stage):
 
     class Params(LayerParams):
         """The second layer's switch (its BVH width is a schedule knob)."""
+
+    # work (kernels/raycast.cl, "Work"): 44 B streamed (position, normal, albedo, depth,
+    # mask written; with layers 2 also position2, normal2, depth2: 28 more); one primary
+    # ray a pixel (two with layers 2): one tap each (its first BVH node, 64 B), 20 FLOPs of
+    # ray set-up and 60 of shading the hit. Traversal beyond the root is not counted.
+    @classmethod
+    def work(cls, params, width, height, scene=None, inputs=None):
+        # the five ports (44 B) and motion (8 B) written; the motion pass (motion.cl) reads
+        # position and depth again (16 B); a second layer writes its three ports (28 B)
+        rays = int(params.layers)
+        return per_pixel_work(width, height, streamed=44 + 8 + 16 + 28 * (rays - 1),
+                              taps=rays, tap_bytes=64, flops_per_pixel=80 * rays + 40,
+                              note="BVH traversal beyond the root not counted; motion.cl's "
+                                   "reprojection ~40 FLOPs")
 
     def run(self, ctx: RunContext, inputs, params):
         scene = ctx.scene

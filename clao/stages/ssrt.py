@@ -25,6 +25,7 @@ from ..core.params import ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, StageParams, p
 from ..core.ports import Port
 from ..core.runner import run_stage_class
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.view import View
 from ..reference.ssrt import HIZ_MAX_STEPS, default_max_steps
 from . import register
@@ -87,6 +88,20 @@ class SSRT(Stage):
         # of the depth) and the level table
         chain = (16 * width * height) // 3 + 4 if params.march == "hiz" else 0
         return 16 * width * height + chain + 64
+
+    # work (kernels/ssrt.cl, "Work"): the planes pass (depth and its 4 neighbours read,
+    # coherent; a float4 written: 20 B, 40 FLOPs) and the march's per-pixel inputs and
+    # output (position, normal, depth, ao: 32 B; + 4 with depth2); per ray one tap (its
+    # first step's texel plane, 16 B) and 60 FLOPs (direction, reflection, projection, one
+    # step). The further steps depend on the depth buffer, not on the parameters, and are
+    # not counted: the bound is a lower bound.
+    @classmethod
+    def work(cls, params, width, height, scene=None, inputs=None):
+        layers2 = inputs is not None and "depth2" in inputs
+        return per_pixel_work(width, height, streamed=20 + 32 + 4 * layers2,
+                              taps=params.ray_count(), tap_bytes=16, flops_per_tap=60,
+                              flops_per_pixel=40 + 10,
+                              note="march steps past each ray's first not counted")
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SSRTParams):
         view = ctx.require_view()

@@ -18,6 +18,7 @@ from ..core.image import Image
 from ..core.params import StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.runner import run_stage_class
 
 KERNEL_FILE = "temporal.cl"
@@ -70,6 +71,19 @@ class Temporal(Stage):
                                       doc="frames in each pixel's history (0 at background)")}
     Params = TemporalParams
     state = STATE
+
+    @classmethod
+    def work(cls, params, width, height, scene=None, inputs=None):
+        """Inputs src, position, normal, depth, motion (40 B) and outputs out,
+        history_length (8 B) streamed, the new state (ao, length, depth, normal: 24 B)
+        written; the history read at its 2x2 bilinear footprint (4 taps of 24 B). The
+        neighbourhood clamp's (2r+1)^2 reads of src are coherent (not taps). FLOPs estimated
+        from temporal.cl: reprojection ~30, four taps' tests and weights ~15 each, blend and
+        clamp ~4 a neighbour."""
+        r = int(params.clamp_radius)
+        return per_pixel_work(width, height, streamed=40 + 8 + 24, taps=4, tap_bytes=24,
+                              flops_per_tap=15, flops_per_pixel=30 + 4 * (2 * r + 1) ** 2,
+                              note=f"{(2 * r + 1) ** 2} coherent clamp reads (not taps)")
 
     @classmethod
     def scratch_bytes(cls, params, width: int, height: int) -> int:

@@ -11,6 +11,7 @@ from ..core.image import Image
 from ..core.params import StageParams, param
 from ..core.ports import Port
 from ..core.stage import Stage
+from ..core.work import per_pixel_work
 from ..core.runner import run_stage_class
 
 KERNEL_FILE = "upsample.cl"
@@ -36,6 +37,14 @@ class Upsample(Stage):
               "normal": Port("vec3", doc="full-resolution view-space normal")}
     outputs = {"out": Port("scalar", doc="full-resolution AO; 1 at background")}
     Params = UpsampleParams
+
+    @classmethod
+    def work(cls, params, width, height, scene=None, inputs=None):
+        """Per full-resolution pixel: depth, normal in and out written (20 B); the 2x2
+        low-resolution footprint read as 4 taps of src, depth_low, normal_low (20 B). FLOPs
+        estimated from upsample.cl: ~20 a tap (depth and normal weights), ~10 a pixel."""
+        return per_pixel_work(width, height, streamed=20, taps=4, tap_bytes=20,
+                              flops_per_tap=20, flops_per_pixel=10)
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: UpsampleParams):
         src, depth = inputs["src"], inputs["depth"]
