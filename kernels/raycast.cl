@@ -26,6 +26,24 @@
 #include "common.h"
 #include "trace.h"
 
+/* The unit shading normal at barycentrics (u, v) of triangle `hit`, facing the camera along
+ * the view direction d: the interpolated corner normal, flipped with the geometric normal
+ * to face d; the geometric normal where the interpolated one is degenerate or faces away. */
+inline float3 hit_normal(__global const float4* restrict tri_n0,
+                         __global const float4* restrict tri_ndu,
+                         __global const float4* restrict tri_ndv,
+                         __global const float4* restrict tri_ng, int hit, float u, float v,
+                         float3 d)
+{
+    float3 s = tri_n0[hit].xyz + u * tri_ndu[hit].xyz + v * tri_ndv[hit].xyz;
+    float3 g = tri_ng[hit].xyz;
+    const float flip = dot(g, d) > 0.0f ? -1.0f : 1.0f;
+    s *= flip;
+    g *= flip;
+    const float s_len = length(s);
+    return (s_len > 1e-12f && dot(s, d) < 0.0f) ? s / s_len : safe_normalize(g, -d);
+}
+
 __kernel void raycast_gbuffer(BVH_PARAMS,
                               __global const float4* restrict tri_n0,
                               __global const float4* restrict tri_ndu,
@@ -61,14 +79,7 @@ __kernel void raycast_gbuffer(BVH_PARAMS,
         const float dist = t + t0;
         const float dep = dist * -d.z;
         if (dep >= near && dep <= far) {
-            float3 s = tri_n0[hit].xyz + u * tri_ndu[hit].xyz + v * tri_ndv[hit].xyz;
-            float3 g = tri_ng[hit].xyz;
-            const float flip = dot(g, d) > 0.0f ? -1.0f : 1.0f;
-            s *= flip;
-            g *= flip;
-            const float s_len = length(s);
-            if (s_len > 1e-12f && dot(s, d) < 0.0f) n = s / s_len;
-            else n = safe_normalize(g, -d);
+            n = hit_normal(tri_n0, tri_ndu, tri_ndv, tri_ng, hit, u, v, d);
             p = d * dist;
             z = dep;
             a = tri_albedo[hit].xyz;
@@ -126,14 +137,7 @@ __kernel void raycast_layer2(BVH_PARAMS,
             const float dist = t + t0;
             const float dep = dist * -d.z;
             if (dep <= far) {
-                float3 s = tri_n0[hit].xyz + u * tri_ndu[hit].xyz + v * tri_ndv[hit].xyz;
-                float3 g = tri_ng[hit].xyz;
-                const float flip = dot(g, d) > 0.0f ? -1.0f : 1.0f;
-                s *= flip;
-                g *= flip;
-                const float s_len = length(s);
-                if (s_len > 1e-12f && dot(s, d) < 0.0f) n = s / s_len;
-                else n = safe_normalize(g, -d);
+                n = hit_normal(tri_n0, tri_ndu, tri_ndv, tri_ng, hit, u, v, d);
                 p = d * dist;
                 z = dep;
             }

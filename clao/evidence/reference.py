@@ -154,8 +154,12 @@ def estimator_sources(stages) -> tuple[dict[str, bytes], dict[str, str]]:
 def estimator_version(gbuffer_stage: str | None = None) -> str:
     """A hash of what computes a reference: the reference stages and the G-buffer stage
     that makes their inputs (`estimator_sources`)."""
-    stages = REFERENCE_STAGES + ((gbuffer_stage,) if gbuffer_stage else ())
-    modules, kernels = estimator_sources(stages)
+    return _sources_hash(REFERENCE_STAGES + ((gbuffer_stage,) if gbuffer_stage else ()))
+
+
+def _sources_hash(stages) -> str:
+    """16 hex digits of the stages' module and kernel sources (`estimator_sources`)."""
+    modules, kernels = estimator_sources(tuple(stages))
     h = hashlib.sha256()
     for name, source in sorted(modules.items()):
         h.update(f"module {name} {len(source)}\n".encode() + source)
@@ -388,15 +392,7 @@ SCREEN_RAYS = 256
 @lru_cache(maxsize=None)
 def screen_estimator_version(gbuffer_stage: str | None = None) -> str:
     """A hash of what computes the screen-space reference (ao.ssrt and the G-buffer stage)."""
-    modules, kernels = estimator_sources((SCREEN_STAGE,) + ((gbuffer_stage,) if gbuffer_stage
-                                                            else ()))
-    h = hashlib.sha256()
-    for name, source in sorted(modules.items()):
-        h.update(f"module {name} {len(source)}\n".encode() + source)
-    for name, text in sorted(kernels.items()):
-        data = text.encode()
-        h.update(f"kernel {name} {len(data)}\n".encode() + data)
-    return h.hexdigest()[:16]
+    return _sources_hash((SCREEN_STAGE,) + ((gbuffer_stage,) if gbuffer_stage else ()))
 
 
 def screen_reference_graph(req: ReferenceRequest):
