@@ -202,7 +202,8 @@ def write_exr_file(out, result, hidden, reference=None, quiet: bool = False) -> 
             gbuffer[port] = result.outputs[name]
         if name not in hidden:
             shown[name] = result.outputs[name]
-    path = write_outputs_exr(out, shown, ports, gbuffer, result.view.fov_y, reference)
+    path = write_outputs_exr(out, shown, ports, gbuffer, result.view.fov_y, reference,
+                             result.view)
     if not quiet:
         print(f"wrote {path}")
 

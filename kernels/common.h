@@ -5,9 +5,14 @@
  * numpy's H x W x 3 float32 layout. Background pixels have depth = +INFINITY (or any depth
  * not > 0) and position = normal = 0.
  *
- * Projection: view space is right-handed, the camera looks down -Z. With a = W/H and
- * t = tan(fov_y/2), pixel (i, j) centre maps to direction ((2(j+.5)/W-1)·a·t, (1-2(i+.5)/H)·t, -1).
- * Kernels get (width, height, at = a·t, t) as arguments.
+ * Projection: view space is right-handed, the camera looks down -Z. With a = W/H,
+ * t = tan(fov_y/2) and the principal point's shift (shx, shy) in NDC units (the projection
+ * matrix's m02, m12 plus the frame's jitter; 0 for SPEC's symmetric camera: clao/core/view.py
+ * derives them), pixel (i, j) centre maps to the direction
+ * ((2(j+.5)/W - 1 + shx)·a·t, (1 - 2(i+.5)/H + shy)·t, -1): a pinhole of focal length
+ * f = H/(2t) pixels and principal point ((1 - shx) W/2, (1 + shy) H/2). Kernels get
+ * (width, height, at = a·t, t, shx, shy) as arguments; a shift of 0 adds exactly 0, so the
+ * symmetric case computes what the formula without the shift does, bit for bit.
  *
  * Every helper is written once, in the CLAO_* macros and clao_* functions on scalar
  * components, without OpenCL builtins on x86 CPU compilers: PoCL leaves its CPU builtins as
@@ -83,12 +88,16 @@
     } while (0)
 
 /* View-space point -> continuous pixel coordinates (x = column, y = row), pixel centres at
- * integer + 0.5: x = (p.x / (w at) + 1) W/2, y = (1 - p.y / (w t)) H/2 with w = -p.z, taken
- * with one reciprocal iw = 1/w and the per-image constants of CLAO_PROJECTION_CONSTANTS.
+ * integer + 0.5: x = (p.x / (w at) + 1 - shx) W/2, y = (1 + shy - p.y / (w t)) H/2 with
+ * w = -p.z, taken with one reciprocal iw = 1/w and the per-image constants of
+ * CLAO_PROJECTION_CONSTANTS: (hw, hh) the principal point ((1 - shx) W/2, (1 + shy) H/2)
+ * (the image centre for a symmetric camera), xs = W/(2 at), ys = H/(2 t) the focal lengths.
  * The point is in front of the camera where w > 0; callers test that (x and y are
  * meaningless otherwise). Type-generic in the point; the constants are scalars. */
-#define CLAO_PROJECTION_CONSTANTS(fwidth, fheight, at, t, hw, hh, xs, ys) do {          \
-        hw = 0.5f * (fwidth); hh = 0.5f * (fheight); xs = hw / (at); ys = hh / (t);       \
+#define CLAO_PROJECTION_CONSTANTS(fwidth, fheight, at, t, shx, shy, hw, hh, xs, ys) do {   \
+        const float pc_hw = 0.5f * (fwidth), pc_hh = 0.5f * (fheight);                    \
+        xs = pc_hw / (at); ys = pc_hh / (t);                                               \
+        hw = pc_hw * (1.0f - (shx)); hh = pc_hh * (1.0f + (shy));                         \
     } while (0)
 #define CLAO_PROJECT(px, py, pz, hw, hh, xs, ys, x, y, w, iw) do {                         \
         w = -(pz);                                                                          \
@@ -111,9 +120,10 @@ inline float3 safe_normalize(float3 v, float3 fallback) {
 inline float clamp01(float x) { return CLAO_CLAMP01(x); }
 
 /* Unnormalised view ray (z = -1) through the centre of pixel (i, j). */
-inline float3 pixel_ray(int i, int j, int width, int height, float at, float t) {
-    return (float3)((2.0f * ((float)j + 0.5f) / (float)width - 1.0f) * at,
-                    (1.0f - 2.0f * ((float)i + 0.5f) / (float)height) * t, -1.0f);
+inline float3 pixel_ray(int i, int j, int width, int height, float at, float t, float shx,
+                        float shy) {
+    return (float3)((2.0f * ((float)j + 0.5f) / (float)width - 1.0f + shx) * at,
+                    (1.0f - 2.0f * ((float)i + 0.5f) / (float)height + shy) * t, -1.0f);
 }
 
 inline void onb_frisvad(float3 n, float3* t, float3* b) {

@@ -2,8 +2,8 @@
  * (OpenCL C 1.2), for every screen-space technique that is given depth only.
  *
  * Position: pixel (i, j) with depth d (= -z, world units) lies at d * r(i, j), r the pixel's
- * unnormalised view ray (z = -1, common.h `pixel_ray`):
- *     P = ((2(j+.5)/W - 1) at d, (1 - 2(i+.5)/H) t d, -d).
+ * unnormalised view ray (z = -1, common.h `pixel_ray`, shx and shy its principal-point shift):
+ *     P = ((2(j+.5)/W - 1 + shx) at d, (1 - 2(i+.5)/H + shy) t d, -d).
  * Normal: n = normalize(dP/drow x dP/dcol), turned to face the camera (n.P < 0). Along each
  * axis the derivative is the one-sided difference towards the neighbour whose depth is
  * nearer the centre's (the right / lower one on a tie, up to rounding of the test), so a
@@ -33,11 +33,11 @@
 #define DN_INLINE inline __attribute__((always_inline))
 
 /* Unnormalised view-ray components through the centre of column j / row i. */
-DN_INLINE float dn_ray_x(int j, int width, float at) {
-    return (2.0f * ((float)j + 0.5f) / (float)width - 1.0f) * at;
+DN_INLINE float dn_ray_x(int j, int width, float at, float shx) {
+    return (2.0f * ((float)j + 0.5f) / (float)width - 1.0f + shx) * at;
 }
-DN_INLINE float dn_ray_y(int i, int height, float t) {
-    return (1.0f - 2.0f * ((float)i + 0.5f) / (float)height) * t;
+DN_INLINE float dn_ray_y(int i, int height, float t, float shy) {
+    return (1.0f - 2.0f * ((float)i + 0.5f) / (float)height + shy) * t;
 }
 
 /* A depth that belongs to geometry: finite and > 0 (not background). */
@@ -46,7 +46,8 @@ DN_INLINE int dn_valid(float d) { return (d < INFINITY) & (d > 0.0f); }
 /* Face normal at pixel (i, j) of `depth` (its depth d, which must be valid), written to
  * (nx, ny, nz); see the header comment.
  *
- * With kx = 2(j+.5)/W - 1, ky = 1 - 2(i+.5)/H, the chosen column neighbour's depth d1,
+ * With kx = 2(j+.5)/W - 1 + shx, ky = 1 - 2(i+.5)/H + shy (the shift is constant over the
+ * image, so the derivatives below do not see it), the chosen column neighbour's depth d1,
  * Dx = s (d1 - d) (s = +1 for the right neighbour, -1 for the left), and likewise d2, Dy for
  * the row neighbour (s = +1 below), the cross product dP/drow x dP/dcol is, up to the
  * positive factor 2 / (W H),
@@ -56,13 +57,14 @@ DN_INLINE int dn_valid(float d) { return (d < INFINITY) & (d > 0.0f); }
  * The side nearer in depth is the right one where |d_r - d| <= |d_l - d|, tested as
  * (d_r - d_l)(d_r + d_l - 2d) <= 0 (one product, not two absolute values). */
 DN_INLINE void depth_normal(__global const float* restrict depth, int i, int j,
-                            int width, int height, float at, float t, float d,
+                            int width, int height, float at, float t, float shx,
+                            float shy, float d,
                             float* nx, float* ny, float* nz)
 {
     const int c = i * width + j;
     const float fw = (float)width, fh = (float)height;
-    const float kx = 2.0f * ((float)j + 0.5f) / fw - 1.0f;
-    const float ky = 1.0f - 2.0f * ((float)i + 0.5f) / fh;
+    const float kx = 2.0f * ((float)j + 0.5f) / fw - 1.0f + shx;
+    const float ky = 1.0f - 2.0f * ((float)i + 0.5f) / fh + shy;
 
     /* column neighbours (masked loads at clamped indices) */
     const float dl0 = depth[j > 0 ? c - 1 : c];

@@ -72,14 +72,16 @@ typedef struct {
  * tap's own view ray (through its continuous screen position, so exactly in the slice
  * plane) meets the tangent plane of the nearest pixel (depth d0, normal m; its point
  * Q0 = d0 r0 on its centre's ray r0, as every G-buffer here stores it):
- * Q = lam r, r = ((2x/W - 1) at, (1 - 2y/H) t, -1), lam = d0 (m.r0)/(m.r). This is exact on
+ * Q = lam r, r = ((2x/W - 1 + shx) at, (1 - 2y/H + shy) t, -1) (common.h's pinhole with its
+ * principal-point shift), lam = d0 (m.r0)/(m.r). This is exact on
  * planes, where the pixel's own Q0 (off the slice plane by up to half a pixel) makes a
  * plane occlude itself. Where the plane is edge-on to the ray (m.r > -1e-6) or lam leaves
  * [d0/2, 2 d0] (a silhouette), Q = Q0. Four loads a tap (depth, normal): the tap's position
  * is rebuilt from its depth, which matters on CPUs, where each load is a gather. */
 CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict normal,
                              __global const float* restrict depth, int width, int height,
-                             float at, float t, float x0, float y0, float ux, float uy,
+                             float at, float t, float shx, float shy, float x0, float y0,
+                             float ux, float uy,
                              float off, float px, float py, float pz)
 {
     const float x = x0 + ux * off, y = y0 + uy * off;
@@ -96,10 +98,10 @@ CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict nor
     /* x * (2/W) rather than 2x/W: the reciprocal is the same for every work-item, so the
      * divisions leave the loop (a division a tap costs as much as the rest on CPUs) */
     const float sw = 2.0f / fw, sh = 2.0f / fh;
-    const float cx = (((float)tj + 0.5f) * sw - 1.0f) * at;
-    const float cy = (1.0f - ((float)ti + 0.5f) * sh) * t;
-    const float rx = (x * sw - 1.0f) * at;
-    const float ry = (1.0f - y * sh) * t;
+    const float cx = (((float)tj + 0.5f) * sw - 1.0f + shx) * at;
+    const float cy = (1.0f - ((float)ti + 0.5f) * sh + shy) * t;
+    const float rx = (x * sw - 1.0f + shx) * at;
+    const float ry = (1.0f - y * sh + shy) * t;
     const float mr = mx * rx + my * ry - mz;
     const float lam = d0 * (mx * cx + my * cy - mz) / (mr < -1e-6f ? mr : -1.0f);
     const int plane = (mr < -1e-6f) & (lam >= 0.5f * d0) & (lam <= 2.0f * d0);

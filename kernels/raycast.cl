@@ -15,7 +15,8 @@
  *                                    normal, by original triangle id
  *   tri_albedo                       float4[F]  linear RGB, by original triangle id
  *   position, normal, albedo         float[H*W*3] (vstore3); depth, mask float[H*W]
- * Camera: view→world rotation rows row0..row2 (xyz) with the camera position in w.
+ * Camera: width, height, at, t_half, shx, shy the projection (common.h's pixel_ray);
+ * view→world rotation rows row0..row2 (xyz) with the camera position in w.
  *
  * Work (RaycastGBuffer.work): streamed 44 B a pixel (position, normal, albedo, depth,
  * mask written; 28 more for the second layer's position2, normal2, depth2 with `layers: 2`);
@@ -55,14 +56,15 @@ __kernel void raycast_gbuffer(BVH_PARAMS,
                               __global float* restrict albedo,
                               __global float* restrict depth,
                               __global float* restrict mask,
-                              int width, int height, float at, float t_half,
+                              int width, int height, float at, float t_half, float shx,
+                              float shy,
                               float4 row0, float4 row1, float4 row2, float near, float far)
 {
     const int j = get_global_id(0);
     const int i = get_global_id(1);
     if (j >= width || i >= height) return;
     const int c = i * width + j;
-    const float3 raw = pixel_ray(i, j, width, height, at, t_half);
+    const float3 raw = pixel_ray(i, j, width, height, at, t_half, shx, shy);
     const float inv_len = rsqrt(dot(raw, raw));
     const float3 d = raw * inv_len;                        /* unit, view space */
     const float3 dw = (float3)(row0.x * d.x + row0.y * d.y + row0.z * d.z,
@@ -110,7 +112,8 @@ __kernel void raycast_layer2(BVH_PARAMS,
                              __global float* restrict position2,
                              __global float* restrict normal2,
                              __global float* restrict depth2,
-                             int width, int height, float at, float t_half,
+                             int width, int height, float at, float t_half, float shx,
+                              float shy,
                              float4 row0, float4 row1, float4 row2, float far,
                              float separation)
 {
@@ -122,7 +125,7 @@ __kernel void raycast_layer2(BVH_PARAMS,
     float z = INFINITY;
     const float d1 = depth1[c];
     if (d1 < INFINITY) {
-        const float3 raw = pixel_ray(i, j, width, height, at, t_half);
+        const float3 raw = pixel_ray(i, j, width, height, at, t_half, shx, shy);
         const float inv_len = rsqrt(dot(raw, raw));
         const float3 d = raw * inv_len;
         const float3 dw = (float3)(row0.x * d.x + row0.y * d.y + row0.z * d.z,

@@ -53,7 +53,8 @@
  *   mip_info  int[3*LEVELS]        rows: element offset of each level in `mip`; its
  *                                  width; its height (level k: max(1, W >> k) x ...)
  *   ao        float[H*W]      output accessibility in [0, 1]
- * Scalars: width, height, at = aspect tan(fov_y/2), t = tan(fov_y/2); radius (world units
+ * Scalars: width, height, at = aspect tan(fov_y/2), t = tan(fov_y/2), shx, shy the principal
+ * point's shift (common.h); radius (world units
  * > 0); disk_scale (pixels x world units); ao_scale; bias (per unit depth, >= 0); epsilon
  * (world units^2, > 0); seed_hash (hash_u32 of the node's seed).
  *
@@ -99,7 +100,7 @@ __kernel void sao(__global const float* restrict depth,
                   __constant float* spins,
                   __constant int* mip_info,
                   __global float* restrict ao,
-                  int width, int height, float at, float t,
+                  int width, int height, float at, float t, float shx, float shy,
                   float radius, float disk_scale, float ao_scale,
                   float bias, float epsilon, uint seed_hash)
 {
@@ -111,12 +112,12 @@ __kernel void sao(__global const float* restrict depth,
     const float d0 = depth[idx];
     const int fg = dn_valid(d0);
     const float d = fg ? d0 : 1.0f;
-    const float rx = dn_ray_x(j, width, at), ry = dn_ray_y(i, height, t);
+    const float rx = dn_ray_x(j, width, at, shx), ry = dn_ray_y(i, height, t, shy);
     const float cx = rx * d, cy = ry * d;                 /* C; C.z = -d */
 
 #if NORMALS_FROM_DEPTH
     float nx, ny, nz;
-    depth_normal(depth, i, j, width, height, at, t, d, &nx, &ny, &nz);
+    depth_normal(depth, i, j, width, height, at, t, shx, shy, d, &nx, &ny, &nz);
 #else
     float nx = normal[3 * idx], ny = normal[3 * idx + 1], nz = normal[3 * idx + 2];
     {   /* n = safe_normalize(n, +z) */
@@ -145,8 +146,8 @@ __kernel void sao(__global const float* restrict depth,
     const float bd = bias * d;
 
     /* r(column c) = c gx + hx, r(row i) = hy - i gy: dn_ray_x/y as multiply-adds */
-    const float gx = 2.0f * at / (float)width, hx = at / (float)width - at;
-    const float gy = 2.0f * t / (float)height, hy = t - t / (float)height;
+    const float gx = 2.0f * at / (float)width, hx = at / (float)width - at + shx * at;
+    const float gy = 2.0f * t / (float)height, hy = t - t / (float)height + shy * t;
     float sum = 0.0f;
 #if SAMPLES <= 128
 #pragma unroll

@@ -9,7 +9,8 @@
  *   dirs     float[64*64*2]  slice 0's (cos psi, sin psi) per noise pixel (noise.h)
  *   jitter   float[64*64]    the tap offset jitter per noise pixel (noise.h)
  *   ao       float[H*W] out
- *   width, height, at = aspect tan(fov/2), t = tan(fov/2), radius (world units),
+ *   width, height, at = aspect tan(fov/2), t = tan(fov/2), shx, shy the principal point's
+ *   shift (common.h), radius (world units),
  *   rot_c, rot_s  cos, sin of the azimuth step between slices (span / slice count),
  *   slice_count, step_count  the loop counts, read only with SLICE_RUNTIME_LOOPS = 1
  * then the technique's own. Work-group: any 2-D shape; the grid may be padded (the kernel
@@ -75,7 +76,8 @@
     __global const float* restrict position, __global const float* restrict normal,        \
     __global const float* restrict depth, __global const float* restrict dirs,             \
     __global const float* restrict jitter, __global float* restrict ao,                    \
-    int width, int height, float at, float t, float radius, float rot_c, float rot_s,      \
+    int width, int height, float at, float t, float shx, float shy, float radius,          \
+    float rot_c, float rot_s,                                                               \
     int slice_count, int step_count
 
 /* Pixel (i, j) as every slice method sees it. */
@@ -93,7 +95,7 @@ typedef struct {
     float radius2;                  /* radius^2 */
     float nv;                       /* n.V */
     int width, height;
-    float at, t;                    /* projection (common.h) */
+    float at, t, shx, shy;          /* projection (common.h) */
 } SlicePixel;
 
 /* The pixel's set-up. n.V is spelt from P as -(n.P)/|P|, which PoCL's vectoriser accepts. */
@@ -101,7 +103,8 @@ CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict
                                    __global const float* restrict normal,
                                    __global const float* restrict depth,
                                    __global const float* restrict jitter, int i, int j,
-                                   int width, int height, float at, float t, float radius)
+                                   int width, int height, float at, float t, float shx,
+                                   float shy, float radius)
 {
     p->idx = i * width + j;
     const float d = depth[p->idx];
@@ -135,7 +138,7 @@ CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict
     p->nv = -(nx * p->px + ny * p->py + nz * p->pz)
             * CLAO_RSQRT(p->px * p->px + p->py * p->py + p->pz * p->pz + 1e-30f);
     p->width = width; p->height = height;
-    p->at = at; p->t = t;
+    p->at = at; p->t = t; p->shx = shx; p->shy = shy;
 }
 
 /* A kernel's opening: this work-item's pixel (i, j) (returning past the image's edge, the
@@ -147,7 +150,7 @@ CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict
     if (j >= width || i >= height) return;                                                 \
     SlicePixel pix;                                                                        \
     slice_pixel_setup(&pix, position, normal, depth, jitter, i, j, width, height, at, t,   \
-                      radius);                                                             \
+                      shx, shy, radius);                                                   \
     float slice_cp = dirs[2 * pix.ni], slice_sp = dirs[2 * pix.ni + 1];
 
 /* One slice: its direction o (view space, perpendicular to V), its screen direction u and
@@ -185,8 +188,8 @@ CLAO_INLINE void slice_tap(HorizonTap* tap, __global const float* restrict norma
                            __global const float* restrict depth, const SlicePixel* p,
                            float ux, float uy, float off)
 {
-    horizon_tap(tap, normal, depth, p->width, p->height, p->at, p->t, p->x0, p->y0, ux, uy,
-                off, p->px, p->py, p->pz);
+    horizon_tap(tap, normal, depth, p->width, p->height, p->at, p->t, p->shx, p->shy, p->x0,
+                p->y0, ux, uy, off, p->px, p->py, p->pz);
 }
 
 #endif

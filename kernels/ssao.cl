@@ -52,7 +52,8 @@
  *   samples   float[SAMPLES*3]        tangent-space kernel points, packed float3 (constant)
  *   noise     float[NOISE_SIZE^2*3]   rotation vectors (z = 0), row-major [i % NS][j % NS]
  *   ao        float[H*W]    output accessibility in [0, 1]
- * Scalars: width, height; at = aspect * tan(fov_y/2), t = tan(fov_y/2) (projection);
+ * Scalars: width, height; at = aspect * tan(fov_y/2), t = tan(fov_y/2), shx, shy the
+ *          principal point's shift (common.h's projection);
  *          radius (world units, > 0), bias (world units, >= 0).
  *
  * Work (SSAO.work, clao/core/work.py; a multiply-add counts 2 FLOPs, a compare, select,
@@ -96,7 +97,7 @@ __kernel void ssao(__global const float* restrict position,
                    __constant float* samples,
                    __global const float* restrict noise,
                    __global float* restrict ao,
-                   int width, int height, float at, float t,
+                   int width, int height, float at, float t, float shx, float shy,
                    float radius, float bias)
 {
     const int j0 = SSAO_PIXELS_PER_ITEM * (int)get_global_id(0);
@@ -142,7 +143,7 @@ __kernel void ssao(__global const float* restrict position,
     const vfloat rnx = radius * nx, rny = radius * ny, rnz = radius * nz;
     const float fw = (float)width, fh = (float)height;
     float hw, hh, xs, ys;
-    CLAO_PROJECTION_CONSTANTS(fw, fh, at, t, hw, hh, xs, ys);
+    CLAO_PROJECTION_CONSTANTS(fw, fh, at, t, shx, shy, hw, hh, xs, ys);
 
     vfloat occlusion = (vfloat)(0.0f);
 #pragma unroll

@@ -17,8 +17,8 @@
  * from the depth buffer, so that its plane is the facet the depth holds, not the shading
  * normal's) stands for its tangent
  * plane, not a flat-fronted box (no stair-step self-occlusion on slanted surfaces): along the
- * view ray through a screen point (x, y), r = ((x - W/2)/xs, (H/2 - y)/ys, -1) (the inverse of
- * common.h's CLAO_PROJECT; depth 1), the plane lies at depth d'(x, y) = (N_q·Q) / (N_q·r),
+ * view ray through a screen point (x, y), r = ((x - ox)/xs, (oy - y)/ys, -1), (ox, oy) the
+ * principal point (the inverse of common.h's CLAO_PROJECT; depth 1), the plane lies at depth d'(x, y) = (N_q·Q) / (N_q·r),
  * taken where N_q·r < 0 and bounded to [d_q / SSRT_PLANE_CLAMP, d_q SSRT_PLANE_CLAMP] (a
  * plane seen edge-on), d_q otherwise. The space from the plane to `thickness` behind it is
  * solid: the ray is blocked in q if its depth z along the crossing of q's footprint, from
@@ -57,7 +57,8 @@
  *   levels   int[3 * (MAX_LEVEL + 1)]: per level its element offset, width, height
  *   depth2   float[H*W] second layer's depth, +inf where none (read with LAYERS 2)
  *   ao       float[H*W] out; exactly 1 at background
- * Scalars: width, height, at = aspect tan(fov/2), t = tan(fov/2), radius and thickness
+ * Scalars: width, height, at = aspect tan(fov/2), t = tan(fov/2), shx, shy the principal
+ *   point's shift (common.h), radius and thickness
  *   (world units), max_steps (iterations per ray), seed (the node's).
  * Twin: clao/reference/ssrt.py (float64).
  *
@@ -102,7 +103,8 @@ inline float plane_depth(float x, float y, float hw, float hh, float xs, float y
 __kernel void ssrt_planes(__global const float* restrict position,
                           __global const float* restrict depth,
                           __global float4* restrict planes,
-                          int width, int height, float at, float t)
+                          int width, int height, float at, float t, float shx,
+                          float shy)
 {
     const int j = get_global_id(0);
     const int i = get_global_id(1);
@@ -111,7 +113,7 @@ __kernel void ssrt_planes(__global const float* restrict position,
     const float d = depth[idx];
     if (is_background(d)) { planes[idx] = (float4)(0.0f); return; }
     float nx, ny, nz;
-    depth_normal(depth, i, j, width, height, at, t, d, &nx, &ny, &nz);
+    depth_normal(depth, i, j, width, height, at, t, shx, shy, d, &nx, &ny, &nz);
     const float3 q = vload3(idx, position);
     planes[idx] = (float4)(nx, ny, nz, nx * q.x + ny * q.y + nz * q.z);
 }
@@ -124,7 +126,8 @@ __kernel void ssrt(__global const float* restrict position,
                    __global const int* restrict levels,
                    __global const float* restrict depth2,
                    __global float* restrict ao,
-                   int width, int height, float at, float t, float radius, float thickness,
+                   int width, int height, float at, float t, float shx, float shy,
+                   float radius, float thickness,
                    int max_steps, uint seed)
 {
     const int j = get_global_id(0);
@@ -138,7 +141,7 @@ __kernel void ssrt(__global const float* restrict position,
     float3 tb, bb;
     onb_frisvad(n, &tb, &bb);
     float hw, hh, xs, ys;
-    CLAO_PROJECTION_CONSTANTS((float)width, (float)height, at, t, hw, hh, xs, ys);
+    CLAO_PROJECTION_CONSTANTS((float)width, (float)height, at, t, shx, shy, hw, hh, xs, ys);
     const float ax = p.x / d * xs + hw, ay = hh - p.y / d * ys;
     const float inv_a = 1.0f / d;
     const uint pixel_seed = hash_combine(hash_u32(seed), (uint)idx);

@@ -94,9 +94,9 @@ def kernel_normals(depth, view, device):
     src = Image.from_host(depth)
     out = ctx.alloc((h, w, 3))
     kern = device.kernel("depth_normals.cl", "normals_from_depth")
-    _, _, at, t = view.kernel_args()
+    _, _, at, t, shx, shy = view.kernel_args()
     ctx.launch_image(kern, w, h, src.device_buffer(ctx), out.buf, np.int32(w), np.int32(h),
-                     at, t)
+                     at, t, shx, shy)
     result = out.host_array(ctx).copy()
     src.release()
     out.release()

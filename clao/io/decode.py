@@ -17,9 +17,10 @@ Every conversion is plain float64 numpy on the host:
 - motion: the named channels times `motion_scale` (SPEC's motion: previous position minus
   this one, pixels, x right, y down); 0 at background.
 
-The projection must be the symmetric one of SPEC's pixel-ray formula: a matrix is checked
-to be one (square pixels, centred) and gives fov_y; jitter must be 0 (see
-`check_symmetric`).
+- projection: a matrix (checked to be a perspective one, with square pixels at the image's
+  aspect) gives fov_y = 2 atan(1/m11) and its off-axis terms m02, m12; with the jitter they
+  become the view's principal-point shift (`clao.core.view.shift_of`, the one place that
+  defines jitter's sign and axes), which every stage and twin honours (`camera_of`).
 """
 from __future__ import annotations
 
@@ -48,6 +49,7 @@ class Decoded:
     albedo: np.ndarray | None
     mask: np.ndarray | None
     fov_y: float
+    shift: tuple[float, float]      # the principal point's NDC shift (clao.core.view)
     near: float | None
     far: float | None
     motion: np.ndarray | None = None
@@ -92,11 +94,13 @@ def view_depth_of(zn: np.ndarray, p22: float, p23: float) -> np.ndarray:
         return p23 / (zn + p22)
 
 
-def pixel_rays(width: int, height: int, fov_y: float) -> np.ndarray:
-    """Unit view-space rays through pixel centres, SPEC's formula (float64, (H, W, 3))."""
+def pixel_rays(width: int, height: int, fov_y: float, shift=(0.0, 0.0)) -> np.ndarray:
+    """Unit view-space rays through pixel centres, SPEC's formula with the principal point
+    shifted by `shift` (NDC; clao.core.view), float64, (H, W, 3)."""
     from ..core.view import View, view_directions
     rows, cols = np.mgrid[0:height, 0:width]
-    return view_directions(View(width, height, fov_y), rows, cols)
+    return view_directions(View(width, height, fov_y, shx=shift[0], shy=shift[1]), rows,
+                           cols)
 
 
 def octahedral_decode(e: np.ndarray) -> np.ndarray:
@@ -222,33 +226,32 @@ class Channels:
         return a
 
 
-def check_symmetric(matrix: np.ndarray | None, jitter, width: int, height: int, where: str,
-                    file: str | None, line: int | None = None) -> float | None:
-    """fov_y of a projection matrix (None for None), after checking it is SPEC's symmetric
-    case: square pixels at this image's aspect, centred (no off-axis terms) and no jitter.
-    The AO stages reconstruct pixel rays by that formula only (asymmetric frusta and
-    jitter are not supported yet), so anything else is refused rather than resampled."""
+def camera_of(matrix: np.ndarray | None, jitter, width: int, height: int, where: str,
+              file: str | None, line: int | None = None
+              ) -> tuple[float | None, tuple[float, float]]:
+    """(fov_y or None without a matrix, the principal point's NDC shift) of a projection
+    matrix (already checked by `check_projection_matrix`) and a jitter in pixels. The
+    matrix's off-axis terms (an asymmetric frustum) and the jitter shift the principal
+    point (clao.core.view); its focal terms must give square pixels at this image's aspect
+    (m11 / m00 = W / H): the stages take one focal length for both axes, so a matrix of
+    non-square pixels is refused rather than resampled."""
+    from ..core.view import shift_of
     jx, jy = (float(jitter[0]), float(jitter[1])) if jitter is not None else (0.0, 0.0)
-    if abs(jx) > 1e-9 or abs(jy) > 1e-9:
-        raise UserError(f"{where}: a sub-pixel jitter of [{jx:g}, {jy:g}] px: clao's AO "
-                        "stages reconstruct rays through unjittered pixel centres only (a "
-                        "jittered projection is not supported yet)", file=file, line=line,
-                        fix="export frames without TAA jitter (jitter: [0, 0])")
+    if not (math.isfinite(jx) and math.isfinite(jy)):
+        raise UserError(f"{where}: jitter [{jx:g}, {jy:g}] is not finite", file=file,
+                        line=line, fix="jitter: [x, y] in pixels")
     if matrix is None:
-        return None
+        return None, shift_of(0.0, 0.0, (jx, jy), width, height)
     m = np.asarray(matrix, float)
-    if abs(m[0, 2]) > 1e-6 or abs(m[1, 2]) > 1e-6:
-        raise UserError(f"{where}: an asymmetric (off-centre) frustum, m[0][2] = "
-                        f"{m[0, 2]:g}, m[1][2] = {m[1, 2]:g}: clao's AO stages support the "
-                        "symmetric projection only so far", file=file, line=line,
-                        fix="export with a centred projection (no lens shift or jitter)")
     aspect = m[1, 1] / m[0, 0]
     if abs(aspect - width / height) > 1e-4 * (width / height):
-        raise UserError(f"{where}: the matrix's aspect {aspect:.5f} is not the image's "
-                        f"{width}x{height} = {width / height:.5f} (non-square pixels)",
-                        file=file, line=line,
-                        fix="give the projection this image was rendered with")
-    return math.degrees(2.0 * math.atan(1.0 / m[1, 1]))
+        raise UserError(f"{where}: the matrix's aspect m[1][1]/m[0][0] = {aspect:.5f} is not "
+                        f"the image's {width}x{height} = {width / height:.5f} (non-square "
+                        "pixels, which clao's stages do not support)", file=file, line=line,
+                        fix="give the projection this image was rendered with (square "
+                            "pixels)")
+    return (math.degrees(2.0 * math.atan(1.0 / m[1, 1])),
+            shift_of(m[0, 2], m[1, 2], (jx, jy), width, height))
 
 
 def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera | None,
@@ -274,9 +277,9 @@ def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera
     if matrix is not None:
         check_projection_matrix(matrix, where=f"{where} projection.matrix", file=loaded.file
                                 if where == "conventions" else file)
-    fov_m = check_symmetric(matrix, jitter, w, h, f"{where} projection",
-                            loaded.file if where == "conventions" else file,
-                            loaded.line("projection") if where == "conventions" else None)
+    fov_m, shift = camera_of(matrix, jitter, w, h, f"{where} projection",
+                             loaded.file if where == "conventions" else file,
+                             loaded.line("projection") if where == "conventions" else None)
     fov = fov_m if fov_m is not None else fov
     if fov is None:
         fov = fov_param
@@ -304,11 +307,12 @@ def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera
         raw = ch.get("depth", required=True)
         nan_pixels |= np.isnan(raw)
         finite = np.isfinite(raw)
-        # SPEC's pixel ray before normalising, (rx, ry, -1): a point at view depth d is
-        # d·(rx, ry, -1), and the ray's unit z is -1/|(rx, ry, -1)|
+        # the pixel ray before normalising, (rx, ry, -1) (clao.core.view's `view_rays`, the
+        # principal-point shift included): a point at view depth d is d·(rx, ry, -1), and
+        # the ray's unit z is -1/|(rx, ry, -1)|
         t = math.tan(math.radians(fov) / 2.0)
-        rx = (2.0 * (np.arange(w) + 0.5) / w - 1.0) * (w / h) * t
-        ry = (1.0 - 2.0 * (np.arange(h) + 0.5) / h) * t
+        rx = (2.0 * (np.arange(w) + 0.5) / w - 1.0 + shift[0]) * (w / h) * t
+        ry = (1.0 - 2.0 * (np.arange(h) + 0.5) / h + shift[1]) * t
         if c.depth in DEVICE_DEPTH:
             lo, hi = (0.0, 1.0) if c.depth == "ndc_d3d" else (-1.0, 1.0)
             bad = finite & ((raw < lo - RANGE_TOL) | (raw > hi + RANGE_TOL))
@@ -367,8 +371,8 @@ def decode_frame(frame: RawFrame, loaded: LoadedConventions, camera: FrameCamera
     if ch.present("motion"):
         motion = ch.get("motion", True) * np.asarray(c.motion_scale, float)
     ao_truth = ch.get("ao_truth") if ch.present("ao_truth") else None
-    return Decoded(position, nan_pixels, normal, albedo, mask, float(fov), near, far, motion,
-                   ao_truth)
+    return Decoded(position, nan_pixels, normal, albedo, mask, float(fov), shift, near, far,
+                   motion, ao_truth)
 
 
 def _name(ch: Channels, key: str) -> str:

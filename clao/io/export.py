@@ -29,18 +29,22 @@ def exr_channels(name: str, value, encoding: str) -> dict[str, np.ndarray]:
     return {f"{name}.{s}": a[..., k] for k, s in enumerate(suffix)}
 
 
-def header_text(fov_y: float, present: set[str]) -> str:
+def header_text(fov_y: float, present: set[str], view=None) -> str:
     """The conventions of clao's own EXR: preset `clao`, its channels that are present, the
-    symmetric projection of its view."""
+    projection of its view: fov_y for a symmetric camera, else the view's matrix (its
+    principal-point shift as m02, m12; `view` a `clao.core.view.View`)."""
     import yaml
     chans = {k: v for k, v in PRESETS["clao"]["channels"].items() if k in present}
+    projection = {"fov_y": float(fov_y)}
+    if view is not None and not view.symmetric:
+        projection = {"matrix": [[float(x) for x in row] for row in view.matrix()]}
     data = {"preset": "clao", "channels": chans, "depth": "view_z", "normals": "view",
-            "normal_encoding": "unit", "projection": {"fov_y": float(fov_y)}}
+            "normal_encoding": "unit", "projection": projection}
     return yaml.safe_dump(data, sort_keys=False)
 
 
 def write_outputs_exr(out_dir: str | Path, outputs: dict, ports: dict, gbuffer: dict,
-                      fov_y: float, reference: np.ndarray | None = None) -> Path:
+                      fov_y: float, reference: np.ndarray | None = None, view=None) -> Path:
     """Write `out_dir/outputs.exr` (atomically): `outputs` {name: array} with their
     `ports` (for colour or vector naming), `gbuffer` {port: array} of the run's G-buffer
     node, `reference` the ray-traced AO if computed. MIP-chain outputs are left out (they
@@ -62,7 +66,8 @@ def write_outputs_exr(out_dir: str | Path, outputs: dict, ports: dict, gbuffer: 
             continue
         enc = ports[name].png_encoding if name in ports else ""
         channels.update(exr_channels(name, value, enc))
-    attrs = {"clao_conventions": header_text(fov_y, present), "clao_fov_y": repr(float(fov_y))}
+    attrs = {"clao_conventions": header_text(fov_y, present, view),
+             "clao_fov_y": repr(float(fov_y))}
     path = Path(out_dir) / EXR_NAME
     write_atomic(path, lambda t: write_exr(t, channels, attrs))
     return path

@@ -46,12 +46,13 @@ def smoothstep01(x: np.ndarray) -> np.ndarray:
     return t * t * (3.0 - 2.0 * t)
 
 
-def project_to_pixel(p: np.ndarray, width: int, height: int, at: float, t: float):
+def project_to_pixel(p: np.ndarray, width: int, height: int, at: float, t: float,
+                     shx: float = 0.0, shy: float = 0.0):
     """common.h CLAO_PROJECT (with CLAO_PROJECTION_CONSTANTS): continuous (x = column,
-    y = row); NaN behind the camera."""
+    y = row), (shx, shy) the principal point's shift; NaN behind the camera."""
     w = -p[..., 2]
     ok = w > 0
     ws = np.where(ok, w, 1.0)
-    x = (p[..., 0] / (ws * at) + 1.0) * 0.5 * width
-    y = (1.0 - p[..., 1] / (ws * t)) * 0.5 * height
+    x = (p[..., 0] / (ws * at) + 1.0 - shx) * 0.5 * width
+    y = (1.0 + shy - p[..., 1] / (ws * t)) * 0.5 * height
     return np.where(ok, x, np.nan), np.where(ok, y, np.nan)

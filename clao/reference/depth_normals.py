@@ -11,11 +11,11 @@ from .common import is_background
 
 
 def view_rays(height: int, width: int, view) -> np.ndarray:
-    """Unnormalised view rays (z = -1) through the pixel centres, (H, W, 3) float64."""
-    t = np.tan(np.radians(view.fov_y) / 2.0)
-    at = width / height * t
+    """Unnormalised view rays (z = -1) through the pixel centres, (H, W, 3) float64, with
+    the view's principal-point shift (common.h's pixel_ray)."""
+    at, t, shx, shy = view.proj_args()
     j, i = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-    return np.stack([(2.0 * j / width - 1.0) * at, (1.0 - 2.0 * i / height) * t,
+    return np.stack([(2.0 * j / width - 1.0 + shx) * at, (1.0 - 2.0 * i / height + shy) * t,
                      -np.ones_like(j)], -1)
 
 

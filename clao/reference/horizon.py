@@ -28,7 +28,7 @@ def horizon_tap(normal, depth, view_args, x0, y0, ux, uy, off, p):
     tap's own view ray and the nearest pixel's tangent plane, that pixel's point rebuilt
     from its depth on its centre's ray (horizon.h: a tap reads only depth and normal)."""
     height, width = depth.shape
-    at, t = view_args
+    at, t, shx, shy = view_args
     x = x0 + ux * off
     y = y0 + uy * off
     on = (x >= 0) & (x < width) & (y >= 0) & (y < height)
@@ -38,9 +38,10 @@ def horizon_tap(normal, depth, view_args, x0, y0, ux, uy, off, p):
     ok0 = (dq < np.inf) & (dq > 0)
     d0 = np.where(ok0, dq, 1.0)
     m = normal[ti, tj]
-    rc = np.stack([(2 * (tj + 0.5) / width - 1) * at, (1 - 2 * (ti + 0.5) / height) * t,
-                   -np.ones_like(x)], -1)
-    r = np.stack([(2 * x / width - 1) * at, (1 - 2 * y / height) * t, -np.ones_like(x)], -1)
+    rc = np.stack([(2 * (tj + 0.5) / width - 1 + shx) * at,
+                   (1 - 2 * (ti + 0.5) / height + shy) * t, -np.ones_like(x)], -1)
+    r = np.stack([(2 * x / width - 1 + shx) * at, (1 - 2 * y / height + shy) * t,
+                  -np.ones_like(x)], -1)
     mr = (m * r).sum(-1)
     with np.errstate(invalid="ignore", over="ignore"):
         lam = d0 * (m * rc).sum(-1) / np.where(mr < -1e-6, mr, -1.0)
@@ -86,7 +87,7 @@ class SlicePixels(NamedTuple):
     nraw: np.ndarray         # (H, W, 3) the normals as given (the taps read these)
     d: np.ndarray            # (H, W) depth
     n: np.ndarray            # (H, W, 3) unit normal, +z where degenerate
-    va: tuple                # (aspect * tan, tan): the projection's arguments
+    va: tuple                # (aspect * tan, tan, shx, shy): the projection's arguments
     v: np.ndarray            # (H, W, 3) unit view vector
     e1: np.ndarray           # (H, W, 3) a basis perpendicular to v
     e2: np.ndarray
@@ -106,14 +107,13 @@ def slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius) -> Sl
     height, width = d.shape
     nraw = np.asarray(normal, np.float64)
     n = safe_normalize(nraw, [0.0, 0.0, 1.0])
-    t = np.tan(np.radians(view.fov_y) / 2.0)
     v = view_vector(p)
     e1, e2 = view_basis(v)
     bg = is_background(d)
     extent = search_extent_px(radius, np.where(bg, 1.0, d), focal_px(view), width + height)
     x0 = np.arange(width)[None, :] + 0.5 + np.zeros((height, 1))
     y0 = np.arange(height)[:, None] + 0.5 + np.zeros((1, width))
-    return SlicePixels(p, nraw, d, n, (width / height * t, t), v, e1, e2, bg, extent, x0, y0,
+    return SlicePixels(p, nraw, d, n, view.proj_args(), v, e1, e2, bg, extent, x0, y0,
                        per_pixel(np.asarray(dirs, np.float64), height, width),
                        per_pixel(np.asarray(jitter, np.float64), height, width),
                        (n * v).sum(-1))

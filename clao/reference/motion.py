@@ -29,14 +29,16 @@ def previous_from_current(view_matrix, previous_view_matrix) -> np.ndarray:
     return prev @ np.linalg.inv(cur)
 
 
-def project(p: np.ndarray, width: int, height: int, at: float, t: float):
+def project(p: np.ndarray, width: int, height: int, at: float, t: float, shx: float = 0.0,
+            shy: float = 0.0):
     """Continuous pixel coordinates (x, y) of view-space points (..., 3) and whether each
-    lies in front of the camera (−z > BEHIND)."""
+    lies in front of the camera (−z > BEHIND); (shx, shy) the principal point's shift
+    (clao/core/view.py)."""
     z = -p[..., 2]
     front = z > BEHIND
     zs = np.where(front, z, 1.0)
-    x = (p[..., 0] / zs / at + 1.0) * width / 2.0
-    y = (1.0 - p[..., 1] / zs / t) * height / 2.0
+    x = (p[..., 0] / zs / at + 1.0 - shx) * width / 2.0
+    y = (1.0 + shy - p[..., 1] / zs / t) * height / 2.0
     return x, y, front
 
 
@@ -49,10 +51,10 @@ def motion_vectors(position: np.ndarray, depth: np.ndarray, view, matrix) -> np.
     if matrix is None:
         return out
     m = np.asarray(matrix, np.float64)
-    at, t = view.aspect * view.tan_half, view.tan_half
+    args = view.proj_args()
     q = p @ m[:3, :3].T + m[:3, 3]
-    x0, y0, f0 = project(p, w, h, at, t)
-    x1, y1, f1 = project(q, w, h, at, t)
+    x0, y0, f0 = project(p, w, h, *args)
+    x1, y1, f1 = project(q, w, h, *args)
     d = np.asarray(depth, np.float64)
     ok = (d < np.inf) & (d > 0) & f0 & f1
     out[..., 0] = np.where(ok, x1 - x0, 0.0)

@@ -21,7 +21,7 @@ def sao_reference(depth: np.ndarray, view, taps: np.ndarray, spins: np.ndarray,
     """Accessibility (H, W) float64, as `sao.cl` computes it.
 
     Args:
-        depth: (H, W), +inf at background. view: anything with width, height, fov_y.
+        depth: (H, W), +inf at background. view: a `clao.core.view.View`.
         taps: (N, 3) (cos, alpha, sin); spins: (2, S) (cos row, sin row); spin_index:
             (H, W) ints.
         radius: world units; disk_scale: R_px = disk_scale / d; ao_scale: 2 sigma / N;
@@ -49,8 +49,7 @@ def sao_reference(depth: np.ndarray, view, taps: np.ndarray, spins: np.ndarray,
     disk = np.minimum(disk_scale / d, 1e6)
     r2 = radius * radius
     ii, jj = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-    t = np.tan(np.radians(view.fov_y) / 2.0)
-    at = w / h * t
+    at, t, shx, shy = view.proj_args()
     total = np.zeros((h, w))
     for c0, alpha, s0 in np.asarray(taps, np.float64):
         ssr = alpha * disk
@@ -70,8 +69,8 @@ def sao_reference(depth: np.ndarray, view, taps: np.ndarray, spins: np.ndarray,
             z0[sel] = chain[m][np.minimum(ti[sel] >> m, lh - 1), np.minimum(tj[sel] >> m, lw - 1)]
         valid = on & ~is_background(z0)
         z = np.where(valid, z0, d)
-        q = np.stack([(2.0 * (tj + 0.5) / w - 1.0) * at * z,
-                      (1.0 - 2.0 * (ti + 0.5) / h) * t * z, -z], -1)
+        q = np.stack([(2.0 * (tj + 0.5) / w - 1.0 + shx) * at * z,
+                      (1.0 - 2.0 * (ti + 0.5) / h + shy) * t * z, -z], -1)
         v = q - c
         vv = (v * v).sum(-1)
         vn = np.maximum((v * n).sum(-1) - bias * d, 0.0)

@@ -37,7 +37,7 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
 
     Args:
         position, normal: (H, W, 3) view space; depth: (H, W), +inf at background.
-        view: the camera (anything with `width`, `height`, `fov_y` in degrees).
+        view: the camera (a `clao.core.view.View`).
         kernel: (N, 3) tangent-space samples; noise: (S, S, 3) rotation vectors.
         radius, bias: world units.
         depth_test: "nearest" (the seed) or "plane" (the tap's tangent-plane depth along
@@ -48,15 +48,13 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
     kernel = np.asarray(kernel, np.float64)
     noise = np.asarray(noise, np.float64)
     width, height = int(view.width), int(view.height)
-    t = np.tan(np.radians(view.fov_y) / 2.0)
-    at = width / height * t
     bg = is_background(d)
     n, tg, bt = tangent_frames(np.asarray(normal, np.float64), noise)
     occlusion = np.zeros(d.shape)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for k in kernel:
             sp = p + radius * (tg * k[0] + bt * k[1] + n * k[2])
-            x, y = project_to_pixel(sp, width, height, at, t)
+            x, y = project_to_pixel(sp, width, height, *view.proj_args())
             on = (x >= 0) & (x < width) & (y >= 0) & (y < height)
             sj = np.where(on, np.minimum(np.floor(np.where(on, x, 0)), width - 1), 0).astype(int)
             si = np.where(on, np.minimum(np.floor(np.where(on, y, 0)), height - 1), 0).astype(int)

@@ -82,9 +82,10 @@ def ssrt_reference(position, normal, depth, view, *, radius, rays, seed, thickne
     level_h = np.array([a.shape[0] for a in levels])
     flat_levels = [a.reshape(-1) for a in levels]
 
-    hw, hh = 0.5 * w, 0.5 * h
-    ys = hh / view.tan_half
-    xs = hw / (view.aspect * view.tan_half)
+    # common.h's CLAO_PROJECTION_CONSTANTS: focal lengths and the principal point (hw, hh)
+    at, t, shx, shy = view.proj_args()
+    ys, xs = 0.5 * h / t, 0.5 * w / at
+    hw, hh = 0.5 * w * (1.0 - shx), 0.5 * h * (1.0 + shy)
     fg = ~is_background(dep)
     pix = np.flatnonzero(fg.reshape(-1))
     dirs = ray_directions(normal, rays, seed).reshape(-1, rays, 3)[pix]      # (P, R, 3)

@@ -172,8 +172,10 @@ def embree_gbuffer(scene, view: View, progress: bool = False, layers: int = 1,
     n = W * H
     near_offset = np.float32(max(view.near, 0.0))
     t = view.tan_half
-    xs = ((2.0 * (np.arange(W) + 0.5) / W - 1.0) * view.aspect * t).astype(np.float32)
-    ys = ((1.0 - 2.0 * (np.arange(H) + 0.5) / H) * t).astype(np.float32)
+    # view.py's `view_rays`, per column and per row (the principal-point shift included)
+    xs = ((2.0 * (np.arange(W) + 0.5) / W - 1.0 + view.shx) * view.aspect * t
+          ).astype(np.float32)
+    ys = ((1.0 - 2.0 * (np.arange(H) + 0.5) / H + view.shy) * t).astype(np.float32)
     out = {"position": np.zeros((n, 3), np.float32), "normal": np.zeros((n, 3), np.float32),
            "albedo": np.zeros((n, 3), np.float32), "depth": np.full(n, np.inf, np.float32),
            "mask": np.zeros(n, np.float32)}

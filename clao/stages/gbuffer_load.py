@@ -13,6 +13,7 @@ input never reaches a kernel. The count of NaN pixels is reported as a warning o
 """
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Optional
@@ -347,7 +348,8 @@ def load_gbuffer(path: str | Path, conventions=None, camera=None, fov_y: float |
     gb, dropped = assemble(dec.position, dec.nan_pixels, dec.normal, dec.albedo, dec.mask,
                            near, far, str(path))
     extras = finish_extras({"motion": dec.motion, "ao_truth": dec.ao_truth}, gb["mask"] > 0)
-    return gb, View(frame.width, frame.height, dec.fov_y), dropped, extras
+    return gb, View(frame.width, frame.height, dec.fov_y, shx=dec.shift[0],
+                    shy=dec.shift[1]), dropped, extras
 
 
 def header_conventions(header: dict, file: str, kind: str = "exr"):
@@ -523,7 +525,8 @@ class LoadGBuffer(Stage):
         if dropped:
             print(f"clao: warning: {path}: {dropped} pixels with non-finite or "
                   "degenerate values treated as background", file=sys.stderr)
-        ctx.view = View(view.width, view.height, view.fov_y, params.near, params.far)
+        # the file's camera (its principal-point shift included) for every later stage
+        ctx.view = dataclasses.replace(view, near=params.near, far=params.far)
         ctx.scene = None      # lights and camera of the scene file do not apply
         out = {k: Image.from_host(v) for k, v in gb.items()}
         out.update({k: Image.from_host(v) for k, v in extras.items()})

@@ -192,13 +192,13 @@ class SAO(Stage):
             seed_hash = np.uint32(hash_u32(np.uint32(
                 (ctx.seed_for(params) + 0x9E3779B9 * ctx.frame) & 0xFFFFFFFF)))
         k = sao_constants(params, view)
-        _, _, at, t = view.kernel_args()
+        _, _, at, t, shx, shy = view.kernel_args()
         dbuf = depth.device_buffer(ctx)
         try:
             ctx.launch_image(kern, width, height, dbuf,
                              normal.device_buffer(ctx) if normal is not None else dbuf,
                              chain.device_buffer(ctx), tbuf, sbuf, ibuf, out.buf,
-                             np.int32(width), np.int32(height), at, t,
+                             np.int32(width), np.int32(height), at, t, shx, shy,
                              np.float32(params.radius), k["disk_scale"], k["ao_scale"],
                              np.float32(params.bias), k["epsilon"], seed_hash)
         finally:

@@ -150,13 +150,13 @@ class SliceStage(Stage):
                    {"SLICES": count, "STEPS": steps})
         kern = ctx.device.kernel(self.KERNEL_FILE, self.KERNEL,
                                  {**defines, **self.technique_defines(params)})
-        _, _, at, t = view.kernel_args()
+        _, _, at, t, shx, shy = view.kernel_args()
         extra = self.technique_args(ctx, inputs, params, outputs)
         ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          dbuf, jbuf, out.buf, np.int32(width), np.int32(height), at, t,
-                         np.float32(params.radius), *self.rotation(count),
+                         shx, shy, np.float32(params.radius), *self.rotation(count),
                          np.int32(count), np.int32(steps), *extra)
         return outputs
 

@@ -141,12 +141,12 @@ class SSAO(Stage):
                                   "DEPTH_TEST_PLANE": int(params.depth_test == "plane"),
                                   **constants.kernel_defines(),
                                   "SSAO_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
-        _, _, at, t = view.kernel_args()
+        _, _, at, t, shx, shy = view.kernel_args()
         ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx),
                          depth.device_buffer(ctx), kbuf, nbuf, out.buf,
-                         np.int32(width), np.int32(height), at, t,
+                         np.int32(width), np.int32(height), at, t, shx, shy,
                          np.float32(params.radius), np.float32(params.bias))
         return {"ao": out}
 

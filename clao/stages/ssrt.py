@@ -130,18 +130,18 @@ class SSRT(Stage):
             "RAYS": params.ray_count(), "MAX_LEVEL": max_level,
             "LAYERS": 2 if depth2 is not None else 1})
         steps = params.max_steps or default_max_steps(max_level, width, height)
-        _, _, at, t = view.kernel_args()
+        _, _, at, t, shx, shy = view.kernel_args()
         planes = ctx.alloc((height, width, 4))
         ctx.launch_image(ctx.device.kernel(KERNEL_FILE, "ssrt_planes"), width, height,
                          inputs["position"].device_buffer(ctx), depth.device_buffer(ctx),
-                         planes.buf, np.int32(width), np.int32(height), at, t)
+                         planes.buf, np.int32(width), np.int32(height), at, t, shx, shy)
         thickness = params.thickness if params.thickness is not None else params.radius
         ctx.launch_image(kern, width, height,
                          inputs["position"].device_buffer(ctx),
                          inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
                          planes.buf, mip_buf, tbuf, (depth2 or depth).device_buffer(ctx), out.buf,
-                         np.int32(width), np.int32(height), at, t, np.float32(params.radius),
-                         np.float32(thickness), np.int32(steps),
+                         np.int32(width), np.int32(height), at, t, shx, shy,
+                         np.float32(params.radius), np.float32(thickness), np.int32(steps),
                          np.uint32(ctx.seed_for(params) & 0xFFFFFFFF))
         ctx.device.queue.finish()
         tbuf.release()
