@@ -344,8 +344,10 @@ def _bad_cases(tmp: Path, gb: dict, fov: float):
     yield ("a matrix that is not a projection", {"f.exr": plain},
            "preset: plain\nprojection: {matrix: [[1,0,0,0],[0,1,0,0],[0,0,-1,-1],"
            "[0,0,-0.1,0]]}\n", "f.exr", ["projection", "last row"])
-    yield ("jitter", {"f.exr": plain}, "preset: plain\njitter: [0.25, -0.5]\n" + proj,
-           "f.exr", ["jitter", "not supported"])
+    t = float(np.tan(np.radians(fov) / 2.0))         # m00 = m11: square only at W = H
+    yield ("non-square pixels", {"f.exr": plain},
+           f"preset: plain\nprojection: {{matrix: [[{1 / t},0,0,0],[0,{1 / t},0,0],"
+           "[0,0,-1,-0.1],[0,0,-1,0]]}\n", "f.exr", ["non-square", "projection", "64x48"])
     yield ("mismatched sizes across frames",
            {"s0001.exr": plain, "s0002.exr": {k: v[:-2] for k, v in plain.items()}},
            "preset: plain\n" + proj, "s%04d.exr", ["frame 2", "64x46", "same resolution"])
@@ -357,7 +359,7 @@ def _bad_cases(tmp: Path, gb: dict, fov: float):
 
 @pytest.mark.parametrize("name", ["missing channel", "wrong channel type", "non-unit normals",
                                   "device depth out of range",
-                                  "a matrix that is not a projection", "jitter",
+                                  "a matrix that is not a projection", "non-square pixels",
                                   "mismatched sizes across frames",
                                   "world normals without a camera", "truncated EXR"])
 def test_bad_input_is_one_line_exit_2_nothing_written(name, tmp_path, capsys, device):
