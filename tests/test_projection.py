@@ -399,3 +399,40 @@ class TestJitter:
         d = got["depth"].astype(np.float64)
         off = view_rays(wrong, *np.mgrid[0:h, 0:w]) * d[..., None]
         assert np.abs(off - want)[fg].max() > 1e-2
+
+    def test_cameras_file_jitter_and_matrix(self, tmp_path, full_render):
+        """A cameras file's per-frame matrix and jitter take over the conventions' own."""
+        from clao.io.sequence import camera_for, load_cameras
+        gb, full = full_render
+        c0, r0, w, h = CROP
+        m = crop_matrix(full, c0, r0, w, h)
+        shifted = {k: np.roll(v, -1, axis=1) for k, v in gb.items()}
+        path, conv = _write_crop(tmp_path, shifted, View(w, h, 40.0).matrix(), "seq")
+        rows = ", ".join("[" + ", ".join(repr(float(x)) for x in r) + "]" for r in m)
+        (tmp_path / "cams.yaml").write_text(
+            f"- {{frame: 0, projection: {{matrix: [{rows}]}}, jitter: [1, 0]}}\n")
+        conv.write_text(conv.read_text() + "cameras: cams.yaml\n")
+        conventions = load_conventions(conv)
+        cam = camera_for(load_cameras(tmp_path / "cams.yaml"), 0)
+        got, view, _, _ = load_gbuffer(path, conventions, cam)
+        want = shifted["position"][r0:r0 + h, c0:c0 + w]
+        fg = got["mask"] > 0
+        fg[:, -1:] = False
+        rel = np.abs(got["position"] - want)[fg].max() / np.abs(want[fg]).max()
+        assert rel < 2e-6
+        assert view.shx == pytest.approx(m[0, 2] + 2.0 / w)
+
+
+def test_exported_header_keeps_the_shift():
+    """`clao render --exr` of an off-centre camera writes a matrix that reads back as the
+    same camera (jitter folded into m02, m12)."""
+    from clao.io.conventions import conventions_from_text
+    from clao.io.export import header_text
+    view = jittered_view()
+    conv = conventions_from_text(header_text(view.fov_y, {"depth"}, view), "h").conv
+    fov, shift = camera_of(np.asarray(conv.projection.matrix), conv.jitter, view.width,
+                           view.height, "header", None)
+    assert fov == pytest.approx(view.fov_y, abs=1e-9)
+    assert shift == pytest.approx((view.shx, view.shy), abs=1e-12)
+    sym = conventions_from_text(header_text(50.0, {"depth"}, View(8, 6, 50.0)), "h").conv
+    assert sym.projection.fov_y == 50.0 and sym.projection.matrix is None
