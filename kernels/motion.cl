@@ -16,8 +16,8 @@
  *   position float[H*W*3]  view-space positions (this frame)
  *   depth    float[H*W]    -z; +inf (or not > 0) at background
  *   motion   float[H*W*2]  output (x, y) per pixel
- * Scalars: width, height, at = aspect * tan(fov_y / 2), t = tan(fov_y / 2), shx, shy; m0, m1, m2 the
- * rows of M (xyz the rotation, w the translation).
+ * Scalars: width, height, at = aspect * tan(fov_y / 2), t = tan(fov_y / 2), shx, shy (the
+ * projection, common.h); m0, m1, m2 the rows of M (xyz the rotation, w the translation).
  */
 #include "common.h"
 

@@ -18,7 +18,8 @@
  * normal's) stands for its tangent
  * plane, not a flat-fronted box (no stair-step self-occlusion on slanted surfaces): along the
  * view ray through a screen point (x, y), r = ((x - ox)/xs, (oy - y)/ys, -1), (ox, oy) the
- * principal point (the inverse of common.h's CLAO_PROJECT; depth 1), the plane lies at depth d'(x, y) = (N_q·Q) / (N_q·r),
+ * principal point (the inverse of common.h's CLAO_PROJECT; depth 1), the plane lies at
+ * depth d'(x, y) = (N_q·Q) / (N_q·r),
  * taken where N_q·r < 0 and bounded to [d_q / SSRT_PLANE_CLAMP, d_q SSRT_PLANE_CLAMP] (a
  * plane seen edge-on), d_q otherwise. The space from the plane to `thickness` behind it is
  * solid: the ray is blocked in q if its depth z along the crossing of q's footprint, from
