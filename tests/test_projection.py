@@ -436,3 +436,22 @@ def test_exported_header_keeps_the_shift():
     assert shift == pytest.approx((view.shx, view.shy), abs=1e-12)
     sym = conventions_from_text(header_text(50.0, {"depth"}, View(8, 6, 50.0)), "h").conv
     assert sym.projection.fov_y == 50.0 and sym.projection.matrix is None
+
+
+def test_raycast_gbuffer_under_a_shifted_camera(device):
+    """gbuffer.raycast's camera rays (common.h's pixel_ray) and gbuffer.embree's (view.py's
+    rays) go through the same shifted pixel centres: depth within 1e-5 relative on 99.9 % of
+    the pixels both hit (raycast's own test's tolerance), and the shift moves the image."""
+    from clao.core.runner import run_stage_class
+    from clao.stages.gbuffer_raycast import RaycastGBuffer
+    scene = clao.scene.load_scene("demo")
+    view = jittered_view(96, 64, 55.0, m02=-0.3, m12=0.45, jitter=(0.25, 0.7))
+    view = View(96, 64, view.fov_y, scene.camera.near, scene.camera.far, view.shx, view.shy)
+    ray = run_stage_class(RaycastGBuffer, {}, view, device, scene=scene, node="gbuffer")
+    emb = embree_gbuffer(scene, view)
+    both = (ray["mask"] > 0) & (emb["mask"] > 0)
+    assert both.mean() > 0.3 and np.mean((ray["mask"] > 0) != (emb["mask"] > 0)) <= 0.002
+    rel = np.abs(ray["depth"] - emb["depth"])[both] / emb["depth"][both]
+    assert np.mean(rel <= 1e-5) >= 0.999, f"{np.mean(rel > 1e-5):.4f} of depths differ"
+    sym = embree_gbuffer(scene, View(96, 64, view.fov_y, view.near, view.far))
+    assert np.mean(np.abs(sym["depth"] - emb["depth"])[both] > 1e-3) > 0.5
