@@ -511,6 +511,7 @@ def _validate_gbuffer(f: str, conventions: str | None) -> None:
         cams = load_cameras(resolve_relative(conv.conv.cameras, conv.base_dir))
     size = None
     seen = set()
+    centres = set()
     for fr in frames:
         cam = camera_for(cams, fr.number) if cams else None
         gb, view, dropped, extras = load_gbuffer(fr.path, conv, cam)
@@ -521,8 +522,14 @@ def _validate_gbuffer(f: str, conventions: str | None) -> None:
         size = (view.width, view.height)
         seen |= set(extras)
         fov = view.fov_y
+        if not view.symmetric:       # an off-centre or jittered camera: say where its axis is
+            centres.add(tuple(round(c, 4) for c in view.principal_point))
         del gb, extras
     extra = f"; with {', '.join(sorted(seen))}" if seen else ""
+    if len(centres) == 1:
+        extra += "; principal point ({:.4g}, {:.4g}) px".format(*next(iter(centres)))
+    elif centres:
+        extra += f"; {len(centres)} principal points (an off-centre or jittered camera)"
     n = len(frames)
     print(f"{f}: valid G-buffer ({n} frame{'s' if n != 1 else ''}, {size[0]}x{size[1]}, "
           f"fov_y {fov:.4g}{extra})")

@@ -455,3 +455,14 @@ def test_raycast_gbuffer_under_a_shifted_camera(device):
     assert np.mean(rel <= 1e-5) >= 0.999, f"{np.mean(rel > 1e-5):.4f} of depths differ"
     sym = embree_gbuffer(scene, View(96, 64, view.fov_y, view.near, view.far))
     assert np.mean(np.abs(sym["depth"] - emb["depth"])[both] > 1e-3) > 0.5
+
+
+def test_validate_names_the_principal_point(tmp_path, capsys, full_render):
+    from clao.cli import main
+    gb, full = full_render
+    c0, r0, w, h = CROP
+    path, conv = _write_crop(tmp_path, gb, crop_matrix(full, c0, r0, w, h))
+    assert main(["validate", str(path), "--conventions", str(conv)]) == 0
+    out = capsys.readouterr().out
+    assert "valid G-buffer" in out and f"principal point ({full.width / 2 - c0:.4g}, " \
+        f"{full.height / 2 - r0:.4g}) px" in out, out
