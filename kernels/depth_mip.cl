@@ -26,11 +26,21 @@
  * conservative bound: nothing in a texel's footprint is nearer than its value. +inf only
  * where the whole footprint is background.
  *
+ * `depth_mip_xegtao_level` (reduce: xegtao) is XeGTAO's prefilter (XeGTAO_DepthMIPFilter,
+ * XeGTAO_PrefilterDepths16x16): each texel a weighted mean of the 2 x 2 block above it
+ * (rows 2i, 2i+1 and columns 2j, 2j+1, clamped to the level), weighted towards the block's
+ * farthest depth m: w = clamp01((m - d) mul + add), mul = -1/(range R'), add = (1 - range)/range
+ * + 1, R' = 0.75 radius (XeGTAO's depthRangeScaleFactor), range XeGTAO's falloff range; so
+ * depths within (1 - range) R' of the farthest count fully and those R' nearer not at all (a
+ * foreground edge does not drag the texel forward into an occluder that is not there).
+ * Background (+inf) is left out of the block (m and the mean over its finite depths); +inf
+ * only where the whole block is background.
+ *
  * Work (DepthMip.work): level 0 copied (8 B a pixel streamed); level k >= 1 reads level
  * k-1 once (the picks, 2 apart along a row, and the 2 x 2 blocks touch every cache line of
  * the source: strided, coherent reads, not scattered taps) and writes its own texels, 4 B
  * each; FLOPs: none for the picks (integer indexing only), 3 a texel for the minimum of a
- * 2 x 2 (the leftover row / column at the far edges not counted).
+ * 2 x 2 (the leftover row / column at the far edges not counted), 24 for XeGTAO's mean.
  */
 
 __kernel void depth_mip_level(__global float* chain,
@@ -65,4 +75,36 @@ __kernel void depth_mip_min_level(__global float* chain,
             m = v < m ? v : m;
         }
     chain[dst_offset + i * dst_width + j] = m;
+}
+
+__kernel void depth_mip_xegtao_level(__global float* chain,
+                                     int src_offset, int src_width, int src_height,
+                                     int dst_offset, int dst_width, int dst_height,
+                                     float mul, float add)
+{
+    const int j = get_global_id(0);
+    const int i = get_global_id(1);
+    if (j >= dst_width || i >= dst_height) return;
+    const int r0 = 2 * i < src_height - 1 ? 2 * i : src_height - 1;
+    const int r1 = 2 * i + 1 < src_height - 1 ? 2 * i + 1 : src_height - 1;
+    const int c0 = 2 * j < src_width - 1 ? 2 * j : src_width - 1;
+    const int c1 = 2 * j + 1 < src_width - 1 ? 2 * j + 1 : src_width - 1;
+    const float d[4] = {chain[src_offset + r0 * src_width + c0],
+                        chain[src_offset + r0 * src_width + c1],
+                        chain[src_offset + r1 * src_width + c0],
+                        chain[src_offset + r1 * src_width + c1]};
+    float m = -INFINITY;
+    for (int k = 0; k < 4; ++k) {
+        const int fin = (d[k] < INFINITY) & (d[k] > 0.0f);
+        m = fin && d[k] > m ? d[k] : m;
+    }
+    float sw = 0.0f, sd = 0.0f;
+    for (int k = 0; k < 4; ++k) {
+        const int fin = (d[k] < INFINITY) & (d[k] > 0.0f);
+        const float w0 = (m - d[k]) * mul + add;
+        const float w = fin ? (w0 < 0.0f ? 0.0f : (w0 > 1.0f ? 1.0f : w0)) : 0.0f;
+        sw += w;
+        sd += fin ? w * d[k] : 0.0f;
+    }
+    chain[dst_offset + i * dst_width + j] = sw > 0.0f ? sd / sw : INFINITY;
 }

@@ -69,10 +69,11 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
         slice_frame(&fr, &slice_cp, &slice_sp, s, vis, rot_c, rot_s, &pix);
-        const float c2 = gtao_horizon_cos(normal, depth, &pix, &fr, fr.ux, fr.uy, 1.0f,
-                                          STEP_COUNT, falloff_mul, falloff_add);
-        const float c1 = gtao_horizon_cos(normal, depth, &pix, &fr, CLAO_SEQ(fr.ux, c2), fr.uy,
-                                          -1.0f, STEP_COUNT, falloff_mul, falloff_add);
+        const float c2 = gtao_horizon_cos(normal, depth, SLICE_TAP_ARGS, &pix, &fr, fr.ux, fr.uy,
+                                          1.0f, STEP_COUNT, falloff_mul, falloff_add);
+        const float c1 = gtao_horizon_cos(normal, depth, SLICE_TAP_ARGS, &pix, &fr,
+                                          CLAO_SEQ(fr.ux, c2), fr.uy, -1.0f, STEP_COUNT,
+                                          falloff_mul, falloff_add);
         float s1, s2;
         vis += gtao_slice_visibility(c1, c2, &fr, &s1, &s2);
 #if BENT_NORMAL

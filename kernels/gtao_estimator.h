@@ -23,7 +23,8 @@
  * falloff_add) within `radius` of P and 0 beyond (falloff_mul = 0, falloff_add = 1: a hard
  * cut). */
 CLAO_INLINE float gtao_horizon_cos(__global const float* restrict normal,
-                                   __global const float* restrict depth, const SlicePixel* p,
+                                   __global const float* restrict depth, SLICE_TAP_PARAMS,
+                                   const SlicePixel* p,
                                    const SliceFrame* f, float ux, float uy, float side,
                                    int steps, float falloff_mul, float falloff_add)
 {
@@ -34,13 +35,29 @@ CLAO_INLINE float gtao_horizon_cos(__global const float* restrict normal,
         const float off = CLAO_SEQ(tap_offset_px(k, STEP_TRIPS(steps), p->jit, p->extent, 2,
                                                  GTAO_MIN_PX), best);
         HorizonTap tap;
-        slice_tap(&tap, normal, depth, p, side * ux, side * uy, off);
+        slice_tap(&tap, normal, depth, SLICE_TAP_ARGS, p, side * ux, side * uy, off);
         const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);
         const float hc = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
+#if THIN_OCCLUDER
+        /* XeGTAO's falloffBase: the distance with its view-axis part times thin_z */
+        const float fd2 = slice_falloff_d2(&tap, p);
+        const float w0 = CLAO_SQRT(fd2) * falloff_mul + falloff_add;
+        const float w = (tap.ok & (fd2 <= p->radius2)) ? CLAO_CLAMP01(w0) : 0.0f;
+#else
         const float w0 = tap.d2 * inv * falloff_mul + falloff_add;
         const float w = (tap.ok & (tap.d2 <= p->radius2)) ? CLAO_CLAMP01(w0) : 0.0f;
+#endif
         const float shc = lo + (hc - lo) * w;
+#if LAYERS == 2
+        /* true thickness (Mara et al. 2016): the tap raises the horizon only where the
+         * slice's current horizon ray meets its slab [Q, B] or passes in front of it, i.e.
+         * B is at or below that horizon (cos of B <= best); where the ray passes behind B
+         * the tap is a floating thin occluder with free space under it, not counted */
+        const float cbk = slice_back_cos(&tap, depth2, p, side * ux, side * uy, off);
+        best = (shc > best) & (cbk <= best) ? shc : best;
+#else
         best = shc > best ? shc : best;
+#endif
     }
     return best;
 }

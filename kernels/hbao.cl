@@ -41,7 +41,7 @@ __kernel void hbao(SLICE_KERNEL_PARAMS, float cos_bias, float sin_bias)
     for (int k = 0; k < SLICE_COUNT; ++k) {
         SliceFrame fr;
         slice_frame(&fr, &slice_cp, &slice_sp, k, occ, rot_c, rot_s, &pix);
-        hbao_direction_occlusion(&occ, normal, depth, &pix, &fr, STEP_COUNT, cos_bias,
+        hbao_direction_occlusion(&occ, normal, depth, SLICE_TAP_ARGS, &pix, &fr, STEP_COUNT, cos_bias,
                                  sin_bias, FALLOFF, inv_r2);
     }
     const float a = 1.0f - occ / (float)SLICE_COUNT;

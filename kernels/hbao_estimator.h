@@ -22,6 +22,7 @@
  * `occ`. cos_bias, sin_bias: of the angle bias; falloff 1 or 0; inv_r2 = 1/R^2. */
 CLAO_INLINE void hbao_direction_occlusion(float* occ, __global const float* restrict normal,
                                           __global const float* restrict depth,
+                                          SLICE_TAP_PARAMS,
                                           const SlicePixel* p, const SliceFrame* f, int steps,
                                           float cos_bias, float sin_bias, int falloff,
                                           float inv_r2)
@@ -35,11 +36,13 @@ CLAO_INLINE void hbao_direction_occlusion(float* occ, __global const float* rest
         const float off = CLAO_SEQ(tap_offset_px(s, STEP_TRIPS(steps), p->jit, p->extent, 1,
                                                  HBAO_MIN_PX), prev + *occ);
         HorizonTap tap;
-        slice_tap(&tap, normal, depth, p, f->ux, f->uy, off);
+        slice_tap(&tap, normal, depth, SLICE_TAP_ARGS, p, f->ux, f->uy, off);
         const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);
         const float sh = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
-        const int rises = tap.ok & (tap.d2 <= p->radius2) & (sh > prev);
-        const float w = falloff ? 1.0f - tap.d2 * inv_r2 : 1.0f;
+        /* the attenuation's r^2: |D|^2, or XeGTAO's thin-occluder distance (slice_kernel.h) */
+        const float fd2 = slice_falloff_d2(&tap, p);
+        const int rises = tap.ok & (fd2 <= p->radius2) & (sh > prev);
+        const float w = falloff ? 1.0f - fd2 * inv_r2 : 1.0f;
         *occ += rises ? w * (sh - prev) : 0.0f;
         prev = rises ? sh : prev;
     }

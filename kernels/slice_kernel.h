@@ -78,7 +78,39 @@
     __global const float* restrict jitter, __global float* restrict ao,                    \
     int width, int height, float at, float t, float shx, float shy, float radius,          \
     float rot_c, float rot_s,                                                               \
-    int slice_count, int step_count
+    int slice_count, int step_count,                                                       \
+    __global const float* restrict mip, __constant int* mip_info, float mip_scale,         \
+    __global const float* restrict depth2, float thin_z
+
+/* The far-step and thickness options' arguments, which SLICE_KERNEL_PARAMS ends with (each
+ * read only where its define is on; any buffer otherwise):
+ *   mip       float[...]  a depth MIP chain, levels packed (filter.depth_mip; DEPTH_MIP 1)
+ *   mip_info  int[3*DEPTH_MIP_LEVELS]  rows: each level's element offset, width, height
+ *   mip_scale 2^(1/2 - mip_offset): a tap `off` pixels out reads level
+ *             clamp(floor(log2(off mip_scale)), 0, DEPTH_MIP_LEVELS - 1), i.e. XeGTAO's
+ *             log2(offset) - DepthMIPSamplingOffset rounded (its point MIP filter)
+ *   depth2    float[H*W]  the second depth layer, +inf where none (LAYERS 2; GTAO)
+ *   thin_z    1 + XeGTAO's ThinOccluderCompensation (THIN_OCCLUDER 1)
+ * An estimator passes them on to slice_tap and its own tests as SLICE_TAP_ARGS, declared in
+ * its signature as SLICE_TAP_PARAMS; with the defines off they are unused and the code is
+ * what it was without them. */
+#define SLICE_TAP_PARAMS                                                                    \
+    __global const float* restrict mip, __constant int* mip_info, float mip_scale,         \
+    __global const float* restrict depth2
+#define SLICE_TAP_ARGS mip, mip_info, mip_scale, depth2
+
+#ifndef DEPTH_MIP
+#define DEPTH_MIP 0
+#endif
+#ifndef DEPTH_MIP_LEVELS
+#define DEPTH_MIP_LEVELS 1
+#endif
+#ifndef LAYERS
+#define LAYERS 1
+#endif
+#ifndef THIN_OCCLUDER
+#define THIN_OCCLUDER 0
+#endif
 
 /* Pixel (i, j) as every slice method sees it. */
 typedef struct {
@@ -96,6 +128,7 @@ typedef struct {
     float nv;                       /* n.V */
     int width, height;
     float at, t, shx, shy;          /* projection (common.h) */
+    float thin_z;                   /* 1 + thin-occluder compensation (THIN_OCCLUDER) */
 } SlicePixel;
 
 /* The pixel's set-up. n.V is spelt from P as -(n.P)/|P|, which PoCL's vectoriser accepts. */
@@ -151,6 +184,7 @@ CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict
     SlicePixel pix;                                                                        \
     slice_pixel_setup(&pix, position, normal, depth, jitter, i, j, width, height, at, t,   \
                       shx, shy, radius);                                                   \
+    pix.thin_z = thin_z;                                                                   \
     float slice_cp = dirs[2 * pix.ni], slice_sp = dirs[2 * pix.ni + 1];
 
 /* One slice: its direction o (view space, perpendicular to V), its screen direction u and
@@ -182,14 +216,97 @@ CLAO_INLINE void slice_frame(SliceFrame* f, float* cp, float* sp, int k, float a
     slice_normal(p->nv, p->nx * ox + p->ny * oy + p->nz * oz, &f->npl, &f->cosg, &f->sing);
 }
 
+/* The texel (row ti, column tj) a tap `off` pixels along (ux, uy) reads: horizon_tap's
+ * (the same expressions, which the compiler merges with its own). */
+CLAO_INLINE void slice_tap_texel(const SlicePixel* p, float ux, float uy, float off, int* ti,
+                                 int* tj, int* on)
+{
+    const float x = p->x0 + ux * off, y = p->y0 + uy * off;
+    const float fw = (float)p->width, fh = (float)p->height;
+    *on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
+    const int j0 = (int)(*on ? x : 0.0f), i0 = (int)(*on ? y : 0.0f);
+    *tj = j0 < p->width - 1 ? j0 : p->width - 1;
+    *ti = i0 < p->height - 1 ? i0 : p->height - 1;
+}
+
 /* The tap `off` pixels from the pixel along (ux, uy) (horizon.h's horizon_tap), with the
- * pixel's own projection. */
+ * pixel's own projection. With DEPTH_MIP, a tap far enough out for level l >= 1 (see
+ * SLICE_KERNEL_PARAMS' mip_scale) takes XeGTAO's far-step sample instead: the depth z of
+ * level l's texel (ti >> l, tj >> l) (clamped to the level) on the tap's own view ray r
+ * (horizon_tap's), Q = z r, no tangent plane (a coarse texel has no one normal). Level 0 is
+ * horizon_tap's tap unchanged. The level comes from the exponent bits of off mip_scale
+ * (floor(log2) for values >= 1; below 1 the clamp gives 0 anyway), no builtin call. */
 CLAO_INLINE void slice_tap(HorizonTap* tap, __global const float* restrict normal,
-                           __global const float* restrict depth, const SlicePixel* p,
-                           float ux, float uy, float off)
+                           __global const float* restrict depth, SLICE_TAP_PARAMS,
+                           const SlicePixel* p, float ux, float uy, float off)
 {
     horizon_tap(tap, normal, depth, p->width, p->height, p->at, p->t, p->shx, p->shy, p->x0,
                 p->y0, ux, uy, off, p->px, p->py, p->pz);
+#if DEPTH_MIP
+    {
+        int ti, tj, on;
+        slice_tap_texel(p, ux, uy, off, &ti, &tj, &on);
+        const float sl = off * mip_scale;
+        const int e0 = ((as_int(sl) >> 23) & 0xff) - 127;
+        const int e1 = e0 > 0 ? e0 : 0;
+        const int lvl = e1 < DEPTH_MIP_LEVELS - 1 ? e1 : DEPTH_MIP_LEVELS - 1;
+        const int lo = mip_info[lvl];
+        const int lw = mip_info[DEPTH_MIP_LEVELS + lvl], lh = mip_info[2 * DEPTH_MIP_LEVELS + lvl];
+        const int mj0 = tj >> lvl, mi0 = ti >> lvl;
+        const int mj = mj0 < lw - 1 ? mj0 : lw - 1;
+        const int mi = mi0 < lh - 1 ? mi0 : lh - 1;
+        const float zm = mip[lo + mi * lw + mj];
+        const int okm = (zm < INFINITY) & (zm > 0.0f);
+        const float z = okm ? zm : 1.0f;
+        const float x = p->x0 + ux * off, y = p->y0 + uy * off;
+        const float rx = (x * (2.0f / (float)p->width) - 1.0f + p->shx) * p->at;
+        const float ry = (1.0f - y * (2.0f / (float)p->height) + p->shy) * p->t;
+        const float ex = z * rx - p->px, ey = z * ry - p->py, ez = -z - p->pz;
+        const float e2 = ex * ex + ey * ey + ez * ez;
+        const int okf = on & okm & (e2 > 1e-30f) & (e2 < INFINITY);
+        const int far = lvl > 0;
+        tap->ok = far ? okf : tap->ok;
+        tap->dx = far ? (okf ? ex : 0.0f) : tap->dx;
+        tap->dy = far ? (okf ? ey : 0.0f) : tap->dy;
+        tap->dz = far ? (okf ? ez : 0.0f) : tap->dz;
+        tap->d2 = far ? (okf ? e2 : 0.0f) : tap->d2;
+    }
+#endif
+}
+
+/* The squared distance a tap's weight and radius cut use: |D|^2, or with THIN_OCCLUDER
+ * XeGTAO's thin-occluder heuristic, |(Dx, Dy, thin_z Dz)|^2 (thin_z = 1 + compensation):
+ * a tap far in front of or behind P along the view axis falls off sooner, as a thin
+ * occluder in front of P would have free space behind it ("falloffBase", XeGTAO_MainPass). */
+CLAO_INLINE float slice_falloff_d2(const HorizonTap* tap, const SlicePixel* p)
+{
+#if THIN_OCCLUDER
+    const float tz = tap->dz * p->thin_z;
+    return tap->dx * tap->dx + tap->dy * tap->dy + tz * tz;
+#else
+    return tap->d2;
+#endif
+}
+
+/* LAYERS 2 (a deep G-buffer, Mara et al. 2016): the horizon cosine of the tap's back point
+ * B, where its view ray leaves the occluder: Q scaled along its camera ray to the second
+ * layer's depth z2 at the tap's texel, B - P = D + (z2/zq - 1) Q (zq = -Q.z). Taken as a
+ * direction, D zq/(z2 - zq) + Q, so z2 = +inf (nothing behind) is Q's own ray direction and
+ * needs no special case; z2 at or in front of Q (rounding: the layer is at least its
+ * separation behind the texel's centre depth) is a zero-thickness slab, B = Q. */
+CLAO_INLINE float slice_back_cos(const HorizonTap* tap, __global const float* restrict depth2,
+                                 const SlicePixel* p, float ux, float uy, float off)
+{
+    int ti, tj, on;
+    slice_tap_texel(p, ux, uy, off, &ti, &tj, &on);
+    const float z2 = depth2[ti * p->width + tj];
+    const float qx = p->px + tap->dx, qy = p->py + tap->dy, qz = p->pz + tap->dz;
+    const float zq = -qz;
+    const float gap = z2 - zq;
+    const float s = gap > 1e-6f * zq ? zq / gap : 1e6f;
+    const float bx = tap->dx * s + qx, by = tap->dy * s + qy, bz = tap->dz * s + qz;
+    const float b2 = bx * bx + by * by + bz * bz;
+    return (bx * p->vx + by * p->vy + bz * p->vz) * CLAO_RSQRT(b2 > 1e-30f ? b2 : 1.0f);
 }
 
 #endif

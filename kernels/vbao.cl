@@ -39,7 +39,7 @@ __kernel void vbao(SLICE_KERNEL_PARAMS, float inv_thickness)
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
         slice_frame(&fr, &slice_cp, &slice_sp, s, vis, rot_c, rot_s, &pix);
-        vis += vbao_slice_visibility(normal, depth, &pix, &fr, STEP_COUNT, inv_thickness, vis);
+        vis += vbao_slice_visibility(normal, depth, SLICE_TAP_ARGS, &pix, &fr, STEP_COUNT, inv_thickness, vis);
     }
     const float a = vis / (float)SLICE_COUNT;
     ao[pix.idx] = pix.fg ? CLAO_CLAMP01(a) : 1.0f;

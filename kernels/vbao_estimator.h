@@ -48,6 +48,7 @@ CLAO_INLINE int vbao_sector(float c, float side, const SliceFrame* f, float f_lo
  * direction). `vis` (the running total) only chains the taps (CLAO_SEQ). */
 CLAO_INLINE float vbao_slice_visibility(__global const float* restrict normal,
                                         __global const float* restrict depth,
+                                        SLICE_TAP_PARAMS,
                                         const SlicePixel* p, const SliceFrame* f, int steps,
                                         float inv_thickness, float vis)
 {
@@ -66,7 +67,7 @@ CLAO_INLINE float vbao_slice_visibility(__global const float* restrict normal,
             const float off = CLAO_SEQ(tap_offset_px(k, STEP_TRIPS(steps), p->jit, p->extent, 2,
                                                      VBAO_MIN_PX), (float)(mask & 1u) + vis);
             HorizonTap tap;
-            slice_tap(&tap, normal, depth, p, side * f->ux, side * f->uy, off);
+            slice_tap(&tap, normal, depth, SLICE_TAP_ARGS, p, side * f->ux, side * f->uy, off);
             const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);
             const float cf = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
             const float qx = p->px + tap.dx, qy = p->py + tap.dy, qz = p->pz + tap.dz;
@@ -84,7 +85,8 @@ CLAO_INLINE float vbao_slice_visibility(__global const float* restrict normal,
             const int count = hi - lo;
             const uint bits = count >= VBAO_SECTORS ? 0xFFFFFFFFu
                             : (count <= 0 ? 0u : ((1u << count) - 1u) << lo);
-            mask |= (tap.ok & (tap.d2 <= p->radius2)) ? bits : 0u;
+            /* the radius cut on |D|, or XeGTAO's thin-occluder distance (slice_kernel.h) */
+            mask |= (tap.ok & (slice_falloff_d2(&tap, p) <= p->radius2)) ? bits : 0u;
         }
     }
     return f->npl * area * (1.0f - (float)vbao_popcount(mask) * (1.0f / VBAO_SECTORS));

@@ -1,5 +1,6 @@
 """Numpy twins of `kernels/depth_mip.cl`: SAO's rotated-grid depth MIP chain (exact: it picks)
-and the min (hierarchical-Z) chain (exact: a minimum of floats)."""
+the min (hierarchical-Z) chain (exact: a minimum of floats) and XeGTAO's weighted-mean
+chain."""
 from __future__ import annotations
 
 import numpy as np
@@ -47,3 +48,31 @@ def _min_halve(a: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
         hi = size - 1 if k == n - 1 else 2 * k + 1
         out[k] = a[lo:hi + 1].min(axis=0)
     return np.moveaxis(out, 0, axis)
+
+
+def depth_mip_xegtao_reference(depth: np.ndarray, levels: int, radius: float = 0.5,
+                               falloff_range: float = 0.615) -> list[np.ndarray]:
+    """The chain of `depth_mip_xegtao_level`, float64 (XeGTAO_DepthMIPFilter): each texel
+    the mean of the 2 x 2 block above it (indices clamped to the level) weighted by
+    clamp01((m - d) mul + add), m the block's farthest finite depth; background left out,
+    +inf where the block has no geometry."""
+    r = 0.75 * radius
+    rng = falloff_range * r
+    mul, add = -1.0 / rng, r * (1.0 - falloff_range) / rng + 1.0
+    d = np.asarray(depth, np.float64)
+    shapes = mip_shapes(d.shape[0], d.shape[1], levels)
+    chain = [d]
+    for h, w in shapes[1:]:
+        prev = chain[-1]
+        i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+        hh, ww = prev.shape
+        block = np.stack([prev[np.minimum(2 * i + a, hh - 1), np.minimum(2 * j + b, ww - 1)]
+                          for a in (0, 1) for b in (0, 1)])
+        fin = (block < np.inf) & (block > 0)
+        m = np.where(fin, block, -np.inf).max(0)
+        with np.errstate(invalid="ignore"):
+            wgt = np.where(fin, np.clip((m - block) * mul + add, 0.0, 1.0), 0.0)
+            sw = wgt.sum(0)
+            sd = np.where(fin, wgt * np.where(fin, block, 0.0), 0.0).sum(0)
+            chain.append(np.where(sw > 0, sd / np.where(sw > 0, sw, 1.0), np.inf))
+    return chain

@@ -9,7 +9,8 @@ import numpy as np
 
 from ..constants import GTAO_MIN_PX
 
-from .horizon import slice_arc, slice_bent, slice_frames, slice_pixel_setup, slice_tap, tap_offset_px
+from .horizon import (back_cos, falloff_d2, slice_arc, slice_bent, slice_frames,
+                      slice_pixel_setup, slice_tap, tap_offset_px)
 
 
 
@@ -37,19 +38,25 @@ def gtao_horizon_cos(sp, fr, side, steps, power, min_px, radius, falloff_mul, fa
     best = lo.copy()
     for k in range(steps):
         off = tap_offset_px(k, steps, sp.jit, sp.extent, power, min_px)
-        d, d2, ok = slice_tap(sp, side * fr.u[..., 0], side * fr.u[..., 1], off)
+        ux, uy = side * fr.u[..., 0], side * fr.u[..., 1]
+        d, d2, ok = slice_tap(sp, ux, uy, off)
         inv = 1.0 / np.sqrt(np.where(ok, d2, 1.0))
         hc = (d * sp.v).sum(-1) * inv
-        w0 = np.sqrt(d2) * falloff_mul + falloff_add
-        w = np.where(ok & (d2 <= radius * radius), np.clip(w0, 0.0, 1.0), 0.0)
-        best = np.maximum(best, lo + (hc - lo) * w)
+        fd2 = falloff_d2(sp, d, d2)
+        w0 = np.sqrt(fd2) * falloff_mul + falloff_add
+        w = np.where(ok & (fd2 <= radius * radius), np.clip(w0, 0.0, 1.0), 0.0)
+        shc = lo + (hc - lo) * w
+        if sp.depth2 is None:
+            best = np.maximum(best, shc)
+        else:       # the horizon meets the tap's slab [Q, B] (gtao_estimator.h)
+            best = np.where((shc > best) & (back_cos(sp, d, ux, uy, off) <= best), shc, best)
     return best
 
 
 def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
                    falloff=True, falloff_range=0.615, albedo=None, power=2,
                    min_px=GTAO_MIN_PX, return_slices=False, return_bent_normal=False,
-                   clamp_above=True):
+                   clamp_above=True, **options):
     """Accessibility (H, W) float64 as `gtao.cl` computes it.
 
     Args:
@@ -63,8 +70,9 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
         return_bent_normal: also return the bent normal (H, W, 3): the sum over slices of
             |n_p| int_{h1}^{h2} (cos t V + sin t o) cos(t - g)|sin t| dt, normalised; n where
             the sum is ~0, 0 at background. Returned after ao (and before the slices).
+        **options: slice_pixel_setup's mip, mip_offset, mip_levels, depth2, thin_occluder.
     """
-    sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
+    sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius, **options)
     mul, add = falloff_coefficients(radius, falloff, falloff_range)
     slices = []
     bent = np.zeros_like(sp.p)

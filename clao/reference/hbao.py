@@ -5,17 +5,18 @@ import numpy as np
 
 from ..constants import HBAO_MIN_PX
 
-from .horizon import slice_frames, slice_pixel_setup, slice_tap, tap_offset_px
+from .horizon import falloff_d2, slice_frames, slice_pixel_setup, slice_tap, tap_offset_px
 
 
 
 def hbao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
-                   angle_bias=0.0, falloff=True):
+                   angle_bias=0.0, falloff=True, **options):
     """Accessibility (H, W) float64 as `hbao.cl` computes it.
 
-    dirs: (64, 64, N_d, 2) direction tables (full circle); jitter: (64, 64).
+    dirs: (64, 64, N_d, 2) direction tables (full circle); jitter: (64, 64); options:
+    slice_pixel_setup's mip, mip_offset, mip_levels, thin_occluder.
     """
-    sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
+    sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius, **options)
     occ = np.zeros(sp.d.shape)
     for fr in slice_frames(sp):
         occ = occ + hbao_direction_occlusion(sp, fr, steps, angle_bias, falloff, radius)
@@ -34,8 +35,9 @@ def hbao_direction_occlusion(sp, fr, steps, angle_bias, falloff, radius):
         off = tap_offset_px(s, steps, sp.jit, sp.extent, 1, HBAO_MIN_PX)
         dd, d2, ok = slice_tap(sp, fr.u[..., 0], fr.u[..., 1], off)
         sh = (dd * sp.v).sum(-1) / np.sqrt(np.where(ok, d2, 1.0))
-        rises = ok & (d2 <= radius * radius) & (sh > prev)
-        w = 1.0 - d2 / (radius * radius) if falloff else 1.0
+        fd2 = falloff_d2(sp, dd, d2)
+        rises = ok & (fd2 <= radius * radius) & (sh > prev)
+        w = 1.0 - fd2 / (radius * radius) if falloff else 1.0
         occ = occ + np.where(rises, w * (sh - prev), 0.0)
         prev = np.where(rises, sh, prev)
     return occ

@@ -98,10 +98,18 @@ class SlicePixels(NamedTuple):
     dirs_px: np.ndarray      # (H, W, S, 2) the pixel's slice directions
     jit: np.ndarray          # (H, W) its tap jitter
     nv: np.ndarray           # (H, W) n . v
+    mip: list | None = None  # the depth MIP levels far taps read (DEPTH_MIP), or None
+    mip_offset: float = 0.0  # XeGTAO's DepthMIPSamplingOffset
+    depth2: np.ndarray | None = None   # (H, W) the second depth layer (LAYERS 2), or None
+    thin_z: float = 1.0      # 1 + thin-occluder compensation
 
 
-def slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius) -> SlicePixels:
-    """The float64 twin of slice_kernel.h's slice_pixel_setup, over the whole image."""
+def slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius, *, mip=None,
+                      mip_offset=None, mip_levels=5, depth2=None,
+                      thin_occluder=0.0) -> SlicePixels:
+    """The float64 twin of slice_kernel.h's slice_pixel_setup, over the whole image; with
+    `mip_offset` far taps read `mip` (a list of levels, at most `mip_levels` of them),
+    `depth2` the second layer (GTAO), `thin_occluder` XeGTAO's compensation."""
     p = np.asarray(position, np.float64)
     d = np.asarray(depth, np.float64)
     height, width = d.shape
@@ -116,7 +124,12 @@ def slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius) -> Sl
     return SlicePixels(p, nraw, d, n, view.proj_args(), v, e1, e2, bg, extent, x0, y0,
                        per_pixel(np.asarray(dirs, np.float64), height, width),
                        per_pixel(np.asarray(jitter, np.float64), height, width),
-                       (n * v).sum(-1))
+                       (n * v).sum(-1),
+                       None if mip_offset is None else
+                       [np.asarray(m, np.float64) for m in mip[:mip_levels]],
+                       0.0 if mip_offset is None else float(mip_offset),
+                       None if depth2 is None else np.asarray(depth2, np.float64),
+                       1.0 + float(thin_occluder))
 
 
 class SliceFrame(NamedTuple):
@@ -138,7 +151,75 @@ def slice_frames(sp: SlicePixels):
         yield SliceFrame(o, slice_screen_direction(o, sp.v), npl, cosg, sing)
 
 
+def tap_texel(sp: SlicePixels, ux, uy, off):
+    """(ti, tj, on): the texel a tap reads (slice_kernel.h's slice_tap_texel)."""
+    height, width = sp.d.shape
+    x = sp.x0 + ux * off
+    y = sp.y0 + uy * off
+    on = (x >= 0) & (x < width) & (y >= 0) & (y < height)
+    tj = np.minimum(np.floor(np.where(on, x, 0.0)), width - 1).astype(np.int64)
+    ti = np.minimum(np.floor(np.where(on, y, 0.0)), height - 1).astype(np.int64)
+    return ti, tj, on
+
+
+def mip_level(off, mip_offset: float, levels: int):
+    """The MIP level of a tap `off` pixels out: clamp(floor(log2(off 2^(1/2 - offset))), 0,
+    levels - 1), XeGTAO's round(log2(off) - DepthMIPSamplingOffset) (slice_kernel.h)."""
+    with np.errstate(divide="ignore"):
+        e = np.floor(np.log2(np.maximum(off * 2.0 ** (0.5 - mip_offset), 1e-30)))
+    return np.clip(e, 0, levels - 1).astype(np.int64)
+
+
 def slice_tap(sp: SlicePixels, ux, uy, off):
     """(D, |D|^2, valid) of the tap `off` pixels from each pixel along (ux, uy)
-    (slice_kernel.h's slice_tap)."""
-    return horizon_tap(sp.nraw, sp.d, sp.va, sp.x0, sp.y0, ux, uy, off, sp.p)
+    (slice_kernel.h's slice_tap): horizon_tap's, or with a MIP the far taps' Q = z r from
+    the depth of their level's texel on their own view ray."""
+    d, d2, ok = horizon_tap(sp.nraw, sp.d, sp.va, sp.x0, sp.y0, ux, uy, off, sp.p)
+    if sp.mip is None:
+        return d, d2, ok
+    height, width = sp.d.shape
+    at, t, shx, shy = sp.va
+    ti, tj, on = tap_texel(sp, ux, uy, off)
+    lvl = mip_level(off, sp.mip_offset, len(sp.mip))
+    zm = np.full(sp.d.shape, np.inf)
+    for k, m in enumerate(sp.mip):
+        sel = lvl == k
+        mi = np.minimum(ti >> k, m.shape[0] - 1)
+        mj = np.minimum(tj >> k, m.shape[1] - 1)
+        zm = np.where(sel, m[mi, mj], zm)
+    okm = (zm < np.inf) & (zm > 0)
+    z = np.where(okm, zm, 1.0)
+    x = sp.x0 + ux * off
+    y = sp.y0 + uy * off
+    r = np.stack([(2 * x / width - 1 + shx) * at, (1 - 2 * y / height + shy) * t,
+                  -np.ones_like(x)], -1)
+    e = z[..., None] * r - sp.p
+    e2 = (e * e).sum(-1)
+    okf = on & okm & (e2 > 1e-30) & (e2 < np.inf)
+    far = lvl > 0
+    d = np.where(far[..., None], np.where(okf[..., None], e, 0.0), d)
+    d2 = np.where(far, np.where(okf, e2, 0.0), d2)
+    return d, d2, np.where(far, okf, ok)
+
+
+def falloff_d2(sp: SlicePixels, d, d2):
+    """The squared distance of a tap's weight and radius cut: |D|^2, or with a thin-occluder
+    compensation |(Dx, Dy, (1 + c) Dz)|^2 (XeGTAO's falloffBase; slice_kernel.h)."""
+    if sp.thin_z == 1.0:
+        return d2
+    return d[..., 0] ** 2 + d[..., 1] ** 2 + (sp.thin_z * d[..., 2]) ** 2
+
+
+def back_cos(sp: SlicePixels, d, ux, uy, off):
+    """The horizon cosine of a tap's back point B on the second layer (slice_kernel.h's
+    slice_back_cos): the direction D zq/(z2 - zq) + Q, Q = P + D, zq = -Q.z."""
+    ti, tj, _ = tap_texel(sp, ux, uy, off)
+    z2 = sp.depth2[ti, tj]
+    q = sp.p + d
+    zq = -q[..., 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gap = z2 - zq
+        s = np.where(gap > 1e-6 * zq, zq / np.where(gap > 1e-6 * zq, gap, 1.0), 1e6)
+    b = d * s[..., None] + q
+    b2 = (b * b).sum(-1)
+    return (b * sp.v).sum(-1) / np.sqrt(np.where(b2 > 1e-30, b2, 1.0))

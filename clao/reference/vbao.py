@@ -5,7 +5,8 @@ import numpy as np
 
 from ..constants import VBAO_MIN_PX
 
-from .horizon import slice_arc, slice_frames, slice_pixel_setup, slice_tap, tap_offset_px
+from .horizon import (falloff_d2, slice_arc, slice_frames, slice_pixel_setup, slice_tap,
+                      tap_offset_px)
 
 SECTORS = 32
 
@@ -35,9 +36,10 @@ def popcount(x):
 
 
 def vbao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
-                   thickness, power=2, min_px=VBAO_MIN_PX):
-    """Accessibility (H, W) float64 as `vbao.cl` computes it (GTAO's noise tables)."""
-    sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
+                   thickness, power=2, min_px=VBAO_MIN_PX, **options):
+    """Accessibility (H, W) float64 as `vbao.cl` computes it (GTAO's noise tables);
+    options: slice_pixel_setup's mip, mip_offset, mip_levels, thin_occluder."""
+    sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius, **options)
     vis = np.zeros(sp.d.shape)
     for fr in slice_frames(sp):
         vis += vbao_slice_visibility(sp, fr, steps, thickness, radius, power, min_px)
@@ -65,5 +67,6 @@ def vbao_slice_visibility(sp, fr, steps, thickness, radius, power=2, min_px=VBAO
             sf = sector_of(cf, side, cosg, sing, f_lo, inv_a)
             sb = sector_of(cb, side, cosg, sing, f_lo, inv_a)
             bits = sector_bits(np.minimum(sf, sb), np.maximum(sf, sb))
-            mask |= np.where(ok & (d2 <= radius * radius), bits, np.uint64(0))
+            mask |= np.where(ok & (falloff_d2(sp, dd, d2) <= radius * radius), bits,
+                             np.uint64(0))
     return fr.npl * area * (1.0 - popcount(mask) / SECTORS)

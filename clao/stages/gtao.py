@@ -60,8 +60,11 @@ class GTAO(SliceStage):
         return cls.STREAMED_BYTES + 12 * int(params.multibounce) + 12 * int(params.bent_normal)
     doc = "ground-truth AO (Jimenez 2016; XeGTAO presets), cosine-weighted, background 1"
     KERNEL_FILE, KERNEL = "gtao.cl", "gtao"
+    READS_DEPTH2 = True
     inputs = {**SliceStage.inputs,
-              "albedo": Port("vec3", optional=True, doc="linear albedo, for multibounce")}
+              "albedo": Port("vec3", optional=True, doc="linear albedo, for multibounce"),
+              "depth2": Port("scalar", optional=True, doc="second depth layer (+inf where "
+                             "none): a tap counts only where the horizon meets its slab")}
     outputs = {**SliceStage.outputs,
                "bent_normal": Port("vec3", optional=True, encoding="normal",
                                    doc="view-space unit bent normal; 0 at background; "

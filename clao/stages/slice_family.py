@@ -28,8 +28,12 @@ from ..core.stage import Stage
 from ..core.view import View
 from ..core.work import Work, per_pixel_work
 from ..reference.noise import slice_directions, step_jitter
+from .depth_mip import build_depth_mip
 
 QUALITIES = ("low", "medium", "high", "ultra")
+DEFAULT_MIP_LEVELS = 5      # XeGTAO's XE_GTAO_DEPTH_MIP_LEVELS
+MIP_INPUT = Port("mip", optional=True, doc="depth MIP chain for far taps (filter.depth_mip, "
+                 "read with mip_offset); missing: built by this node (reduce: xegtao)")
 
 
 class SliceParams(StageParams):
@@ -46,6 +50,16 @@ class SliceParams(StageParams):
                           description="occluders farther than this from p are ignored, world units")
     seed: int | None = param(None, role=ROLE_SEED, ge=0,
                              description="own noise seed; default derives from the run's")
+    thin_occluder: float = param(0.0, ge=0, le=16, allow_inf_nan=False,
+                                 description="XeGTAO's ThinOccluderCompensation: a tap's "
+                                 "falloff distance counts its view-axis part 1 + this times; "
+                                 "0: off")
+    mip_offset: float | None = param(None, ge=0, le=16, allow_inf_nan=False,
+                                     description="XeGTAO's DepthMIPSamplingOffset: a tap "
+                                     "`off` px out reads depth MIP level round(log2(off) - "
+                                     "this); none: no MIP")
+    mip_levels: int = param(DEFAULT_MIP_LEVELS, ge=2, le=16,
+                            description="depth MIP levels read with mip_offset (XeGTAO 5)")
 
     def slice_steps(self) -> tuple[int, int]:
         """(slices or directions, steps): the preset's, each overridden where given."""
@@ -65,6 +79,7 @@ class SliceStage(Stage):
     one-sided directions), and `technique_defines` / `technique_args`."""
     KERNEL_FILE: ClassVar[str] = ""
     KERNEL: ClassVar[str] = ""
+    READS_DEPTH2: ClassVar[bool] = False    # an optional `depth2` input (LAYERS 2)
     SIDES: ClassVar[int] = 2
     SPAN: ClassVar[float] = math.pi
 
@@ -76,6 +91,7 @@ class SliceStage(Stage):
         "position": Port("vec3", doc="view-space position, world units"),
         "normal": Port("vec3", doc="view-space unit normal"),
         "depth": Port("scalar", doc="-z of position; +inf at background"),
+        "mip": MIP_INPUT,
     }
     outputs = {"ao": Port("scalar", doc="accessibility in [0, 1]; 1 at background")}
 
@@ -98,11 +114,19 @@ class SliceStage(Stage):
         return cls.STREAMED_BYTES
 
     @classmethod
+    def tap_bytes(cls, params, inputs=None) -> int:
+        """Bytes a tap reads: depth and normal (16), + 4 for the MIP level's depth
+        (mip_offset; slice_tap reads it beside level 0) and 4 for depth2 (connected)."""
+        return (16 + 4 * int(params.mip_offset is not None)
+                + 4 * int(cls.READS_DEPTH2 and inputs is not None and "depth2" in inputs))
+
+    @classmethod
     def work(cls, params, width, height, scene=None, inputs=None) -> Work:
         count, steps = params.slice_steps()
         taps = cls.taps_per_pixel(count, steps)
         return per_pixel_work(width, height, streamed=cls.streamed_bytes(params), taps=taps,
-                              tap_bytes=16, flops_per_tap=cls.FLOPS_PER_TAP,
+                              tap_bytes=cls.tap_bytes(params, inputs),
+                              flops_per_tap=cls.FLOPS_PER_TAP,
                               flops_per_pixel=cls.FLOPS_PER_PIXEL
                               + cls.FLOPS_PER_SLICE * int(count))
 
@@ -148,24 +172,65 @@ class SliceStage(Stage):
         runtime = not ctx.schedule.unrolled
         defines = ({"SLICE_RUNTIME_LOOPS": 1} if runtime else
                    {"SLICES": count, "STEPS": steps})
+        chain = own_chain = None
+        if params.mip_offset is not None:
+            chain = inputs.get("mip")
+            if chain is None:
+                own_chain = chain = build_depth_mip(ctx, depth, params.mip_levels, "xegtao",
+                                                    radius=params.radius)
+            levels = min(params.mip_levels, chain.levels)
+            shapes = chain.level_shapes[:levels]
+            info = np.array([chain.level_offsets[:levels], [w for _, w in shapes],
+                             [h for h, _ in shapes]], dtype=np.int32)
+            defines.update(DEPTH_MIP=1, DEPTH_MIP_LEVELS=levels)
+        else:
+            info = np.zeros((3, 1), np.int32)
+        ibuf, event = ctx.device.upload(info)
+        ctx.record_transfer(event)
+        depth2 = inputs.get("depth2") if self.READS_DEPTH2 else None
+        if depth2 is not None:
+            defines["LAYERS"] = 2
+        if params.thin_occluder > 0:
+            defines["THIN_OCCLUDER"] = 1
         kern = ctx.device.kernel(self.KERNEL_FILE, self.KERNEL,
                                  {**defines, **self.technique_defines(params)})
         _, _, at, t, shx, shy = view.kernel_args()
         extra = self.technique_args(ctx, inputs, params, outputs)
-        ctx.launch_image(kern, width, height,
-                         inputs["position"].device_buffer(ctx),
-                         inputs["normal"].device_buffer(ctx), depth.device_buffer(ctx),
-                         dbuf, jbuf, out.buf, np.int32(width), np.int32(height), at, t,
-                         shx, shy, np.float32(params.radius), *self.rotation(count),
-                         np.int32(count), np.int32(steps), *extra)
+        dbuf_depth = depth.device_buffer(ctx)
+        try:
+            ctx.launch_image(kern, width, height,
+                             inputs["position"].device_buffer(ctx),
+                             inputs["normal"].device_buffer(ctx), dbuf_depth,
+                             dbuf, jbuf, out.buf, np.int32(width), np.int32(height), at, t,
+                             shx, shy, np.float32(params.radius), *self.rotation(count),
+                             np.int32(count), np.int32(steps),
+                             chain.device_buffer(ctx) if chain is not None else dbuf_depth,
+                             ibuf, mip_scale(params.mip_offset),
+                             (depth2 or depth).device_buffer(ctx),
+                             np.float32(1.0 + params.thin_occluder), *extra)
+        finally:
+            if own_chain is not None:     # OpenCL keeps it until the kernel is done
+                own_chain.release()
         return outputs
 
 
+def mip_scale(mip_offset: float | None) -> np.float32:
+    """2^(1/2 - mip_offset): floor(log2(off * this)) is round(log2(off) - mip_offset), the
+    level XeGTAO's point-filtered MIP read takes (slice_kernel.h); 0 without a MIP."""
+    return np.float32(0.0 if mip_offset is None else 2.0 ** (0.5 - mip_offset))
+
+
 def run_slice(cls: type[SliceStage], position: np.ndarray, normal: np.ndarray,
-              depth: np.ndarray, view: View, *, device=None, albedo=None, **params) -> dict:
-    """A slice stage on numpy arrays: `{port: array}` (see `run_stage_class`)."""
+              depth: np.ndarray, view: View, *, device=None, albedo=None, mip=None,
+              depth2=None, **params) -> dict:
+    """A slice stage on numpy arrays: `{port: array}` (see `run_stage_class`); `mip` a list
+    of levels, `depth2` (H, W) for a stage that reads it."""
     inputs = {"position": position, "normal": normal, "depth": depth}
     if albedo is not None:
         inputs["albedo"] = albedo
+    if mip is not None:
+        inputs["mip"] = mip
+    if depth2 is not None:
+        inputs["depth2"] = depth2
     return run_stage_class(cls, inputs, view, device, node=cls.name.split(".")[-1],
                            **params)
