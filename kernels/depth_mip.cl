@@ -77,6 +77,21 @@ __kernel void depth_mip_min_level(__global float* chain,
     chain[dst_offset + i * dst_width + j] = m;
 }
 
+#define XEGTAO_SEQ(x, dep) ((x) + 0.0f * (dep))
+#define XEGTAO_FINITE(d) (((d) < INFINITY) & ((d) > 0.0f))
+/* m = the larger of m and d where d is geometry */
+#define XEGTAO_MAX(m, d) m = (XEGTAO_FINITE(d) & ((d) > (m))) ? (d) : (m);
+/* one sample's weight clamp01((m - d) mul + add) into the sums sw (weights), sd (weighted
+ * depths); background weighs 0 */
+#define XEGTAO_ACC(sw, sd, m, d, mul, add)                                                  \
+    {                                                                                       \
+        const float v_ = XEGTAO_SEQ(((m) - (d)) * (mul) + (add), sd);                       \
+        const float w_ = XEGTAO_FINITE(d) ? (v_ < 0.0f ? 0.0f : (v_ > 1.0f ? 1.0f : v_))    \
+                                          : 0.0f;                                           \
+        sw += w_;                                                                           \
+        sd += XEGTAO_FINITE(d) ? w_ * (d) : 0.0f;                                           \
+    }
+
 __kernel void depth_mip_xegtao_level(__global float* chain,
                                      int src_offset, int src_width, int src_height,
                                      int dst_offset, int dst_width, int dst_height,
@@ -89,22 +104,22 @@ __kernel void depth_mip_xegtao_level(__global float* chain,
     const int r1 = 2 * i + 1 < src_height - 1 ? 2 * i + 1 : src_height - 1;
     const int c0 = 2 * j < src_width - 1 ? 2 * j : src_width - 1;
     const int c1 = 2 * j + 1 < src_width - 1 ? 2 * j + 1 : src_width - 1;
-    const float d[4] = {chain[src_offset + r0 * src_width + c0],
-                        chain[src_offset + r0 * src_width + c1],
-                        chain[src_offset + r1 * src_width + c0],
-                        chain[src_offset + r1 * src_width + c1]};
+    /* straight-line code, each sample chained to the sums before it (XEGTAO_SEQ): four
+     * independent, alike computations are what LLVM's SLP pass packs into short vectors,
+     * after which PoCL's work-group vectoriser gives up on the kernel */
+    const float d0 = chain[src_offset + r0 * src_width + c0];
+    const float d1 = chain[src_offset + r0 * src_width + c1];
+    const float d2 = chain[src_offset + r1 * src_width + c0];
+    const float d3 = chain[src_offset + r1 * src_width + c1];
     float m = -INFINITY;
-    for (int k = 0; k < 4; ++k) {
-        const int fin = (d[k] < INFINITY) & (d[k] > 0.0f);
-        m = fin && d[k] > m ? d[k] : m;
-    }
+    XEGTAO_MAX(m, d0)
+    XEGTAO_MAX(m, d1)
+    XEGTAO_MAX(m, d2)
+    XEGTAO_MAX(m, d3)
     float sw = 0.0f, sd = 0.0f;
-    for (int k = 0; k < 4; ++k) {
-        const int fin = (d[k] < INFINITY) & (d[k] > 0.0f);
-        const float w0 = (m - d[k]) * mul + add;
-        const float w = fin ? (w0 < 0.0f ? 0.0f : (w0 > 1.0f ? 1.0f : w0)) : 0.0f;
-        sw += w;
-        sd += fin ? w * d[k] : 0.0f;
-    }
+    XEGTAO_ACC(sw, sd, m, d0, mul, add)
+    XEGTAO_ACC(sw, sd, m, d1, mul, add)
+    XEGTAO_ACC(sw, sd, m, d2, mul, add)
+    XEGTAO_ACC(sw, sd, m, d3, mul, add)
     chain[dst_offset + i * dst_width + j] = sw > 0.0f ? sd / sw : INFINITY;
 }

@@ -1,5 +1,6 @@
 """PoCL's work-group vectoriser takes the slice methods' kernels (gtao.cl with and without
-bent normals and multi-bounce, hbao.cl, vbao.cl) in their unrolled form, whose estimators
+bent normals and multi-bounce, hbao.cl, vbao.cl, each also with the far-step depth MIP and
+the thin-occluder distance, GTAO with its second depth layer) in their unrolled form, whose estimators
 are functions forced inline (kernels/horizon.h says why): a kernel it cannot vectorise runs
 several times slower on the CPU. (The runtime-loop form, which the schedule takes past 16
 trips to keep builds short, has a loop inside the work-item loop and is not vectorised:
@@ -25,6 +26,15 @@ gtao(*args, device=dev)
 gtao(*args, device=dev, bent_normal=True, multibounce=True, albedo=gb["albedo"])
 hbao(*args, device=dev)
 vbao(*args, device=dev)
+# the far-step MIP (given, so that only the slice kernels are built: the MIP's own
+# 2 x 2 kernels are short per-level passes the check does not cover), the thin-occluder
+# distance and GTAO's second layer
+from clao.reference.depth_mip import depth_mip_xegtao_reference
+mip = [m.astype("float32") for m in depth_mip_xegtao_reference(gb["depth"], 5)]
+depth2 = gb["depth"] + 0.3
+gtao(*args, device=dev, mip_offset=1.0, mip=mip, thin_occluder=0.5, depth2=depth2)
+hbao(*args, device=dev, mip_offset=1.0, mip=mip, thin_occluder=0.5)
+vbao(*args, device=dev, mip_offset=1.0, mip=mip, thin_occluder=0.5)
 """
 
 
