@@ -23,6 +23,10 @@
  * sum is ~0, 0 at background. On an open plane it is n. With BENT_NORMAL = 0 the ao code is
  * unchanged.
  *
+ * LAYERS = 2 (depth2 connected) reads the second depth layer as each tap's true thickness
+ * (gtao_estimator.h); DEPTH_MIP = 1 takes far taps from a depth MIP and THIN_OCCLUDER = 1
+ * XeGTAO's thin-occluder distance (slice_kernel.h).
+ *
  * The estimator is gtao_estimator.h; the pixel set-up, the slice loop and the loop counts
  * (SLICES, STEPS, or runtime) are slice_kernel.h's. Defines: FALLOFF (0/1, documents the
  * hard cut), MULTIBOUNCE (0/1), BENT_NORMAL (0/1). No OpenCL builtin is called on x86 CPU

@@ -27,7 +27,8 @@
  * normal, depth read; ao written; GTAO: 12 more for the albedo with multibounce, 12 for
  * the bent normal written with bent_normal); taps SIDES x slices x steps (GTAO and VBAO two sides a
  * slice, HBAO one a direction), each the tap pixel's depth and normal (16 B; its position
- * is rebuilt from depth, horizon.h); FLOPs 40 a pixel (SLICE_PIXEL_BEGIN's set-up), a
+ * is rebuilt from depth, horizon.h; + 4 with DEPTH_MIP, the level's depth read beside
+ * level 0's, + 4 with LAYERS 2, depth2); FLOPs 40 a pixel (SLICE_PIXEL_BEGIN's set-up), a
  * slice's (GTAO 75: the frame 25, two acos and slice arcs 50; HBAO 20: the direction's
  * frame and the sine difference; VBAO 45: the frame 25, the bitmask's arc 20)
  * and a tap's (slice_tap 35: offset, projection, depth, the tangent-plane rebuild, d2;

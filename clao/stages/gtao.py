@@ -13,6 +13,15 @@ stage which of its outputs are requested, so the parameter chooses; off, the ker
 `ao` are exactly as without it). The noise tables come from
 `clao.reference.noise` with the node's seed; `GTAO.noise_tables` returns exactly what is
 uploaded.
+
+A connected `depth2` (the second layer of a deep G-buffer: gbuffer.embree / raycast
+`layers: 2`, or a loaded `depth2` channel) is read as true thickness (Mara et al. 2016,
+"Deep G-Buffers for Stable Global Illumination Approximation"): a tap's occluder is the slab
+from its front point Q to its back point B on the second layer along Q's view ray, and it
+raises the side's horizon only where the horizon so far meets that slab (B at or below it);
+where the horizon ray passes behind B, the tap is a floating occluder with free space
+beneath, which a single horizon cannot represent, and is not counted. Not connected, the
+kernel is today's. See `clao.stages.slice_family` for `mip_offset` and `thin_occluder`.
 """
 from __future__ import annotations
 

@@ -11,6 +11,27 @@ arguments, its numpy twin, a graph and a test.
 Every kernel of the family takes SLICE_KERNEL_PARAMS first (slice_kernel.h says which),
 then the technique's own arguments (`SliceStage.technique_args`). Loop counts are
 compile-time defines or runtime arguments as the schedule says (`loops`).
+
+Options every slice method shares, each off by default (and then compiled out: the kernel
+is what it was without them), from XeGTAO (Intel's GTAO implementation):
+
+* `mip_offset` (XeGTAO's DepthMIPSamplingOffset, 3.3 there): a tap `off` pixels out reads
+  the depth MIP level round(log2(off) - mip_offset), up to `mip_levels` - 1, its position
+  rebuilt on the tap's own view ray from that level's depth (no tangent plane: a coarse
+  texel has no one normal); level 0 is the full-resolution tap. The chain is the optional
+  `mip` input, or built by the node with `filter.depth_mip`'s `reduce: xegtao` (XeGTAO's
+  prefilter: each texel a mean of its 2 x 2 weighted towards the farthest depth) at the
+  node's radius. On a GPU the coarse levels keep far taps in cache; on these CPUs every tap
+  is a gather either way, and the level is read beside level 0 (one more load a tap), so
+  it is an accuracy trade, measured in bench/bench_slice_options.py.
+* `thin_occluder` (XeGTAO's ThinOccluderCompensation, 0 there): a tap's distance for the
+  falloff weight and the radius cut is |(Dx, Dy, (1 + thin_occluder) Dz)|, D = Q - P in view
+  space, so taps far in front of (or behind) P along the view axis count less: thin
+  occluders in front of P, which the height-field assumption extrudes backwards, darken
+  less. GTAO: its falloff weight and cut; HBAO: its W(r) = 1 - r^2/R^2 and cut; VBAO: its
+  radius cut only (VBAO's own `thickness`, the slab each sample stands for, is the physical
+  form of the same idea: the heuristic shortens the reach of deep taps, the thickness
+  bounds what each tap hides; both can be used together).
 """
 from __future__ import annotations
 
