@@ -3,7 +3,9 @@ max_distance = radius), raw AO (no denoiser), with device times side by side: GT
 HBAO medium and VBAO high, each as they are, with the depth MIP for far taps (`mip_offset`:
 XeGTAO's 3.3 and 1.0, the node building its own `reduce: xegtao` chain, whose time is
 counted), with the thin-occluder distance (`thin_occluder` 0.5 and 1.0), and GTAO with the
-second depth layer (`depth2`, from gbuffer.embree `layers: 2`).
+second depth layer (`depth2`, from gbuffer.embree `layers: 2`); and GTAO with its falloff
+off (`gtao-hard`: a hard cut at the radius, as rtao's max_distance) with depth2, the
+thin-occluder distance and the MIP.
 
 Scenes: the demo (radius 0.5), bench_accuracy's `thin` (sheets and poles before a wall,
 0.5), `poles` (tests/test_slice_options.py's thin poles and rail over a floor, 0.5) and the
@@ -102,9 +104,15 @@ def main(argv=None):
                 todo.append((f"{tech}{'+' + label if label else ''}", stage,
                              {**params, **extra}, base))
             if tech == "gtao":
-                todo.append(("gtao+depth2", stage, params, {**base, "depth2": gb["depth2"]}))
-                todo.append(("gtao+depth2+mip3.3", stage, {**params, "mip_offset": 3.3},
-                             {**base, "depth2": gb["depth2"]}))
+                deep = {**base, "depth2": gb["depth2"]}
+                hard = {**params, "falloff": False}
+                todo += [("gtao+depth2", stage, params, deep),
+                         ("gtao+depth2+mip3.3", stage, {**params, "mip_offset": 3.3}, deep),
+                         # the hard cut: rtao's max_distance, the like-for-like estimator
+                         ("gtao-hard", stage, hard, base),
+                         ("gtao-hard+depth2", stage, hard, deep),
+                         ("gtao-hard+thin1", stage, {**hard, "thin_occluder": 1.0}, base),
+                         ("gtao-hard+mip3.3", stage, {**hard, "mip_offset": 3.3}, base)]
         times = {t[0]: [] for t in todo}
         errs = {}
         for r in range(a.runs + 1):

@@ -58,7 +58,8 @@ def assert_close(ao, ref, slices, note=""):
 class TestGTAOParams:
     def test_registered(self):
         cls = get_stage("ao.gtao")
-        assert set(cls.inputs) == {"position", "normal", "depth", "albedo"}
+        assert set(cls.inputs) == {"position", "normal", "depth", "albedo", "mip", "depth2"}
+        assert all(cls.inputs[k].optional for k in ("mip", "depth2"))
         assert cls.inputs["albedo"].optional and set(cls.outputs) == {"ao", "bent_normal"}
         assert cls.outputs["bent_normal"].optional
         assert cls.outputs["bent_normal"].png_encoding == "normal"

@@ -49,7 +49,8 @@ def assert_close(ao, ref, directions, note=""):
 class TestHBAOParams:
     def test_registered_and_presets(self):
         cls = get_stage("ao.hbao")
-        assert set(cls.inputs) == {"position", "normal", "depth"} and set(cls.outputs) == {"ao"}
+        assert set(cls.inputs) == {"position", "normal", "depth", "mip"}
+        assert cls.inputs["mip"].optional and set(cls.outputs) == {"ao"}
         assert [HBAO.taps_per_pixel(*PRESETS[q]) for q in ("low", "medium", "high", "ultra")] \
             == [8, 16, 32, 64]
         assert HBAOParams(quality="high", steps=7).slice_steps() == (8, 7)

@@ -53,7 +53,8 @@ def assert_close(ao, ref, slices, note=""):
 class TestVBAOParams:
     def test_registered(self):
         cls = get_stage("ao.vbao")
-        assert set(cls.inputs) == {"position", "normal", "depth"} and set(cls.outputs) == {"ao"}
+        assert set(cls.inputs) == {"position", "normal", "depth", "mip"}
+        assert cls.inputs["mip"].optional and set(cls.outputs) == {"ao"}
         assert VBAOParams().slice_steps() == (3, 3)
         assert param_roles(VBAOParams) == {"radius": "ao_radius", "thickness": "length",
                                            "seed": "seed"}
