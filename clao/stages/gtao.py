@@ -21,7 +21,10 @@ from its front point Q to its back point B on the second layer along Q's view ra
 raises the side's horizon only where the horizon so far meets that slab (B at or below it);
 where the horizon ray passes behind B, the tap is a floating occluder with free space
 beneath, which a single horizon cannot represent, and is not counted. Not connected, the
-kernel is today's. See `clao.stages.slice_family` for `mip_offset` and `thin_occluder`.
+kernel is today's. Measured (bench/RESULTS.md): it removes the extruded halo of thin poles
+and rails, but with a few taps a side it also drops parts of bulky closed bodies whose
+nearer, solid base no tap saw (the dragon gets brighter than truth), so no packaged graph
+connects it. See `clao.stages.slice_family` for `mip_offset` and `thin_occluder`.
 """
 from __future__ import annotations
 
