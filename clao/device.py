@@ -301,7 +301,8 @@ class Device:
             chatter.seek(0)
             said = chatter.read().decode(errors="replace").strip()
         if failure is not None:
-            raise build_error(f"{failure}\n{said}", path, search, self.name) from None
+            raise build_error(f"{failure}\n{said}", path, search, self.name,
+                              source=source) from None
         if _SHOW_BUILD_LOGS:
             log = prog.get_build_info(self.cl_device, self.cl.program_build_info.LOG).strip()
             log = "\n".join(t for t in (log, said) if t)
@@ -438,7 +439,8 @@ _DIAGNOSTIC = re.compile(r'^\s*(?P<pre>(?:fatal )?error:\s*)?"?(?P<file>[^\s:"]+
                          re.MULTILINE)
 
 
-def build_error(log: str, path: Path, search: tuple, device_name: str):
+def build_error(log: str, path: Path, search: tuple, device_name: str,
+                source: str | None = None):
     """The error for a kernel that did not build: its first diagnostic as `file:line:
     message` in one line. A kernel of clao's own that a driver rejects is the environment
     (exit 3: use another device or driver); another package's kernel is its author's
@@ -451,6 +453,10 @@ def build_error(log: str, path: Path, search: tuple, device_name: str):
     own = path.parent.resolve() == kernels_dir().resolve()
     if found:
         name, line, message = found[0]
+        if name.startswith("<") and source is not None:
+            # a compiler that ignores `#line` (NVIDIA's) numbers the lines of the source
+            # as handed over, headers written in: map back to the file and its line
+            name, line = source_line(source, int(line))
         where = next((str(d / name) for d in (path.parent, *search) if (d / name).is_file()),
                      str(path) if name.startswith("<") else name)
         more = f" (and {len(found) - 1} more)" if len(found) > 1 else ""
@@ -469,6 +475,24 @@ def build_error(log: str, path: Path, search: tuple, device_name: str):
     return PluginKernelError(what, file=file, line=line_no,
                              fix="fix the kernel of this stage's package; --debug shows the "
                                  "whole build log")
+
+
+_LINE = re.compile(r'^[ \t]*#[ \t]*line[ \t]+(\d+)[ \t]+"([^"]+)"')
+
+
+def source_line(source: str, physical: int) -> tuple[str, int]:
+    """(file name, line) of line `physical` (1-based) of a source that `resolve_includes`
+    wrote, by following its `#line` directives as a preprocessor would."""
+    name, line = "<source>", 1
+    for k, text in enumerate(source.split("\n"), start=1):
+        if k == physical:
+            return name, line
+        m = _LINE.match(text)
+        if m:
+            name, line = m.group(2), int(m.group(1))
+        else:
+            line += 1
+    return name, line
 
 
 _INCLUDE = re.compile(r'^[ \t]*#[ \t]*include[ \t]*"([^"]+)"[^\n]*$', re.MULTILINE)

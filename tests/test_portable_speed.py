@@ -141,7 +141,8 @@ def test_naive_ssao_agrees(device):
     gb, view = synthetic_gbuffer(37, 23)
     h, w = gb["depth"].shape
     kernel, noise = sample_arrays(16, 4, 5)
-    _, _, at, t = view.kernel_args()
+    _, _, at, t, _, _ = view.kernel_args()     # the naive kernel is symmetric-only
+    assert view.symmetric
     args = [_buf(device, gb["position"]), _buf(device, gb["normal"]),
             _buf(device, gb["depth"]), _buf(device, kernel), _buf(device, noise), None,
             np.int32(w), np.int32(h), at, t, np.float32(0.5), np.float32(0.025),

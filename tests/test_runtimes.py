@@ -260,6 +260,25 @@ def test_an_error_in_an_included_header_names_the_header(device, tmp_path):
     assert err.value.file == str(tmp_path / "mine.h") and err.value.line == 3
 
 
+def test_a_compiler_that_ignores_line_directives_still_names_the_header(tmp_path):
+    """NVIDIA's OpenCL compiler reports `<kernel>:LINE` with LINE counted in the source as
+    handed over (headers written in), ignoring `#line`: mapped back to the header's line."""
+    from clao.device import build_error, resolve_includes
+    (tmp_path / "mine.h").write_text("float twice(float v)\n{\n    return v * oops;\n}\n")
+    (tmp_path / "uses.cl").write_text('#include "mine.h"\n__kernel void k(__global float* x)'
+                                      ' { x[0] = twice(x[0]); }\n')
+    source = '#line 1 "uses.cl"\n' + resolve_includes(tmp_path / "uses.cl")
+    physical = source.split("\n").index("    return v * oops;") + 1
+    log = f"<kernel>:{physical}:16: error: use of undeclared identifier 'oops'"
+    err = build_error(log, tmp_path / "uses.cl", (tmp_path,), "a GPU", source=source)
+    assert err.file == str(tmp_path / "mine.h") and err.line == 3, (err.file, err.line)
+    after = source.split("\n").index("__kernel void k(__global float* x) { x[0] = "
+                                      "twice(x[0]); }") + 1
+    err = build_error(f"<kernel>:{after}:40: error: oops", tmp_path / "uses.cl", (tmp_path,),
+                      "a GPU", source=source)
+    assert err.file == str(tmp_path / "uses.cl") and err.line == 2, (err.file, err.line)
+
+
 def test_clao_kernel_rejected_by_a_driver_is_the_environment(device):
     with pytest.raises(KernelBuildError) as err:
         device.program("bilateral.cl", {"RADIUS": "(("})
