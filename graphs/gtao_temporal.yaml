@@ -1,7 +1,7 @@
 # GTAO as the paper ships it: one slice per frame (the steps of XeGTAO high; unclamped
-# above 1, so one slice is unbiased and the accumulation clamps instead), its noise
-# varied frame to frame, accumulated by `filter.temporal` over up to 32 frames with
-# reprojection and disocclusion tests, then XeGTAO's denoise. Render it with --frames N:
+# above 1 and not normalised, so one slice is unbiased and the accumulation clamps
+# instead), its noise varied frame to frame, accumulated by `filter.temporal` over up to
+# 32 frames with reprojection and disocclusion tests, then XeGTAO's denoise. Render it with --frames N:
 # on a single frame `temporal` passes its input through.
 name: gtao_temporal
 description: GTAO at 1 slice per frame + temporal accumulation, XeGTAO denoise, Blinn-Phong
@@ -12,7 +12,7 @@ nodes:
     inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth,
              albedo: gbuffer.albedo}
     params: {quality: high, slices: 1, radius: 0.5, falloff: false, multibounce: false,
-             clamp_above: false}
+             clamp_above: false, normalize: false}
   temporal:
     stage: filter.temporal
     inputs: {src: gtao.ao, position: gbuffer.position, normal: gbuffer.normal,

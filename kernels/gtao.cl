@@ -11,7 +11,16 @@
  * `radius` from P never occlude; FALLOFF blends nearer ones towards the edge as XeGTAO does
  * (falloff_mul, falloff_add; 0 and 1 for a hard cut). Then
  *     a_hat = F(h1) + F(h2),  F(h) = 1/4 [-cos(2h - g) + cos g + 2 h sin g]
- *     AO = clamp((1/SLICES) sum_s |n_p| a_hat, 0, 1)
+ *     AO = clamp((1/SLICES) sum_s |n_p| a_hat, 0, 1)                       (NORMALIZE 0)
+ *     AO = sum_s |n_p| a_hat / sum_s |n_p| A,  A = cos g + g sin g           (NORMALIZE 1)
+ * |n_p| A is the slice's a_hat with nothing in the way, and its mean over azimuth is 1
+ * (horizon.h's slice_open_arc), so both estimate the same integral; but one slice's |n_p| A
+ * runs from n.V to about pi/2 on a surface seen obliquely, and the plain mean, clamped at 1,
+ * reads an open floor as occluded at 1-2 slices (mean 0.82, minimum 0.01 for 1 slice at
+ * 60 degrees from the normal). The ratio (the same slices' unoccluded measure as the
+ * divisor: a ratio estimator, consistent as the slices grow) is exactly 1 wherever no tap
+ * occludes and never exceeds 1. NORMALIZE 0 keeps the plain mean, which is unbiased
+ * unclamped (CLAMP_ABOVE 0), for an accumulation over frames.
  * MULTIBOUNCE = 1 applies Jimenez's cubic fit with the albedo's luminance a:
  *     AO' = max(AO, ((AO x + y) AO + z) AO), x = 2.0404a - 0.3324, y = -4.7951a + 0.6417,
  *     z = 2.7552a + 0.6903.
@@ -25,7 +34,7 @@
  *
  * The estimator is gtao_estimator.h; the pixel set-up, the slice loop and the loop counts
  * (SLICES, STEPS, or runtime) are slice_kernel.h's. Defines: FALLOFF (0/1, documents the
- * hard cut), MULTIBOUNCE (0/1), BENT_NORMAL (0/1). No OpenCL builtin is called on x86 CPU
+ * hard cut), NORMALIZE (0/1), MULTIBOUNCE (0/1), BENT_NORMAL (0/1). No OpenCL builtin is called on x86 CPU
  * compilers (acos and sqrt via horizon.h / projection.h), so PoCL vectorises across
  * work-items. Work-group: any 2-D shape; the grid may be padded, so the kernel
  * bounds-checks (x = column j < width, y = row i < height). No local memory.
@@ -47,6 +56,9 @@
 #ifndef FALLOFF
 #define FALLOFF 1
 #endif
+#ifndef NORMALIZE
+#define NORMALIZE 1        /* 0: the plain mean over slices (XeGTAO's) */
+#endif
 #ifndef MULTIBOUNCE
 #define MULTIBOUNCE 0
 #endif
@@ -62,6 +74,9 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
     SLICE_PIXEL_BEGIN(pix)
 
     float vis = 0.0f;
+#if NORMALIZE
+    float vis_open = 0.0f;
+#endif
 #if BENT_NORMAL
     float bx = 0.0f, by = 0.0f, bz = 0.0f;
 #endif
@@ -75,11 +90,18 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
                                           -1.0f, STEP_COUNT, falloff_mul, falloff_add);
         float s1, s2;
         vis += gtao_slice_visibility(c1, c2, &fr, &s1, &s2);
+#if NORMALIZE
+        vis_open += fr.npl * slice_open_arc(fr.cosg, fr.sing);
+#endif
 #if BENT_NORMAL
         gtao_slice_bent(&bx, &by, &bz, c1, s1, c2, s2, &pix, &fr);
 #endif
     }
+#if NORMALIZE
+    const float a0 = vis_open > 1e-20f ? vis / vis_open : 1.0f;
+#else
     const float a0 = vis * (1.0f / (float)SLICE_COUNT);
+#endif
     const float a1 = a0 > 0.0f ? a0 : 0.0f;
     float a = (a1 < 1.0f || !CLAMP_ABOVE) ? a1 : 1.0f;   /* CLAMP_ABOVE 0: unbiased per frame */
 #if MULTIBOUNCE

@@ -135,6 +135,17 @@ CLAO_INLINE float slice_arc(float h, float c, float s, float cosg, float sing)
     return 0.5f * (cosg * (1.0f - c * c) - s * c * sing + h * sing);
 }
 
+/* The slice's unoccluded measure, |n_p| times this being its weight: the integral above
+ * over the whole half-circle, A = F(g - pi/2) + F(g + pi/2) = cos g + g sin g (one acos).
+ * Over azimuth, (1/pi) int |n_p| A dpsi = 1 for a normal facing the camera (the cosine
+ * integral over the hemisphere, Jimenez et al. 2016 eq. 10), but one slice's |n_p| A runs
+ * from n.V to ~pi/2 on a surface seen obliquely: the spread that a few slices leave. */
+CLAO_INLINE float slice_open_arc(float cosg, float sing)
+{
+    const float asg = sing < 0.0f ? -sing : sing;
+    return cosg + clao_acos(cosg) * asg;
+}
+
 /* The cosine-weighted mean direction of a slice's visible arc, unnormalised (the bent normal
  * of Jimenez 2016 / XeGTAO), in the slice's (V, o) coordinates: from 0 to h (either sign),
  *   bent_v(h) = int_0^h cos t cos(t - g) |sin t| dt = 1/3 [cos g (1 - c^3) + sin g s^3]

@@ -27,8 +27,9 @@
  * the bent normal written with bent_normal); taps SIDES x slices x steps (GTAO and VBAO two sides a
  * slice, HBAO one a direction), each the tap pixel's depth and normal (16 B; its position
  * is rebuilt from depth, horizon.h); FLOPs 40 a pixel (SLICE_PIXEL_BEGIN's set-up), a
- * slice's (GTAO 75: the frame 25, two acos and slice arcs 50; HBAO 20: the direction's
- * frame and the sine difference; VBAO 45: the frame 25, the bitmask's arc 20)
+ * slice's (GTAO 95: the frame 25, two acos and slice arcs 50, the open arc 20; HBAO 20:
+ * the direction's frame and the sine difference; VBAO 47: the frame 25, the bitmask's arc
+ * 20, the open sum 2)
  * and a tap's (slice_tap 35: offset, projection, depth, the tangent-plane rebuild, d2;
  * plus the estimator's step body: GTAO 15, HBAO 13, VBAO 27) as the subclasses'
  * FLOPS_PER_PIXEL, FLOPS_PER_SLICE and FLOPS_PER_TAP state.

@@ -19,7 +19,21 @@
  * exact, so a surface no longer occludes itself where its depth changes fast across a
  * pixel (grazing angles, low resolution) — the seed's nearest-pixel test does.
  *
+ * DEPTH_TEST_GRADIENT = 1 (param `depth_test: gradient`, the default) moves the tap pixel's
+ * centre depth to S's sub-pixel position (x, y) along P's own tangent plane, where 1/depth
+ * is affine in the pixel coordinates: 1/d_scene = 1/d_tap + g . (x - x_c, y - y_c), with
+ * g = (n_x / xs, -n_y / ys) / (n.P) and (x_c, y_c) the tap pixel's centre (kept where the
+ * moved depth leaves [d_tap/2, 2 d_tap] or n.P ~ 0). The seed's test compares S with the
+ * centre depth of whatever pixel it falls in, which on a plane differs from the plane's
+ * depth along S's ray by up to half a pixel's depth step, ~d^2 / (f h) on a floor seen from
+ * height h: past the depth where that exceeds `bias` (3.5 at h = 1, fov 60, 180 rows, bias
+ * 0.025) the floor occludes itself, a band darkening towards the horizon (row mean 0.83 at
+ * the horizon). The moved depth is exact where the tap is on P's plane, costs no load (the
+ * plane test reads the tap's position and normal) and leaves other surfaces' taps within
+ * half a pixel's step of P's plane of where they were.
+ *
  * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1), DEPTH_TEST_PLANE (0 or 1),
+ * DEPTH_TEST_GRADIENT (0 or 1; not with DEPTH_TEST_PLANE),
  * SSAO_PIXELS_PER_ITEM (1 or 8, chosen per device by the host: clao/lanes.py); from
  * clao/constants.py: CLAO_EPS, SSAO_GS_EPS.
  *
@@ -63,9 +77,11 @@
  *   FLOPs     46 a tap: S (9 multiply-adds, 18), CLAO_PROJECT (7), the on-screen test (5),
  *             floor and clamps (3), occ (2), |d - ds| (2), radius / dd (1), clamp and
  *             smoothstep (5), the masked sum (2) (+16 with DEPTH_TEST_PLANE: m.r, m.Q, the
- *             division and plane tests); 66 a pixel: the normal's normalisation (10), the
- *             Gram-Schmidt and Frisvad frames and their select (38), the radius fold (9), the
- *             noise index and the final clamp (9).
+ *             division and plane tests; +12 with DEPTH_TEST_GRADIENT: the two offsets, g's
+ *             dot, den, the division, range tests and select); 66 a pixel: the normal's
+ *             normalisation (10), the Gram-Schmidt and Frisvad frames and their select
+ *             (38), the radius fold (9), the noise index and the final clamp (9) (+14 with
+ *             DEPTH_TEST_GRADIENT: n.P, its test, reciprocal and g).
  */
 #include "common.h"
 
@@ -77,6 +93,9 @@
 #endif
 #ifndef DEPTH_TEST_PLANE
 #define DEPTH_TEST_PLANE 0
+#endif
+#ifndef DEPTH_TEST_GRADIENT
+#define DEPTH_TEST_GRADIENT 0
 #endif
 #ifndef SSAO_GS_EPS
 #define SSAO_GS_EPS 1e-6f
@@ -143,6 +162,14 @@ __kernel void ssao(__global const float* restrict position,
     const float fw = (float)width, fh = (float)height;
     float hw, hh, xs, ys;
     CLAO_PROJECTION_CONSTANTS(fw, fh, at, t, hw, hh, xs, ys);
+#if DEPTH_TEST_GRADIENT
+    /* d(1/depth)/dx, d(1/depth)/dy of P's tangent plane; 0 where it nearly holds the eye */
+    const vfloat npd = nx * px + ny * py + nz * pz;
+    const vint gok = (npd < 0.0f) & (npd * npd > 1e-12f * (px * px + py * py + pz * pz));
+    const vfloat inpd = 1.0f / (gok ? npd : -1.0f);
+    const vfloat gix = gok ? nx * inpd * (1.0f / xs) : 0.0f;
+    const vfloat giy = gok ? -ny * inpd * (1.0f / ys) : 0.0f;
+#endif
 
     vfloat occlusion = (vfloat)(0.0f);
 #pragma unroll
@@ -170,6 +197,10 @@ __kernel void ssao(__global const float* restrict position,
         const vfloat lam = (mx * qx + my * qy + mz * qz) / mr;
         const vint plane = (mr < -1e-6f) & (lam > 0.0f) & (lam < INFINITY);
         const vfloat ds0 = (dtap < INFINITY) & plane ? lam : dtap;
+#elif DEPTH_TEST_GRADIENT
+        const vfloat den = 1.0f + dtap * (gix * (x - VTO_FLOAT(sj) - 0.5f)
+                                          + giy * (y - VTO_FLOAT(si) - 0.5f));
+        const vfloat ds0 = (den >= 0.5f) & (den <= 2.0f) ? dtap / den : dtap;
 #else
         const vfloat ds0 = dtap;
 #endif

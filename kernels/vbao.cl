@@ -13,7 +13,9 @@
  *     u(theta) = (F(g - pi/2) + sign(theta) F(theta)) / A,   A = cos g + g sin g,
  * with GTAO's F (horizon.h), so u runs 0..1 over the half-circle and the sector of an angle
  * is round(32 u). A slice contributes |n_p| A (1 - popcount/32), the cosine-weighted
- * visible measure, and AO = clamp(mean over slices, 0, 1). As thickness grows the slabs
+ * visible measure, and AO = that sum over the slices' unoccluded sum of |n_p| A (NORMALIZE
+ * 1: exactly 1 where no tap occludes, at any slice count; gtao.cl says why), or
+ * clamp(mean over slices, 0, 1) (NORMALIZE 0). As thickness grows the slabs
  * reach the half-circle's edge and VBAO becomes GTAO with a hard cut (to 1/64 of A an
  * edge). Background pixels get exactly 1.
  *
@@ -30,17 +32,26 @@
 #include "slice_kernel.h"
 #include "vbao_estimator.h"
 
+#ifndef NORMALIZE
+#define NORMALIZE 1        /* 0: the plain mean over slices */
+#endif
+
 __kernel void vbao(SLICE_KERNEL_PARAMS, float inv_thickness)
 {
     SLICE_PIXEL_BEGIN(pix)
 
-    float vis = 0.0f;
+    float vis = 0.0f, vis_open = 0.0f;
     SLICE_UNROLL
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
         slice_frame(&fr, &slice_cp, &slice_sp, s, vis, rot_c, rot_s, &pix);
-        vis += vbao_slice_visibility(normal, depth, &pix, &fr, STEP_COUNT, inv_thickness, vis);
+        vis += vbao_slice_visibility(normal, depth, &pix, &fr, STEP_COUNT, inv_thickness, vis,
+                                     &vis_open);
     }
+#if NORMALIZE
+    const float a = vis_open > 1e-20f ? vis / vis_open : 1.0f;
+#else
     const float a = vis / (float)SLICE_COUNT;
+#endif
     ao[pix.idx] = pix.fg ? CLAO_CLAMP01(a) : 1.0f;
 }

@@ -45,11 +45,12 @@ CLAO_INLINE int vbao_sector(float c, float side, const SliceFrame* f, float f_lo
 /* The slice's cosine-weighted visible measure |n_p| A (1 - popcount/32): every tap within
  * the radius marks the sectors between its front point Q = P + D and its back point
  * D + thickness Q/|Q| (scaled by 1/thickness, so that thickness = inf is the view ray's
- * direction). `vis` (the running total) only chains the taps (CLAO_SEQ). */
+ * direction). `vis` (the running total) only chains the taps (CLAO_SEQ). The slice's
+ * unoccluded measure |n_p| A is added to *vis_open (vbao.cl's NORMALIZE). */
 CLAO_INLINE float vbao_slice_visibility(__global const float* restrict normal,
                                         __global const float* restrict depth,
                                         const SlicePixel* p, const SliceFrame* f, int steps,
-                                        float inv_thickness, float vis)
+                                        float inv_thickness, float vis, float* vis_open)
 {
     const float g0 = clao_acos(f->cosg);
     const float g = f->sing < 0.0f ? -g0 : g0;
@@ -87,6 +88,7 @@ CLAO_INLINE float vbao_slice_visibility(__global const float* restrict normal,
             mask |= (tap.ok & (tap.d2 <= p->radius2)) ? bits : 0u;
         }
     }
+    *vis_open += f->npl * area;
     return f->npl * area * (1.0f - (float)vbao_popcount(mask) * (1.0f / VBAO_SECTORS));
 }
 

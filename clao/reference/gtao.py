@@ -9,7 +9,8 @@ import numpy as np
 
 from ..constants import GTAO_MIN_PX
 
-from .horizon import slice_arc, slice_bent, slice_frames, slice_pixel_setup, slice_tap, tap_offset_px
+from .horizon import (slice_arc, slice_bent, slice_frames, slice_open_arc, slice_pixel_setup,
+                      slice_tap, tap_offset_px)
 
 
 
@@ -49,7 +50,7 @@ def gtao_horizon_cos(sp, fr, side, steps, power, min_px, radius, falloff_mul, fa
 def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
                    falloff=True, falloff_range=0.615, albedo=None, power=2,
                    min_px=GTAO_MIN_PX, return_slices=False, return_bent_normal=False,
-                   clamp_above=True):
+                   clamp_above=True, normalize=True):
     """Accessibility (H, W) float64 as `gtao.cl` computes it.
 
     Args:
@@ -60,6 +61,8 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
         falloff: XeGTAO's distance falloff, else a hard cut at `radius`.
         albedo: (H, W, 3) to apply the multi-bounce fit; None for none.
         return_slices: also return the per-slice |n_p| a_hat, (S, H, W).
+        normalize: divide by the same slices' unoccluded measure sum |n_p| A (gtao.cl's
+            NORMALIZE) rather than by their count; exactly 1 where nothing occludes.
         return_bent_normal: also return the bent normal (H, W, 3): the sum over slices of
             |n_p| int_{h1}^{h2} (cos t V + sin t o) cos(t - g)|sin t| dt, normalised; n where
             the sum is ~0, 0 at background. Returned after ao (and before the slices).
@@ -67,6 +70,7 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
     sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
     mul, add = falloff_coefficients(radius, falloff, falloff_range)
     slices = []
+    vis_open = np.zeros(sp.d.shape)
     bent = np.zeros_like(sp.p)
     for fr in slice_frames(sp):
         npl, cosg, sing, v, o = fr.npl, fr.cosg, fr.sing, sp.v, fr.o
@@ -77,11 +81,17 @@ def gtao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps
         s2, s1 = np.sqrt(np.maximum(1 - c2 * c2, 0)), -np.sqrt(np.maximum(1 - c1 * c1, 0))
         slices.append(npl * (slice_arc(h1, c1, s1, cosg, sing)
                              + slice_arc(h2, c2, s2, cosg, sing)))
+        vis_open += npl * slice_open_arc(cosg, sing)
         bv1, bo1 = slice_bent(c1, s1, cosg, sing)
         bv2, bo2 = slice_bent(c2, s2, cosg, sing)
         bent += npl[..., None] * ((bv1 + bv2)[..., None] * v + (bo1 + bo2)[..., None] * o)
     slices = np.array(slices)
-    ao = np.clip(slices.mean(0), 0.0, 1.0 if clamp_above else np.inf)   # CLAMP_ABOVE
+    if normalize:                                                        # NORMALIZE
+        ok = vis_open > 1e-20
+        ao = np.where(ok, slices.sum(0) / np.where(ok, vis_open, 1.0), 1.0)
+    else:
+        ao = slices.mean(0)
+    ao = np.clip(ao, 0.0, 1.0 if clamp_above else np.inf)                # CLAMP_ABOVE
     if albedo is not None:
         ao = multibounce(ao, np.asarray(albedo, np.float64))
     ao = np.where(sp.bg, 1.0, ao)

@@ -67,6 +67,12 @@ def slice_arc_angle(h, g):
     return 0.25 * (-np.cos(2 * h - g) + np.cos(g) + 2 * h * np.sin(g))
 
 
+def slice_open_arc(cosg, sing):
+    """A = F(g - pi/2) + F(g + pi/2) = cos g + g sin g: a slice's unoccluded measure
+    (horizon.h's slice_open_arc)."""
+    return cosg + np.arccos(np.clip(cosg, -1.0, 1.0)) * np.abs(sing)
+
+
 def slice_bent(c, s, cosg, sing):
     """(V, o) components of int_0^h (cos t, sin t) cos(t - g) |sin t| dt, c = cos h, s = sin h
     (horizon.h's SLICE_BENT_V / SLICE_BENT_O)."""

@@ -30,9 +30,20 @@ def tangent_frames(normal: np.ndarray, noise: np.ndarray):
     return n, tg, bt
 
 
+def inverse_depth_gradient(p, n, width, height, at, t):
+    """(d(1/depth)/dx, d(1/depth)/dy) per pixel of P's tangent plane n.X = n.P, pixels:
+    on it 1/depth = (n . r(x, y)) / (n . P), r = ((2x/W - 1) at, (1 - 2y/H) t, -1), affine
+    in (x, y). 0 where the plane (nearly) contains the camera (ssao.cl's
+    DEPTH_TEST_GRADIENT)."""
+    c = (n * p).sum(-1)
+    ok = (c < 0) & (c * c > 1e-12 * (p * p).sum(-1))
+    ic = np.where(ok, 1.0 / np.where(ok, c, -1.0), 0.0)
+    return n[..., 0] * (2.0 * at / width) * ic, -n[..., 1] * (2.0 * t / height) * ic
+
+
 def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view,
                    kernel: np.ndarray, noise: np.ndarray, radius: float,
-                   bias: float, depth_test: str = "nearest") -> np.ndarray:
+                   bias: float, depth_test: str = "gradient") -> np.ndarray:
     """Accessibility (H, W) float64, as `ssao.cl` computes it.
 
     Args:
@@ -40,8 +51,10 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
         view: the camera (anything with `width`, `height`, `fov_y` in degrees).
         kernel: (N, 3) tangent-space samples; noise: (S, S, 3) rotation vectors.
         radius, bias: world units.
-        depth_test: "nearest" (the seed) or "plane" (the tap's tangent-plane depth along
-            the sample's view ray, as ssao.cl with DEPTH_TEST_PLANE).
+        depth_test: "nearest" (the seed), "plane" (the tap's tangent-plane depth along
+            the sample's view ray, as ssao.cl with DEPTH_TEST_PLANE) or "gradient" (the tap's
+            depth moved to the sample's sub-pixel position along P's tangent plane, as
+            ssao.cl with DEPTH_TEST_GRADIENT).
     """
     p = np.asarray(position, np.float64)
     d = np.asarray(depth, np.float64)
@@ -52,6 +65,8 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
     at = width / height * t
     bg = is_background(d)
     n, tg, bt = tangent_frames(np.asarray(normal, np.float64), noise)
+    if depth_test == "gradient":
+        gx, gy = inverse_depth_gradient(p, n, width, height, at, t)
     occlusion = np.zeros(d.shape)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for k in kernel:
@@ -69,6 +84,11 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
                 lam = (m * q).sum(-1) / mr
                 plane = (mr < -1e-6) & (lam > 0) & np.isfinite(lam)
                 ds = np.where(~is_background(ds) & plane, lam, ds)
+            elif depth_test == "gradient":
+                # the tap pixel's centre depth moved to S's sub-pixel position along P's
+                # tangent plane, where 1/depth is affine in the pixel coordinates
+                den = 1.0 + ds * (gx * (x - sj - 0.5) + gy * (y - si - 0.5))
+                ds = np.where((den >= 0.5) & (den <= 2.0), ds / den, ds)
             occ = on & ~is_background(ds) & (ds <= -sp[..., 2] - bias)
             dd = np.abs(d - ds)
             weight = np.where(dd > 0, smoothstep01(radius / np.where(dd > 0, dd, 1.0)), 1.0)

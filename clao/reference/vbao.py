@@ -5,7 +5,8 @@ import numpy as np
 
 from ..constants import VBAO_MIN_PX
 
-from .horizon import slice_arc, slice_frames, slice_pixel_setup, slice_tap, tap_offset_px
+from .horizon import (slice_arc, slice_frames, slice_open_arc, slice_pixel_setup, slice_tap,
+                      tap_offset_px)
 
 SECTORS = 32
 
@@ -35,13 +36,22 @@ def popcount(x):
 
 
 def vbao_reference(position, normal, depth, view, dirs, jitter, radius, *, steps,
-                   thickness, power=2, min_px=VBAO_MIN_PX):
-    """Accessibility (H, W) float64 as `vbao.cl` computes it (GTAO's noise tables)."""
+                   thickness, power=2, min_px=VBAO_MIN_PX, normalize=True):
+    """Accessibility (H, W) float64 as `vbao.cl` computes it (GTAO's noise tables);
+    `normalize`: over the slices' unoccluded measure sum |n_p| A (NORMALIZE), else the mean
+    over slices."""
     sp = slice_pixel_setup(position, normal, depth, view, dirs, jitter, radius)
     vis = np.zeros(sp.d.shape)
+    vis_open = np.zeros(sp.d.shape)
     for fr in slice_frames(sp):
         vis += vbao_slice_visibility(sp, fr, steps, thickness, radius, power, min_px)
-    return np.where(sp.bg, 1.0, np.clip(vis / sp.dirs_px.shape[2], 0.0, 1.0))
+        vis_open += fr.npl * slice_open_arc(fr.cosg, fr.sing)
+    if normalize:
+        ok = vis_open > 1e-20
+        a = np.where(ok, vis / np.where(ok, vis_open, 1.0), 1.0)
+    else:
+        a = vis / sp.dirs_px.shape[2]
+    return np.where(sp.bg, 1.0, np.clip(a, 0.0, 1.0))
 
 
 def vbao_slice_visibility(sp, fr, steps, thickness, radius, power=2, min_px=VBAO_MIN_PX):

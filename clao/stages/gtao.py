@@ -7,7 +7,10 @@ is integrated in closed form (see `kernels/gtao.cl`). Quality presets are XeGTAO
 
     low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 9x3 (54)
 
-`slices` / `steps` override the preset. `bent_normal: true` also computes the optional
+`slices` / `steps` override the preset. AO is the slices' visible measure over their
+unoccluded measure (`normalize`, exactly 1 on an open surface at any preset; false: the
+mean over slices, which at 1-2 slices spreads around 1 on obliquely seen surfaces and,
+clamped, reads them as occluded). `bent_normal: true` also computes the optional
 output `bent_normal` (compiled in with -DBENT_NORMAL=1 only then: the plan does not tell a
 stage which of its outputs are requested, so the parameter chooses; off, the kernel and
 `ao` are exactly as without it). The noise tables come from
@@ -44,15 +47,19 @@ class GTAOParams(SliceParams):
                               "(needs the albedo input)")
     bent_normal: bool = param(False, description="also output bent_normal (XeGTAO's bent "
                               "normals); off costs nothing")
-    clamp_above: bool = param(True, description="clamp AO at 1; false keeps a few slices' "
-                              "estimate above 1 (unbiased), for filter.temporal to average")
+    normalize: bool = param(True, description="divide by the slices' unoccluded measure, "
+                            "so that an open surface reads 1 at any slice count; false: "
+                            "XeGTAO's mean over slices (unbiased unclamped, for filter.temporal)")
+    clamp_above: bool = param(True, description="clamp AO at 1 (normalize: false); false keeps "
+                              "a few slices' estimate above 1 (unbiased), for filter.temporal "
+                              "to average")
 
 
 @register
 class GTAO(SliceStage):
     name = "ao.gtao"
     FLOPS_PER_TAP = 50      # slice_tap 35, horizon cosine and falloff 15
-    FLOPS_PER_SLICE = 75    # frame 25, two acos and slice arcs 50
+    FLOPS_PER_SLICE = 95    # frame 25, two acos and slice arcs 50, the open arc 20
 
     @classmethod
     def streamed_bytes(cls, params) -> int:
@@ -73,7 +80,8 @@ class GTAO(SliceStage):
         return {"albedo": "multibounce"} if params.multibounce else {}
 
     def technique_defines(self, params: GTAOParams) -> dict:
-        return {"FALLOFF": int(params.falloff), "MULTIBOUNCE": int(params.multibounce),
+        return {"FALLOFF": int(params.falloff), "NORMALIZE": int(params.normalize),
+                "MULTIBOUNCE": int(params.multibounce),
                 "BENT_NORMAL": int(params.bent_normal),
                 **constants.kernel_defines("GTAO_MIN_PX"),
                 **({} if params.clamp_above else {"CLAMP_ABOVE": 0})}

@@ -89,10 +89,12 @@ class SSAOParams(StageParams):
                         description="depth bias against self-occlusion, world units")
     noise_size: int = param(4, tune=[1, 2, 4, 8], ge=1, le=64,
                             description="noise texture edge, pixels")
-    depth_test: Literal["nearest", "plane"] = param(
-        "nearest", tune=["nearest", "plane"],
-        description="nearest: the seed's tap depth; plane: the tap's tangent-plane "
-        "depth along the sample's ray (no self-occlusion at grazing angles)")
+    depth_test: Literal["gradient", "nearest", "plane"] = param(
+        "gradient", tune=["gradient", "nearest", "plane"],
+        description="gradient: the tap's depth moved to the sample's sub-pixel position "
+        "along p's tangent plane (no band of self-occlusion on distant ground); nearest: "
+        "the seed's tap depth; plane: the tap's tangent-plane depth along the sample's ray "
+        "(also no self-occlusion at grazing angles; 7x the bytes a tap)")
     seed: int | None = param(None, role=ROLE_SEED, ge=0,
                              description="own seed; default derives from the run's")
 
@@ -116,8 +118,9 @@ class SSAO(Stage):
 
     # work (kernels/ssao.cl, "Work"): 32 B streamed (position, normal, depth, ao); one tap
     # per sample (depth 4 B; plane test: + position and normal, 28 B); FLOPs counted there
-    FLOPS_PER_TAP = {"nearest": 46, "plane": 62}
+    FLOPS_PER_TAP = {"nearest": 46, "plane": 62, "gradient": 58}
     FLOPS_PER_PIXEL = 66
+    FLOPS_PER_PIXEL_EXTRA = {"nearest": 0, "plane": 0, "gradient": 14}
 
     @classmethod
     def work(cls, params, width, height, scene=None, inputs=None):
@@ -125,7 +128,8 @@ class SSAO(Stage):
         return per_pixel_work(width, height, streamed=32, taps=params.samples,
                               tap_bytes=28 if plane else 4,
                               flops_per_tap=cls.FLOPS_PER_TAP[params.depth_test],
-                              flops_per_pixel=cls.FLOPS_PER_PIXEL)
+                              flops_per_pixel=cls.FLOPS_PER_PIXEL
+                              + cls.FLOPS_PER_PIXEL_EXTRA[params.depth_test])
 
     def run(self, ctx: RunContext, inputs: dict[str, Image], params: SSAOParams):
         view = ctx.require_view()
@@ -139,6 +143,7 @@ class SSAO(Stage):
         kern = ctx.device.kernel(KERNEL_FILE, "ssao",
                                  {"SAMPLES": params.samples, "NOISE_SIZE": params.noise_size,
                                   "DEPTH_TEST_PLANE": int(params.depth_test == "plane"),
+                                  "DEPTH_TEST_GRADIENT": int(params.depth_test == "gradient"),
                                   **constants.kernel_defines(),
                                   "SSAO_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
         _, _, at, t = view.kernel_args()
@@ -153,7 +158,7 @@ class SSAO(Stage):
 
 def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View, *,
          samples: int = 32, radius: float = 0.5, bias: float = 0.025, noise_size: int = 4,
-         seed: int | None = None, depth_test: str = "nearest", pixels_per_item="auto",
+         seed: int | None = None, depth_test: str = "gradient", pixels_per_item="auto",
          device=None) -> np.ndarray:
     """Screen-space ambient occlusion of a G-buffer (Crytek/Chapman hemisphere SSAO).
 
@@ -168,7 +173,9 @@ def ssao(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, view: View
         noise_size: edge of the tiled noise texture, pixels.
         seed: seed of the sample kernel and noise (`sample_arrays`); None derives one from
             run seed 0 and node name "ssao".
-        depth_test: "nearest" (the seed's) or "plane" (the tap's tangent-plane depth).
+        depth_test: "gradient" (the tap's depth moved along p's tangent plane to the
+            sample's sub-pixel position), "nearest" (the seed's) or "plane" (the tap's
+            tangent-plane depth).
         pixels_per_item: the schedule knob (`clao.core.schedule`): "auto", 1 or 8.
         device: a `Device`, a device spec string, or None for the default device.
 

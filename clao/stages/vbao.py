@@ -33,19 +33,22 @@ class VBAOParams(SliceParams):
     thickness: float = param(DEFAULT_THICKNESS, role=ROLE_LENGTH, tune=(0.01, 2.0), log=True,
                              gt=0, description="assumed depth of every sample, world units "
                              "(inf: GTAO)")
+    normalize: bool = param(True, description="divide by the slices' unoccluded measure, "
+                            "so that an open surface reads 1 at any slice count; false: the "
+                            "mean over slices")
 
 
 @register
 class VBAO(SliceStage):
     name = "ao.vbao"
     FLOPS_PER_TAP = 62      # slice_tap 35, two angles to sectors and the bitmask 27
-    FLOPS_PER_SLICE = 45    # frame 25, the bitmask's popcount-weighted arc 20
+    FLOPS_PER_SLICE = 47    # frame 25, the bitmask's popcount-weighted arc 20, the open sum 2
     doc = "visibility-bitmask AO (Therrien 2023; cosine sectors), background 1"
     KERNEL_FILE, KERNEL = "vbao.cl", "vbao"
     Params = VBAOParams
 
     def technique_defines(self, params: VBAOParams) -> dict:
-        return constants.kernel_defines("VBAO_MIN_PX")
+        return {"NORMALIZE": int(params.normalize), **constants.kernel_defines("VBAO_MIN_PX")}
 
     def technique_args(self, ctx, inputs, params: VBAOParams, outputs) -> list:
         return [np.float32(1.0 / params.thickness)]
