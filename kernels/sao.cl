@@ -12,8 +12,16 @@
  * (2 t)) and phi the pixel's spin: one of SPIN_COUNT evenly spaced angles, picked by a hash of
  * (seed, pixel) (sampling.h). The tap's depth z is read from the depth MIP chain at level
  *     m = clamp(floor(log2(alpha_k R_px)) - LOG_MAX_OFFSET, 0, LEVELS - 1)
- * (texel (row >> m, column >> m), clamped to the level), and Q = z r(tap pixel) is its
- * position at the tap pixel's own centre, as in SAO. With v = Q - C:
+ * (texel (row >> m, column >> m), clamped to the level), and Q = z r(source) is its
+ * position at the centre of the level-0 pixel that texel holds (depth_mip.cl's rotated
+ * grid, unrolled: texel (a, b) of level m holds pixel (a 2^m + (b & 1) A_m + (a & 1) B_m,
+ * b 2^m + (a & 1) A_m + (b & 1) B_m), A_m = 2^(m-1) + 2^(m-3) + ..., B_m = A_(m-1),
+ * clamped to the image; clao/reference/depth_mip.py's pick_offsets). SAO's shader puts Q
+ * at the tap pixel's own centre, up to 2^m - 1 pixels from where its depth was taken: on a
+ * slanted surface that Q is off the surface by as many pixels' depth steps, towards or
+ * away from C by the tap pixel's place in its 2^m block, and the surface occludes itself
+ * in bands of period 2^m (streaks along floors, stripes on walls seen obliquely, as large
+ * as bias = 0.01 lets through). With v = Q - C:
  *     AO = max(0, 1 - ao_scale * sum_k w_k max(0, v.n - bias d) / (v.v + epsilon))^CONTRAST
  * where ao_scale = 2 sigma / SAMPLES (the host folds sigma = intensity * radius in) and w_k
  * = [v.v < radius^2] (FALLOFF_SMOOTH = 0), or SAO's smooth falloff (1 - v.v / radius^2)^3
@@ -50,8 +58,9 @@
  *                             `depth`
  *   taps      float[SAMPLES*3]     per tap: cos 2 pi TURNS alpha_k, alpha_k, sin of the angle
  *   spins     float[SPIN_COUNT*2]  cos of each spin angle, then sin of each (constant)
- *   mip_info  int[3*LEVELS]        rows: element offset of each level in `mip`; its
- *                                  width; its height (level k: max(1, W >> k) x ...)
+ *   mip_info  int[5*LEVELS]        rows: element offset of each level in `mip`; its
+ *                                  width; its height (level k: max(1, W >> k) x ...);
+ *                                  A_k; B_k (the picked pixel's offsets, above)
  *   ao        float[H*W]      output accessibility in [0, 1]
  * Scalars: width, height, at = aspect tan(fov_y/2), t = tan(fov_y/2); radius (world units
  * > 0); disk_scale (pixels x world units); ao_scale; bias (per unit depth, >= 0); epsilon
@@ -60,7 +69,8 @@
  * Work (SAO.work): streamed 8 B a pixel (depth read, ao written), and the normal's 12
  * unless NORMALS_FROM_DEPTH; taps SAMPLES a pixel, one depth read from the MIP level the
  * tap's radius picks (4 B); FLOPs 34 a tap (the spiral offset 6, the level 4, Q from the
- * tap's depth 6, v, v.v, v.n 12, the falloff and the sum 6) and 40 a pixel (C, R_px, the
+ * tap's depth 6, v, v.v, v.n 12, the falloff and the sum 6; the source pixel's integer
+ * arithmetic, ~12 operations, is not counted) and 40 a pixel (C, R_px, the
  * contrast power, the normal's normalisation), plus 36 with NORMALS_FROM_DEPTH (the
  * neighbours' positions, two cross products and their choice, depth_normals.h; its four
  * depth reads are coherent neighbours, not taps).
@@ -175,15 +185,21 @@ __kernel void sao(__global const float* restrict depth,
         const int mj0 = tj >> lvl, mi0 = ti >> lvl;
         const int mj = mj0 < lw - 1 ? mj0 : lw - 1;
         const int mi = mi0 < lh - 1 ? mi0 : lh - 1;
+        /* the level-0 pixel this texel holds (header): Q is rebuilt at its centre */
+        const int pa = mip_info[3 * LEVELS + lvl], pb = mip_info[4 * LEVELS + lvl];
+        const int si0 = (mi << lvl) + (mj & 1) * pa + (mi & 1) * pb;
+        const int sj0 = (mj << lvl) + (mi & 1) * pa + (mj & 1) * pb;
+        const int si = si0 < height - 1 ? si0 : height - 1;
+        const int sj = sj0 < width - 1 ? sj0 : width - 1;
         /* a load under `if`: an unconditional one at a computed index, repeated for every
          * tap, is what the SLP pass packs into one gather across the taps */
         float z0 = INFINITY;
         if (on) z0 = mip[off + mi * lw + mj];
         const int valid = on & dn_valid(z0);
         const float z = valid ? z0 : d;
-        /* Q at the tap pixel's centre */
-        /* r(tap) by multiply-adds: dn_ray_x/y's divisions, per tap, cost more than the rest */
-        const float qx = ((float)tj * gx + hx) * z, qy = (hy - (float)ti * gy) * z;
+        /* r(source) by multiply-adds: dn_ray_x/y's divisions, per tap, cost more than the
+         * rest */
+        const float qx = ((float)sj * gx + hx) * z, qy = (hy - (float)si * gy) * z;
         const float vx = qx - cx, vy = qy - cy, vz = d - z;     /* v = Q - C, Q.z = -z */
         const float vv = vx * vx + vy * vy + vz * vz;
         const float vn0 = vx * nx + vy * ny + vz * nz - bd;

@@ -227,7 +227,7 @@ class TestPixelsPerItem:
                 reason = notes[node]["why"]["pixels_per_item"]
                 assert ("forced" in reason) if forced else ("vector width" in reason)
 
-    @pytest.mark.parametrize("depth_test", ["nearest", "plane"])
+    @pytest.mark.parametrize("depth_test", ["gradient", "nearest", "plane"])
     def test_strategies_agree(self, device, depth_test):
         """Both strategies compute the same AO (bit for bit on x86 CPUs, where the maths
         is exact sqrt and division in both)."""
@@ -238,7 +238,7 @@ class TestPixelsPerItem:
         if device.type == "CPU":
             np.testing.assert_array_equal(a, b)
 
-    @pytest.mark.parametrize("depth_test", ["nearest", "plane"])
+    @pytest.mark.parametrize("depth_test", ["gradient", "nearest", "plane"])
     def test_gpu_path_one_pixel_per_item(self, device, gpu_math, depth_test):
         """What a GPU runs: the non-x86 maths with one pixel per work-item, against the
         float64 twin, on a width that is no multiple of the work-group."""
@@ -262,7 +262,7 @@ class TestPixelsPerItem:
         gb = {k.split(".")[1]: v for k, v in clao.render(
             scene, device=device, outputs=["gbuffer.position", "gbuffer.normal",
                                            "gbuffer.depth"]).outputs.items()}
-        for depth_test in ("nearest", "plane"):
+        for depth_test in ("gradient", "nearest", "plane"):
             ao = run_ssao(device, 1, gb, scene.view, samples=16, radius=0.5 * L,
                           bias=0.025 * L, seed=7, depth_test=depth_test)
             kernel, noise = sample_arrays(16, 4, 7)

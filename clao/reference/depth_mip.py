@@ -24,6 +24,28 @@ def depth_mip_reference(depth: np.ndarray, levels: int) -> list[np.ndarray]:
     return chain
 
 
+def pick_offsets(levels: int) -> tuple[list[int], list[int]]:
+    """(A_m, B_m) for m = 0..levels-1: level m's texel (i, j) of the rotated-grid chain is
+    level 0's pixel (i 2^m + (j & 1) A_m + (i & 1) B_m, j 2^m + (i & 1) A_m + (j & 1) B_m)
+    (unrolling level_{k+1}[i, j] = level_k[2i + (j & 1), 2j + (i & 1)]: the picked pixel's
+    parities alternate, A_m = 2^(m-1) + 2^(m-3) + ..., B_m = A_(m-1)); exact wherever no
+    level's clamp to its last row or column acts, i.e. except on 1-texel levels."""
+    a, b = [0], [0]
+    for m in range(1, int(levels)):
+        b.append(a[-1])
+        a.append(2 * a[-1] + (m & 1))
+    return a, b
+
+
+def pick_source(i, j, m: int, height: int, width: int):
+    """Level 0's (row, column) that the rotated-grid chain's level-m texel (i, j) holds,
+    clamped to the image (sao.cl's Q)."""
+    a, b = pick_offsets(m + 1)
+    ri = (np.asarray(i) << m) + (np.asarray(j) & 1) * a[m] + (np.asarray(i) & 1) * b[m]
+    rj = (np.asarray(j) << m) + (np.asarray(i) & 1) * a[m] + (np.asarray(j) & 1) * b[m]
+    return np.minimum(ri, height - 1), np.minimum(rj, width - 1)
+
+
 def depth_mip_min_reference(depth: np.ndarray, levels: int) -> list[np.ndarray]:
     """The min chain of `depth_mip_min_level`, float64: level_{k+1}[i, j] is the minimum of
     level_k over rows 2i..2i+1 and columns 2j..2j+1, the last row (column) of a level also

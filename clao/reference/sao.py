@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .common import is_background, safe_normalize
-from .depth_mip import depth_mip_reference
+from .depth_mip import depth_mip_reference, pick_source
 from .depth_normals import normals_from_depth, view_rays
 
 
@@ -64,14 +64,18 @@ def sao_reference(depth: np.ndarray, view, taps: np.ndarray, spins: np.ndarray,
         for m in range(1, levels):
             lvl += ssr >= 2.0 ** (m + log_max_offset)
         z0 = np.empty((h, w))
+        si, sj = ti.copy(), tj.copy()
         for m in range(levels):
             sel = lvl == m
             lh, lw = chain[m].shape
-            z0[sel] = chain[m][np.minimum(ti[sel] >> m, lh - 1), np.minimum(tj[sel] >> m, lw - 1)]
+            mi, mj = np.minimum(ti[sel] >> m, lh - 1), np.minimum(tj[sel] >> m, lw - 1)
+            z0[sel] = chain[m][mi, mj]
+            si[sel], sj[sel] = pick_source(mi, mj, m, h, w)
         valid = on & ~is_background(z0)
         z = np.where(valid, z0, d)
-        q = np.stack([(2.0 * (tj + 0.5) / w - 1.0) * at * z,
-                      (1.0 - 2.0 * (ti + 0.5) / h) * t * z, -z], -1)
+        # Q at the pixel whose depth the texel holds (sao.cl: not the tap pixel's centre)
+        q = np.stack([(2.0 * (sj + 0.5) / w - 1.0) * at * z,
+                      (1.0 - 2.0 * (si + 0.5) / h) * t * z, -z], -1)
         v = q - c
         vv = (v * v).sum(-1)
         vn = np.maximum((v * n).sum(-1) - bias * d, 0.0)

@@ -36,6 +36,7 @@ from ..core.stage import Stage
 from ..core.work import per_pixel_work
 from ..core.view import View
 from ..core.runner import run_stage_class
+from ..reference.depth_mip import pick_offsets
 from .depth_mip import build_depth_mip
 
 KERNEL_FILE = "sao.cl"
@@ -173,7 +174,7 @@ class SAO(Stage):
         levels = min(params.max_mip_level + 1, chain.levels)
         shapes = chain.level_shapes[:levels]           # rows: offsets, widths, heights
         info = np.array([chain.level_offsets[:levels], [w for _, w in shapes],
-                         [h for h, _ in shapes]], dtype=np.int32)
+                         [h for h, _ in shapes], *pick_offsets(levels)], dtype=np.int32)
         taps, spins = sao_tables(params)
         tbuf = Image.from_host(taps).device_buffer(ctx)
         sbuf = Image.from_host(spins).device_buffer(ctx)
