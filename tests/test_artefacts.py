@@ -11,6 +11,12 @@ view (depth changes along the columns). Nothing occludes either, so AO must be 1
   one slice's unoccluded weight |n_p| A spreads from n.V to ~pi/2 (gtao.cl).
 - SSAO: every row's mean raw AO on the floor >= 0.99. The seed's nearest-pixel depth test
   darkened it towards the horizon, row means down to 0.78 (ssao.cl, DEPTH_TEST_GRADIENT).
+- GTAO and VBAO after their denoiser (filter.xegtao_denoise), on the floor of a floor-wall
+  corner, where the true AO is smooth: the grain, the std of the high-pass (the difference
+  from a 7x7 box mean) of the denoised output minus the same graph at 32 slices x 8 steps
+  (converged), over floor pixels 3 or more from its edge, <= 0.005 at low, medium and high
+  (after: 0.0021-0.0040; before: low 0.038 / 0.040, medium 0.0061 / 0.0062, high 0.0027 /
+  0.0031 for GTAO / VBAO): the same slice-weight spread as on the open floor.
 - SAO: max 1 - raw AO <= 0.002 on floor and wall with the graph's bias 0.01 (0.019 and
   0.029 before), and with bias 0 (where nothing hides it) the banding, the std of the
   row means (floor) or column means (wall) of 1 - AO about their 9-row moving average,
@@ -37,12 +43,20 @@ WALL = {"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "fov_y": 60, "ne
                                     "transform": {"rotate": [90, 60, 0]}}]}
 
 
-def render(scene, graph, device, **overrides):
+CORNER = {"camera": {"position": [2.0, 1.2, 2.0], "look_at": [0, 0.2, 0], "fov_y": 60,
+                     "near": 0.05, "far": 100},
+          "image": SIZE,
+          "objects": [{"primitive": "plane", "size": [40, 40]},
+                      {"primitive": "plane", "size": [40, 6],
+                       "transform": {"rotate": [90, 0, 0], "translate": [0, 3, -1]}}]}
+
+
+def render(scene, graph, device, output="ao_raw", **overrides):
     out = clao.render(scene_from_dict(scene), graph, device=device, overrides=overrides,
-                      outputs=["ao_raw", "gbuffer.depth"]).outputs
+                      outputs=[output, "gbuffer.depth"]).outputs
     fg = np.isfinite(out["gbuffer.depth"]) & (out["gbuffer.depth"] > 0)
     assert fg.mean() > 0.3
-    return out["ao_raw"].astype(np.float64), fg
+    return out[output].astype(np.float64), fg
 
 
 def profile(a, fg, axis):
@@ -65,6 +79,23 @@ def banding(occ, fg, axis):
 def test_slice_methods_read_an_open_floor_as_open(device, graph, quality):
     ao, fg = render(FLOOR, graph, device, **{f"{graph}.quality": quality})
     assert ao[fg].min() >= 0.999, (graph, quality, ao[fg].min(), ao[fg].mean())
+
+
+@pytest.mark.parametrize("quality", ["low", "medium", "high"])
+@pytest.mark.parametrize("graph", ["gtao", "vbao"])
+def test_slice_methods_leave_no_grain_after_their_denoiser(device, graph, quality):
+    from scipy.ndimage import minimum_filter, uniform_filter
+    scene = scene_from_dict(CORNER)
+    out = clao.render(scene, graph, device=device, outputs=["ao", "gbuffer.normal"],
+                      overrides={f"{graph}.slices": 32, f"{graph}.steps": 8}).outputs
+    inv = np.linalg.inv(scene.camera.view_matrix)
+    up = (out["gbuffer.normal"].astype(np.float64) @ inv[:3, :3].T)[..., 1] > 0.99
+    floor = minimum_filter(up.astype(np.uint8), 7) > 0
+    assert floor.mean() > 0.2
+    ao, _ = render(CORNER, graph, device, output="ao", **{f"{graph}.quality": quality})
+    e = ao - out["ao"]
+    grain = float(np.std((e - uniform_filter(e, 7))[floor]))
+    assert grain <= 0.005, (graph, quality, grain)
 
 
 def test_ssao_has_no_band_towards_the_horizon(device):

@@ -180,8 +180,8 @@ class TestGraph:
 
 
 class TestUnclampedGTAO:
-    """GTAO's `clamp_above: false` (what gtao_temporal uses): one slice's estimate may
-    exceed 1; clamping it each frame biases an accumulation darker."""
+    """GTAO's `clamp_above: false` with `normalize: false` (what gtao_temporal uses): one
+    slice's estimate may exceed 1; clamping it each frame biases an accumulation darker."""
 
     def test_kernel_matches_twin(self, device, gbuffer_small):
         from clao.reference.gtao import gtao_reference
@@ -189,34 +189,37 @@ class TestUnclampedGTAO:
         g, view = gbuffer_small
         seed = 11
         got = gtao(g["position"], g["normal"], g["depth"], view, device=device, slices=1,
-                   steps=3, falloff=False, clamp_above=False, seed=seed)
+                   steps=3, falloff=False, clamp_above=False, normalize=False, seed=seed)
         dirs, jitter = GTAO.noise_tables(1, seed)
         want = gtao_reference(g["position"], g["normal"], g["depth"], view, dirs, jitter, 0.5,
-                              steps=3, falloff=False, clamp_above=False)
+                              steps=3, falloff=False, clamp_above=False, normalize=False)
         diff = np.abs(got - want)
         assert (diff > 1e-4).mean() <= 0.01 and diff.max() <= 2.0
         assert (want > 1.0 + 1e-3).any() and (got > 1.0 + 1e-3).any()
         clamped = gtao(g["position"], g["normal"], g["depth"], view, device=device, slices=1,
-                       steps=3, falloff=False, seed=seed)
+                       steps=3, falloff=False, normalize=False, seed=seed)
         assert clamped.max() <= 1.0
         np.testing.assert_array_equal(np.minimum(got, 1.0), clamped)
 
     def test_one_slice_over_frames_is_unbiased(self):
-        """The mean of 16 frames of 1-slice GTAO (per-frame noise) is within 0.02 of
-        8-slice GTAO unclamped, and 0.05 darker clamped: why the temporal graph unclamps."""
+        """The mean of 16 frames of 1-slice GTAO (per-frame noise, not normalised) is within
+        0.02 of 8-slice GTAO unclamped, and 0.05 darker clamped: why the temporal graph
+        unclamps."""
         from clao.scene import scene_from_dict
         scene = scene_from_dict({"camera": {"position": [2.5, 2, 3], "look_at": [0, 0.4, 0]},
                                  "image": {"width": 64, "height": 48},
                                  "objects": [{"primitive": "plane", "size": [8, 8]},
                                              {"primitive": "sphere", "radius": 0.6,
                                               "transform": {"translate": [0, 0.6, 0]}}]})
-        eight = clao.render(scene, "gtao", device="cpu", overrides={"gtao.slices": 8},
+        eight = clao.render(scene, "gtao", device="cpu",
+                            overrides={"gtao.slices": 8, "gtao.normalize": False},
                             outputs=["ao_raw", "gbuffer.mask"]).outputs
         m = eight["gbuffer.mask"] > 0
         means = {}
         for clamp in (True, False):
             r = clao.render(scene, "gtao", device="cpu", frames=16, outputs=["ao_raw"],
-                            overrides={"gtao.slices": 1, "gtao.clamp_above": clamp})
+                            overrides={"gtao.slices": 1, "gtao.clamp_above": clamp,
+                                       "gtao.normalize": False})
             means[clamp] = np.mean([f.outputs["ao_raw"] for f in r.frames], axis=0)
         err = {k: np.abs(v - eight["ao_raw"])[m].mean() for k, v in means.items()}
         assert err[False] < 0.02 and err[True] > err[False] + 0.05, err
