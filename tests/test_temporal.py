@@ -227,7 +227,9 @@ class TestUnclampedGTAO:
     def test_ssao_temporal_accumulates(self):
         """ssao_temporal on 8 still frames: SSAO at 8 samples with its noise turned frame to
         frame; the accumulated AO flickers far less than the raw and ends near the mean of
-        the raw frames (the clamp to the neighbourhood's range aside)."""
+        the raw frames (the clamp to the neighbourhood's range aside). With the seed's
+        nearest-pixel depth test, whose self-occlusion of the floor gives every floor pixel
+        some flicker (the default depth test leaves the open floor exactly 1)."""
         from clao.scene import scene_from_dict
         scene = scene_from_dict({"camera": {"position": [2.5, 2, 3], "look_at": [0, 0.4, 0]},
                                  "image": {"width": 64, "height": 48},
@@ -235,6 +237,7 @@ class TestUnclampedGTAO:
                                              {"primitive": "box", "extents": [1, 1, 1],
                                               "transform": {"translate": [0, 0.5, 0]}}]})
         r = clao.render(scene, "ssao_temporal", device="cpu", frames=8,
+                        overrides={"ssao.depth_test": "nearest"},
                         outputs=["ao_raw", "ao", "gbuffer.mask"])
         raw = np.stack([f.outputs["ao_raw"] for f in r.frames])
         acc = np.stack([f.outputs["ao"] for f in r.frames])
