@@ -1,5 +1,8 @@
 """Every packaged graph's outputs still match the golden files (tests/golden/), made on PoCL
-from the commit before the structure redesign by `tests/golden/make_golden.py`.
+from the commit before the structure redesign by `tests/golden/make_golden.py`; graphs listed
+under golden.json's `regenerated` were remade later, at the commit named there, after a
+deliberate change of their outputs (GTAO and VBAO normalised by the slices' unoccluded
+measure, SSAO's gradient depth test).
 
 Within 1e-5 absolute everywhere when this host is the one that made them (same CPU and PoCL
 version: the same compiled code). On another CPU model PoCL compiles for another target

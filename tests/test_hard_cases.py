@@ -75,8 +75,9 @@ def test_open_plane_is_unoccluded(case, tmp_path, device):
     """Nothing occludes an open plane: RT AO exactly 1 (no self-shadowing at grazing), and
     each technique within its own `open_plane_tolerance`: exactly 1 for SSAO, a mean within
     0.02 of 1 for the slice methods. At grazing incidence a technique may need its
-    `open_plane_params` (SSAO's nearest-pixel depth test sees the plane's own depth steps
-    as occluders, a known limit in docs/hard_cases.md; `depth_test: plane` removes it)."""
+    `open_plane_params` (SSAO's seed nearest-pixel depth test, `depth_test: nearest`, sees
+    the plane's own depth steps as occluders, a known limit in docs/hard_cases.md; its
+    default `gradient` test and `plane` remove it)."""
     scene, L = build(case, tmp_path)
     out = render_case(scene, device, L)
     m = out["mask"] > 0

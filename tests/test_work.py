@@ -85,12 +85,15 @@ def test_slice_taps(name, sides, quality):
 @pytest.mark.parametrize("samples", [1, 8, 32, 100])
 def test_ssao_taps_are_samples(samples):
     cls = get_stage("ao.ssao")
-    near = cls.work(cls.Params(samples=samples), 16, 8).per_pixel()
+    near = cls.work(cls.Params(samples=samples, depth_test="nearest"), 16, 8).per_pixel()
+    grad = cls.work(cls.Params(samples=samples), 16, 8).per_pixel()      # the default
     plane = cls.work(cls.Params(samples=samples, depth_test="plane"), 16, 8).per_pixel()
-    assert near["taps_per_pixel"] == plane["taps_per_pixel"] == samples
-    assert near["tap_bytes_per_pixel"] == 4 * samples        # depth
+    assert near["taps_per_pixel"] == grad["taps_per_pixel"] == plane["taps_per_pixel"] \
+        == samples
+    assert near["tap_bytes_per_pixel"] == grad["tap_bytes_per_pixel"] == 4 * samples  # depth
     assert plane["tap_bytes_per_pixel"] == 28 * samples      # depth, position, normal
     assert plane["flops_per_pixel"] > near["flops_per_pixel"]
+    assert grad["flops_per_pixel"] > near["flops_per_pixel"]
 
 
 def test_sao_taps_are_its_tap_count():

@@ -112,9 +112,10 @@ class SSAO(Stage):
     Params = SSAOParams
     # ssao.cl is written in float8 lanes: SSAO_PIXELS_PER_ITEM pixels of a row a work-item
     schedule_knobs = ("local", "pixels_per_item")
-    # exactly 1 on an open plane (the default tolerance 0), at grazing incidence only with
-    # the tangent-plane depth test; the seed's nearest-pixel test is a documented limit
-    open_plane_params = {"depth_test": "plane"}
+    # exactly 1 on an open plane (the default tolerance 0), at grazing incidence too with
+    # the default gradient depth test (or the plane test); the seed's nearest-pixel test
+    # (depth_test: nearest) is a documented limit there
+    open_plane_params = {}
 
     # work (kernels/ssao.cl, "Work"): 32 B streamed (position, normal, depth, ao); one tap
     # per sample (depth 4 B; plane test: + position and normal, 28 B); FLOPs counted there
