@@ -20,10 +20,12 @@
  * pixel (grazing angles, low resolution) — the seed's nearest-pixel test does.
  *
  * DEPTH_TEST_GRADIENT = 1 (param `depth_test: gradient`, the default) moves the tap pixel's
- * centre depth to S's sub-pixel position (x, y) along P's own tangent plane, where 1/depth
- * is affine in the pixel coordinates: 1/d_scene = 1/d_tap + g . (x - x_c, y - y_c), with
- * g = (n_x / xs, -n_y / ys) / (n.P) and (x_c, y_c) the tap pixel's centre (kept where the
- * moved depth leaves [d_tap/2, 2 d_tap] or n.P ~ 0). The seed's test compares S with the
+ * centre depth, in the occlusion test, to S's sub-pixel position (x, y) along P's own
+ * tangent plane, where 1/depth is affine in the pixel coordinates:
+ * d_scene = d_tap / den, den = 1 + d_tap g . (x - x_c, y - y_c), with
+ * g = (n_x / xs, -n_y / ys) / (n.P) and (x_c, y_c) the tap pixel's centre (den = 1 where it
+ * leaves [1/2, 2] or n.P ~ 0); occluded = d_tap <= den (-S.z - bias), no division. The
+ * range weight keeps d_tap. The seed's test compares S with the
  * centre depth of whatever pixel it falls in, which on a plane differs from the plane's
  * depth along S's ray by up to half a pixel's depth step, ~d^2 / (f h) on a floor seen from
  * height h: past the depth where that exceeds `bias` (3.5 at h = 1, fov 60, 180 rows, bias
@@ -77,8 +79,8 @@
  *   FLOPs     46 a tap: S (9 multiply-adds, 18), CLAO_PROJECT (7), the on-screen test (5),
  *             floor and clamps (3), occ (2), |d - ds| (2), radius / dd (1), clamp and
  *             smoothstep (5), the masked sum (2) (+16 with DEPTH_TEST_PLANE: m.r, m.Q, the
- *             division and plane tests; +12 with DEPTH_TEST_GRADIENT: the two offsets, g's
- *             dot, den, the division, range tests and select); 66 a pixel: the normal's
+ *             division and plane tests; +11 with DEPTH_TEST_GRADIENT: the two offsets, g's
+ *             dot, den, its range tests, select and product); 66 a pixel: the normal's
  *             normalisation (10), the Gram-Schmidt and Frisvad frames and their select
  *             (38), the radius fold (9), the noise index and the final clamp (9) (+14 with
  *             DEPTH_TEST_GRADIENT: n.P, its test, reciprocal and g).
@@ -197,15 +199,19 @@ __kernel void ssao(__global const float* restrict position,
         const vfloat lam = (mx * qx + my * qy + mz * qz) / mr;
         const vint plane = (mr < -1e-6f) & (lam > 0.0f) & (lam < INFINITY);
         const vfloat ds0 = (dtap < INFINITY) & plane ? lam : dtap;
-#elif DEPTH_TEST_GRADIENT
-        const vfloat den = 1.0f + dtap * (gix * (x - VTO_FLOAT(sj) - 0.5f)
-                                          + giy * (y - VTO_FLOAT(si) - 0.5f));
-        const vfloat ds0 = (den >= 0.5f) & (den <= 2.0f) ? dtap / den : dtap;
 #else
         const vfloat ds0 = dtap;
 #endif
         const vfloat ds = on ? ds0 : INFINITY;          /* no tap: never occludes */
-        const vint occ = CLAO_FOREGROUND(ds) & (ds <= w - bias);
+#if DEPTH_TEST_GRADIENT
+        /* ds / den <= w - bias as ds <= den (w - bias): no division a tap */
+        const vfloat den = 1.0f + dtap * (gix * (x - VTO_FLOAT(sj) - 0.5f)
+                                          + giy * (y - VTO_FLOAT(si) - 0.5f));
+        const vfloat lim = ((den >= 0.5f) & (den <= 2.0f) ? den : 1.0f) * (w - bias);
+#else
+        const vfloat lim = w - bias;
+#endif
+        const vint occ = CLAO_FOREGROUND(ds) & (ds <= lim);
         const vfloat dd0 = d - ds;
         const vfloat dd = CLAO_ABS(dd0);
         const vfloat u = radius / dd;                   /* +inf where dd == 0: weight 1 */

@@ -148,7 +148,7 @@ def test_naive_ssao_agrees(device):
             np.int32(16), np.int32(4)]
     naive = _run(device, _naive(device, "ssao").ssao_naive, (h, w), args, (h, w))
     fast = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device, samples=16,
-                seed=5)
+                seed=5, depth_test="nearest")          # the naive kernel is the seed's
     diff = np.abs(naive - fast)
     assert (diff > 1e-4).mean() < 0.01 and diff.max() <= 2.0 / 16 + 1e-6
 

@@ -84,12 +84,14 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
                 lam = (m * q).sum(-1) / mr
                 plane = (mr < -1e-6) & (lam > 0) & np.isfinite(lam)
                 ds = np.where(~is_background(ds) & plane, lam, ds)
-            elif depth_test == "gradient":
-                # the tap pixel's centre depth moved to S's sub-pixel position along P's
-                # tangent plane, where 1/depth is affine in the pixel coordinates
+            lim = -sp[..., 2] - bias
+            if depth_test == "gradient":
+                # the occlusion test's tap depth moved to S's sub-pixel position along P's
+                # tangent plane (1/depth is affine in the pixel coordinates there):
+                # ds / den <= lim, as ds <= den lim; the range weight keeps ds
                 den = 1.0 + ds * (gx * (x - sj - 0.5) + gy * (y - si - 0.5))
-                ds = np.where((den >= 0.5) & (den <= 2.0), ds / den, ds)
-            occ = on & ~is_background(ds) & (ds <= -sp[..., 2] - bias)
+                lim = np.where((den >= 0.5) & (den <= 2.0), den, 1.0) * lim
+            occ = on & ~is_background(ds) & (ds <= lim)
             dd = np.abs(d - ds)
             weight = np.where(dd > 0, smoothstep01(radius / np.where(dd > 0, dd, 1.0)), 1.0)
             occlusion += np.where(occ, weight, 0.0)
