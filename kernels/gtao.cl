@@ -16,8 +16,8 @@
  * |n_p| A is the slice's a_hat with nothing in the way, and its mean over azimuth is 1
  * (horizon.h's slice_open_arc), so both estimate the same integral; but one slice's |n_p| A
  * runs from n.V to about pi/2 on a surface seen obliquely, and the plain mean, clamped at 1,
- * reads an open floor as occluded at 1-2 slices (mean 0.82, minimum 0.01 for 1 slice at
- * 60 degrees from the normal). The ratio (the same slices' unoccluded measure as the
+ * reads an open floor as occluded at 1-2 slices (camera 1 above it, 320x180: mean 0.82,
+ * minimum 0.014 at 1 slice; 0.973 at 2). The ratio (the same slices' unoccluded measure as the
  * divisor: a ratio estimator, consistent as the slices grow) is exactly 1 wherever no tap
  * occludes and never exceeds 1. NORMALIZE 0 keeps the plain mean, which is unbiased
  * unclamped (CLAMP_ABOVE 0), for an accumulation over frames.
@@ -34,9 +34,9 @@
  *
  * The estimator is gtao_estimator.h; the pixel set-up, the slice loop and the loop counts
  * (SLICES, STEPS, or runtime) are slice_kernel.h's. Defines: FALLOFF (0/1, documents the
- * hard cut), NORMALIZE (0/1), MULTIBOUNCE (0/1), BENT_NORMAL (0/1). No OpenCL builtin is called on x86 CPU
- * compilers (acos and sqrt via horizon.h / projection.h), so PoCL vectorises across
- * work-items. Work-group: any 2-D shape; the grid may be padded, so the kernel
+ * hard cut), NORMALIZE (0/1), MULTIBOUNCE (0/1), BENT_NORMAL (0/1). No OpenCL builtin is
+ * called on x86 CPU compilers (acos and sqrt via horizon.h / projection.h), so PoCL
+ * vectorises across work-items. Work-group: any 2-D shape; the grid may be padded, so the kernel
  * bounds-checks (x = column j < width, y = row i < height). No local memory.
  *
  * Buffers and scalars: slice_kernel.h's SLICE_KERNEL_PARAMS (rot_c, rot_s of pi/SLICES),

@@ -25,14 +25,14 @@
  * d_scene = d_tap / den, den = 1 + d_tap g . (x - x_c, y - y_c), with
  * g = (n_x / xs, -n_y / ys) / (n.P) and (x_c, y_c) the tap pixel's centre (den = 1 where it
  * leaves [1/2, 2] or n.P ~ 0); occluded = d_tap <= den (-S.z - bias), no division. The
- * range weight keeps d_tap. The seed's test compares S with the
- * centre depth of whatever pixel it falls in, which on a plane differs from the plane's
- * depth along S's ray by up to half a pixel's depth step, ~d^2 / (f h) on a floor seen from
- * height h: past the depth where that exceeds `bias` (3.5 at h = 1, fov 60, 180 rows, bias
- * 0.025) the floor occludes itself, a band darkening towards the horizon (row mean 0.83 at
- * the horizon). The moved depth is exact where the tap is on P's plane, costs no load (the
- * plane test reads the tap's position and normal) and leaves other surfaces' taps within
- * half a pixel's step of P's plane of where they were.
+ * range weight keeps d_tap. The seed's test compares S with the centre depth of whatever
+ * pixel it falls in, which on a plane differs from the plane's depth along S's ray by up
+ * to half a pixel's depth step, ~d^2 / (f h) on a floor seen from height h: past the depth
+ * where that exceeds `bias` (3.5 at h = 1, fov 60, 180 rows, bias 0.025) the floor
+ * occludes itself, a band darkening towards the horizon (row means down to 0.77). The
+ * moved depth is exact where the tap is on P's plane, costs no load (the plane test reads
+ * the tap's position and normal) and moves other surfaces' taps by at most half a pixel's
+ * depth step of P's plane.
  *
  * Compile-time defines: SAMPLES (>= 1), NOISE_SIZE (>= 1), DEPTH_TEST_PLANE (0 or 1),
  * DEPTH_TEST_GRADIENT (0 or 1; not with DEPTH_TEST_PLANE),
