@@ -74,7 +74,7 @@ def _open_plane_deficit(out, name, m) -> float:
 def test_open_plane_is_unoccluded(case, tmp_path, device):
     """Nothing occludes an open plane: RT AO exactly 1 (no self-shadowing at grazing), and
     each technique within its own `open_plane_tolerance`: exactly 1 for SSAO, a mean within
-    0.02 of 1 for the slice methods. At grazing incidence a technique may need its
+    2e-3 of 1 for the slice methods, 1e-4 for SAO. At grazing incidence a technique may need its
     `open_plane_params` (SSAO's seed nearest-pixel depth test, `depth_test: nearest`, sees
     the plane's own depth steps as occluders, a known limit in docs/hard_cases.md; its
     default `gradient` test and `plane` remove it)."""

@@ -24,11 +24,10 @@ class Stage:
     `open_plane_tolerance`: what the hard-case suite (`tests/hardcases.py`) allows on an open
         plane, where nothing occludes: the mean of 1 − AO over the plane's pixels must be at
         most this. 0 (the default: SSAO, the ray-traced references) means every pixel is
-        exactly 1; the slice and obscurance methods (HBAO, GTAO, VBAO, SAO) declare 0.02 (a
-        flat floor's mean AO within 0.02 of 1), because their horizon quantisation (a few
-        directions and steps over the depth buffer) is not exact at every pixel.
+        exactly 1; the slice and obscurance methods declare what float32 rounding and their
+        resampling leave (HBAO, GTAO, VBAO 2e-3: gtao_half's upsampling; SAO 1e-4).
     `open_plane_params`: parameter values under which that promise holds at grazing
-        incidence (e.g. SSAO's `{"depth_test": "plane"}`); {} means the defaults.
+        incidence (e.g. `{"depth_test": "plane"}` for a depth test); {} means the defaults.
     """
     name: ClassVar[str] = ""
     inputs: ClassVar[dict[str, Port]] = {}

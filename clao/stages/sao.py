@@ -138,9 +138,9 @@ def sao_tables(params: SAOParams) -> tuple[np.ndarray, np.ndarray]:
 
 @register
 class SAO(Stage):
-    # finitely many directions and steps over a depth buffer make an open plane's AO 1
-    # only on average, not at every pixel: the hard-case suite allows a mean 1 - AO of 0.02
-    open_plane_tolerance = 0.02
+    # Q rebuilt where its depth was taken (sao.cl) leaves an open plane's taps on it, and
+    # bias = 0.01 covers float32 rounding: 1 up to that
+    open_plane_tolerance = 1e-4
     name = "ao.sao"
     doc = "Scalable Ambient Obscurance (McGuire et al.): spiral taps on a depth MIP chain"
     inputs = {

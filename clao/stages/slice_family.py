@@ -68,9 +68,10 @@ class SliceStage(Stage):
     SIDES: ClassVar[int] = 2
     SPAN: ClassVar[float] = math.pi
 
-    # finitely many directions and steps over a depth buffer make an open plane's AO 1
-    # only on average, not at every pixel: the hard-case suite allows a mean 1 - AO of 0.02
-    open_plane_tolerance = 0.02
+    # no tap occludes an open plane (the taps rebuild it exactly, horizon.h), and GTAO and
+    # VBAO normalise by the slices' unoccluded measure: 1 up to float32 rounding at full
+    # resolution; gtao_half's upsampling leaves a mean 1 - AO of 8e-4 at the image's edges
+    open_plane_tolerance = 2e-3
     schedule_knobs = ("local", "loops")
     inputs = {
         "position": Port("vec3", doc="view-space position, world units"),
