@@ -36,6 +36,7 @@ from ..core.stage import Stage
 from ..core.work import per_pixel_work
 from ..core.view import View
 from ..core.runner import run_stage_class
+from ..reference.depth_mip import pick_offsets
 from .depth_mip import build_depth_mip
 
 KERNEL_FILE = "sao.cl"
@@ -137,9 +138,9 @@ def sao_tables(params: SAOParams) -> tuple[np.ndarray, np.ndarray]:
 
 @register
 class SAO(Stage):
-    # finitely many directions and steps over a depth buffer make an open plane's AO 1
-    # only on average, not at every pixel: the hard-case suite allows a mean 1 - AO of 0.02
-    open_plane_tolerance = 0.02
+    # Q rebuilt where its depth was taken (sao.cl) leaves an open plane's taps on it, and
+    # bias = 0.01 covers float32 rounding: 1 up to that
+    open_plane_tolerance = 1e-4
     name = "ao.sao"
     doc = "Scalable Ambient Obscurance (McGuire et al.): spiral taps on a depth MIP chain"
     inputs = {
@@ -173,7 +174,7 @@ class SAO(Stage):
         levels = min(params.max_mip_level + 1, chain.levels)
         shapes = chain.level_shapes[:levels]           # rows: offsets, widths, heights
         info = np.array([chain.level_offsets[:levels], [w for _, w in shapes],
-                         [h for h, _ in shapes]], dtype=np.int32)
+                         [h for h, _ in shapes], *pick_offsets(levels)], dtype=np.int32)
         taps, spins = sao_tables(params)
         tbuf = Image.from_host(taps).device_buffer(ctx)
         sbuf = Image.from_host(spins).device_buffer(ctx)
