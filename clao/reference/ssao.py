@@ -64,6 +64,7 @@ def ssao_reference(position: np.ndarray, normal: np.ndarray, depth: np.ndarray, 
     bg = is_background(d)
     n, tg, bt = tangent_frames(np.asarray(normal, np.float64), noise)
     if depth_test == "gradient":
+        _, _, at, t, _, _ = view.kernel_args()      # the gradient does not see the shift
         gx, gy = inverse_depth_gradient(p, n, width, height, at, t)
     occlusion = np.zeros(d.shape)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
