@@ -9,7 +9,9 @@
  *     w = w_bilinear · w_depth · w_normal,
  *     w_depth  = 1 / (1 + (|d_low - d| / (depth_sigma · d))^2),
  *     w_normal = max(0, n_low · n)^NORMAL_POWER,
- * with taps outside the low image or at low background weight 0; out = Σ w src / Σ w. Where
+ * with taps outside the low image or at low background weight 0; out = Σ w src / Σ w, kept
+ * within the range of the taps it averages (float rounding, contracted into FMAs on GPUs,
+ * can otherwise put a mean of 1s at 1.0000001). Where
  * Σ w < MIN_WEIGHT (every tap across an edge), out = src of the foreground tap whose depth is
  * nearest d (first in tap order on ties), or 1 where there is none. Full background: out 1.
  *
@@ -48,6 +50,7 @@ __kernel void upsample_bilateral(__global const float* restrict src,
     const float fx = x - fx0, fy = y - fy0;
     const int x0 = (int)fx0, y0 = (int)fy0;
     float wsum = 0.0f, vsum = 0.0f, best = INFINITY, fallback = 1.0f;
+    float lo = INFINITY, hi = -INFINITY;
     for (int t = 0; t < 4; ++t) {
         const int tx = x0 + (t & 1), ty = y0 + (t >> 1);
         if (tx < 0 || ty < 0 || tx >= low_width || ty >= low_height) continue;
@@ -67,6 +70,7 @@ __kernel void upsample_bilateral(__global const float* restrict src,
         const float w = wb * wd * wn;
         wsum += w;
         vsum += w * src[k];
+        if (w > 0.0f) { lo = fmin(lo, src[k]); hi = fmax(hi, src[k]); }
     }
-    out[c] = wsum >= MIN_WEIGHT ? vsum / wsum : fallback;
+    out[c] = wsum >= MIN_WEIGHT ? fmin(fmax(vsum / wsum, lo), hi) : fallback;
 }

@@ -3,6 +3,8 @@ closed-form inputs, world-space views of a rendered G-buffer, the real-mesh scen
 depth-normals header's own kernel. Fixtures live in conftest.py."""
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from clao.scene import scene_from_dict
@@ -117,3 +119,11 @@ def random_depth(h, w, seed, background=0.15):
     d = rng.uniform(0.5, 20.0, (h, w))
     d[rng.random((h, w)) < background] = np.inf
     return d.astype(np.float32)
+
+
+def pythonpath(*first) -> str:
+    """$PYTHONPATH for a subprocess: `first`, then the folders the running one adds (an
+    offline machine's packages unpacked into a folder), without repeats."""
+    have = [str(p) for p in first]
+    rest = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p not in have]
+    return os.pathsep.join(have + rest)

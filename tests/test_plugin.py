@@ -68,8 +68,13 @@ def plugin_venv(tmp_path_factory):
     venv_site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_paths()"
                            "['purelib'])"], tmp).stdout.strip())
     # the running environment's site folders, in its own order (its setuptools first)
-    running = [p for p in sys.path if Path(p).name in ("site-packages", "dist-packages")
-               and Path(p).is_dir()]
+    # and folders that $PYTHONPATH adds outside this checkout (an offline machine's packages
+    # unpacked into a folder)
+    extra = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
+             if p and Path(p).is_dir() and ROOT.resolve() not in (Path(p).resolve(),
+                                                                  *Path(p).resolve().parents)]
+    running = [p for p in sys.path if (Path(p).name in ("site-packages", "dist-packages")
+                                       or p in extra) and Path(p).is_dir()]
     (venv_site / "_clao_test_environment.pth").write_text("\n".join(running) + "\n")
     src = tmp / "src"
     for name in _clao_sources():              # a copy, so the build leaves no litter here

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import clao.stages as registry
+from helpers import pythonpath
 from clao.errors import EnvironmentProblem, InternalError, KernelBuildError
 from clao.stages import GROUP, PluginError, Stage
 from clao.stages.index import builtin_index
@@ -295,7 +296,7 @@ class TestPlugins:
                 "get_stage('ao.vbao').__module__)\n"
                 "print(stage_owner('ao.vbao_reused'))\n")
         res = subprocess.run([sys.executable, "-c", code], cwd=ROOT,
-                             env=dict(os.environ, PYTHONPATH=str(site)),
+                             env=dict(os.environ, PYTHONPATH=pythonpath(site)),
                              capture_output=True, text=True, timeout=120)
         assert res.returncode == 0, res.stderr
         builtin, plugin = res.stdout.splitlines()
@@ -311,7 +312,7 @@ class TestPlugins:
                                        "Version: 0.3\n")
         (dist / "entry_points.txt").write_text("[clao.stages]\nbroken = brokenplugin_mod\n")
         (site / "brokenplugin_mod.py").write_text("import numbax_is_not_installed\n")
-        env = dict(os.environ, PYTHONPATH=str(site))
+        env = dict(os.environ, PYTHONPATH=pythonpath(site))
         res = subprocess.run([sys.executable, "-m", "clao", "render", "--size", "8x8",
                               "--out", str(tmp_path / "out")], cwd=ROOT, env=env,
                              capture_output=True, text=True, timeout=120)

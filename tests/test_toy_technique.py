@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import pythonpath
 
 ROOT = Path(__file__).resolve().parent.parent
 TESTS = ROOT / "tests"
@@ -185,7 +186,7 @@ def toy(tmp_path_factory):
     (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: clao-toy-ao\nVersion: 0.1\n")
     (dist / "entry_points.txt").write_text("[clao.stages]\ntoy = clao_toy_ao\n")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    env.update(PYTHONPATH=os.pathsep.join([str(site), str(ROOT)]),
+    env.update(PYTHONPATH=pythonpath(site, ROOT),
                CLAO_DEVICE=os.environ.get("CLAO_DEVICE", "cpu"),
                CLAO_CACHE=str(tmp_path_factory.mktemp("toy_cache")))
     return site, pkg / "graphs" / "toy.yaml", env

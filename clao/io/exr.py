@@ -100,7 +100,10 @@ def read_exr(path: str | Path, what: str = "G-buffer") -> ExrImage:
         with _captured_stderr(noise):
             # decompress on every core this process may use (the bindings' default is
             # their global pool, one thread here)
-            f = OpenEXR.File(str(path), separate_channels=True, num_threads=_threads())
+            try:
+                f = OpenEXR.File(str(path), separate_channels=True, num_threads=_threads())
+            except TypeError:         # bindings before 3.5 take no thread count
+                f = OpenEXR.File(str(path), separate_channels=True)
             parts = list(f.parts)
         if not parts or (noise and noise[0].strip()):
             lines = [ln for ln in "".join(noise).splitlines() if ln.strip()]

@@ -28,6 +28,7 @@ def upsample_reference(src, depth_low, normal_low, depth, normal, *,
     vsum = np.zeros((h, w))
     best = np.full((h, w), np.inf)
     fallback = np.ones((h, w))
+    lo, hi = np.full((h, w), np.inf), np.full((h, w), -np.inf)
     dsafe = np.where(fg, d, 1.0)
     for t in range(4):
         tx, ty = x0 + (t & 1), y0 + (t >> 1)
@@ -47,5 +48,9 @@ def upsample_reference(src, depth_low, normal_low, depth, normal, *,
         wt = np.where(ok, wb * wd * cosn ** int(normal_power), 0.0)
         wsum += wt
         vsum += wt * np.where(ok, a[cy, cx], 0.0)
-    out = np.where(wsum >= MIN_WEIGHT, vsum / np.where(wsum > 0, wsum, 1.0), fallback)
+        lo = np.where(wt > 0, np.minimum(lo, a[cy, cx]), lo)
+        hi = np.where(wt > 0, np.maximum(hi, a[cy, cx]), hi)
+    with np.errstate(invalid="ignore"):
+        mean = np.clip(vsum / np.where(wsum > 0, wsum, 1.0), lo, hi)
+    out = np.where(wsum >= MIN_WEIGHT, mean, fallback)
     return np.where(fg, out, 1.0)
