@@ -4,6 +4,7 @@
 # (see bench/device_check.sh for what it holds). PART selects the call:
 #   PART=1 sh bench/gpu_session.sh   # bound table (issue 18 targets), whole suite on NVIDIA
 #   PART=2 sh bench/gpu_session.sh   # ao.rtao rays/s, frames/half targets, technique table
+#   PART=3 sh bench/gpu_session.sh   # work-group shapes side by side (16x8, 8x8, 32x4, 32x8)
 # Writes its logs under $OUT.
 OUT=${OUT:-out}
 mkdir -p /tmp/site /tmp/shared "$OUT"
@@ -26,6 +27,15 @@ if [ "${PART:-1}" = 1 ]; then
     echo "== the whole suite on NVIDIA's OpenCL"
     CLAO_TEST_DEVICES=gpu timeout ${TEST_TIMEOUT:-300} python3 -m pytest -q -p no:cacheprovider \
         -n 8 tests 2>&1 | tee "$OUT/tests_gpu.log" | tail -40
+elif [ "$PART" = 3 ]; then
+    for shape in 16x8 8x8 32x4 32x8 8x16; do
+        echo "== work-group $shape"
+        timeout 100 python3 -m clao bench demo --graph ssao --graph gtao --graph hbao \
+            --graph vbao --size 1920x1080 --runs 30 --devices gpu --set gtao.quality=high \
+            --set hbao.directions=2 --set hbao.steps=2 --set vbao.slices=2 --set vbao.steps=2 \
+            --schedule local=$shape --out "$OUT/wg$shape" 2>&1 | grep -E "^  [a-z]" \
+            | grep -v "gbuffer\|shade" | tee "$OUT/wg$shape.log"
+    done
 else
     echo "== ao.rtao rays/s, Sponza and the dragon, 1080p, 16 spp"
     timeout 200 python3 bench/bench_rtao.py --scenes sponza,dragon --size 1920x1080 \
