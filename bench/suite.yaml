@@ -134,13 +134,13 @@ techniques:
     params: {falloff: false}          # graphs/gtao.yaml: the hard cut rtao's max_distance is
     denoise: [[filter.xegtao_denoise, {}]]
     presets: quality
-    grid: {slices: [1, 2, 3, 4, 6, 9], steps: [2, 3, 4, 8, 16]}
+    grid: {slices: [1, 2, 3, 4, 6], steps: [2, 3, 4, 8, 16]}
   vbao:
     stage: ao.vbao
     params: {thickness: 0.25}
     denoise: [[filter.xegtao_denoise, {}]]
     presets: quality
-    grid: {slices: [1, 2, 3, 4, 6, 9], steps: [2, 3, 4, 8, 16]}
+    grid: {slices: [1, 2, 3, 4, 6], steps: [2, 3, 4, 8, 16]}
   hbao:
     stage: ao.hbao
     params: {angle_bias: 0.1, falloff: true}

@@ -143,3 +143,32 @@ def test_budget_default_is_the_default_settings_time(tmp_path):
     summary = json.loads((tmp_path / "t" / "tune.json").read_text())
     assert summary["budget_from_default"] is True
     assert summary["budget_ms"] == pytest.approx(summary["default"]["time_ms"])
+
+
+def test_tune_searches_slices_and_steps_and_beats_gtao_high(tmp_path):
+    """The search space holds a slice method's counts (integers, the preset's values as its
+    start), and with a budget that holds more taps than `high`'s 3x3, the search finds a
+    setting whose error on the tuning views is below `high`'s, measured on the same views
+    against the same references (trial 0 is `high` itself)."""
+    dims = {d.key: d for d in search_space(load_graph("gtao"))}
+    assert dims["gtao.slices"].kind == "int" and dims["gtao.steps"].kind == "int"
+    assert "gtao.quality" not in dims          # superseded by the counts it stands for
+    data = yaml.safe_load((graphs_dir() / "gtao.yaml").read_text())
+    assert data["nodes"]["gtao"]["params"]["quality"] == "high"
+    # only the counts vary: the other parameters are pinned to the graph's values
+    data["tune"] = {"gtao.slices": [1, 8], "gtao.steps": [2, 16], "gtao.falloff": [False],
+                    "gtao.falloff_range": [0.615], "denoise.blur_beta": [1.2]}
+    graph = tmp_path / "gtao_counts.yaml"
+    graph.write_text(yaml.safe_dump(data, sort_keys=False))
+    out = tmp_path / "t"
+    assert main(["tune", str(graph), "--size", "64x36", "--reference-samples", "64",
+                 "--runs", "1", "--out", str(out), "--no-progress", "--budget-ms", "2000",
+                 "--trials", "8"]) == 0
+    summary = json.loads((out / "tune.json").read_text())
+    default, best = summary["default"], summary["best"]
+    assert default["params"]["gtao.slices"] == 3 and default["params"]["gtao.steps"] == 3
+    assert best is not None and not best["is_default"]
+    assert best["error_tuned_views"] < default["error_tuned_views"], (best, default)
+    assert (best["params"]["gtao.slices"], best["params"]["gtao.steps"]) != (3, 3)
+    tuned = load_graph(str(out / "best.yaml")).validated_params()["gtao"]
+    assert tuned.slice_steps() == (best["params"]["gtao.slices"], best["params"]["gtao.steps"])

@@ -2,7 +2,7 @@
 declares once so that sweep, `clao tune` and the hard-case scaling never name a technique."""
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr
 
@@ -13,6 +13,9 @@ class StageParams(BaseModel):
     # schedule knobs given as parameters (`--set ssao.pixels_per_item=1`): not parameters of
     # the technique, kept beside them for `clao.core.schedule.choose_schedule`
     _schedule: dict = PrivateAttr(default_factory=dict)
+    # tunable parameters that `clao tune` leaves out because others it searches override
+    # them (a slice method's quality preset, once its count and steps are searched)
+    TUNE_SUPERSEDED: ClassVar[tuple[str, ...]] = ()
 
     def forced_schedule(self) -> dict:
         return dict(self._schedule)
@@ -22,6 +25,12 @@ class StageParams(BaseModel):
         out = self.model_copy()
         out._schedule = {**self._schedule, **forced}
         return out
+
+    def effective_value(self, name: str):
+        """The value parameter `name` takes effect with: itself, or where None stands for
+        "what the preset says" (a slice count, a sample count), the preset's value, so that
+        `clao tune` can start its search from the settings a graph really runs."""
+        return getattr(self, name)
 
 
 # Parameter roles: what a parameter *means*, declared once in the stage's model, so that the

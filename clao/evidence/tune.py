@@ -4,6 +4,11 @@ The search is optuna's (TPE with a constraint, and pruning of trials that blow t
 `PRUNE_FACTOR` on a view); nothing here searches by itself. What is searched comes from the
 stages' own models (`tuning_space`: declared ranges and choices; never the AO radius, which
 defines what is estimated, nor a seed), narrowed by the graph's optional `tune:` section.
+Counts are integers searched on a log scale: a slice method's slices (or directions) and
+steps in place of its quality preset (`TUNE_SUPERSEDED`: a preset beside them would be ignored
+in every trial), SAO's taps and its MIP choice; where a graph leaves a count to its preset,
+the preset's value is where the search starts (`effective_value`), so a graph at `high` is
+trial 0 as 3x3 and a better count within the budget can win.
 
 Each trial renders the graph's `ao` on the tuning views and compares it with the cached
 ray-traced reference of the same view, size and radius (`clao.evidence.reference`): the
@@ -36,6 +41,7 @@ import io
 import json
 import math
 import time
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -71,6 +77,9 @@ class Dimension:
 
 def _annotation_kind(field_info) -> str:
     ann = field_info.annotation
+    args = [a for a in typing.get_args(ann) if a is not type(None)]
+    if args and len(args) == len(typing.get_args(ann)) - 1 and len(args) == 1:
+        ann = args[0]         # `int | None`: None stands for the preset's value (a count)
     if ann is bool:
         return "categorical"
     if ann is int:
@@ -89,6 +98,8 @@ def search_space(graph) -> list[Dimension]:
         space = tuning_space(Params)
         for param, decl in space.items():
             key = f"{name}.{param}"
+            if param in Params.TUNE_SUPERSEDED and key not in narrowing:
+                continue
             kind = _annotation_kind(Params.model_fields[param])
             if "choices" in decl:
                 dims.append(Dimension(key, "categorical", choices=tuple(decl["choices"])))
@@ -151,7 +162,7 @@ def default_point(graph, dims: list[Dimension]) -> dict[str, Any]:
     point = {}
     for d in dims:
         node, _, name = d.key.partition(".")
-        value = getattr(params[node], name)
+        value = params[node].effective_value(name)     # a preset's count where None
         if d.kind == "categorical":
             if value in d.choices:
                 point[d.key] = value
@@ -614,7 +625,7 @@ def _graph_values(graph, dims: list[Dimension]) -> dict:
     out = {}
     for d in dims:
         node, _, name = d.key.partition(".")
-        out[d.key] = getattr(params[node], name)
+        out[d.key] = params[node].effective_value(name)
     return out
 
 

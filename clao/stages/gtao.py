@@ -35,7 +35,8 @@ class GTAOParams(SliceParams):
     PRESETS = PRESETS
     quality: Literal["low", "medium", "high", "ultra"] = param(
         "high", tune=list(PRESETS), description="XeGTAO preset: " + preset_doc(PRESETS))
-    slices: int | None = param(None, ge=1, le=64, description="slices; overrides the preset")
+    slices: int | None = param(None, ge=1, le=64, tune=(1, 16), log=True,
+                                description="slices; overrides the preset")
     falloff: bool = param(True, tune=[True, False],
                           description="XeGTAO's distance falloff; false: a hard cut at radius")
     falloff_range: float = param(0.615, tune=(0.05, 1.0), gt=0, le=1,

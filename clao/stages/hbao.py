@@ -28,8 +28,10 @@ class HBAOParams(SliceParams):
     COUNT = "directions"
     quality: Literal["low", "medium", "high", "ultra"] = param(
         "medium", tune=list(PRESETS), description=preset_doc(PRESETS, "directions", "steps"))
-    directions: int | None = param(None, ge=1, le=64, description="overrides the preset")
-    steps: int | None = param(None, ge=1, le=256, description="overrides the preset")
+    directions: int | None = param(None, ge=1, le=64, tune=(2, 16), log=True,
+                                    description="overrides the preset")
+    steps: int | None = param(None, ge=1, le=256, tune=(1, 32), log=True,
+                               description="overrides the preset")
     angle_bias: float = param(0.1, tune=(0.0, 0.6), ge=0, lt=math.pi / 2,
                               description="added to the tangent angle, radians")
     falloff: bool = param(True, tune=[True, False],

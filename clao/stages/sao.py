@@ -103,7 +103,8 @@ class SAOParams(StageParams):
         "cut", tune=["cut", "smooth"],
         description="cut: taps beyond radius dropped; smooth: the reference shader's "
         "(r^2 - v.v)^3 / r^6 weight")
-    max_mip_level: int = param(5, ge=0, le=15,
+    # the MIP choice: 0 reads the full-resolution depth only (exact, cache-hostile taps)
+    max_mip_level: int = param(5, ge=0, le=15, tune=(0, 5),
                                description="coarsest depth MIP level read (SAO: 5)")
     log_max_offset: int = param(3, ge=0, le=8,
                                 description="taps within 2^(this+1) pixels read level 0 "
@@ -115,6 +116,9 @@ class SAOParams(StageParams):
     @property
     def tap_count(self) -> int:
         return int(self.samples) if self.samples is not None else PRESETS[self.preset]
+
+    def effective_value(self, name: str):
+        return self.tap_count if name == "samples" else super().effective_value(name)
 
     @property
     def turns(self) -> int:

@@ -38,9 +38,14 @@ class SliceParams(StageParams):
     that parameter and its `quality` default."""
     PRESETS: ClassVar[dict[str, tuple[int, int]]] = {}
     COUNT: ClassVar[str] = "slices"
+    # the search sets the count and steps directly, so a preset beside them would be ignored
+    # in every trial; a sweep still steps through the presets (its default grid)
+    TUNE_SUPERSEDED: ClassVar[tuple[str, ...]] = ("quality",)
 
     quality: Literal["low", "medium", "high", "ultra"] = "high"
-    steps: int | None = param(None, ge=1, le=256,
+    # searched on a log scale (taps, and so time, grow with the product count x steps);
+    # the bound lies past every front of bench/suite.yaml
+    steps: int | None = param(None, ge=1, le=256, tune=(1, 32), log=True,
                               description="taps per side of a slice; overrides the preset")
     radius: float = param(0.5, role=ROLE_AO_RADIUS, gt=0, allow_inf_nan=False,
                           description="occluders farther than this from p are ignored, world units")
@@ -51,6 +56,11 @@ class SliceParams(StageParams):
         """(slices or directions, steps): the preset's, each overridden where given."""
         count, steps = self.PRESETS[self.quality]
         return (getattr(self, self.COUNT) or count, self.steps or steps)
+
+    def effective_value(self, name: str):
+        if name in (self.COUNT, "steps"):
+            return self.slice_steps()[0 if name == self.COUNT else 1]
+        return super().effective_value(name)
 
 
 def preset_doc(presets: dict[str, tuple[int, int]], count: str = "slices",

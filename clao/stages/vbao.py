@@ -28,8 +28,10 @@ class VBAOParams(SliceParams):
     PRESETS = PRESETS
     quality: Literal["low", "medium", "high", "ultra"] = param(
         "high", tune=list(PRESETS), description="GTAO's presets: " + preset_doc(PRESETS))
-    slices: int | None = param(None, ge=1, le=64, description="overrides the preset")
-    steps: int | None = param(None, ge=1, le=256, description="overrides the preset")
+    slices: int | None = param(None, ge=1, le=64, tune=(1, 16), log=True,
+                                description="overrides the preset")
+    steps: int | None = param(None, ge=1, le=256, tune=(1, 32), log=True,
+                              description="overrides the preset")
     thickness: float = param(DEFAULT_THICKNESS, role=ROLE_LENGTH, tune=(0.01, 2.0), log=True,
                              gt=0, description="assumed depth of every sample, world units "
                              "(inf: GTAO)")
