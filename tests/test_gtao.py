@@ -64,9 +64,10 @@ class TestGTAOParams:
         assert cls.outputs["bent_normal"].png_encoding == "normal"
 
     def test_presets(self):
-        assert PRESETS == {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (9, 3)}
-        assert [GTAO.taps_per_pixel(*PRESETS[q]) for q in PRESETS] == [4, 8, 18, 54]
-        assert GTAOParams(quality="ultra", steps=5).slice_steps() == (9, 5)
+        # XeGTAO's low/medium/high; ultra from the front over bench/suite.yaml
+        assert PRESETS == {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (6, 4)}
+        assert [GTAO.taps_per_pixel(*PRESETS[q]) for q in PRESETS] == [4, 8, 18, 48]
+        assert GTAOParams(quality="ultra", steps=5).slice_steps() == (6, 5)
 
     def test_roles(self):
         assert param_roles(GTAOParams) == {"radius": "ao_radius", "seed": "seed"}

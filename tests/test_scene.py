@@ -27,6 +27,21 @@ def test_demo_loads():
     assert s.triangle_count > 1000 and s.lights and s.effects == {"ao": True, "shading": True}
 
 
+def test_thin_scene_loads_with_thin_boxes_and_single_triangle_blades():
+    """The packaged thin-geometry scene (bench/suite.yaml's held-out `thin`): pickets 2 cm
+    thick, and grass blades that are single triangles (no thickness at all)."""
+    s = load_scene("thin")
+    by_name = {o.name: o for o in s.objects}
+    grass = by_name["grass"]
+    assert len(grass.faces) >= 100 and len(grass.vertices) == 3 * len(grass.faces)
+    edges = grass.vertices[grass.faces]
+    assert (np.linalg.norm(edges[:, 1] - edges[:, 0], axis=1) < 0.013).all()   # thin bases
+    pickets = [o for n, o in by_name.items() if n.startswith("picket_")]
+    assert len(pickets) > 20
+    ext = pickets[0].vertices.max(0) - pickets[0].vertices.min(0)
+    assert np.isclose(ext.min(), 0.02, atol=1e-6)
+
+
 def test_transform_order_is_T_R_S():
     m = transform_matrix(TransformSpec(translate=(1, 2, 3), rotate=(90, 0, 0), scale=2))
     p = m @ np.array([0, 1, 0, 1.0])          # scale → (0,2,0); Rx(90) → (0,0,2); +T

@@ -55,6 +55,10 @@ class TestVBAOParams:
         cls = get_stage("ao.vbao")
         assert set(cls.inputs) == {"position", "normal", "depth"} and set(cls.outputs) == {"ao"}
         assert VBAOParams().slice_steps() == (3, 3)
+        # GTAO's low/medium/high; ultra VBAO's own, from its front over bench/suite.yaml
+        assert VBAOParams.PRESETS == {"low": (1, 2), "medium": (2, 2), "high": (3, 3),
+                                      "ultra": (3, 8)}
+        assert VBAOParams(quality="ultra").slice_steps() == (3, 8)
         assert param_roles(VBAOParams) == {"radius": "ao_radius", "thickness": "length",
                                            "seed": "seed"}
 

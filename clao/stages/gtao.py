@@ -2,10 +2,17 @@
 
 Per pixel, `slices` slices through the view vector, uniform in azimuth about it; along each,
 `steps` taps per side find the two horizons, and the cosine-weighted visibility between them
-is integrated in closed form (see `kernels/gtao.cl`). Quality presets are XeGTAO's
-(slices x steps per side; taps per pixel = 2 x slices x steps):
+is integrated in closed form (see `kernels/gtao.cl`). Quality presets (slices x steps per
+side; taps per pixel = 2 x slices x steps):
 
-    low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 9x3 (54)
+    low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 6x4 (48)
+
+low, medium and high are XeGTAO's and lie on GTAO's front of MAE against PoCL device time
+over the tune scenes of bench/suite.yaml (bench/bench_suite.py; bench/RESULTS.md, "Presets
+on the suite's fronts"). XeGTAO's ultra, 9x3, did not: 6x4 beat it in both time and error
+beyond the intervals (9 slices of 3 steps each spend their taps on directions where the
+horizon is already found, and reach less far along each), so ultra is the front's best
+setting within 9x3's time.
 
 `slices` / `steps` override the preset. `bent_normal: true` also computes the optional
 output `bent_normal` (compiled in with -DBENT_NORMAL=1 only then: the plan does not tell a
@@ -28,13 +35,15 @@ from ..reference.gtao import falloff_coefficients
 from . import register
 from .slice_family import SliceParams, SliceStage, preset_doc, run_slice
 
-PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (9, 3)}
+# (slices, steps per side); derived from the suite's front (the module docstring)
+PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (6, 4)}
 
 
 class GTAOParams(SliceParams):
     PRESETS = PRESETS
     quality: Literal["low", "medium", "high", "ultra"] = param(
-        "high", tune=list(PRESETS), description="XeGTAO preset: " + preset_doc(PRESETS))
+        "high", tune=list(PRESETS), description="preset (XeGTAO's, ultra from the suite's front): "
+        + preset_doc(PRESETS))
     slices: int | None = param(None, ge=1, le=64, tune=(1, 16), log=True,
                                 description="slices; overrides the preset")
     falloff: bool = param(True, tune=[True, False],

@@ -3,10 +3,16 @@
 GTAO's slices with a 32-sector occlusion mask each; every depth sample is a slab of
 `thickness`, so thin objects do not hide what is behind them. Sectors are equal steps of
 the slice's cosine measure and slices are weighted by |n_p|, so as thickness grows VBAO
-becomes GTAO (hard cut) and, on height fields, `ao.rtao`. Presets are GTAO's
-(slices x steps per side; taps per pixel = 2 x slices x steps):
+becomes GTAO (hard cut) and, on height fields, `ao.rtao`. Presets (slices x steps per side;
+taps per pixel = 2 x slices x steps):
 
-    low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 9x3 (54)
+    low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 3x8 (48)
+
+low, medium and high are GTAO's (XeGTAO's) and lie on VBAO's own front of MAE against PoCL
+device time over the tune scenes of bench/suite.yaml (bench/bench_suite.py;
+bench/RESULTS.md). 9x3 did not: its error was beaten at less time by 6x4 and 3x8, and the
+front's best within its time is 3x8 (a bitmask gains from reaching further along a slice
+more than from more slices), so VBAO's ultra is 3x8, no longer GTAO's.
 """
 from __future__ import annotations
 
@@ -18,16 +24,17 @@ from .. import constants
 from ..core.params import ROLE_LENGTH, param
 from ..core.view import View
 from . import register
-from .gtao import PRESETS
 from .slice_family import SliceParams, SliceStage, preset_doc, run_slice
 
 DEFAULT_THICKNESS = 0.25
+# (slices, steps per side); derived from the suite's front (the module docstring)
+PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (3, 8)}
 
 
 class VBAOParams(SliceParams):
     PRESETS = PRESETS
     quality: Literal["low", "medium", "high", "ultra"] = param(
-        "high", tune=list(PRESETS), description="GTAO's presets: " + preset_doc(PRESETS))
+        "high", tune=list(PRESETS), description="preset (from the suite's front): " + preset_doc(PRESETS))
     slices: int | None = param(None, ge=1, le=64, tune=(1, 16), log=True,
                                 description="overrides the preset")
     steps: int | None = param(None, ge=1, le=256, tune=(1, 32), log=True,
