@@ -2,7 +2,7 @@
 # → HBAO+'s separable cross-bilateral blur → Blinn-Phong with and without AO.
 # `--set hbao.quality=high`, `--set hbao.radius=1.5` (world units).
 name: hbao
-description: HBAO (4 directions x 4 steps), HBAO+ cross-bilateral blur x then y, Blinn-Phong
+description: HBAO (medium, 2 directions x 8 steps), HBAO+ cross-bilateral blur x then y, Blinn-Phong
 nodes:
   gbuffer: {stage: gbuffer.embree}
   hbao:

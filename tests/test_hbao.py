@@ -52,7 +52,9 @@ class TestHBAOParams:
         assert set(cls.inputs) == {"position", "normal", "depth"} and set(cls.outputs) == {"ao"}
         assert [HBAO.taps_per_pixel(*PRESETS[q]) for q in ("low", "medium", "high", "ultra")] \
             == [8, 16, 32, 64]
-        assert HBAOParams(quality="high", steps=7).slice_steps() == (8, 7)
+        assert HBAOParams(quality="high", steps=7).slice_steps() == (2, 7)
+        # from HBAO's front over bench/suite.yaml (hbao.py says how)
+        assert PRESETS == {"low": (2, 4), "medium": (2, 8), "high": (2, 16), "ultra": (4, 16)}
 
     def test_roles(self):
         assert param_roles(HBAOParams) == {"radius": "ao_radius", "seed": "seed"}

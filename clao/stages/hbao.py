@@ -5,7 +5,15 @@ directions are uniform in azimuth about it, so with `falloff: false`, `angle_bia
 fine sampling HBAO is the unweighted occluded solid angle of a height field (`ao.rtao` with
 `weighting: uniform`). Presets (directions x steps; taps per pixel = directions x steps):
 
-    low 4x2 (8 taps), medium 4x4 (16), high 8x4 (32), ultra 8x8 (64)
+    low 2x4 (8 taps), medium 2x8 (16), high 2x16 (32), ultra 4x16 (64)
+
+They are HBAO's front of MAE against PoCL device time over the tune scenes of
+bench/suite.yaml (bench/bench_suite.py; bench/RESULTS.md, "Presets on the suite's fronts"),
+each the front's best setting within the time of the preset it replaced (NVIDIA's 4x2,
+4x4, 8x4, 8x8, which were all off it): at a fixed tap count, reaching further along fewer
+directions wins, since the per-pixel rotated directions and the cross-bilateral blur
+already average the azimuth, while short marches miss the occluders between 4 and 16
+steps out. Taps per pixel are unchanged (8, 16, 32, 64).
 """
 from __future__ import annotations
 
@@ -20,7 +28,8 @@ from ..core.view import View
 from . import register
 from .slice_family import SliceParams, SliceStage, preset_doc, run_slice
 
-PRESETS = {"low": (4, 2), "medium": (4, 4), "high": (8, 4), "ultra": (8, 8)}
+# (directions, steps); derived from the suite's front (the module docstring)
+PRESETS = {"low": (2, 4), "medium": (2, 8), "high": (2, 16), "ultra": (4, 16)}
 
 
 class HBAOParams(SliceParams):
