@@ -32,7 +32,6 @@ import argparse
 import dataclasses
 import itertools
 import json
-import math
 import os
 import sys
 import tempfile
@@ -88,8 +87,10 @@ def presets_of(tech: str) -> dict[str, dict]:
         return {q: {"directions": c, "steps": s} for q, (c, s) in hbao.PRESETS.items()}
     if tech == "sao":
         return {q: {"samples": n, "max_mip_level": 5} for q, n in sao.PRESETS.items()}
-    if tech == "ssao":
-        return {"graph": {"samples": 32, "bias_fraction": 0.05}}
+    if tech == "ssao":            # no presets: the packaged graph's setting stands in
+        from clao.graph.spec import load_graph
+        p = load_graph("ssao").validated_params()["ssao"]
+        return {"graph": {"samples": p.samples, "bias_fraction": round(p.bias / p.radius, 4)}}
     return {}
 
 
@@ -224,15 +225,30 @@ def main(argv=None):
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--techniques", default="gtao,vbao,hbao,ssao,sao")
     ap.add_argument("--scenes", default="", help="a subset of the suite's scenes")
-    ap.add_argument("--json", default="")
+    ap.add_argument("--json", default="", help="write every row and the analysis here")
+    ap.add_argument("--from-json", default="", help="measure nothing: read the rows of an "
+                    "earlier --json and mark the presets the stages hold now")
     ap.add_argument("--markdown", default="")
     a = ap.parse_args(argv)
+    techs = [t for t in a.techniques.split(",") if t]
+    if a.from_json:
+        report = json.loads(Path(a.from_json).read_text())
+        md = []
+        for size_text, out in report["sizes"].items():
+            techs_here = [t for t in techs if t in out["techniques"]]
+            print(f"rows of {a.from_json}: {report['device'].get('name', '')}, {size_text}")
+            out.update(analyse(out["rows"], techs_here, out["tune_scenes"],
+                               out["holdout_scenes"], size_text))
+            md += markdown(out, techs_here, report["device"], size_text, report["spp"],
+                           report["runs"])
+        if a.markdown:
+            Path(a.markdown).write_text("\n".join(md) + "\n")
+        return report
     suite = load_suite(Path(a.suite))
     sizes = [tuple(int(x) for x in s.lower().split("x"))
              for s in (a.size.split(",") if a.size else suite["sizes"])]
     spp = a.spp or int(suite["reference_spp"])
     dev = get_device(a.device)
-    techs = [t for t in a.techniques.split(",") if t]
     names = [n for n in suite["scenes"] if not a.scenes or n in a.scenes.split(",")]
     cache = ReferenceCache()
     t_start = time.perf_counter()
@@ -254,7 +270,7 @@ def main(argv=None):
                   f"{sr.ref_s:.1f} s", flush=True)
         tune = [n for n, sr in runs_of.items() if sr.spec["role"] == "tune"]
         held = [n for n, sr in runs_of.items() if sr.spec["role"] == "holdout"]
-        rows, out = [], {"tune_scenes": tune, "holdout_scenes": held, "techniques": {}}
+        rows = []
         for tech in techs:
             spec = suite["techniques"][tech]
             presets = presets_of(tech)
@@ -262,62 +278,80 @@ def main(argv=None):
             t0 = time.perf_counter()
             for n in tune:
                 rows += measure(runs_of[n], tech, spec, pts, dev, a.runs, size_text)
+            # held out: the presets and what the front would make of them, only
             es, front = front_of([r for r in rows if r["role"] == "tune"], tech)
-            print(f"\n== {tech} at {size_text}: {len(pts)} settings x {len(tune)} tune scenes "
-                  f"({time.perf_counter() - t0:.0f} s); front (time ms [95 %], MAE [95 %], "
-                  f"bias), tune-scene means:")
-            for f in front:
-                print(f"  {f.number:>2} {fmt_point(f)}")
-            tinfo = {"front": [f.params for f in front], "presets": {}}
-            picks = {}
-            for q, p in presets.items():
-                e = entry_for(es, p)
-                s = suggestion(es, front, e)
-                picks[q] = s.params
-                dom = dominators(es, e)
-                print(f"  preset {q:<7} {fmt_point(e)}  {'ON' if e.on_front else 'off'} front"
-                      + ("" if e.on_front else
-                         f"; dominated by {len(dom)}, e.g. {min(dom, key=lambda d: d.value).setting}"
-                         f"; front's best at <= its time: {s.setting} (MAE {s.value:.4f}, "
-                         f"{s.time_ms:.2f} ms)"))
-                tinfo["presets"][q] = {"params": p, "time_ms": e.time_ms,
-                                       "time_ms_lo": e.time_lo, "time_ms_hi": e.time_hi,
-                                       "mae": e.value, "mae_lo": e.value_lo,
-                                       "mae_hi": e.value_hi, "bias": mean_bias(e),
-                                       "on_front": e.on_front,
-                                       "dominated_by": [d.setting for d in dom],
-                                       "suggestion": s.params}
-            # held out: the presets and the suggestions only
-            hpts = grid_points({"grid": {}}, list(presets.values()) + list(picks.values()))
+            picks = [suggestion(es, front, entry_for(es, p)).params for p in presets.values()]
+            hpts = grid_points({"grid": {}}, list(presets.values()) + picks)
             for n in held:
                 rows += measure(runs_of[n], tech, spec, hpts, dev, a.runs, size_text)
-            for n in held:
-                for q, p in presets.items():
-                    r = next(r for r in rows if r["scene"] == n and r["technique"] == tech
-                             and r["params"] == p)
-                    tinfo["presets"][q].setdefault("holdout", {})[n] = {
-                        "mae": r["mae"], "bias": r["bias"], "time_ms": r["time_ms"]}
-            if held:
-                print(f"  held out ({', '.join(held)}), MAE / bias / ms per scene:")
-                for q, p in {**presets, **{f"->{q}": s for q, s in picks.items()}}.items():
-                    cells = []
-                    for n in held:
-                        r = next(r for r in rows if r["scene"] == n and r["technique"] == tech
-                                 and r["params"] == p)
-                        cells.append(f"{r['mae']:.4f}/{r['bias']:+.4f}/{r['time_ms']:.2f}")
-                    print(f"  {q:<9} {label(p):<28} " + "  ".join(cells))
-            out["techniques"][tech] = tinfo
-        eq = equal_time(rows, tune, held, techs)
-        out["equal_time"] = eq
-        out["rows"] = rows
+            print(f"{tech}: {len(pts)} settings x {len(tune)} tune scenes, {len(hpts)} x "
+                  f"{len(held)} held out ({time.perf_counter() - t0:.0f} s)", flush=True)
+        out = {"tune_scenes": tune, "holdout_scenes": held, "rows": rows}
+        out.update(analyse(rows, techs, tune, held, size_text))
         report["sizes"][size_text] = out
-        md += markdown(out, techs, dev, size_text, spp, a.runs)
+        md += markdown(out, techs, dev.info(), size_text, spp, a.runs)
     print(f"\nwall time {time.perf_counter() - t_start:.0f} s")
     if a.json:
         Path(a.json).write_text(json.dumps(report, indent=1, default=float))
     if a.markdown:
         Path(a.markdown).write_text("\n".join(md) + "\n")
     return report
+
+
+def held_row(rows, scene, tech, params):
+    return next((r for r in rows if r["scene"] == scene and r["technique"] == tech
+                 and r["params"] == params), None)
+
+
+def analyse(rows, techs, tune, held, size_text) -> dict:
+    """Print each technique's front over the tune scenes, its presets on or off it, the
+    held-out scenes' numbers, and the equal-time comparison; return them."""
+    out = {"techniques": {}}
+    for tech in techs:
+        presets = presets_of(tech)
+        es, front = front_of([r for r in rows if r["role"] == "tune"], tech)
+        print(f"\n== {tech} at {size_text}: {len(es)} settings x {len(tune)} tune scenes; "
+              f"front (time ms [95 %], MAE [95 %], bias), tune-scene means:")
+        for f in front:
+            print(f"  {f.number:>2} {fmt_point(f)}")
+        tinfo = {"front": [f.params for f in front], "presets": {}}
+        picks = {}
+        for q, p in presets.items():
+            e = entry_for(es, p)
+            if e is None:
+                print(f"  preset {q:<7} {label(p)}: not measured in these rows")
+                continue
+            s = suggestion(es, front, e)
+            picks[q] = s.params
+            dom = dominators(es, e)
+            print(f"  preset {q:<7} {fmt_point(e)}  {'ON' if e.on_front else 'off'} front"
+                  + ("" if e.on_front else
+                     f"; dominated by {len(dom)}, e.g. "
+                     f"{min(dom, key=lambda d: d.value).setting}; front's best at <= its "
+                     f"time: {s.setting} (MAE {s.value:.4f}, {s.time_ms:.2f} ms)"))
+            info = {"params": p, "time_ms": e.time_ms, "time_ms_lo": e.time_lo,
+                    "time_ms_hi": e.time_hi, "mae": e.value, "mae_lo": e.value_lo,
+                    "mae_hi": e.value_hi, "bias": mean_bias(e), "on_front": e.on_front,
+                    "dominated_by": [d.setting for d in dom], "suggestion": s.params,
+                    "holdout": {}}
+            for n in held:
+                r = held_row(rows, n, tech, p)
+                if r is not None:
+                    info["holdout"][n] = {"mae": r["mae"], "bias": r["bias"],
+                                          "time_ms": r["time_ms"]}
+            tinfo["presets"][q] = info
+        if held:
+            print(f"  held out ({', '.join(held)}), MAE / bias / ms per scene:")
+            for q, p in {**presets, **{f"->{q}": s for q, s in picks.items()}}.items():
+                cells = []
+                for n in held:
+                    r = held_row(rows, n, tech, p)
+                    cells.append("—" if r is None else
+                                 f"{r['mae']:.4f}/{r['bias']:+.4f}/{r['time_ms']:.2f}")
+                print(f"  {q:<9} {label(p):<28} " + "  ".join(cells))
+        out["techniques"][tech] = tinfo
+    out["equal_time"] = equal_time(rows, tune, held, techs)
+    return out
 
 
 def equal_time(rows, tune, held, techs) -> dict:
@@ -371,9 +405,10 @@ def equal_time(rows, tune, held, techs) -> dict:
     return res
 
 
-def markdown(out, techs, dev, size_text, spp, runs) -> list[str]:
+def markdown(out, techs, dev_info, size_text, spp, runs) -> list[str]:
     held = out["holdout_scenes"]
-    lines = [f"Device {dev.name} ({dev.info().get('driver', '')}), {size_text}, references "
+    lines = [f"Device {dev_info.get('name', '')} ({dev_info.get('platform', '')} "
+             f"{dev_info.get('driver', '')}), {size_text}, references "
              f"{spp} spp, {runs} timed rounds; tune scenes {', '.join(out['tune_scenes'])}; "
              f"held out {', '.join(held)}.", "",
              "| technique | preset | setting | device ms [95 %] | MAE [95 %] | bias | front | "
@@ -382,7 +417,7 @@ def markdown(out, techs, dev, size_text, spp, runs) -> list[str]:
     for tech in techs:
         for q, p in out["techniques"][tech]["presets"].items():
             hv = " | ".join(f"{p['holdout'][n]['mae']:.4f} / {p['holdout'][n]['bias']:+.4f}"
-                            for n in held) if held else ""
+                            if n in p["holdout"] else "—" for n in held)
             lines.append(f"| {tech} | {q} | {label(p['params'])} | {p['time_ms']:.2f} "
                          f"[{p['time_ms_lo']:.2f}, {p['time_ms_hi']:.2f}] | {p['mae']:.4f} "
                          f"[{p['mae_lo']:.4f}, {p['mae_hi']:.4f}] | {p['bias']:+.4f} | "
