@@ -236,7 +236,9 @@ def test_nothing_within_the_budget_exits_4_without_best_yaml(setting, tunes):
 
 def test_ssim_ranks_higher_is_better(setting, tmp_path):
     out = tmp_path / "ssim"
-    budget = round(20 * setting["default_ms"], 3)     # every setting fits: rank alone decides
+    # 20x the default's time: most settings fit (the space's largest counts, 16 slices x 32
+    # steps, need more), so among those that met the budget the rank alone decides
+    budget = round(20 * setting["default_ms"], 3)
     code, stdout, stderr = _run(["tune", "gtao", str(setting["scenes"][0]), "--budget-ms",
                                  str(budget), "--trials", "4", "--metric", "ssim",
                                  "--out", str(out), *TUNE_ARGS])
@@ -245,7 +247,11 @@ def test_ssim_ranks_higher_is_better(setting, tmp_path):
     assert summary["metric"] == "ssim" and summary["higher_is_better"] is True
     scored = [r for r in summary["trial_records"] if r["error"] is not None]
     assert len({r["error"] for r in scored}) > 1
-    assert summary["best"]["error_in_search"] == max(r["error"] for r in scored)
+    met = [r for r in scored if r["met_budget"]]
+    assert summary["best"]["error_in_search"] == max(r["error"] for r in met)
+    # a setting with a higher SSIM was passed over only for not meeting the budget
+    assert all(not r["met_budget"] for r in scored
+               if r["error"] > summary["best"]["error_in_search"])
     assert "SSIM" in stdout
     rows = list(csv.DictReader((out / "trials.csv").open()))
     assert "ssim" in rows[0] and "mae" not in rows[0]
