@@ -141,14 +141,15 @@ def test_naive_ssao_agrees(device):
     gb, view = synthetic_gbuffer(37, 23)
     h, w = gb["depth"].shape
     kernel, noise = sample_arrays(16, 4, 5)
-    _, _, at, t = view.kernel_args()
+    _, _, at, t, _, _ = view.kernel_args()     # the naive kernel is symmetric-only
+    assert view.symmetric
     args = [_buf(device, gb["position"]), _buf(device, gb["normal"]),
             _buf(device, gb["depth"]), _buf(device, kernel), _buf(device, noise), None,
             np.int32(w), np.int32(h), at, t, np.float32(0.5), np.float32(0.025),
             np.int32(16), np.int32(4)]
     naive = _run(device, _naive(device, "ssao").ssao_naive, (h, w), args, (h, w))
     fast = ssao(gb["position"], gb["normal"], gb["depth"], view, device=device, samples=16,
-                seed=5)
+                seed=5, depth_test="nearest")          # the naive kernel is the seed's
     diff = np.abs(naive - fast)
     assert (diff > 1e-4).mean() < 0.01 and diff.max() <= 2.0 / 16 + 1e-6
 

@@ -2,12 +2,22 @@
 
 Per pixel, `slices` slices through the view vector, uniform in azimuth about it; along each,
 `steps` taps per side find the two horizons, and the cosine-weighted visibility between them
-is integrated in closed form (see `kernels/gtao.cl`). Quality presets are XeGTAO's
-(slices x steps per side; taps per pixel = 2 x slices x steps):
+is integrated in closed form (see `kernels/gtao.cl`). Quality presets (slices x steps per
+side; taps per pixel = 2 x slices x steps):
 
-    low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 9x3 (54)
+    low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 6x4 (48)
 
-`slices` / `steps` override the preset. `bent_normal: true` also computes the optional
+low, medium and high are XeGTAO's and lie on GTAO's front of MAE against PoCL device time
+over the tune scenes of bench/suite.yaml (bench/bench_suite.py; bench/RESULTS.md, "Presets
+on the suite's fronts"). XeGTAO's ultra, 9x3, did not: 6x4 beat it in both time and error
+beyond the intervals (9 slices of 3 steps each spend their taps on directions where the
+horizon is already found, and reach less far along each), so ultra is the front's best
+setting within 9x3's time.
+
+`slices` / `steps` override the preset. AO is the slices' visible measure over their
+unoccluded measure (`normalize`, exactly 1 on an open surface at any preset; false: the
+mean over slices, which at 1-2 slices spreads around 1 on obliquely seen surfaces and,
+clamped, reads them as occluded). `bent_normal: true` also computes the optional
 output `bent_normal` (compiled in with -DBENT_NORMAL=1 only then: the plan does not tell a
 stage which of its outputs are requested, so the parameter chooses; off, the kernel and
 `ao` are exactly as without it). The noise tables come from
@@ -40,14 +50,17 @@ from ..reference.gtao import falloff_coefficients
 from . import register
 from .slice_family import SliceParams, SliceStage, preset_doc, run_slice
 
-PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (9, 3)}
+# (slices, steps per side); derived from the suite's front (the module docstring)
+PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (6, 4)}
 
 
 class GTAOParams(SliceParams):
     PRESETS = PRESETS
     quality: Literal["low", "medium", "high", "ultra"] = param(
-        "high", tune=list(PRESETS), description="XeGTAO preset: " + preset_doc(PRESETS))
-    slices: int | None = param(None, ge=1, le=64, description="slices; overrides the preset")
+        "high", tune=list(PRESETS), description="preset (XeGTAO's, ultra from the suite's front): "
+        + preset_doc(PRESETS))
+    slices: int | None = param(None, ge=1, le=64, tune=(1, 16), log=True,
+                                description="slices; overrides the preset")
     falloff: bool = param(True, tune=[True, False],
                           description="XeGTAO's distance falloff; false: a hard cut at radius")
     falloff_range: float = param(0.615, tune=(0.05, 1.0), gt=0, le=1,
@@ -56,15 +69,19 @@ class GTAOParams(SliceParams):
                               "(needs the albedo input)")
     bent_normal: bool = param(False, description="also output bent_normal (XeGTAO's bent "
                               "normals); off costs nothing")
-    clamp_above: bool = param(True, description="clamp AO at 1; false keeps a few slices' "
-                              "estimate above 1 (unbiased), for filter.temporal to average")
+    normalize: bool = param(True, description="divide by the slices' unoccluded measure, "
+                            "so that an open surface reads 1 at any slice count; false: "
+                            "XeGTAO's mean over slices (unbiased unclamped, for filter.temporal)")
+    clamp_above: bool = param(True, description="clamp AO at 1 (normalize: false); false keeps "
+                              "a few slices' estimate above 1 (unbiased), for filter.temporal "
+                              "to average")
 
 
 @register
 class GTAO(SliceStage):
     name = "ao.gtao"
     FLOPS_PER_TAP = 50      # slice_tap 35, horizon cosine and falloff 15
-    FLOPS_PER_SLICE = 75    # frame 25, two acos and slice arcs 50
+    FLOPS_PER_SLICE = 95    # frame 25, two acos and slice arcs 50, the open arc 20
 
     @classmethod
     def streamed_bytes(cls, params) -> int:
@@ -88,7 +105,8 @@ class GTAO(SliceStage):
         return {"albedo": "multibounce"} if params.multibounce else {}
 
     def technique_defines(self, params: GTAOParams) -> dict:
-        return {"FALLOFF": int(params.falloff), "MULTIBOUNCE": int(params.multibounce),
+        return {"FALLOFF": int(params.falloff), "NORMALIZE": int(params.normalize),
+                "MULTIBOUNCE": int(params.multibounce),
                 "BENT_NORMAL": int(params.bent_normal),
                 **constants.kernel_defines("GTAO_MIN_PX"),
                 **({} if params.clamp_above else {"CLAMP_ABOVE": 0})}

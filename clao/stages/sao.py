@@ -36,6 +36,7 @@ from ..core.stage import Stage
 from ..core.work import per_pixel_work
 from ..core.view import View
 from ..core.runner import run_stage_class
+from ..reference.depth_mip import pick_offsets
 from .depth_mip import build_depth_mip
 
 KERNEL_FILE = "sao.cl"
@@ -103,7 +104,8 @@ class SAOParams(StageParams):
         "cut", tune=["cut", "smooth"],
         description="cut: taps beyond radius dropped; smooth: the reference shader's "
         "(r^2 - v.v)^3 / r^6 weight")
-    max_mip_level: int = param(5, ge=0, le=15,
+    # the MIP choice: 0 reads the full-resolution depth only (exact, cache-hostile taps)
+    max_mip_level: int = param(5, ge=0, le=15, tune=(0, 5),
                                description="coarsest depth MIP level read (SAO: 5)")
     log_max_offset: int = param(3, ge=0, le=8,
                                 description="taps within 2^(this+1) pixels read level 0 "
@@ -115,6 +117,9 @@ class SAOParams(StageParams):
     @property
     def tap_count(self) -> int:
         return int(self.samples) if self.samples is not None else PRESETS[self.preset]
+
+    def effective_value(self, name: str):
+        return self.tap_count if name == "samples" else super().effective_value(name)
 
     @property
     def turns(self) -> int:
@@ -137,9 +142,9 @@ def sao_tables(params: SAOParams) -> tuple[np.ndarray, np.ndarray]:
 
 @register
 class SAO(Stage):
-    # finitely many directions and steps over a depth buffer make an open plane's AO 1
-    # only on average, not at every pixel: the hard-case suite allows a mean 1 - AO of 0.02
-    open_plane_tolerance = 0.02
+    # Q rebuilt where its depth was taken (sao.cl) leaves an open plane's taps on it, and
+    # bias = 0.01 covers float32 rounding: 1 up to that
+    open_plane_tolerance = 1e-4
     name = "ao.sao"
     doc = "Scalable Ambient Obscurance (McGuire et al.): spiral taps on a depth MIP chain"
     inputs = {
@@ -173,7 +178,7 @@ class SAO(Stage):
         levels = min(params.max_mip_level + 1, chain.levels)
         shapes = chain.level_shapes[:levels]           # rows: offsets, widths, heights
         info = np.array([chain.level_offsets[:levels], [w for _, w in shapes],
-                         [h for h, _ in shapes]], dtype=np.int32)
+                         [h for h, _ in shapes], *pick_offsets(levels)], dtype=np.int32)
         taps, spins = sao_tables(params)
         tbuf = Image.from_host(taps).device_buffer(ctx)
         sbuf = Image.from_host(spins).device_buffer(ctx)
