@@ -32,6 +32,10 @@
  * sum is ~0, 0 at background. On an open plane it is n. With BENT_NORMAL = 0 the ao code is
  * unchanged.
  *
+ * LAYERS = 2 (depth2 connected) reads the second depth layer as each tap's true thickness
+ * (gtao_estimator.h); DEPTH_MIP = 1 takes far taps from a depth MIP and THIN_OCCLUDER = 1
+ * XeGTAO's thin-occluder distance (slice_kernel.h).
+ *
  * The estimator is gtao_estimator.h; the pixel set-up, the slice loop and the loop counts
  * (SLICES, STEPS, or runtime) are slice_kernel.h's. Defines: FALLOFF (0/1, documents the
  * hard cut), NORMALIZE (0/1), MULTIBOUNCE (0/1), BENT_NORMAL (0/1). No OpenCL builtin is
@@ -84,10 +88,11 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
         slice_frame(&fr, &slice_cp, &slice_sp, s, vis, rot_c, rot_s, &pix);
-        const float c2 = gtao_horizon_cos(normal, depth, &pix, &fr, fr.ux, fr.uy, 1.0f,
-                                          STEP_COUNT, falloff_mul, falloff_add);
-        const float c1 = gtao_horizon_cos(normal, depth, &pix, &fr, CLAO_SEQ(fr.ux, c2), fr.uy,
-                                          -1.0f, STEP_COUNT, falloff_mul, falloff_add);
+        const float c2 = gtao_horizon_cos(normal, depth, SLICE_TAP_ARGS, &pix, &fr, fr.ux, fr.uy,
+                                          1.0f, STEP_COUNT, falloff_mul, falloff_add);
+        const float c1 = gtao_horizon_cos(normal, depth, SLICE_TAP_ARGS, &pix, &fr,
+                                          CLAO_SEQ(fr.ux, c2), fr.uy, -1.0f, STEP_COUNT,
+                                          falloff_mul, falloff_add);
         float s1, s2;
         vis += gtao_slice_visibility(c1, c2, &fr, &s1, &s2);
 #if NORMALIZE

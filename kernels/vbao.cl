@@ -45,8 +45,8 @@ __kernel void vbao(SLICE_KERNEL_PARAMS, float inv_thickness)
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
         slice_frame(&fr, &slice_cp, &slice_sp, s, vis, rot_c, rot_s, &pix);
-        vis += vbao_slice_visibility(normal, depth, &pix, &fr, STEP_COUNT, inv_thickness, vis,
-                                     &vis_open);
+        vis += vbao_slice_visibility(normal, depth, SLICE_TAP_ARGS, &pix, &fr, STEP_COUNT,
+                                     inv_thickness, vis, &vis_open);
     }
 #if NORMALIZE
     const float a = vis_open > 1e-20f ? vis / vis_open : 1.0f;

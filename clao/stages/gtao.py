@@ -23,6 +23,18 @@ stage which of its outputs are requested, so the parameter chooses; off, the ker
 `ao` are exactly as without it). The noise tables come from
 `clao.reference.noise` with the node's seed; `GTAO.noise_tables` returns exactly what is
 uploaded.
+
+A connected `depth2` (the second layer of a deep G-buffer: gbuffer.embree / raycast
+`layers: 2`, or a loaded `depth2` channel) is read as true thickness (Mara et al. 2016,
+"Deep G-Buffers for Stable Global Illumination Approximation"): a tap's occluder is the slab
+from its front point Q to its back point B on the second layer along Q's view ray, and it
+raises the side's horizon only where the horizon so far meets that slab (B at or below it);
+where the horizon ray passes behind B, the tap is a floating occluder with free space
+beneath, which a single horizon cannot represent, and is not counted. Not connected, the
+kernel is today's. Measured (bench/RESULTS.md): it removes the extruded halo of thin poles
+and rails, but with a few taps a side it also drops parts of bulky closed bodies whose
+nearer, solid base no tap saw (the dragon gets brighter than truth), so no packaged graph
+connects it. See `clao.stages.slice_family` for `mip_offset` and `thin_occluder`.
 """
 from __future__ import annotations
 
@@ -77,8 +89,11 @@ class GTAO(SliceStage):
         return cls.STREAMED_BYTES + 12 * int(params.multibounce) + 12 * int(params.bent_normal)
     doc = "ground-truth AO (Jimenez 2016; XeGTAO presets), cosine-weighted, background 1"
     KERNEL_FILE, KERNEL = "gtao.cl", "gtao"
+    READS_DEPTH2 = True
     inputs = {**SliceStage.inputs,
-              "albedo": Port("vec3", optional=True, doc="linear albedo, for multibounce")}
+              "albedo": Port("vec3", optional=True, doc="linear albedo, for multibounce"),
+              "depth2": Port("scalar", optional=True, doc="second depth layer (+inf where "
+                             "none): a tap counts only where the horizon meets its slab")}
     outputs = {**SliceStage.outputs,
                "bent_normal": Port("vec3", optional=True, encoding="normal",
                                    doc="view-space unit bent normal; 0 at background; "
