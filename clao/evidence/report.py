@@ -574,11 +574,19 @@ def _sweep_page(folder: Path, metric: str | None = None,
     parts = [f"<h1>{title}</h1>",
              f'<p class="meta">{len(rows)} rows; scenes {_esc(", ".join(scenes))}. Every plot, '
              f"front and budget below ranks by <b>{_esc(m.label)}</b> ({m.direction}) of "
-             f"<code>ao</code> against the ray-traced reference over mask pixels (means over "
-             f"scenes and cameras); time is the device time of every node after the G-buffer "
-             f"(median over runs, with its 95 % interval). Settings whose time and error "
-             f"intervals both overlap are <b>tied</b>: noise, not a ranking, separates them."
-             f"</p>"]
+             "<code>ao</code> against "
+             + ("each imported frame's reference (the rows' <code>reference_stage</code>)"
+                if any(r.get("reference_stage") in ("ao_truth", "ao.ssrt") for r in rows)
+                else "the ray-traced reference") +
+             " over mask pixels (means over "
+             "scenes and cameras); time is the device time of every node after the G-buffer "
+             "(median over runs, with its 95 % interval). Settings whose time and error "
+             "intervals both overlap are <b>tied</b>: noise, not a ranking, separates them."
+             "</p>"]
+    from .imported import reference_note
+    note = reference_note(rows)
+    if note:
+        parts.append(f'<p class="warn"><b>Reference:</b> {_esc(note)}</p>')
     noisy = sum(bool(r.get("time_noisy")) for r in rows)
     if noisy:
         parts.append(f'<p class="warn">The timing of {noisy} of {len(rows)} rows stayed '

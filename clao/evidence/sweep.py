@@ -942,10 +942,14 @@ def rows_to_markdown(rows: list[dict], references: list[dict], meta: dict,
               f"{sum(bool(r.get('cached')) for r in references)} from the cache). Time is the "
               "median device ms of every node after the G-buffer (at least 5 runs, up to 30 "
               "while its 95 % interval is wider than 10 %; the front's candidates timed again, "
-              "interleaved, at the end); errors are of output `ao` against the cosine-weighted "
-              "ray-traced reference over mask pixels; FLIP is NVIDIA's, on the AO and "
+              "interleaved, at the end); errors are of output `ao` against "
+              + ("each imported frame's reference (its row's reference_stage)"
+                 if meta.get("gbuffer") else "the cosine-weighted ray-traced reference") +
+              " over mask pixels; FLIP is NVIDIA's, on the AO and "
               "(flip img) on the shaded image against the reference AO's shading. "
               "rmse* = √(RMSE² − floor²), the reference's noise floor taken out.", ""]
+    if meta.get("reference_note"):        # imported frames: what their rows are against
+        lines += [f"**Reference:** {meta['reference_note']}", ""]
     warn = [r for r in rows if r.get("floor_warning")]
     if warn:
         lines += [f"**Warning:** in {len(warn)} rows the reference's noise floor exceeds half "
