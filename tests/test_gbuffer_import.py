@@ -399,15 +399,68 @@ def test_sweep_over_imported_frames_against_ao_truth(tmp_path, capsys, device):
     assert len(rows) == 2 and {r["frame"] for r in rows} == {0, 1}
     assert all(r["reference_stage"] == "ao_truth" for r in rows)
     assert all(r["mae"] <= 1e-5 for r in rows)     # the truth is gtao's own AO here
-    # frames without ao_truth: the screen-space reference (ao.ssrt) is not available
-    for f in seq.iterdir():
-        f.unlink()
-    write_outputs_exr(seq, {}, {}, gb, view.fov_y)
-    code, out, err = run_cli(["sweep", "--gbuffer", seq / "outputs.exr", "--graph", "gtao",
-                              "--out", tmp_path / "sw2", "--device", dev], capsys)
-    lines = err.strip().splitlines()
-    assert code == 2 and len(lines) == 1 and "ao.ssrt" in lines[0] and "ao_truth" in lines[0]
-    assert not (tmp_path / "sw2").exists()
+    assert "screen-space reference" not in (tmp_path / "sw" / "sweep.md").read_text()
+
+
+def test_sweep_without_ao_truth_is_against_the_screen_space_reference(tmp_path, capsys,
+                                                                      monkeypatch, device):
+    """Frames without ao_truth are compared against ao.ssrt converged on their own G-buffer
+    (256 rays, linear march, thickness = radius, one layer, seed 0), per frame: in a
+    sequence whose last frame has ao_truth, that frame's rows are against it. The cached
+    reference equals an independent `ao.ssrt` run on the frame with those parameters on the
+    same device (within 1e-6: the same kernel and seed), and the rows' MAE is the technique's
+    against it; sweep.md, sweep.csv and every row say the truth is the screen-space one."""
+    from clao.evidence.imported import frame_content_hash, screen_reference_key
+    from clao.evidence.metrics import compare
+    from clao.evidence.reference import ReferenceCache
+    from clao.graph.imported import imported_scene
+    from clao.stages.gbuffer_load import load_gbuffer
+    from clao.stages.ssrt import ssrt
+    monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
+    gb, view, want = original(device)
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    for k in range(3):
+        write_outputs_exr(seq, {}, {}, gb, view.fov_y,
+                          reference=want["gtao"] if k == 2 else None)
+        (seq / "outputs.exr").rename(seq / f"f{k:04d}.exr")
+    dev = device.info()["name"]
+    args = ["sweep", "--gbuffer", seq / "f%04d.exr", "--graph", "gtao", "--grid",
+            "gtao.quality=high", "--device", dev, "--runs", "5", "--no-progress"]
+    code, out, err = run_cli(args + ["--out", tmp_path / "sw"], capsys)
+    assert code == 0, err
+    doc = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    rows = sorted(doc["rows"], key=lambda r: r["frame"])
+    assert [r["frame"] for r in rows] == [0, 1, 2]
+    assert [r["reference_stage"] for r in rows] == ["ao.ssrt", "ao.ssrt", "ao_truth"]
+    assert all("not ray-traced truth" in r["reference_definition"] for r in rows[:2])
+    assert rows[2]["mae"] <= 1e-5
+    md = (tmp_path / "sw" / "sweep.md").read_text()
+    assert "not ray-traced truth" in md and "frame(s) 0, 1" in md
+    assert "ao.ssrt" in (tmp_path / "sw" / "sweep.csv").read_text()
+    # the independent run: the frame's G-buffer, ao.ssrt with the reference's parameters
+    path = str(seq / "f0000.exr")
+    arrays, v, _, _ = load_gbuffer(path)
+    radius = rows[0]["radius"]
+    mine = ssrt(arrays["position"], arrays["normal"], arrays["depth"], v, device=device,
+                rays=256, radius=radius, thickness=radius, march="linear", seed=0)
+    cached = ReferenceCache().get(rows[0]["reference_key"])
+    assert cached is not None and rows[0]["reference_key"] == screen_reference_key(
+        frame_content_hash(path, None, 0), radius)
+    assert np.abs(cached.ao - mine).max() <= 1e-6
+    assert rows[1]["reference_key"] == rows[0]["reference_key"]   # identical frames: one
+    ao = clao.render(imported_scene(path, SIZE), graph=loaded_graph("gtao", path),
+                     overrides={"gtao.quality": "high"}, device=device, seed=0,
+                     outputs=["ao"]).outputs["ao"]
+    m = compare(ao, mine, arrays["mask"])
+    assert abs(rows[0]["mae"] - m["mae"]) <= 1e-6 and m["mae"] > 1e-4
+    assert rows[0]["mae_vs_screen_ref"] == rows[0]["mae"]
+    assert rows[0]["screen_ref_mae"] is None            # no truth to rate the reference by
+    # a second sweep finds the reference in the cache
+    code, out, err = run_cli(args + ["--out", tmp_path / "sw2"], capsys)
+    assert code == 0, err
+    refs = json.loads((tmp_path / "sw2" / "sweep.json").read_text())["references"]
+    assert [r.get("cached") for r in refs if r["stage"] == "ao.ssrt"] == [True, True]
 
 
 BLENDER = Path(__file__).resolve().parent / "data" / "blender"
