@@ -1,6 +1,7 @@
 """The memory check before a run: device buffers, host copies and declared scratch, against
 the memory the host has available now (on a CPU device its buffers are host memory too);
-exit 3 before anything is allocated."""
+exit 3 before anything is allocated. And streaming: a sweep or render over a sequence of
+imported frames never holds more than two frames' G-buffers at once."""
 from __future__ import annotations
 
 import numpy as np
@@ -99,3 +100,58 @@ def test_available_host_memory_reads_the_machine():
     if available is None:
         pytest.skip("no /proc/meminfo or cgroup here")
     assert available > 0 and source
+
+
+def _frame_tracker(monkeypatch):
+    """Wrap gbuffer.load's reader: each frame's arrays are watched through weak references,
+    and at every load the number of distinct frames still alive (garbage collected first),
+    the one being loaded included, is recorded."""
+    import gc
+    import weakref
+    from clao.stages import gbuffer_load
+    real = gbuffer_load.load_gbuffer
+    watched: list[tuple[str, weakref.ref]] = []
+    seen = {"loads": 0, "most": 0}
+
+    def tracked(path, *args, **kwargs):
+        gc.collect()
+        alive = {p for p, ref in watched if ref() is not None} | {str(path)}
+        seen["most"] = max(seen["most"], len(alive))
+        seen["loads"] += 1
+        out = real(path, *args, **kwargs)
+        gb, _, _, extras = out
+        for a in (*gb.values(), *(v for v in extras.values() if v is not None)):
+            watched.append((str(path), weakref.ref(a)))
+        return out
+    monkeypatch.setattr(gbuffer_load, "load_gbuffer", tracked)
+    return seen
+
+
+def _sequence(folder, n: int, device, truth_every: int = 0):
+    """n copies of the demo's G-buffer at 64x48 as f0000.exr ..., every `truth_every`-th
+    with an ao_truth channel (0: none)."""
+    import clao
+    from clao.io.export import write_outputs_exr
+    ports = ("position", "depth", "normal", "albedo", "mask")
+    r = clao.render("demo", size=(64, 48), device=device, outputs=[f"gbuffer.{p}" for p in ports])
+    gb = {p: r.outputs[f"gbuffer.{p}"] for p in ports}
+    folder.mkdir()
+    for k in range(n):
+        truth = np.full((48, 64), 0.5, np.float32) if truth_every and k % truth_every == 0 \
+            else None
+        write_outputs_exr(folder, {}, {}, gb, r.view.fov_y, reference=truth)
+        (folder / "outputs.exr").rename(folder / f"f{k:04d}.exr")
+
+
+def test_imported_sweep_streams_frames(tmp_path, monkeypatch, capsys, device):
+    """A sweep over 4 imported frames (two against ao_truth, two against the
+    screen-space reference, each computed on its frame) holds at most two frames'
+    G-buffers at any load: a row keeps nothing of its frame."""
+    monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
+    _sequence(tmp_path / "seq", 4, device, truth_every=2)
+    seen = _frame_tracker(monkeypatch)
+    code = main(["sweep", "--gbuffer", str(tmp_path / "seq" / "f%04d.exr"), "--graph", "gtao",
+                 "--grid", "gtao.quality=high", "--device", device.info()["name"],
+                 "--runs", "5", "--out", str(tmp_path / "sw"), "--no-progress"])
+    assert code == 0, capsys.readouterr().err
+    assert seen["loads"] >= 4 and seen["most"] <= 2, seen
