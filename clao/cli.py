@@ -214,9 +214,9 @@ def render_imported(args) -> int:
     from .device import get_device
     from .graph.spec import load_graph
     from .io.formats import frame_size
-    from .graph.imported import (check_sequence, frame_has_channel, imported_graph,
-                              imported_scene, resolve_conventions_arg,
-                              write_sequence_report)
+    from .graph.imported import (check_motion, check_sequence, frame_has_channel,
+                              imported_graph, imported_scene, resolve_conventions_arg,
+                              sequence_view_matrices, write_sequence_report)
     if args.reference is not None:
         raise UserError("--reference ray-traces the scene, and a --gbuffer file has no "
                         "geometry", fix="drop --reference; a file's own ray-traced AO is its "
@@ -244,6 +244,8 @@ def render_imported(args) -> int:
         return prepare_run(scene, g, size=None, overrides=overrides, outputs=outputs)
 
     first = prepare(0, frames[0])          # every file and value checked before any device
+    matrices = sequence_view_matrices(frames, conventions)
+    check_motion(first.plan, frames, conventions, matrices)
     check_out_dir(args.out)
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
@@ -261,13 +263,18 @@ def render_imported(args) -> int:
     import tempfile
     out.absolute().parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".clao-frames-", dir=out.absolute().parent))
+    # what stateful stages (temporal accumulation) keep is carried from frame to frame, with
+    # the frame index and the cameras where the conventions give them, as `--frames` does
+    states: dict = {}
     try:
         reports = []
         for k, fr in enumerate(frames):
             prepared = first if k == 0 else prepare(k, fr)
             dest = staging / "frames" / f"{k:04d}"
             result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=dest,
-                                     hidden_outputs=hidden)
+                                     hidden_outputs=hidden, frame=k, view_matrix=matrices[k],
+                                     previous_view_matrix=matrices[k - 1] if k else None,
+                                     states=states)
             result.report["gbuffer_file"] = fr.path
             if args.exr:
                 write_exr_file(dest, result, hidden, quiet=True)
@@ -286,6 +293,10 @@ def render_imported(args) -> int:
                                                    str(out / "frames")))
         print(f"wrote {write_sequence_report(out, reports)} ({len(frames)} frames)")
     finally:
+        for st in states.values():
+            for img in st.values():
+                if img is not None:
+                    img.release()
         shutil.rmtree(staging, ignore_errors=True)
     return 0
 

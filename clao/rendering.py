@@ -173,10 +173,14 @@ def render_frames_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
 
 def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
                     out_dir: str | Path | None = None, schedule: dict | None = None,
-                    hidden_outputs=()) -> Result:
+                    hidden_outputs=(), frame: int = 0, view_matrix=None,
+                    previous_view_matrix=None, states: dict | None = None) -> Result:
     """Run a `prepare_run` result on a device (the second half of `render`).
     `hidden_outputs` are returned but not written as files (what `--exr` needs besides the
-    outputs asked for)."""
+    outputs asked for). For one frame of a sequence rendered run by run (imported frames,
+    each its own prepared run): `frame`, the world-to-view matrices of this and the
+    previous frame where known, and `states`, what stateful nodes keep across frames (see
+    `run_plan`; the caller releases it after the last frame)."""
     seed = check_seed(seed)
     schedule = check_schedule(schedule)
     scene_obj, graph_spec, plan = prepared.scene, prepared.graph, prepared.plan
@@ -190,7 +194,9 @@ def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
                               scene_obj.triangle_count)
     dev.check_run_memory(need, f"graph {graph_spec.name} at {prepared.width}x{prepared.height}")
     result = run_plan(plan, dev, prepared.params, scene=scene_obj, view=view, seed=seed,
-                      progress=clao_progress.enabled(), schedule=schedule)
+                      progress=clao_progress.enabled(), schedule=schedule, frame=frame,
+                      view_matrix=view_matrix, previous_view_matrix=previous_view_matrix,
+                      states=states)
     out_view = result.view or view
     report = {
         "device": {k: dev.info()[k] for k in ("platform", "name", "type", "driver")},

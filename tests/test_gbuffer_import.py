@@ -617,3 +617,95 @@ def test_tiled_half_exr_reads_as_stored():
         img = read_exr(p)
     assert img.channels["Z"].dtype == np.float16
     assert np.array_equal(img.channels["Z"], z), seed_note(seed)
+
+
+# ---- temporal state across imported frames ----------------------------------------------
+def _static_sequence(folder: Path, gb: dict, fov: float, n: int, motion: bool) -> None:
+    """n identical frames of `gb` as f0000.exr ...: a still camera over a static scene,
+    with all-zero motion vectors where `motion`, else no motion channel."""
+    folder.mkdir()
+    chans = {**gb, "motion": np.zeros(gb["depth"].shape + (2,), np.float32)} if motion else gb
+    for k in range(n):
+        write_outputs_exr(folder, {}, {}, chans, fov)
+        (folder / "outputs.exr").rename(folder / f"f{k:04d}.exr")
+
+
+def test_imported_sequence_accumulates_through_filter_temporal(tmp_path, capsys, device):
+    """`render --gbuffer PATTERN` carries filter.temporal's history from frame to frame, as
+    `--frames` does: over N identical frames (zero motion) the history length is k + 1 at
+    every mask pixel of frame k, and the accumulated AO equals the float64 twin fed each
+    frame's GTAO (within 1e-5 but for 2 pixels, as tests/test_temporal.py), so it differs
+    from the frames' independent results (each its own GTAO, history 1)."""
+    from clao.reference.temporal import temporal_output, temporal_reference
+    gb, view, _ = original(device)
+    n = 4
+    _static_sequence(tmp_path / "seq", gb, view.fov_y, n, motion=True)
+    dev = device.info()["name"]
+    code, out, err = run_cli(["render", "--gbuffer", tmp_path / "seq" / "f%04d.exr", "--graph",
+                              "gtao_temporal", "--output", "ao_raw", "--output", "temporal.out",
+                              "--output", "history_length", "--device", dev, "--out",
+                              tmp_path / "out", "--no-progress"], capsys)
+    assert code == 0, err
+    fg = gb["mask"] > 0
+    params = load_graph_params("gtao_temporal", "temporal")
+    hist, raws = None, []
+    for k in range(n):
+        d = tmp_path / "out" / "frames" / f"{k:04d}"
+        raw, acc = np.load(d / "ao_raw.npy"), np.load(d / "temporal.out.npy")
+        length = np.load(d / "history_length.npy")
+        assert np.all(length[fg] == k + 1), (k, np.unique(length[fg]))
+        motion = np.zeros(gb["depth"].shape + (2,))
+        blend, rl = temporal_reference(raw, gb["position"], gb["normal"], gb["depth"], motion,
+                                       hist, None, **params)
+        want = temporal_output(blend, gb["depth"])
+        assert (np.abs(acc - want) > 1e-5).sum() <= 2, (k, np.abs(acc - want).max())
+        hist = {"ao": blend, "length": rl, "depth": gb["depth"], "normal": gb["normal"]}
+        if k:
+            # the frame's own GTAO (its independent result's) is not what it shows
+            assert np.abs(acc - raw)[fg].mean() > 1e-3, k
+            assert np.abs(raw - raws[0])[fg].mean() > 1e-3, k    # noise varies per frame
+        raws.append(raw)
+    # a frame rendered on its own: no history, its own GTAO
+    code, out, err = run_cli(["render", "--gbuffer", tmp_path / "seq" / "f0003.exr", "--graph",
+                              "gtao_temporal", "--output", "temporal.out", "--output",
+                              "history_length", "--device", dev, "--out", tmp_path / "one",
+                              "--no-progress"], capsys)
+    assert code == 0, err
+    assert np.all(np.load(tmp_path / "one" / "history_length.npy")[fg] == 1)
+    acc3 = np.load(tmp_path / "out" / "frames" / "0003" / "temporal.out.npy")
+    assert np.abs(np.load(tmp_path / "one" / "temporal.out.npy") - acc3)[fg].mean() > 1e-3
+
+
+def load_graph_params(graph: str, node: str) -> dict:
+    from clao.graph.spec import load_graph
+    p = load_graph(graph).validated_params()[node]
+    return {k: getattr(p, k) for k in ("max_frames", "depth_tolerance", "normal_threshold",
+                                       "clamp_radius")}
+
+
+def test_imported_sequence_without_motion(tmp_path, capsys, device):
+    """Frames without a motion channel: a temporal graph is refused (one line, exit 2,
+    naming the frame's file, the channel and the fix, nothing written) unless the
+    conventions give the frames' cameras, from which the camera's own motion is derived
+    (a still camera here: the history grows as with zero motion)."""
+    gb, view, _ = original(device)
+    _static_sequence(tmp_path / "seq", gb, view.fov_y, 3, motion=False)
+    dev = device.info()["name"]
+    base = ["render", "--gbuffer", tmp_path / "seq" / "f%04d.exr", "--graph", "gtao_temporal",
+            "--output", "history_length", "--device", dev, "--no-progress"]
+    code, out, err = run_cli(base + ["--out", tmp_path / "bad"], capsys)
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1, err
+    for word in ("f0000.exr", "motion", "filter.temporal", "cameras"):
+        assert word in lines[0], (word, lines[0])
+    assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())
+    cams = tmp_path / "cams.yaml"
+    cams.write_text("- {frame: 0, position: [0, 1, 4], look_at: [0, 0, 0]}\n")
+    conv = write_conventions(tmp_path, "c", f"preset: clao\nprojection: {{fov_y: {view.fov_y}}}"
+                             f"\ncameras: {cams}\n")
+    code, out, err = run_cli(base + ["--out", tmp_path / "ok", "--conventions", conv], capsys)
+    assert code == 0, err
+    fg = gb["mask"] > 0
+    for k in range(3):
+        length = np.load(tmp_path / "ok" / "frames" / f"{k:04d}" / "history_length.npy")
+        assert np.all(length[fg] == k + 1), (k, np.unique(length[fg]))

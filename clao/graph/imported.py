@@ -125,3 +125,56 @@ def write_sequence_report(out: Path, reports: list[dict]) -> Path:
     path = out / "report.json"
     write_atomic(path, lambda t: Path(t).write_text(json.dumps(head, indent=2) + "\n"))
     return path
+
+
+def sequence_view_matrices(frames, conventions: str | None) -> list:
+    """Each frame's world-to-view matrix where the conventions say it: the cameras file's
+    entry for the frame (or the nearest earlier one), else the conventions' own
+    `view_matrix` (one camera for every frame); None where neither does."""
+    import numpy as np
+
+    from ..io.conventions import load_conventions
+    from ..io.sequence import camera_for, load_cameras
+    loaded = load_conventions(conventions) if conventions else None
+    if loaded is None:
+        return [None] * len(frames)
+    cams = None
+    if loaded.conv.cameras is not None:
+        from ..stages.gbuffer_load import resolve_relative
+        cams = load_cameras(resolve_relative(loaded.conv.cameras, loaded.base_dir))
+    fixed = (np.asarray(loaded.conv.view_matrix, float)
+             if loaded.conv.view_matrix is not None else None)
+    out = []
+    for fr in frames:
+        cam = camera_for(cams, fr.number) if cams is not None else None
+        vm = cam.view_matrix if cam is not None and cam.view_matrix is not None else fixed
+        out.append(None if vm is None else np.asarray(vm, float))
+    return out
+
+
+def motion_consumers(plan) -> list[tuple[str, str]]:
+    """(node, stage) of every step that reads the G-buffer's motion port."""
+    gnode = gbuffer_node_name(plan.graph)
+    return [(step.node, step.stage) for step in plan.steps
+            if any(tuple(ref) == (gnode, "motion") for ref in step.inputs.values())]
+
+
+def check_motion(plan, frames, conventions: str | None, matrices) -> None:
+    """A graph that reads motion vectors (temporal accumulation's reprojection) needs, on
+    every frame, a motion channel in the file or that frame's camera (the conventions'
+    cameras file or view_matrix), from which the camera's own motion is derived; else a
+    `UserError` naming the frame, the channel and the fix."""
+    users = motion_consumers(plan)
+    if not users:
+        return
+    for fr, vm in zip(frames, matrices):
+        if vm is not None or frame_has_channel(fr.path, conventions, "motion"):
+            continue
+        node, stage = users[0]
+        raise UserError(f"frame {fr.number} has no motion channel, which node {node!r} "
+                        f"({stage}) needs to reproject its history, and no camera to derive "
+                        "it from", file=fr.path,
+                        fix="export motion vectors with every frame (channels.motion in the "
+                        "conventions; Blender: the Vector pass), or give per-frame cameras "
+                        "(cameras: FILE in --conventions), or render a graph without "
+                        "temporal accumulation")

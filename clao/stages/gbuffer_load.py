@@ -527,4 +527,17 @@ class LoadGBuffer(Stage):
         ctx.scene = None      # lights and camera of the scene file do not apply
         out = {k: Image.from_host(v) for k, v in gb.items()}
         out.update({k: Image.from_host(v) for k, v in extras.items()})
+        if "motion" not in extras and ctx.view_matrix is not None:
+            out["motion"] = Image.from_host(camera_motion(gb, ctx.view, ctx))
         return out
+
+
+def camera_motion(gb: dict, view, ctx) -> np.ndarray:
+    """Motion vectors of a frame whose file has none but whose camera is known (a sequence
+    with a cameras file): the motion of a static scene under the camera's own move, as
+    `gbuffer.embree` derives it (`clao.reference.motion`); 0 on a first frame. A moving
+    object's own motion is not in it: export motion vectors for that."""
+    from ..reference.motion import motion_vectors, previous_from_current
+    m = None if ctx.previous_view_matrix is None else \
+        previous_from_current(ctx.view_matrix, ctx.previous_view_matrix)
+    return motion_vectors(gb["position"], gb["depth"], view, m).astype(np.float32)
