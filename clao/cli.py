@@ -117,15 +117,14 @@ def cmd_render(args) -> int:
     if args.frames is not None:
         from .frames import check_frames
         check_frames(args.frames)
-        if args.reference is not None:
-            raise UserError("--reference compares a single frame; with --frames use "
-                            "`clao sweep --frames` for per-frame references",
-                            fix="drop --reference, or drop --frames")
         if args.exr:
             raise UserError("--exr writes one frame's outputs.exr; --frames writes a "
                             "folder a frame", fix="drop --exr, or drop --frames")
     graph = load_graph(args.graph)
     outputs, hidden = exr_outputs(args, graph)
+    if args.frames is not None and args.reference is not None:
+        from .evidence.frames_reference import reference_outputs
+        outputs, hidden = reference_outputs(args.output, graph)
     prepared = prepare_run(args.scene, graph, size=args.size, overrides=overrides,
                            outputs=outputs, camera=args.camera)
     check_reference_request(args)
@@ -133,7 +132,7 @@ def cmd_render(args) -> int:
     dev = get_device(args.device)
     print(f"device: {dev.describe()}")
     if args.frames is not None:
-        return _render_frames(args, prepared, dev)
+        return _render_frames(args, prepared, dev, hidden, overrides)
     result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out,
                              hidden_outputs=hidden)
     print_render(result, Path(args.out), hidden)
@@ -301,10 +300,19 @@ def render_imported(args) -> int:
     return 0
 
 
-def _render_frames(args, prepared, dev) -> int:
+def _render_frames(args, prepared, dev, hidden=(), overrides=None) -> int:
     from .rendering import render_frames_prepared
-    result = render_frames_prepared(prepared, device=dev, seed=args.seed, out_dir=args.out,
-                                    frames=args.frames)
+    against = None
+    if args.reference is not None:
+        # every frame's reference is looked up (and computed) before the first renders
+        from .evidence.frames_reference import FramesAgainstReference
+        against = FramesAgainstReference(args.scene, prepared, overrides or {}, args.frames,
+                                         args.reference)
+        against.prefetch(progress=sys.stderr.isatty())
+    result = render_frames_prepared(
+        prepared, device=dev, seed=args.seed, out_dir=args.out, frames=args.frames,
+        hidden_outputs=hidden, annotate=against.annotate if against else None,
+        summarise=against.summarise if against else None)
     rep = result.report
     print(f"scene {rep['scene']}, graph {rep['graph']}, {rep['size'][0]}x{rep['size'][1]}, "
           f"seed {rep['seed']}, {rep['frames']} frames"
@@ -321,6 +329,22 @@ def _render_frames(args, prepared, dev) -> int:
               f"(output {rep['preview']['output']})")
     for item in rep.get("not_written", []):
         print(f"not written: {item['output']} ({item['reason']})")
+    if against is not None:
+        ref = rep["reference"]
+        mean = ref["mean"]
+
+        def num(v, fmt=".4f"):
+            return "-" if v is None else format(v, fmt)
+        temporal = (f"flicker {num(ref['flicker'])} (the references' own "
+                    f"{num(ref['flicker_reference'])})" if ref["camera_still"] else
+                    f"temporal instability {num(ref['temporal_instability'])}")
+        print(f"against each frame's reference ({ref['stage']}, {ref['samples']} spp, radius "
+              f"{ref['radius']:g}): mean over {rep['frames']} frames MAE {num(mean['mae'])}, "
+              f"RMSE {num(mean['rmse'])}, SSIM {num(mean['ssim'])}, FLIP {num(mean['flip'])}, "
+              f"bias {num(mean['bias'], '+.4f')}; last frame MAE "
+              f"{num(ref['mae_frames'][-1])}; {temporal}; ghosting {num(ref['ghosting'])}")
+        print(f"wrote ao_error.png, compare.png and reference.npy/.png in each of "
+              f"{out / 'frames'}/*")
     print(f"wrote {out / 'report.json'}")
     return 0
 
@@ -415,14 +439,8 @@ def _write_attribution(out: Path, truth: dict, vs: dict, own: dict, ref) -> None
 
 
 def _write_reference_arrays(out: Path, ao) -> None:
-    import imageio.v3 as iio
-    import numpy as np
-
-    from .files import write_atomic
-    from .output import _save_npy, to_png_pixels
-    write_atomic(out / "reference.npy", lambda t: _save_npy(t, np.asarray(ao, np.float32)))
-    pixels = to_png_pixels(ao, "unit")[0]
-    write_atomic(out / "reference.png", lambda t: iio.imwrite(t, pixels, extension=".png"))
+    from .evidence.images import write_reference_arrays
+    write_reference_arrays(out, ao)
 
 
 def check_out_dir(out: str) -> None:

@@ -154,8 +154,14 @@ def totals(frames: list[FrameResult]) -> dict:
 
 
 def render_frames(prepared, dev, *, seed: int, frames: int, out_dir=None,
-                  schedule: dict | None = None) -> FramesRun:
-    """The sequence of `frames` frames, written to `out_dir` when given (see the module)."""
+                  schedule: dict | None = None, hidden_outputs=(), annotate=None,
+                  summarise=None) -> FramesRun:
+    """The sequence of `frames` frames, written to `out_dir` when given (see the module).
+    `hidden_outputs` are kept in memory but not written. `annotate(k, frame, folder)`,
+    called after frame k renders and before its report is written, writes what it likes
+    into the frame's (staged) folder and returns entries for the frame's report.json;
+    `summarise(run)` returns entries for the sequence's report.json. Both run before
+    anything is moved into `out_dir`, so that their failure leaves nothing half-written."""
     from .output import to_png_pixels, write_outputs
     frames = check_frames(frames)
     stage = None
@@ -172,10 +178,19 @@ def render_frames(prepared, dev, *, seed: int, frames: int, out_dir=None,
 
     def on_frame(k, fr, result):
         if stage is None:
+            if annotate is not None:
+                fr.report.update(annotate(k, fr, None) or {})
             return
-        name = shown["name"] = shown["name"] or preview_output(result.outputs)
+        visible = {n: v for n, v in result.outputs.items() if n not in hidden_outputs}
+        name = shown["name"] = shown["name"] or preview_output(visible)
         rep = dict(fr.report)
-        write_outputs(stage / "frames" / f"{k:04d}", result.outputs, result.ports, rep)
+        folder = stage / "frames" / f"{k:04d}"
+        if annotate is not None:
+            folder.mkdir(parents=True, exist_ok=True)
+            extra = annotate(k, fr, folder) or {}
+            rep.update(extra)
+            fr.report.update(extra)
+        write_outputs(folder, visible, result.ports, rep)
         if name is not None and name in result.outputs:
             port = result.ports.get(name)
             pixels, _ = to_png_pixels(result.outputs[name],
@@ -198,12 +213,16 @@ def render_frames(prepared, dev, *, seed: int, frames: int, out_dir=None,
             "culled": [{"node": n, "reason": r} for n, r in prepared.plan.culled.items()],
             "not_written": [{"output": k, "reason": r}
                             for k, r in prepared.plan.dropped_outputs.items()],
-            "per_frame": [{k: f.report[k] for k in ("frame", "camera", "total_device_ms",
-                                                    "transfer_ms", "wall_ms")}
+            "per_frame": [{**{k: f.report[k] for k in ("frame", "camera", "total_device_ms",
+                                                       "transfer_ms", "wall_ms")},
+                           **({"mae": f.report["reference"].get("mae")}
+                              if "reference" in f.report else {})}
                           for f in run.frames],
             **totals(run.frames),
             "load_ms": float(prepared.load_ms),
         }
+        if summarise is not None:
+            report.update(summarise(run) or {})
         report["wall_ms"] = float((time.perf_counter() - prepared.started) * 1e3)
         if stage is not None:
             import imageio.v3 as iio

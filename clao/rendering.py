@@ -154,8 +154,10 @@ def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "
 
 def render_frames_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
                            out_dir: str | Path | None = None, frames: int = 1,
-                           schedule: dict | None = None) -> Result:
-    """`render_prepared` for a sequence of `frames` frames (see `render`)."""
+                           schedule: dict | None = None, hidden_outputs=(), annotate=None,
+                           summarise=None) -> Result:
+    """`render_prepared` for a sequence of `frames` frames (see `render`; `hidden_outputs`,
+    `annotate` and `summarise` as `frames.render_frames` takes them)."""
     from .frames import render_frames
     seed = check_seed(seed)
     schedule = check_schedule(schedule)
@@ -166,7 +168,8 @@ def render_frames_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
     dev.check_run_memory(need, f"graph {prepared.graph.name} at "
                                f"{prepared.width}x{prepared.height}")
     run = render_frames(prepared, dev, seed=seed, frames=frames, out_dir=out_dir,
-                        schedule=schedule)
+                        schedule=schedule, hidden_outputs=hidden_outputs, annotate=annotate,
+                        summarise=summarise)
     last = run.frames[-1]
     return Result(last.outputs, run.report, plan, last.view, frames=run.frames)
 

@@ -209,6 +209,59 @@ class TestRenderFrames:
             assert np.array_equal(seq.frames[0].outputs["ao"], still), graph
             assert not np.array_equal(seq.frames[1].outputs["ao"], still), graph
 
+    def test_frames_against_per_frame_references(self, tmp_path, capsys, monkeypatch):
+        """`render --frames N --reference S`: each frame against the reference of its own
+        camera, written as a single `render --reference` writes it (error images,
+        reference.npy) with the metrics in its report.json; DIR/report.json holds the
+        means over frames, each frame's MAE and the temporal metrics. Frame 1's reference
+        equals one computed afresh (another cache) by `render --reference` of a still scene
+        at frame 1's camera (within 1e-6: the same estimator and seed), and the MAE is the
+        frame's AO against it."""
+        import yaml
+        monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
+        path = {**ORBIT, "orbit": {**ORBIT["orbit"], "turns": 0.05}}
+        f = tmp_path / "orbit.yaml"
+        f.write_text(yaml.safe_dump({"camera_path": path, "image": {"width": 32,
+                                     "height": 24}, "objects": OBJECTS}))
+        out = tmp_path / "o"
+        code = main(["render", str(f), "--graph", "gtao", "--frames", "3", "--reference",
+                     "16", "--out", str(out), "--device", "cpu", "--no-progress"])
+        text = capsys.readouterr()
+        assert code == 0, text.err
+        assert "against each frame's reference" in text.out
+        rep = json.loads((out / "report.json").read_text())
+        maes = []
+        for k in range(3):
+            d = out / "frames" / f"{k:04d}"
+            for name in ("ao_error.png", "compare.png", "reference.npy", "reference.png"):
+                assert (d / name).is_file(), (k, name)
+            assert not (d / "gbuffer.depth.npy").exists()   # read for the metrics, not written
+            fr = json.loads((d / "report.json").read_text())["reference"]
+            assert fr["samples"] == 16 and fr["mae"] > 0
+            assert rep["per_frame"][k]["mae"] == fr["mae"]
+            maes.append(fr["mae"])
+        assert rep["reference"]["mae_frames"] == pytest.approx(maes, abs=1e-9)
+        assert rep["reference"]["mean"]["mae"] == pytest.approx(np.mean(maes), abs=1e-9)
+        assert rep["reference"]["camera_still"] is False
+        assert rep["reference"]["temporal_instability"] is not None
+        # frame 1's reference, afresh: a still scene at frame 1's camera
+        cam = json.loads((out / "frames" / "0001" / "report.json").read_text())["camera"]
+        still = tmp_path / "still.yaml"
+        still.write_text(yaml.safe_dump({"camera": cam, "image": {"width": 32, "height": 24},
+                                         "objects": OBJECTS}))
+        monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache2"))
+        code = main(["render", str(still), "--graph", "gtao", "--reference", "16", "--out",
+                     str(tmp_path / "one"), "--device", "cpu", "--no-progress"])
+        assert code == 0, capsys.readouterr().err
+        d1 = out / "frames" / "0001"
+        again = np.load(tmp_path / "one" / "reference.npy")
+        assert np.abs(np.load(d1 / "reference.npy") - again).max() <= 1e-6
+        from clao.evidence.metrics import compare
+        gmask = clao.render(str(still), "gtao", device="cpu",
+                            outputs=["gbuffer.mask"]).outputs["gbuffer.mask"]
+        m = compare(np.load(d1 / "ao.npy"), again, gmask)
+        assert maes[1] == pytest.approx(m["mae"], abs=1e-6)
+
     def test_bad_frames_value(self, tmp_path, capsys):
         code = main(["render", "--frames", "0", "--out", str(tmp_path / "o")])
         err = capsys.readouterr().err

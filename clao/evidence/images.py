@@ -94,3 +94,15 @@ def write_error_images(out_dir: str | Path, technique: np.ndarray, reference,
                                                             bbox_inches="tight"))
     plt.close(fig)
     return metrics
+
+
+def write_reference_arrays(out: Path, ao) -> None:
+    """reference.npy and reference.png (the reference AO) into `out`, as a render with
+    --reference writes them (for `clao report`'s flip view)."""
+    import imageio.v3 as iio
+
+    from ..files import write_atomic
+    from ..output import _save_npy, to_png_pixels
+    write_atomic(out / "reference.npy", lambda t: _save_npy(t, np.asarray(ao, np.float32)))
+    pixels = to_png_pixels(ao, "unit")[0]
+    write_atomic(out / "reference.png", lambda t: iio.imwrite(t, pixels, extension=".png"))
