@@ -5,7 +5,10 @@
 1. A 1920x1080 multi-layer EXR (float32, ZIP; depth, normal X/Y/Z, albedo R/G/B, mask:
    8 channels) is written once, then read with `clao.io.exr.read_exr` (the file's channels)
    and with `gbuffer.load`'s whole path (`load_gbuffer`: read, decode under the `plain`
-   conventions, assemble the five ports), each 7 times; the median and min are printed.
+   conventions, assemble the five ports), each 7 times, side by side with OpenEXR's global
+   thread pool at 0 threads (decoding on the calling thread: how clao read before
+   `exr.decode_threads`) and at one thread per core (now), interleaved; the median and min
+   wall time and the median CPU time of the process are printed, with the load average.
 2. Sequences of N frames at 640x360 (`--frames 3,10`: each count in turn; default 100)
    are swept (`clao sweep --gbuffer`, one graph, one setting, 5 timed runs) under
    `tracemalloc`; the peak of traced (numpy and Python) memory is printed against one
@@ -47,24 +50,52 @@ def frame_channels(w: int, h: int, seed: int = 0) -> dict:
     return ch
 
 
-def bench_load(tmp: Path) -> None:
+def bench_load(tmp: Path, runs: int = 7) -> None:
+    import os
+
+    import OpenEXR
+
+    import clao.io.exr as exr
     from clao.io.conventions import load_conventions
-    from clao.io.exr import read_exr, write_exr
     from clao.stages.gbuffer_load import load_gbuffer
     path = tmp / "hd.exr"
-    write_exr(path, frame_channels(1920, 1080))
+    exr.write_exr(path, frame_channels(1920, 1080))
     conv = load_conventions(str(_conv(tmp)))
-    for what, fn in (("read_exr (8 channels)", lambda: read_exr(path)),
-                     ("load_gbuffer (read + decode + assemble)",
-                      lambda: load_gbuffer(path, conv))):
-        fn()                                     # warm: imports, page cache
-        times = []
-        for _ in range(7):
-            t0 = time.perf_counter()
-            fn()
-            times.append(time.perf_counter() - t0)
-        print(f"1920x1080 {what}: median {statistics.median(times) * 1e3:.0f} ms, "
-              f"min {min(times) * 1e3:.0f} ms ({path.stat().st_size / 2**20:.1f} MiB file)")
+    cores = exr._threads()
+    real = exr.decode_threads
+
+    def pool(n):
+        def setup():                 # hold the pool at n threads while timing
+            OpenEXR.set_global_thread_count(n)
+            exr.decode_threads = lambda count=None: OpenEXR.global_thread_count()
+        return setup
+    modes = {"before (pool 0: calling thread)": pool(0), f"after (pool {cores})": pool(cores)}
+    print(f"cores {cores}; load average before {os.getloadavg()[0]:.1f}")
+    try:
+        for what, fn in (("read_exr (8 channels)", lambda: exr.read_exr(path)),
+                         ("load_gbuffer (read + decode + assemble)",
+                          lambda: load_gbuffer(path, conv))):
+            wall = {m: [] for m in modes}
+            cpu = {m: [] for m in modes}
+            for setup in modes.values():
+                setup()
+                fn()                             # warm: imports, page cache
+            for _ in range(runs):
+                for m, setup in modes.items():
+                    setup()
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    fn()
+                    wall[m].append(time.perf_counter() - t0)
+                    cpu[m].append(time.process_time() - c0)
+            for m in modes:
+                print(f"1920x1080 {what}, {m}: median {statistics.median(wall[m]) * 1e3:.0f} "
+                      f"ms, min {min(wall[m]) * 1e3:.0f} ms, CPU median "
+                      f"{statistics.median(cpu[m]) * 1e3:.0f} ms "
+                      f"({path.stat().st_size / 2**20:.1f} MiB file)")
+    finally:
+        exr.decode_threads = real
+        real()
+    print(f"load average after {os.getloadavg()[0]:.1f}")
 
 
 def _conv(tmp: Path) -> Path:

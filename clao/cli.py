@@ -263,17 +263,21 @@ def render_imported(args) -> int:
     out.absolute().parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".clao-frames-", dir=out.absolute().parent))
     # what stateful stages (temporal accumulation) keep is carried from frame to frame, with
-    # the frame index and the cameras where the conventions give them, as `--frames` does
+    # the frame index (per-frame noise) and the cameras where the conventions give them, as
+    # `--frames` does; a graph without such stages renders each file as it renders alone
+    # (and as `sweep --gbuffer` rows it), frame 0's noise
+    stateful = any(first.graph.nodes[n].stage_cls.state for n in first.plan.order)
     states: dict = {}
     try:
         reports = []
         for k, fr in enumerate(frames):
             prepared = first if k == 0 else prepare(k, fr)
             dest = staging / "frames" / f"{k:04d}"
-            result = render_prepared(prepared, device=dev, seed=args.seed, out_dir=dest,
-                                     hidden_outputs=hidden, frame=k, view_matrix=matrices[k],
-                                     previous_view_matrix=matrices[k - 1] if k else None,
-                                     states=states)
+            result = render_prepared(
+                prepared, device=dev, seed=args.seed, out_dir=dest, hidden_outputs=hidden,
+                **({"frame": k, "view_matrix": matrices[k], "states": states,
+                    "previous_view_matrix": matrices[k - 1] if k else None}
+                   if stateful else {}))
             result.report["gbuffer_file"] = fr.path
             if args.exr:
                 write_exr_file(dest, result, hidden, quiet=True)

@@ -709,3 +709,27 @@ def test_imported_sequence_without_motion(tmp_path, capsys, device):
     for k in range(3):
         length = np.load(tmp_path / "ok" / "frames" / f"{k:04d}" / "history_length.npy")
         assert np.all(length[fg] == k + 1), (k, np.unique(length[fg]))
+
+
+def test_exr_decodes_on_every_core(tmp_path):
+    """read_exr gives OpenEXR's global thread pool one thread per core this process may use
+    (the bindings' `num_threads` starts none; without the pool a file decodes on the calling
+    thread alone), and what it reads is the same whatever the pool's size."""
+    import os
+
+    import OpenEXR
+
+    from clao.io.exr import decode_threads
+    rng = np.random.default_rng(get_seed())
+    chans = {n: rng.uniform(0, 1, (70, 33)).astype(np.float32) for n in ("Z", "N.X", "M")}
+    write_exr(tmp_path / "f.exr", chans)
+    saved = OpenEXR.global_thread_count()
+    try:
+        decode_threads(0)
+        assert OpenEXR.global_thread_count() == 0
+        pooled = read_exr(tmp_path / "f.exr").channels
+        assert OpenEXR.global_thread_count() == len(os.sched_getaffinity(0))
+    finally:
+        OpenEXR.set_global_thread_count(saved)
+    for n, a in chans.items():
+        assert np.array_equal(pooled[n], a), seed_note(get_seed())

@@ -36,6 +36,19 @@ def _threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def decode_threads(count: int | None = None) -> int:
+    """Give OpenEXR's global thread pool `count` threads (default: every core this process
+    may use) where it has fewer; return the pool's size. The library decompresses a file's
+    chunks (ZIP: 16 scanlines each) on that pool; the `File(num_threads=...)` argument of
+    the bindings does not start one, so without this a file decodes on the calling thread
+    alone (measured: bench/bench_exr_load.py)."""
+    import OpenEXR
+    want = _threads() if count is None else max(0, int(count))
+    if OpenEXR.global_thread_count() < want or count is not None:
+        OpenEXR.set_global_thread_count(want)
+    return OpenEXR.global_thread_count()
+
+
 def is_exr(path: Path) -> bool:
     try:
         with open(path, "rb") as fh:
@@ -93,14 +106,13 @@ def read_exr(path: str | Path, what: str = "G-buffer") -> ExrImage:
         raise UserError(f"the {what} is not an OpenEXR file (its first bytes are not EXR's)",
                         file=str(path), fix="export it as OpenEXR (.exr) or give an .npz")
     noise: list[str] = []
+    decode_threads()              # decompress on every core this process may use
     try:
         legacy = _read_subsampled(path)
         if legacy is not None:
             return legacy
         with _captured_stderr(noise):
-            # decompress on every core this process may use (the bindings' default is
-            # their global pool, one thread here)
-            f = OpenEXR.File(str(path), separate_channels=True, num_threads=_threads())
+            f = OpenEXR.File(str(path), separate_channels=True)
             parts = list(f.parts)
         if not parts or (noise and noise[0].strip()):
             lines = [ln for ln in "".join(noise).splitlines() if ln.strip()]
