@@ -350,11 +350,18 @@ def run_imported_sweep(spec, pattern: str, conventions: str | None, out_dir, *,
             rows.append(row)
     finally:
         log.close()
-    for fr in frames:                    # frames every row of which was resumed
-        if not any(key[0] == fr.path for key in refs) and has_truth[fr.path]:
-            refs[(fr.path, -1.0)] = {"scene": Path(fr.path).name, "camera": fr.number,
-                                     "stage": TRUTH_STAGE, "file": fr.path,
-                                     "definition": TRUTH_DEFINITION}
+    for r in rows:                       # what resumed rows were compared against
+        screen = r.get("reference_stage") == SCREEN_STAGE
+        key = (r.get("scene_file"), float(r["radius"]) if screen else -1.0)
+        if key not in refs:
+            refs[key] = {"scene": r.get("scene"), "camera": r.get("camera"),
+                         "stage": r.get("reference_stage"), "file": r.get("scene_file"),
+                         "definition": r.get("reference_definition"),
+                         "size": [r.get("width"), r.get("height")],
+                         **({"key": r.get("reference_key"), "samples": SCREEN_RAYS,
+                             "device": r.get("device"),
+                             "max_distance": r.get("radius"), "cached": True}
+                            if screen else {})}
     meta = {"devices": [spec.devices[0]], "scheduler": None, "workers": 0,
             "wall_ms": (time.perf_counter() - t_start) * 1e3, "interrupted": False,
             "new_rows": len(rows) - len(done),
