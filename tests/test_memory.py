@@ -127,14 +127,16 @@ def _frame_tracker(monkeypatch):
     return seen
 
 
-def _sequence(folder, n: int, device, truth_every: int = 0):
+def _sequence(folder, n: int, device, truth_every: int = 0, motion: bool = False):
     """n copies of the demo's G-buffer at 64x48 as f0000.exr ..., every `truth_every`-th
-    with an ao_truth channel (0: none)."""
+    with an ao_truth channel (0: none), with zero motion vectors where `motion`."""
     import clao
     from clao.io.export import write_outputs_exr
     ports = ("position", "depth", "normal", "albedo", "mask")
     r = clao.render("demo", size=(64, 48), device=device, outputs=[f"gbuffer.{p}" for p in ports])
     gb = {p: r.outputs[f"gbuffer.{p}"] for p in ports}
+    if motion:
+        gb["motion"] = np.zeros((48, 64, 2), np.float32)
     folder.mkdir()
     for k in range(n):
         truth = np.full((48, 64), 0.5, np.float32) if truth_every and k % truth_every == 0 \
@@ -155,3 +157,19 @@ def test_imported_sweep_streams_frames(tmp_path, monkeypatch, capsys, device):
                  "--runs", "5", "--out", str(tmp_path / "sw"), "--no-progress"])
     assert code == 0, capsys.readouterr().err
     assert seen["loads"] >= 4 and seen["most"] <= 2, seen
+
+
+def test_imported_render_streams_frames_with_temporal_state(tmp_path, monkeypatch, capsys,
+                                                            device):
+    """`render --gbuffer PATTERN` through a temporal graph: the history carried from frame
+    to frame is the filter's own state, not the frames, so at most two frames' G-buffers
+    are alive at any load."""
+    _sequence(tmp_path / "seq", 4, device, motion=True)    # zero motion: a still camera
+    seen = _frame_tracker(monkeypatch)
+    code = main(["render", "--gbuffer", str(tmp_path / "seq" / "f%04d.exr"), "--graph",
+                 "gtao_temporal", "--device", device.info()["name"], "--out",
+                 str(tmp_path / "out"), "--output", "history_length", "--no-progress"])
+    assert code == 0, capsys.readouterr().err
+    last = np.load(tmp_path / "out" / "frames" / "0003" / "history_length.npy")
+    assert last.max() == 4                      # the state did carry over
+    assert seen["loads"] == 4 and seen["most"] <= 2, seen
