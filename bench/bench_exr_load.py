@@ -9,8 +9,9 @@
    thread pool at 0 threads (decoding on the calling thread: how clao read before
    `exr.decode_threads`) and at one thread per core (now), interleaved; the median and min
    wall time and the median CPU time of the process are printed, with the load average.
-2. Sequences of N frames at 640x360 (`--frames 3,10`: each count in turn; default 100)
-   are swept (`clao sweep --gbuffer`, one graph, one setting, 5 timed runs) under
+2. Sequences of N frames at 640x360 (`--frames 3,10`: each count in turn; default 100),
+   each with an ao_truth channel or (`--reference ssrt`) without one, so that every frame
+   computes its screen-space reference, are swept (`clao sweep --gbuffer`, one graph, one setting, 5 timed runs) under
    `tracemalloc`; the peak of traced (numpy and Python) memory is printed against one
    frame's G-buffer. Frames are streamed when the peak does not grow with N.
 """
@@ -104,14 +105,15 @@ def _conv(tmp: Path) -> Path:
     return p
 
 
-def bench_stream(tmp: Path, frames: int) -> None:
+def bench_stream(tmp: Path, frames: int, truth: bool = True) -> None:
     from clao.cli import main
     from clao.io.exr import write_exr
     seq = tmp / "seq"
     seq.mkdir()
     for k in range(frames):
         ch = frame_channels(640, 360, k)
-        ch["AO"] = np.full((360, 640), 0.8, np.float32)
+        if truth:
+            ch["AO"] = np.full((360, 640), 0.8, np.float32)
         write_exr(seq / f"f{k:04d}.exr", ch)
     one_frame = 640 * 360 * 4 * (3 + 3 + 3 + 1 + 1)
     tracemalloc.start()
@@ -121,7 +123,8 @@ def bench_stream(tmp: Path, frames: int) -> None:
                  "--runs", "5", "--out", str(tmp / "sweep"), "--no-progress"])
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    print(f"sweep over {frames} frames at 640x360: exit {code}, "
+    print(f"sweep over {frames} frames at 640x360 against "
+          f"{'ao_truth' if truth else 'the screen-space reference'}: exit {code}, "
           f"{time.perf_counter() - t0:.0f} s, peak traced memory {peak / 2**20:.0f} MiB = "
           f"{peak / one_frame:.1f} x one frame's float32 G-buffer ({one_frame / 2**20:.1f} MiB)")
 
@@ -131,6 +134,9 @@ def main() -> None:
     ap.add_argument("--frames", default="100", help="frame counts, comma-separated")
     ap.add_argument("--skip-sweep", action="store_true")
     ap.add_argument("--skip-load", action="store_true")
+    ap.add_argument("--reference", choices=("truth", "ssrt"), default="truth",
+                    help="frames with an ao_truth channel, or without (each frame then "
+                    "computes its screen-space reference)")
     args = ap.parse_args()
     if not args.skip_load:
         with tempfile.TemporaryDirectory() as d:
@@ -138,7 +144,7 @@ def main() -> None:
     if not args.skip_sweep:
         for n in (int(x) for x in args.frames.split(",")):
             with tempfile.TemporaryDirectory() as d:
-                bench_stream(Path(d), n)
+                bench_stream(Path(d), n, truth=args.reference == "truth")
 
 
 if __name__ == "__main__":
