@@ -699,6 +699,19 @@ def test_imported_sequence_without_motion(tmp_path, capsys, device):
     for word in ("f0000.exr", "motion", "filter.temporal", "cameras"):
         assert word in lines[0], (word, lines[0])
     assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())
+    # a sweep renders each frame on its own: a graph reading motion is refused when named,
+    # left out when the graphs are chosen by default
+    code, out, err = run_cli(["sweep", "--gbuffer", tmp_path / "seq" / "f%04d.exr", "--graph",
+                              "gtao_temporal", "--device", dev, "--out", tmp_path / "sw"],
+                             capsys)
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and "motion" in lines[0], err
+    assert not (tmp_path / "sw").exists()
+    from clao.evidence.imported import _graphs_with_motion, screen_space_graphs
+    from clao.graph.imported import check_sequence
+    frames = check_sequence(str(tmp_path / "seq" / "f%04d.exr"), None)
+    keep, dropped = _graphs_with_motion(screen_space_graphs(None), False, frames, None)
+    assert set(dropped) == {"gtao_temporal", "ssao_temporal"} and "gtao" in keep
     cams = tmp_path / "cams.yaml"
     cams.write_text("- {frame: 0, position: [0, 1, 4], look_at: [0, 0, 0]}\n")
     conv = write_conventions(tmp_path, "c", f"preset: clao\nprojection: {{fov_y: {view.fov_y}}}"

@@ -178,6 +178,41 @@ def screen_space_graphs(names: list[str] | None) -> list[str]:
     return out
 
 
+def _graphs_with_motion(names: list[str], named: bool, frames, conventions
+                        ) -> tuple[list[str], list[str]]:
+    """The graphs whose motion input every frame can feed: each frame is rendered on its
+    own, so a graph that reads motion vectors (temporal accumulation, a pass-through on a
+    single frame) still needs the channel. Where frames lack it such a graph is left out
+    (returned second) when the graphs were chosen by default, and a `UserError` naming the
+    frame and the channel when it was asked for."""
+    from ..graph.imported import frame_has_channel, gbuffer_node_name
+    from ..graph.spec import load_graph
+    keep, dropped, missing = [], [], None
+    for name in names:
+        g = load_graph(name)
+        gnode = gbuffer_node_name(g)
+        users = [n for n, node in g.nodes.items()
+                 if any(tuple(ref) == (gnode, "motion") for ref in node.inputs.values())]
+        if users and missing is None:
+            missing = next((fr for fr in frames
+                            if not frame_has_channel(fr.path, conventions, "motion")), False)
+        if users and missing:
+            if named:
+                raise UserError(f"frame {missing.number} has no motion channel, which graph "
+                                f"{g.name!r} (node {users[0]!r}, "
+                                f"{g.nodes[users[0]].stage}) reads", file=missing.path,
+                                fix="export motion vectors with every frame (channels.motion "
+                                "in the conventions), or sweep graphs without temporal "
+                                "accumulation")
+            dropped.append(name)
+            continue
+        keep.append(name)
+    if not keep:
+        raise UserError("no screen-space graph to sweep over imported frames",
+                        fix="give --graph GRAPH")
+    return keep, dropped
+
+
 def _job_id(frame_path: str, graph_file: str, overrides, seed: int,
             reference: str | None = None) -> str:
     """The row's id: the frame file's identity, the graph, the overrides and the seed, and
@@ -218,6 +253,10 @@ def run_imported_sweep(spec, pattern: str, conventions: str | None, out_dir, *,
     if len(spec.devices) > 1 or spec.devices[0] == "all":
         raise UserError("a --gbuffer sweep runs on one device", fix="give one --device")
     names = screen_space_graphs(spec.graphs)
+    names, dropped = _graphs_with_motion(names, bool(spec.graphs), frames, conventions)
+    if dropped:
+        echo(f"left out {', '.join(dropped)}: they read motion vectors, which frame(s) of "
+             "this sequence do not have")
     graphs = {n: load_graph(n) for n in names}
     grids = {n: (graph_grid(spec, g) if spec.grid else default_grid(g))
              for n, g in graphs.items()}
