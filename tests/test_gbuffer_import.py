@@ -400,6 +400,10 @@ def test_sweep_over_imported_frames_against_ao_truth(tmp_path, capsys, device):
     assert all(r["reference_stage"] == "ao_truth" for r in rows)
     assert all(r["mae"] <= 1e-5 for r in rows)     # the truth is gtao's own AO here
     assert "screen-space reference" not in (tmp_path / "sw" / "sweep.md").read_text()
+    # where the error comes from: the technique against the screen-space reference, and
+    # that reference against the truth (here the technique itself: the two are equal)
+    assert all(r["screen_ref_mae"] is not None for r in rows)
+    assert all(abs(r["mae_vs_screen_ref"] - r["screen_ref_mae"]) <= 1e-5 for r in rows)
 
 
 def test_sweep_without_ao_truth_is_against_the_screen_space_reference(tmp_path, capsys,
@@ -456,11 +460,15 @@ def test_sweep_without_ao_truth_is_against_the_screen_space_reference(tmp_path, 
     assert abs(rows[0]["mae"] - m["mae"]) <= 1e-6 and m["mae"] > 1e-4
     assert rows[0]["mae_vs_screen_ref"] == rows[0]["mae"]
     assert rows[0]["screen_ref_mae"] is None            # no truth to rate the reference by
+    # the ao_truth frame: its screen-space reference (the same G-buffer's) against its truth
+    own = compare(mine, want["gtao"], arrays["mask"])
+    assert abs(rows[2]["screen_ref_mae"] - own["mae"]) <= 1e-6
     # a second sweep finds the reference in the cache
     code, out, err = run_cli(args + ["--out", tmp_path / "sw2"], capsys)
     assert code == 0, err
     refs = json.loads((tmp_path / "sw2" / "sweep.json").read_text())["references"]
-    assert [r.get("cached") for r in refs if r["stage"] == "ao.ssrt"] == [True, True]
+    # one a frame (the ao_truth frame's rates its truth's error sources), all cached now
+    assert [r.get("cached") for r in refs if r["stage"] == "ao.ssrt"] == [True] * 3
 
 
 BLENDER = Path(__file__).resolve().parent / "data" / "blender"

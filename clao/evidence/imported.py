@@ -9,7 +9,12 @@ approximation only, never what the depth buffer leaves out.
 The choice is made per frame, so a sequence whose frames mix both is compared frame by
 frame against the best each offers, and every row says which (`reference_stage`
 "ao_truth" or "ao.ssrt", `reference_definition` in words); sweep.md and the report say
-so at the top whenever any row is against the screen-space reference.
+so at the top whenever any row is against the screen-space reference. A row against
+`ao_truth` also carries where its error comes from, as a scene sweep's rows do
+(`jobs.screen_columns`): its AO against the frame's screen-space reference
+(`M_vs_screen_ref`) and that reference against the truth (`screen_ref_M`); a row against
+the screen-space reference has only the first (its error), there being no truth to rate
+the reference by.
 
 A frame's screen-space reference is cached beside the ray-traced ones
 (`ReferenceCache`), keyed on the frame's content (its file's bytes, the conventions and
@@ -238,7 +243,7 @@ def run_imported_sweep(spec, pattern: str, conventions: str | None, out_dir, *,
     from ..graph.imported import (check_sequence, frame_has_channel, imported_graph,
                                imported_scene, resolve_conventions_arg)
     from ..io.formats import frame_size
-    from .jobs import SCREEN_METRICS, Job, _timing, worker_identity
+    from .jobs import SCREEN_METRICS, Job, _timing, screen_columns, worker_identity
     from .metrics import as_json, compare, masked_flip
     from .sweep import (RowLog, SweepPlan, budget_summary, default_grid, graph_grid,
                         read_log, write_outputs, write_row_images, OUTPUT_FILES)
@@ -312,44 +317,47 @@ def run_imported_sweep(spec, pattern: str, conventions: str | None, out_dir, *,
                             (["gbuffer.ao_truth"] if truth_here else []), seed=spec.seed)
             ao = result.outputs["ao"]
             mask = result.outputs["gbuffer.mask"]
+            sref = None
+            if np.isfinite(radius):
+                if float(radius) not in current["screen"]:
+                    if current["hash"] is None:
+                        current["hash"] = frame_content_hash(fr.path, conventions, fr.number)
+                    got, cached = screen_reference(
+                        pattern if seq else fr.path, k if seq else 0, fr.path, fr.number,
+                        conventions, float(radius), dev, cache=cache,
+                        content_hash=current["hash"])
+                    current["screen"][float(radius)] = got
+                    refs.setdefault((fr.path, float(radius)), {
+                        **{key: got.meta.get(key) for key in (
+                            "key", "stage", "device", "samples", "max_distance", "size",
+                            "noise_floor", "definition")},
+                        "scene": Path(fr.path).name, "camera": fr.number, "file": fr.path,
+                        "ms": got.meta.get("ms", 0.0) if not cached else 0.0,
+                        "cached": cached})
+                sref = current["screen"][float(radius)]
+            elif not truth_here:
+                raise UserError(f"graph {g0.name!r}: the screen-space reference needs a "
+                                f"finite AO radius, and {node}'s is {radius}",
+                                file=fr.path, fix=f"give {node}.radius a finite value, "
+                                "or export the frame's ray-traced AO as ao_truth")
             if truth_here:
                 truth = result.outputs["gbuffer.ao_truth"]
                 ref = Reference(np.asarray(truth, np.float64), np.zeros_like(truth), mask,
-                                {"key": f"{TRUTH_STAGE}:{jid}"})
+                                {"key": f"{TRUTH_STAGE}:{jid}"},
+                                None if sref is None else sref.ao)
                 ref_key, ref_stage, definition = ref.key, TRUTH_STAGE, TRUTH_DEFINITION
                 refs.setdefault((fr.path, -1.0), {
                     "scene": Path(fr.path).name, "camera": fr.number, "stage": TRUTH_STAGE,
                     "file": fr.path, "definition": TRUTH_DEFINITION,
                     "size": list(size or ())})
             else:
-                if not np.isfinite(radius):
-                    raise UserError(f"graph {g0.name!r}: the screen-space reference needs a "
-                                    f"finite AO radius, and {node}'s is {radius}",
-                                    file=fr.path, fix=f"give {node}.radius a finite value, "
-                                    "or export the frame's ray-traced AO as ao_truth")
-                if float(radius) not in current["screen"]:
-                    if current["hash"] is None:
-                        current["hash"] = frame_content_hash(fr.path, conventions, fr.number)
-                    sref, cached = screen_reference(
-                        pattern if seq else fr.path, k if seq else 0, fr.path, fr.number,
-                        conventions, float(radius), dev, cache=cache,
-                        content_hash=current["hash"])
-                    current["screen"][float(radius)] = sref
-                    refs.setdefault((fr.path, float(radius)), {
-                        **{key: sref.meta.get(key) for key in (
-                            "key", "stage", "device", "samples", "max_distance", "size",
-                            "noise_floor", "definition")},
-                        "scene": Path(fr.path).name, "camera": fr.number, "file": fr.path,
-                        "ms": sref.meta.get("ms", 0.0) if not cached else 0.0,
-                        "cached": cached})
-                ref = current["screen"][float(radius)]
+                ref = sref
                 truth = ref.ao
                 ref_key, ref_stage, definition = ref.key, SCREEN_STAGE, SCREEN_DEFINITION
             metrics = compare(ao, truth, mask)
             flip, flip_map = masked_flip(ao, truth, mask)
-            if truth_here:       # the file's truth: no screen-space reference beside it
-                screen_cols = {**{f"{m}_vs_screen_ref": None for m in SCREEN_METRICS},
-                               **{f"screen_ref_{m}": None for m in SCREEN_METRICS}}
+            if truth_here:       # where the error comes from: technique, or depth buffer
+                screen_cols = screen_columns(ao, ref)
             else:                # the reference is the screen-space one; no truth to rate it
                 own = {**metrics, "flip": flip}
                 screen_cols = {**{f"{m}_vs_screen_ref": as_json(own[m])
@@ -384,7 +392,7 @@ def run_imported_sweep(spec, pattern: str, conventions: str | None, out_dir, *,
             from .provenance import row_provenance
             row.update(row_provenance())
             write_row_images(out, row, ref)
-            del result, ao, truth, mask, ref, flip_map        # one frame at a time
+            del result, ao, truth, mask, ref, sref, flip_map   # one frame at a time
             log.commit(row)
             rows.append(row)
     finally:
