@@ -154,8 +154,10 @@ def render(scene: str | Path | Scene = "demo", graph: str | Path | GraphSpec = "
 
 def render_frames_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
                            out_dir: str | Path | None = None, frames: int = 1,
-                           schedule: dict | None = None) -> Result:
-    """`render_prepared` for a sequence of `frames` frames (see `render`)."""
+                           schedule: dict | None = None, hidden_outputs=(), annotate=None,
+                           summarise=None) -> Result:
+    """`render_prepared` for a sequence of `frames` frames (see `render`; `hidden_outputs`,
+    `annotate` and `summarise` as `frames.render_frames` takes them)."""
     from .frames import render_frames
     seed = check_seed(seed)
     schedule = check_schedule(schedule)
@@ -166,17 +168,22 @@ def render_frames_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
     dev.check_run_memory(need, f"graph {prepared.graph.name} at "
                                f"{prepared.width}x{prepared.height}")
     run = render_frames(prepared, dev, seed=seed, frames=frames, out_dir=out_dir,
-                        schedule=schedule)
+                        schedule=schedule, hidden_outputs=hidden_outputs, annotate=annotate,
+                        summarise=summarise)
     last = run.frames[-1]
     return Result(last.outputs, run.report, plan, last.view, frames=run.frames)
 
 
 def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
                     out_dir: str | Path | None = None, schedule: dict | None = None,
-                    hidden_outputs=()) -> Result:
+                    hidden_outputs=(), frame: int = 0, view_matrix=None,
+                    previous_view_matrix=None, states: dict | None = None) -> Result:
     """Run a `prepare_run` result on a device (the second half of `render`).
     `hidden_outputs` are returned but not written as files (what `--exr` needs besides the
-    outputs asked for)."""
+    outputs asked for). For one frame of a sequence rendered run by run (imported frames,
+    each its own prepared run): `frame`, the world-to-view matrices of this and the
+    previous frame where known, and `states`, what stateful nodes keep across frames (see
+    `run_plan`; the caller releases it after the last frame)."""
     seed = check_seed(seed)
     schedule = check_schedule(schedule)
     scene_obj, graph_spec, plan = prepared.scene, prepared.graph, prepared.plan
@@ -190,7 +197,9 @@ def render_prepared(prepared: PreparedRun, *, device=None, seed: int = 0,
                               scene_obj.triangle_count)
     dev.check_run_memory(need, f"graph {graph_spec.name} at {prepared.width}x{prepared.height}")
     result = run_plan(plan, dev, prepared.params, scene=scene_obj, view=view, seed=seed,
-                      progress=clao_progress.enabled(), schedule=schedule)
+                      progress=clao_progress.enabled(), schedule=schedule, frame=frame,
+                      view_matrix=view_matrix, previous_view_matrix=previous_view_matrix,
+                      states=states)
     out_view = result.view or view
     report = {
         "device": {k: dev.info()[k] for k in ("platform", "name", "type", "driver")},

@@ -401,15 +401,76 @@ def test_sweep_over_imported_frames_against_ao_truth(tmp_path, capsys, device):
     assert len(rows) == 2 and {r["frame"] for r in rows} == {0, 1}
     assert all(r["reference_stage"] == "ao_truth" for r in rows)
     assert all(r["mae"] <= 1e-5 for r in rows)     # the truth is gtao's own AO here
-    # frames without ao_truth: the screen-space reference (ao.ssrt) is not available
-    for f in seq.iterdir():
-        f.unlink()
-    write_outputs_exr(seq, {}, {}, gb, view.fov_y)
-    code, out, err = run_cli(["sweep", "--gbuffer", seq / "outputs.exr", "--graph", "gtao",
-                              "--out", tmp_path / "sw2", "--device", dev], capsys)
-    lines = err.strip().splitlines()
-    assert code == 2 and len(lines) == 1 and "ao.ssrt" in lines[0] and "ao_truth" in lines[0]
-    assert not (tmp_path / "sw2").exists()
+    assert "screen-space reference" not in (tmp_path / "sw" / "sweep.md").read_text()
+    # where the error comes from: the technique against the screen-space reference, and
+    # that reference against the truth (here the technique itself: the two are equal)
+    assert all(r["screen_ref_mae"] is not None for r in rows)
+    assert all(abs(r["mae_vs_screen_ref"] - r["screen_ref_mae"]) <= 1e-5 for r in rows)
+
+
+def test_sweep_without_ao_truth_is_against_the_screen_space_reference(tmp_path, capsys,
+                                                                      monkeypatch, device):
+    """Frames without ao_truth are compared against ao.ssrt converged on their own G-buffer
+    (256 rays, linear march, thickness = radius, one layer, seed 0), per frame: in a
+    sequence whose last frame has ao_truth, that frame's rows are against it. The cached
+    reference equals an independent `ao.ssrt` run on the frame with those parameters on the
+    same device (within 1e-6: the same kernel and seed), and the rows' MAE is the technique's
+    against it; sweep.md, sweep.csv and every row say the truth is the screen-space one."""
+    from clao.evidence.imported import frame_content_hash, screen_reference_key
+    from clao.evidence.metrics import compare
+    from clao.evidence.reference import ReferenceCache
+    from clao.graph.imported import imported_scene
+    from clao.stages.gbuffer_load import load_gbuffer
+    from clao.stages.ssrt import ssrt
+    monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
+    gb, view, want = original(device)
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    for k in range(3):
+        write_outputs_exr(seq, {}, {}, gb, view.fov_y,
+                          reference=want["gtao"] if k == 2 else None)
+        (seq / "outputs.exr").rename(seq / f"f{k:04d}.exr")
+    dev = device.info()["name"]
+    args = ["sweep", "--gbuffer", seq / "f%04d.exr", "--graph", "gtao", "--grid",
+            "gtao.quality=high", "--device", dev, "--runs", "5", "--no-progress"]
+    code, out, err = run_cli(args + ["--out", tmp_path / "sw"], capsys)
+    assert code == 0, err
+    doc = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    rows = sorted(doc["rows"], key=lambda r: r["frame"])
+    assert [r["frame"] for r in rows] == [0, 1, 2]
+    assert [r["reference_stage"] for r in rows] == ["ao.ssrt", "ao.ssrt", "ao_truth"]
+    assert all("not ray-traced truth" in r["reference_definition"] for r in rows[:2])
+    assert rows[2]["mae"] <= 1e-5
+    md = (tmp_path / "sw" / "sweep.md").read_text()
+    assert "not ray-traced truth" in md and "frame(s) 0, 1" in md
+    assert "ao.ssrt" in (tmp_path / "sw" / "sweep.csv").read_text()
+    # the independent run: the frame's G-buffer, ao.ssrt with the reference's parameters
+    path = str(seq / "f0000.exr")
+    arrays, v, _, _ = load_gbuffer(path)
+    radius = rows[0]["radius"]
+    mine = ssrt(arrays["position"], arrays["normal"], arrays["depth"], v, device=device,
+                rays=256, radius=radius, thickness=radius, march="linear", seed=0)
+    cached = ReferenceCache().get(rows[0]["reference_key"])
+    assert cached is not None and rows[0]["reference_key"] == screen_reference_key(
+        frame_content_hash(path, None, 0), radius)
+    assert np.abs(cached.ao - mine).max() <= 1e-6
+    assert rows[1]["reference_key"] == rows[0]["reference_key"]   # identical frames: one
+    ao = clao.render(imported_scene(path, SIZE), graph=loaded_graph("gtao", path),
+                     overrides={"gtao.quality": "high"}, device=device, seed=0,
+                     outputs=["ao"]).outputs["ao"]
+    m = compare(ao, mine, arrays["mask"])
+    assert abs(rows[0]["mae"] - m["mae"]) <= 1e-6 and m["mae"] > 1e-4
+    assert rows[0]["mae_vs_screen_ref"] == rows[0]["mae"]
+    assert rows[0]["screen_ref_mae"] is None            # no truth to rate the reference by
+    # the ao_truth frame: its screen-space reference (the same G-buffer's) against its truth
+    own = compare(mine, want["gtao"], arrays["mask"])
+    assert abs(rows[2]["screen_ref_mae"] - own["mae"]) <= 1e-6
+    # a second sweep finds the reference in the cache
+    code, out, err = run_cli(args + ["--out", tmp_path / "sw2"], capsys)
+    assert code == 0, err
+    refs = json.loads((tmp_path / "sw2" / "sweep.json").read_text())["references"]
+    # one a frame (the ao_truth frame's rates its truth's error sources), all cached now
+    assert [r.get("cached") for r in refs if r["stage"] == "ao.ssrt"] == [True] * 3
 
 
 BLENDER = Path(__file__).resolve().parent / "data" / "blender"
@@ -566,3 +627,135 @@ def test_tiled_half_exr_reads_as_stored():
         img = read_exr(p)
     assert img.channels["Z"].dtype == np.float16
     assert np.array_equal(img.channels["Z"], z), seed_note(seed)
+
+
+# ---- temporal state across imported frames ----------------------------------------------
+def _static_sequence(folder: Path, gb: dict, fov: float, n: int, motion: bool) -> None:
+    """n identical frames of `gb` as f0000.exr ...: a still camera over a static scene,
+    with all-zero motion vectors where `motion`, else no motion channel."""
+    folder.mkdir()
+    chans = {**gb, "motion": np.zeros(gb["depth"].shape + (2,), np.float32)} if motion else gb
+    for k in range(n):
+        write_outputs_exr(folder, {}, {}, chans, fov)
+        (folder / "outputs.exr").rename(folder / f"f{k:04d}.exr")
+
+
+def test_imported_sequence_accumulates_through_filter_temporal(tmp_path, capsys, device):
+    """`render --gbuffer PATTERN` carries filter.temporal's history from frame to frame, as
+    `--frames` does: over N identical frames (zero motion) the history length is k + 1 at
+    every mask pixel of frame k, and the accumulated AO equals the float64 twin fed each
+    frame's GTAO (within 1e-5 but for 2 pixels, as tests/test_temporal.py), so it differs
+    from the frames' independent results (each its own GTAO, history 1)."""
+    from clao.reference.temporal import temporal_output, temporal_reference
+    gb, view, _ = original(device)
+    n = 4
+    _static_sequence(tmp_path / "seq", gb, view.fov_y, n, motion=True)
+    dev = device.info()["name"]
+    code, out, err = run_cli(["render", "--gbuffer", tmp_path / "seq" / "f%04d.exr", "--graph",
+                              "gtao_temporal", "--output", "ao_raw", "--output", "temporal.out",
+                              "--output", "history_length", "--device", dev, "--out",
+                              tmp_path / "out", "--no-progress"], capsys)
+    assert code == 0, err
+    fg = gb["mask"] > 0
+    params = load_graph_params("gtao_temporal", "temporal")
+    hist, raws = None, []
+    for k in range(n):
+        d = tmp_path / "out" / "frames" / f"{k:04d}"
+        raw, acc = np.load(d / "ao_raw.npy"), np.load(d / "temporal.out.npy")
+        length = np.load(d / "history_length.npy")
+        assert np.all(length[fg] == k + 1), (k, np.unique(length[fg]))
+        motion = np.zeros(gb["depth"].shape + (2,))
+        blend, rl = temporal_reference(raw, gb["position"], gb["normal"], gb["depth"], motion,
+                                       hist, None, **params)
+        want = temporal_output(blend, gb["depth"])
+        assert (np.abs(acc - want) > 1e-5).sum() <= 2, (k, np.abs(acc - want).max())
+        hist = {"ao": blend, "length": rl, "depth": gb["depth"], "normal": gb["normal"]}
+        if k:
+            # the frame's own GTAO (its independent result's) is not what it shows
+            assert np.abs(acc - raw)[fg].mean() > 1e-3, k
+            assert np.abs(raw - raws[0])[fg].mean() > 1e-3, k    # noise varies per frame
+        raws.append(raw)
+    # a frame rendered on its own: no history, its own GTAO
+    code, out, err = run_cli(["render", "--gbuffer", tmp_path / "seq" / "f0003.exr", "--graph",
+                              "gtao_temporal", "--output", "temporal.out", "--output",
+                              "history_length", "--device", dev, "--out", tmp_path / "one",
+                              "--no-progress"], capsys)
+    assert code == 0, err
+    assert np.all(np.load(tmp_path / "one" / "history_length.npy")[fg] == 1)
+    acc3 = np.load(tmp_path / "out" / "frames" / "0003" / "temporal.out.npy")
+    assert np.abs(np.load(tmp_path / "one" / "temporal.out.npy") - acc3)[fg].mean() > 1e-3
+
+
+def load_graph_params(graph: str, node: str) -> dict:
+    from clao.graph.spec import load_graph
+    p = load_graph(graph).validated_params()[node]
+    return {k: getattr(p, k) for k in ("max_frames", "depth_tolerance", "normal_threshold",
+                                       "clamp_radius")}
+
+
+def test_imported_sequence_without_motion(tmp_path, capsys, device):
+    """Frames without a motion channel: a temporal graph is refused (one line, exit 2,
+    naming the frame's file, the channel and the fix, nothing written) unless the
+    conventions give the frames' cameras, from which the camera's own motion is derived
+    (a still camera here: the history grows as with zero motion)."""
+    gb, view, _ = original(device)
+    _static_sequence(tmp_path / "seq", gb, view.fov_y, 3, motion=False)
+    dev = device.info()["name"]
+    base = ["render", "--gbuffer", tmp_path / "seq" / "f%04d.exr", "--graph", "gtao_temporal",
+            "--output", "history_length", "--device", dev, "--no-progress"]
+    code, out, err = run_cli(base + ["--out", tmp_path / "bad"], capsys)
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1, err
+    for word in ("f0000.exr", "motion", "filter.temporal", "cameras"):
+        assert word in lines[0], (word, lines[0])
+    assert not (tmp_path / "bad").exists() or not any((tmp_path / "bad").iterdir())
+    # a sweep renders each frame on its own: a graph reading motion is refused when named,
+    # left out when the graphs are chosen by default
+    code, out, err = run_cli(["sweep", "--gbuffer", tmp_path / "seq" / "f%04d.exr", "--graph",
+                              "gtao_temporal", "--device", dev, "--out", tmp_path / "sw"],
+                             capsys)
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and "motion" in lines[0], err
+    assert not (tmp_path / "sw").exists()
+    from clao.evidence.imported import _graphs_with_motion, screen_space_graphs
+    from clao.graph.imported import check_sequence
+    frames = check_sequence(str(tmp_path / "seq" / "f%04d.exr"), None)
+    keep, dropped = _graphs_with_motion(screen_space_graphs(None), False, frames, None)
+    assert set(dropped) == {"gtao_temporal", "ssao_temporal"} and "gtao" in keep
+    cams = tmp_path / "cams.yaml"
+    cams.write_text("- {frame: 0, position: [0, 1, 4], look_at: [0, 0, 0]}\n")
+    conv = write_conventions(tmp_path, "c", f"preset: clao\nprojection: {{fov_y: {view.fov_y}}}"
+                             f"\ncameras: {cams}\n")
+    code, out, err = run_cli(base + ["--out", tmp_path / "ok", "--conventions", conv], capsys)
+    assert code == 0, err
+    fg = gb["mask"] > 0
+    for k in range(3):
+        length = np.load(tmp_path / "ok" / "frames" / f"{k:04d}" / "history_length.npy")
+        assert np.all(length[fg] == k + 1), (k, np.unique(length[fg]))
+
+
+def test_exr_decodes_on_every_core(tmp_path):
+    """read_exr gives OpenEXR's global thread pool one thread per core this process may use
+    (the bindings' `num_threads` starts none; without the pool a file decodes on the calling
+    thread alone), and what it reads is the same whatever the pool's size."""
+    import os
+
+    import OpenEXR
+
+    from clao.io.exr import decode_threads
+    if not hasattr(OpenEXR, "set_global_thread_count"):
+        pytest.skip(f"openexr {OpenEXR.__version__}'s bindings have no global thread pool "
+                    "(3.5 and later do)")
+    rng = np.random.default_rng(get_seed())
+    chans = {n: rng.uniform(0, 1, (70, 33)).astype(np.float32) for n in ("Z", "N.X", "M")}
+    write_exr(tmp_path / "f.exr", chans)
+    saved = OpenEXR.global_thread_count()
+    try:
+        decode_threads(0)
+        assert OpenEXR.global_thread_count() == 0
+        pooled = read_exr(tmp_path / "f.exr").channels
+        assert OpenEXR.global_thread_count() == len(os.sched_getaffinity(0))
+    finally:
+        OpenEXR.set_global_thread_count(saved)
+    for n, a in chans.items():
+        assert np.array_equal(pooled[n], a), seed_note(get_seed())
