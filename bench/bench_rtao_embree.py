@@ -4,10 +4,14 @@ Sponza at 1280x720 by default: the G-buffer by `gbuffer.embree`, then
   * bare: embreex `OCCLUDED` over the stage's own rays (made beforehand by the stage's ray
     generator, so exactly the same origins, directions and ranges), split over the same
     threads in 64 k-ray chunks: what Embree alone does;
-  * clao: the whole `ao.rtao_embree` stage (camera-ray pre-pass for the origins and the
-    geometric normals, ray generation, queries, counting, AO and stderr).
-Prints both rates (AO rays/s, rays = foreground pixels x samples), the ratio, and the
-pre-pass alone; medians of --runs after one warm-up, the three taking turns run by run.
+  * clao: the whole `ao.rtao_embree` stage as the packaged graphs run it, with the
+    G-buffer's `primitive` port (no camera rays: ray generation, queries, counting, AO
+    and stderr);
+  * clao, pre-pass: the same stage without the port (as for an imported G-buffer or
+    `gbuffer.raycast`: a camera-ray pre-pass re-finds each pixel's triangle for the origins
+    and the geometric normals).
+Prints the rates (AO rays/s, rays = foreground pixels x samples), the ratios, and the
+pre-pass alone; medians of --runs after one warm-up, the four taking turns run by run.
 The ratio is also given by process CPU time (all threads), which other processes on a
 shared machine disturb less than the wall clock, and for the AO rays alone: the pre-pass
 is one closest-hit query a pixel, about two AO rays' worth, so at 4 spp it alone holds the
@@ -100,7 +104,15 @@ def main():
         chunked_map(lambda s, e: es.run(o[s:e], d[s:e], query="OCCLUDED", dists=dist[s:e]),
                     n, chunk=CHUNK)
 
+    prim = gb["primitive"]
+    a_with = rtao_embree(scene, pos, nrm, dep, primitive=prim, **kw)
+    a_without = rtao_embree(scene, pos, nrm, dep, **kw)
+    differ = int((a_with[0] != a_without[0]).sum())
+
     def stage():
+        rtao_embree(scene, pos, nrm, dep, primitive=prim, **kw)
+
+    def stage_prepass():
         rtao_embree(scene, pos, nrm, dep, **kw)
 
     fg = rays.flat
@@ -109,20 +121,25 @@ def main():
         ray_origins(pos, nrm, fg, scene)
 
     cpu = []
-    t_bare, t_stage, t_pre = median_times([bare, stage, prepass], a.runs, cpu)
+    t_bare, t_stage, t_old, t_pre = median_times([bare, stage, stage_prepass, prepass],
+                                                 a.runs, cpu)
     print(f"CPU {cpu_model()} (LLVM: {llvm_cpu()}), {worker_count()} threads")
     print(f"scene {a.scene} ({scene.triangle_count} triangles), {w}x{h}, {len(fg)} foreground "
           f"px x {a.samples} spp = {n / 1e6:.2f} M AO rays, max_distance {a.max_distance}")
     print(f"bare embreex OCCLUDED, same rays : {t_bare * 1e3:8.1f} ms  {n / t_bare / 1e6:6.2f} "
           f"M rays/s")
-    print(f"clao ao.rtao_embree (whole stage): {t_stage * 1e3:8.1f} ms  "
+    print(f"clao ao.rtao_embree, primitive   : {t_stage * 1e3:8.1f} ms  "
           f"{n / t_stage / 1e6:6.2f} M rays/s")
+    print(f"clao ao.rtao_embree, pre-pass    : {t_old * 1e3:8.1f} ms  "
+          f"{n / t_old / 1e6:6.2f} M rays/s")
     print(f"  of which the camera-ray pre-pass: {t_pre * 1e3:7.1f} ms")
-    print(f"ratio clao / bare rays/s         : {t_bare / t_stage:8.2f}x   (target >= 0.70x)")
-    print(f"the same by process CPU time     : {cpu[0] / cpu[1]:8.2f}x   (bare {cpu[0]:.2f} s, "
-          f"clao {cpu[1]:.2f} s, pre-pass {cpu[2]:.2f} s)")
-    print(f"AO rays alone (clao − pre-pass)  : {t_bare / (t_stage - t_pre):8.2f}x wall, "
-          f"{cpu[0] / (cpu[1] - cpu[2]):.2f}x CPU time")
+    print(f"ratio clao / bare, primitive     : {t_bare / t_stage:8.2f}x   (target >= 0.70x)")
+    print(f"ratio clao / bare, pre-pass      : {t_bare / t_old:8.2f}x")
+    print(f"the same by process CPU time     : {cpu[0] / cpu[1]:8.2f}x / {cpu[0] / cpu[2]:.2f}x"
+          f"   (bare {cpu[0]:.2f} s, clao {cpu[1]:.2f} s / {cpu[2]:.2f} s, pre-pass "
+          f"{cpu[3]:.2f} s)")
+    print(f"AO rays alone (pre-pass stage − pre-pass): {t_bare / (t_old - t_pre):8.2f}x wall")
+    print(f"AO pixels that differ with / without primitive: {differ} of {len(fg)}")
 
 
 if __name__ == "__main__":

@@ -108,3 +108,19 @@ def test_sponza_matches_numpy_shading(shared_scenes):
     got = embree_gbuffer(scene, view)
     for k in ("mask", "depth", "position", "normal", "albedo"):
         np.testing.assert_array_equal(got[k].reshape(want[k].shape), want[k], err_msg=k)
+
+
+@pytest.mark.parametrize("which", [0, 1])
+def test_primitive_is_the_hit_triangle(which):
+    """`primitive`: the primary ray's triangle where the G-buffer has a hit (inside near..
+    far), -1 elsewhere (misses and hits clipped by the near or far plane alike)."""
+    name, scene, view = scenes()[which]
+    _, _, _, _, hits = rays_and_hits(scene, view)
+    got = embree_gbuffer(scene, view)
+    mask = got["mask"].reshape(-1) > 0
+    prim = got["primitive"].reshape(-1)
+    assert 0.05 < mask.mean() < 0.95, name
+    np.testing.assert_array_equal(prim[mask], hits["primID"][mask].astype(np.float32))
+    assert np.all(prim[~mask] == -1.0)
+    if which == 1:                      # hits past the far plane are -1 too
+        assert ((hits["primID"] >= 0) & ~mask).any()

@@ -11,6 +11,9 @@ reflection of directions below the geometric plane (docs/conventions.md).
 * A smooth-shaded subdivision-1 icosphere alone in space: AO exactly 1 on every pixel (the
   shading normals there deviate from the facets by up to ~19°, so without the reflection
   several % of the rays would enter the sphere), from several views and at several scales.
+* The G-buffer's `primitive` port in place of the camera-ray pre-pass: the same origins,
+  normals, steps and frames wherever the pre-pass's ray finds the G-buffer's triangle, and
+  values that are not triangle indices refused.
 """
 from __future__ import annotations
 
@@ -275,3 +278,91 @@ def test_ray_origins_match_numpy():
     # they face the camera, and smooth shading tilts the shading normals off them
     assert np.all(((cam - org.T) * ng.T).sum(1) > 0)
     assert np.degrees(np.arccos(np.clip((ng * frame[6:9]).sum(0), -1, 1))).max() > 5
+
+
+# --------------------------------------------------------------------------------------
+# the G-buffer's `primitive` port in place of the camera-ray pre-pass
+def origins_both_ways(scene, view):
+    """ray_origins' outputs with and without gbuffer.embree's `primitive`, the pre-pass's
+    camera-ray triangles and the G-buffer's, at the foreground pixels."""
+    from clao.embree import embree_scene
+    from clao.jit.rtao_embree import to_world
+    from clao.stages import gbuffer_embree
+
+    gb = gbuffer_embree.embree_gbuffer(scene, view)
+    pixels = np.flatnonzero(gb["mask"].reshape(-1) > 0)
+    old = rte.ray_origins(gb["position"], gb["normal"], pixels, scene)
+    new = rte.ray_origins(gb["position"], gb["normal"], pixels, scene, gb["primitive"])
+    # the pre-pass's own query, to tell which pixels its ray gave another triangle
+    inv = np.linalg.inv(scene.camera.view_matrix)
+    rot = np.ascontiguousarray(inv[:3, :3], np.float32)
+    cam = np.ascontiguousarray(inv[:3, 3], np.float32)
+    m = len(pixels)
+    p, n, d = np.empty((m, 3), np.float32), np.empty((m, 3)), np.empty((m, 3), np.float32)
+    to_world(gb["position"].reshape(-1, 3), gb["normal"].reshape(-1, 3), pixels, rot, cam,
+             rot.astype(np.float64), p, n, d)
+    camera_ray = embree_scene(scene).run(np.repeat(cam[None], m, 0), d, query="INTERSECT",
+                                         dists=np.float32(2.0))
+    return gb, pixels, old, new, camera_ray, gb["primitive"].reshape(-1)[pixels]
+
+
+@pytest.mark.parametrize("cam", [(0.0, 0.0, 3.5), (2.1, 1.7, 1.9)])
+def test_primitive_port_gives_the_pre_pass_origins(cam):
+    """With the G-buffer's triangles the origins, geometric normals, steps and frames are
+    the pre-pass's bit for bit, wherever its camera ray finds the G-buffer's triangle
+    (every pixel here: the icosphere's facets meet at angles no rounding straddles)."""
+    scene = lone_sphere(cam, 1.0)
+    from clao.core.view import View
+    _, pixels, old, new, camera_ray, prim = origins_both_ways(scene, View(64, 48, 40.0, 0.01,
+                                                                          100.0))
+    assert len(pixels) > 500
+    np.testing.assert_array_equal(camera_ray, prim)
+    for a, b, what in zip(old, new, ("origin", "geometric normal", "step", "frame")):
+        np.testing.assert_array_equal(a, b, err_msg=what)
+
+
+def test_primitive_port_on_sponza(shared_scenes):
+    """On a real mesh the pre-pass's ray toward the float32 world point can land on the
+    neighbour of the G-buffer's triangle at an edge: the outputs are identical at every
+    other pixel, and those pixels are few (measured: 6 of 0.9 M at 1280x720)."""
+    from clao.core.view import View
+    scene = scene_from_dict({
+        "camera": {"position": [-11.0, 2.2, -0.4], "look_at": [6.0, 4.0, 0.6], "fov_y": 65},
+        "objects": [{"mesh": str(shared_scenes / "sponza_dabrovic.obj")}]})
+    _, pixels, old, new, camera_ray, prim = origins_both_ways(scene, View(320, 180, 65.0, 0.05,
+                                                                          1000.0))
+    same = camera_ray == prim
+    print(f"pixels whose camera ray finds another triangle: {(~same).sum()} of {len(same)}")
+    assert (~same).mean() < 1e-3
+    for a, b, what in zip(old, new, ("origin", "geometric normal", "step", "frame")):
+        np.testing.assert_array_equal(a[..., same], b[..., same], err_msg=what)
+
+
+PRIMITIVE_GRAPH = GRAPH.replace("depth: gbuffer.depth}",
+                                "depth: gbuffer.depth, primitive: gbuffer.primitive}")
+
+
+def test_stage_with_primitive_port_same_ao(device):
+    """Through a graph: the stage with `primitive` connected gives the AO of the stage
+    without it, pixel for pixel."""
+    got = [clao.render("demo", graph_from_text(g, "<test>"), device=device, size=(64, 36),
+                       outputs=["ao", "mask"]).outputs for g in (GRAPH, PRIMITIVE_GRAPH)]
+    fg = got[0]["mask"] > 0
+    assert fg.mean() > 0.3 and (got[0]["ao"][fg] < 0.9).mean() > 0.05   # occlusion to see
+    np.testing.assert_array_equal(got[0]["ao"], got[1]["ao"])
+
+
+@pytest.mark.parametrize("bad", ["depth", "fraction", "too large"])
+def test_primitive_that_is_not_triangle_indices_is_a_user_error(bad):
+    """The compiled pass indexes the triangle tables with the port's values unchecked, so
+    anything but triangle indices of this scene is refused, with the fix."""
+    from clao.errors import UserError
+    from clao.stages import gbuffer_embree
+    from clao.core.view import View
+    scene = lone_sphere((2.1, 1.7, 1.9), 1.0)
+    gb = gbuffer_embree.embree_gbuffer(scene, View(24, 16, 40.0, 0.01, 100.0))
+    prim = {"depth": gb["depth"], "fraction": gb["primitive"] + 0.5,
+            "too large": gb["primitive"] + scene.triangle_count}[bad]
+    with pytest.raises(UserError, match="primitive.*fix: connect primitive"):
+        rte.rtao_embree(scene, gb["position"], gb["normal"], gb["depth"], samples=4,
+                        primitive=prim)

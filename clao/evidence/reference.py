@@ -316,11 +316,18 @@ def fastest_device_spec() -> str | None:
 def reference_graph(req: ReferenceRequest, stage: str):
     import yaml
     from ..graph.spec import graph_from_text
+    from ..stages import get_stage
+    inputs = {"position": "gbuffer.position", "normal": "gbuffer.normal",
+              "depth": "gbuffer.depth"}
+    # the G-buffer's own hit triangles, where it has them, spare the host reference its
+    # camera-ray pre-pass (clao.stages.rtao_embree)
+    if "primitive" in get_stage(stage).inputs and \
+            "primitive" in get_stage(req.gbuffer_stage).outputs:
+        inputs["primitive"] = "gbuffer.primitive"
     data = {"name": "reference",
             "nodes": {"gbuffer": {"stage": req.gbuffer_stage, "params": dict(req.gbuffer_params)},
                       "rtao": {"stage": stage,
-                               "inputs": {"position": "gbuffer.position",
-                                          "normal": "gbuffer.normal", "depth": "gbuffer.depth"},
+                               "inputs": inputs,
                                "params": {"samples": int(req.samples),
                                           "max_distance": float(req.max_distance),
                                           "weighting": req.weighting, "seed": int(req.seed),

@@ -50,6 +50,15 @@ MOTION_PORT = Port("vec2", encoding="motion",
 # the G-buffer of the stages that trace the scene: with motion from the previous camera
 TRACED_GBUFFER_PORTS = {**GBUFFER_PORTS, "motion": MOTION_PORT}
 
+# Which triangle each pixel's primary ray hit: `ao.rtao_embree` reads it to skip its
+# camera-ray pre-pass (which re-finds that triangle for the face normal and the origin's
+# offset scale). An integer in float32, so exact for scenes of up to 2^24 triangles; the
+# stage leaves it off above that (and consumers fall back to the pre-pass).
+PRIMITIVE_PORT = Port("scalar", optional=True, encoding="range",
+                      doc="index of the triangle hit, in the scene's triangle order (float32, "
+                          "exact up to 2^24 triangles); -1 at background")
+PRIMITIVE_EXACT = 1 << 24
+
 
 def motion_matrix(ctx) -> np.ndarray | None:
     """M = V_prev · V_cur⁻¹ of this frame (None on a first or single frame)."""
@@ -159,7 +168,8 @@ def embree_gbuffer(scene, view: View, progress: bool = False, layers: int = 1,
     spent more on these per-ray steps than Embree on the query). With `layers` 2 the
     chunk's rays are traced again from `separation` (depth) behind the first hits, and the
     same pass writes `position2`, `normal2`, `depth2` (background values where the first or
-    the second ray found nothing)."""
+    the second ray found nothing). `primitive` is the first hit's triangle index (-1 at
+    background), left out for scenes of more than 2^24 triangles."""
     from ..embree import CHUNK, chunked_map, embree_scene
     from ..jit.gbuffer_embree import primary_rays, shade
 
@@ -177,6 +187,8 @@ def embree_gbuffer(scene, view: View, progress: bool = False, layers: int = 1,
     out = {"position": np.zeros((n, 3), np.float32), "normal": np.zeros((n, 3), np.float32),
            "albedo": np.zeros((n, 3), np.float32), "depth": np.full(n, np.inf, np.float32),
            "mask": np.zeros(n, np.float32)}
+    if scene.triangle_count <= PRIMITIVE_EXACT:
+        out["primitive"] = np.full(n, -1.0, np.float32)
     if layers == 2:
         out.update({"position2": np.zeros((n, 3), np.float32),
                     "normal2": np.zeros((n, 3), np.float32),
@@ -198,6 +210,9 @@ def embree_gbuffer(scene, view: View, progress: bool = False, layers: int = 1,
               geo.normal_du, geo.normal_dv, geo.face_normals_view, geo.triangle_albedo,
               near, far, out["position"][sl], out["normal"][sl], out["albedo"][sl],
               out["depth"][sl], out["mask"][sl])
+        if "primitive" in out:          # the hits `shade` kept (mask 1): within near..far
+            np.copyto(out["primitive"][sl], hits["primID"], where=out["mask"][sl] > 0,
+                      casting="unsafe")
         if layers == 2:
             _second_layer(es, geo, d_view, d_world, org, t0, out, sl, separation, near, far)
 
@@ -233,7 +248,7 @@ class EmbreeGBuffer(Stage):
     name = "gbuffer.embree"
     doc = "G-buffer by Embree primary rays on the host"
     inputs = {}
-    outputs = {**TRACED_GBUFFER_PORTS, **LAYER2_PORTS}
+    outputs = {**TRACED_GBUFFER_PORTS, **LAYER2_PORTS, "primitive": PRIMITIVE_PORT}
     needs_scene = True
     on_host = True
     schedule_knobs = ()                # runs on the host: no kernel to schedule

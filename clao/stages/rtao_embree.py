@@ -13,7 +13,14 @@ ray): it writes a block of rays that fits in L2 into per-thread buffers, Embree 
 them, a second pass counts the unoccluded ones, and the next block reuses the buffers.
 Pixel chunks run on a thread per core, so one thread's ray generation overlaps the
 other's queries. The per-pixel pre-pass (world space, the camera ray that finds the hit
-triangle, frames, seeds) is compiled and threaded the same way. Results equal the former
+triangle, frames, seeds) is compiled and threaded the same way. The camera ray is the costly
+part of it (one closest-hit query a pixel, about two AO rays' worth: at 4 spp a quarter of
+the stage): where the optional input `primitive` is connected (`gbuffer.embree` knows the
+triangle each primary ray hit) its triangle is used instead and no camera ray is traced.
+That is the triangle the G-buffer's position and normal come from; the pre-pass's ray
+toward the float32 world point finds the same one except at a few edge pixels (6 of
+0.9 M in Sponza at 1280x720), where it may pick the neighbour. G-buffers without the port
+(imported ones, `gbuffer.raycast`) keep the pre-pass. Results equal the former
 numpy version bit for bit where no direction is reflected. The compiled passes are in
 `clao.jit.rtao_embree`, imported where they run, so importing this module imports no numba.
 """
@@ -28,7 +35,9 @@ from ..reference.sampling import hash_u32
 from . import register
 from ..core.context import RunContext
 from ..core.image import Image
+from ..core.ports import Port
 from ..core.stage import Stage
+from ..errors import UserError
 from . import rtao as _rtao
 from .rtao import RTAO, RTAOParams
 
@@ -56,14 +65,35 @@ def triangle_tables(scene):
     return scene.cached("rtao_embree_triangles", build)
 
 
-def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, scene):
+def primitive_ids(primitive: np.ndarray, pixels: np.ndarray, scene) -> np.ndarray:
+    """The int32 triangle indices at `pixels` of a `primitive` image (H x W float32, as
+    `gbuffer.embree` writes it: -1 where no triangle). Anything else (not an integer in
+    -1 .. triangles − 1, a scene past float32's exact integers) is a user error: the
+    compiled pass indexes the triangle tables with these, unchecked."""
+    from .gbuffer_embree import PRIMITIVE_EXACT
+    v = primitive.reshape(-1)[pixels]
+    count = scene.triangle_count
+    bad = ~((v >= -1) & (v < count) & (v == np.floor(v)))      # NaN fails too
+    if count > PRIMITIVE_EXACT or bad.any():
+        what = (f"{count} triangles, more than float32 holds exactly" if count >
+                PRIMITIVE_EXACT else f"value {v[bad][0]!r} at pixel {int(pixels[bad][0])}, "
+                f"not a triangle index of this scene's {count}")
+        raise UserError(f"ao.rtao_embree: input 'primitive' does not hold triangle indices "
+                        f"({what})", fix="connect primitive to gbuffer.embree's primitive "
+                        "output, or leave it unconnected")
+    return v.astype(np.int32)
+
+
+def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, scene,
+                primitive: np.ndarray | None = None):
     """For the G-buffer pixels `pixels` (indices into the H*W x 3 view-space `position`
     and `normal`): ray origins offset along the normal (3 x P), geometric normals (3 x P),
     t > 0 steps (P) and shading frames (9 x P), in world space, as rtao.cl's
     `rtao_origins`. The offset scales with |p|, |p_view| + |camera| and the vertices of
     the triangle that a camera ray through p hits before t = 2; that triangle's face
     normal, turned to the camera, is the geometric normal (the shading normal where the
-    ray finds none).
+    ray finds none). With `primitive` (H x W, `gbuffer.embree`'s triangle indices) no
+    camera ray is traced: the pixel's triangle is read from it (-1: none).
     Chunks on a thread per core, like the AO rays."""
     from ..embree import CHUNK, chunked_map, embree_scene
     from ..jit.rtao_embree import offset_origins, to_world
@@ -80,7 +110,8 @@ def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, sc
     tmin = np.empty(count, np.float32)
     frame = np.empty((9, count), np.float64)
     tri_mag, tri_normal = triangle_tables(scene)
-    es = embree_scene(scene) if scene.triangle_count else None
+    known = primitive_ids(primitive, pixels, scene) if primitive is not None else None
+    es = embree_scene(scene) if scene.triangle_count and known is None else None
     cam_mag = np.float32(np.abs(cam).max())
     eye = np.empty((min(CHUNK, count), 3), np.float32)      # read-only, shared by threads
     eye[:] = cam
@@ -92,9 +123,13 @@ def ray_origins(position: np.ndarray, normal: np.ndarray, pixels: np.ndarray, sc
         n = np.empty((m, 3), np.float64)
         d = np.empty((m, 3), np.float32)
         to_world(position, normal, px, rot32, cam, rot64, p, n, d)
-        # prim ids only (no u, v, normals to write), within t < 2 by the range itself
-        prim = es.run(eye[:m], d, query="INTERSECT", dists=np.float32(2.0)) \
-            if es is not None else np.full(m, -1, np.int32)
+        if known is not None:
+            prim = known[start:stop]
+        elif es is not None:
+            # prim ids only (no u, v, normals to write), within t < 2 by the range itself
+            prim = es.run(eye[:m], d, query="INTERSECT", dists=np.float32(2.0))
+        else:
+            prim = np.full(m, -1, np.int32)
         offset_origins(position, px, p, n, prim, tri_mag, tri_normal, cam, cam_mag,
                         np.float32(_rtao.ORIGIN_OFFSET), org[:, start:stop],
                         ng[:, start:stop], tmin[start:stop], frame[:, start:stop])
@@ -140,11 +175,12 @@ class AORays:
 
 
 def ao_ray_setup(scene, position, normal, depth, *, samples=256, max_distance=math.inf,
-                 weighting="cosine", seed=0) -> AORays:
-    """The rays of `rtao_embree` for a view-space G-buffer (H x W [x 3])."""
+                 weighting="cosine", seed=0, primitive=None) -> AORays:
+    """The rays of `rtao_embree` for a view-space G-buffer (H x W [x 3]; `primitive`
+    optional, see `ray_origins`)."""
     from ..jit.rtao_embree import pixel_scramble_seeds
     flat = np.flatnonzero(np.isfinite(depth.reshape(-1)) & (depth.reshape(-1) > 0))
-    org, ng, tmin, frame = ray_origins(position, normal, flat, scene)
+    org, ng, tmin, frame = ray_origins(position, normal, flat, scene, primitive)
     with np.errstate(over="ignore"):
         seed_hash = np.uint64(hash_u32(np.uint32(seed & 0xFFFFFFFF)))
     seeds = np.empty((3, len(flat)), np.uint64)
@@ -155,8 +191,9 @@ def ao_ray_setup(scene, position, normal, depth, *, samples=256, max_distance=ma
 
 
 def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=math.inf,
-                weighting="cosine", seed=0, progress=False, falloff=None):
-    """AO and its standard error (H x W float32) by Embree, for a view-space G-buffer.
+                weighting="cosine", seed=0, progress=False, falloff=None, primitive=None):
+    """AO and its standard error (H x W float32) by Embree, for a view-space G-buffer
+    (with `primitive`, `gbuffer.embree`'s triangle indices, no camera-ray pre-pass).
 
     `falloff`: None (the hard cut), or (mul, add) of GTAO's weight w(t) = clamp01(t mul +
     add): closest-hit queries, a hit at t counting 1 - w(t) unoccluded (rtao.cl FALLOFF)."""
@@ -166,7 +203,8 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
     es = embree_scene(scene)
     h, w = depth.shape
     rays = ao_ray_setup(scene, position, normal, depth, samples=samples,
-                        max_distance=max_distance, weighting=weighting, seed=seed)
+                        max_distance=max_distance, weighting=weighting, seed=seed,
+                        primitive=primitive)
     flat = rays.flat
     visible = np.zeros(len(flat), np.float64)
 
@@ -206,7 +244,10 @@ def rtao_embree(scene, position, normal, depth, *, samples=256, max_distance=mat
 class RTAOEmbree(Stage):
     name = "ao.rtao_embree"
     doc = "ray-traced AO reference on the host (Embree occlusion queries)"
-    inputs = RTAO.inputs
+    inputs = {**RTAO.inputs,
+              "primitive": Port("scalar", optional=True,
+                                doc="gbuffer.embree's triangle index a pixel (-1: none): "
+                                    "then no camera ray re-finds it")}
     outputs = RTAO.outputs
     Params = RTAOParams
     needs_scene = True
@@ -220,5 +261,7 @@ class RTAOEmbree(Stage):
                               weighting=params.weighting, seed=ctx.seed_for(params),
                               progress=ctx.progress,
                               falloff=params.falloff_coefficients() if params.falloff
-                              else None)
+                              else None,
+                              primitive=inputs["primitive"].host_array(ctx)
+                              if "primitive" in inputs else None)
         return {"ao": Image.from_host(ao), "stderr": Image.from_host(err)}
