@@ -6,11 +6,15 @@
         graph present. First run: the references are computed (their time reported apart);
         second run, references cached: the sweep's wall time (target < 10 min on 2 cores).
 
-    python bench/bench_sweep.py overhead [--tasks 12] [--size 640x360]
-        Dask's cost per task with warm kernel and reference caches: a one-worker local
-        cluster runs `--tasks` SSAO combinations; overhead = (cluster wall from submission
-        to the last row − Σ task walls) / tasks, against the median wall time of one
-        640x360 SSAO render measured in the same run (target < 5 %).
+    python bench/bench_sweep.py overhead [--tasks 12] [--size 640x360] [--chunk 1,auto]
+        [--rounds 2]
+        Dask's cost per combination with warm kernel and reference caches: a one-worker
+        local cluster runs `--tasks` SSAO combinations; overhead = (cluster wall from
+        submission to the last row − Σ row walls) / rows, against the median wall time of
+        one 640x360 SSAO render measured in the same run (target < 5 %). Each `--chunk`
+        (jobs a Dask task: 1 is one task a combination, as before chunking; auto is the
+        sweep's default, `cluster.job_chunks`) is measured `--rounds` times, the chunk
+        settings taking turns (A B B A ...), each on a fresh cluster.
 
 Both use `$CLAO_CACHE` (default: the user cache folder) for references, and write their
 sweep folders under `--out` (default a temporary folder).
@@ -87,17 +91,29 @@ def overhead(args) -> None:
         walls.append(res.report["wall_ms"])
     render_ms = statistics.median(walls[1:])
     spec.workers = 1
-    run_sweep(spec, out / "dask", progress=False)
-    run = json.loads((out / "dask" / "sweep.json").read_text())["run"]
-    per_task = run["overhead_ms_per_task"]
-    print(f"{args.tasks} tasks on a one-worker local cluster; cluster start-up "
-          f"{run['cluster_startup_ms']:.0f} ms (not counted)")
-    print(f"cluster wall {run['compute_wall_ms']:.1f} ms, Σ task walls "
-          f"{run['task_wall_ms']:.1f} ms → overhead {per_task:.1f} ms per task")
-    print(f"one {args.size} SSAO render (clao.render, median of 4 after warm-up): "
+    chunks = [None if c == "auto" else int(c) for c in args.chunk.split(",")]
+    order = []
+    for r in range(args.rounds):                  # A B, B A, A B, ...: drift falls on both
+        order += chunks if r % 2 == 0 else chunks[::-1]
+    per = {c: [] for c in chunks}
+    print(f"{args.tasks} combinations a sweep on a one-worker local cluster; one "
+          f"{args.size} SSAO render (clao.render, median of 4 after warm-up): "
           f"{render_ms:.1f} ms wall")
-    print(f"overhead / render wall = {100 * per_task / render_ms:.2f} % (target < 5 %: "
-          f"{'met' if per_task < 0.05 * render_ms else 'NOT met'})")
+    for i, c in enumerate(order):
+        spec.chunk = c
+        run_sweep(spec, out / f"dask{i}", progress=False)
+        run = json.loads((out / f"dask{i}" / "sweep.json").read_text())["run"]
+        per_task = run["overhead_ms_per_task"]
+        per[c].append(per_task)
+        print(f"  chunk {c or 'auto'} ({run['tasks']} tasks of up to {run['jobs_per_task']} "
+              f"jobs): start-up {run['cluster_startup_ms']:.0f} ms (not counted), cluster "
+              f"wall {run['compute_wall_ms']:.1f} ms, Σ row walls {run['task_wall_ms']:.1f} "
+              f"ms → overhead {per_task:.1f} ms a row")
+    for c in chunks:
+        med = statistics.median(per[c])
+        print(f"chunk {c or 'auto'}: overhead {med:.1f} ms a row (median of {len(per[c])}), "
+              f"overhead / render wall = {100 * med / render_ms:.2f} % (target < 5 %: "
+              f"{'met' if med < 0.05 * render_ms else 'NOT met'})")
 
 
 def main() -> None:
@@ -107,6 +123,9 @@ def main() -> None:
     p.add_argument("--size", default="640x360")
     p.add_argument("--reference-samples", type=int, default=1024)
     p.add_argument("--tasks", type=int, default=12)
+    p.add_argument("--chunk", default="1,auto",
+                   help="jobs a Dask task, comma-separated settings to compare (overhead)")
+    p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--out", default=None)
     args = p.parse_args()
     args.out = args.out or tempfile.mkdtemp(prefix="clao_bench_sweep_")

@@ -42,3 +42,81 @@ def test_references_are_tasks(tmp_path, monkeypatch):
     assert len(rows) == 2 and all(r["worker"] == "clao-default-0" for r in rows)
     cached = list((tmp_path / "cache" / "references").rglob("*.npz"))
     assert len(cached) == 1 and rows[0]["reference_key"] in cached[0].name
+
+
+def _jobs():
+    from clao.evidence.sweep import SweepSpec, plan_sweep
+    spec = SweepSpec(scenes=["demo"], graphs=["ssao", "hbao"], grid={},
+                     sizes=[(32, 18), (24, 16)], reference_samples=8, runs=1)
+    return plan_sweep(spec).jobs
+
+
+def test_job_chunks_keep_to_one_scene_graph_size_and_reference():
+    """Chunks never mix scenes, graphs, sizes or references, keep the jobs' order, and
+    by default leave at least two chunks a slot, each of at most CHUNK_MOST jobs."""
+    from dataclasses import replace
+
+    from clao.evidence.cluster import CHUNK_MOST, job_chunks
+    base = _jobs()
+    jobs = [replace(j, overrides=(("x", i),), id=f"{j.id}-{i}") for i in range(5)
+            for j in base]
+    assert len({(j.graph, j.size) for j in jobs}) == 4
+    for slots, chunk, most in ((1, None, min(CHUNK_MOST, len(jobs) // 2)), (2, 3, 3),
+                               (1, 1, 1), (40, None, 1)):
+        chunks = job_chunks(jobs, slots, chunk)
+        assert sorted(j.id for c in chunks for j in c) == sorted(j.id for j in jobs)
+        assert max(len(c) for c in chunks) == most
+        for c in chunks:
+            assert len({(j.scene, j.camera, j.graph, j.size, j.reference.key)
+                        for j in c}) == 1
+            assert [jobs.index(j) for j in c] == sorted(jobs.index(j) for j in c)
+
+
+def test_chunked_sweep_matches_inline(tmp_path, monkeypatch):
+    """Four combinations in two Dask tasks of two on one worker: the same rows as in the
+    client's own process, each committed to the log."""
+    import json
+    monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
+    kwargs = dict(scenes=["demo"], graphs=["ssao"], grid={"ssao.samples": [4, 6, 8, 10]},
+                  sizes=[(32, 18)], reference_samples=16, runs=1)
+    one = clao.sweep(**kwargs, workers=0, out_dir=tmp_path / "one")
+    from clao.evidence.sweep import SweepSpec, run_sweep
+    spec = SweepSpec(**kwargs, workers=1, chunk=2)
+    two = run_sweep(spec, tmp_path / "two", progress=False)
+    run = json.loads((tmp_path / "two" / "sweep.json").read_text())["run"]
+    assert (run["tasks"], run["jobs_per_task"]) == (2, 2)
+    assert len((tmp_path / "two" / "rows.jsonl").read_text().splitlines()) == 4
+    by_id = {r["id"]: r for r in one}
+    assert sorted(by_id) == sorted(r["id"] for r in two)
+    for r in two:
+        assert r["worker"] == "clao-default-0"
+        for k in METRICS:
+            assert r[k] == by_id[r["id"]][k], k
+
+
+def test_a_failing_job_in_a_chunk(tmp_path, monkeypatch):
+    """A job that fails inside a chunk: the rows finished before it in that chunk reach
+    the client (on_row) and then its error is raised there, as one task a job would."""
+    from dataclasses import replace
+
+    from clao.errors import UserError
+    from clao.evidence.cluster import run_on_cluster
+    from clao.evidence.jobs import run_jobs
+    from clao.evidence.reference import ReferenceCache
+    monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
+    clao.sweep(["demo"], graphs=["ssao"], grid={"ssao.samples": [4, 6]}, sizes=[(32, 18)],
+               reference_samples=8, runs=1, workers=0, out_dir=tmp_path / "warm")
+    from clao.evidence.sweep import SweepSpec, plan_sweep
+    jobs = plan_sweep(SweepSpec(scenes=["demo"], graphs=["ssao"],
+                                grid={"ssao.samples": [4, 6]}, sizes=[(32, 18)],
+                                reference_samples=8, runs=1)).jobs
+    ref = ReferenceCache().get(jobs[0].reference.key)
+    assert ref is not None
+    bad = replace(jobs[1], overrides=(("ssao.samples", -3),))
+    rows, error = run_jobs([jobs[0], bad, jobs[1]], ref)       # in this process
+    assert [r["id"] for r in rows] == [jobs[0].id] and isinstance(error, UserError)
+    seen = []
+    with pytest.raises(UserError, match="samples"):
+        run_on_cluster([jobs[0], bad, jobs[1]], {}, {ref.key: ref}, [None], 1, None,
+                       on_reference=seen.append, on_row=seen.append, chunk=3)
+    assert [r["id"] for r in seen] == [jobs[0].id]

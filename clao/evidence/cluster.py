@@ -10,6 +10,11 @@ References are tasks too: a job that needs a reference the client has not cached
 on that reference's task, and Dask runs it first. Cached references are scattered from the
 client. Finished references and rows stream back to the client as they complete; only the
 client writes files (the reference cache, the row log), so `--resume` works the same.
+
+Jobs go to the workers in chunks of a few of one scene, graph, size and reference
+(`job_chunks`): a task's own cost on a worker (the scheduler's messages, the hand-offs
+from the worker's event loop to its task thread and back, the result's transfer) is paid
+once a chunk, and the rows still reach the client's log one by one as each chunk ends.
 """
 from __future__ import annotations
 
@@ -22,6 +27,28 @@ WORKER_PREFIX = "clao"
 
 
 FAST = "clao-gpu"      # a Dask resource that GPU workers of a local cluster hold
+
+# the most jobs of a Dask task: more amortise its cost further, fewer keep the rows (and
+# the progress bar) streaming and lose less to an interrupted sweep (`--resume` redoes a
+# chunk whose rows had not come back)
+CHUNK_MOST = 4
+
+
+def job_chunks(jobs: list, slots: int, chunk: int | None = None) -> list[list]:
+    """`jobs` in chunks for Dask tasks: each chunk holds jobs of one scene, camera, graph,
+    size and reference (so a worker reuses its loaded scene and built kernels, and the
+    chunk waits on one reference), in the jobs' own (shuffled) order. `chunk` jobs a task,
+    or by default as many as keep at least two chunks a slot, up to CHUNK_MOST."""
+    groups: dict[tuple, list] = {}
+    for job in jobs:
+        key = (job.scene, job.camera, job.graph, tuple(job.size),
+               job.reference.key if job.reference is not None else None)
+        groups.setdefault(key, []).append(job)
+    if chunk is None:
+        chunk = max(1, min(CHUNK_MOST, len(jobs) // max(1, 2 * slots)))
+    chunk = max(1, int(chunk))
+    return [group[i:i + chunk] for group in groups.values()
+            for i in range(0, len(group), chunk)]
 
 
 def _is_gpu(spec: str | None) -> bool:
@@ -65,15 +92,17 @@ def local_cluster(devices: list[str | None], per_device: int):
 
 def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | None],
                    per_device: int, scheduler: str | None, on_reference: Callable,
-                   on_row: Callable, finish: Callable | None = None) -> dict:
-    """Submit references and jobs; call `on_reference(ref)` and `on_row(row)` in the client
-    as each completes, then `finish(client)` (the front's re-measurement) before the
-    cluster closes. Returns what to record about the run (workers, start-up ms)."""
+                   on_row: Callable, finish: Callable | None = None,
+                   chunk: int | None = None) -> dict:
+    """Submit references and jobs (in chunks, `job_chunks`); call `on_reference(ref)` and
+    `on_row(row)` in the client as each completes, then `finish(client)` (the front's
+    re-measurement) before the cluster closes. Returns what to record about the run
+    (workers, start-up ms, jobs a task)."""
     from dataclasses import replace
 
     from distributed import Client, as_completed
 
-    from .jobs import reference_task, run_job
+    from .jobs import reference_task, run_jobs
 
     from ..errors import EnvironmentProblem
 
@@ -110,16 +139,17 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
                                              resources={FAST: 1} if has_gpu else None)
         scattered = {}
         futures = []
-        for job in jobs:
-            key = job.reference.key
+        chunks = job_chunks(jobs, len(workers), chunk)
+        for part in chunks:
+            key = part[0].reference.key
             ref = ref_futures.get(key)
             if ref is None:
                 if key not in scattered:
                     scattered[key] = client.scatter(references[key], broadcast=True)
                 ref = scattered[key]
-            # the device is the worker's own ($CLAO_DEVICE), so the job names none
-            futures.append(client.submit(run_job, replace(job, device=None), ref,
-                                         key=f"row-{job.id}", pure=False))
+            # the device is the worker's own ($CLAO_DEVICE), so the jobs name none
+            futures.append(client.submit(run_jobs, [replace(j, device=None) for j in part],
+                                         ref, key=f"rows-{part[0].id}", pure=False))
         t_submit = time.perf_counter()
         kinds = {f.key: "ref" for f in ref_futures.values()}
         for fut in as_completed(list(ref_futures.values()) + futures):
@@ -137,13 +167,18 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
             if kinds.get(fut.key) == "ref":
                 on_reference(value)
             else:
-                on_row(value)
+                rows, error = value
+                for row in rows:
+                    on_row(row)
+                if error is not None:
+                    raise error
         compute_wall_ms = (time.perf_counter() - t_submit) * 1e3
         if finish is not None:
             finish(client)
         return {"worker_names": workers, "cluster_startup_ms": startup_ms,
                 "compute_wall_ms": compute_wall_ms,
-                "slots": len(workers)}
+                "slots": len(workers), "tasks": len(chunks),
+                "jobs_per_task": max((len(c) for c in chunks), default=0)}
     finally:
         client.close()
         if cluster is not None:

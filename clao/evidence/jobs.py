@@ -71,6 +71,20 @@ def worker_identity() -> dict:
     return {"worker": name, "worker_pid": os.getpid(), "host": socket.gethostname()}
 
 
+def run_jobs(jobs: list[Job], reference: Reference) -> tuple[list[dict], Exception | None]:
+    """Several jobs of one reference, one after another where this runs: a sweep's Dask
+    task when jobs go in chunks (`cluster.job_chunks`). Returns the rows and, if a job
+    failed, its (portable) error with the rows finished before it, so that the client
+    commits those rows, as one task a job would have, before it raises the error."""
+    rows = []
+    for job in jobs:
+        try:
+            rows.append(run_job(job, reference))
+        except Exception as exc:     # noqa: BLE001 - handed to the client, which raises it
+            return rows, exc
+    return rows, None
+
+
 def _stage_ms(stage: dict) -> float:
     return stage["device_ms"] if stage["device_ms"] is not None else stage["host_ms"]
 

@@ -67,6 +67,7 @@ class SweepSpec:
     metric: str = DEFAULT_METRIC
     budgets: list[float] | None = None       # None: 1, 2, 4, … ms up to the slowest row
     frames: list[int] = field(default_factory=lambda: [1])   # the frames axis (1: a still)
+    chunk: int | None = None    # jobs a Dask task (None: `cluster.job_chunks` chooses)
     where: dict[str, tuple[str, int | None]] = field(default_factory=dict)
 
     def source(self, key: str) -> tuple[str, int | None]:
@@ -640,7 +641,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path = "out", *, resume: bool = Fa
                 todo, missing, references, devices, spec.workers, scheduler, on_reference,
                 on_row, finish=lambda client: finish(
                     lambda groups: remeasure_on_cluster(client, groups, spec.runs,
-                                                        spec.seed))))
+                                                        spec.seed)), chunk=spec.chunk))
     except KeyboardInterrupt:
         interrupted = True
         raise
