@@ -6,15 +6,17 @@
         graph present. First run: the references are computed (their time reported apart);
         second run, references cached: the sweep's wall time (target < 10 min on 2 cores).
 
-    python bench/bench_sweep.py overhead [--tasks 12] [--size 640x360] [--chunk 1,auto]
-        [--rounds 2]
+    python bench/bench_sweep.py overhead [--tasks 12] [--size 640x360]
+        [--chunk before,auto] [--rounds 2]
         Dask's cost per combination with warm kernel and reference caches: a one-worker
         local cluster runs `--tasks` SSAO combinations; overhead = (cluster wall from
         submission to the last row − Σ row walls) / rows, against the median wall time of
         one 640x360 SSAO render measured in the same run (target < 5 %). Each `--chunk`
-        (jobs a Dask task: 1 is one task a combination, as before chunking; auto is the
-        sweep's default, `cluster.job_chunks`) is measured `--rounds` times, the chunk
-        settings taking turns (A B B A ...), each on a fresh cluster.
+        setting (jobs a Dask task, a number, or auto: the sweep's default,
+        `cluster.job_chunks`; `before`: one job a task and no import of clao's task
+        module on the workers while the cluster starts, as before either existed) is
+        measured `--rounds` times, the settings taking turns (A B B A ...), each on a
+        fresh cluster; the cluster's start-up is reported apart.
 
 Both use `$CLAO_CACHE` (default: the user cache folder) for references, and write their
 sweep folders under `--out` (default a temporary folder).
@@ -91,7 +93,9 @@ def overhead(args) -> None:
         walls.append(res.report["wall_ms"])
     render_ms = statistics.median(walls[1:])
     spec.workers = 1
-    chunks = [None if c == "auto" else int(c) for c in args.chunk.split(",")]
+    from clao.evidence import cluster
+    warm = cluster.warm_workers
+    chunks = args.chunk.split(",")
     order = []
     for r in range(args.rounds):                  # A B, B A, A B, ...: drift falls on both
         order += chunks if r % 2 == 0 else chunks[::-1]
@@ -99,20 +103,27 @@ def overhead(args) -> None:
     print(f"{args.tasks} combinations a sweep on a one-worker local cluster; one "
           f"{args.size} SSAO render (clao.render, median of 4 after warm-up): "
           f"{render_ms:.1f} ms wall")
+    startup = {c: [] for c in chunks}
     for i, c in enumerate(order):
-        spec.chunk = c
-        run_sweep(spec, out / f"dask{i}", progress=False)
+        spec.chunk = {"before": 1, "auto": None}.get(c) or (int(c) if c.isdigit() else None)
+        cluster.warm_workers = (lambda client: None) if c == "before" else warm
+        try:
+            run_sweep(spec, out / f"dask{i}", progress=False)
+        finally:
+            cluster.warm_workers = warm
         run = json.loads((out / f"dask{i}" / "sweep.json").read_text())["run"]
         per_task = run["overhead_ms_per_task"]
         per[c].append(per_task)
-        print(f"  chunk {c or 'auto'} ({run['tasks']} tasks of up to {run['jobs_per_task']} "
-              f"jobs): start-up {run['cluster_startup_ms']:.0f} ms (not counted), cluster "
-              f"wall {run['compute_wall_ms']:.1f} ms, Σ row walls {run['task_wall_ms']:.1f} "
-              f"ms → overhead {per_task:.1f} ms a row")
+        startup[c].append(run["cluster_startup_ms"])
+        print(f"  {c} ({run['tasks']} tasks of up to {run['jobs_per_task']} jobs): start-up "
+              f"{run['cluster_startup_ms']:.0f} ms (not counted), cluster wall "
+              f"{run['compute_wall_ms']:.1f} ms, Σ row walls {run['task_wall_ms']:.1f} ms → "
+              f"overhead {per_task:.1f} ms a row")
     for c in chunks:
         med = statistics.median(per[c])
-        print(f"chunk {c or 'auto'}: overhead {med:.1f} ms a row (median of {len(per[c])}), "
-              f"overhead / render wall = {100 * med / render_ms:.2f} % (target < 5 %: "
+        print(f"{c}: overhead {med:.1f} ms a row (median of {len(per[c])}), start-up "
+              f"{statistics.median(startup[c]):.0f} ms; overhead / render wall = "
+              f"{100 * med / render_ms:.2f} % (target < 5 %: "
               f"{'met' if med < 0.05 * render_ms else 'NOT met'})")
 
 
@@ -123,7 +134,7 @@ def main() -> None:
     p.add_argument("--size", default="640x360")
     p.add_argument("--reference-samples", type=int, default=1024)
     p.add_argument("--tasks", type=int, default=12)
-    p.add_argument("--chunk", default="1,auto",
+    p.add_argument("--chunk", default="before,auto",
                    help="jobs a Dask task, comma-separated settings to compare (overhead)")
     p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--out", default=None)

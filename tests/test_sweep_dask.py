@@ -52,8 +52,9 @@ def _jobs():
 
 
 def test_job_chunks_keep_to_one_scene_graph_size_and_reference():
-    """Chunks never mix scenes, graphs, sizes or references, keep the jobs' order, and
-    by default leave at least two chunks a slot, each of at most CHUNK_MOST jobs."""
+    """Chunks never mix scenes, graphs, sizes or references, keep the jobs' order, by
+    default leave at least two chunks a slot, each of at most CHUNK_MOST jobs, and the
+    last is a single job."""
     from dataclasses import replace
 
     from clao.evidence.cluster import CHUNK_MOST, job_chunks
@@ -66,6 +67,7 @@ def test_job_chunks_keep_to_one_scene_graph_size_and_reference():
         chunks = job_chunks(jobs, slots, chunk)
         assert sorted(j.id for c in chunks for j in c) == sorted(j.id for j in jobs)
         assert max(len(c) for c in chunks) == most
+        assert len(chunks[-1]) == 1                 # the sweep ends on a single job
         for c in chunks:
             assert len({(j.scene, j.camera, j.graph, j.size, j.reference.key)
                         for j in c}) == 1
@@ -73,8 +75,8 @@ def test_job_chunks_keep_to_one_scene_graph_size_and_reference():
 
 
 def test_chunked_sweep_matches_inline(tmp_path, monkeypatch):
-    """Four combinations in two Dask tasks of two on one worker: the same rows as in the
-    client's own process, each committed to the log."""
+    """Four combinations in Dask tasks of two (the last one split: 2, 1, 1) on one worker:
+    the same rows as in the client's own process, each committed to the log."""
     import json
     monkeypatch.setenv("CLAO_CACHE", str(tmp_path / "cache"))
     kwargs = dict(scenes=["demo"], graphs=["ssao"], grid={"ssao.samples": [4, 6, 8, 10]},
@@ -84,7 +86,7 @@ def test_chunked_sweep_matches_inline(tmp_path, monkeypatch):
     spec = SweepSpec(**kwargs, workers=1, chunk=2)
     two = run_sweep(spec, tmp_path / "two", progress=False)
     run = json.loads((tmp_path / "two" / "sweep.json").read_text())["run"]
-    assert (run["tasks"], run["jobs_per_task"]) == (2, 2)
+    assert (run["tasks"], run["jobs_per_task"]) == (3, 2)
     assert len((tmp_path / "two" / "rows.jsonl").read_text().splitlines()) == 4
     by_id = {r["id"]: r for r in one}
     assert sorted(by_id) == sorted(r["id"] for r in two)

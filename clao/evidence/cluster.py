@@ -47,8 +47,24 @@ def job_chunks(jobs: list, slots: int, chunk: int | None = None) -> list[list]:
     if chunk is None:
         chunk = max(1, min(CHUNK_MOST, len(jobs) // max(1, 2 * slots)))
     chunk = max(1, int(chunk))
-    return [group[i:i + chunk] for group in groups.values()
-            for i in range(0, len(group), chunk)]
+    chunks = [group[i:i + chunk] for group in groups.values()
+              for i in range(0, len(group), chunk)]
+    if chunks and len(chunks[-1]) > 1:
+        # the last task ends the sweep: a single job, so that the client's work on the
+        # rows of the one before (images, log) overlaps it instead of following it
+        last = chunks.pop()
+        chunks += [last[:-1], last[-1:]]
+    return chunks
+
+
+def warm_workers(client) -> None:
+    """Import clao's task module on every worker (`jobs.worker_ready`) before any task is
+    submitted, as part of the cluster's start."""
+    from .jobs import worker_ready
+    try:
+        client.run(worker_ready)
+    except Exception:       # noqa: BLE001 - a worker without clao fails its first task,
+        pass                # which says so (run_on_cluster); nothing to add here
 
 
 def _is_gpu(spec: str | None) -> bool:
@@ -128,6 +144,7 @@ def run_on_cluster(jobs, missing: dict, references: dict, devices: list[str | No
                                      fix="start workers with `clao-worker ADDRESS` (or `dask "
                                      "worker ADDRESS --nthreads 1`), CLAO_DEVICE set per "
                                      "GPU") from None
+        warm_workers(client)
         startup_ms = (time.perf_counter() - t0) * 1e3
         workers = sorted(str(w["name"]) for w in client.scheduler_info()["workers"].values())
         has_gpu = any(FAST in (w.get("resources") or {})

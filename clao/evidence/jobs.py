@@ -71,6 +71,14 @@ def worker_identity() -> dict:
     return {"worker": name, "worker_pid": os.getpid(), "host": socket.gethostname()}
 
 
+def worker_ready() -> int:
+    """Nothing but this module's import where it runs: called on every worker while a
+    sweep's cluster starts, so that a worker's first task does not wait for clao's
+    imports (a second or more on a loaded machine, which tasks of one job each then paid
+    one by one in a queue behind it). Returns the process id."""
+    return os.getpid()
+
+
 def run_jobs(jobs: list[Job], reference: Reference) -> tuple[list[dict], Exception | None]:
     """Several jobs of one reference, one after another where this runs: a sweep's Dask
     task when jobs go in chunks (`cluster.job_chunks`). Returns the rows and, if a job
