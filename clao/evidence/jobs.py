@@ -72,10 +72,14 @@ def worker_identity() -> dict:
 
 
 def worker_ready() -> int:
-    """Nothing but this module's import where it runs: called on every worker while a
-    sweep's cluster starts, so that a worker's first task does not wait for clao's
-    imports (a second or more on a loaded machine, which tasks of one job each then paid
-    one by one in a queue behind it). Returns the process id."""
+    """Import where this runs what `run_job` imports before its clock starts (this
+    module, by unpickling this function; the renderer, with the stages and PyOpenCL; the
+    metrics): called on every worker while a sweep's cluster starts, so that a worker's
+    first task does not wait for them (1-2 s on a loaded machine, which the client's own
+    process, having rendered already, does not pay). Returns the process id."""
+    import importlib
+    for name in ("..device", "..rendering", ".metrics"):
+        importlib.import_module(name, __package__)
     return os.getpid()
 
 
