@@ -71,6 +71,32 @@ def worker_identity() -> dict:
     return {"worker": name, "worker_pid": os.getpid(), "host": socket.gethostname()}
 
 
+def worker_ready() -> int:
+    """Import where this runs what `run_job` imports before its clock starts (this
+    module, by unpickling this function; the renderer, with the stages and PyOpenCL; the
+    metrics): called on every worker while a sweep's cluster starts, so that a worker's
+    first task does not wait for them (1-2 s on a loaded machine, which the client's own
+    process, having rendered already, does not pay). Returns the process id."""
+    import importlib
+    for name in ("..device", "..rendering", ".metrics"):
+        importlib.import_module(name, __package__)
+    return os.getpid()
+
+
+def run_jobs(jobs: list[Job], reference: Reference) -> tuple[list[dict], Exception | None]:
+    """Several jobs of one reference, one after another where this runs: a sweep's Dask
+    task when jobs go in chunks (`cluster.job_chunks`). Returns the rows and, if a job
+    failed, its (portable) error with the rows finished before it, so that the client
+    commits those rows, as one task a job would have, before it raises the error."""
+    rows = []
+    for job in jobs:
+        try:
+            rows.append(run_job(job, reference))
+        except Exception as exc:     # noqa: BLE001 - handed to the client, which raises it
+            return rows, exc
+    return rows, None
+
+
 def _stage_ms(stage: dict) -> float:
     return stage["device_ms"] if stage["device_ms"] is not None else stage["host_ms"]
 
