@@ -150,11 +150,17 @@ class TestRadius:
 
     def test_ssao_sees_occluders_at_the_mesh_scale(self, scan, tmp_path):
         """The graph's SSAO bias (0.025) is larger than this mesh's radius: unscaled, SSAO
-        finds next to no occluder (mean AO 0.9997); scaled with the radius, it does."""
+        finds next to no occluder (mean AO 0.9997); scaled with the radius, it tests at the
+        mesh's scale. Shown with the seed's depth test (`nearest`), where the bias alone
+        separates a surface from its own taps: scaled, that test darkens this faceted
+        ellipsoid (mean 0.905, ray-traced truth 0.995); the default `gradient` test gives
+        0.9995 there."""
         out = tmp_path / "o"
-        assert _render(scan, out, "--output", "ao_raw") == 0
+        nearest = ("--set", "ssao.depth_test=nearest")
+        assert _render(scan, out, "--output", "ao_raw", *nearest) == 0
         assert np.load(out / "ao_raw.npy").mean() < 0.95
-        assert _render(scan, out, "--output", "ao_raw", "--set", "ssao.bias=0.025") == 0
+        assert _render(scan, out, "--output", "ao_raw", "--set", "ssao.bias=0.025",
+                       *nearest) == 0
         assert np.load(out / "ao_raw.npy").mean() > 0.99
 
 
