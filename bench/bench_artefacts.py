@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,14 +24,11 @@ import clao
 from clao.scene import load_scene, scene_from_dict
 from clao.stages import run_stage
 
-SIZE = {"width": 320, "height": 180}
-FLOOR = {"camera": {"position": [0, 1, 0], "look_at": [0, 0.6, -3], "fov_y": 60,
-                    "near": 0.05, "far": 1000},
-         "image": SIZE, "objects": [{"primitive": "plane", "size": [200, 200]}]}
-WALL = {"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "fov_y": 60, "near": 0.05,
-                   "far": 1000},
-        "image": SIZE, "objects": [{"primitive": "plane", "size": [200, 200],
-                                    "transform": {"rotate": [90, 60, 0]}}]}
+# the scenes are the tests' own (tests/helpers.py), so bench and tests measure one thing
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from helpers import ARTEFACT_SIZE, FLOOR, WALL  # noqa: E402
+
+SIZE = ARTEFACT_SIZE
 PRESETS = ("low", "medium", "high", "ultra")
 
 

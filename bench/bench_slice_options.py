@@ -29,6 +29,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_accuracy import thin_scene  # noqa: E402
 from scenes import scene_file  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from helpers import POLES  # noqa: E402  (the tests' scene: one thing measured)
 from slicebench import median, metrics  # noqa: E402
 
 import clao  # noqa: E402
@@ -38,14 +41,6 @@ from clao.scene import load_scene, scene_from_dict  # noqa: E402
 from clao.stages import run_stage  # noqa: E402
 
 RADII = {"demo": 0.5, "thin": 0.5, "poles": 0.5, "dragon": 3.0}
-POLES = {
-    "camera": {"position": [0.0, 1.0, 2.2], "look_at": [0.0, 0.2, 0.0], "fov_y": 45,
-               "near": 0.01, "far": 100},
-    "objects": [{"primitive": "plane", "size": [40, 40]},
-                *[{"primitive": "box", "extents": [0.05, 1.2, 0.05],
-                   "transform": {"translate": [x, 0.6, 0.0]}} for x in (-0.4, 0.0, 0.4)],
-                {"primitive": "box", "extents": [1.6, 0.04, 0.04],
-                 "transform": {"translate": [0.0, 0.25, 0.5]}}]}
 TECHNIQUES = {"gtao": ("ao.gtao", {"quality": "high"}), "hbao": ("ao.hbao", {}),
               "vbao": ("ao.vbao", {"quality": "high"})}
 VARIANTS = [("", {}), ("mip3.3", {"mip_offset": 3.3}), ("mip1", {"mip_offset": 1.0}),

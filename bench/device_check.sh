@@ -8,21 +8,7 @@
 #   .whl/scenes.tar.xz   ../shared/scenes, for the tests on the real meshes
 #   .whl/*.whl           cp312 wheels needed since (installed into the same folder)
 #   sh bench/device_check.sh 2>&1 | tee $OUT/device_check.log
-mkdir -p /tmp/site /tmp/shared
-tar -xJf .whl/site312.tar.xz -C /tmp/site || exit 3
-tar -xJf .whl/scenes.tar.xz -C /tmp/shared || exit 3
-# wheels added since the folder was packed
-if ls .whl/*.whl >/dev/null 2>&1; then
-    python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl || exit 3
-fi
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 CLAO_SHARED_SCENES=/tmp/shared/scenes
-if ! python3 -c "import pyopencl as cl, sys; sys.exit(not any('NVIDIA' in p.name for p in cl.get_platforms()))"; then
-    mkdir -p /etc/OpenCL/vendors
-    ldconfig -p | awk '/libnvidia-opencl.so.1 /{print $NF; exit}' > /etc/OpenCL/vendors/nvidia.icd
-fi
-lscpu | grep -E "Model name|^CPU\(s\)|CPU family|^Model:"
-nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
-python3 -m clao devices
+. bench/gpu_setup.sh
 
 echo "== README's render (default device), then on the CPU"
 for dev in "" cpu; do

@@ -7,19 +7,8 @@
 #   PART=3 sh bench/gpu_session.sh   # work-group shapes side by side (16x8, 8x8, 32x4, 32x8)
 # Writes its logs under $OUT.
 OUT=${OUT:-out}
-mkdir -p /tmp/site /tmp/shared "$OUT"
-[ -f /tmp/site/.unpacked ] || { tar -xJf .whl/site312.tar.xz -C /tmp/site &&
-    tar -xJf .whl/scenes.tar.xz -C /tmp/shared &&
-    python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .whl/*.whl &&
-    touch /tmp/site/.unpacked; } || exit 3
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 CLAO_SHARED_SCENES=/tmp/shared/scenes
-if ! python3 -c "import pyopencl as cl, sys; sys.exit(not any('NVIDIA' in p.name for p in cl.get_platforms()))"; then
-    mkdir -p /etc/OpenCL/vendors
-    ldconfig -p | awk '/libnvidia-opencl.so.1 /{print $NF; exit}' > /etc/OpenCL/vendors/nvidia.icd
-fi
-lscpu | grep -E "Model name|^CPU\(s\)|CPU family|^Model:"
-nvidia-smi --query-gpu=name,driver_version --format=csv,noheader
-python3 -m clao devices
+mkdir -p "$OUT"
+. bench/gpu_setup.sh
 if [ "${PART:-1}" = 1 ]; then
     echo "== bound table, 1920x1080, 30 runs"
     timeout 200 env DEVICES=gpu SIZE=1920x1080 RUNS=30 OUT=$OUT sh bench/bench_limits.sh \

@@ -127,3 +127,28 @@ def pythonpath(*first) -> str:
     have = [str(p) for p in first]
     rest = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p not in have]
     return os.pathsep.join(have + rest)
+
+
+# ---- simple scenes where the right answer is known -------------------------------------
+# An open floor seen from 1 unit above towards the horizon, and a wall at 60 degrees: AO 1
+# everywhere (nothing occludes), the scenes of tests/test_artefacts.py and
+# bench/bench_artefacts.py.
+ARTEFACT_SIZE = {"width": 320, "height": 180}
+FLOOR = {"camera": {"position": [0, 1, 0], "look_at": [0, 0.6, -3], "fov_y": 60,
+                    "near": 0.05, "far": 1000},
+         "image": ARTEFACT_SIZE, "objects": [{"primitive": "plane", "size": [200, 200]}]}
+WALL = {"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "fov_y": 60, "near": 0.05,
+                   "far": 1000},
+        "image": ARTEFACT_SIZE, "objects": [{"primitive": "plane", "size": [200, 200],
+                                    "transform": {"rotate": [90, 60, 0]}}]}
+
+# Three thin poles and a thin rail over a floor: occluders a depth buffer sees as infinitely
+# thick (tests/test_slice_options.py, bench/bench_slice_options.py).
+POLES = {
+    "camera": {"position": [0.0, 1.0, 2.2], "look_at": [0.0, 0.2, 0.0], "fov_y": 45,
+               "near": 0.01, "far": 100},
+    "objects": [{"primitive": "plane", "size": [40, 40]},
+                *[{"primitive": "box", "extents": [0.05, 1.2, 0.05],
+                   "transform": {"translate": [x, 0.6, 0.0]}} for x in (-0.4, 0.0, 0.4)],
+                {"primitive": "box", "extents": [1.6, 0.04, 0.04],
+                 "transform": {"translate": [0.0, 0.25, 0.5]}}]}

@@ -29,18 +29,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import ARTEFACT_SIZE, FLOOR, WALL
+
 import clao
 from clao.reference.depth_mip import depth_mip_reference, pick_offsets, pick_source
 from clao.scene import scene_from_dict
 
-SIZE = {"width": 320, "height": 180}
-FLOOR = {"camera": {"position": [0, 1, 0], "look_at": [0, 0.6, -3], "fov_y": 60,
-                    "near": 0.05, "far": 1000},
-         "image": SIZE, "objects": [{"primitive": "plane", "size": [200, 200]}]}
-WALL = {"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "fov_y": 60, "near": 0.05,
-                   "far": 1000},
-        "image": SIZE, "objects": [{"primitive": "plane", "size": [200, 200],
-                                    "transform": {"rotate": [90, 60, 0]}}]}
+SIZE = ARTEFACT_SIZE
 
 
 CORNER = {"camera": {"position": [2.0, 1.2, 2.0], "look_at": [0, 0.2, 0], "fov_y": 60,

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from helpers import random_depth, random_gbuffer
+from helpers import POLES, random_depth, random_gbuffer
 from pydantic import ValidationError
 from seeds import get_seed, seed_note
 
@@ -48,14 +48,6 @@ OPTIONS = [{"thin_occluder": 1.0}, {"mip_offset": 1.0}, {"mip_offset": 0.5, "thi
 GTAO_LAYER_OPTIONS = [{"depth2": True}, {"depth2": True, "mip_offset": 1.0, "thin_occluder": 0.5}]
 RADIUS = 1.5          # far enough, on these images, for taps on levels 1 to 4
 
-POLES = {
-    "camera": {"position": [0.0, 1.0, 2.2], "look_at": [0.0, 0.2, 0.0], "fov_y": 45,
-               "near": 0.01, "far": 100},
-    "objects": [{"primitive": "plane", "size": [40, 40]},
-                *[{"primitive": "box", "extents": [0.05, 1.2, 0.05],
-                   "transform": {"translate": [x, 0.6, 0.0]}} for x in (-0.4, 0.0, 0.4)],
-                {"primitive": "box", "extents": [1.6, 0.04, 0.04],
-                 "transform": {"translate": [0.0, 0.25, 0.5]}}]}
 
 
 def check_twin(name, gb, view, options, note, radius=RADIUS):
