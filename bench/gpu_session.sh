@@ -16,6 +16,16 @@ if [ "${PART:-1}" = 1 ]; then
     echo "== the whole suite on NVIDIA's OpenCL"
     CLAO_TEST_DEVICES=gpu timeout ${TEST_TIMEOUT:-300} python3 -m pytest -q -p no:cacheprovider \
         -n 8 tests 2>&1 | tee "$OUT/tests_gpu.log" | tail -40
+    echo "== a 60-frame orbit of Sponza at 640x360, 256-spp per-frame references, cold then warm"
+    orbit=$(python3 -c "import sys; sys.path.insert(0, 'bench'); from scenes import scene_file; print(scene_file('sponza_orbit'))")
+    for run in cold warm; do
+        start=$(date +%s.%N)
+        timeout 150 python3 -m clao sweep "$orbit" --graph gtao_temporal --frames 60 --size 640x360 \
+            --reference-samples 256 --grid temporal.max_frames=32 --workers 0 --device gpu \
+            --runs 1 --no-progress --out /tmp/orbit > "$OUT/orbit_$run.log" 2>&1
+        echo "orbit $run: exit $?, wall $(python3 -c "import time; print(round(time.time() - $start, 1))") s"
+        tail -3 "$OUT/orbit_$run.log"
+    done
 elif [ "$PART" = 3 ]; then
     for shape in 16x8 8x8 32x4 32x8 8x16; do
         echo "== work-group $shape"
