@@ -211,6 +211,25 @@ class TestPixelsPerItem:
             assert sched.pixels_per_item == want, (width, name)
             assert f"vector width {width or 1}" in sched.why["pixels_per_item"]
 
+    def test_work_group_shape_follows_the_lanes(self):
+        """Scalar (SIMT) devices get LOCAL_2D_SIMT where they can run it, SIMD ones LOCAL_2D;
+        a forced shape wins; a device too small for 32x8 keeps 16x8."""
+        from types import SimpleNamespace
+
+        from clao.core.schedule import LOCAL_2D, LOCAL_2D_SIMT
+
+        class Dev:
+            def __init__(self, width, group, items=(1024, 1024, 64)):
+                self.native_vector_width_float, self.name = width, "a device"
+                self.max_work_group_size, self.max_work_item_sizes = group, items
+        for dev, forced, want in [(Dev(1, 1024), None, LOCAL_2D_SIMT),
+                                  (Dev(8, 8192), None, LOCAL_2D),
+                                  (Dev(1, 128), None, LOCAL_2D),
+                                  (Dev(1, 1024, (16, 1024, 64)), None, LOCAL_2D),
+                                  (Dev(1, 1024), {"local": (8, 8)}, (8, 8))]:
+            sched = choose_schedule(SSAO, SSAOParams(), SimpleNamespace(cl_device=dev), forced)
+            assert tuple(sched.local) == want, (dev.__dict__, forced)
+
     def test_choice_is_reported(self, device):
         """report.json's stage entries say which schedule ran and why, forced or auto."""
         picked = choose_schedule(SSAO, SSAOParams(), device).pixels_per_item

@@ -13,7 +13,8 @@ side by side.
 Knobs:
     local            work-group shape (columns x rows), default 16x8: 128 work-items, a
                      multiple of a warp (32) and of a CPU vector (4-16 floats), and wide rows
-                     so that a work-group reads contiguous memory.
+                     so that a work-group reads contiguous memory; 32x8 on scalar (SIMT)
+                     GPUs, where it measured faster (LOCAL_2D_SIMT).
     pixels_per_item  pixels of one row per work-item (kernels written in float8 lanes:
                      ssao.cl, blinn_phong.cl): 8 where work-items have SIMD lanes of their
                      own (CPUs: native float vector width >= 4), 1 on SIMT GPUs (width 1),
@@ -38,6 +39,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 LOCAL_2D = (16, 8)
+#: Scalar (SIMT) GPUs: 32x8, a warp per row. Measured side by side at 1920x1080 on an NVIDIA
+#: H200 (bench/gpu_session.sh PART=3): GTAO 3x3 0.302 ms against 16x8's 0.340, SSAO-32
+#: 0.235 against 0.245, HBAO and VBAO unchanged; 8x8, 32x4 and 8x16 no better than 16x8.
+LOCAL_2D_SIMT = (32, 8)
 #: SIMD width (native float vector width) from which a work-item has lanes of its own.
 SIMD_MIN_VECTOR_WIDTH = 4
 SIMD_PIXELS_PER_ITEM = 8           # float8 lanes (kernels/lanes.h)
@@ -172,6 +177,16 @@ def split_schedule(stage_cls, values: dict[str, Any]) -> tuple[dict[str, Any], d
     return params, forced
 
 
+def _fits(cl_device, local) -> bool:
+    """Whether `cl_device` runs work-groups of shape `local` (x, y) at all."""
+    try:
+        dims = list(cl_device.max_work_item_sizes)
+        return local[0] * local[1] <= int(cl_device.max_work_group_size) and \
+            local[0] <= dims[0] and local[1] <= dims[1]
+    except Exception:                          # a device object without the queries
+        return False
+
+
 def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = None) -> Schedule:
     """The schedule of `stage_cls` with `params` on `device` (a clao Device; None: the
     defaults of a device with SIMD lanes). `forced` knobs the stage does not have are
@@ -181,9 +196,14 @@ def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = N
     cl_device = getattr(device, "cl_device", None)
     simd, simd_why = simd_lanes(cl_device) if cl_device is not None else (True, "no device")
     why: dict[str, str] = {}
-    local = forced.get("local", LOCAL_2D)
     if "local" in forced:
+        local = forced["local"]
         why["local"] = "forced"
+    elif not simd and _fits(cl_device, LOCAL_2D_SIMT):
+        local = LOCAL_2D_SIMT
+        why["local"] = simd_why
+    else:
+        local = LOCAL_2D
     schedule = Schedule(local=tuple(local) if "local" in knobs else None)
     if "pixels_per_item" in knobs:
         want = forced.get("pixels_per_item", "auto")
