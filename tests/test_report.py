@@ -367,7 +367,10 @@ def test_sweep_page_reads_as_one_decision(decision_dir, tmp_path, metric):
         assert [c.get_attribute("data-technique") for c in cols] == ["reference"] + techniques
         for c in cols:
             first_img = c.find_elements("css selector", "img")[0]
-            assert non_blank_fraction(element_pixels(first_img)) > 0.05
+            # drawn, not blank: on this open scene an accurate AO image is mostly 1s (SSAO
+            # without false occlusion: 3.7 % of its pixels differ from the commonest)
+            drawn = non_blank_fraction(element_pixels(first_img))
+            assert drawn > 0.01, (c.get_attribute("data-technique"), drawn)
         assert len(cols[1].find_elements("css selector", "img")) == 3   # AO, error, FLIP
         options = driver.find_elements("css selector", "#grid-budget option")
         if len(options) > 1:

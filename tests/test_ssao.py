@@ -229,6 +229,9 @@ class TestPixelsPerItem:
                                   (Dev(1, 1024), {"local": (8, 8)}, (8, 8))]:
             sched = choose_schedule(SSAO, SSAOParams(), SimpleNamespace(cl_device=dev), forced)
             assert tuple(sched.local) == want, (dev.__dict__, forced)
+        from clao.stages.rtao import RTAO, RTAOParams
+        sched = choose_schedule(RTAO, RTAOParams(), SimpleNamespace(cl_device=Dev(1, 1024)))
+        assert tuple(sched.local) == LOCAL_2D          # the tracers were not measured at 32x8
 
     def test_choice_is_reported(self, device):
         """report.json's stage entries say which schedule ran and why, forced or auto."""

@@ -14,7 +14,8 @@ Knobs:
     local            work-group shape (columns x rows), default 16x8: 128 work-items, a
                      multiple of a warp (32) and of a CPU vector (4-16 floats), and wide rows
                      so that a work-group reads contiguous memory; 32x8 on scalar (SIMT)
-                     GPUs, where it measured faster (LOCAL_2D_SIMT).
+                     GPUs, where it measured faster (LOCAL_2D_SIMT), except for the BVH
+                     tracers, not measured there.
     pixels_per_item  pixels of one row per work-item (kernels written in float8 lanes:
                      ssao.cl, blinn_phong.cl): 8 where work-items have SIMD lanes of their
                      own (CPUs: native float vector width >= 4), 1 on SIMT GPUs (width 1),
@@ -199,7 +200,9 @@ def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = N
     if "local" in forced:
         local = forced["local"]
         why["local"] = "forced"
-    elif not simd and _fits(cl_device, LOCAL_2D_SIMT):
+    elif not simd and "bvh" not in knobs and _fits(cl_device, LOCAL_2D_SIMT):
+        # (the tracers keep 16x8: their traversal's registers per work-item were not
+        # measured at 256 work-items a group)
         local = LOCAL_2D_SIMT
         why["local"] = simd_why
     else:

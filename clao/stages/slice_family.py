@@ -49,7 +49,6 @@ from ..core.stage import Stage
 from ..core.view import View
 from ..core.work import Work, per_pixel_work
 from ..reference.noise import slice_directions, step_jitter
-from .depth_mip import build_depth_mip
 
 QUALITIES = ("low", "medium", "high", "ultra")
 DEFAULT_MIP_LEVELS = 5      # XeGTAO's XE_GTAO_DEPTH_MIP_LEVELS
@@ -208,6 +207,8 @@ class SliceStage(Stage):
         if params.mip_offset is not None:
             chain = inputs.get("mip")
             if chain is None:
+                # imported here: resolving a slice stage imports its own module alone
+                from .depth_mip import build_depth_mip
                 own_chain = chain = build_depth_mip(ctx, depth, params.mip_levels, "xegtao",
                                                     radius=params.radius)
             levels = min(params.mip_levels, chain.levels)
