@@ -70,16 +70,22 @@ def stages_and_graphs_help() -> str:
     return "\n".join(lines)
 
 
-def _overrides(pairs: list[str]) -> dict:
+def _key_values(pairs: list[str], flag: str, form: str, example: str,
+                parse=None) -> dict:
+    """`KEY=VALUE` arguments of `flag` as a dict, values through `parse` (YAML scalars by
+    default); a missing `=` is the user's mistake, with `example` as the fix."""
     from .yamlio import parse_value
     out = {}
     for item in pairs or []:
         if "=" not in item:
-            raise UserError(f"--set {item!r}: expected NODE.PARAM=VALUE",
-                            fix="for example --set ssao.samples=64")
+            raise UserError(f"{flag} {item!r}: expected {form}", fix=f"for example {example}")
         key, value = item.split("=", 1)
-        out[key.strip()] = parse_value(value)
+        out[key.strip()] = (parse or parse_value)(value)
     return out
+
+
+def _overrides(pairs: list[str]) -> dict:
+    return _key_values(pairs, "--set", "NODE.PARAM=VALUE", "--set ssao.samples=64")
 
 
 def stage_table(stages: list[dict], culled: list[dict]) -> str:
@@ -613,15 +619,12 @@ def cmd_bench(args) -> int:
 
 def _schedule(pairs: list[str]) -> dict:
     from .yamlio import parse_value
-    out = {}
-    for item in pairs or []:
-        if "=" not in item:
-            raise UserError(f"--schedule {item!r}: expected KNOB=VALUE",
-                            fix="for example --schedule local=8x8 or --schedule loops=runtime")
-        key, value = item.split("=", 1)
+
+    def knob(value: str):            # a shape (8x8) stays text; numbers and words parse
         value = value.strip()
-        out[key.strip()] = value if "x" in value.lower() else parse_value(value)
-    return out
+        return value if "x" in value.lower() else parse_value(value)
+    return _key_values(pairs, "--schedule", "KNOB=VALUE",
+                       "--schedule local=8x8 or --schedule loops=runtime", knob)
 
 
 def sweep_spec_from_args(args):
