@@ -1,6 +1,6 @@
 #!/bin/sh
 # The bound table of issue 18's targets in one call: `clao bench` of the seed pipeline,
-# GTAO `high` (3 x 3), HBAO and VBAO at 2 x 2, SAO and ao.ssrt at their packaged defaults,
+# GTAO at 3 x 3 (XeGTAO's high, the target's setting), HBAO and VBAO at 2 x 2, SAO and ao.ssrt at their packaged defaults,
 # the ray-traced reference at 16 spp: each stage's median (>= 30 runs after a warm-up,
 # profiling events) beside its work per pixel and its bound max(bytes / bandwidth,
 # taps / gather rate, flops / FMA rate) on the device, the term that sets it and the
@@ -20,7 +20,7 @@ OUT=${OUT:-out}
 $PY -m clao bench "${SCENE:-demo}" --graph ssao --graph gtao --graph hbao --graph vbao \
     --graph sao --graph ssrt --graph rtao --size "${SIZE:-1920x1080}" --runs "${RUNS:-30}" \
     --devices "${DEVICES:-gpu}" \
-    --set gtao.quality=high \
+    --set gtao.slices=3 --set gtao.steps=3 \
     --set hbao.directions="${HBAO_DIRECTIONS:-2}" --set hbao.steps=2 \
     --set vbao.slices=2 --set vbao.steps=2 \
     --set rtao.samples="${RTAO_SAMPLES:-16}" \

@@ -26,14 +26,15 @@ from clao.device import get_device  # noqa: E402
 
 
 def taps(label):
-    from clao.stages import gtao, hbao
+    from clao.stages import gtao, hbao, vbao
     name, _, q = label.partition("-")
     q = q.removesuffix("-cut")
     if name == "ssao":
         return 32
     if name == "hbao":
         return hbao.HBAO.taps_per_pixel(*hbao.PRESETS[q])
-    return gtao.GTAO.taps_per_pixel(*gtao.PRESETS[q])
+    presets = vbao.PRESETS if name == "vbao" else gtao.PRESETS
+    return gtao.GTAO.taps_per_pixel(*presets[q])
 
 
 def main(argv=None):

@@ -30,7 +30,7 @@ elif [ "$PART" = 3 ]; then
     for shape in 16x8 8x8 32x4 32x8 8x16; do
         echo "== work-group $shape"
         timeout 100 python3 -m clao bench demo --graph ssao --graph gtao --graph hbao \
-            --graph vbao --size 1920x1080 --runs 30 --devices gpu --set gtao.quality=high \
+            --graph vbao --size 1920x1080 --runs 30 --devices gpu --set gtao.slices=3 --set gtao.steps=3 \
             --set hbao.directions=2 --set hbao.steps=2 --set vbao.slices=2 --set vbao.steps=2 \
             --schedule local=$shape --out "$OUT/wg$shape" 2>&1 | grep -E "^  [a-z]" \
             | grep -v "gbuffer\|shade" | tee "$OUT/wg$shape.log"

@@ -1,10 +1,10 @@
-# GTAO (Jimenez et al. 2016, XeGTAO presets) → XeGTAO's edge-aware 3x3 denoise → Blinn-Phong
+# GTAO (Jimenez et al. 2016, presets from bench/suite.yaml's front) → XeGTAO's edge-aware 3x3 denoise → Blinn-Phong
 # with and without AO. `--set gtao.quality=ultra`, `--set gtao.radius=1.5` (world units,
 # the same distance as rtao.max_distance). The falloff is off here: a hard cut at radius is
 # what rtao's max_distance measures (bench/bench_accuracy.py: on the dragon the cut halves
 # GTAO-high's error); `--set gtao.falloff=true` is XeGTAO's default.
 name: gtao
-description: GTAO (XeGTAO high, 3x3 slices x steps), XeGTAO denoise, Blinn-Phong shading
+description: GTAO (high, 2x4 slices x steps), XeGTAO denoise, Blinn-Phong shading
 nodes:
   gbuffer: {stage: gbuffer.embree}
   gtao:

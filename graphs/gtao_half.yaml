@@ -1,9 +1,9 @@
 # GTAO at half resolution, as XeGTAO-style engines ship it: the G-buffer downsampled by a
 # depth-aware pick (the top-left of each smooth 2x2, nearest/farthest in a checkerboard
-# across depth edges), GTAO (XeGTAO high) and its
+# across depth edges), GTAO (high, 2x4) and its
 # denoise on the half image, then a depth- and normal-aware upsample to full resolution.
 name: gtao_half
-description: GTAO (XeGTAO high) at half resolution, XeGTAO denoise, joint bilateral upsample
+description: GTAO (high, 2x4) at half resolution, XeGTAO denoise, joint bilateral upsample
 nodes:
   gbuffer: {stage: gbuffer.embree}
   half:

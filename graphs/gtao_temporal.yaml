@@ -1,4 +1,4 @@
-# GTAO as the paper ships it: one slice per frame (the steps of XeGTAO high; unclamped
+# GTAO as the paper ships it: one slice of 3 steps per frame (XeGTAO high's steps; unclamped
 # above 1 and not normalised, so one slice is unbiased and the accumulation clamps
 # instead), its noise varied frame to frame, accumulated by `filter.temporal` over up to
 # 32 frames with reprojection and disocclusion tests, then XeGTAO's denoise. Render it with --frames N:
@@ -11,7 +11,7 @@ nodes:
     stage: ao.gtao
     inputs: {position: gbuffer.position, normal: gbuffer.normal, depth: gbuffer.depth,
              albedo: gbuffer.albedo}
-    params: {quality: high, slices: 1, radius: 0.5, falloff: false, multibounce: false,
+    params: {quality: high, slices: 1, steps: 3, radius: 0.5, falloff: false, multibounce: false,
              clamp_above: false, normalize: false}
   temporal:
     stage: filter.temporal

@@ -2,7 +2,7 @@
 # edge-aware 3x3 denoise → Blinn-Phong with and without AO. `--set vbao.thickness=0.5`,
 # `--set vbao.radius=1.5` (world units, the same distance as rtao.max_distance).
 name: vbao
-description: VBAO (GTAO high slices, 32 cosine sectors, thickness 0.25), XeGTAO denoise, Blinn-Phong
+description: VBAO (high, 1x8 slices x steps, 32 cosine sectors, thickness 0.25), XeGTAO denoise, Blinn-Phong
 nodes:
   gbuffer: {stage: gbuffer.embree}
   vbao:

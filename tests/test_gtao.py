@@ -65,10 +65,10 @@ class TestGTAOParams:
         assert cls.outputs["bent_normal"].png_encoding == "normal"
 
     def test_presets(self):
-        # XeGTAO's low/medium/high; ultra from the front over bench/suite.yaml
-        assert PRESETS == {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (6, 4)}
-        assert [GTAO.taps_per_pixel(*PRESETS[q]) for q in PRESETS] == [4, 8, 18, 48]
-        assert GTAOParams(quality="ultra", steps=5).slice_steps() == (6, 5)
+        # from GTAO's front over bench/suite.yaml (the stage's docstring)
+        assert PRESETS == {"low": (1, 2), "medium": (1, 3), "high": (2, 4), "ultra": (3, 8)}
+        assert [GTAO.taps_per_pixel(*PRESETS[q]) for q in PRESETS] == [4, 6, 16, 48]
+        assert GTAOParams(quality="ultra", steps=5).slice_steps() == (3, 5)
 
     def test_roles(self):
         assert param_roles(GTAOParams) == {"radius": "ao_radius", "seed": "seed"}

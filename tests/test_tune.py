@@ -147,7 +147,7 @@ def test_budget_default_is_the_default_settings_time(tmp_path):
 
 def test_tune_searches_slices_and_steps_and_beats_gtao_high(tmp_path):
     """The search space holds a slice method's counts (integers, the preset's values as its
-    start), and with a budget that holds more taps than `high`'s 3x3, the search finds a
+    start), and with a budget that holds more taps than `high`'s 2x4, the search finds a
     setting whose error on the tuning views is below `high`'s, measured on the same views
     against the same references (trial 0 is `high` itself)."""
     dims = {d.key: d for d in search_space(load_graph("gtao"))}
@@ -166,9 +166,9 @@ def test_tune_searches_slices_and_steps_and_beats_gtao_high(tmp_path):
                  "--trials", "8"]) == 0
     summary = json.loads((out / "tune.json").read_text())
     default, best = summary["default"], summary["best"]
-    assert default["params"]["gtao.slices"] == 3 and default["params"]["gtao.steps"] == 3
+    assert default["params"]["gtao.slices"] == 2 and default["params"]["gtao.steps"] == 4
     assert best is not None and not best["is_default"]
     assert best["error_tuned_views"] < default["error_tuned_views"], (best, default)
-    assert (best["params"]["gtao.slices"], best["params"]["gtao.steps"]) != (3, 3)
+    assert (best["params"]["gtao.slices"], best["params"]["gtao.steps"]) != (2, 4)
     tuned = load_graph(str(out / "best.yaml")).validated_params()["gtao"]
     assert tuned.slice_steps() == (best["params"]["gtao.slices"], best["params"]["gtao.steps"])

@@ -55,11 +55,11 @@ class TestVBAOParams:
         cls = get_stage("ao.vbao")
         assert set(cls.inputs) == {"position", "normal", "depth", "mip"}
         assert cls.inputs["mip"].optional and set(cls.outputs) == {"ao"}
-        assert VBAOParams().slice_steps() == (3, 3)
-        # GTAO's low/medium/high; ultra VBAO's own, from its front over bench/suite.yaml
-        assert VBAOParams.PRESETS == {"low": (1, 2), "medium": (2, 2), "high": (3, 3),
-                                      "ultra": (3, 8)}
-        assert VBAOParams(quality="ultra").slice_steps() == (3, 8)
+        assert VBAOParams().slice_steps() == (1, 8)
+        # VBAO's own, from its front over bench/suite.yaml (the stage's docstring)
+        assert VBAOParams.PRESETS == {"low": (1, 2), "medium": (1, 3), "high": (1, 8),
+                                      "ultra": (1, 16)}
+        assert VBAOParams(quality="ultra", slices=2).slice_steps() == (2, 16)
         assert param_roles(VBAOParams) == {"radius": "ao_radius", "thickness": "length",
                                            "seed": "seed"}
 

@@ -5,14 +5,15 @@ Per pixel, `slices` slices through the view vector, uniform in azimuth about it;
 is integrated in closed form (see `kernels/gtao.cl`). Quality presets (slices x steps per
 side; taps per pixel = 2 x slices x steps):
 
-    low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 6x4 (48)
+    low 1x2 (4 taps), medium 1x3 (6), high 2x4 (16), ultra 3x8 (48)
 
-low, medium and high are XeGTAO's and lie on GTAO's front of MAE against PoCL device time
-over the tune scenes of bench/suite.yaml (bench/bench_suite.py; bench/RESULTS.md, "Presets
-on the suite's fronts"). XeGTAO's ultra, 9x3, did not: 6x4 beat it in both time and error
-beyond the intervals (9 slices of 3 steps each spend their taps on directions where the
-horizon is already found, and reach less far along each), so ultra is the front's best
-setting within 9x3's time.
+Each preset is the best setting on GTAO's front of MAE against PoCL device time over the
+tune scenes of bench/suite.yaml at no more than the time of the one it replaced
+(bench/bench_suite.py; bench/RESULTS.md, "Presets on the suite's fronts"). XeGTAO's own
+(low 1x2, medium 2x2, high 3x3, ultra 9x3) were on that front while one slice's estimate
+was the plain mean; with the normalised estimate (below) an open surface reads 1 at any
+slice count, so the error left is the horizons', and fewer slices reaching further along
+each (more steps) win: 2x4 beats 3x3 in both time and error, 3x8 beats 6x4.
 
 `slices` / `steps` override the preset. AO is the slices' visible measure over their
 unoccluded measure (`normalize`, exactly 1 on an open surface at any preset; false: the
@@ -51,13 +52,13 @@ from . import register
 from .slice_family import SliceParams, SliceStage, preset_doc, run_slice
 
 # (slices, steps per side); derived from the suite's front (the module docstring)
-PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (6, 4)}
+PRESETS = {"low": (1, 2), "medium": (1, 3), "high": (2, 4), "ultra": (3, 8)}
 
 
 class GTAOParams(SliceParams):
     PRESETS = PRESETS
     quality: Literal["low", "medium", "high", "ultra"] = param(
-        "high", tune=list(PRESETS), description="preset (XeGTAO's, ultra from the suite's front): "
+        "high", tune=list(PRESETS), description="preset (from the suite's front): "
         + preset_doc(PRESETS))
     slices: int | None = param(None, ge=1, le=64, tune=(1, 16), log=True,
                                 description="slices; overrides the preset")

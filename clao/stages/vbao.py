@@ -6,13 +6,15 @@ the slice's cosine measure and slices are weighted by |n_p|, so as thickness gro
 becomes GTAO (hard cut) and, on height fields, `ao.rtao`. Presets (slices x steps per side;
 taps per pixel = 2 x slices x steps):
 
-    low 1x2 (4 taps), medium 2x2 (8), high 3x3 (18), ultra 3x8 (48)
+    low 1x2 (4 taps), medium 1x3 (6), high 1x8 (16), ultra 1x16 (32)
 
-low, medium and high are GTAO's (XeGTAO's) and lie on VBAO's own front of MAE against PoCL
-device time over the tune scenes of bench/suite.yaml (bench/bench_suite.py;
-bench/RESULTS.md). 9x3 did not: its error was beaten at less time by 6x4 and 3x8, and the
-front's best within its time is 3x8 (a bitmask gains from reaching further along a slice
-more than from more slices), so VBAO's ultra is 3x8, no longer GTAO's.
+Each preset is the best setting on VBAO's own front of MAE against PoCL device time over the
+tune scenes of bench/suite.yaml at no more than the time of the one it replaced
+(bench/bench_suite.py; bench/RESULTS.md, "Presets on the suite's fronts"). With the
+normalised estimate one slice no longer reads an open surface as occluded, and a bitmask
+gains from reaching further along a slice more than from more slices: 1x8 beats 3x3 in
+time and error, 1x16 beats 3x8. The noise rotates the slice per pixel (and per frame), and
+the denoiser averages over neighbours' directions.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ from .slice_family import SliceParams, SliceStage, preset_doc, run_slice
 
 DEFAULT_THICKNESS = 0.25
 # (slices, steps per side); derived from the suite's front (the module docstring)
-PRESETS = {"low": (1, 2), "medium": (2, 2), "high": (3, 3), "ultra": (3, 8)}
+PRESETS = {"low": (1, 2), "medium": (1, 3), "high": (1, 8), "ultra": (1, 16)}
 
 
 class VBAOParams(SliceParams):
