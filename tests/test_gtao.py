@@ -332,6 +332,25 @@ class TestXeGTAODenoise:
             bg = ~np.isfinite(gb["depth"])
             assert (out[bg] == src[bg]).all()
 
+    @pytest.mark.parametrize("pixels_per_item", [1, 8])
+    def test_lanes_against_twin_at_odd_widths(self, device, pixels_per_item):
+        """Both schedules (one pixel a work-item, eight in float8 lanes) on widths that are
+        not multiples of 8, with background holes (seed 11, printed)."""
+        from clao.core.runner import run_stage_class
+        from clao.reference.xegtao_denoise import xegtao_denoise_reference
+        from clao.stages.xegtao_denoise import XeGTAODenoise
+        rng = np.random.default_rng(11)
+        print("seed 11")
+        for w, h in [(1, 3), (9, 1), (37, 23), (70, 9)]:
+            depth = rng.uniform(1.0, 4.0, (h, w)).astype(np.float32)
+            depth[rng.random((h, w)) < 0.15] = np.inf
+            src = rng.random((h, w)).astype(np.float32)
+            out = run_stage_class(XeGTAODenoise, {"src": src, "depth": depth}, None, device,
+                                  pixels_per_item=pixels_per_item)
+            assert out["_schedule"]["pixels_per_item"] == pixels_per_item
+            ref = xegtao_denoise_reference(src.astype(np.float64), depth.astype(np.float64), 1.2)
+            np.testing.assert_allclose(out["out"], ref, atol=2e-6, err_msg=f"{w}x{h}")
+
     def test_smooths_and_keeps_uniform(self, device):
         from clao.reference.xegtao_denoise import xegtao_edges
         from clao.stages.xegtao_denoise import xegtao_denoise

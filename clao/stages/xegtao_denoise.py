@@ -34,6 +34,8 @@ class XeGTAODenoise(Stage):
               "depth": Port("scalar", doc="-z of the view-space position; +inf at background")}
     outputs = {"out": Port("scalar", doc="denoised AO; background unchanged")}
     Params = XeGTAODenoiseParams
+    # xegtao_denoise.cl is written in float8 lanes: XE_PIXELS_PER_ITEM pixels a work-item
+    schedule_knobs = ("local", "pixels_per_item")
 
     # work (kernels/xegtao_denoise.cl, "Work"): 12 B streamed; no taps (its 12 depth reads,
     # the radius-2 diamond the neighbours' edges need, and 8 AO reads, the 3x3 ring, are
@@ -49,7 +51,8 @@ class XeGTAODenoise(Stage):
         src, depth = inputs["src"], inputs["depth"]
         height, width = src.shape[:2]
         out = ctx.alloc((height, width))
-        kern = ctx.device.kernel(KERNEL_FILE, "xegtao_denoise")
+        kern = ctx.device.kernel(KERNEL_FILE, "xegtao_denoise",
+                                 {"XE_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
         ctx.launch_image(kern, width, height, src.device_buffer(ctx), depth.device_buffer(ctx),
                          out.buf, np.int32(width), np.int32(height), np.float32(params.beta()))
         return {"out": out}
