@@ -10,8 +10,14 @@
  * on background are dropped; background pixels pass through unchanged.
  *
  * exp2 of the depth term is builtin-free (clamped to [-60, 0], 2^floor by bits, 2^frac by a
- * degree-7 Taylor polynomial, relative error < 2e-6), so PoCL vectorises the unrolled taps.
- * Work-group: any 2-D shape (LOCAL_2D), bounds-checked. No local memory.
+ * degree-7 Taylor polynomial, relative error < 2e-6).
+ * Work-items: each blurs HB_PIXELS_PER_ITEM = P neighbouring pixels of one row, written once
+ * on kernels/lanes.h's vfloat / vint: P = 8 on CPUs (float8 lanes, every read eight scalar
+ * loads, so the speed does not hang on the runtime vectorising across work-items, which
+ * PoCL on LLVM 14 declines for AMD's znver3 target), P = 1 on SIMT GPUs; the host picks P
+ * per device (clao/core/schedule.py's pixels_per_item). Lanes past the right edge compute
+ * the edge pixel and are not stored. Work-group: any 2-D shape, the grid padded and
+ * bounds-checked. No local memory.
  * Buffers (row-major): src float[H*W], depth float[H*W] (-z, +inf background),
  * spatial float[RADIUS+1] (constant), out float[H*W]. Scalars: width, height, sharpness.
  *
@@ -24,15 +30,23 @@
 #ifndef RADIUS
 #define RADIUS 4
 #endif
+#ifndef HB_PIXELS_PER_ITEM
+#define HB_PIXELS_PER_ITEM 1
+#endif
+#if HB_PIXELS_PER_ITEM != 8 && HB_PIXELS_PER_ITEM != 1
+#error "hbao_blur.cl blurs HB_PIXELS_PER_ITEM = 1 or 8 pixels per work-item"
+#endif
+#define CLAO_LANES HB_PIXELS_PER_ITEM
+#include "lanes.h"
 
 /* out = 2^x for x <= 0, no builtin call; a statement macro (PoCL's vectoriser gives up on
  * helper functions that return values, see projection.h). */
 #define HB_EXP2_NEG(out, x) {                                                              \
-    const float e2_c = (x) < -60.0f ? -60.0f : ((x) > 0.0f ? 0.0f : (x));                  \
-    const int e2_k0 = (int)e2_c;                     /* towards 0: k0 >= c */              \
-    const int e2_k = ((float)e2_k0 > e2_c) ? e2_k0 - 1 : e2_k0;     /* floor */            \
-    const float e2_f = (e2_c - (float)e2_k) * 0.693147181f;         /* in [0, ln 2) */     \
-    float e2_p = 1.0f / 5040.0f;                                                           \
+    const vfloat e2_c = (x) < -60.0f ? -60.0f : ((x) > 0.0f ? 0.0f : (x));                 \
+    const vint e2_k0 = VTO_INT(e2_c);                /* towards 0: k0 >= c */              \
+    const vint e2_k = (VTO_FLOAT(e2_k0) > e2_c) ? e2_k0 - 1 : e2_k0;  /* floor */          \
+    const vfloat e2_f = (e2_c - VTO_FLOAT(e2_k)) * 0.693147181f;    /* in [0, ln 2) */     \
+    vfloat e2_p = (vfloat)(1.0f / 5040.0f);                                                \
     e2_p = e2_p * e2_f + 1.0f / 720.0f;                                                    \
     e2_p = e2_p * e2_f + 1.0f / 120.0f;                                                    \
     e2_p = e2_p * e2_f + 1.0f / 24.0f;                                                     \
@@ -40,42 +54,56 @@
     e2_p = e2_p * e2_f + 0.5f;                                                             \
     e2_p = e2_p * e2_f + 1.0f;                                                             \
     e2_p = e2_p * e2_f + 1.0f;                                                             \
-    out = e2_p * as_float((e2_k + 127) << 23); }
+    out = e2_p * VAS_FLOAT((e2_k + 127) << 23); }
 
 inline void hbao_blur_pass(__global const float* restrict src,
                            __global const float* restrict depth,
                            __constant float* spatial, __global float* restrict out,
                            int width, int height, float sharpness, const int along_x)
 {
-    const int j = get_global_id(0);
+    const int j0 = HB_PIXELS_PER_ITEM * (int)get_global_id(0);
     const int i = get_global_id(1);
-    if (j >= width || i >= height) return;
-    const int c = i * width + j;
-    const float zc = depth[c];
-    const int fg = (zc < INFINITY) & (zc > 0.0f);
-    const float scale = fg ? sharpness / zc : 0.0f;
-    const int pos = along_x ? j : i, len = along_x ? width : height;
+    if (j0 >= width || i >= height) return;
+    const vint jv = j0 + VLANE_IDS;
+    const vint j = jv < width ? jv : width - 1;          /* lanes past the edge: edge pixel */
+    const vint c = i * width + j;
+    const vfloat zc = VLOAD(depth, c);
+    const vint fg = (zc < INFINITY) & (zc > 0.0f);
+    const vfloat scale = fg ? sharpness / zc : 0.0f;
+    const vint pos = along_x ? j : (vint)(i);
+    const int len = along_x ? width : height;
     const int stride = along_x ? 1 : width;
-    float sum = 0.0f, wsum = 0.0f;
+    vfloat sum = (vfloat)(0.0f), wsum = (vfloat)(0.0f);
 #pragma unroll
     for (int k = -RADIUS; k <= RADIUS; ++k) {
-        const int q = pos + k;
-        const int in = (q >= 0) & (q < len);
-        const int tap = c + k * stride;
-        const float z = in ? depth[tap] : INFINITY;     /* masked loads, as bilateral.cl */
-        const float v = in ? src[tap] : 0.0f;
-        const int ok = (z < INFINITY) & (z > 0.0f);
-        const float dz = (ok ? z - zc : 0.0f) * scale;
-        float ew;
+        const vint q = pos + k;
+        const vint in = (q >= 0) & (q < len);
+        const vint tap = in ? c + k * stride : c;        /* masked loads read the centre */
+        const vfloat z0 = VLOAD(depth, tap), v0 = VLOAD(src, tap);
+        const vfloat z = in ? z0 : (vfloat)(INFINITY);
+        const vfloat v = in ? v0 : 0.0f;
+        const vint ok = (z < INFINITY) & (z > 0.0f);
+        const vfloat dz = (ok ? z - zc : 0.0f) * scale;
+        vfloat ew;
         HB_EXP2_NEG(ew, -dz * dz)
-        const float w = ok ? spatial[k < 0 ? -k : k] * ew : 0.0f;
+        const vfloat w = ok ? spatial[k < 0 ? -k : k] * ew : 0.0f;
         sum += w * v;
         wsum += w;
     }
     /* a convex combination of AO values, but rounded (and FMA-contracted on GPUs) it can
      * land an ulp above 1: clamp, as the [0, 1] contract of AO demands */
-    const float blurred = sum / (fg ? wsum : 1.0f);
-    out[c] = fg ? CLAO_CLAMP01(blurred) : src[c];
+    const vfloat blurred = sum / (fg ? wsum : 1.0f);
+    const vfloat o = fg ? CLAO_CLAMP01(blurred) : VLOAD(src, c);
+#if HB_PIXELS_PER_ITEM == 1
+    out[c] = o;
+#else
+    const int n = width - j0;                            /* pixels of this item in the row */
+    __global float* dst = out + i * width + j0;
+#define HB_STORE(k, s) if (k < n) dst[k] = o.s;
+    HB_STORE(0, s0) HB_STORE(1, s1) HB_STORE(2, s2) HB_STORE(3, s3)
+    HB_STORE(4, s4) HB_STORE(5, s5) HB_STORE(6, s6) HB_STORE(7, s7)
+#undef HB_STORE
+#endif
 }
 
 __kernel void hbao_blur_x(__global const float* restrict src, __global const float* restrict depth,

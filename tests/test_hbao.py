@@ -162,6 +162,26 @@ class TestHBAOBlur:
         bg = ~np.isfinite(gb["depth"])
         assert (out[bg] == src[bg]).all()
 
+    @pytest.mark.parametrize("pixels_per_item", [1, 8])
+    def test_lanes_against_twin_at_odd_widths(self, device, pixels_per_item):
+        """Both schedules (one pixel a work-item, eight in float8 lanes), both axes, on
+        widths that are not multiples of 8, with background holes (seed 12, printed)."""
+        from clao.core.runner import run_stage_class
+        from clao.stages.hbao_blur import HBAOBlur
+        rng = np.random.default_rng(12)
+        print("seed 12")
+        for w, h in [(1, 3), (9, 1), (37, 23), (70, 9)]:
+            depth = rng.uniform(1.0, 4.0, (h, w)).astype(np.float32)
+            depth[rng.random((h, w)) < 0.15] = np.inf
+            src = rng.random((h, w)).astype(np.float32)
+            for axis in ("x", "y"):
+                out = run_stage_class(HBAOBlur, {"src": src, "depth": depth}, None, device,
+                                      axis=axis, radius=4, sharpness=16.0,
+                                      pixels_per_item=pixels_per_item)
+                assert out["_schedule"]["pixels_per_item"] == pixels_per_item
+                ref = hbao_blur_reference(src, depth, axis, 4, 16.0)
+                np.testing.assert_allclose(out["out"], ref, atol=2e-5, err_msg=f"{w}x{h} {axis}")
+
     def test_uniform_stays_and_radius0_copies(self, device):
         gb, _ = random_gbuffer(seed=4)
         ones = np.full(gb["depth"].shape, 0.7, np.float32)

@@ -37,6 +37,9 @@ class HBAOBlur(Stage):
     outputs = {"out": Port("scalar", doc="blurred AO; background unchanged")}
     Params = HBAOBlurParams
 
+    # hbao_blur.cl is written in float8 lanes: HB_PIXELS_PER_ITEM pixels a work-item
+    schedule_knobs = ("local", "pixels_per_item")
+
     # work (kernels/hbao_blur.cl, "Work"): 12 B streamed; no taps (the 2 radius neighbours
     # are coherent, as bilateral.cl's); 22 FLOPs a neighbour (the exp2 polynomial is most
     # of them), 4 a pixel
@@ -58,7 +61,8 @@ class HBAOBlur(Stage):
             return {"out": out}
         wbuf = Image.from_host(spatial_weights(params.radius)).device_buffer(ctx)
         kern = ctx.device.kernel(KERNEL_FILE, f"hbao_blur_{params.axis}",
-                                 {"RADIUS": params.radius})
+                                 {"RADIUS": params.radius,
+                                  "HB_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
         ctx.launch_image(kern, width, height, src.device_buffer(ctx), depth.device_buffer(ctx),
                          wbuf, out.buf, np.int32(width), np.int32(height),
                          np.float32(params.sharpness))
