@@ -14,13 +14,18 @@
  * keeps it from 0), so a uniform image stays uniform bit for bit. Background pixels
  * (depth +inf, or not > 0; SAO's "sky" test) and non-finite centres pass src through.
  *
- * Compile-time defines: RADIUS (>= 1), SCALE (tap stride, pixels, >= 1).
+ * Compile-time defines: RADIUS (>= 1), SCALE (tap stride, pixels, >= 1),
+ * SB_PIXELS_PER_ITEM (1 or 8).
  *
- * Written for PoCL's CPU work-group vectoriser as well as GPUs: the tap loop has a
- * compile-time trip count and is unrolled, its body branch-free (masked loads, weights
- * selected), and no OpenCL builtin is called (fabs and isfinite spelt out).
- * Work-group: any 2-D shape (launched as LOCAL_2D = 16x8); the global size is padded, so
- * the kernels bounds-check (x = column j < width, y = row i < height). No local memory.
+ * Work-items: each blurs SB_PIXELS_PER_ITEM = P neighbouring pixels of one row, written once
+ * on kernels/lanes.h's vfloat / vint: P = 8 on CPUs (float8 lanes, every read eight scalar
+ * loads, so the speed does not hang on the runtime vectorising across work-items, which
+ * PoCL on LLVM 14 declines for AMD's znver3 target), P = 1 on SIMT GPUs; the host picks P
+ * per device (clao/core/schedule.py's pixels_per_item). Lanes past the right edge compute
+ * the edge pixel and are not stored. The tap loop has a compile-time trip count and is
+ * unrolled, its body branch-free (masked loads, weights selected), and no OpenCL builtin is
+ * called (fabs and isfinite spelt out). Work-group: any 2-D shape; the global size is
+ * padded, so the kernels bounds-check. No local memory.
  *
  * Buffers (row-major, row 0 = top): src float[H*W] (e.g. AO); depth float[H*W] (-z, +inf
  * at background); weights float[RADIUS+1] (g_0..g_RADIUS, constant); out float[H*W] (must
@@ -35,8 +40,17 @@
 #ifndef SCALE
 #define SCALE 2
 #endif
+#ifndef SB_PIXELS_PER_ITEM
+#define SB_PIXELS_PER_ITEM 1
+#endif
+#if SB_PIXELS_PER_ITEM != 8 && SB_PIXELS_PER_ITEM != 1
+#error "sao_blur.cl blurs SB_PIXELS_PER_ITEM = 1 or 8 pixels per work-item"
+#endif
+#define CLAO_LANES SB_PIXELS_PER_ITEM
+#include "lanes.h"
 
-inline int sb_finite(float x) { return (x - x) == 0.0f; }
+/* finite (not inf, not NaN): x - x is 0 exactly then */
+#define SB_FINITE(x) (((x) - (x)) == 0.0f)
 
 inline void sao_blur_pass(__global const float* restrict src,
                           __global const float* restrict depth,
@@ -45,36 +59,48 @@ inline void sao_blur_pass(__global const float* restrict src,
                           int width, int height, float depth_tolerance, float offset,
                           const int along_x)
 {
-    const int j = get_global_id(0);
+    const int j0 = SB_PIXELS_PER_ITEM * (int)get_global_id(0);
     const int i = get_global_id(1);
-    if (j >= width || i >= height) return;
-    const int c = i * width + j;
-    const float vc = src[c];
-    const float dc = depth[c];
-    const int fg = (dc < INFINITY) & (dc > 0.0f) & sb_finite(vc);
-    const int pos = along_x ? j : i;
+    if (j0 >= width || i >= height) return;
+    const vint jv = j0 + VLANE_IDS;
+    const vint j = jv < width ? jv : width - 1;          /* lanes past the edge: edge pixel */
+    const vint c = i * width + j;
+    const vfloat vc = VLOAD(src, c);
+    const vfloat dc = VLOAD(depth, c);
+    const vint fg = (dc < INFINITY) & (dc > 0.0f) & SB_FINITE(vc);
+    const vint pos = along_x ? j : (vint)(i);
     const int len = along_x ? width : height;
     const int stride = along_x ? 1 : width;
     const float inv_tol = 1.0f / depth_tolerance;
 
-    float sum = 0.0f, wsum = weights[0];
+    vfloat sum = (vfloat)(0.0f), wsum = (vfloat)(weights[0]);
 #pragma unroll
     for (int k = -RADIUS; k <= RADIUS; ++k) {
         if (k == 0) continue;                           /* compile-time after unrolling */
-        const int q = pos + k * SCALE;
-        const int in = (q >= 0) & (q < len);
-        const int tap = in ? c + k * SCALE * stride : c;     /* masked loads */
-        const float v = src[tap];
-        const float d = depth[tap];
-        const float dd0 = d - dc;
-        const float dd = dd0 < 0.0f ? -dd0 : dd0;
-        const float r0 = 1.0f - dd * inv_tol;
-        const int keep = in & sb_finite(v) & (d < INFINITY) & (d > 0.0f) & (r0 > 0.0f);
-        const float w = keep ? (offset + weights[k < 0 ? -k : k]) * r0 : 0.0f;
+        const vint q = pos + k * SCALE;
+        const vint in = (q >= 0) & (q < len);
+        const vint tap = in ? c + k * SCALE * stride : c;    /* masked loads */
+        const vfloat v = VLOAD(src, tap);
+        const vfloat d = VLOAD(depth, tap);
+        const vfloat dd0 = d - dc;
+        const vfloat dd = dd0 < 0.0f ? -dd0 : dd0;
+        const vfloat r0 = 1.0f - dd * inv_tol;
+        const vint keep = in & SB_FINITE(v) & (d < INFINITY) & (d > 0.0f) & (r0 > 0.0f);
+        const vfloat w = keep ? (offset + weights[k < 0 ? -k : k]) * r0 : 0.0f;
         sum += w * (keep ? v - vc : 0.0f);
         wsum += w;
     }
-    out[c] = fg ? vc + sum / wsum : vc;
+    const vfloat o = fg ? vc + sum / wsum : vc;
+#if SB_PIXELS_PER_ITEM == 1
+    out[c] = o;
+#else
+    const int n = width - j0;                            /* pixels of this item in the row */
+    __global float* dst = out + i * width + j0;
+#define SB_STORE(k, s) if (k < n) dst[k] = o.s;
+    SB_STORE(0, s0) SB_STORE(1, s1) SB_STORE(2, s2) SB_STORE(3, s3)
+    SB_STORE(4, s4) SB_STORE(5, s5) SB_STORE(6, s6) SB_STORE(7, s7)
+#undef SB_STORE
+#endif
 }
 
 __kernel void sao_blur_x(__global const float* restrict src,

@@ -228,6 +228,30 @@ class TestAgainstTwin:
         bg = ~np.isfinite(gb["depth"])
         np.testing.assert_array_equal(out[bg], src[bg])           # background passes through
 
+    @pytest.mark.parametrize("pixels_per_item", [1, 8])
+    def test_blur_lanes_at_odd_widths(self, device, pixels_per_item):
+        """Both schedules (one pixel a work-item, eight in float8 lanes), both axes, on
+        widths that are not multiples of 8, with background and NaN holes (seed 13,
+        printed)."""
+        from clao.core.runner import run_stage_class
+        from clao.stages.sao import SAOBlur
+        rng = np.random.default_rng(13)
+        print("seed 13")
+        p = SAOBlurParams()
+        for w, h in [(1, 3), (9, 1), (37, 23), (70, 9)]:
+            depth = rng.uniform(1.0, 4.0, (h, w)).astype(np.float32)
+            depth[rng.random((h, w)) < 0.15] = np.inf
+            src = rng.random((h, w)).astype(np.float32)
+            src[rng.random((h, w)) < 0.05] = np.nan
+            for axis in ("x", "y"):
+                out = run_stage_class(SAOBlur, {"src": src, "depth": depth}, None, device,
+                                      axis=axis, pixels_per_item=pixels_per_item)
+                assert out["_schedule"]["pixels_per_item"] == pixels_per_item
+                ref = sao_blur_reference(src, depth, axis, blur_weights(p.radius, p.sigma),
+                                         p.scale, p.depth_tolerance, p.offset)
+                np.testing.assert_allclose(out["out"], ref, atol=1e-5, equal_nan=True,
+                                           err_msg=f"{w}x{h} {axis}")
+
     def test_blur_keeps_uniform_exactly(self, device):
         gb, _ = random_depth_gbuffer(seed=12)
         src = np.full(gb["depth"].shape, 0.625, np.float32)
@@ -428,7 +452,6 @@ gb, view = synthetic_gbuffer(40, 24)
 sao(gb["depth"], view, device=dev)
 sao(gb["depth"], view, normal=gb["normal"], device=dev, preset="high", falloff="smooth",
     contrast=2)
-sao_blur(gb["depth"], gb["depth"], axis="y", device=dev)
 depth_mip(gb["depth"], device=dev)
 kernel_normals(gb["depth"], view, dev)
 """
@@ -436,8 +459,8 @@ kernel_normals(gb["depth"], view, dev)
 
 def test_pocl_vectorises_every_kernel(device):
     """PoCL's work-group vectoriser takes every loop of sao.cl (medium from depth; high
-    with normals, smooth falloff, contrast 2), sao_blur.cl, depth_mip.cl and
-    depth_normals.cl: a kernel it
+    with normals, smooth falloff, contrast 2), depth_mip.cl and depth_normals.cl (sao_blur.cl
+    runs eight pixels a work-item in float8 lanes on CPUs and does not need it): a kernel it
     cannot vectorise runs several times slower on the CPU. Read from PoCL's own remarks
     (POCL_VECTORIZER_REMARKS), with its kernel cache off so that everything is compiled."""
     assert_pocl_vectorises(device, VECTORISE_SCRIPT)

@@ -277,6 +277,8 @@ class SAOBlur(Stage):
     }
     outputs = {"out": Port("scalar", doc="blurred image; background unchanged")}
     Params = SAOBlurParams
+    # sao_blur.cl is written in float8 lanes: SB_PIXELS_PER_ITEM pixels a work-item
+    schedule_knobs = ("local", "pixels_per_item")
 
     # work (kernels/sao_blur.cl, "Work"): 12 B streamed; no taps (the 2 radius neighbours,
     # SCALE pixels apart, are coherent across work-items); 11 FLOPs a neighbour, 4 a pixel
@@ -293,7 +295,8 @@ class SAOBlur(Stage):
         out = ctx.alloc((height, width))
         wbuf = Image.from_host(blur_weights(params.radius, params.sigma)).device_buffer(ctx)
         kern = ctx.device.kernel(BLUR_KERNEL_FILE, f"sao_blur_{params.axis}",
-                                 {"RADIUS": params.radius, "SCALE": params.scale})
+                                 {"RADIUS": params.radius, "SCALE": params.scale,
+                                  "SB_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
         ctx.launch_image(kern, width, height, src.device_buffer(ctx), depth.device_buffer(ctx),
                          wbuf, out.buf, np.int32(width), np.int32(height),
                          np.float32(params.depth_tolerance), np.float32(params.offset))
