@@ -15,17 +15,32 @@
  * Σ w < MIN_WEIGHT (every tap across an edge), out = src of the foreground tap whose depth is
  * nearest d (first in tap order on ties), or 1 where there is none. Full background: out 1.
  *
- * Work-group: any 2-D shape (launched 16x8) over the full image, bounds-checked.
+ * Work-items: each upsamples UP_PIXELS_PER_ITEM = P neighbouring full pixels of one row,
+ * written once, branch-free, on kernels/lanes.h's vfloat / vint: P = 8 on CPUs (float8
+ * lanes, every read eight scalar loads, so the speed does not hang on the runtime
+ * vectorising across work-items, which PoCL on LLVM 14 declines for AMD's znver3 target),
+ * P = 1 on SIMT GPUs; the host picks P per device (clao/core/schedule.py's
+ * pixels_per_item). Lanes past the right edge compute the edge pixel and are not stored.
+ * No OpenCL builtin on x86 CPU compilers (floor, min and max spelt out).
+ * Work-group: any 2-D shape over the full image (padded), bounds-checked.
  * Buffers (row-major, row 0 = top): src, depth_low float[h*w], normal_low float[h*w*3];
  * depth float[H*W], normal float[H*W*3]; out float[H*W].
  * Scalars: width, height (full), low_width, low_height, depth_sigma (relative, > 0).
- * Define: NORMAL_POWER (integer >= 0).
+ * Defines: NORMAL_POWER (integer >= 0), UP_PIXELS_PER_ITEM (1 or 8).
  */
 #include "common.h"
 
 #ifndef NORMAL_POWER
 #define NORMAL_POWER 8
 #endif
+#ifndef UP_PIXELS_PER_ITEM
+#define UP_PIXELS_PER_ITEM 1
+#endif
+#if UP_PIXELS_PER_ITEM != 8 && UP_PIXELS_PER_ITEM != 1
+#error "upsample.cl upsamples UP_PIXELS_PER_ITEM = 1 or 8 pixels per work-item"
+#endif
+#define CLAO_LANES UP_PIXELS_PER_ITEM
+#include "lanes.h"
 #define MIN_WEIGHT 1e-4f      /* MIN_WEIGHT in clao/reference/upsample.py */
 
 __kernel void upsample_bilateral(__global const float* restrict src,
@@ -37,40 +52,63 @@ __kernel void upsample_bilateral(__global const float* restrict src,
                        int width, int height, int low_width, int low_height,
                        float depth_sigma)
 {
-    const int j = get_global_id(0);
+    const int j0 = UP_PIXELS_PER_ITEM * (int)get_global_id(0);
     const int i = get_global_id(1);
-    if (j >= width || i >= height) return;
-    const int c = i * width + j;
-    const float d = depth[c];
-    if (!CLAO_FOREGROUND(d)) { out[c] = 1.0f; return; }
-    const float3 n = vload3(c, normal);
-    const float x = ((float)j + 0.5f) * ((float)low_width / (float)width) - 0.5f;
-    const float y = ((float)i + 0.5f) * ((float)low_height / (float)height) - 0.5f;
-    const float fx0 = floor(x), fy0 = floor(y);
-    const float fx = x - fx0, fy = y - fy0;
-    const int x0 = (int)fx0, y0 = (int)fy0;
-    float wsum = 0.0f, vsum = 0.0f, best = INFINITY, fallback = 1.0f;
-    float lo = INFINITY, hi = -INFINITY;
+    if (j0 >= width || i >= height) return;
+    const vint jv = j0 + VLANE_IDS;
+    const vint j = jv < width ? jv : width - 1;          /* lanes past the edge: edge pixel */
+    const vint c = i * width + j;
+    const vfloat d = VLOAD(depth, c);
+    const vint fg = CLAO_FOREGROUND(d);
+    const vfloat nx = VLOAD(normal, 3 * c), ny = VLOAD(normal, 3 * c + 1),
+                 nz = VLOAD(normal, 3 * c + 2);
+    const vfloat x = (VTO_FLOAT(j) + 0.5f) * ((float)low_width / (float)width) - 0.5f;
+    const vfloat y = ((vfloat)((float)i) + 0.5f) * ((float)low_height / (float)height) - 0.5f;
+    /* floor: x, y >= -0.5, so truncation towards 0, less 1 where it rounded up */
+    const vint xt = VTO_INT(x), yt = VTO_INT(y);
+    const vint x0 = VTO_FLOAT(xt) > x ? xt - 1 : xt, y0 = VTO_FLOAT(yt) > y ? yt - 1 : yt;
+    const vfloat fx = x - VTO_FLOAT(x0), fy = y - VTO_FLOAT(y0);
+    vfloat wsum = (vfloat)(0.0f), vsum = (vfloat)(0.0f), best = (vfloat)(INFINITY);
+    vfloat fallback = (vfloat)(1.0f), lo = (vfloat)(INFINITY), hi = (vfloat)(-INFINITY);
+#pragma unroll
     for (int t = 0; t < 4; ++t) {
-        const int tx = x0 + (t & 1), ty = y0 + (t >> 1);
-        if (tx < 0 || ty < 0 || tx >= low_width || ty >= low_height) continue;
-        const int k = ty * low_width + tx;
-        const float dl = depth_low[k];
-        if (!CLAO_FOREGROUND(dl)) continue;
-        const float dd = CLAO_ABS(dl - d);
-        if (dd < best) { best = dd; fallback = src[k]; }
-        const float wb = ((t & 1) ? fx : 1.0f - fx) * ((t >> 1) ? fy : 1.0f - fy);
-        const float r = dd / (depth_sigma * d);
-        const float wd = 1.0f / (1.0f + r * r);
-        const float3 nl = vload3(k, normal_low);
-        float cosn = nl.x * n.x + nl.y * n.y + nl.z * n.z;
-        cosn = cosn > 0.0f ? cosn : 0.0f;
-        float wn = 1.0f;
+        const vint tx = x0 + (t & 1), ty = y0 + (t >> 1);
+        const vint in = (tx >= 0) & (ty >= 0) & (tx < low_width) & (ty < low_height);
+        const vint k = in ? ty * low_width + tx : (vint)(0);
+        const vfloat dl = VLOAD(depth_low, k), sk = VLOAD(src, k);
+        const vint ok = in & CLAO_FOREGROUND(dl);
+        const vfloat dd = CLAO_ABS(dl - d);
+        const vint nearer = ok & (dd < best);            /* first in tap order on ties */
+        best = nearer ? dd : best;
+        fallback = nearer ? sk : fallback;
+        const vfloat wb = ((t & 1) ? fx : 1.0f - fx) * ((t >> 1) ? fy : 1.0f - fy);
+        const vfloat r = dd / (depth_sigma * (fg ? d : 1.0f));
+        const vfloat wd = 1.0f / (1.0f + r * r);
+        const vfloat cosn0 = VLOAD(normal_low, 3 * k) * nx + VLOAD(normal_low, 3 * k + 1) * ny
+                           + VLOAD(normal_low, 3 * k + 2) * nz;
+        const vfloat cosn = cosn0 > 0.0f ? cosn0 : 0.0f;
+        vfloat wn = (vfloat)(1.0f);
+#pragma unroll
         for (int p = 0; p < NORMAL_POWER; ++p) wn *= cosn;
-        const float w = wb * wd * wn;
+        const vfloat w = ok ? wb * wd * wn : 0.0f;
         wsum += w;
-        vsum += w * src[k];
-        if (w > 0.0f) { lo = fmin(lo, src[k]); hi = fmax(hi, src[k]); }
+        vsum += w * sk;
+        const vint used = w > 0.0f;
+        lo = used & (sk < lo) ? sk : lo;
+        hi = used & (sk > hi) ? sk : hi;
     }
-    out[c] = wsum >= MIN_WEIGHT ? fmin(fmax(vsum / wsum, lo), hi) : fallback;
+    const vfloat m0 = vsum / (wsum > 0.0f ? wsum : 1.0f);
+    const vfloat m1 = m0 < lo ? lo : m0;
+    const vfloat m = m1 > hi ? hi : m1;
+    const vfloat o = fg ? (wsum >= MIN_WEIGHT ? m : fallback) : 1.0f;
+#if UP_PIXELS_PER_ITEM == 1
+    out[c] = o;
+#else
+    const int n = width - j0;                            /* pixels of this item in the row */
+    __global float* dst = out + i * width + j0;
+#define UP_STORE(k, s) if (k < n) dst[k] = o.s;
+    UP_STORE(0, s0) UP_STORE(1, s1) UP_STORE(2, s2) UP_STORE(3, s3)
+    UP_STORE(4, s4) UP_STORE(5, s5) UP_STORE(6, s6) UP_STORE(7, s7)
+#undef UP_STORE
+#endif
 }

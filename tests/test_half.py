@@ -107,6 +107,27 @@ class TestUpsample:
         assert err < UP_TOL, f"max |diff| {err} {seed_note(seed)}"
         assert np.all(got[g["mask"] == 0] == 1)
 
+    @pytest.mark.parametrize("pixels_per_item", [1, 8])
+    def test_both_schedules_match_twin(self, device, pixels_per_item):
+        """One full pixel a work-item and eight in float8 lanes, on an odd size (47x31, not
+        a multiple of 8) with background."""
+        from clao.core.runner import run_stage_class
+        from clao.stages.upsample import Upsample
+        seed = get_seed()
+        rng = np.random.default_rng(seed)
+        g, _ = _odd_gbuffer(seed)
+        low = downsample_reference(g)
+        src = rng.uniform(0, 1, low["depth"].shape).astype(np.float32)
+        out = run_stage_class(Upsample, {"src": src, "depth_low": low["depth"],
+                                         "normal_low": low["normal"], "depth": g["depth"],
+                                         "normal": g["normal"]}, None, device,
+                              pixels_per_item=pixels_per_item)
+        assert out["_schedule"]["pixels_per_item"] == pixels_per_item
+        want = upsample_reference(src, low["depth"], low["normal"], g["depth"], g["normal"])
+        err = np.abs(out["out"] - want).max()
+        assert err < UP_TOL, f"max |diff| {err} {seed_note(seed)}"
+        assert np.all(out["out"][g["mask"] == 0] == 1)
+
     def test_constant_stays_constant_and_edges_do_not_bleed(self, device):
         from conftest import synthetic_gbuffer
         g, _ = synthetic_gbuffer(64, 48)

@@ -38,6 +38,9 @@ class Upsample(Stage):
     outputs = {"out": Port("scalar", doc="full-resolution AO; 1 at background")}
     Params = UpsampleParams
 
+    # upsample.cl is written in float8 lanes: UP_PIXELS_PER_ITEM pixels a work-item
+    schedule_knobs = ("local", "pixels_per_item")
+
     @classmethod
     def work(cls, params, width, height, scene=None, inputs=None):
         """Per full-resolution pixel: depth, normal in and out written (20 B); the 2x2
@@ -51,7 +54,9 @@ class Upsample(Stage):
         lh, lw = src.shape[:2]
         height, width = depth.shape[:2]
         out = ctx.alloc((height, width))
-        kern = ctx.device.kernel(KERNEL_FILE, "upsample_bilateral", {"NORMAL_POWER": params.normal_power})
+        kern = ctx.device.kernel(KERNEL_FILE, "upsample_bilateral",
+                                 {"NORMAL_POWER": params.normal_power,
+                                  "UP_PIXELS_PER_ITEM": ctx.schedule.pixels_per_item})
         ctx.launch_image(kern, width, height, src.device_buffer(ctx),
                          inputs["depth_low"].device_buffer(ctx),
                          inputs["normal_low"].device_buffer(ctx), depth.device_buffer(ctx),
