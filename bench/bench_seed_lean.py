@@ -12,6 +12,13 @@ yardstick's wall ms (median of --ref-runs), on the same G-buffer.
 
     python bench/bench_seed_lean.py [--scene sponza|demo|PATH] [--size 1280x720]
                                     [--runs 10] [--ref-runs 3] [--devices cpu,...]
+                                    [--depth-test nearest|gradient|plane]
+
+The yardstick's occlusion test is the seed's (`nearest`: the tap pixel's centre depth), so
+the kernels run with `ssao.depth_test` = --depth-test, `nearest` by default: the same
+pipeline on both sides. `--depth-test gradient` times the packaged default (its sub-pixel
+depth costs ~11 FLOPs a tap more) against the same yardstick, whose images then differ
+from the kernels' by that test.
 """
 from __future__ import annotations
 
@@ -166,6 +173,8 @@ def main():
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--ref-runs", type=int, default=3)
     ap.add_argument("--devices", default="cpu")
+    ap.add_argument("--depth-test", default="nearest", choices=["nearest", "gradient", "plane"],
+                    help="the kernels' ssao.depth_test (the yardstick's is nearest)")
     a = ap.parse_args()
     if a.scene in SCENES:
         path = scene_file(a.scene)
@@ -176,7 +185,9 @@ def main():
         scene = load_scene(a.scene)
     w, h = parse_size(a.size)
     scene = dataclasses.replace(scene, width=w, height=h)
-    r = clao.render(scene, outputs=GBUFFER + ["ssao.ao", "blur_y.out", "image"], device="cpu")
+    over = {"ssao.depth_test": a.depth_test}
+    r = clao.render(scene, outputs=GBUFFER + ["ssao.ao", "blur_y.out", "image"], device="cpu",
+                    overrides=over)
     gb = {k.split(".")[1]: np.ascontiguousarray(v, np.float32) for k, v in r.outputs.items()
           if k.startswith("gbuffer.")}
     params = load_graph("ssao").validated_params(scene=scene)
@@ -189,7 +200,8 @@ def main():
         ao, ay, img = lean_pipeline(gb, params, kernel, noise, lights, r.view, times)
     lean = {n: statistics.median(v) for n, v in times.items()}
     mask = gb["mask"] > 0.5
-    print(f"scene {scene.name} {w}x{h}; CPU {cpu_model()}")
+    print(f"scene {scene.name} {w}x{h}; CPU {cpu_model()}; kernels' ssao.depth_test "
+          f"{a.depth_test}")
     print("lean numpy (float32, vectorised): " + ", ".join(f"{n} {lean[n]:.1f}" for n in NODES)
           + f" ms; total {sum(lean.values()):.1f} ms")
     print(f"  agreement with the kernels over the mask: |AO| "
@@ -205,10 +217,10 @@ def main():
         else:
             devs = [get_device(spec)]
         for dev in devs:
-            clao.render(scene, device=dev, outputs=["image"])              # warm-up
+            clao.render(scene, device=dev, outputs=["image"], overrides=over)  # warm-up
             per = {n: [] for n in NODES}
             for _ in range(a.runs):
-                rep = clao.render(scene, device=dev, outputs=["image"]).report
+                rep = clao.render(scene, device=dev, outputs=["image"], overrides=over).report
                 for s in rep["stages"]:
                     if s["node"] in per:
                         per[s["node"]].append(s["device_ms"])
