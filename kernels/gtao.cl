@@ -77,23 +77,23 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
 {
     SLICE_PIXEL_BEGIN(pix)
 
-    float vis = 0.0f;
+    vfloat vis = 0.0f;
 #if NORMALIZE
-    float vis_open = 0.0f;
+    vfloat vis_open = 0.0f;
 #endif
 #if BENT_NORMAL
-    float bx = 0.0f, by = 0.0f, bz = 0.0f;
+    vfloat bx = 0.0f, by = 0.0f, bz = 0.0f;
 #endif
     SLICE_UNROLL
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
         slice_frame(&fr, &slice_cp, &slice_sp, s, vis, rot_c, rot_s, &pix);
-        const float c2 = gtao_horizon_cos(normal, depth, SLICE_TAP_ARGS, &pix, &fr, fr.ux, fr.uy,
-                                          1.0f, STEP_COUNT, falloff_mul, falloff_add);
-        const float c1 = gtao_horizon_cos(normal, depth, SLICE_TAP_ARGS, &pix, &fr,
-                                          CLAO_SEQ(fr.ux, c2), fr.uy, -1.0f, STEP_COUNT,
-                                          falloff_mul, falloff_add);
-        float s1, s2;
+        const vfloat c2 = gtao_horizon_cos(normal, depth, SLICE_TAP_ARGS, &pix, &fr, fr.ux,
+                                           fr.uy, 1.0f, STEP_COUNT, falloff_mul, falloff_add);
+        const vfloat c1 = gtao_horizon_cos(normal, depth, SLICE_TAP_ARGS, &pix, &fr,
+                                           VSEQ(fr.ux, c2), fr.uy, -1.0f, STEP_COUNT,
+                                           falloff_mul, falloff_add);
+        vfloat s1, s2;
         vis += gtao_slice_visibility(c1, c2, &fr, &s1, &s2);
 #if NORMALIZE
         vis_open += fr.npl * slice_open_arc(fr.cosg, fr.sing);
@@ -103,30 +103,33 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
 #endif
     }
 #if NORMALIZE
-    const float a0 = vis_open > 1e-20f ? vis / vis_open : 1.0f;
+    const vfloat a0 = vis_open > 1e-20f ? vis / vis_open : 1.0f;
 #else
-    const float a0 = vis * (1.0f / (float)SLICE_COUNT);
+    const vfloat a0 = vis * (1.0f / (float)SLICE_COUNT);
 #endif
-    const float a1 = a0 > 0.0f ? a0 : 0.0f;
-    float a = (a1 < 1.0f || !CLAMP_ABOVE) ? a1 : 1.0f;   /* CLAMP_ABOVE 0: unbiased per frame */
+    const vfloat a1 = a0 > 0.0f ? a0 : 0.0f;
+#if CLAMP_ABOVE
+    vfloat a = a1 < 1.0f ? a1 : 1.0f;
+#else
+    vfloat a = a1;                                      /* unbiased per frame */
+#endif
 #if MULTIBOUNCE
     {
-        const int idx = pix.idx;
-        const float lum = 0.2126f * albedo[3 * idx] + 0.7152f * albedo[3 * idx + 1]
-                        + 0.0722f * albedo[3 * idx + 2];
+        const vint idx = pix.idx;
+        const vfloat lum = 0.2126f * VLOAD(albedo, 3 * idx) + 0.7152f * VLOAD(albedo, 3 * idx + 1)
+                         + 0.0722f * VLOAD(albedo, 3 * idx + 2);
         a = gtao_multibounce(a, lum);
     }
 #endif
-    ao[pix.idx] = pix.fg ? a : 1.0f;
+    SLICE_STORE(ao, 1, 0, pix.fg ? a : 1.0f);
 #if BENT_NORMAL
     {
-        const int idx = pix.idx;
-        const float bn_l2 = bx * bx + by * by + bz * bz;
-        const int bn_ok = bn_l2 > 1e-20f;
-        const float bn_inv = CLAO_RSQRT(bn_ok ? bn_l2 : 1.0f);
-        bent[3 * idx] = pix.fg ? (bn_ok ? bx * bn_inv : pix.nx) : 0.0f;
-        bent[3 * idx + 1] = pix.fg ? (bn_ok ? by * bn_inv : pix.ny) : 0.0f;
-        bent[3 * idx + 2] = pix.fg ? (bn_ok ? bz * bn_inv : pix.nz) : 0.0f;
+        const vfloat bn_l2 = bx * bx + by * by + bz * bz;
+        const vint bn_ok = bn_l2 > 1e-20f;
+        const vfloat bn_inv = VRSQRT(bn_ok ? bn_l2 : 1.0f);
+        SLICE_STORE(bent, 3, 0, pix.fg ? (bn_ok ? bx * bn_inv : pix.nx) : 0.0f);
+        SLICE_STORE(bent, 3, 1, pix.fg ? (bn_ok ? by * bn_inv : pix.ny) : 0.0f);
+        SLICE_STORE(bent, 3, 2, pix.fg ? (bn_ok ? bz * bn_inv : pix.nz) : 0.0f);
     }
 #endif
 }

@@ -22,38 +22,38 @@
  * distance weight w (XeGTAO: lerp(lo, cos theta, w)); w = clamp01(|D| falloff_mul +
  * falloff_add) within `radius` of P and 0 beyond (falloff_mul = 0, falloff_add = 1: a hard
  * cut). */
-CLAO_INLINE float gtao_horizon_cos(__global const float* restrict normal,
+CLAO_INLINE vfloat gtao_horizon_cos(__global const float* restrict normal,
                                    __global const float* restrict depth, SLICE_TAP_PARAMS,
                                    const SlicePixel* p,
-                                   const SliceFrame* f, float ux, float uy, float side,
+                                   const SliceFrame* f, vfloat ux, vfloat uy, float side,
                                    int steps, float falloff_mul, float falloff_add)
 {
-    const float lo = -side * f->sing;
-    float best = lo;
+    const vfloat lo = -side * f->sing;
+    vfloat best = lo;
     STEP_UNROLL
     for (int k = 0; k < STEP_TRIPS(steps); ++k) {
-        const float off = CLAO_SEQ(tap_offset_px(k, STEP_TRIPS(steps), p->jit, p->extent, 2,
-                                                 GTAO_MIN_PX), best);
+        const vfloat off = VSEQ(tap_offset_px(k, STEP_TRIPS(steps), p->jit, p->extent, 2,
+                                              GTAO_MIN_PX), best);
         HorizonTap tap;
         slice_tap(&tap, normal, depth, SLICE_TAP_ARGS, p, side * ux, side * uy, off);
-        const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);
-        const float hc = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
+        const vfloat inv = VRSQRT(tap.ok ? tap.d2 : 1.0f);
+        const vfloat hc = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
 #if THIN_OCCLUDER
         /* XeGTAO's falloffBase: the distance with its view-axis part times thin_z */
-        const float fd2 = slice_falloff_d2(&tap, p);
-        const float w0 = CLAO_SQRT(fd2) * falloff_mul + falloff_add;
-        const float w = (tap.ok & (fd2 <= p->radius2)) ? CLAO_CLAMP01(w0) : 0.0f;
+        const vfloat fd2 = slice_falloff_d2(&tap, p);
+        const vfloat w0 = VSQRT(fd2) * falloff_mul + falloff_add;
+        const vfloat w = (tap.ok & (fd2 <= p->radius2)) ? CLAO_CLAMP01(w0) : 0.0f;
 #else
-        const float w0 = tap.d2 * inv * falloff_mul + falloff_add;
-        const float w = (tap.ok & (tap.d2 <= p->radius2)) ? CLAO_CLAMP01(w0) : 0.0f;
+        const vfloat w0 = tap.d2 * inv * falloff_mul + falloff_add;
+        const vfloat w = (tap.ok & (tap.d2 <= p->radius2)) ? CLAO_CLAMP01(w0) : 0.0f;
 #endif
-        const float shc = lo + (hc - lo) * w;
+        const vfloat shc = lo + (hc - lo) * w;
 #if LAYERS == 2
         /* true thickness (Mara et al. 2016): the tap raises the horizon only where the
          * slice's current horizon ray meets its slab [Q, B] or passes in front of it, i.e.
          * B is at or below that horizon (cos of B <= best); where the ray passes behind B
          * the tap is a floating thin occluder with free space under it, not counted */
-        const float cbk = slice_back_cos(&tap, depth2, p, side * ux, side * uy, off);
+        const vfloat cbk = slice_back_cos(&tap, depth2, p, side * ux, side * uy, off);
         best = (shc > best) & (cbk <= best) ? shc : best;
 #else
         best = shc > best ? shc : best;
@@ -65,25 +65,26 @@ CLAO_INLINE float gtao_horizon_cos(__global const float* restrict normal,
 /* The slice's visibility a-hat = F(h1) + F(h2) (horizon.h's slice_arc) for the horizon
  * cosines c1 (side -1) and c2 (side +1), times |n_p|: the paper's inner integral
  * int_{h1}^{h2} cos(t - g) |sin t| dt. Also gives sin h1, sin h2 for the bent normal. */
-CLAO_INLINE float gtao_slice_visibility(float c1, float c2, const SliceFrame* f, float* s1,
-                                        float* s2)
+CLAO_INLINE vfloat gtao_slice_visibility(vfloat c1, vfloat c2, const SliceFrame* f,
+                                         vfloat* s1, vfloat* s2)
 {
-    const float h2 = clao_acos(c2);
-    const float h1 = -clao_acos(c1);
-    *s2 = CLAO_SQRT(CLAO_MAX(1.0f - c2 * c2, 0.0f));
-    *s1 = -CLAO_SQRT(CLAO_MAX(1.0f - c1 * c1, 0.0f));
+    const vfloat h2 = clao_acos(c2);
+    const vfloat h1 = -clao_acos(c1);
+    *s2 = VSQRT(CLAO_MAX(1.0f - c2 * c2, 0.0f));
+    *s1 = -VSQRT(CLAO_MAX(1.0f - c1 * c1, 0.0f));
     return f->npl * (slice_arc(h1, c1, *s1, f->cosg, f->sing)
                      + slice_arc(h2, c2, *s2, f->cosg, f->sing));
 }
 
 /* The slice's cosine-weighted visible direction times |n_p|, in view space, added to b. */
-CLAO_INLINE void gtao_slice_bent(float* bx, float* by, float* bz, float c1, float s1,
-                                 float c2, float s2, const SlicePixel* p, const SliceFrame* f)
+CLAO_INLINE void gtao_slice_bent(vfloat* bx, vfloat* by, vfloat* bz, vfloat c1, vfloat s1,
+                                 vfloat c2, vfloat s2, const SlicePixel* p,
+                                 const SliceFrame* f)
 {
-    const float bn_v = f->npl * (slice_bent_v(c1, s1, f->cosg, f->sing)
-                                 + slice_bent_v(c2, s2, f->cosg, f->sing));
-    const float bn_o = f->npl * (slice_bent_o(c1, s1, f->cosg, f->sing)
-                                 + slice_bent_o(c2, s2, f->cosg, f->sing));
+    const vfloat bn_v = f->npl * (slice_bent_v(c1, s1, f->cosg, f->sing)
+                                  + slice_bent_v(c2, s2, f->cosg, f->sing));
+    const vfloat bn_o = f->npl * (slice_bent_o(c1, s1, f->cosg, f->sing)
+                                  + slice_bent_o(c2, s2, f->cosg, f->sing));
     *bx += bn_v * p->vx + bn_o * f->ox;
     *by += bn_v * p->vy + bn_o * f->oy;
     *bz += bn_v * p->vz + bn_o * f->oz;
@@ -92,11 +93,11 @@ CLAO_INLINE void gtao_slice_bent(float* bx, float* by, float* bz, float c1, floa
 /* Jimenez et al. 2016's multi-bounce fit from the albedo's luminance a:
  *   AO' = max(AO, ((AO x + y) AO + z) AO), x = 2.0404a - 0.3324, y = -4.7951a + 0.6417,
  *   z = 2.7552a + 0.6903. */
-CLAO_INLINE float gtao_multibounce(float a, float lum)
+CLAO_INLINE vfloat gtao_multibounce(vfloat a, vfloat lum)
 {
-    const float ca = 2.0404f * lum - 0.3324f, cb = -4.7951f * lum + 0.6417f;
-    const float cc = 2.7552f * lum + 0.6903f;
-    const float m = ((a * ca + cb) * a + cc) * a;
+    const vfloat ca = 2.0404f * lum - 0.3324f, cb = -4.7951f * lum + 0.6417f;
+    const vfloat cc = 2.7552f * lum + 0.6903f;
+    const vfloat m = ((a * ca + cb) * a + cc) * a;
     return CLAO_CLAMP01(CLAO_MAX(a, m));
 }
 

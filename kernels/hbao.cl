@@ -36,7 +36,7 @@ __kernel void hbao(SLICE_KERNEL_PARAMS, float cos_bias, float sin_bias)
     SLICE_PIXEL_BEGIN(pix)
     const float inv_r2 = 1.0f / pix.radius2;
 
-    float occ = 0.0f;
+    vfloat occ = 0.0f;
     SLICE_UNROLL
     for (int k = 0; k < SLICE_COUNT; ++k) {
         SliceFrame fr;
@@ -44,6 +44,6 @@ __kernel void hbao(SLICE_KERNEL_PARAMS, float cos_bias, float sin_bias)
         hbao_direction_occlusion(&occ, normal, depth, SLICE_TAP_ARGS, &pix, &fr, STEP_COUNT, cos_bias,
                                  sin_bias, FALLOFF, inv_r2);
     }
-    const float a = 1.0f - occ / (float)SLICE_COUNT;
-    ao[pix.idx] = pix.fg ? CLAO_CLAMP01(a) : 1.0f;
+    const vfloat a = 1.0f - occ / (float)SLICE_COUNT;
+    SLICE_STORE(ao, 1, 0, pix.fg ? CLAO_CLAMP01(a) : 1.0f);
 }

@@ -20,7 +20,7 @@
 /* Adds one direction's occlusion, sum_j W(r_j) (sin h_j - sin h_{j-1}) over its rising
  * taps (uniform distribution with jitter, up to the search extent), to the running total
  * `occ`. cos_bias, sin_bias: of the angle bias; falloff 1 or 0; inv_r2 = 1/R^2. */
-CLAO_INLINE void hbao_direction_occlusion(float* occ, __global const float* restrict normal,
+CLAO_INLINE void hbao_direction_occlusion(vfloat* occ, __global const float* restrict normal,
                                           __global const float* restrict depth,
                                           SLICE_TAP_PARAMS,
                                           const SlicePixel* p, const SliceFrame* f, int steps,
@@ -28,21 +28,21 @@ CLAO_INLINE void hbao_direction_occlusion(float* occ, __global const float* rest
                                           float inv_r2)
 {
     /* tangent elevation -g plus the bias: sin(b - g), 1 where b - g passes pi/2 */
-    const float sb = sin_bias * f->cosg - cos_bias * f->sing;
-    const float cb = cos_bias * f->cosg + sin_bias * f->sing;
-    float prev = cb < 0.0f ? 1.0f : sb;
+    const vfloat sb = sin_bias * f->cosg - cos_bias * f->sing;
+    const vfloat cb = cos_bias * f->cosg + sin_bias * f->sing;
+    vfloat prev = cb < 0.0f ? 1.0f : sb;
     STEP_UNROLL
     for (int s = 0; s < STEP_TRIPS(steps); ++s) {
-        const float off = CLAO_SEQ(tap_offset_px(s, STEP_TRIPS(steps), p->jit, p->extent, 1,
-                                                 HBAO_MIN_PX), prev + *occ);
+        const vfloat off = VSEQ(tap_offset_px(s, STEP_TRIPS(steps), p->jit, p->extent, 1,
+                                              HBAO_MIN_PX), prev + *occ);
         HorizonTap tap;
         slice_tap(&tap, normal, depth, SLICE_TAP_ARGS, p, f->ux, f->uy, off);
-        const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);
-        const float sh = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
+        const vfloat inv = VRSQRT(tap.ok ? tap.d2 : 1.0f);
+        const vfloat sh = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
         /* the attenuation's r^2: |D|^2, or XeGTAO's thin-occluder distance (slice_kernel.h) */
-        const float fd2 = slice_falloff_d2(&tap, p);
-        const int rises = tap.ok & (fd2 <= p->radius2) & (sh > prev);
-        const float w = falloff ? 1.0f - fd2 * inv_r2 : 1.0f;
+        const vfloat fd2 = slice_falloff_d2(&tap, p);
+        const vint rises = tap.ok & (fd2 <= p->radius2) & (sh > prev);
+        const vfloat w = falloff ? 1.0f - fd2 * inv_r2 : (vfloat)(1.0f);
         *occ += rises ? w * (sh - prev) : 0.0f;
         prev = rises ? sh : prev;
     }

@@ -12,7 +12,11 @@
  * horizon cosine is cos theta = (D . V) / |D| with D = Q - P; for HBAO the same number is
  * the sine of the elevation above the plane perpendicular to V.
  *
- * Everything is builtin-free on x86 CPU compilers (see projection.h). Helpers are functions
+ * Written once on kernels/lanes.h's vfloat / vint (one pixel, or eight pixels of a row in
+ * float8 lanes: projection.h, slice_kernel.h); the loop indices, step counts, the side's
+ * sign and the image's size are scalars shared by the lanes. Taps are loaded per lane
+ * (VLOAD: scalar loads, no gather). Everything is builtin-free on x86 CPU compilers (see
+ * projection.h). Helpers are functions
  * forced inline (CLAO_INLINE): PoCL's work-group vectoriser gives up on a kernel that still
  * calls one ("instruction return type cannot be vectorized"), and a plain `inline` is only a
  * hint, which a tap called dozens of times in an unrolled loop does not get. Results come
@@ -31,11 +35,11 @@
 
 /* acos(x) on [-1, 1] (Abramowitz & Stegun 4.4.46, |error| <= 2e-8 rad): a polynomial
  * times a square root, no builtin call. Inputs outside [-1, 1] are clamped. */
-CLAO_INLINE float clao_acos(float x)
+CLAO_INLINE vfloat clao_acos(vfloat x)
 {
-    const float c = x > 1.0f ? 1.0f : (x < -1.0f ? -1.0f : x);
-    const float a = c < 0.0f ? -c : c;
-    float p = -0.0012624911f;
+    const vfloat c = x > 1.0f ? 1.0f : (x < -1.0f ? -1.0f : x);
+    const vfloat a = c < 0.0f ? -c : c;
+    vfloat p = -0.0012624911f;
     p = p * a + 0.0066700901f;
     p = p * a - 0.0170881256f;
     p = p * a + 0.0308918810f;
@@ -43,20 +47,20 @@ CLAO_INLINE float clao_acos(float x)
     p = p * a + 0.0889789874f;
     p = p * a - 0.2145988016f;
     p = p * a + 1.5707963050f;
-    const float r = CLAO_SQRT(1.0f - a) * p;
+    const vfloat r = VSQRT(1.0f - a) * p;
     return c < 0.0f ? CLAO_PI - r : r;
 }
 
 /* The normal in the slice: |n_p| = sqrt((n.V)^2 + (n.o)^2), cos g = clamp((n.V)/|n_p|, 0, 1),
  * sin g = sign(n.o) sqrt(1 - cos^2 g). A normal along the slice's axis has |n_p| = 0. */
-CLAO_INLINE void slice_normal(float nv, float no, float* npl, float* cosg, float* sing)
+CLAO_INLINE void slice_normal(vfloat nv, vfloat no, vfloat* npl, vfloat* cosg, vfloat* sing)
 {
-    const float l2 = nv * nv + no * no;
-    const int ok = l2 > 1e-30f;
-    const float len = ok ? CLAO_SQRT(l2) : 0.0f;
-    const float c0 = ok ? nv / len : 1.0f;
-    const float c = CLAO_CLAMP01(c0);
-    const float s = CLAO_SQRT(1.0f - c * c);
+    const vfloat l2 = nv * nv + no * no;
+    const vint ok = l2 > 1e-30f;
+    const vfloat len = ok ? VSQRT(l2) : 0.0f;
+    const vfloat c0 = ok ? nv / len : 1.0f;
+    const vfloat c = CLAO_CLAMP01(c0);
+    const vfloat s = VSQRT(1.0f - c * c);
     *npl = len;
     *cosg = c;
     *sing = no < 0.0f ? -s : s;
@@ -64,8 +68,8 @@ CLAO_INLINE void slice_normal(float nv, float no, float* npl, float* cosg, float
 
 /* A tap: D = Q - P and d2 = |D|^2 (0 where invalid), ok = 1 where on screen and geometry. */
 typedef struct {
-    float dx, dy, dz, d2;
-    int ok;
+    vfloat dx, dy, dz, d2;
+    vint ok;
 } HorizonTap;
 
 /* The tap `off` pixels from the pixel centre (x0, y0) along (ux, uy). Q is where the
@@ -80,36 +84,37 @@ typedef struct {
  * is rebuilt from its depth, which matters on CPUs, where each load is a gather. */
 CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict normal,
                              __global const float* restrict depth, int width, int height,
-                             float at, float t, float shx, float shy, float x0, float y0,
-                             float ux, float uy,
-                             float off, float px, float py, float pz)
+                             float at, float t, float shx, float shy, vfloat x0, vfloat y0,
+                             vfloat ux, vfloat uy,
+                             vfloat off, vfloat px, vfloat py, vfloat pz)
 {
-    const float x = x0 + ux * off, y = y0 + uy * off;
+    const vfloat x = x0 + ux * off, y = y0 + uy * off;
     const float fw = (float)width, fh = (float)height;
-    const int on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-    const int j0 = (int)(on ? x : 0.0f), i0 = (int)(on ? y : 0.0f);
-    const int tj = j0 < width - 1 ? j0 : width - 1;
-    const int ti = i0 < height - 1 ? i0 : height - 1;
-    const int k = ti * width + tj;
-    const float dq = depth[k];
-    const float mx = normal[3 * k], my = normal[3 * k + 1], mz = normal[3 * k + 2];
-    const int ok0 = (dq < INFINITY) & (dq > 0.0f);
-    const float d0 = ok0 ? dq : 1.0f;
+    const vint on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
+    const vint j0 = VTO_INT(on ? x : 0.0f), i0 = VTO_INT(on ? y : 0.0f);
+    const vint tj = j0 < width - 1 ? j0 : width - 1;
+    const vint ti = i0 < height - 1 ? i0 : height - 1;
+    const vint k = ti * width + tj;
+    const vfloat dq = VLOAD(depth, k);
+    const vfloat mx = VLOAD(normal, 3 * k), my = VLOAD(normal, 3 * k + 1),
+                 mz = VLOAD(normal, 3 * k + 2);
+    const vint ok0 = (dq < INFINITY) & (dq > 0.0f);
+    const vfloat d0 = ok0 ? dq : 1.0f;
     /* x * (2/W) rather than 2x/W: the reciprocal is the same for every work-item, so the
      * divisions leave the loop (a division a tap costs as much as the rest on CPUs) */
     const float sw = 2.0f / fw, sh = 2.0f / fh;
-    const float cx = (((float)tj + 0.5f) * sw - 1.0f + shx) * at;
-    const float cy = (1.0f - ((float)ti + 0.5f) * sh + shy) * t;
-    const float rx = (x * sw - 1.0f + shx) * at;
-    const float ry = (1.0f - y * sh + shy) * t;
-    const float mr = mx * rx + my * ry - mz;
-    const float lam = d0 * (mx * cx + my * cy - mz) / (mr < -1e-6f ? mr : -1.0f);
-    const int plane = (mr < -1e-6f) & (lam >= 0.5f * d0) & (lam <= 2.0f * d0);
-    const float ex = (plane ? lam * rx : d0 * cx) - px;
-    const float ey = (plane ? lam * ry : d0 * cy) - py;
-    const float ez = (plane ? -lam : -d0) - pz;
-    const float e2 = ex * ex + ey * ey + ez * ez;
-    const int ok = on & ok0 & (e2 > 1e-30f) & (e2 < INFINITY);
+    const vfloat cx = ((VTO_FLOAT(tj) + 0.5f) * sw - 1.0f + shx) * at;
+    const vfloat cy = (1.0f - (VTO_FLOAT(ti) + 0.5f) * sh + shy) * t;
+    const vfloat rx = (x * sw - 1.0f + shx) * at;
+    const vfloat ry = (1.0f - y * sh + shy) * t;
+    const vfloat mr = mx * rx + my * ry - mz;
+    const vfloat lam = d0 * (mx * cx + my * cy - mz) / (mr < -1e-6f ? mr : -1.0f);
+    const vint plane = (mr < -1e-6f) & (lam >= 0.5f * d0) & (lam <= 2.0f * d0);
+    const vfloat ex = (plane ? lam * rx : d0 * cx) - px;
+    const vfloat ey = (plane ? lam * ry : d0 * cy) - py;
+    const vfloat ez = (plane ? -lam : -d0) - pz;
+    const vfloat e2 = ex * ex + ey * ey + ez * ez;
+    const vint ok = on & ok0 & (e2 > 1e-30f) & (e2 < INFINITY);
     tap->ok = ok;
     tap->dx = ok ? ex : 0.0f;
     tap->dy = ok ? ey : 0.0f;
@@ -119,10 +124,10 @@ CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict nor
 
 /* Distance of tap k of `steps` along a slice side, pixels: XeGTAO's distribution
  * s = (k + jitter) / steps, off = s^power * extent + min_px (power 1 or 2). */
-CLAO_INLINE float tap_offset_px(int k, int steps, float jitter, float extent, int power,
-                                float min_px)
+CLAO_INLINE vfloat tap_offset_px(int k, int steps, vfloat jitter, vfloat extent, int power,
+                                 float min_px)
 {
-    const float s = ((float)k + jitter) * (1.0f / (float)steps);
+    const vfloat s = ((float)k + jitter) * (1.0f / (float)steps);
     return (power == 2 ? s * s : s) * extent + min_px;
 }
 
@@ -132,7 +137,7 @@ CLAO_INLINE float tap_offset_px(int k, int steps, float jitter, float extent, in
  *        = 1/4 [-cos(2h - g) + cos g + 2 h sin g],
  * written with c = cos h and s = sin h so that only h itself needs an acos:
  *        = 1/2 [cos g (1 - c^2) - s c sin g + h sin g]. */
-CLAO_INLINE float slice_arc(float h, float c, float s, float cosg, float sing)
+CLAO_INLINE vfloat slice_arc(vfloat h, vfloat c, vfloat s, vfloat cosg, vfloat sing)
 {
     return 0.5f * (cosg * (1.0f - c * c) - s * c * sing + h * sing);
 }
@@ -142,9 +147,9 @@ CLAO_INLINE float slice_arc(float h, float c, float s, float cosg, float sing)
  * Over azimuth, (1/pi) int |n_p| A dpsi = 1 for a normal facing the camera (the cosine
  * integral over the hemisphere, Jimenez et al. 2016 eq. 10), but one slice's |n_p| A runs
  * from n.V to ~pi/2 on a surface seen obliquely: the spread that a few slices leave. */
-CLAO_INLINE float slice_open_arc(float cosg, float sing)
+CLAO_INLINE vfloat slice_open_arc(vfloat cosg, vfloat sing)
 {
-    const float asg = sing < 0.0f ? -sing : sing;
+    const vfloat asg = sing < 0.0f ? -sing : sing;
     return cosg + clao_acos(cosg) * asg;
 }
 
@@ -153,12 +158,12 @@ CLAO_INLINE float slice_open_arc(float cosg, float sing)
  *   bent_v(h) = int_0^h cos t cos(t - g) |sin t| dt = 1/3 [cos g (1 - c^3) + sin g s^3]
  *   bent_o(h) = int_0^h sin t cos(t - g) |sin t| dt = 1/3 [cos g s^3 + sin g (2 - 3c + c^3)]
  * with c = cos h, s = sin h (the same antiderivative serves h < 0, where |sin t| = -sin t). */
-CLAO_INLINE float slice_bent_v(float c, float s, float cosg, float sing)
+CLAO_INLINE vfloat slice_bent_v(vfloat c, vfloat s, vfloat cosg, vfloat sing)
 {
     return (1.0f / 3.0f) * (cosg * (1.0f - c * c * c) + sing * s * s * s);
 }
 
-CLAO_INLINE float slice_bent_o(float c, float s, float cosg, float sing)
+CLAO_INLINE vfloat slice_bent_o(vfloat c, vfloat s, vfloat cosg, vfloat sing)
 {
     return (1.0f / 3.0f) * (cosg * s * s * s + sing * (2.0f - 3.0f * c + c * c * c));
 }

@@ -12,11 +12,18 @@
  * CPU compilers (CLAO_CPU_MATH, common.h): conversions are clang's __builtin_convertvector,
  * 1/sqrt is __builtin_sqrtf and a division per lane (exactly CLAO_RSQRT).
  *
+ *   vuint                  uint8 / uint (bit masks)
  *   VLANE_IDS              lane numbers 0 .. CLAO_LANES-1 (a vint)
  *   VLOAD(a, idx)          a[idx] per lane: scalar loads, never a gather instruction
- *   VTO_INT / VTO_FLOAT    conversions (to int: toward zero)
- *   VAS_INT / VAS_FLOAT    bit reinterpretations
- *   VRSQRT                 1/sqrt per lane
+ *                          (a float array; VLOAD_INT for an int array)
+ *   VSTORE_ROW(a, o, stride, n, v)  a[o + stride l] = lane l of v for lanes l < n (the
+ *                          pixels of the row that exist; n >= 1); with one lane a[o] = v
+ *   VTO_INT / VTO_FLOAT    conversions (to int: toward zero); VUTO_FLOAT from vuint
+ *   VAS_INT / VAS_UINT / VAS_FLOAT  bit reinterpretations
+ *   VSQRT / VRSQRT         sqrt and 1/sqrt per lane (CLAO_SQRT, CLAO_RSQRT with one lane)
+ *   VSEQ(x, dep)           CLAO_SEQ (projection.h) with one lane; x with eight: the chain
+ *                          only steers PoCL's work-group vectoriser, which explicit lanes
+ *                          do not need, and it would serialise independent taps
  */
 #ifndef CLAO_LANES_H
 #define CLAO_LANES_H
@@ -29,14 +36,40 @@
 #if CLAO_LANES == 8
 typedef float8 vfloat;
 typedef int8 vint;
+typedef uint8 vuint;
 #define VLANE_IDS ((int8)(0, 1, 2, 3, 4, 5, 6, 7))
 #define VLOAD(a, idx) ((float8)((a)[(idx).s0], (a)[(idx).s1], (a)[(idx).s2], (a)[(idx).s3], \
                                 (a)[(idx).s4], (a)[(idx).s5], (a)[(idx).s6], (a)[(idx).s7]))
+#define VLOAD_INT(a, idx) ((int8)((a)[(idx).s0], (a)[(idx).s1], (a)[(idx).s2], (a)[(idx).s3], \
+                                  (a)[(idx).s4], (a)[(idx).s5], (a)[(idx).s6], (a)[(idx).s7]))
+#define VSTORE_ROW(a, o, stride, n, v) do {                                                 \
+        if ((n) >= 8) {                                                                     \
+            (a)[(o)] = (v).s0; (a)[(o) + (stride)] = (v).s1;                                \
+            (a)[(o) + 2 * (stride)] = (v).s2; (a)[(o) + 3 * (stride)] = (v).s3;             \
+            (a)[(o) + 4 * (stride)] = (v).s4; (a)[(o) + 5 * (stride)] = (v).s5;             \
+            (a)[(o) + 6 * (stride)] = (v).s6; (a)[(o) + 7 * (stride)] = (v).s7;             \
+        } else {                                                                            \
+            (a)[(o)] = (v).s0;                                                              \
+            if ((n) > 1) (a)[(o) + (stride)] = (v).s1;                                      \
+            if ((n) > 2) (a)[(o) + 2 * (stride)] = (v).s2;                                  \
+            if ((n) > 3) (a)[(o) + 3 * (stride)] = (v).s3;                                  \
+            if ((n) > 4) (a)[(o) + 4 * (stride)] = (v).s4;                                  \
+            if ((n) > 5) (a)[(o) + 5 * (stride)] = (v).s5;                                  \
+            if ((n) > 6) (a)[(o) + 6 * (stride)] = (v).s6;                                  \
+        }                                                                                   \
+    } while (0)
 #define VAS_INT(x) as_int8(x)
+#define VAS_UINT(x) as_uint8(x)
 #define VAS_FLOAT(x) as_float8(x)
+#define VSEQ(x, dep) (x)
 #if CLAO_CPU_MATH
 #define VTO_INT(x) __builtin_convertvector((x), int8)
 #define VTO_FLOAT(x) __builtin_convertvector((x), float8)
+#define VUTO_FLOAT(x) __builtin_convertvector((x), float8)
+#define VSQRT(x) ((float8)(__builtin_sqrtf((x).s0), __builtin_sqrtf((x).s1),                 \
+                           __builtin_sqrtf((x).s2), __builtin_sqrtf((x).s3),                 \
+                           __builtin_sqrtf((x).s4), __builtin_sqrtf((x).s5),                 \
+                           __builtin_sqrtf((x).s6), __builtin_sqrtf((x).s7)))
 #define VRSQRT(x) (1.0f / (float8)(__builtin_sqrtf((x).s0), __builtin_sqrtf((x).s1),        \
                                    __builtin_sqrtf((x).s2), __builtin_sqrtf((x).s3),        \
                                    __builtin_sqrtf((x).s4), __builtin_sqrtf((x).s5),        \
@@ -44,18 +77,27 @@ typedef int8 vint;
 #else
 #define VTO_INT(x) convert_int8(x)
 #define VTO_FLOAT(x) convert_float8(x)
+#define VUTO_FLOAT(x) convert_float8(x)
+#define VSQRT(x) sqrt(x)
 #define VRSQRT(x) rsqrt(x)
 #endif
 
 #elif CLAO_LANES == 1
 typedef float vfloat;
 typedef int vint;
+typedef uint vuint;
 #define VLANE_IDS 0
 #define VLOAD(a, idx) ((a)[idx])
+#define VLOAD_INT(a, idx) ((a)[idx])
+#define VSTORE_ROW(a, o, stride, n, v) ((a)[(o)] = (v))
 #define VAS_INT(x) as_int(x)
+#define VAS_UINT(x) as_uint(x)
 #define VAS_FLOAT(x) as_float(x)
+#define VSEQ(x, dep) CLAO_SEQ(x, dep)
 #define VTO_INT(x) ((int)(x))
 #define VTO_FLOAT(x) ((float)(x))
+#define VUTO_FLOAT(x) ((float)(x))
+#define VSQRT(x) CLAO_SQRT(x)
 #define VRSQRT(x) CLAO_RSQRT(x)
 
 #else

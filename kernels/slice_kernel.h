@@ -114,20 +114,21 @@
 #define THIN_OCCLUDER 0
 #endif
 
-/* Pixel (i, j) as every slice method sees it. */
+/* Pixel (i, j) as every slice method sees it (j a vint: one column per lane). The image's
+ * size, the projection and the radius are the same for every lane: scalars. */
 typedef struct {
-    int idx;                        /* i * width + j */
-    int fg;                         /* 1 on geometry (depth finite and > 0) */
-    int ni;                         /* index into the 64x64 noise tile */
-    float px, py, pz;               /* view-space position P */
-    float nx, ny, nz;               /* unit normal (+z where degenerate) */
-    float vx, vy, vz;               /* unit view vector V = -P/|P| */
-    float e1x, e1y, e1z, e2x, e2y, e2z;   /* basis perpendicular to V (projection.h) */
-    float x0, y0;                   /* pixel centre, continuous pixel coordinates */
-    float extent;                   /* the search extent R f / (z - R), pixels */
-    float jit;                      /* the pixel's tap jitter */
+    vint idx;                       /* i * width + j */
+    vint fg;                        /* on geometry (depth finite and > 0): 1, or -1 a lane */
+    vint ni;                        /* index into the 64x64 noise tile */
+    vfloat px, py, pz;              /* view-space position P */
+    vfloat nx, ny, nz;              /* unit normal (+z where degenerate) */
+    vfloat vx, vy, vz;              /* unit view vector V = -P/|P| */
+    vfloat e1x, e1y, e1z, e2x, e2y, e2z;  /* basis perpendicular to V (projection.h) */
+    vfloat x0, y0;                  /* pixel centre, continuous pixel coordinates */
+    vfloat extent;                  /* the search extent R f / (z - R), pixels */
+    vfloat jit;                     /* the pixel's tap jitter */
     float radius2;                  /* radius^2 */
-    float nv;                       /* n.V */
+    vfloat nv;                      /* n.V */
     int width, height;
     float at, t, shx, shy;          /* projection (common.h) */
     float thin_z;                   /* 1 + thin-occluder compensation (THIN_OCCLUDER) */
@@ -137,27 +138,28 @@ typedef struct {
 CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict position,
                                    __global const float* restrict normal,
                                    __global const float* restrict depth,
-                                   __global const float* restrict jitter, int i, int j,
+                                   __global const float* restrict jitter, int i, vint j,
                                    int width, int height, float at, float t, float shx,
                                    float shy, float radius)
 {
     p->idx = i * width + j;
-    const float d = depth[p->idx];
+    const vfloat d = VLOAD(depth, p->idx);
     p->fg = (d < INFINITY) & (d > 0.0f);
-    p->px = position[3 * p->idx];
-    p->py = position[3 * p->idx + 1];
-    p->pz = position[3 * p->idx + 2];
-    float nx = normal[3 * p->idx], ny = normal[3 * p->idx + 1], nz = normal[3 * p->idx + 2];
+    p->px = VLOAD(position, 3 * p->idx);
+    p->py = VLOAD(position, 3 * p->idx + 1);
+    p->pz = VLOAD(position, 3 * p->idx + 2);
+    vfloat nx = VLOAD(normal, 3 * p->idx), ny = VLOAD(normal, 3 * p->idx + 1),
+           nz = VLOAD(normal, 3 * p->idx + 2);
     {   /* n = safe_normalize(n, +z) */
-        const float l2 = nx * nx + ny * ny + nz * nz;
-        const int ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
-        const float s = CLAO_RSQRT(ok ? l2 : 1.0f);
+        const vfloat l2 = nx * nx + ny * ny + nz * nz;
+        const vint ok = (l2 > CLAO_EPS) & (l2 < INFINITY);
+        const vfloat s = VRSQRT(ok ? l2 : 1.0f);
         nx = ok ? nx * s : 0.0f;
         ny = ok ? ny * s : 0.0f;
         nz = ok ? nz * s : 1.0f;
     }
     p->nx = nx; p->ny = ny; p->nz = nz;
-    float vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
+    vfloat vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z;
     VIEW_VECTOR(p->px, p->py, p->pz, vx, vy, vz)
     VIEW_BASIS(vx, vy, vz, e1x, e1y, e1z, e2x, e2y, e2z)
     p->vx = vx; p->vy = vy; p->vz = vz;
@@ -165,54 +167,69 @@ CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict
     p->e2x = e2x; p->e2y = e2y; p->e2z = e2z;
     const float f_px = 0.5f * (float)height / t;
     p->extent = SEARCH_EXTENT_PX(radius, p->fg ? d : 1.0f, f_px, (float)(width + height));
-    p->x0 = (float)j + 0.5f;
+    p->x0 = VTO_FLOAT(j) + 0.5f;
     p->y0 = (float)i + 0.5f;
     p->ni = NOISE_INDEX(i, j);
-    p->jit = jitter[p->ni];
+    p->jit = VLOAD(jitter, p->ni);
     p->radius2 = radius * radius;
     p->nv = -(nx * p->px + ny * p->py + nz * p->pz)
-            * CLAO_RSQRT(p->px * p->px + p->py * p->py + p->pz * p->pz + 1e-30f);
+            * VRSQRT(p->px * p->px + p->py * p->py + p->pz * p->pz + 1e-30f);
     p->width = width; p->height = height;
     p->at = at; p->t = t; p->shx = shx; p->shy = shy;
 }
 
-/* A kernel's opening: this work-item's pixel (i, j) (returning past the image's edge, the
- * grid being padded), its set-up as `pix`, and slice 0's direction (slice_cp, slice_sp) from
- * the noise table, which slice_frame rotates for the others. Uses SLICE_KERNEL_PARAMS. */
+/* A kernel's opening: this work-item's pixels (row i, columns j0 .. j0 + CLAO_LANES - 1;
+ * returning where j0 is past the image's edge, the grid being padded; lanes past the edge
+ * work on the edge pixel, SLICE_STORE leaves them out), their set-up as `pix`, and slice 0's
+ * direction (slice_cp, slice_sp) from the noise table, which slice_frame rotates for the
+ * others. Uses SLICE_KERNEL_PARAMS. */
+#if CLAO_LANES == 1
+#define SLICE_COLUMNS(j0) const vint slice_j = (j0);
+#else
+#define SLICE_COLUMNS(j0)                                                                  \
+    const vint slice_jv = (j0) + VLANE_IDS;                                                \
+    const vint slice_j = slice_jv < width ? slice_jv : width - 1;
+#endif
 #define SLICE_PIXEL_BEGIN(pix)                                                             \
-    const int j = get_global_id(0);                                                        \
+    const int j0 = CLAO_LANES * (int)get_global_id(0);                                     \
     const int i = get_global_id(1);                                                        \
-    if (j >= width || i >= height) return;                                                 \
+    if (j0 >= width || i >= height) return;                                                \
+    SLICE_COLUMNS(j0)                                                                      \
     SlicePixel pix;                                                                        \
-    slice_pixel_setup(&pix, position, normal, depth, jitter, i, j, width, height, at, t,   \
-                      shx, shy, radius);                                                   \
+    slice_pixel_setup(&pix, position, normal, depth, jitter, i, slice_j, width, height, at, \
+                      t, shx, shy, radius);                                                \
     pix.thin_z = thin_z;                                                                   \
-    float slice_cp = dirs[2 * pix.ni], slice_sp = dirs[2 * pix.ni + 1];
+    vfloat slice_cp = VLOAD(dirs, 2 * pix.ni), slice_sp = VLOAD(dirs, 2 * pix.ni + 1);
+
+/* Stores a kernel's per-pixel result v (a vfloat) to out[stride * (i W + j) + c] for the
+ * work-item's pixels that exist (SLICE_PIXEL_BEGIN's row i, columns from j0). */
+#define SLICE_STORE(out, stride, c, v)                                                     \
+    VSTORE_ROW(out, (stride) * (i * width + j0) + (c), stride, width - j0, v)
 
 /* One slice: its direction o (view space, perpendicular to V), its screen direction u and
  * the normal projected into it (horizon.h's slice_normal). */
 typedef struct {
-    float ox, oy, oz;
-    float ux, uy;
-    float npl, cosg, sing;
+    vfloat ox, oy, oz;
+    vfloat ux, uy;
+    vfloat npl, cosg, sing;
 } SliceFrame;
 
 /* Slice k's frame. (cp, sp) starts as slice 0's direction from the noise table; for k > 0
  * it is rotated by (rot_c, rot_s), chained to the loop's accumulator `acc` by CLAO_SEQ
  * (per-slice table loads, or independent rotations, let the SLP vectoriser pack slices
  * together, which stops the work-group vectoriser). */
-CLAO_INLINE void slice_frame(SliceFrame* f, float* cp, float* sp, int k, float acc,
+CLAO_INLINE void slice_frame(SliceFrame* f, vfloat* cp, vfloat* sp, int k, vfloat acc,
                              float rot_c, float rot_s, const SlicePixel* p)
 {
     if (k > 0) {
-        const float cn = CLAO_SEQ(*cp * rot_c - *sp * rot_s, acc);
+        const vfloat cn = VSEQ(*cp * rot_c - *sp * rot_s, acc);
         *sp = *sp * rot_c + *cp * rot_s;
         *cp = cn;
     }
-    const float ox = *cp * p->e1x + *sp * p->e2x, oy = *cp * p->e1y + *sp * p->e2y,
-                oz = *cp * p->e1z + *sp * p->e2z;
+    const vfloat ox = *cp * p->e1x + *sp * p->e2x, oy = *cp * p->e1y + *sp * p->e2y,
+                 oz = *cp * p->e1z + *sp * p->e2z;
     f->ox = ox; f->oy = oy; f->oz = oz;
-    float ux, uy;
+    vfloat ux, uy;
     SLICE_SCREEN_DIRECTION(ox, oy, oz, p->vx, p->vy, p->vz, ux, uy)
     f->ux = ux; f->uy = uy;
     slice_normal(p->nv, p->nx * ox + p->ny * oy + p->nz * oz, &f->npl, &f->cosg, &f->sing);
@@ -220,13 +237,13 @@ CLAO_INLINE void slice_frame(SliceFrame* f, float* cp, float* sp, int k, float a
 
 /* The texel (row ti, column tj) a tap `off` pixels along (ux, uy) reads: horizon_tap's
  * (the same expressions, which the compiler merges with its own). */
-CLAO_INLINE void slice_tap_texel(const SlicePixel* p, float ux, float uy, float off, int* ti,
-                                 int* tj, int* on)
+CLAO_INLINE void slice_tap_texel(const SlicePixel* p, vfloat ux, vfloat uy, vfloat off,
+                                 vint* ti, vint* tj, vint* on)
 {
-    const float x = p->x0 + ux * off, y = p->y0 + uy * off;
+    const vfloat x = p->x0 + ux * off, y = p->y0 + uy * off;
     const float fw = (float)p->width, fh = (float)p->height;
     *on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-    const int j0 = (int)(*on ? x : 0.0f), i0 = (int)(*on ? y : 0.0f);
+    const vint j0 = VTO_INT(*on ? x : 0.0f), i0 = VTO_INT(*on ? y : 0.0f);
     *tj = j0 < p->width - 1 ? j0 : p->width - 1;
     *ti = i0 < p->height - 1 ? i0 : p->height - 1;
 }
@@ -237,36 +254,38 @@ CLAO_INLINE void slice_tap_texel(const SlicePixel* p, float ux, float uy, float 
  * level l's texel (ti >> l, tj >> l) (clamped to the level) on the tap's own view ray r
  * (horizon_tap's), Q = z r, no tangent plane (a coarse texel has no one normal). Level 0 is
  * horizon_tap's tap unchanged. The level comes from the exponent bits of off mip_scale
- * (floor(log2) for values >= 1; below 1 the clamp gives 0 anyway), no builtin call. */
+ * (floor(log2) for values >= 1; below 1 the clamp gives 0 anyway), no builtin call; the
+ * level's offset and size are read per lane from mip_info. */
 CLAO_INLINE void slice_tap(HorizonTap* tap, __global const float* restrict normal,
                            __global const float* restrict depth, SLICE_TAP_PARAMS,
-                           const SlicePixel* p, float ux, float uy, float off)
+                           const SlicePixel* p, vfloat ux, vfloat uy, vfloat off)
 {
     horizon_tap(tap, normal, depth, p->width, p->height, p->at, p->t, p->shx, p->shy, p->x0,
                 p->y0, ux, uy, off, p->px, p->py, p->pz);
 #if DEPTH_MIP
     {
-        int ti, tj, on;
+        vint ti, tj, on;
         slice_tap_texel(p, ux, uy, off, &ti, &tj, &on);
-        const float sl = off * mip_scale;
-        const int e0 = ((as_int(sl) >> 23) & 0xff) - 127;
-        const int e1 = e0 > 0 ? e0 : 0;
-        const int lvl = e1 < DEPTH_MIP_LEVELS - 1 ? e1 : DEPTH_MIP_LEVELS - 1;
-        const int lo = mip_info[lvl];
-        const int lw = mip_info[DEPTH_MIP_LEVELS + lvl], lh = mip_info[2 * DEPTH_MIP_LEVELS + lvl];
-        const int mj0 = tj >> lvl, mi0 = ti >> lvl;
-        const int mj = mj0 < lw - 1 ? mj0 : lw - 1;
-        const int mi = mi0 < lh - 1 ? mi0 : lh - 1;
-        const float zm = mip[lo + mi * lw + mj];
-        const int okm = (zm < INFINITY) & (zm > 0.0f);
-        const float z = okm ? zm : 1.0f;
-        const float x = p->x0 + ux * off, y = p->y0 + uy * off;
-        const float rx = (x * (2.0f / (float)p->width) - 1.0f + p->shx) * p->at;
-        const float ry = (1.0f - y * (2.0f / (float)p->height) + p->shy) * p->t;
-        const float ex = z * rx - p->px, ey = z * ry - p->py, ez = -z - p->pz;
-        const float e2 = ex * ex + ey * ey + ez * ez;
-        const int okf = on & okm & (e2 > 1e-30f) & (e2 < INFINITY);
-        const int far = lvl > 0;
+        const vfloat sl = off * mip_scale;
+        const vint e0 = ((VAS_INT(sl) >> 23) & 0xff) - 127;
+        const vint e1 = e0 > 0 ? e0 : 0;
+        const vint lvl = e1 < DEPTH_MIP_LEVELS - 1 ? e1 : DEPTH_MIP_LEVELS - 1;
+        const vint lo = VLOAD_INT(mip_info, lvl);
+        const vint lw = VLOAD_INT(mip_info, DEPTH_MIP_LEVELS + lvl),
+                   lh = VLOAD_INT(mip_info, 2 * DEPTH_MIP_LEVELS + lvl);
+        const vint mj0 = tj >> lvl, mi0 = ti >> lvl;
+        const vint mj = mj0 < lw - 1 ? mj0 : lw - 1;
+        const vint mi = mi0 < lh - 1 ? mi0 : lh - 1;
+        const vfloat zm = VLOAD(mip, lo + mi * lw + mj);
+        const vint okm = (zm < INFINITY) & (zm > 0.0f);
+        const vfloat z = okm ? zm : 1.0f;
+        const vfloat x = p->x0 + ux * off, y = p->y0 + uy * off;
+        const vfloat rx = (x * (2.0f / (float)p->width) - 1.0f + p->shx) * p->at;
+        const vfloat ry = (1.0f - y * (2.0f / (float)p->height) + p->shy) * p->t;
+        const vfloat ex = z * rx - p->px, ey = z * ry - p->py, ez = -z - p->pz;
+        const vfloat e2 = ex * ex + ey * ey + ez * ez;
+        const vint okf = on & okm & (e2 > 1e-30f) & (e2 < INFINITY);
+        const vint far = lvl > 0;
         tap->ok = far ? okf : tap->ok;
         tap->dx = far ? (okf ? ex : 0.0f) : tap->dx;
         tap->dy = far ? (okf ? ey : 0.0f) : tap->dy;
@@ -280,10 +299,10 @@ CLAO_INLINE void slice_tap(HorizonTap* tap, __global const float* restrict norma
  * XeGTAO's thin-occluder heuristic, |(Dx, Dy, thin_z Dz)|^2 (thin_z = 1 + compensation):
  * a tap far in front of or behind P along the view axis falls off sooner, as a thin
  * occluder in front of P would have free space behind it ("falloffBase", XeGTAO_MainPass). */
-CLAO_INLINE float slice_falloff_d2(const HorizonTap* tap, const SlicePixel* p)
+CLAO_INLINE vfloat slice_falloff_d2(const HorizonTap* tap, const SlicePixel* p)
 {
 #if THIN_OCCLUDER
-    const float tz = tap->dz * p->thin_z;
+    const vfloat tz = tap->dz * p->thin_z;
     return tap->dx * tap->dx + tap->dy * tap->dy + tz * tz;
 #else
     return tap->d2;
@@ -296,19 +315,20 @@ CLAO_INLINE float slice_falloff_d2(const HorizonTap* tap, const SlicePixel* p)
  * direction, D zq/(z2 - zq) + Q, so z2 = +inf (nothing behind) is Q's own ray direction and
  * needs no special case; z2 at or in front of Q (rounding: the layer is at least its
  * separation behind the texel's centre depth) is a zero-thickness slab, B = Q. */
-CLAO_INLINE float slice_back_cos(const HorizonTap* tap, __global const float* restrict depth2,
-                                 const SlicePixel* p, float ux, float uy, float off)
+CLAO_INLINE vfloat slice_back_cos(const HorizonTap* tap,
+                                  __global const float* restrict depth2,
+                                  const SlicePixel* p, vfloat ux, vfloat uy, vfloat off)
 {
-    int ti, tj, on;
+    vint ti, tj, on;
     slice_tap_texel(p, ux, uy, off, &ti, &tj, &on);
-    const float z2 = depth2[ti * p->width + tj];
-    const float qx = p->px + tap->dx, qy = p->py + tap->dy, qz = p->pz + tap->dz;
-    const float zq = -qz;
-    const float gap = z2 - zq;
-    const float s = gap > 1e-6f * zq ? zq / gap : 1e6f;
-    const float bx = tap->dx * s + qx, by = tap->dy * s + qy, bz = tap->dz * s + qz;
-    const float b2 = bx * bx + by * by + bz * bz;
-    return (bx * p->vx + by * p->vy + bz * p->vz) * CLAO_RSQRT(b2 > 1e-30f ? b2 : 1.0f);
+    const vfloat z2 = VLOAD(depth2, ti * p->width + tj);
+    const vfloat qx = p->px + tap->dx, qy = p->py + tap->dy, qz = p->pz + tap->dz;
+    const vfloat zq = -qz;
+    const vfloat gap = z2 - zq;
+    const vfloat s = gap > 1e-6f * zq ? zq / gap : 1e6f;
+    const vfloat bx = tap->dx * s + qx, by = tap->dy * s + qy, bz = tap->dz * s + qz;
+    const vfloat b2 = bx * bx + by * by + bz * bz;
+    return (bx * p->vx + by * p->vy + bz * p->vz) * VRSQRT(b2 > 1e-30f ? b2 : 1.0f);
 }
 
 #endif

@@ -40,7 +40,7 @@ __kernel void vbao(SLICE_KERNEL_PARAMS, float inv_thickness)
 {
     SLICE_PIXEL_BEGIN(pix)
 
-    float vis = 0.0f, vis_open = 0.0f;
+    vfloat vis = 0.0f, vis_open = 0.0f;
     SLICE_UNROLL
     for (int s = 0; s < SLICE_COUNT; ++s) {
         SliceFrame fr;
@@ -49,9 +49,9 @@ __kernel void vbao(SLICE_KERNEL_PARAMS, float inv_thickness)
                                      inv_thickness, vis, &vis_open);
     }
 #if NORMALIZE
-    const float a = vis_open > 1e-20f ? vis / vis_open : 1.0f;
+    const vfloat a = vis_open > 1e-20f ? vis / vis_open : 1.0f;
 #else
-    const float a = vis / (float)SLICE_COUNT;
+    const vfloat a = vis / (float)SLICE_COUNT;
 #endif
-    ao[pix.idx] = pix.fg ? CLAO_CLAMP01(a) : 1.0f;
+    SLICE_STORE(ao, 1, 0, pix.fg ? CLAO_CLAMP01(a) : 1.0f);
 }

@@ -18,10 +18,10 @@
 #endif
 #define VBAO_SECTORS 32         /* one bit of a uint per sector */
 
-/* Number of set bits (the classic SWAR popcount: no builtin call on CPUs). */
-CLAO_INLINE uint vbao_popcount(uint v)
+/* Number of set bits (the classic SWAR popcount: no builtin call on CPUs), per lane. */
+CLAO_INLINE vuint vbao_popcount(vuint v)
 {
-    uint x = v;
+    vuint x = v;
     x = x - ((x >> 1) & 0x55555555u);
     x = (x & 0x33333333u) + ((x >> 2) & 0x33333333u);
     x = (x + (x >> 4)) & 0x0F0F0F0Fu;
@@ -31,15 +31,16 @@ CLAO_INLINE uint vbao_popcount(uint v)
 /* round(32 u) of the slice angle with cosine c on `side`, in [0, 32]; the angle is first
  * clamped to the normal's half-circle (cos theta >= -side sin g), beyond which u would fall
  * again. f_lo = F(g - pi/2), inv_a = 1/A. */
-CLAO_INLINE int vbao_sector(float c, float side, const SliceFrame* f, float f_lo, float inv_a)
+CLAO_INLINE vint vbao_sector(vfloat c, float side, const SliceFrame* f, vfloat f_lo,
+                             vfloat inv_a)
 {
-    const float c0 = c > 1.0f ? 1.0f : c;
-    const float edge = -side * f->sing;
-    const float cc = c0 > edge ? c0 : edge;
-    const float h = clao_acos(cc) * side;
-    const float s = side * CLAO_SQRT(CLAO_MAX(1.0f - cc * cc, 0.0f));
-    const float u = (f_lo + side * slice_arc(h, cc, s, f->cosg, f->sing)) * inv_a;
-    return (int)((float)VBAO_SECTORS * CLAO_CLAMP01(u) + 0.5f);
+    const vfloat c0 = c > 1.0f ? 1.0f : c;
+    const vfloat edge = -side * f->sing;
+    const vfloat cc = c0 > edge ? c0 : edge;
+    const vfloat h = clao_acos(cc) * side;
+    const vfloat s = side * VSQRT(CLAO_MAX(1.0f - cc * cc, 0.0f));
+    const vfloat u = (f_lo + side * slice_arc(h, cc, s, f->cosg, f->sing)) * inv_a;
+    return VTO_INT((float)VBAO_SECTORS * CLAO_CLAMP01(u) + 0.5f);
 }
 
 /* The slice's cosine-weighted visible measure |n_p| A (1 - popcount/32): every tap within
@@ -47,51 +48,55 @@ CLAO_INLINE int vbao_sector(float c, float side, const SliceFrame* f, float f_lo
  * D + thickness Q/|Q| (scaled by 1/thickness, so that thickness = inf is the view ray's
  * direction). `vis` (the running total) only chains the taps (CLAO_SEQ). The slice's
  * unoccluded measure |n_p| A is added to *vis_open (vbao.cl's NORMALIZE). */
-CLAO_INLINE float vbao_slice_visibility(__global const float* restrict normal,
+CLAO_INLINE vfloat vbao_slice_visibility(__global const float* restrict normal,
                                         __global const float* restrict depth,
                                         SLICE_TAP_PARAMS,
                                         const SlicePixel* p, const SliceFrame* f, int steps,
-                                        float inv_thickness, float vis, float* vis_open)
+                                        float inv_thickness, vfloat vis, vfloat* vis_open)
 {
-    const float g0 = clao_acos(f->cosg);
-    const float g = f->sing < 0.0f ? -g0 : g0;
-    const float area = f->cosg + g * f->sing;          /* A = F(g - pi/2) + F(g + pi/2) */
+    const vfloat g0 = clao_acos(f->cosg);
+    const vfloat g = f->sing < 0.0f ? -g0 : g0;
+    const vfloat area = f->cosg + g * f->sing;         /* A = F(g - pi/2) + F(g + pi/2) */
     /* F(g - pi/2): cos = sin g, sin = -cos g */
-    const float f_lo = slice_arc(g - CLAO_HALF_PI, f->sing, -f->cosg, f->cosg, f->sing);
-    const float inv_a = area > 1e-12f ? 1.0f / area : 0.0f;
-    uint mask = 0u;
+    const vfloat f_lo = slice_arc(g - CLAO_HALF_PI, f->sing, -f->cosg, f->cosg, f->sing);
+    const vfloat inv_a = area > 1e-12f ? 1.0f / area : 0.0f;
+    vuint mask = 0u;
 #pragma unroll
     for (int side_i = 0; side_i < 2; ++side_i) {
         const float side = side_i ? -1.0f : 1.0f;
         STEP_UNROLL
         for (int k = 0; k < STEP_TRIPS(steps); ++k) {
-            const float off = CLAO_SEQ(tap_offset_px(k, STEP_TRIPS(steps), p->jit, p->extent, 2,
-                                                     VBAO_MIN_PX), (float)(mask & 1u) + vis);
+            const vfloat off = VSEQ(tap_offset_px(k, STEP_TRIPS(steps), p->jit, p->extent, 2,
+                                                  VBAO_MIN_PX), VUTO_FLOAT(mask & 1u) + vis);
             HorizonTap tap;
             slice_tap(&tap, normal, depth, SLICE_TAP_ARGS, p, side * f->ux, side * f->uy, off);
-            const float inv = CLAO_RSQRT(tap.ok ? tap.d2 : 1.0f);
-            const float cf = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
-            const float qx = p->px + tap.dx, qy = p->py + tap.dy, qz = p->pz + tap.dz;
-            const float q2 = qx * qx + qy * qy + qz * qz;
-            const float iq = CLAO_RSQRT(q2 > 1e-30f ? q2 : 1.0f);
-            const float bx = CLAO_SEQ(tap.dx * inv_thickness + qx * iq, cf);
-            const float by = tap.dy * inv_thickness + qy * iq;
-            const float bz = tap.dz * inv_thickness + qz * iq;
-            const float b2 = bx * bx + by * by + bz * bz;
-            const float cb = (bx * p->vx + by * p->vy + bz * p->vz)
-                             * CLAO_RSQRT(b2 > 1e-30f ? b2 : 1.0f);
-            const int sf = vbao_sector(cf, side, f, f_lo, inv_a);
-            const int sb = vbao_sector(CLAO_SEQ(cb, (float)sf), side, f, f_lo, inv_a);
-            const int lo = sf < sb ? sf : sb, hi = sf < sb ? sb : sf;
-            const int count = hi - lo;
-            const uint bits = count >= VBAO_SECTORS ? 0xFFFFFFFFu
-                            : (count <= 0 ? 0u : ((1u << count) - 1u) << lo);
+            const vfloat inv = VRSQRT(tap.ok ? tap.d2 : 1.0f);
+            const vfloat cf = (tap.dx * p->vx + tap.dy * p->vy + tap.dz * p->vz) * inv;
+            const vfloat qx = p->px + tap.dx, qy = p->py + tap.dy, qz = p->pz + tap.dz;
+            const vfloat q2 = qx * qx + qy * qy + qz * qz;
+            const vfloat iq = VRSQRT(q2 > 1e-30f ? q2 : 1.0f);
+            const vfloat bx = VSEQ(tap.dx * inv_thickness + qx * iq, cf);
+            const vfloat by = tap.dy * inv_thickness + qy * iq;
+            const vfloat bz = tap.dz * inv_thickness + qz * iq;
+            const vfloat b2 = bx * bx + by * by + bz * bz;
+            const vfloat cb = (bx * p->vx + by * p->vy + bz * p->vz)
+                              * VRSQRT(b2 > 1e-30f ? b2 : 1.0f);
+            const vint sf = vbao_sector(cf, side, f, f_lo, inv_a);
+            const vint sb = vbao_sector(VSEQ(cb, VTO_FLOAT(sf)), side, f, f_lo, inv_a);
+            const vint lo = sf < sb ? sf : sb, hi = sf < sb ? sb : sf;
+            const vint count = hi - lo;
+            /* uint lanes: 32-bit shifts per lane (OpenCL takes the count mod 32; the
+             * selects cover count <= 0 and >= 32) */
+            const vuint one = 1u;
+            const vuint bits = count >= VBAO_SECTORS ? 0xFFFFFFFFu
+                             : (count <= 0 ? 0u
+                                : ((one << VAS_UINT(count)) - 1u) << VAS_UINT(lo));
             /* the radius cut on |D|, or XeGTAO's thin-occluder distance (slice_kernel.h) */
             mask |= (tap.ok & (slice_falloff_d2(&tap, p) <= p->radius2)) ? bits : 0u;
         }
     }
     *vis_open += f->npl * area;
-    return f->npl * area * (1.0f - (float)vbao_popcount(mask) * (1.0f / VBAO_SECTORS));
+    return f->npl * area * (1.0f - VUTO_FLOAT(vbao_popcount(mask)) * (1.0f / VBAO_SECTORS));
 }
 
 #endif

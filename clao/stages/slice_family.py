@@ -117,7 +117,9 @@ class SliceStage(Stage):
     # VBAO normalise by the slices' unoccluded measure: 1 up to float32 rounding at full
     # resolution; gtao_half's upsampling leaves a mean 1 - AO of 8e-4 at the image's edges
     open_plane_tolerance = 2e-3
-    schedule_knobs = ("local", "loops")
+    # the kernels are written in float8 lanes (kernels/slice_kernel.h): SLICE_PIXELS_PER_ITEM
+    # pixels of a row a work-item, 8 on CPUs, 1 on SIMT GPUs (clao.core.schedule)
+    schedule_knobs = ("local", "loops", "pixels_per_item")
     inputs = {
         "position": Port("vec3", doc="view-space position, world units"),
         "normal": Port("vec3", doc="view-space unit normal"),
@@ -203,6 +205,7 @@ class SliceStage(Stage):
         runtime = not ctx.schedule.unrolled
         defines = ({"SLICE_RUNTIME_LOOPS": 1} if runtime else
                    {"SLICES": count, "STEPS": steps})
+        defines["SLICE_PIXELS_PER_ITEM"] = ctx.schedule.pixels_per_item
         chain = own_chain = None
         if params.mip_offset is not None:
             chain = inputs.get("mip")
