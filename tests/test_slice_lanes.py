@@ -10,7 +10,9 @@ G-buffers (tests/helpers.py's blocky depths and random camera-facing normals, se
 and printed) whose widths are not multiples of 8 (37 and 45: the last work-item of a row has
 lanes past the edge, which work on the edge pixel and must not be stored) and a 5-pixel-wide
 one (a single, partial work-item a row), for every technique and its main option
-combinations: the unrolled and the runtime loops, the far-step depth MIP, the thin-occluder
+combinations: the unrolled and the runtime loops, the far-step depth MIP (given, and built by
+the node itself, whose MIP kernels run one texel a work-item under the slice stage's
+schedule), the thin-occluder
 distance, GTAO's second layer, bent normal, multi-bounce, normalise off and the clamp at 1
 off, the hard cut, HBAO's angle bias off. Each case also checks that its AO is occluded
 somewhere (so a form that wrote nothing, or 1 everywhere, would fail)."""
@@ -35,18 +37,20 @@ CASES = {
         {}, {"quality": "low"}, {"quality": "ultra"}, {"loops": "runtime"},
         {"falloff": False}, {"normalize": False, "clamp_above": False},
         {"bent_normal": True}, {"multibounce": True, "albedo": True},
-        {"mip_offset": 1.0, "mip": True}, {"thin_occluder": 0.5},
+        {"mip_offset": 1.0, "mip": True}, {"mip_offset": 1.0}, {"thin_occluder": 0.5},
         {"depth2": True}, {"depth2": True, "mip_offset": 1.0, "mip": True,
                            "thin_occluder": 0.5, "bent_normal": True, "loops": "runtime"},
     ],
     "vbao": [
         {}, {"quality": "ultra"}, {"loops": "runtime"}, {"normalize": False},
-        {"thickness": 0.05}, {"mip_offset": 1.0, "mip": True}, {"thin_occluder": 0.5},
+        {"thickness": 0.05}, {"mip_offset": 1.0, "mip": True}, {"mip_offset": 1.0},
+        {"thin_occluder": 0.5},
         {"mip_offset": 1.0, "mip": True, "thin_occluder": 0.5, "loops": "runtime"},
     ],
     "hbao": [
         {}, {"quality": "ultra"}, {"loops": "runtime"}, {"falloff": False},
-        {"angle_bias": 0.0}, {"mip_offset": 1.0, "mip": True}, {"thin_occluder": 0.5},
+        {"angle_bias": 0.0}, {"mip_offset": 1.0, "mip": True}, {"mip_offset": 1.0},
+        {"thin_occluder": 0.5},
         {"mip_offset": 1.0, "mip": True, "thin_occluder": 0.5, "loops": "runtime"},
     ],
 }
