@@ -39,9 +39,11 @@
  * The estimator is gtao_estimator.h; the pixel set-up, the slice loop and the loop counts
  * (SLICES, STEPS, or runtime) are slice_kernel.h's. Defines: FALLOFF (0/1, documents the
  * hard cut), NORMALIZE (0/1), MULTIBOUNCE (0/1), BENT_NORMAL (0/1). No OpenCL builtin is
- * called on x86 CPU compilers (acos and sqrt via horizon.h / projection.h), so PoCL
- * vectorises across work-items. Work-group: any 2-D shape; the grid may be padded, so the kernel
- * bounds-checks (x = column j < width, y = row i < height). No local memory.
+ * called on x86 CPU compilers (acos and sqrt via horizon.h / projection.h). Work-items:
+ * SLICE_PIXELS_PER_ITEM = P neighbouring pixels of a row each (8 in float8 lanes on CPUs, 1
+ * on GPUs; slice_kernel.h), global size (ceil(W/P), H); work-group: any 2-D shape; the grid
+ * may be padded, so the kernel bounds-checks (x = column j < width, y = row i < height).
+ * No local memory.
  *
  * Buffers and scalars: slice_kernel.h's SLICE_KERNEL_PARAMS (rot_c, rot_s of pi/SLICES),
  * then
@@ -116,8 +118,9 @@ __kernel void gtao(SLICE_KERNEL_PARAMS,
 #if MULTIBOUNCE
     {
         const vint idx = pix.idx;
-        const vfloat lum = 0.2126f * VLOAD(albedo, 3 * idx) + 0.7152f * VLOAD(albedo, 3 * idx + 1)
-                         + 0.0722f * VLOAD(albedo, 3 * idx + 2);
+        const vfloat lum = 0.2126f * VLOAD(albedo, 3 * idx)
+                           + 0.7152f * VLOAD(albedo, 3 * idx + 1)
+                           + 0.0722f * VLOAD(albedo, 3 * idx + 2);
         a = gtao_multibounce(a, lum);
     }
 #endif

@@ -16,8 +16,9 @@
  * The estimator is hbao_estimator.h; the pixel set-up, the loop over directions (a
  * direction is a one-sided slice: SLICES of them) and the loop counts (SLICES, STEPS, or
  * runtime) are slice_kernel.h's. Define: FALLOFF (0/1). No OpenCL builtin is called on x86
- * CPU compilers (PoCL vectorises). Work-group: any 2-D shape, bounds-checked. No local
- * memory.
+ * CPU compilers. Work-items: SLICE_PIXELS_PER_ITEM = P neighbouring pixels of a row each
+ * (8 on CPUs, 1 on GPUs; slice_kernel.h), global size (ceil(W/P), H); work-group: any 2-D
+ * shape, bounds-checked. No local memory.
  *
  * Buffers and scalars: slice_kernel.h's SLICE_KERNEL_PARAMS (rot_c, rot_s of 2 pi/SLICES,
  * the step between directions), then cos_bias, sin_bias (of angle_bias).

@@ -81,7 +81,8 @@ typedef struct {
  * planes, where the pixel's own Q0 (off the slice plane by up to half a pixel) makes a
  * plane occlude itself. Where the plane is edge-on to the ray (m.r > -1e-6) or lam leaves
  * [d0/2, 2 d0] (a silhouette), Q = Q0. Four loads a tap (depth, normal): the tap's position
- * is rebuilt from its depth, which matters on CPUs, where each load is a gather. */
+ * is rebuilt from its depth, which matters on CPUs, where each load is a gather (one pixel
+ * a work-item, vectorised across work-items) or eight scalar loads (float8 lanes). */
 CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict normal,
                              __global const float* restrict depth, int width, int height,
                              float at, float t, float shx, float shy, vfloat x0, vfloat y0,

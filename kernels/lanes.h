@@ -4,7 +4,9 @@
  * once on `vfloat` / `vint`: float8 / int8 with CLAO_LANES = 8 (eight neighbouring pixels
  * of a row as the lanes of one work-item: explicit SIMD for CPUs, see kernels/ssao.cl),
  * float / int with CLAO_LANES = 1 (one pixel per work-item: what a SIMT GPU wants).
- * The host picks the value per device from its reported properties (clao/lanes.py).
+ * The host picks the value per device from its reported properties (clao/core/schedule.py's
+ * pixels_per_item). Written on these types: ssao.cl, blinn_phong.cl, and the slice methods
+ * (projection.h, horizon.h, slice_kernel.h and their estimators).
  *
  * The code written on these types must hold for both: comparisons give -1/0 masks on
  * vectors but 1/0 on scalars, so masks are only combined with & | and used in ?: selects,
@@ -42,21 +44,21 @@ typedef uint8 vuint;
                                 (a)[(idx).s4], (a)[(idx).s5], (a)[(idx).s6], (a)[(idx).s7]))
 #define VLOAD_INT(a, idx) ((int8)((a)[(idx).s0], (a)[(idx).s1], (a)[(idx).s2], (a)[(idx).s3], \
                                   (a)[(idx).s4], (a)[(idx).s5], (a)[(idx).s6], (a)[(idx).s7]))
-#define VSTORE_ROW(a, o, stride, n, v) do {                                                 \
-        if ((n) >= 8) {                                                                     \
-            (a)[(o)] = (v).s0; (a)[(o) + (stride)] = (v).s1;                                \
-            (a)[(o) + 2 * (stride)] = (v).s2; (a)[(o) + 3 * (stride)] = (v).s3;             \
-            (a)[(o) + 4 * (stride)] = (v).s4; (a)[(o) + 5 * (stride)] = (v).s5;             \
-            (a)[(o) + 6 * (stride)] = (v).s6; (a)[(o) + 7 * (stride)] = (v).s7;             \
-        } else {                                                                            \
-            (a)[(o)] = (v).s0;                                                              \
-            if ((n) > 1) (a)[(o) + (stride)] = (v).s1;                                      \
-            if ((n) > 2) (a)[(o) + 2 * (stride)] = (v).s2;                                  \
-            if ((n) > 3) (a)[(o) + 3 * (stride)] = (v).s3;                                  \
-            if ((n) > 4) (a)[(o) + 4 * (stride)] = (v).s4;                                  \
-            if ((n) > 5) (a)[(o) + 5 * (stride)] = (v).s5;                                  \
-            if ((n) > 6) (a)[(o) + 6 * (stride)] = (v).s6;                                  \
-        }                                                                                   \
+#define VSTORE_ROW(a, o, stride, n, v) do {                                                \
+        if ((n) >= 8) {                                                                    \
+            (a)[(o)] = (v).s0; (a)[(o) + (stride)] = (v).s1;                               \
+            (a)[(o) + 2 * (stride)] = (v).s2; (a)[(o) + 3 * (stride)] = (v).s3;            \
+            (a)[(o) + 4 * (stride)] = (v).s4; (a)[(o) + 5 * (stride)] = (v).s5;            \
+            (a)[(o) + 6 * (stride)] = (v).s6; (a)[(o) + 7 * (stride)] = (v).s7;            \
+        } else {                                                                           \
+            (a)[(o)] = (v).s0;                                                             \
+            if ((n) > 1) (a)[(o) + (stride)] = (v).s1;                                     \
+            if ((n) > 2) (a)[(o) + 2 * (stride)] = (v).s2;                                 \
+            if ((n) > 3) (a)[(o) + 3 * (stride)] = (v).s3;                                 \
+            if ((n) > 4) (a)[(o) + 4 * (stride)] = (v).s4;                                 \
+            if ((n) > 5) (a)[(o) + 5 * (stride)] = (v).s5;                                 \
+            if ((n) > 6) (a)[(o) + 6 * (stride)] = (v).s6;                                 \
+        }                                                                                  \
     } while (0)
 #define VAS_INT(x) as_int8(x)
 #define VAS_UINT(x) as_uint8(x)
@@ -66,13 +68,13 @@ typedef uint8 vuint;
 #define VTO_INT(x) __builtin_convertvector((x), int8)
 #define VTO_FLOAT(x) __builtin_convertvector((x), float8)
 #define VUTO_FLOAT(x) __builtin_convertvector((x), float8)
-#define VSQRT(x) ((float8)(__builtin_sqrtf((x).s0), __builtin_sqrtf((x).s1),                 \
-                           __builtin_sqrtf((x).s2), __builtin_sqrtf((x).s3),                 \
-                           __builtin_sqrtf((x).s4), __builtin_sqrtf((x).s5),                 \
+#define VSQRT(x) ((float8)(__builtin_sqrtf((x).s0), __builtin_sqrtf((x).s1),               \
+                           __builtin_sqrtf((x).s2), __builtin_sqrtf((x).s3),               \
+                           __builtin_sqrtf((x).s4), __builtin_sqrtf((x).s5),               \
                            __builtin_sqrtf((x).s6), __builtin_sqrtf((x).s7)))
-#define VRSQRT(x) (1.0f / (float8)(__builtin_sqrtf((x).s0), __builtin_sqrtf((x).s1),        \
-                                   __builtin_sqrtf((x).s2), __builtin_sqrtf((x).s3),        \
-                                   __builtin_sqrtf((x).s4), __builtin_sqrtf((x).s5),        \
+#define VRSQRT(x) (1.0f / (float8)(__builtin_sqrtf((x).s0), __builtin_sqrtf((x).s1),       \
+                                   __builtin_sqrtf((x).s2), __builtin_sqrtf((x).s3),       \
+                                   __builtin_sqrtf((x).s4), __builtin_sqrtf((x).s5),       \
                                    __builtin_sqrtf((x).s6), __builtin_sqrtf((x).s7)))
 #else
 #define VTO_INT(x) convert_int8(x)

@@ -1,5 +1,5 @@
-/* slice_kernel.h — the skeleton every slice method (GTAO, HBAO, VBAO) runs on: one
- * work-item per pixel, the pixel's set-up, and the loop over its slices. A technique adds
+/* slice_kernel.h — the skeleton every slice method (GTAO, HBAO, VBAO) runs on: the
+ * work-item's pixels, their set-up, and the loop over their slices. A technique adds
  * only its estimator (gtao_estimator.h, hbao_estimator.h, vbao_estimator.h), called from
  * its kernel's slice loop. Twin: clao/reference/horizon.py (slice_pixel_setup, slice_frames).
  * Needs common.h and projection.h first.
@@ -16,14 +16,32 @@
  * then the technique's own. Work-group: any 2-D shape; the grid may be padded (the kernel
  * bounds-checks). No local memory.
  *
+ * Pixels per work-item (SLICE_PIXELS_PER_ITEM = P, 1 or 8, the schedule's pixels_per_item:
+ * 8 on CPUs, 1 on SIMT GPUs; clao/core/schedule.py): work-item (x, i) shades pixels
+ * (i, Px .. Px+P-1) of row i, so the global size is (ceil(W/P), H) padded up to the
+ * work-group. Everything here, in projection.h, horizon.h and the estimators is written
+ * once on kernels/lanes.h's vfloat / vint (CLAO_LANES = P): float / int for P = 1, the form
+ * the code had before, compiling to the same program (checked on PoCL's IR, bench/RESULTS.md);
+ * float8 / int8 for P = 8, eight neighbouring pixels as the lanes of one work-item. Lanes
+ * past the right edge work on the edge pixel and are not stored (SLICE_STORE). Why explicit
+ * lanes on CPUs (kernels/ssao.cl says more): PoCL's work-group vectoriser, which the P = 1
+ * form was shaped for (CLAO_SEQ chains, forced inlining, statement macros), is declined by
+ * LLVM 14's cost model for AMD's znver3 (tests/vectorise.py), leaving one pixel per SIMD
+ * instruction; in lanes every tap is eight scalar loads (VLOAD, no gather) and all
+ * arithmetic runs on float8 whatever the compiler's vectoriser decides. The slice and step
+ * loops, the side's sign and the image's size stay scalar (uniform across the lanes); the
+ * CLAO_SEQ chains become VSEQ, a no-op in lanes (they would only serialise the taps).
+ *
  * Loop counts (clao/core/schedule.py picks the form): compile-time SLICES and STEPS, so the
  * loops unroll and PoCL vectorises across work-items (SLICE_RUNTIME_LOOPS = 0), or the
  * arguments slice_count and step_count, so that one program serves every count and a
- * large one does not cost a long build (SLICE_RUNTIME_LOOPS = 1); the price is PoCL's
- * vectoriser, which does not take a work-item loop with a loop of unknown count inside
- * (tests/test_slice_vectorise.py checks the unrolled form).
+ * large one does not cost a long build (SLICE_RUNTIME_LOOPS = 1); the price, in the
+ * one-pixel form, is PoCL's vectoriser, which does not take a work-item loop with a loop of
+ * unknown count inside (tests/test_slice_vectorise.py checks the unrolled one-pixel form); in
+ * float8 lanes both loop forms are explicit SIMD.
  *
- * Work (SliceStage.work, clao/stages/slice_family.py): streamed 32 B a pixel (position,
+ * Work (SliceStage.work, clao/stages/slice_family.py; per pixel, whatever the pixels per
+ * work-item: lanes past the edge are not counted): streamed 32 B a pixel (position,
  * normal, depth read; ao written; GTAO: 12 more for the albedo with multibounce, 12 for
  * the bent normal written with bent_normal); taps SIDES x slices x steps (GTAO and VBAO two sides a
  * slice, HBAO one a direction), each the tap pixel's depth and normal (16 B; its position
@@ -74,14 +92,14 @@
 #define STEP_UNROLL _Pragma("unroll")
 #endif
 
-#define SLICE_KERNEL_PARAMS                                                                 \
-    __global const float* restrict position, __global const float* restrict normal,        \
-    __global const float* restrict depth, __global const float* restrict dirs,             \
-    __global const float* restrict jitter, __global float* restrict ao,                    \
-    int width, int height, float at, float t, float shx, float shy, float radius,          \
-    float rot_c, float rot_s,                                                               \
-    int slice_count, int step_count,                                                       \
-    __global const float* restrict mip, __constant int* mip_info, float mip_scale,         \
+#define SLICE_KERNEL_PARAMS                                                               \
+    __global const float* restrict position, __global const float* restrict normal,       \
+    __global const float* restrict depth, __global const float* restrict dirs,            \
+    __global const float* restrict jitter, __global float* restrict ao,                   \
+    int width, int height, float at, float t, float shx, float shy, float radius,         \
+    float rot_c, float rot_s,                                                             \
+    int slice_count, int step_count,                                                      \
+    __global const float* restrict mip, __constant int* mip_info, float mip_scale,        \
     __global const float* restrict depth2, float thin_z
 
 /* The far-step and thickness options' arguments, which SLICE_KERNEL_PARAMS ends with (each
@@ -96,8 +114,8 @@
  * An estimator passes them on to slice_tap and its own tests as SLICE_TAP_ARGS, declared in
  * its signature as SLICE_TAP_PARAMS; with the defines off they are unused and the code is
  * what it was without them. */
-#define SLICE_TAP_PARAMS                                                                    \
-    __global const float* restrict mip, __constant int* mip_info, float mip_scale,         \
+#define SLICE_TAP_PARAMS                                                                  \
+    __global const float* restrict mip, __constant int* mip_info, float mip_scale,        \
     __global const float* restrict depth2
 #define SLICE_TAP_ARGS mip, mip_info, mip_scale, depth2
 
@@ -186,24 +204,24 @@ CLAO_INLINE void slice_pixel_setup(SlicePixel* p, __global const float* restrict
 #if CLAO_LANES == 1
 #define SLICE_COLUMNS(j0) const vint slice_j = (j0);
 #else
-#define SLICE_COLUMNS(j0)                                                                  \
-    const vint slice_jv = (j0) + VLANE_IDS;                                                \
+#define SLICE_COLUMNS(j0)                                                                 \
+    const vint slice_jv = (j0) + VLANE_IDS;                                               \
     const vint slice_j = slice_jv < width ? slice_jv : width - 1;
 #endif
-#define SLICE_PIXEL_BEGIN(pix)                                                             \
-    const int j0 = CLAO_LANES * (int)get_global_id(0);                                     \
-    const int i = get_global_id(1);                                                        \
-    if (j0 >= width || i >= height) return;                                                \
-    SLICE_COLUMNS(j0)                                                                      \
-    SlicePixel pix;                                                                        \
+#define SLICE_PIXEL_BEGIN(pix)                                                            \
+    const int j0 = CLAO_LANES * (int)get_global_id(0);                                    \
+    const int i = get_global_id(1);                                                       \
+    if (j0 >= width || i >= height) return;                                               \
+    SLICE_COLUMNS(j0)                                                                     \
+    SlicePixel pix;                                                                       \
     slice_pixel_setup(&pix, position, normal, depth, jitter, i, slice_j, width, height, at, \
-                      t, shx, shy, radius);                                                \
-    pix.thin_z = thin_z;                                                                   \
+                      t, shx, shy, radius);                                               \
+    pix.thin_z = thin_z;                                                                  \
     vfloat slice_cp = VLOAD(dirs, 2 * pix.ni), slice_sp = VLOAD(dirs, 2 * pix.ni + 1);
 
 /* Stores a kernel's per-pixel result v (a vfloat) to out[stride * (i W + j) + c] for the
  * work-item's pixels that exist (SLICE_PIXEL_BEGIN's row i, columns from j0). */
-#define SLICE_STORE(out, stride, c, v)                                                     \
+#define SLICE_STORE(out, stride, c, v)                                                    \
     VSTORE_ROW(out, (stride) * (i * width + j0) + (c), stride, width - j0, v)
 
 /* One slice: its direction o (view space, perpendicular to V), its screen direction u and

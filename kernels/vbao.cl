@@ -21,8 +21,10 @@
  *
  * The estimator is vbao_estimator.h; the pixel set-up, the slice loop and the loop counts
  * (SLICES, STEPS, or runtime) are slice_kernel.h's. No OpenCL builtin on x86 CPU compilers
- * (acos, sqrt from horizon.h / projection.h; popcount by bit tricks). Work-group: any 2-D
- * shape, bounds-checked. No local memory.
+ * (acos, sqrt from horizon.h / projection.h; popcount by bit tricks, per 32-bit lane of a
+ * uint8 in the float8 form). Work-items: SLICE_PIXELS_PER_ITEM = P neighbouring pixels of a
+ * row each (8 on CPUs, 1 on GPUs; slice_kernel.h), global size (ceil(W/P), H); work-group:
+ * any 2-D shape, bounds-checked. No local memory.
  *
  * Buffers and scalars: slice_kernel.h's SLICE_KERNEL_PARAMS (rot_c, rot_s of pi/SLICES),
  * then inv_thickness = 1/thickness (0 for an infinite thickness).

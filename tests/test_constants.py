@@ -54,7 +54,10 @@ def test_kernel_defines_subset():
 
 
 @pytest.mark.parametrize("file,define", [("ssao.cl", "SSAO_PIXELS_PER_ITEM"),
-                                         ("blinn_phong.cl", "BP_PIXELS_PER_ITEM")])
+                                         ("blinn_phong.cl", "BP_PIXELS_PER_ITEM"),
+                                         ("gtao.cl", "SLICE_PIXELS_PER_ITEM"),
+                                         ("vbao.cl", "SLICE_PIXELS_PER_ITEM"),
+                                         ("hbao.cl", "SLICE_PIXELS_PER_ITEM")])
 def test_pixels_per_item_choices_build_and_others_fail(device, file, define):
     """The kernels build for exactly the choices of the schedule's PIXELS_PER_ITEM_CHOICES
     (clao/core/schedule.py) and #error on any other value."""
@@ -68,7 +71,8 @@ def test_pixels_per_item_choices_build_and_others_fail(device, file, define):
 
 
 @pytest.mark.parametrize("file,define", [("ssao.cl", "SSAO_PIXELS_PER_ITEM"),
-                                         ("blinn_phong.cl", "BP_PIXELS_PER_ITEM")])
+                                         ("blinn_phong.cl", "BP_PIXELS_PER_ITEM"),
+                                         ("projection.h", "SLICE_PIXELS_PER_ITEM")])
 def test_pixels_per_item_fallback_is_the_cpu_schedule(file, define):
     from clao.core.schedule import SIMD_PIXELS_PER_ITEM
     found = _fallbacks((kernels_dir() / file).read_text())

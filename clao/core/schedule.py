@@ -17,7 +17,8 @@ Knobs:
                      GPUs, where it measured faster (LOCAL_2D_SIMT), except for the BVH
                      tracers, not measured there.
     pixels_per_item  pixels of one row per work-item (kernels written in float8 lanes:
-                     ssao.cl, blinn_phong.cl): 8 where work-items have SIMD lanes of their
+                     ssao.cl, blinn_phong.cl, and the slice methods' gtao.cl, vbao.cl,
+                     hbao.cl through slice_kernel.h): 8 where work-items have SIMD lanes of their
                      own (CPUs: native float vector width >= 4), 1 on SIMT GPUs (width 1),
                      where a float8 is eight serial lanes and 8x fewer work-items.
     loops            "unrolled" (trip counts are compile-time defines: the loops unroll,
