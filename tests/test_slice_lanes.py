@@ -100,18 +100,32 @@ def test_lanes_match_one_pixel(device, technique, case, size):
 
 
 class _Device:
-    """A device with the one property the schedule reads (clao.core.schedule)."""
-    def __init__(self, width):
-        self.cl_device = type("D", (), {"native_vector_width_float": width,
-                                        "max_work_group_size": 1024,
-                                        "max_work_item_sizes": [1024, 1024, 64]})()
+    """A device with the properties the schedule reads (clao.core.schedule)."""
+    def __init__(self, width, preferred=None):
+        props = {"native_vector_width_float": width, "max_work_group_size": 1024,
+                 "max_work_item_sizes": [1024, 1024, 64]}
+        if preferred is not None:
+            props["preferred_vector_width_float"] = preferred
+        self.cl_device = type("D", (), props)()
 
 
-@pytest.mark.parametrize("cls,params", [(GTAO, GTAOParams()), (VBAO, VBAOParams()),
-                                        (HBAO, HBAOParams())], ids=["gtao", "vbao", "hbao"])
-def test_schedule_picks_lanes_on_simd_devices(cls, params):
+@pytest.mark.parametrize("cls,params,implicit", [(GTAO, GTAOParams(), 8),
+                                                 (VBAO, VBAOParams(), 1),
+                                                 (HBAO, HBAOParams(), 8)],
+                         ids=["gtao", "vbao", "hbao"])
+def test_schedule_picks_lanes_on_simd_devices(cls, params, implicit):
+    """8 on SIMD devices (PoCL: preferred width = native), 1 on SIMT GPUs; on a SIMD device
+    whose compiler vectorises across work-items (preferred float width 1: Intel's CPU
+    runtime) the stage's own choice (VBAO 1, measured); forcing wins everywhere."""
     assert "pixels_per_item" in cls.schedule_knobs
-    assert choose_schedule(cls, params, _Device(8)).pixels_per_item == 8
-    assert choose_schedule(cls, params, _Device(1)).pixels_per_item == 1
-    assert choose_schedule(cls, params, _Device(8),
-                           {"pixels_per_item": 1}).pixels_per_item == 1
+    assert choose_schedule(cls, params, _Device(16)).pixels_per_item == 8
+    assert choose_schedule(cls, params, _Device(16, 16)).pixels_per_item == 8
+    assert choose_schedule(cls, params, _Device(1, 1)).pixels_per_item == 1
+    sched = choose_schedule(cls, params, _Device(16, 1))
+    assert sched.pixels_per_item == implicit
+    assert ("preferred float vector width 1" in sched.why["pixels_per_item"]) == \
+        (implicit != 8)
+    for dev in (_Device(16), _Device(16, 1), _Device(1, 1)):
+        for n in (1, 8):
+            assert choose_schedule(cls, params, dev,
+                                   {"pixels_per_item": n}).pixels_per_item == n

@@ -20,7 +20,11 @@ Knobs:
                      ssao.cl, blinn_phong.cl, and the slice methods' gtao.cl, vbao.cl,
                      hbao.cl through slice_kernel.h): 8 where work-items have SIMD lanes of their
                      own (CPUs: native float vector width >= 4), 1 on SIMT GPUs (width 1),
-                     where a float8 is eight serial lanes and 8x fewer work-items.
+                     where a float8 is eight serial lanes and 8x fewer work-items. A
+                     stage may name another count for SIMD devices whose compiler
+                     vectorises across work-items itself (they report a preferred float
+                     vector width of 1: Intel's CPU runtime), where its one-pixel form
+                     measured faster (`Stage.pixels_per_item_implicit`: VBAO).
     loops            "unrolled" (trip counts are compile-time defines: the loops unroll,
                      PoCL vectorises across work-items) or "runtime" (kernel arguments: one
                      program serves every count, and a large count does not cost a 10 s
@@ -160,6 +164,17 @@ def simd_lanes(cl_device) -> tuple[bool, str]:
                   "(SIMT) work-items"
 
 
+def implicit_vectoriser(cl_device) -> tuple[bool, str]:
+    """(the device's compiler vectorises one-pixel work-items across work-items itself, why),
+    from its preferred float vector width: 1 on a device with SIMD lanes says that scalar
+    code per work-item is what it wants (Intel's CPU runtime packs 16 work-items into one
+    AVX-512 register); PoCL reports its native width there."""
+    width = getattr(cl_device, "preferred_vector_width_float", None)
+    if width is None:
+        return False, "no preferred float vector width reported"
+    return int(width) == 1, f"preferred float vector width {int(width)}"
+
+
 def parse_forced(values: dict[str, Any]) -> dict[str, Any]:
     """Forced knob values checked and normalised (ValueError naming the knob)."""
     out = {}
@@ -213,6 +228,14 @@ def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = N
         want = forced.get("pixels_per_item", "auto")
         n = want if want != "auto" else (SIMD_PIXELS_PER_ITEM if simd else 1)
         why["pixels_per_item"] = "forced" if want != "auto" else simd_why
+        own = getattr(stage_cls, "pixels_per_item_implicit", None)
+        if want == "auto" and simd and own is not None and cl_device is not None:
+            implicit, implicit_why = implicit_vectoriser(cl_device)
+            if implicit:
+                n = own
+                why["pixels_per_item"] = f"{simd_why}; {implicit_why}: the compiler " \
+                    f"vectorises across work-items, where this stage's {own}-pixel form " \
+                    "measured faster"
         schedule = replace(schedule, pixels_per_item=int(n))
     if "bvh" in knobs:
         want = forced.get("bvh", "auto")

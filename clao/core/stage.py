@@ -46,6 +46,10 @@ class Stage:
     # the schedule knobs (`clao.core.schedule.KNOBS`) that apply to this stage's kernels;
     # each may be forced as a node parameter of the same name
     schedule_knobs: ClassVar[tuple[str, ...]] = ("local",)
+    # pixels per work-item (knob `pixels_per_item`) on SIMD devices whose compiler vectorises
+    # one-pixel work-items across work-items itself (`schedule.implicit_vectoriser`), where
+    # that differs from the other SIMD devices' 8; None: 8 there too
+    pixels_per_item_implicit: ClassVar[int | None] = None
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

@@ -57,6 +57,11 @@ class VBAO(SliceStage):
     doc = "visibility-bitmask AO (Therrien 2023; cosine sectors), background 1"
     KERNEL_FILE, KERNEL = "vbao.cl", "vbao"
     Params = VBAOParams
+    # Intel's CPU runtime (preferred float vector width 1) packs 16 one-pixel work-items
+    # into AVX-512 itself; VBAO's float8 lanes (two acos and a bitmask a tap) measured
+    # 0.72-0.80x its one-pixel speed there, where GTAO's and HBAO's were 1.0-1.26x
+    # (bench/RESULTS.md, "Slice kernels in float8 lanes"); PoCL keeps the lanes (4-5x)
+    pixels_per_item_implicit = 1
 
     def technique_defines(self, params: VBAOParams) -> dict:
         return {"NORMALIZE": int(params.normalize), **constants.kernel_defines("VBAO_MIN_PX")}
