@@ -21,7 +21,7 @@
  * (i, Px .. Px+P-1) of row i, so the global size is (ceil(W/P), H) padded up to the
  * work-group. Everything here, in projection.h, horizon.h and the estimators is written
  * once on kernels/lanes.h's vfloat / vint (CLAO_LANES = P): float / int for P = 1, the form
- * the code had before, compiling to the same program (checked on PoCL's IR, bench/RESULTS.md);
+ * the code had before, compiling to the same program (PoCL's IR: bench/slice_ir_check.py);
  * float8 / int8 for P = 8, eight neighbouring pixels as the lanes of one work-item. Lanes
  * past the right edge work on the edge pixel and are not stored (SLICE_STORE). Why explicit
  * lanes on CPUs (kernels/ssao.cl says more): PoCL's work-group vectoriser, which the P = 1
