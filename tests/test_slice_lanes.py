@@ -5,7 +5,8 @@ headers on lanes.h's vfloat / vint.
 
 Both forms evaluate the same float32 expressions per pixel in the same order, so on one
 device they should agree to rounding (the compiler may contract or reorder differently in
-the two forms); the bound is 1e-5 on AO and on the bent normal's components, on fresh random
+the two forms; on PoCL and Intel's runtime here they agreed exactly in every case); the
+bound is 1e-5 on AO and on the bent normal's components, on fresh random
 G-buffers (tests/helpers.py's blocky depths and random camera-facing normals, seeds fixed
 and printed) whose widths are not multiples of 8 (37 and 45: the last work-item of a row has
 lanes past the edge, which work on the edge pixel and must not be stored) and a 5-pixel-wide

@@ -10,7 +10,10 @@ arguments, its numpy twin, a graph and a test.
 
 Every kernel of the family takes SLICE_KERNEL_PARAMS first (slice_kernel.h says which),
 then the technique's own arguments (`SliceStage.technique_args`). Loop counts are
-compile-time defines or runtime arguments as the schedule says (`loops`).
+compile-time defines or runtime arguments as the schedule says (`loops`), and a work-item
+shades `pixels_per_item` pixels of a row (8 in float8 lanes on CPUs, 1 on GPUs; passed as
+SLICE_PIXELS_PER_ITEM), so an estimator is written on kernels/lanes.h's vfloat / vint as
+the skeleton is, and its kernel stores through SLICE_STORE.
 
 Options every slice method shares, each off by default (and then compiled out: the kernel
 is what it was without them), from XeGTAO (Intel's GTAO implementation):
