@@ -16,8 +16,9 @@
  * The estimator is hbao_estimator.h; the pixel set-up, the loop over directions (a
  * direction is a one-sided slice: SLICES of them) and the loop counts (SLICES, STEPS, or
  * runtime) are slice_kernel.h's. Define: FALLOFF (0/1). No OpenCL builtin is called on x86
- * CPU compilers (PoCL vectorises). Work-group: any 2-D shape, bounds-checked. No local
- * memory.
+ * CPU compilers. Work-items: SLICE_PIXELS_PER_ITEM = P neighbouring pixels of a row each
+ * (8 on CPUs, 1 on GPUs; slice_kernel.h), global size (ceil(W/P), H); work-group: any 2-D
+ * shape, bounds-checked. No local memory.
  *
  * Buffers and scalars: slice_kernel.h's SLICE_KERNEL_PARAMS (rot_c, rot_s of 2 pi/SLICES,
  * the step between directions), then cos_bias, sin_bias (of angle_bias).
@@ -36,7 +37,7 @@ __kernel void hbao(SLICE_KERNEL_PARAMS, float cos_bias, float sin_bias)
     SLICE_PIXEL_BEGIN(pix)
     const float inv_r2 = 1.0f / pix.radius2;
 
-    float occ = 0.0f;
+    vfloat occ = 0.0f;
     SLICE_UNROLL
     for (int k = 0; k < SLICE_COUNT; ++k) {
         SliceFrame fr;
@@ -44,6 +45,6 @@ __kernel void hbao(SLICE_KERNEL_PARAMS, float cos_bias, float sin_bias)
         hbao_direction_occlusion(&occ, normal, depth, SLICE_TAP_ARGS, &pix, &fr, STEP_COUNT, cos_bias,
                                  sin_bias, FALLOFF, inv_r2);
     }
-    const float a = 1.0f - occ / (float)SLICE_COUNT;
-    ao[pix.idx] = pix.fg ? CLAO_CLAMP01(a) : 1.0f;
+    const vfloat a = 1.0f - occ / (float)SLICE_COUNT;
+    SLICE_STORE(ao, 1, 0, pix.fg ? CLAO_CLAMP01(a) : 1.0f);
 }
