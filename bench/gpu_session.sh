@@ -5,6 +5,8 @@
 #   PART=1 sh bench/gpu_session.sh   # bound table (issue 18 targets), whole suite on NVIDIA
 #   PART=2 sh bench/gpu_session.sh   # ao.rtao rays/s, frames/half targets, technique table
 #   PART=3 sh bench/gpu_session.sh   # work-group shapes side by side (16x8, 8x8, 32x4, 32x8)
+#   PART=4 sh bench/gpu_session.sh   # the host CPU on 2 cores (PoCL): float8 lanes against one
+#                                    # pixel a work-item, and the seed pipeline against numpy
 # Writes its logs under $OUT.
 OUT=${OUT:-out}
 mkdir -p "$OUT"
@@ -26,6 +28,20 @@ if [ "${PART:-1}" = 1 ]; then
         echo "orbit $run: exit $?, wall $(python3 -c "import time; print(round(time.time() - $start, 1))") s"
         tail -3 "$OUT/orbit_$run.log"
     done
+elif [ "$PART" = 4 ]; then
+    # a second CPU model for the CPU-side speed-ups: 2 cores, as the machines CI and users
+    # run on (taskset for numpy and the runtime alike; PoCL's thread pool to match)
+    export POCL_MAX_PTHREAD_COUNT=2
+    echo "== slice kernels, 8 lanes vs 1 pixel (PoCL, 2 cores)"
+    timeout 150 taskset -c 0,1 python3 bench/bench_slice_lanes.py --devices pthread \
+        --size 320x180 --size 1280x720 --runs 10 2>&1 | grep "^|" | tee "$OUT/slice_lanes.log"
+    echo "== filters, 8 lanes vs 1 pixel (PoCL, 2 cores)"
+    timeout 90 taskset -c 0,1 python3 bench/bench_lanes_filters.py --devices pthread \
+        --runs 10 2>&1 | grep "^|\|x" | tee "$OUT/lanes_filters.log"
+    echo "== seed pipeline against lean numpy, Sponza 1280x720 (PoCL, 2 cores)"
+    timeout 90 taskset -c 0,1 python3 bench/bench_seed_lean.py --scene sponza --size 1280x720 \
+        --runs 10 --ref-runs 3 --devices pthread 2>&1 | grep -v "Warning\|^  [a-z]* = " \
+        | tee "$OUT/seed_lean.log"
 elif [ "$PART" = 3 ]; then
     for shape in 16x8 8x8 32x4 32x8 8x16; do
         echo "== work-group $shape"
