@@ -33,13 +33,13 @@ elif [ "$PART" = 4 ]; then
     # run on (taskset for numpy and the runtime alike; PoCL's thread pool to match)
     export POCL_MAX_PTHREAD_COUNT=2
     echo "== slice kernels, 8 lanes vs 1 pixel (PoCL, 2 cores)"
-    timeout 150 taskset -c 0,1 python3 bench/bench_slice_lanes.py --devices pthread \
+    timeout 130 taskset -c 0,1 python3 bench/bench_slice_lanes.py --devices pthread \
         --size 320x180 --size 1280x720 --runs 10 2>&1 | grep "^|" | tee "$OUT/slice_lanes.log"
     echo "== filters, 8 lanes vs 1 pixel (PoCL, 2 cores)"
-    timeout 90 taskset -c 0,1 python3 bench/bench_lanes_filters.py --devices pthread \
+    timeout 80 taskset -c 0,1 python3 bench/bench_lanes_filters.py --devices pthread \
         --runs 10 2>&1 | grep "^|\|x" | tee "$OUT/lanes_filters.log"
     echo "== seed pipeline against lean numpy, Sponza 1280x720 (PoCL, 2 cores)"
-    timeout 90 taskset -c 0,1 python3 bench/bench_seed_lean.py --scene sponza --size 1280x720 \
+    timeout 80 taskset -c 0,1 python3 bench/bench_seed_lean.py --scene sponza --size 1280x720 \
         --runs 10 --ref-runs 3 --devices pthread 2>&1 | grep -v "Warning\|^  [a-z]* = " \
         | tee "$OUT/seed_lean.log"
 elif [ "$PART" = 3 ]; then
