@@ -24,7 +24,11 @@ Knobs:
                      stage may name another count for SIMD devices whose compiler
                      vectorises across work-items itself (they report a preferred float
                      vector width of 1: Intel's CPU runtime), where its one-pixel form
-                     measured faster (`Stage.pixels_per_item_implicit`: VBAO).
+                     measured faster (`Stage.pixels_per_item_implicit`: VBAO). Where the
+                     better form hangs on the CPU model's compiler (the filters in lanes:
+                     xegtao_denoise, hbao_blur, sao_blur, upsample), a stage declares
+                     `time_pixels_per_item` and `auto` times both forms once per device
+                     (clao/core/schedule_probe.py, cached).
     loops            "unrolled" (trip counts are compile-time defines: the loops unroll,
                      PoCL vectorises across work-items) or "runtime" (kernel arguments: one
                      program serves every count, and a large count does not cost a 10 s
@@ -236,6 +240,12 @@ def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = N
                 why["pixels_per_item"] = f"{simd_why}; {implicit_why}: the compiler " \
                     f"vectorises across work-items, where this stage's {own}-pixel form " \
                     "measured faster"
+        probe = getattr(stage_cls, "time_pixels_per_item", None)
+        if want == "auto" and simd and probe is not None and cl_device is not None:
+            # the better form hangs on the CPU's compiler cost model: timed once per device
+            from .schedule_probe import measured_pixels_per_item
+            n, probe_why = measured_pixels_per_item(stage_cls, device, SIMD_PIXELS_PER_ITEM)
+            why["pixels_per_item"] = f"{simd_why}; {probe_why}"
         schedule = replace(schedule, pixels_per_item=int(n))
     if "bvh" in knobs:
         want = forced.get("bvh", "auto")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import register
+from .lane_probe import probe_images, time_forms
 from ..core.context import RunContext
 from ..core.image import Image
 from ..core.params import StageParams, param
@@ -40,6 +41,16 @@ class Upsample(Stage):
 
     # upsample.cl is written in float8 lanes: UP_PIXELS_PER_ITEM pixels a work-item
     schedule_knobs = ("local", "pixels_per_item")
+
+    @classmethod
+    def pixels_per_item_probe(cls):
+        """What `pixels_per_item: auto` times on a CPU (clao/core/schedule_probe.py)."""
+        im = probe_images()
+        return {"src": im["src_low"], "depth_low": im["depth_low"],
+                "normal_low": im["normal_low"], "depth": im["depth"],
+                "normal": im["normal"]}, [{}]
+
+    time_pixels_per_item = classmethod(time_forms)
 
     @classmethod
     def work(cls, params, width, height, scene=None, inputs=None):

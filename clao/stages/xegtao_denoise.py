@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import register
+from .lane_probe import probe_images, time_forms
 from ..core.context import RunContext
 from ..core.image import Image
 from ..core.params import StageParams, param
@@ -36,6 +37,14 @@ class XeGTAODenoise(Stage):
     Params = XeGTAODenoiseParams
     # xegtao_denoise.cl is written in float8 lanes: XE_PIXELS_PER_ITEM pixels a work-item
     schedule_knobs = ("local", "pixels_per_item")
+
+    @classmethod
+    def pixels_per_item_probe(cls):
+        """What `pixels_per_item: auto` times on a CPU (clao/core/schedule_probe.py)."""
+        im = probe_images()
+        return {"src": im["src"], "depth": im["depth"]}, [{}]
+
+    time_pixels_per_item = classmethod(time_forms)
 
     # work (kernels/xegtao_denoise.cl, "Work"): 12 B streamed; no taps (its 12 depth reads,
     # the radius-2 diamond the neighbours' edges need, and 8 AO reads, the 3x3 ring, are
