@@ -6,7 +6,10 @@ warm-up of each, so that load from other processes falls on both alike; the medi
 kernels' profiling-event times per form and the ratio.
 
     PYTHONPATH=. python bench/bench_lanes_filters.py [--devices cpu] [--size 1280x720]
-        [--runs 15]
+        [--runs 15] [--seed-stages]
+
+`--seed-stages` adds the seed pipeline's stages written in lanes, `ao.ssao` (32 taps) and
+`shade.blinn_phong`, on the demo scene's G-buffer at the same size.
 
 `cpu` is every CPU device; any P:D spec works.
 """
@@ -56,6 +59,7 @@ def main(argv=None) -> int:
     ap.add_argument("--devices", default="cpu")
     ap.add_argument("--size", default="1280x720")
     ap.add_argument("--runs", type=int, default=15)
+    ap.add_argument("--seed-stages", action="store_true")
     a = ap.parse_args(argv)
     w, h = (int(v) for v in a.size.lower().split("x"))
     specs = [s.strip() for s in a.devices.split(",")]
@@ -66,6 +70,20 @@ def main(argv=None) -> int:
         else:
             devices.append(get_device(spec))
     cases = inputs(w, h)
+    view = None
+    if a.seed_stages:
+        import clao
+        from clao.stages.blinn_phong import BlinnPhong
+        from clao.stages.ssao import SSAO
+        r = clao.render("demo", size=(w, h), device=devices[0],
+                        outputs=[f"gbuffer.{p}" for p in ("position", "normal", "albedo",
+                                                           "depth", "mask")] + ["ssao.ao"])
+        g = {k.split(".")[1]: np.ascontiguousarray(v, np.float32) for k, v in r.outputs.items()}
+        view = r.view
+        cases["ssao"] = (SSAO, {k: g[k] for k in ("position", "normal", "depth")}, {})
+        cases["blinn_phong"] = (BlinnPhong, {**{k: g[k] for k in ("position", "normal",
+                                                                  "albedo", "mask")},
+                                             "ao": g["ao"]}, {})
     print(f"{w}x{h}, median of {a.runs} runs a form, interleaved after a warm-up")
     print("| device | stage | 8 lanes ms | 1 pixel ms | 1 pixel / 8 lanes |")
     print("|---|---|---:|---:|---:|")
@@ -73,10 +91,10 @@ def main(argv=None) -> int:
         for name, (cls, ins, params) in cases.items():
             times = {8: [], 1: []}
             for ppi in (8, 1):                                       # warm-up: the builds
-                run_stage_class(cls, ins, None, dev, pixels_per_item=ppi, **params)
+                run_stage_class(cls, ins, view, dev, pixels_per_item=ppi, **params)
             for _ in range(a.runs):
                 for ppi in (8, 1):
-                    out = run_stage_class(cls, ins, None, dev, pixels_per_item=ppi, **params)
+                    out = run_stage_class(cls, ins, view, dev, pixels_per_item=ppi, **params)
                     times[ppi].append(out["_device_ms"])
             m8, m1 = statistics.median(times[8]), statistics.median(times[1])
             print(f"| {dev.info()['name']} ({dev.info()['platform'].split()[0]}) | {name} | "
