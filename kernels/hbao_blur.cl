@@ -94,16 +94,7 @@ inline void hbao_blur_pass(__global const float* restrict src,
      * land an ulp above 1: clamp, as the [0, 1] contract of AO demands */
     const vfloat blurred = sum / (fg ? wsum : 1.0f);
     const vfloat o = fg ? CLAO_CLAMP01(blurred) : VLOAD(src, c);
-#if HB_PIXELS_PER_ITEM == 1
-    out[c] = o;
-#else
-    const int n = width - j0;                            /* pixels of this item in the row */
-    __global float* dst = out + i * width + j0;
-#define HB_STORE(k, s) if (k < n) dst[k] = o.s;
-    HB_STORE(0, s0) HB_STORE(1, s1) HB_STORE(2, s2) HB_STORE(3, s3)
-    HB_STORE(4, s4) HB_STORE(5, s5) HB_STORE(6, s6) HB_STORE(7, s7)
-#undef HB_STORE
-#endif
+    VSTORE_ROW(out, i * width + j0, 1, width - j0, o);  /* the row's pixels that exist */
 }
 
 __kernel void hbao_blur_x(__global const float* restrict src, __global const float* restrict depth,

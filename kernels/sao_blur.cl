@@ -91,16 +91,7 @@ inline void sao_blur_pass(__global const float* restrict src,
         wsum += w;
     }
     const vfloat o = fg ? vc + sum / wsum : vc;
-#if SB_PIXELS_PER_ITEM == 1
-    out[c] = o;
-#else
-    const int n = width - j0;                            /* pixels of this item in the row */
-    __global float* dst = out + i * width + j0;
-#define SB_STORE(k, s) if (k < n) dst[k] = o.s;
-    SB_STORE(0, s0) SB_STORE(1, s1) SB_STORE(2, s2) SB_STORE(3, s3)
-    SB_STORE(4, s4) SB_STORE(5, s5) SB_STORE(6, s6) SB_STORE(7, s7)
-#undef SB_STORE
-#endif
+    VSTORE_ROW(out, i * width + j0, 1, width - j0, o);  /* the row's pixels that exist */
 }
 
 __kernel void sao_blur_x(__global const float* restrict src,

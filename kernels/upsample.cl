@@ -101,14 +101,5 @@ __kernel void upsample_bilateral(__global const float* restrict src,
     const vfloat m1 = m0 < lo ? lo : m0;
     const vfloat m = m1 > hi ? hi : m1;
     const vfloat o = fg ? (wsum >= MIN_WEIGHT ? m : fallback) : 1.0f;
-#if UP_PIXELS_PER_ITEM == 1
-    out[c] = o;
-#else
-    const int n = width - j0;                            /* pixels of this item in the row */
-    __global float* dst = out + i * width + j0;
-#define UP_STORE(k, s) if (k < n) dst[k] = o.s;
-    UP_STORE(0, s0) UP_STORE(1, s1) UP_STORE(2, s2) UP_STORE(3, s3)
-    UP_STORE(4, s4) UP_STORE(5, s5) UP_STORE(6, s6) UP_STORE(7, s7)
-#undef UP_STORE
-#endif
+    VSTORE_ROW(out, i * width + j0, 1, width - j0, o);  /* the row's pixels that exist */
 }

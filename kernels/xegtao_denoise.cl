@@ -138,14 +138,5 @@ __kernel void xegtao_denoise(__global const float* restrict src,
     /* rounding (FMA contraction on GPUs) can put the weighted mean an ulp outside [0, 1] */
     const vfloat blurred = sum / (fg ? wsum : 1.0f);
     const vfloat o = fg ? XE_CLAMP01(blurred) : ac;
-#if XE_PIXELS_PER_ITEM == 1
-    out[c] = o;
-#else
-    const int n = width - j0;                            /* pixels of this item in the row */
-    __global float* dst = out + i * width + j0;
-#define XE_STORE(k, s) if (k < n) dst[k] = o.s;
-    XE_STORE(0, s0) XE_STORE(1, s1) XE_STORE(2, s2) XE_STORE(3, s3)
-    XE_STORE(4, s4) XE_STORE(5, s5) XE_STORE(6, s6) XE_STORE(7, s7)
-#undef XE_STORE
-#endif
+    VSTORE_ROW(out, i * width + j0, 1, width - j0, o);  /* the row's pixels that exist */
 }

@@ -35,6 +35,12 @@ def probe_images(width: int = PROBE_SIZE[0], height: int = PROBE_SIZE[1]) -> dic
             "normal_low": np.ascontiguousarray(normal[::2, ::2])}
 
 
+def axis_blur_probe(stage_cls) -> tuple[dict, list[dict]]:
+    """The probe run of a separable blur of AO guided by depth: both axes."""
+    im = probe_images()
+    return {"src": im["src"], "depth": im["depth"]}, [{"axis": "x"}, {"axis": "y"}]
+
+
 def time_forms(stage_cls, device, lanes: int, runs: int) -> tuple[float, float]:
     """(median ms of the `lanes` form, of the one-pixel form) of `stage_cls`'s probe run,
     summed over its parameter sets: a warm-up of each form (the builds), then `runs` runs

@@ -28,7 +28,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from . import register
-from .lane_probe import probe_images, time_forms
+from .lane_probe import axis_blur_probe, time_forms
 from ..core.context import RunContext
 from ..core.image import Image
 from ..core.params import ROLE_AO_RADIUS, ROLE_LENGTH, ROLE_SEED, StageParams, param
@@ -281,12 +281,8 @@ class SAOBlur(Stage):
     # sao_blur.cl is written in float8 lanes: SB_PIXELS_PER_ITEM pixels a work-item
     schedule_knobs = ("local", "pixels_per_item")
 
-    @classmethod
-    def pixels_per_item_probe(cls):
-        """What `pixels_per_item: auto` times on a CPU (clao/core/schedule_probe.py)."""
-        im = probe_images()
-        return {"src": im["src"], "depth": im["depth"]}, [{"axis": "x"}, {"axis": "y"}]
-
+    # what `pixels_per_item: auto` times on a CPU (clao/core/schedule_probe.py)
+    pixels_per_item_probe = classmethod(axis_blur_probe)
     time_pixels_per_item = classmethod(time_forms)
 
     # work (kernels/sao_blur.cl, "Work"): 12 B streamed; no taps (the 2 radius neighbours,
