@@ -61,12 +61,7 @@ inline void hbao_blur_pass(__global const float* restrict src,
                            __constant float* spatial, __global float* restrict out,
                            int width, int height, float sharpness, const int along_x)
 {
-    const int j0 = HB_PIXELS_PER_ITEM * (int)get_global_id(0);
-    const int i = get_global_id(1);
-    if (j0 >= width || i >= height) return;
-    const vint jv = j0 + VLANE_IDS;
-    const vint j = jv < width ? jv : width - 1;          /* lanes past the edge: edge pixel */
-    const vint c = i * width + j;
+    VROW_BEGIN(width, height)
     const vfloat zc = VLOAD(depth, c);
     const vint fg = (zc < INFINITY) & (zc > 0.0f);
     const vfloat scale = fg ? sharpness / zc : 0.0f;

@@ -18,6 +18,7 @@
  *   VLANE_IDS              lane numbers 0 .. CLAO_LANES-1 (a vint)
  *   VLOAD(a, idx)          a[idx] per lane: scalar loads, never a gather instruction
  *                          (a float array; VLOAD_INT for an int array)
+ *   VROW_BEGIN(width, height)  a row kernel's opening: i, j0, the lanes' j and c
  *   VSTORE_ROW(a, o, stride, n, v)  a[o + stride l] = lane l of v for lanes l < n (the
  *                          pixels of the row that exist; n >= 1); with one lane a[o] = v
  *   VTO_INT / VTO_FLOAT    conversions (to int: toward zero); VUTO_FLOAT from vuint
@@ -34,6 +35,18 @@
 #ifndef CLAO_LANES
 #error "define CLAO_LANES (1 or 8) before including lanes.h"
 #endif
+
+/* A row kernel's opening: this work-item's row i and first column j0 = CLAO_LANES x its
+ * global id (returning past the image: the grid is padded), its lanes' columns j (the
+ * edge pixel for lanes past the right edge, which VSTORE_ROW then leaves out) and their
+ * indices c = i width + j. */
+#define VROW_BEGIN(width, height)                                                          \
+    const int j0 = CLAO_LANES * (int)get_global_id(0);                                     \
+    const int i = get_global_id(1);                                                        \
+    if (j0 >= (width) || i >= (height)) return;                                            \
+    const vint jv = j0 + VLANE_IDS;                                                        \
+    const vint j = jv < (width) ? jv : (width) - 1;                                        \
+    const vint c = i * (width) + j;
 
 #if CLAO_LANES == 8
 typedef float8 vfloat;

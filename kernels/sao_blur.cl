@@ -59,12 +59,7 @@ inline void sao_blur_pass(__global const float* restrict src,
                           int width, int height, float depth_tolerance, float offset,
                           const int along_x)
 {
-    const int j0 = SB_PIXELS_PER_ITEM * (int)get_global_id(0);
-    const int i = get_global_id(1);
-    if (j0 >= width || i >= height) return;
-    const vint jv = j0 + VLANE_IDS;
-    const vint j = jv < width ? jv : width - 1;          /* lanes past the edge: edge pixel */
-    const vint c = i * width + j;
+    VROW_BEGIN(width, height)
     const vfloat vc = VLOAD(src, c);
     const vfloat dc = VLOAD(depth, c);
     const vint fg = (dc < INFINITY) & (dc > 0.0f) & SB_FINITE(vc);

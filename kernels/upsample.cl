@@ -52,12 +52,7 @@ __kernel void upsample_bilateral(__global const float* restrict src,
                        int width, int height, int low_width, int low_height,
                        float depth_sigma)
 {
-    const int j0 = UP_PIXELS_PER_ITEM * (int)get_global_id(0);
-    const int i = get_global_id(1);
-    if (j0 >= width || i >= height) return;
-    const vint jv = j0 + VLANE_IDS;
-    const vint j = jv < width ? jv : width - 1;          /* lanes past the edge: edge pixel */
-    const vint c = i * width + j;
+    VROW_BEGIN(width, height)
     const vfloat d = VLOAD(depth, c);
     const vint fg = CLAO_FOREGROUND(d);
     const vfloat nx = VLOAD(normal, 3 * c), ny = VLOAD(normal, 3 * c + 1),

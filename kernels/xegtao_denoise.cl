@@ -90,12 +90,7 @@ __kernel void xegtao_denoise(__global const float* restrict src,
                              __global float* restrict out,
                              int width, int height, float beta)
 {
-    const int j0 = XE_PIXELS_PER_ITEM * (int)get_global_id(0);
-    const int i = get_global_id(1);
-    if (j0 >= width || i >= height) return;
-    const vint jv = j0 + VLANE_IDS;
-    const vint j = jv < width ? jv : width - 1;          /* lanes past the edge: edge pixel */
-    const vint c = i * width + j;
+    VROW_BEGIN(width, height)
     const vfloat zc = VLOAD(depth, c);
     const vint fg = (zc < INFINITY) & (zc > 0.0f);
 
