@@ -44,3 +44,21 @@ def write_atomic(path: str | Path, write: Callable[[str], object]) -> Path:
 def write_text_atomic(path: str | Path, text: str) -> Path:
     """`write_atomic` of a UTF-8 text."""
     return write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+
+
+def store_json_entry(path: str | Path, key: str, value) -> None:
+    """Set `key` of the JSON object in `path` (a cache file; created, or replaced where it
+    is unreadable) and write it back atomically; a read-only cache is left as it is."""
+    import json
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+        data = data if isinstance(data, dict) else {}
+    except (OSError, ValueError):
+        data = {}
+    data[key] = value
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, json.dumps(data, indent=1, sort_keys=True))
+    except OSError:
+        pass

@@ -62,17 +62,7 @@ def measured_pixels_per_item(stage_cls, device, lanes: int) -> tuple[int, str]:
     why = (f"measured on this device: {lanes} lanes {t_lanes:.3f} ms, 1 pixel {t_one:.3f} ms "
            f"(median of {PROBE_RUNS})")
     _MEMO[key] = (n, why)
-    try:
-        data = json.loads(path.read_text())
-        data = data if isinstance(data, dict) else {}
-    except (OSError, ValueError):
-        data = {}
-    data[key] = {"pixels_per_item": n, "why": why, "device": device.describe()}
-    try:
-        from ..files import write_text_atomic
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(path, json.dumps(data, indent=1, sort_keys=True))
-    except OSError:
-        pass                 # a read-only cache: measured once per process instead
+    from ..files import store_json_entry      # a read-only cache: once per process instead
+    store_json_entry(path, key, {"pixels_per_item": n, "why": why, "device": device.describe()})
     return n, why
 

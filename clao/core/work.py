@@ -267,16 +267,6 @@ def device_peaks(device, refresh: bool = False) -> tuple[Peaks, bool]:
                 pass
     peaks = measure_peaks(device)
     _MEMO[key] = peaks
-    try:
-        data = json.loads(path.read_text())
-        data = data if isinstance(data, dict) else {}
-    except (OSError, ValueError):
-        data = {}
-    data[key] = {**asdict(peaks), "device": device.describe()}
-    try:
-        from ..files import write_text_atomic
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(path, json.dumps(data, indent=1, sort_keys=True))
-    except OSError:
-        pass                 # a read-only cache: measured once per process instead
+    from ..files import store_json_entry      # a read-only cache: once per process instead
+    store_json_entry(path, key, {**asdict(peaks), "device": device.describe()})
     return peaks, False
