@@ -114,8 +114,11 @@ def bench_flicker(name, path, scene, dev, a):
     n = a.flicker_frames
     acc = clao.render(scene, "gtao_temporal", device=dev, size=size, overrides=r,
                       outputs=["ao", "gbuffer.mask"], frames=n)
+    # the same GTAO without the accumulation: gtao_temporal's estimator (1 slice of 3
+    # steps, the plain mean, not normalised), clamped for display as the packaged graph does
     raw = clao.render(scene, "gtao", device=dev, size=size, outputs=["ao"], frames=n,
-                      overrides={**r, "gtao.slices": 1, "gtao.steps": 3})
+                      overrides={**r, "gtao.slices": 1, "gtao.steps": 3,
+                                 "gtao.normalize": False})
     mask = acc.frames[0].outputs["gbuffer.mask"] > 0
     fa = [f.outputs["ao"] for f in acc.frames]
     fr = [f.outputs["ao"] for f in raw.frames]
