@@ -152,3 +152,18 @@ POLES = {
                    "transform": {"translate": [x, 0.6, 0.0]}} for x in (-0.4, 0.0, 0.4)],
                 {"primitive": "box", "extents": [1.6, 0.04, 0.04],
                  "transform": {"translate": [0.0, 0.25, 0.5]}}]}
+
+
+def odd_width_images(seed: int, nan_share: float = 0.0):
+    """(width, height, depth, src) at widths that are not multiples of 8 (1, 9, 37, 70; the
+    lanes' partial last work-item), depth in [1, 4] with 15 % background, AO src in [0, 1)
+    (a share `nan_share` of it NaN), from `seed`, printed."""
+    rng = np.random.default_rng(seed)
+    print(f"seed {seed}")
+    for w, h in [(1, 3), (9, 1), (37, 23), (70, 9)]:
+        depth = rng.uniform(1.0, 4.0, (h, w)).astype(np.float32)
+        depth[rng.random((h, w)) < 0.15] = np.inf
+        src = rng.random((h, w)).astype(np.float32)
+        if nan_share:
+            src[rng.random((h, w)) < nan_share] = np.nan
+        yield w, h, depth, src

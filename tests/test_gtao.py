@@ -27,7 +27,7 @@ from pydantic import ValidationError
 from scipy.integrate import quad
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
     slot_from_above, wall
-from helpers import random_gbuffer
+from helpers import odd_width_images, random_gbuffer
 
 from clao.reference.gtao import gtao_reference, multibounce
 from clao.reference.horizon import slice_arc, slice_arc_angle, slice_bent, slice_integral
@@ -339,12 +339,7 @@ class TestXeGTAODenoise:
         from clao.core.runner import run_stage_class
         from clao.reference.xegtao_denoise import xegtao_denoise_reference
         from clao.stages.xegtao_denoise import XeGTAODenoise
-        rng = np.random.default_rng(11)
-        print("seed 11")
-        for w, h in [(1, 3), (9, 1), (37, 23), (70, 9)]:
-            depth = rng.uniform(1.0, 4.0, (h, w)).astype(np.float32)
-            depth[rng.random((h, w)) < 0.15] = np.inf
-            src = rng.random((h, w)).astype(np.float32)
+        for w, h, depth, src in odd_width_images(11):
             out = run_stage_class(XeGTAODenoise, {"src": src, "depth": depth}, None, device,
                                   pixels_per_item=pixels_per_item)
             assert out["_schedule"]["pixels_per_item"] == pixels_per_item

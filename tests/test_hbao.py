@@ -18,7 +18,7 @@ from seeds import get_seed, seed_note
 from pydantic import ValidationError
 from slicecases import floor_pixels, on_screen, open_floor, render_nodes, slot, \
     slot_from_above, wall
-from helpers import random_gbuffer
+from helpers import odd_width_images, random_gbuffer
 
 import clao
 from clao.reference.hbao import hbao_reference
@@ -168,12 +168,7 @@ class TestHBAOBlur:
         widths that are not multiples of 8, with background holes (seed 12, printed)."""
         from clao.core.runner import run_stage_class
         from clao.stages.hbao_blur import HBAOBlur
-        rng = np.random.default_rng(12)
-        print("seed 12")
-        for w, h in [(1, 3), (9, 1), (37, 23), (70, 9)]:
-            depth = rng.uniform(1.0, 4.0, (h, w)).astype(np.float32)
-            depth[rng.random((h, w)) < 0.15] = np.inf
-            src = rng.random((h, w)).astype(np.float32)
+        for w, h, depth, src in odd_width_images(12):
             for axis in ("x", "y"):
                 out = run_stage_class(HBAOBlur, {"src": src, "depth": depth}, None, device,
                                       axis=axis, radius=4, sharpness=16.0,

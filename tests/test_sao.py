@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
 from pydantic import ValidationError
-from helpers import kernel_normals, on_floor, slot_scene, wall_scene, world
+from helpers import kernel_normals, odd_width_images, on_floor, slot_scene, wall_scene, world
 from vectorise import assert_pocl_vectorises
 
 import clao
@@ -235,14 +235,8 @@ class TestAgainstTwin:
         printed)."""
         from clao.core.runner import run_stage_class
         from clao.stages.sao import SAOBlur
-        rng = np.random.default_rng(13)
-        print("seed 13")
         p = SAOBlurParams()
-        for w, h in [(1, 3), (9, 1), (37, 23), (70, 9)]:
-            depth = rng.uniform(1.0, 4.0, (h, w)).astype(np.float32)
-            depth[rng.random((h, w)) < 0.15] = np.inf
-            src = rng.random((h, w)).astype(np.float32)
-            src[rng.random((h, w)) < 0.05] = np.nan
+        for w, h, depth, src in odd_width_images(13, nan_share=0.05):
             for axis in ("x", "y"):
                 out = run_stage_class(SAOBlur, {"src": src, "depth": depth}, None, device,
                                       axis=axis, pixels_per_item=pixels_per_item)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from ..device import Device
@@ -74,10 +74,13 @@ class RunContext:
         self.events.append(event)
         return event
 
-    def launch_image(self, kernel, width: int, height: int, *args):
+    def launch_image(self, kernel, width: int, height: int, *args, one_pixel: bool = False):
         """Launch over a width x height image as the schedule says (work-group shape,
-        pixels per work-item, padded grid)."""
-        grid, _ = self.schedule.grid(width, height)
+        pixels per work-item, padded grid). `one_pixel`: the kernel is written one pixel a
+        work-item (a helper pass of a stage whose own kernels run in lanes), so the grid
+        has a work-item a pixel whatever the schedule's pixels_per_item."""
+        sched = replace(self.schedule, pixels_per_item=None) if one_pixel else self.schedule
+        grid, _ = sched.grid(width, height)
         return self.launch(kernel, grid, self.schedule.local, *args)
 
     def record_transfer(self, event) -> None:

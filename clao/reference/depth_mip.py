@@ -13,15 +13,20 @@ def depth_mip_reference(depth: np.ndarray, levels: int) -> list[np.ndarray]:
 
     level_{k+1}[i, j] = level_k[min(2i + (j & 1), H_k - 1), min(2j + (i & 1), W_k - 1)].
     """
-    d = np.asarray(depth, np.float64)
-    shapes = mip_shapes(d.shape[0], d.shape[1], levels)
-    chain = [d]
-    for h, w in shapes[1:]:
-        prev = chain[-1]
+    def pick(prev, h, w):
         i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-        si = np.minimum(2 * i + (j & 1), prev.shape[0] - 1)
-        sj = np.minimum(2 * j + (i & 1), prev.shape[1] - 1)
-        chain.append(prev[si, sj])
+        return prev[np.minimum(2 * i + (j & 1), prev.shape[0] - 1),
+                    np.minimum(2 * j + (i & 1), prev.shape[1] - 1)]
+    return _chain(depth, levels, pick)
+
+
+def _chain(depth: np.ndarray, levels: int, halve) -> list[np.ndarray]:
+    """[depth, halve(depth), ...] as float64: `halve(prev, h, w)` makes the next level, of
+    mip_shapes' h x w, from the one before."""
+    d = np.asarray(depth, np.float64)
+    chain = [d]
+    for h, w in mip_shapes(d.shape[0], d.shape[1], levels)[1:]:
+        chain.append(halve(chain[-1], h, w))
     return chain
 
 
@@ -51,12 +56,7 @@ def depth_mip_min_reference(depth: np.ndarray, levels: int) -> list[np.ndarray]:
     """The min chain of `depth_mip_min_level`, float64: level_{k+1}[i, j] is the minimum of
     level_k over rows 2i..2i+1 and columns 2j..2j+1, the last row (column) of a level also
     taking the odd row (column) the halving drops; clamped to the level."""
-    d = np.asarray(depth, np.float64)
-    shapes = mip_shapes(d.shape[0], d.shape[1], levels)
-    chain = [d]
-    for h, w in shapes[1:]:
-        chain.append(_min_halve(_min_halve(chain[-1], h), w, axis=1))
-    return chain
+    return _chain(depth, levels, lambda prev, h, w: _min_halve(_min_halve(prev, h), w, axis=1))
 
 
 def _min_halve(a: np.ndarray, n: int, axis: int = 0) -> np.ndarray:
@@ -81,11 +81,7 @@ def depth_mip_xegtao_reference(depth: np.ndarray, levels: int, radius: float = 0
     r = 0.75 * radius
     rng = falloff_range * r
     mul, add = -1.0 / rng, r * (1.0 - falloff_range) / rng + 1.0
-    d = np.asarray(depth, np.float64)
-    shapes = mip_shapes(d.shape[0], d.shape[1], levels)
-    chain = [d]
-    for h, w in shapes[1:]:
-        prev = chain[-1]
+    def weighted_mean(prev, h, w):
         i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
         hh, ww = prev.shape
         block = np.stack([prev[np.minimum(2 * i + a, hh - 1), np.minimum(2 * j + b, ww - 1)]
@@ -96,5 +92,5 @@ def depth_mip_xegtao_reference(depth: np.ndarray, levels: int, radius: float = 0
             wgt = np.where(fin, np.clip((m - block) * mul + add, 0.0, 1.0), 0.0)
             sw = wgt.sum(0)
             sd = np.where(fin, wgt * np.where(fin, block, 0.0), 0.0).sum(0)
-            chain.append(np.where(sw > 0, sd / np.where(sw > 0, sw, 1.0), np.inf))
-    return chain
+            return np.where(sw > 0, sd / np.where(sw > 0, sw, 1.0), np.inf)
+    return _chain(depth, levels, weighted_mean)

@@ -11,7 +11,6 @@ growing with the radius (`ao.sao`).
 """
 from __future__ import annotations
 
-import dataclasses
 from typing import Literal
 
 import numpy as np
@@ -68,14 +67,13 @@ def build_depth_mip(ctx: RunContext, depth: Image, levels: int, reduce: str = "p
         extra = ([np.float32(v) for v in xegtao_weights(radius, falloff_range)]
                  if reduce == "xegtao" else [])
         offsets, shapes = chain.level_offsets, chain.level_shapes
-        # one texel a work-item, whatever the running node's schedule says (a slice stage
-        # building its own chain runs with pixels_per_item = 8 on CPUs)
-        sched = dataclasses.replace(ctx.schedule, pixels_per_item=None)
         for k in range(1, chain.levels):
             (sh, sw), (dh, dw) = shapes[k - 1], shapes[k]
-            ctx.launch(kern, sched.grid(dw, dh)[0], sched.local, chain.buf,
+            # one texel a work-item, also inside a slice stage whose kernels run in lanes
+            ctx.launch_image(kern, dw, dh, chain.buf,
                              np.int32(offsets[k - 1]), np.int32(sw), np.int32(sh),
-                             np.int32(offsets[k]), np.int32(dw), np.int32(dh), *extra)
+                             np.int32(offsets[k]), np.int32(dw), np.int32(dh), *extra,
+                             one_pixel=True)
     return chain
 
 
