@@ -46,6 +46,32 @@
 #define CLAO_RSQRT(x) rsqrt(x)
 #endif
 
+/* 1/x where a reciprocal's last bit does not matter (a tap's perspective divide, a
+ * weight's ratio): native_recip on GPUs, where the host passes -DCLAO_NATIVE_RCP=1
+ * (clao/device.py): one instruction (NVIDIA's rcp.approx: at most 1 ulp, PTX ISA) where
+ * `1.0f / x` is a several-instruction division. Elsewhere a division: CPU runtimes'
+ * native_recip can be far coarser (Intel's: 5e-5 relative, a 14-bit estimate), which moves
+ * taps across pixel edges. CLAO_DIV(a, b) is a / b alike (a times the reciprocal on GPUs).
+ * Type-generic. */
+#if defined(CLAO_NATIVE_RCP) && CLAO_NATIVE_RCP
+#define CLAO_RCP(x) native_recip(x)
+#define CLAO_DIV(a, b) ((a) * native_recip(b))
+#else
+#define CLAO_RCP(x) (1.0f / (x))
+#define CLAO_DIV(a, b) ((a) / (b))
+#endif
+
+/* Round to nearest (ties to even) through the float adder, for |x| < 2^22: t = x + 1.5 2^23
+ * has ulp 1, so the addition rounds x to an integer r held in t's low mantissa bits;
+ * r = as_int(t) - CLAO_ROUND_MAGIC_BITS, and t - CLAO_ROUND_MAGIC = r as a float, exactly.
+ * A tap's pixel index then costs an add and an integer subtract instead of a
+ * float-to-int conversion and back, which NVIDIA GPUs run at a quarter of the FMA rate on
+ * the pipe their reciprocals use. Callers keep x in range (an on-screen test first) and
+ * pass x - 0.5 for floor(x) (they differ only where x is an integer: a pixel edge). Needs
+ * the default strict float rules (no -cl-fast-relaxed-math, which may fold t - M to x). */
+#define CLAO_ROUND_MAGIC 12582912.0f
+#define CLAO_ROUND_MAGIC_BITS 0x4B400000
+
 /* 1 where depth d is geometry (finite, > 0); for float or vector d (then -1/0 masks). */
 #define CLAO_FOREGROUND(d) (((d) < INFINITY) & ((d) > 0.0f))
 

@@ -92,10 +92,12 @@ CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict nor
     const vfloat x = x0 + ux * off, y = y0 + uy * off;
     const float fw = (float)width, fh = (float)height;
     const vint on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-    const vint j0 = VTO_INT(on ? x : 0.0f), i0 = VTO_INT(on ? y : 0.0f);
-    const vint tj = j0 < width - 1 ? j0 : width - 1;
-    const vint ti = i0 < height - 1 ? i0 : height - 1;
-    const vint k = ti * width + tj;
+    /* the nearest pixel's column and row as floor(x) = round(x - 1/2), through the float
+     * adder (common.h's CLAO_ROUND_MAGIC: no conversion to int and back) */
+    const vfloat xr = (on ? x - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
+    const vfloat yr = (on ? y - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
+    const vint k = (VAS_INT(yr) - CLAO_ROUND_MAGIC_BITS) * width
+                   + (VAS_INT(xr) - CLAO_ROUND_MAGIC_BITS);
     const vfloat dq = VLOAD(depth, k);
     const vfloat mx = VLOAD(normal, 3 * k), my = VLOAD(normal, 3 * k + 1),
                  mz = VLOAD(normal, 3 * k + 2);
@@ -104,12 +106,12 @@ CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict nor
     /* x * (2/W) rather than 2x/W: the reciprocal is the same for every work-item, so the
      * divisions leave the loop (a division a tap costs as much as the rest on CPUs) */
     const float sw = 2.0f / fw, sh = 2.0f / fh;
-    const vfloat cx = ((VTO_FLOAT(tj) + 0.5f) * sw - 1.0f + shx) * at;
-    const vfloat cy = (1.0f - (VTO_FLOAT(ti) + 0.5f) * sh + shy) * t;
+    const vfloat cx = (((xr - CLAO_ROUND_MAGIC) + 0.5f) * sw - 1.0f + shx) * at;
+    const vfloat cy = (1.0f - ((yr - CLAO_ROUND_MAGIC) + 0.5f) * sh + shy) * t;
     const vfloat rx = (x * sw - 1.0f + shx) * at;
     const vfloat ry = (1.0f - y * sh + shy) * t;
     const vfloat mr = mx * rx + my * ry - mz;
-    const vfloat lam = d0 * (mx * cx + my * cy - mz) / (mr < -1e-6f ? mr : -1.0f);
+    const vfloat lam = CLAO_DIV(d0 * (mx * cx + my * cy - mz), mr < -1e-6f ? mr : -1.0f);
     const vint plane = (mr < -1e-6f) & (lam >= 0.5f * d0) & (lam <= 2.0f * d0);
     const vfloat ex = (plane ? lam * rx : d0 * cx) - px;
     const vfloat ey = (plane ? lam * ry : d0 * cy) - py;

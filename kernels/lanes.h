@@ -24,6 +24,7 @@
  *   VTO_INT / VTO_FLOAT    conversions (to int: toward zero); VUTO_FLOAT from vuint
  *   VAS_INT / VAS_UINT / VAS_FLOAT  bit reinterpretations
  *   VSQRT / VRSQRT         sqrt and 1/sqrt per lane (CLAO_SQRT, CLAO_RSQRT with one lane)
+ *   VRCP                   1/x per lane where its last bit does not matter (CLAO_RCP)
  *   VSEQ(x, dep)           CLAO_SEQ (projection.h) with one lane; x with eight: the chain
  *                          only steers PoCL's work-group vectoriser, which explicit lanes
  *                          do not need, and it would serialise independent taps
@@ -118,5 +119,6 @@ typedef uint vuint;
 #else
 #error "CLAO_LANES must be 1 or 8"
 #endif
+#define VRCP(x) CLAO_RCP(x)     /* type-generic: a division or native_recip either way */
 
 #endif

@@ -261,9 +261,10 @@ CLAO_INLINE void slice_tap_texel(const SlicePixel* p, vfloat ux, vfloat uy, vflo
     const vfloat x = p->x0 + ux * off, y = p->y0 + uy * off;
     const float fw = (float)p->width, fh = (float)p->height;
     *on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-    const vint j0 = VTO_INT(*on ? x : 0.0f), i0 = VTO_INT(*on ? y : 0.0f);
-    *tj = j0 < p->width - 1 ? j0 : p->width - 1;
-    *ti = i0 < p->height - 1 ? i0 : p->height - 1;
+    const vfloat xr = (*on ? x - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
+    const vfloat yr = (*on ? y - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
+    *tj = VAS_INT(xr) - CLAO_ROUND_MAGIC_BITS;
+    *ti = VAS_INT(yr) - CLAO_ROUND_MAGIC_BITS;
 }
 
 /* The tap `off` pixels from the pixel along (ux, uy) (horizon.h's horizon_tap), with the

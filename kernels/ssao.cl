@@ -165,6 +165,20 @@ __kernel void ssao(__global const float* restrict position,
     const float fw = (float)width, fh = (float)height;
     float hw, hh, xs, ys;
     CLAO_PROJECTION_CONSTANTS(fw, fh, at, t, shx, shy, hw, hh, xs, ys);
+    /* The projection is linear in homogeneous pixel coordinates (X, Y, W) = (x W, y W, W)
+     * with W = -S.z, x = S.x xs / W + hw, y = hh - S.y ys / W (CLAO_PROJECT), and S is
+     * linear in k: so each of P, rT, rB, rN is carried as its (X', Y', W) once a pixel and
+     * a tap's coordinates are 9 multiply-adds and one reciprocal. X' = X - W/2 (Y' alike)
+     * puts x - 1/2 in the tap, which CLAO_ROUND_MAGIC rounds to floor(x). */
+    const float hx = hw - 0.5f, hy = hh - 0.5f;
+#define SSAO_HOMOG(vx_, vy_, vz_, X_, Y_, W_)                                              \
+    const vfloat W_ = -(vz_), X_ = (vx_) * xs + hx * W_, Y_ = hy * W_ - (vy_) * ys;
+    SSAO_HOMOG(px, py, pz, Xp, Yp, Wp)
+    SSAO_HOMOG(rtx, rty, rtz, Xt, Yt, Wt)
+    SSAO_HOMOG(rbx, rby, rbz, Xb, Yb, Wb)
+    SSAO_HOMOG(rnx, rny, rnz, Xn, Yn, Wn)
+#undef SSAO_HOMOG
+    const float xhi = fw - 0.5f, yhi = fh - 0.5f;
 #if DEPTH_TEST_GRADIENT
     /* d(1/depth)/dx, d(1/depth)/dy of P's tangent plane; 0 where it nearly holds the eye */
     const vfloat npd = nx * px + ny * py + nz * pz;
@@ -178,20 +192,21 @@ __kernel void ssao(__global const float* restrict position,
 #pragma unroll
     for (int s = 0; s < SAMPLES; ++s) {
         const float kx = samples[3 * s], ky = samples[3 * s + 1], kz = samples[3 * s + 2];
-        const vfloat sx = px + (rtx * kx + rbx * ky + rnx * kz);
-        const vfloat sy = py + (rty * kx + rby * ky + rny * kz);
-        const vfloat sz = pz + (rtz * kx + rbz * ky + rnz * kz);
+        const vfloat w = Wp + (Wt * kx + Wb * ky + Wn * kz);      /* -S.z */
+        const vfloat iw = VRCP(w);
+        const vfloat xm = (Xp + (Xt * kx + Xb * ky + Xn * kz)) * iw;   /* x - 1/2 */
+        const vfloat ym = (Yp + (Yt * kx + Yb * ky + Yn * kz)) * iw;   /* y - 1/2 */
         /* behind the camera (w <= 0) or off-screen: no tap (index 0, result masked) */
-        vfloat x, y, w, iw;
-        CLAO_PROJECT(sx, sy, sz, hw, hh, xs, ys, x, y, w, iw);
-        const vint on = (w > 0.0f) & (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-        const vint sj0 = VTO_INT(on ? x : 0.0f);        /* floor: x >= 0 */
-        const vint si0 = VTO_INT(on ? y : 0.0f);
-        const vint sj = sj0 < width - 1 ? sj0 : width - 1;
-        const vint si = si0 < height - 1 ? si0 : height - 1;
+        const vint on = (w > 0.0f) & (xm >= -0.5f) & (xm < xhi) & (ym >= -0.5f) & (ym < yhi);
+        const vfloat rx = (on ? xm : 0.0f) + CLAO_ROUND_MAGIC;   /* floor(x), floor(y) */
+        const vfloat ry = (on ? ym : 0.0f) + CLAO_ROUND_MAGIC;
+        const vint sj = VAS_INT(rx) - CLAO_ROUND_MAGIC_BITS;
+        const vint si = VAS_INT(ry) - CLAO_ROUND_MAGIC_BITS;
         const vint tap = si * width + sj;
         const vfloat dtap = VLOAD(depth, tap);
 #if DEPTH_TEST_PLANE
+        const vfloat sx = px + (rtx * kx + rbx * ky + rnx * kz);
+        const vfloat sy = py + (rty * kx + rby * ky + rny * kz);
         const vint t3 = 3 * tap, t3y = t3 + 1, t3z = t3 + 2;
         const vfloat qx = VLOAD(position, t3), qy = VLOAD(position, t3y),
                      qz = VLOAD(position, t3z);
@@ -199,23 +214,24 @@ __kernel void ssao(__global const float* restrict position,
         const vfloat mr = (mx * sx + my * sy) * iw - mz;   /* m.r, r = S / -S.z */
         const vfloat lam = (mx * qx + my * qy + mz * qz) / mr;
         const vint plane = (mr < -1e-6f) & (lam > 0.0f) & (lam < INFINITY);
-        const vfloat ds0 = (dtap < INFINITY) & plane ? lam : dtap;
+        const vfloat ds = (dtap < INFINITY) & plane ? lam : dtap;
 #else
-        const vfloat ds0 = dtap;
+        const vfloat ds = dtap;
 #endif
-        const vfloat ds = on ? ds0 : INFINITY;          /* no tap: never occludes */
 #if DEPTH_TEST_GRADIENT
-        /* ds / den <= w - bias as ds <= den (w - bias): no division a tap */
-        const vfloat den = 1.0f + dtap * (gix * (x - VTO_FLOAT(sj) - 0.5f)
-                                          + giy * (y - VTO_FLOAT(si) - 0.5f));
+        /* ds / den <= w - bias as ds <= den (w - bias): no division a tap; the tap's
+         * offset from its pixel's centre is (x - 1/2) - floor(x) */
+        const vfloat den = 1.0f + dtap * (gix * (xm - (rx - CLAO_ROUND_MAGIC))
+                                          + giy * (ym - (ry - CLAO_ROUND_MAGIC)));
         const vfloat lim = ((den >= 0.5f) & (den <= 2.0f) ? den : 1.0f) * (w - bias);
 #else
         const vfloat lim = w - bias;
 #endif
-        const vint occ = CLAO_FOREGROUND(ds) & (ds <= lim);
+        /* off-screen taps never occlude; neither does background (ds = inf > lim) */
+        const vint occ = on & (ds > 0.0f) & (ds < INFINITY) & (ds <= lim);
         const vfloat dd0 = d - ds;
         const vfloat dd = CLAO_ABS(dd0);
-        const vfloat u = radius / dd;                   /* +inf where dd == 0: weight 1 */
+        const vfloat u = CLAO_DIV(radius, dd);          /* +inf where dd == 0: weight 1 */
         const vfloat uc = CLAO_CLAMP01(u);
         const vfloat wgt = CLAO_SMOOTHSTEP_OF_CLAMPED(uc);
         occlusion += occ ? wgt : 0.0f;
