@@ -11,6 +11,8 @@ graphs were not tuned on (bench/scenes.py: the Cornell box, the dragon, Sponza, 
 - half: `gtao_half` against `gtao` at `--half-size`: the time of every node after the
   G-buffer (downsample and upsample included), median of `--runs`, and MAE. Target: time
   ratio <= 0.35, MAE ratio <= 1.15.
+- Each node's median time is printed beside the ratios (only the nodes `ao` needs run:
+  no shading).
 - flicker: on the still camera, `--flicker-frames` frames of `gtao_temporal` and of the same
   GTAO (1 slice, per-frame noise) + denoise without accumulation: each pixel's temporal
   standard deviation of `ao`, averaged over the mask, over the second half of the frames
@@ -42,9 +44,18 @@ RADII = {"cornell": 0.5, "dragon": 3.0, "sponza": 1.5}
 GNODE = "gbuffer"
 
 
+def stage_ms(report: dict) -> dict:
+    return {s["node"]: (s["device_ms"] if s["device_ms"] is not None else s["host_ms"])
+            for s in report["stages"] if s["node"] != GNODE}
+
+
 def after_gbuffer_ms(report: dict) -> float:
-    return sum((s["device_ms"] if s["device_ms"] is not None else s["host_ms"])
-               for s in report["stages"] if s["node"] != GNODE)
+    return sum(stage_ms(report).values())
+
+
+def median_stages(reports) -> dict:
+    per = [stage_ms(r) for r in reports]
+    return {k: float(np.median([p[k] for p in per])) for k in per[0]}
 
 
 def reference(path: Path, scene, size, radius: float, samples: int, dev):
@@ -59,14 +70,16 @@ def mae(ao, ref) -> float:
 
 
 def timed(scene, graph, dev, size, overrides, runs: int):
-    """(median ms after the G-buffer over `runs` renders after a warm-up, last result)."""
+    """(median ms after the G-buffer over `runs` renders after a warm-up, last result,
+    median ms of each node)."""
     clao.render(scene, graph, device=dev, size=size, overrides=overrides, outputs=["ao"])
-    times, result = [], None
+    reports, result = [], None
     for _ in range(runs):
         result = clao.render(scene, graph, device=dev, size=size, overrides=overrides,
                              outputs=["ao"])
-        times.append(after_gbuffer_ms(result.report))
-    return float(np.median(times)), result
+        reports.append(result.report)
+    return (float(np.median([after_gbuffer_ms(r) for r in reports])), result,
+            median_stages(reports))
 
 
 def flicker(frames, mask, start: int = 0) -> float:
@@ -82,13 +95,15 @@ def bench_temporal(name, path, scene, dev, a):
     seq = clao.render(scene, "gtao_temporal", device=dev, size=size, overrides=r,
                       outputs=["ao"], frames=a.frames)
     t_seq = float(np.median([after_gbuffer_ms(f.report) for f in seq.frames[1:]]))
-    t8, single = timed(scene, "gtao", dev, size, {**r, "gtao.slices": 8, "gtao.steps": 3},
-                       a.runs)
+    seq_stages = median_stages([f.report for f in seq.frames[1:]])
+    t8, single, single_stages = timed(scene, "gtao", dev, size,
+                                      {**r, "gtao.slices": 8, "gtao.steps": 3}, a.runs)
     m_seq, m8 = mae(seq.frames[-1].outputs["ao"], ref), mae(single.outputs["ao"], ref)
     return {"scene": name, "size": f"{size[0]}x{size[1]}", "frames": a.frames,
             "mae_temporal": m_seq, "mae_8_slices": m8, "mae_ratio": m_seq / m8,
             "mae_per_frame": [mae(f.outputs["ao"], ref) for f in seq.frames],
             "ms_temporal_per_frame": t_seq, "ms_8_slices": t8, "time_ratio": t_seq / t8,
+            "temporal_stage_ms": seq_stages, "single_stage_ms": single_stages,
             "reference_cached": cached, "reference_samples": a.samples,
             "target_met": m_seq <= 1.1 * m8 and t_seq <= 0.3 * t8}
 
@@ -97,13 +112,13 @@ def bench_half(name, path, scene, dev, a):
     size = a.half_size
     r = {"gtao.radius": RADII[name]}
     ref, cached = reference(path, scene, size, RADII[name], a.samples, dev)
-    t_full, full = timed(scene, "gtao", dev, size, r, a.runs)
-    t_half, half = timed(scene, "gtao_half", dev, size, r, a.runs)
+    t_full, full, full_stages = timed(scene, "gtao", dev, size, r, a.runs)
+    t_half, half, half_stages = timed(scene, "gtao_half", dev, size, r, a.runs)
     m_full, m_half = mae(full.outputs["ao"], ref), mae(half.outputs["ao"], ref)
-    stages = {s["node"]: s["device_ms"] for s in half.report["stages"] if s["node"] != GNODE}
     return {"scene": name, "size": f"{size[0]}x{size[1]}", "ms_full": t_full,
             "ms_half": t_half, "time_ratio": t_half / t_full, "mae_full": m_full,
-            "mae_half": m_half, "mae_ratio": m_half / m_full, "half_stage_ms": stages,
+            "mae_half": m_half, "mae_ratio": m_half / m_full, "half_stage_ms": half_stages,
+            "full_stage_ms": full_stages,
             "reference_cached": cached, "reference_samples": a.samples,
             "target_met": t_half <= 0.35 * t_full and m_half <= 1.15 * m_full}
 
@@ -166,7 +181,7 @@ def main() -> int:
             results[what].append(row)
             print(what, json.dumps({k: (round(v, 5) if isinstance(v, float) else v)
                                     for k, v in row.items()
-                                    if not isinstance(v, (list, dict))}), flush=True)
+                                    if not isinstance(v, list)}), flush=True)
     if a.json:
         Path(a.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0

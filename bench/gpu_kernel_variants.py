@@ -81,7 +81,7 @@ def main(argv=None):
         return out.get("ao", out.get("out")), out["_device_ms"]
 
     first = {}
-    print(f"| stage | options | median ms | min ms | max abs diff vs first |")
+    print("| stage | options | median ms | min ms | max abs diff vs first |")
     print("|---|---|---:|---:|---:|")
     for opts in a.options.split(";"):
         opts = "" if opts.strip() == "none" else opts.strip()

@@ -284,9 +284,10 @@ class Device:
                 "package data") from None
         options = []      # includes are resolved on the host: no -I reaches the compiler
         if self.type == "GPU":
-            # common.h's CLAO_RCP: GPUs' native_recip is one instruction and within an ulp
-            # or so; CPU runtimes' can be a coarse estimate, so they keep a division
-            options.append("-DCLAO_NATIVE_RCP=1")
+            # common.h's CLAO_DEVICE_GPU: native reciprocals (one instruction, within an
+            # ulp or so on GPUs; CPU runtimes' can be coarse estimates) and no chains
+            # between taps (lanes.h's VSEQ, which steer PoCL's CPU vectoriser)
+            options.append("-DCLAO_DEVICE_GPU=1")
         for name, value in sorted((defines or {}).items()):
             options.append(f"-D{name}={_define_value(value)}")
         # with --debug, a fresh cache so that the compiler runs and its warnings are shown

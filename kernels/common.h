@@ -46,14 +46,20 @@
 #define CLAO_RSQRT(x) rsqrt(x)
 #endif
 
-/* 1/x where a reciprocal's last bit does not matter (a tap's perspective divide, a
- * weight's ratio): native_recip on GPUs, where the host passes -DCLAO_NATIVE_RCP=1
- * (clao/device.py): one instruction (NVIDIA's rcp.approx: at most 1 ulp, PTX ISA) where
- * `1.0f / x` is a several-instruction division. Elsewhere a division: CPU runtimes'
- * native_recip can be far coarser (Intel's: 5e-5 relative, a 14-bit estimate), which moves
- * taps across pixel edges. CLAO_DIV(a, b) is a / b alike (a times the reciprocal on GPUs).
- * Type-generic. */
-#if defined(CLAO_NATIVE_RCP) && CLAO_NATIVE_RCP
+/* CLAO_DEVICE_GPU: 1 where the host builds for a GPU (clao/device.py passes
+ * -DCLAO_DEVICE_GPU=1 for devices of type GPU). What it changes: CLAO_RCP and lanes.h's
+ * VSEQ (no dependency chains between taps, which on a GPU would serialise their loads).
+ *
+ * 1/x where a reciprocal's last bit does not matter (a tap's perspective divide, a
+ * weight's ratio): native_recip on GPUs, one instruction (NVIDIA's rcp.approx: at most
+ * 1 ulp, PTX ISA) where `1.0f / x` is a several-instruction division. Elsewhere a
+ * division: CPU runtimes' native_recip can be far coarser (Intel's: 5e-5 relative, a
+ * 14-bit estimate), which moves taps across pixel edges. CLAO_DIV(a, b) is a / b alike
+ * (a times the reciprocal on GPUs). Type-generic. */
+#ifndef CLAO_DEVICE_GPU
+#define CLAO_DEVICE_GPU 0
+#endif
+#if CLAO_DEVICE_GPU
 #define CLAO_RCP(x) native_recip(x)
 #define CLAO_DIV(a, b) ((a) * native_recip(b))
 #else

@@ -25,9 +25,10 @@
  *   VAS_INT / VAS_UINT / VAS_FLOAT  bit reinterpretations
  *   VSQRT / VRSQRT         sqrt and 1/sqrt per lane (CLAO_SQRT, CLAO_RSQRT with one lane)
  *   VRCP                   1/x per lane where its last bit does not matter (CLAO_RCP)
- *   VSEQ(x, dep)           CLAO_SEQ (projection.h) with one lane; x with eight: the chain
- *                          only steers PoCL's work-group vectoriser, which explicit lanes
- *                          do not need, and it would serialise independent taps
+ *   VSEQ(x, dep)           CLAO_SEQ (projection.h) with one lane on CPUs; x with eight and
+ *                          on GPUs (CLAO_DEVICE_GPU): the chain only steers PoCL's
+ *                          work-group vectoriser, which explicit lanes and GPUs do not
+ *                          need, and it would serialise independent taps (their loads)
  */
 #ifndef CLAO_LANES_H
 #define CLAO_LANES_H
@@ -109,7 +110,11 @@ typedef uint vuint;
 #define VAS_INT(x) as_int(x)
 #define VAS_UINT(x) as_uint(x)
 #define VAS_FLOAT(x) as_float(x)
+#if CLAO_DEVICE_GPU
+#define VSEQ(x, dep) (x)        /* a SIMT lane: a chain would only serialise the loads */
+#else
 #define VSEQ(x, dep) CLAO_SEQ(x, dep)
+#endif
 #define VTO_INT(x) ((int)(x))
 #define VTO_FLOAT(x) ((float)(x))
 #define VUTO_FLOAT(x) ((float)(x))
