@@ -30,6 +30,12 @@
 #define CLAO_INLINE inline __attribute__((always_inline))
 #endif
 
+/* TAP_PACKED = 1: taps read (depth, normal) from one float4 a texel (`taps`, built by
+ * kernels/pack_taps.cl: the same values), else from the depth and normal arrays. */
+#ifndef TAP_PACKED
+#define TAP_PACKED 0
+#endif
+
 #define CLAO_PI 3.14159265358979f
 #define CLAO_HALF_PI 1.57079632679490f
 
@@ -80,11 +86,13 @@ typedef struct {
  * principal-point shift), lam = d0 (m.r0)/(m.r). This is exact on
  * planes, where the pixel's own Q0 (off the slice plane by up to half a pixel) makes a
  * plane occlude itself. Where the plane is edge-on to the ray (m.r > -1e-6) or lam leaves
- * [d0/2, 2 d0] (a silhouette), Q = Q0. Four loads a tap (depth, normal): the tap's position
+ * [d0/2, 2 d0] (a silhouette), Q = Q0. Four loads a tap (depth, normal; one float4 load
+ * with TAP_PACKED, the same values): the tap's position
  * is rebuilt from its depth, which matters on CPUs, where each load is a gather (one pixel
  * a work-item, vectorised across work-items) or eight scalar loads (float8 lanes). */
 CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict normal,
-                             __global const float* restrict depth, int width, int height,
+                             __global const float* restrict depth,
+                             __global const float* restrict taps, int width, int height,
                              float at, float t, float shx, float shy, vfloat x0, vfloat y0,
                              vfloat ux, vfloat uy,
                              vfloat off, vfloat px, vfloat py, vfloat pz)
@@ -98,9 +106,18 @@ CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict nor
     const vfloat yr = (on ? y - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
     const vint k = (VAS_INT(yr) - CLAO_ROUND_MAGIC_BITS) * width
                    + (VAS_INT(xr) - CLAO_ROUND_MAGIC_BITS);
+#if TAP_PACKED && CLAO_LANES == 1
+    const float4 tq = vload4(k, taps);                  /* one 16-byte load */
+    const vfloat dq = tq.x, mx = tq.y, my = tq.z, mz = tq.w;
+#elif TAP_PACKED
+    const vint k4 = 4 * k;
+    const vfloat dq = VLOAD(taps, k4), mx = VLOAD(taps, k4 + 1), my = VLOAD(taps, k4 + 2),
+                 mz = VLOAD(taps, k4 + 3);
+#else
     const vfloat dq = VLOAD(depth, k);
     const vfloat mx = VLOAD(normal, 3 * k), my = VLOAD(normal, 3 * k + 1),
                  mz = VLOAD(normal, 3 * k + 2);
+#endif
     const vint ok0 = (dq < INFINITY) & (dq > 0.0f);
     const vfloat d0 = ok0 ? dq : 1.0f;
     /* x * (2/W) rather than 2x/W: the reciprocal is the same for every work-item, so the

@@ -100,7 +100,7 @@
     float rot_c, float rot_s,                                                             \
     int slice_count, int step_count,                                                      \
     __global const float* restrict mip, __constant int* mip_info, float mip_scale,        \
-    __global const float* restrict depth2, float thin_z
+    __global const float* restrict depth2, float thin_z, __global const float* restrict taps
 
 /* The far-step and thickness options' arguments, which SLICE_KERNEL_PARAMS ends with (each
  * read only where its define is on; any buffer otherwise):
@@ -111,13 +111,15 @@
  *             log2(offset) - DepthMIPSamplingOffset rounded (its point MIP filter)
  *   depth2    float[H*W]  the second depth layer, +inf where none (LAYERS 2; GTAO)
  *   thin_z    1 + XeGTAO's ThinOccluderCompensation (THIN_OCCLUDER 1)
+ *   taps      float[H*W*4]  (depth, normal) a texel (kernels/pack_taps.cl), which the taps
+ *             read instead of depth and normal with TAP_PACKED 1 (the schedule's `taps`)
  * An estimator passes them on to slice_tap and its own tests as SLICE_TAP_ARGS, declared in
  * its signature as SLICE_TAP_PARAMS; with the defines off they are unused and the code is
  * what it was without them. */
 #define SLICE_TAP_PARAMS                                                                  \
     __global const float* restrict mip, __constant int* mip_info, float mip_scale,        \
-    __global const float* restrict depth2
-#define SLICE_TAP_ARGS mip, mip_info, mip_scale, depth2
+    __global const float* restrict depth2, __global const float* restrict taps
+#define SLICE_TAP_ARGS mip, mip_info, mip_scale, depth2, taps
 
 #ifndef DEPTH_MIP
 #define DEPTH_MIP 0
@@ -279,7 +281,7 @@ CLAO_INLINE void slice_tap(HorizonTap* tap, __global const float* restrict norma
                            __global const float* restrict depth, SLICE_TAP_PARAMS,
                            const SlicePixel* p, vfloat ux, vfloat uy, vfloat off)
 {
-    horizon_tap(tap, normal, depth, p->width, p->height, p->at, p->t, p->shx, p->shy, p->x0,
+    horizon_tap(tap, normal, depth, taps, p->width, p->height, p->at, p->t, p->shx, p->shy, p->x0,
                 p->y0, ux, uy, off, p->px, p->py, p->pz);
 #if DEPTH_MIP
     {

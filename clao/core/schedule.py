@@ -37,6 +37,13 @@ Knobs:
     bvh              the tracers' BVH width: "wide" (4-wide, bvh4.h: float4 node tests, for
                      SIMD work-items) or "binary" (bvh.h: Aila and Laine's traversal, for
                      scalar SIMT work-items); same threshold as pixels_per_item.
+    taps             how the slice methods' taps read the G-buffer: "planar" (the depth and
+                     normal arrays, four scalar loads a tap) or "packed" (the node first
+                     packs each pixel's (depth, normal) into one float4, so a tap is one
+                     16-byte load from one cache sector: what a SIMT GPU, bound by its
+                     cache's sector rate on scattered taps, wants); auto: packed on SIMT
+                     devices, planar where work-items have SIMD lanes (CPUs: the taps are
+                     scalar loads either way and the packing pass would only add a stream).
     padded           "auto": the grid is padded up to the work-group where the image is not a
                      multiple of it, and only then do kernels compiled with CLAO_PADDED_GRID
                      bounds-check (an exact grid has no masked loads); "always" keeps the
@@ -109,6 +116,9 @@ KNOBS: dict[str, tuple[Callable[[Any], Any], str]] = {
                "auto (a bounds test only where the grid is padded) or always"),
     "bvh": (_choice("bvh", ("auto", "binary", "wide")),
             "BVH width: auto (wide on SIMD work-items, binary on SIMT), binary or wide"),
+    "taps": (_choice("taps", ("auto", "planar", "packed")),
+             "slice taps' reads: auto (packed on SIMT GPUs, planar on SIMD), planar (depth "
+             "and normal arrays) or packed (one (depth, normal) float4 a texel)"),
 }
 
 
@@ -120,6 +130,7 @@ class Schedule:
     pixels_per_item: int | None = None
     loops: str | None = None
     bvh: str | None = None
+    taps: str | None = None            # "planar" or "packed", for stages with the knob
     padded: str | None = None          # "auto" or "always", for stages with the knob
     why: dict[str, str] = field(default_factory=dict, compare=False)
 
@@ -140,7 +151,7 @@ class Schedule:
         if self.local is None:
             return {}
         out: dict[str, Any] = {"local": list(self.local)}
-        for knob in ("pixels_per_item", "loops", "bvh"):
+        for knob in ("pixels_per_item", "loops", "bvh", "taps"):
             value = getattr(self, knob)
             if value is not None:
                 out[knob] = value
@@ -252,6 +263,11 @@ def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = N
         why["bvh"] = "forced" if want != "auto" else simd_why
         schedule = replace(schedule, bvh=want if want != "auto" else ("wide" if simd else
                                                                        "binary"))
+    if "taps" in knobs:
+        want = forced.get("taps", "auto")
+        why["taps"] = "forced" if want != "auto" else simd_why
+        schedule = replace(schedule, taps=want if want != "auto" else ("planar" if simd else
+                                                                        "packed"))
     if "padded" in knobs:
         want = forced.get("padded", "auto")
         if want != "auto":

@@ -122,7 +122,7 @@ class SliceStage(Stage):
     open_plane_tolerance = 2e-3
     # the kernels are written in float8 lanes (kernels/slice_kernel.h): SLICE_PIXELS_PER_ITEM
     # pixels of a row a work-item, 8 on CPUs, 1 on SIMT GPUs (clao.core.schedule)
-    schedule_knobs = ("local", "loops", "pixels_per_item")
+    schedule_knobs = ("local", "loops", "pixels_per_item", "taps")
     inputs = {
         "position": Port("vec3", doc="view-space position, world units"),
         "normal": Port("vec3", doc="view-space unit normal"),
@@ -231,11 +231,19 @@ class SliceStage(Stage):
             defines["LAYERS"] = 2
         if params.thin_occluder > 0:
             defines["THIN_OCCLUDER"] = 1
+        dbuf_depth = depth.device_buffer(ctx)
+        packed = None
+        if ctx.schedule.taps == "packed":
+            # (depth, normal) a texel in one float4: a tap is one 16-byte load
+            packed = ctx.alloc((height, width, 4))
+            ctx.launch_image(ctx.device.kernel("pack_taps.cl", "pack_taps"), width, height,
+                             dbuf_depth, inputs["normal"].device_buffer(ctx), packed.buf,
+                             np.int32(width), np.int32(height), one_pixel=True)
+            defines["TAP_PACKED"] = 1
         kern = ctx.device.kernel(self.KERNEL_FILE, self.KERNEL,
                                  {**defines, **self.technique_defines(params)})
         _, _, at, t, shx, shy = view.kernel_args()
         extra = self.technique_args(ctx, inputs, params, outputs)
-        dbuf_depth = depth.device_buffer(ctx)
         try:
             ctx.launch_image(kern, width, height,
                              inputs["position"].device_buffer(ctx),
@@ -246,10 +254,13 @@ class SliceStage(Stage):
                              chain.device_buffer(ctx) if chain is not None else dbuf_depth,
                              ibuf, mip_scale(params.mip_offset),
                              (depth2 or depth).device_buffer(ctx),
-                             np.float32(1.0 + params.thin_occluder), *extra)
+                             np.float32(1.0 + params.thin_occluder),
+                             packed.buf if packed is not None else dbuf_depth, *extra)
         finally:
             if own_chain is not None:     # OpenCL keeps it until the kernel is done
                 own_chain.release()
+            if packed is not None:
+                packed.release()
         return outputs
 
 
