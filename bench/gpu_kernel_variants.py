@@ -53,6 +53,8 @@ def main(argv=None):
     ap.add_argument("--options", default=";".join(DEFAULT_OPTIONS),
                     help="option sets separated by ';' ('none' or empty: none added)")
     ap.add_argument("--dump", default="")
+    ap.add_argument("--taps", default="auto",
+                    help="the slice methods' schedule knob taps (auto, planar, packed)")
     ap.add_argument("--verbose-option", default="-cl-nv-verbose",
                     help="added to the dump's builds (NVIDIA: ptxas register report)")
     a = ap.parse_args(argv)
@@ -77,6 +79,8 @@ def main(argv=None):
         stage, params, kind = STAGES[label]
         inputs = ({k: gb[k] for k in ("position", "normal", "depth")} if kind == "g"
                   else {"src": ao_src, "depth": gb["depth"]})
+        if a.taps != "auto" and stage in ("ao.gtao", "ao.hbao", "ao.vbao"):
+            params = {**params, "taps": a.taps}
         out = run_stage(stage, inputs, view, dev, **params)
         return out.get("ao", out.get("out")), out["_device_ms"]
 

@@ -77,14 +77,17 @@
  *   streamed  32 B a pixel: position 12, normal 12, depth 4 read; ao 4 written
  *   taps      SAMPLES a pixel: the sample's depth, 4 B (DEPTH_TEST_PLANE: plus the tap
  *             pixel's position and normal, 28 B)
- *   FLOPs     46 a tap: S (9 multiply-adds, 18), CLAO_PROJECT (7), the on-screen test (5),
- *             floor and clamps (3), occ (2), |d - ds| (2), radius / dd (1), clamp and
- *             smoothstep (5), the masked sum (2) (+16 with DEPTH_TEST_PLANE: m.r, m.Q, the
- *             division and plane tests; +11 with DEPTH_TEST_GRADIENT: the two offsets, g's
- *             dot, den, its range tests, select and product); 66 a pixel: the normal's
- *             normalisation (10), the Gram-Schmidt and Frisvad frames and their select
- *             (38), the radius fold (9), the noise index and the final clamp (9) (+14 with
- *             DEPTH_TEST_GRADIENT: n.P, its test, reciprocal and g).
+ *   FLOPs     43 a tap: the tap's homogeneous pixel coordinates (X', Y', W) (9
+ *             multiply-adds, 18), the reciprocal and x, y (3), the on-screen test (5), the
+ *             rounded pixel (two selects and adds, 4), occ (3), |d - ds| (2), radius / dd
+ *             (1), clamp and smoothstep (5), the masked sum (2) (+28 with DEPTH_TEST_PLANE:
+ *             S.x, S.y (12), m.r, m.Q, the division and plane tests (16); +13 with
+ *             DEPTH_TEST_GRADIENT: the two offsets (4), g's dot (3), den (2), its range tests
+ *             and select (3), the product (1)); 90 a pixel: the normal's normalisation (10),
+ *             the Gram-Schmidt and Frisvad frames and their select (38), the radius fold
+ *             (9), the four homogeneous coefficient triples (24), the noise index and the
+ *             final clamp (9) (+14 with DEPTH_TEST_GRADIENT: n.P, its test, reciprocal and
+ *             g). With CLAO_DEVICE_GPU the reciprocals are native_recip (common.h).
  */
 #include "common.h"
 

@@ -119,8 +119,8 @@ class SSAO(Stage):
 
     # work (kernels/ssao.cl, "Work"): 32 B streamed (position, normal, depth, ao); one tap
     # per sample (depth 4 B; plane test: + position and normal, 28 B); FLOPs counted there
-    FLOPS_PER_TAP = {"nearest": 46, "plane": 62, "gradient": 57}
-    FLOPS_PER_PIXEL = 66
+    FLOPS_PER_TAP = {"nearest": 43, "plane": 71, "gradient": 56}
+    FLOPS_PER_PIXEL = 90
     FLOPS_PER_PIXEL_EXTRA = {"nearest": 0, "plane": 0, "gradient": 14}
 
     @classmethod
