@@ -41,9 +41,13 @@ Knobs:
                      normal arrays, four scalar loads a tap) or "packed" (the node first
                      packs each pixel's (depth, normal) into one float4, so a tap is one
                      16-byte load from one cache sector: what a SIMT GPU, bound by its
-                     cache's sector rate on scattered taps, wants); auto: packed on SIMT
-                     devices, planar where work-items have SIMD lanes (CPUs: the taps are
-                     scalar loads either way and the packing pass would only add a stream).
+                     cache's sector rate on scattered taps, may want); auto: planar where
+                     work-items have SIMD lanes (CPUs: the taps are scalar loads either
+                     way and the packing pass would only add a stream), and on SIMT GPUs
+                     the form the stage declares measured faster (`Stage.simt_taps`,
+                     default planar): HBAO packed (0.107 -> 0.092 ms at 1080p on an H200,
+                     packing included), GTAO and VBAO planar (packed 3 % and 7 % slower:
+                     the packing pass costs more than their taps save).
     padded           "auto": the grid is padded up to the work-group where the image is not a
                      multiple of it, and only then do kernels compiled with CLAO_PADDED_GRID
                      bounds-check (an exact grid has no masked loads); "always" keeps the
@@ -117,8 +121,9 @@ KNOBS: dict[str, tuple[Callable[[Any], Any], str]] = {
     "bvh": (_choice("bvh", ("auto", "binary", "wide")),
             "BVH width: auto (wide on SIMD work-items, binary on SIMT), binary or wide"),
     "taps": (_choice("taps", ("auto", "planar", "packed")),
-             "slice taps' reads: auto (packed on SIMT GPUs, planar on SIMD), planar (depth "
-             "and normal arrays) or packed (one (depth, normal) float4 a texel)"),
+             "slice taps' reads: auto (planar on SIMD; on SIMT GPUs the stage's measured "
+             "choice), planar (depth and normal arrays) or packed (one (depth, normal) "
+             "float4 a texel)"),
 }
 
 
@@ -266,8 +271,11 @@ def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = N
     if "taps" in knobs:
         want = forced.get("taps", "auto")
         why["taps"] = "forced" if want != "auto" else simd_why
+        simt = getattr(stage_cls, "simt_taps", "planar")
+        if want == "auto" and not simd:
+            why["taps"] = f"{simd_why}; this stage's {simt} taps measured faster there"
         schedule = replace(schedule, taps=want if want != "auto" else ("planar" if simd else
-                                                                        "packed"))
+                                                                        simt))
     if "padded" in knobs:
         want = forced.get("padded", "auto")
         if want != "auto":

@@ -50,6 +50,8 @@ class Stage:
     # one-pixel work-items across work-items itself (`schedule.implicit_vectoriser`), where
     # that differs from the other SIMD devices' 8; None: 8 there too
     pixels_per_item_implicit: ClassVar[int | None] = None
+    # the slice taps' reads on SIMT GPUs (knob `taps`: "planar" or "packed"), as measured
+    simt_taps: ClassVar[str] = "planar"
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

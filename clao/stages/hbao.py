@@ -54,6 +54,9 @@ class HBAO(SliceStage):
     FLOPS_PER_SLICE = 20    # direction frame and the sine difference
     doc = "horizon-based AO (Bavoil and Sainz 2008), obscurance, background 1"
     KERNEL_FILE, KERNEL = "hbao.cl", "hbao"
+    # (depth, normal) packed a texel on SIMT GPUs: 2 x 2 at 1920x1080 on an H200 0.107 ->
+    # 0.092 ms, packing pass included (GTAO and VBAO measured slower so: bench/RESULTS.md)
+    simt_taps = "packed"
     SIDES = 1                 # a direction is one side of a slice ...
     SPAN = 2.0 * math.pi      # ... so the directions cover the full circle
     Params = HBAOParams
