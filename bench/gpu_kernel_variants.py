@@ -55,6 +55,9 @@ def main(argv=None):
     ap.add_argument("--dump", default="")
     ap.add_argument("--taps", default="auto",
                     help="the slice methods' schedule knob taps (auto, planar, packed)")
+    ap.add_argument("--slice-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a parameter or schedule knob for the slice methods (e.g. "
+                         "loops=runtime, local=16x8); repeatable")
     ap.add_argument("--verbose-option", default="-cl-nv-verbose",
                     help="added to the dump's builds (NVIDIA: ptxas register report)")
     a = ap.parse_args(argv)
@@ -79,8 +82,10 @@ def main(argv=None):
         stage, params, kind = STAGES[label]
         inputs = ({k: gb[k] for k in ("position", "normal", "depth")} if kind == "g"
                   else {"src": ao_src, "depth": gb["depth"]})
-        if a.taps != "auto" and stage in ("ao.gtao", "ao.hbao", "ao.vbao"):
-            params = {**params, "taps": a.taps}
+        if stage in ("ao.gtao", "ao.hbao", "ao.vbao"):
+            if a.taps != "auto":
+                params = {**params, "taps": a.taps}
+            params = {**params, **dict(kv.split("=", 1) for kv in a.slice_set)}
         out = run_stage(stage, inputs, view, dev, **params)
         return out.get("ao", out.get("out")), out["_device_ms"]
 
