@@ -20,6 +20,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from conftest import synthetic_gbuffer
+from seeds import get_seed, seed_note
 
 from clao.core.schedule import LOCAL_2D, PIXELS_PER_ITEM_CHOICES, Schedule, global_2d
 from clao.reference.blinn_phong import blinn_phong_reference
@@ -301,3 +302,29 @@ def test_gpu_math_path_slice_methods(device, monkeypatch, stage):
     gpu = run_stage(stage, inputs, view, device, quality="low", seed=1)["ao"]
     assert np.isfinite(gpu).all()
     np.testing.assert_allclose(gpu, cpu, atol=1e-4)
+
+
+@pytest.mark.parametrize("stage", ["ao.ssao", *_stages_including("projection.h")])
+def test_gpu_device_path(device, monkeypatch, stage):
+    """What a GPU build gets beyond the GPU maths: -DCLAO_DEVICE_GPU=1 (clao/device.py adds
+    it for devices of type GPU) turns on native_recip (common.h's CLAO_RCP / CLAO_DIV) and
+    drops the tap chains (lanes.h's VSEQ). Run here on PoCL, whose native_recip is exact,
+    so that CI builds and checks that path against the CPU build: equal but for rounding
+    (a tap within rounding of a pixel edge flips). Intel's CPU runtime's native_recip is a
+    14-bit estimate, which is why CPUs never get the define: skipped there."""
+    from clao.device import Device
+    from helpers import random_gbuffer
+    if "Portable Computing Language" not in device.info()["platform"]:
+        pytest.skip("native_recip is exact on PoCL only among the CPU runtimes")
+    seed = get_seed()
+    gb, view = random_gbuffer(seed=seed)
+    inputs = {k: gb[k] for k in ("position", "normal", "depth")}
+    kw = {"quality": "low"} if stage != "ao.ssao" else {"samples": 16}
+    cpu = run_stage(stage, inputs, view, device, seed=1, pixels_per_item=1, **kw)["ao"]
+    plain = Device.kernel
+    monkeypatch.setattr(Device, "kernel", lambda self, file, name, defines=None: plain(
+        self, file, name, {**(defines or {}), "CLAO_NO_CPU_MATH": 1, "CLAO_DEVICE_GPU": 1}))
+    gpu = run_stage(stage, inputs, view, device, seed=1, pixels_per_item=1, **kw)["ao"]
+    assert np.isfinite(gpu).all()
+    diff = np.abs(gpu.astype(np.float64) - cpu)
+    assert (diff > 1e-4).mean() < 0.01, f"{(diff > 1e-4).sum()} pixels {seed_note(seed)}"
