@@ -281,8 +281,8 @@ CLAO_INLINE void slice_tap(HorizonTap* tap, __global const float* restrict norma
                            __global const float* restrict depth, SLICE_TAP_PARAMS,
                            const SlicePixel* p, vfloat ux, vfloat uy, vfloat off)
 {
-    horizon_tap(tap, normal, depth, taps, p->width, p->height, p->at, p->t, p->shx, p->shy, p->x0,
-                p->y0, ux, uy, off, p->px, p->py, p->pz);
+    horizon_tap(tap, normal, depth, taps, p->width, p->height, p->at, p->t, p->shx, p->shy,
+                p->x0, p->y0, ux, uy, off, p->px, p->py, p->pz);
 #if DEPTH_MIP
     {
         vint ti, tj, on;
