@@ -74,7 +74,8 @@
  * float-to-int conversion and back, which NVIDIA GPUs run at a quarter of the FMA rate on
  * the pipe their reciprocals use. Callers keep x in range (an on-screen test first) and
  * pass x - 0.5 for floor(x) (they differ only where x is an integer: a pixel edge). Needs
- * the default strict float rules (no -cl-fast-relaxed-math, which may fold t - M to x). */
+ * the default strict float rules (no -cl-fast-relaxed-math, which may fold t - M to x).
+ * Kernels use it through lanes.h's VPIXEL_ROUND, VPIXEL_INDEX and VPIXEL_FLOAT. */
 #define CLAO_ROUND_MAGIC 12582912.0f
 #define CLAO_ROUND_MAGIC_BITS 0x4B400000
 

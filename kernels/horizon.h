@@ -100,12 +100,10 @@ CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict nor
     const vfloat x = x0 + ux * off, y = y0 + uy * off;
     const float fw = (float)width, fh = (float)height;
     const vint on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-    /* the nearest pixel's column and row as floor(x) = round(x - 1/2), through the float
-     * adder (common.h's CLAO_ROUND_MAGIC: no conversion to int and back) */
-    const vfloat xr = (on ? x - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
-    const vfloat yr = (on ? y - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
-    const vint k = (VAS_INT(yr) - CLAO_ROUND_MAGIC_BITS) * width
-                   + (VAS_INT(xr) - CLAO_ROUND_MAGIC_BITS);
+    /* the nearest pixel's column and row, floor(x) and floor(y), with no conversion to int
+     * and back (lanes.h's VPIXEL_ROUND) */
+    const vfloat xr = VPIXEL_ROUND(x - 0.5f, on), yr = VPIXEL_ROUND(y - 0.5f, on);
+    const vint k = VPIXEL_INDEX(yr) * width + VPIXEL_INDEX(xr);
 #if TAP_PACKED && CLAO_LANES == 1
     const float4 tq = vload4(k, taps);                  /* one 16-byte load */
     const vfloat dq = tq.x, mx = tq.y, my = tq.z, mz = tq.w;
@@ -123,8 +121,8 @@ CLAO_INLINE void horizon_tap(HorizonTap* tap, __global const float* restrict nor
     /* x * (2/W) rather than 2x/W: the reciprocal is the same for every work-item, so the
      * divisions leave the loop (a division a tap costs as much as the rest on CPUs) */
     const float sw = 2.0f / fw, sh = 2.0f / fh;
-    const vfloat cx = (((xr - CLAO_ROUND_MAGIC) + 0.5f) * sw - 1.0f + shx) * at;
-    const vfloat cy = (1.0f - ((yr - CLAO_ROUND_MAGIC) + 0.5f) * sh + shy) * t;
+    const vfloat cx = ((VPIXEL_FLOAT(xr) + 0.5f) * sw - 1.0f + shx) * at;
+    const vfloat cy = (1.0f - (VPIXEL_FLOAT(yr) + 0.5f) * sh + shy) * t;
     const vfloat rx = (x * sw - 1.0f + shx) * at;
     const vfloat ry = (1.0f - y * sh + shy) * t;
     const vfloat mr = mx * rx + my * ry - mz;

@@ -25,6 +25,7 @@
  *   VAS_INT / VAS_UINT / VAS_FLOAT  bit reinterpretations
  *   VSQRT / VRSQRT         sqrt and 1/sqrt per lane (CLAO_SQRT, CLAO_RSQRT with one lane)
  *   VRCP                   1/x per lane where its last bit does not matter (CLAO_RCP)
+ *   VPIXEL_ROUND / VPIXEL_INDEX / VPIXEL_FLOAT  a tap's pixel without conversions
  *   VSEQ(x, dep)           CLAO_SEQ (projection.h) with one lane on CPUs; x with eight and
  *                          on GPUs (CLAO_DEVICE_GPU): the chain only steers PoCL's
  *                          work-group vectoriser, which explicit lanes and GPUs do not
@@ -125,5 +126,13 @@ typedef uint vuint;
 #error "CLAO_LANES must be 1 or 8"
 #endif
 #define VRCP(x) CLAO_RCP(x)     /* type-generic: a division or native_recip either way */
+
+/* A tap's pixel, floor(x) of its continuous coordinate x, from xh = x - 1/2 through the
+ * float adder (common.h's CLAO_ROUND_MAGIC), for lanes where `on` (0 elsewhere):
+ * r = VPIXEL_ROUND(xh, on) holds it, VPIXEL_INDEX(r) is it as an int, VPIXEL_FLOAT(r) as a
+ * float (exactly). */
+#define VPIXEL_ROUND(xh, on) (((on) ? (xh) : 0.0f) + CLAO_ROUND_MAGIC)
+#define VPIXEL_INDEX(r) (VAS_INT(r) - CLAO_ROUND_MAGIC_BITS)
+#define VPIXEL_FLOAT(r) ((r) - CLAO_ROUND_MAGIC)
 
 #endif

@@ -263,10 +263,8 @@ CLAO_INLINE void slice_tap_texel(const SlicePixel* p, vfloat ux, vfloat uy, vflo
     const vfloat x = p->x0 + ux * off, y = p->y0 + uy * off;
     const float fw = (float)p->width, fh = (float)p->height;
     *on = (x >= 0.0f) & (x < fw) & (y >= 0.0f) & (y < fh);
-    const vfloat xr = (*on ? x - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
-    const vfloat yr = (*on ? y - 0.5f : 0.0f) + CLAO_ROUND_MAGIC;
-    *tj = VAS_INT(xr) - CLAO_ROUND_MAGIC_BITS;
-    *ti = VAS_INT(yr) - CLAO_ROUND_MAGIC_BITS;
+    *tj = VPIXEL_INDEX(VPIXEL_ROUND(x - 0.5f, *on));
+    *ti = VPIXEL_INDEX(VPIXEL_ROUND(y - 0.5f, *on));
 }
 
 /* The tap `off` pixels from the pixel along (ux, uy) (horizon.h's horizon_tap), with the

@@ -172,7 +172,7 @@ __kernel void ssao(__global const float* restrict position,
      * with W = -S.z, x = S.x xs / W + hw, y = hh - S.y ys / W (CLAO_PROJECT), and S is
      * linear in k: so each of P, rT, rB, rN is carried as its (X', Y', W) once a pixel and
      * a tap's coordinates are 9 multiply-adds and one reciprocal. X' = X - W/2 (Y' alike)
-     * puts x - 1/2 in the tap, which CLAO_ROUND_MAGIC rounds to floor(x). */
+     * puts x - 1/2 in the tap, which lanes.h's VPIXEL_ROUND rounds to floor(x). */
     const float hx = hw - 0.5f, hy = hh - 0.5f;
 #define SSAO_HOMOG(vx_, vy_, vz_, X_, Y_, W_)                                              \
     const vfloat W_ = -(vz_), X_ = (vx_) * xs + hx * W_, Y_ = hy * W_ - (vy_) * ys;
@@ -201,11 +201,8 @@ __kernel void ssao(__global const float* restrict position,
         const vfloat ym = (Yp + (Yt * kx + Yb * ky + Yn * kz)) * iw;   /* y - 1/2 */
         /* behind the camera (w <= 0) or off-screen: no tap (index 0, result masked) */
         const vint on = (w > 0.0f) & (xm >= -0.5f) & (xm < xhi) & (ym >= -0.5f) & (ym < yhi);
-        const vfloat rx = (on ? xm : 0.0f) + CLAO_ROUND_MAGIC;   /* floor(x), floor(y) */
-        const vfloat ry = (on ? ym : 0.0f) + CLAO_ROUND_MAGIC;
-        const vint sj = VAS_INT(rx) - CLAO_ROUND_MAGIC_BITS;
-        const vint si = VAS_INT(ry) - CLAO_ROUND_MAGIC_BITS;
-        const vint tap = si * width + sj;
+        const vfloat rx = VPIXEL_ROUND(xm, on), ry = VPIXEL_ROUND(ym, on);  /* floor(x, y) */
+        const vint tap = VPIXEL_INDEX(ry) * width + VPIXEL_INDEX(rx);
         const vfloat dtap = VLOAD(depth, tap);
 #if DEPTH_TEST_PLANE
         const vfloat sx = px + (rtx * kx + rbx * ky + rnx * kz);
@@ -224,8 +221,8 @@ __kernel void ssao(__global const float* restrict position,
 #if DEPTH_TEST_GRADIENT
         /* ds / den <= w - bias as ds <= den (w - bias): no division a tap; the tap's
          * offset from its pixel's centre is (x - 1/2) - floor(x) */
-        const vfloat den = 1.0f + dtap * (gix * (xm - (rx - CLAO_ROUND_MAGIC))
-                                          + giy * (ym - (ry - CLAO_ROUND_MAGIC)));
+        const vfloat den = 1.0f + dtap * (gix * (xm - VPIXEL_FLOAT(rx))
+                                          + giy * (ym - VPIXEL_FLOAT(ry)));
         const vfloat lim = ((den >= 0.5f) & (den <= 2.0f) ? den : 1.0f) * (w - bias);
 #else
         const vfloat lim = w - bias;

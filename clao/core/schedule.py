@@ -270,12 +270,14 @@ def choose_schedule(stage_cls, params, device, forced: dict[str, Any] | None = N
                                                                        "binary"))
     if "taps" in knobs:
         want = forced.get("taps", "auto")
-        why["taps"] = "forced" if want != "auto" else simd_why
-        simt = getattr(stage_cls, "simt_taps", "planar")
-        if want == "auto" and not simd:
-            why["taps"] = f"{simd_why}; this stage's {simt} taps measured faster there"
-        schedule = replace(schedule, taps=want if want != "auto" else ("planar" if simd else
-                                                                        simt))
+        if want != "auto":
+            why["taps"] = "forced"
+        elif simd:
+            want, why["taps"] = "planar", simd_why
+        else:
+            want = getattr(stage_cls, "simt_taps", "planar")
+            why["taps"] = f"{simd_why}; this stage's {want} taps measured faster there"
+        schedule = replace(schedule, taps=want)
     if "padded" in knobs:
         want = forced.get("padded", "auto")
         if want != "auto":
